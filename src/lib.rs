@@ -1,0 +1,20 @@
+//! vkdvr: a Vulkan-native direct volume renderer.
+//!
+//! Two rendering paths on compute pipelines share one 3D volume image, one 1D
+//! transfer-function image and one optical model (emission–absorption, front to back, with
+//! exponential opacity corrected for the actual sample spacing):
+//!
+//! - image order: [`render::RayCaster`], one invocation per pixel marching its ray;
+//! - object order: slice compositing (see the slice path's issue).
+//!
+//! # Unsafe policy
+//!
+//! Raw Vulkan lives only in [`vk`]. Vulkan calls are `unsafe`; each `unsafe` block upholds the
+//! valid-usage rules of the calls in it (handles alive and from the same device, structures
+//! fully initialised, host access after the fence that guards it), and the test suite runs
+//! every path with the Khronos validation layer, failing on any message.
+
+pub mod error;
+pub mod scene;
+
+pub use error::{Error, Result};

@@ -1,0 +1,345 @@
+//! Piecewise-linear transfer functions: scalar value → (colour, extinction).
+//!
+//! The optical model is emission–absorption with associated colour (Max 1995): a sample of
+//! scalar `v` has extinction `σ(v)` per world unit and colour `c(v)`, and emits `σ(v)·c(v)`.
+//! Control points are written in the data's own units (Hounsfield for CT). Outside the first and
+//! last point the function is clamped.
+//!
+//! Between points, colour is always linear. Opacity is linear in one of two quantities:
+//!
+//! - [`Interpolation::Extinction`]: σ itself is linear (the form the reference integrates
+//!   exactly and the closed forms of `NUMERICS.md` assume);
+//! - [`Interpolation::Opacity`]: the opacity `a` per `unit_distance` is linear, as in VTK and in
+//!   the `tf/*.json` files of the shared data, and `σ = −ln(1 − a) / unit_distance`.
+//!
+//! `a = 1` is an opaque surface: σ = +∞ exactly at that point. Evaluation never produces NaN;
+//! lookup tables store σ clamped to [`SIGMA_MAX`], which is opaque after any step longer than
+//! 1e-28 world units.
+
+use crate::error::{Error, Result};
+
+/// The largest extinction written to a lookup table, standing in for +∞ (shaders must not rely
+/// on infinities; SPIR-V does not promise IEEE behaviour for them).
+pub const SIGMA_MAX: f32 = 1.0e30;
+
+/// One control point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlPoint {
+    /// Scalar value, in data units.
+    pub value: f64,
+    /// Colour (linear RGB, non-negative; values above 1 mean brighter emission).
+    pub color: [f64; 3],
+    /// Extinction per world unit, `0 ..= +∞`.
+    pub extinction: f64,
+}
+
+/// What is linear between control points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Interpolation {
+    /// σ is linear between points.
+    Extinction,
+    /// The opacity per `unit_distance` is linear between points.
+    Opacity {
+        /// The distance the opacities refer to, in world units.
+        unit_distance: f64,
+    },
+}
+
+/// A transfer function.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferFunction {
+    points: Vec<ControlPoint>,
+    interpolation: Interpolation,
+}
+
+/// Converts an opacity `a` over `unit_distance` to extinction per world unit:
+/// `σ = −ln(1 − a) / unit_distance`; `a = 1` gives `+∞`.
+pub fn opacity_to_extinction(opacity: f64, unit_distance: f64) -> Result<f64> {
+    if !(0.0..=1.0).contains(&opacity) {
+        return Err(Error::InvalidTransferFunction(format!("opacity {opacity} is outside [0, 1]")));
+    }
+    check_unit_distance(unit_distance)?;
+    if opacity == 1.0 {
+        return Ok(f64::INFINITY);
+    }
+    Ok(-(-opacity).ln_1p() / unit_distance)
+}
+
+/// The inverse of [`opacity_to_extinction`]: `a = 1 − exp(−σ·unit_distance)`.
+pub fn extinction_to_opacity(extinction: f64, unit_distance: f64) -> f64 {
+    if extinction == f64::INFINITY {
+        1.0
+    } else {
+        -(-extinction * unit_distance).exp_m1()
+    }
+}
+
+fn check_unit_distance(unit_distance: f64) -> Result<()> {
+    if !(unit_distance.is_finite() && unit_distance > 0.0) {
+        return Err(Error::InvalidTransferFunction(format!(
+            "unit distance {unit_distance} must be finite and positive"
+        )));
+    }
+    Ok(())
+}
+
+impl TransferFunction {
+    /// A transfer function whose extinction is linear between points.
+    pub fn from_extinction(points: Vec<ControlPoint>) -> Result<Self> {
+        Self::new(points, Interpolation::Extinction)
+    }
+
+    /// A transfer function from `(value, [r, g, b], opacity per unit_distance)` points, opacity
+    /// linear between them (the VTK convention).
+    pub fn from_opacity(points: &[(f64, [f64; 3], f64)], unit_distance: f64) -> Result<Self> {
+        check_unit_distance(unit_distance)?;
+        let points = points
+            .iter()
+            .map(|&(value, color, opacity)| {
+                Ok(ControlPoint { value, color, extinction: opacity_to_extinction(opacity, unit_distance)? })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Self::new(points, Interpolation::Opacity { unit_distance })
+    }
+
+    /// A transfer function from points and an interpolation rule. Points must be in
+    /// non-decreasing order of value; two points at the same value make a step.
+    pub fn new(points: Vec<ControlPoint>, interpolation: Interpolation) -> Result<Self> {
+        if points.is_empty() {
+            return Err(Error::InvalidTransferFunction("no control points".into()));
+        }
+        if let Interpolation::Opacity { unit_distance } = interpolation {
+            check_unit_distance(unit_distance)?;
+        }
+        for (i, p) in points.iter().enumerate() {
+            if !p.value.is_finite() {
+                return Err(Error::InvalidTransferFunction(format!("point {i} has value {}", p.value)));
+            }
+            if p.color.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+                return Err(Error::InvalidTransferFunction(format!(
+                    "point {i} has colour {:?}; components must be finite and non-negative",
+                    p.color
+                )));
+            }
+            if p.extinction.is_nan() || p.extinction < 0.0 {
+                return Err(Error::InvalidTransferFunction(format!(
+                    "point {i} has extinction {}; it must be in [0, +inf]",
+                    p.extinction
+                )));
+            }
+            if i > 0 && p.value < points[i - 1].value {
+                return Err(Error::InvalidTransferFunction(format!(
+                    "point {i} (value {}) comes before point {} (value {}): values must not decrease",
+                    p.value,
+                    i - 1,
+                    points[i - 1].value
+                )));
+            }
+        }
+        Ok(Self { points, interpolation })
+    }
+
+    /// A single colour and extinction everywhere.
+    pub fn constant(color: [f64; 3], extinction: f64) -> Result<Self> {
+        Self::from_extinction(vec![ControlPoint { value: 0.0, color, extinction }])
+    }
+
+    /// The control points.
+    pub fn points(&self) -> &[ControlPoint] {
+        &self.points
+    }
+
+    /// The interpolation rule.
+    pub fn interpolation(&self) -> Interpolation {
+        self.interpolation
+    }
+
+    /// The values of the control points: where σ(v) and c(v) have kinks or steps.
+    pub fn knots(&self) -> impl Iterator<Item = f64> + '_ {
+        self.points.iter().map(|p| p.value)
+    }
+
+    /// `(first, last)` control-point value: the range over which the function varies.
+    pub fn domain(&self) -> (f64, f64) {
+        (self.points[0].value, self.points[self.points.len() - 1].value)
+    }
+
+    /// The segment holding `value` and the weight of its right end, for clamped evaluation.
+    /// At a step (two points at one value), the right-hand side wins.
+    fn locate(&self, value: f64) -> (usize, usize, f64) {
+        let n = self.points.len();
+        if value.is_nan() || value <= self.points[0].value {
+            // A NaN scalar cannot come from a validated volume; treat it as the first point
+            // rather than propagate NaN into pixels.
+            let first_after = self.points.iter().rposition(|p| p.value == self.points[0].value).unwrap_or(0);
+            return (first_after, first_after, 0.0);
+        }
+        if value >= self.points[n - 1].value {
+            return (n - 1, n - 1, 0.0);
+        }
+        // First point strictly above value; the one before is at or below.
+        let hi = self.points.partition_point(|p| p.value <= value);
+        let lo = hi - 1;
+        let (a, b) = (self.points[lo].value, self.points[hi].value);
+        (lo, hi, (value - a) / (b - a))
+    }
+
+    /// Colour at `value`.
+    pub fn color_at(&self, value: f64) -> [f64; 3] {
+        let (lo, hi, w) = self.locate(value);
+        let (a, b) = (self.points[lo].color, self.points[hi].color);
+        [a[0] + (b[0] - a[0]) * w, a[1] + (b[1] - a[1]) * w, a[2] + (b[2] - a[2]) * w]
+    }
+
+    /// Extinction per world unit at `value`, possibly `+∞`, never NaN.
+    pub fn extinction_at(&self, value: f64) -> f64 {
+        let (lo, hi, w) = self.locate(value);
+        let (a, b) = (self.points[lo].extinction, self.points[hi].extinction);
+        if w == 0.0 {
+            return a;
+        }
+        if w == 1.0 {
+            return b;
+        }
+        match self.interpolation {
+            Interpolation::Extinction => {
+                // ∞ at either end makes the whole open segment ∞ (no ∞·0 products).
+                if a == f64::INFINITY || b == f64::INFINITY {
+                    f64::INFINITY
+                } else {
+                    a + (b - a) * w
+                }
+            }
+            Interpolation::Opacity { unit_distance } => {
+                let oa = extinction_to_opacity(a, unit_distance);
+                let ob = extinction_to_opacity(b, unit_distance);
+                let opacity = oa + (ob - oa) * w;
+                if opacity >= 1.0 {
+                    f64::INFINITY
+                } else {
+                    -(-opacity).ln_1p() / unit_distance
+                }
+            }
+        }
+    }
+
+    /// `(colour, extinction)` at `value`.
+    pub fn evaluate(&self, value: f64) -> ([f64; 3], f64) {
+        (self.color_at(value), self.extinction_at(value))
+    }
+
+    /// The value a lookup-table entry `i` of `resolution` entries stands for: entry 0 is the
+    /// first control point, entry `resolution − 1` the last.
+    pub fn lookup_table_value(&self, i: u32, resolution: u32) -> f64 {
+        let (lo, hi) = self.domain();
+        if resolution <= 1 {
+            return lo;
+        }
+        lo + (hi - lo) * (i as f64 / (resolution - 1) as f64)
+    }
+
+    /// Samples the function into `resolution` RGBA entries: colour in RGB, extinction (clamped to
+    /// [`SIGMA_MAX`]) in A. A linear filter between entries reproduces the function exactly when
+    /// every control point falls on an entry and interpolation is by extinction.
+    pub fn lookup_table(&self, resolution: u32) -> Result<Vec<[f32; 4]>> {
+        if resolution == 0 {
+            return Err(Error::InvalidTransferFunction("lookup table resolution is 0".into()));
+        }
+        Ok((0..resolution)
+            .map(|i| {
+                let (c, s) = self.evaluate(self.lookup_table_value(i, resolution));
+                [c[0] as f32, c[1] as f32, c[2] as f32, (s.min(SIGMA_MAX as f64)) as f32]
+            })
+            .collect())
+    }
+
+    /// Largest colour component anywhere (bounds the error of early termination).
+    pub fn max_color(&self) -> f64 {
+        self.points.iter().flat_map(|p| p.color).fold(0.0, f64::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cp(value: f64, c: f64, extinction: f64) -> ControlPoint {
+        ControlPoint { value, color: [c; 3], extinction }
+    }
+
+    #[test]
+    fn opacity_conversion() {
+        assert_eq!(opacity_to_extinction(0.0, 1.0).unwrap(), 0.0);
+        assert_eq!(opacity_to_extinction(1.0, 1.0).unwrap(), f64::INFINITY);
+        let s = opacity_to_extinction(0.5, 2.0).unwrap();
+        assert!((s - std::f64::consts::LN_2 / 2.0).abs() < 1e-15);
+        assert!((extinction_to_opacity(s, 2.0) - 0.5).abs() < 1e-15);
+        // Tiny opacities keep their digits (ln_1p, not ln(1 - a)).
+        let tiny = opacity_to_extinction(1e-12, 1.0).unwrap();
+        assert!((tiny / 1e-12 - 1.0).abs() < 1e-11);
+        assert!(opacity_to_extinction(1.5, 1.0).is_err());
+        assert!(opacity_to_extinction(-0.1, 1.0).is_err());
+        assert!(opacity_to_extinction(0.5, 0.0).is_err());
+    }
+
+    #[test]
+    fn linear_extinction_and_clamping() {
+        let tf = TransferFunction::from_extinction(vec![cp(0.0, 0.0, 0.0), cp(10.0, 1.0, 4.0)]).unwrap();
+        assert_eq!(tf.extinction_at(-5.0), 0.0);
+        assert_eq!(tf.extinction_at(2.5), 1.0);
+        assert_eq!(tf.color_at(5.0), [0.5; 3]);
+        assert_eq!(tf.extinction_at(99.0), 4.0);
+    }
+
+    #[test]
+    fn opaque_points_never_nan() {
+        let tf = TransferFunction::from_opacity(&[(0.0, [1.0; 3], 0.0), (1.0, [1.0; 3], 1.0)], 1.0).unwrap();
+        assert_eq!(tf.extinction_at(1.0), f64::INFINITY);
+        let mid = tf.extinction_at(0.5);
+        assert!((mid - std::f64::consts::LN_2).abs() < 1e-15, "{mid}");
+        for i in 0..=100 {
+            assert!(!tf.extinction_at(i as f64 / 100.0).is_nan());
+        }
+        let lut = tf.lookup_table(5).unwrap();
+        assert_eq!(lut[4][3], SIGMA_MAX);
+        assert!(lut.iter().all(|e| e.iter().all(|x| x.is_finite())));
+        let by_extinction =
+            TransferFunction::from_extinction(vec![cp(0.0, 1.0, 1.0), cp(1.0, 1.0, f64::INFINITY)]).unwrap();
+        assert_eq!(by_extinction.extinction_at(0.5), f64::INFINITY);
+        assert_eq!(by_extinction.extinction_at(0.0), 1.0);
+    }
+
+    #[test]
+    fn steps_take_the_right_side() {
+        let tf = TransferFunction::from_extinction(vec![
+            cp(0.0, 0.0, 0.0),
+            cp(0.5, 0.0, 0.0),
+            cp(0.5, 1.0, 7.0),
+            cp(1.0, 1.0, 7.0),
+        ])
+        .unwrap();
+        assert_eq!(tf.extinction_at(0.4999), 0.0);
+        assert_eq!(tf.extinction_at(0.5), 7.0);
+        assert_eq!(tf.extinction_at(0.75), 7.0);
+    }
+
+    #[test]
+    fn rejects_malformed_points() {
+        assert!(TransferFunction::from_extinction(vec![]).is_err());
+        assert!(TransferFunction::from_extinction(vec![cp(1.0, 0.0, 0.0), cp(0.0, 0.0, 0.0)]).is_err());
+        assert!(TransferFunction::from_extinction(vec![cp(f64::NAN, 0.0, 0.0)]).is_err());
+        assert!(TransferFunction::from_extinction(vec![cp(0.0, -1.0, 0.0)]).is_err());
+        assert!(TransferFunction::from_extinction(vec![cp(0.0, 0.0, f64::NAN)]).is_err());
+    }
+
+    #[test]
+    fn lookup_table_hits_control_points() {
+        let tf = TransferFunction::from_extinction(vec![cp(-1000.0, 0.0, 0.0), cp(1000.0, 1.0, 2.0)]).unwrap();
+        let lut = tf.lookup_table(3).unwrap();
+        assert_eq!(lut[0], [0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(lut[1], [0.5, 0.5, 0.5, 1.0]);
+        assert_eq!(lut[2], [1.0, 1.0, 1.0, 2.0]);
+        let constant = TransferFunction::constant([0.8; 3], 3.0).unwrap();
+        assert_eq!(constant.lookup_table(2).unwrap()[1][3], 3.0);
+    }
+}

@@ -1,0 +1,364 @@
+//! Scalar volumes on a regular grid, and the reconstruction both GPU paths and the reference use.
+//!
+//! # Coordinate conventions
+//!
+//! A volume of `dims` voxels with `spacing` world units per voxel occupies the world box
+//! `[-E/2, E/2]` with `E = dims * spacing`, centred on the origin. Voxel `(i, j, k)` is a sample
+//! at its *centre*, world position `((i, j, k) + 0.5) * spacing - E/2`. This is Vulkan's
+//! texel-centre convention: the normalized texture coordinate of world point `p` is
+//! `u = p / E + 0.5`, and unnormalized coordinate `u * dims - 0.5` lands on voxel centres at
+//! integers. Outside the outermost centres the value is clamped (`CLAMP_TO_EDGE`), so the half
+//! voxel next to each face is constant along the face normal.
+
+use glam::DVec3;
+
+use crate::error::{Error, Result};
+
+/// Largest voxel count along one axis a [`Volume`] accepts before any device is asked.
+/// Devices refuse far smaller sizes (`maxImageDimension3D`); this only keeps absurd headers
+/// from reaching an allocation.
+pub const MAX_DIMENSION: u32 = 1 << 16;
+
+/// Largest total voxel count accepted (4 Gi voxels).
+pub const MAX_VOXELS: u64 = 1 << 32;
+
+/// The scalar type of the stored voxels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VoxelType {
+    /// Unsigned 8-bit, stored on the GPU as `R8_UNORM` (exact).
+    U8,
+    /// Unsigned 16-bit, stored as `R16_UNORM` (exact).
+    U16,
+    /// Signed 16-bit (CT Hounsfield units), stored offset-binary as `R16_UNORM` (exact).
+    I16,
+    /// 32-bit float, stored as `R32_SFLOAT` (exact).
+    F32,
+}
+
+impl VoxelType {
+    /// Bytes per voxel.
+    pub fn size_bytes(self) -> usize {
+        match self {
+            VoxelType::U8 => 1,
+            VoxelType::U16 | VoxelType::I16 => 2,
+            VoxelType::F32 => 4,
+        }
+    }
+
+    /// Lower-case name, as used in scene files.
+    pub fn name(self) -> &'static str {
+        match self {
+            VoxelType::U8 => "u8",
+            VoxelType::U16 => "u16",
+            VoxelType::I16 => "i16",
+            VoxelType::F32 => "f32",
+        }
+    }
+}
+
+/// Voxel storage, x fastest, then y, then z.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VoxelData {
+    /// Unsigned 8-bit voxels.
+    U8(Vec<u8>),
+    /// Unsigned 16-bit voxels.
+    U16(Vec<u16>),
+    /// Signed 16-bit voxels.
+    I16(Vec<i16>),
+    /// 32-bit float voxels (always finite: see [`Volume::new`]).
+    F32(Vec<f32>),
+}
+
+impl VoxelData {
+    /// The voxel type.
+    pub fn voxel_type(&self) -> VoxelType {
+        match self {
+            VoxelData::U8(_) => VoxelType::U8,
+            VoxelData::U16(_) => VoxelType::U16,
+            VoxelData::I16(_) => VoxelType::I16,
+            VoxelData::F32(_) => VoxelType::F32,
+        }
+    }
+
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        match self {
+            VoxelData::U8(v) => v.len(),
+            VoxelData::U16(v) => v.len(),
+            VoxelData::I16(v) => v.len(),
+            VoxelData::F32(v) => v.len(),
+        }
+    }
+
+    /// True when there are no voxels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Voxel `index` in the data's own units.
+    #[inline]
+    pub fn get(&self, index: usize) -> f64 {
+        match self {
+            VoxelData::U8(v) => v[index] as f64,
+            VoxelData::U16(v) => v[index] as f64,
+            VoxelData::I16(v) => v[index] as f64,
+            VoxelData::F32(v) => v[index] as f64,
+        }
+    }
+}
+
+/// How the GPU's normalized texel value maps back to data units:
+/// `data = texel * scale + offset`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TexelMapping {
+    /// Multiplier applied to the sampled texel.
+    pub scale: f64,
+    /// Added after scaling.
+    pub offset: f64,
+}
+
+impl VoxelType {
+    /// The mapping from the sampled texel (UNORM in [0, 1], or the float itself) to data units.
+    pub fn texel_mapping(self) -> TexelMapping {
+        match self {
+            VoxelType::U8 => TexelMapping { scale: 255.0, offset: 0.0 },
+            VoxelType::U16 => TexelMapping { scale: 65535.0, offset: 0.0 },
+            // Offset binary: stored = value + 32768, so value = texel * 65535 - 32768.
+            VoxelType::I16 => TexelMapping { scale: 65535.0, offset: -32768.0 },
+            VoxelType::F32 => TexelMapping { scale: 1.0, offset: 0.0 },
+        }
+    }
+}
+
+/// A scalar volume: dimensions, spacing, voxels and their value range.
+#[derive(Debug, Clone)]
+pub struct Volume {
+    dims: [u32; 3],
+    spacing: [f64; 3],
+    data: VoxelData,
+    range: (f64, f64),
+    name: String,
+}
+
+impl Volume {
+    /// Builds a volume, checking dimensions, spacing and voxel count.
+    ///
+    /// Policy for non-finite data: a float volume containing NaN or ±Inf is refused, with the
+    /// count and the first position of the bad voxels, because neither GPU path nor the
+    /// reference can give a meaningful pixel for them.
+    pub fn new(name: impl Into<String>, dims: [u32; 3], spacing: [f64; 3], data: VoxelData) -> Result<Self> {
+        let name = name.into();
+        check_dims(dims)?;
+        for (axis, s) in spacing.iter().enumerate() {
+            if !(s.is_finite() && *s > 0.0) {
+                return Err(Error::InvalidVolume(format!(
+                    "spacing along axis {axis} is {s}; it must be finite and positive"
+                )));
+            }
+        }
+        let expected = dims.iter().map(|&d| d as u64).product::<u64>();
+        if data.len() as u64 != expected {
+            return Err(Error::InvalidVolume(format!(
+                "{}x{}x{} needs {expected} voxels but {} were given",
+                dims[0],
+                dims[1],
+                dims[2],
+                data.len()
+            )));
+        }
+        if let VoxelData::F32(values) = &data {
+            let mut bad = values.iter().enumerate().filter(|(_, v)| !v.is_finite());
+            if let Some((first, value)) = bad.next() {
+                let count = 1 + bad.count();
+                let (x, y, z) = unflatten(first, dims);
+                return Err(Error::InvalidVolume(format!(
+                    "{count} non-finite voxel(s) (NaN or infinity); the first is {value} at ({x}, {y}, {z})"
+                )));
+            }
+        }
+        let range = value_range(&data);
+        Ok(Self { dims, spacing, data, range, name })
+    }
+
+    /// A short name for reports.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Voxel counts along x, y, z.
+    pub fn dims(&self) -> [u32; 3] {
+        self.dims
+    }
+
+    /// World units per voxel along x, y, z.
+    pub fn spacing(&self) -> [f64; 3] {
+        self.spacing
+    }
+
+    /// The voxels.
+    pub fn data(&self) -> &VoxelData {
+        &self.data
+    }
+
+    /// The voxel type.
+    pub fn voxel_type(&self) -> VoxelType {
+        self.data.voxel_type()
+    }
+
+    /// Smallest and largest voxel value, in data units.
+    pub fn value_range(&self) -> (f64, f64) {
+        self.range
+    }
+
+    /// Total voxel count.
+    pub fn voxel_count(&self) -> u64 {
+        self.dims.iter().map(|&d| d as u64).product()
+    }
+
+    /// Bytes of voxel data.
+    pub fn size_bytes(&self) -> u64 {
+        self.voxel_count() * self.voxel_type().size_bytes() as u64
+    }
+
+    /// World-space size of the box, `dims * spacing`.
+    pub fn extent(&self) -> DVec3 {
+        DVec3::new(
+            self.dims[0] as f64 * self.spacing[0],
+            self.dims[1] as f64 * self.spacing[1],
+            self.dims[2] as f64 * self.spacing[2],
+        )
+    }
+
+    /// The world box `(min, max)`, centred on the origin.
+    pub fn world_box(&self) -> (DVec3, DVec3) {
+        let half = self.extent() * 0.5;
+        (-half, half)
+    }
+
+    /// Smallest spacing: the world length of a step of one voxel.
+    pub fn min_spacing(&self) -> f64 {
+        self.spacing.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    /// Voxel value at integer coordinates (clamped to the grid), in data units.
+    #[inline]
+    pub fn voxel(&self, x: i64, y: i64, z: i64) -> f64 {
+        let cx = x.clamp(0, self.dims[0] as i64 - 1) as usize;
+        let cy = y.clamp(0, self.dims[1] as i64 - 1) as usize;
+        let cz = z.clamp(0, self.dims[2] as i64 - 1) as usize;
+        let nx = self.dims[0] as usize;
+        let ny = self.dims[1] as usize;
+        self.data.get(cx + nx * (cy + ny * cz))
+    }
+
+    /// Continuous grid coordinates of world point `p`: voxel centres at integers.
+    #[inline]
+    pub fn grid_coordinates(&self, p: DVec3) -> DVec3 {
+        let e = self.extent();
+        let u = p / e + DVec3::splat(0.5);
+        u * DVec3::new(self.dims[0] as f64, self.dims[1] as f64, self.dims[2] as f64) - DVec3::splat(0.5)
+    }
+
+    /// Trilinear reconstruction at world point `p` with clamp-to-edge, in f64: the continuous
+    /// field both GPU paths approximate.
+    pub fn sample(&self, p: DVec3) -> f64 {
+        let g = self.grid_coordinates(p);
+        let f = g.floor();
+        let w = g - f;
+        let (x, y, z) = (f.x as i64, f.y as i64, f.z as i64);
+        let c000 = self.voxel(x, y, z);
+        let c100 = self.voxel(x + 1, y, z);
+        let c010 = self.voxel(x, y + 1, z);
+        let c110 = self.voxel(x + 1, y + 1, z);
+        let c001 = self.voxel(x, y, z + 1);
+        let c101 = self.voxel(x + 1, y, z + 1);
+        let c011 = self.voxel(x, y + 1, z + 1);
+        let c111 = self.voxel(x + 1, y + 1, z + 1);
+        let c00 = c000 + (c100 - c000) * w.x;
+        let c10 = c010 + (c110 - c010) * w.x;
+        let c01 = c001 + (c101 - c001) * w.x;
+        let c11 = c011 + (c111 - c011) * w.x;
+        let c0 = c00 + (c10 - c00) * w.y;
+        let c1 = c01 + (c11 - c01) * w.y;
+        c0 + (c1 - c0) * w.z
+    }
+}
+
+/// Checks that dimensions are positive and not absurd, before anything is allocated.
+pub fn check_dims(dims: [u32; 3]) -> Result<()> {
+    if dims.contains(&0) {
+        return Err(Error::InvalidVolume(format!("dimensions {}x{}x{} include a zero", dims[0], dims[1], dims[2])));
+    }
+    if let Some(d) = dims.iter().find(|&&d| d > MAX_DIMENSION) {
+        return Err(Error::InvalidVolume(format!("dimension {d} exceeds the largest accepted ({MAX_DIMENSION})")));
+    }
+    let count = dims.iter().map(|&d| d as u64).product::<u64>();
+    if count > MAX_VOXELS {
+        return Err(Error::InvalidVolume(format!("{count} voxels exceed the largest accepted count ({MAX_VOXELS})")));
+    }
+    Ok(())
+}
+
+fn unflatten(index: usize, dims: [u32; 3]) -> (usize, usize, usize) {
+    let nx = dims[0] as usize;
+    let ny = dims[1] as usize;
+    (index % nx, (index / nx) % ny, index / (nx * ny))
+}
+
+fn value_range(data: &VoxelData) -> (f64, f64) {
+    fn fold<T: Copy + Into<f64>>(v: &[T]) -> (f64, f64) {
+        v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+            let x = x.into();
+            (lo.min(x), hi.max(x))
+        })
+    }
+    match data {
+        VoxelData::U8(v) => fold(v),
+        VoxelData::U16(v) => fold(v),
+        VoxelData::I16(v) => fold(v),
+        VoxelData::F32(v) => fold(v),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp_x(n: u32) -> Volume {
+        let data = (0..n * 2 * 2).map(|i| (i % n) as f32).collect();
+        Volume::new("ramp", [n, 2, 2], [1.0, 1.0, 1.0], VoxelData::F32(data)).unwrap()
+    }
+
+    #[test]
+    fn texel_centres_are_voxel_values() {
+        let v = ramp_x(4);
+        // Centre of voxel 2 along x: (2 + 0.5) - 2 = 0.5.
+        assert_eq!(v.sample(DVec3::new(0.5, 0.0, 0.0)), 2.0);
+        // Halfway between voxel 1 and 2 centres.
+        assert!((v.sample(DVec3::new(0.0, 0.0, 0.0)) - 1.5).abs() < 1e-15);
+        // Clamped in the border half voxel.
+        assert_eq!(v.sample(DVec3::new(1.99, 0.0, 0.0)), 3.0);
+        assert_eq!(v.sample(DVec3::new(-1.99, 0.0, 0.0)), 0.0);
+    }
+
+    #[test]
+    fn refuses_bad_shapes_and_values() {
+        assert!(matches!(Volume::new("z", [0, 1, 1], [1.0; 3], VoxelData::U8(vec![])), Err(Error::InvalidVolume(_))));
+        assert!(Volume::new("n", [2, 1, 1], [1.0; 3], VoxelData::U8(vec![1])).is_err());
+        assert!(Volume::new("s", [1, 1, 1], [0.0, 1.0, 1.0], VoxelData::U8(vec![1])).is_err());
+        let err = Volume::new("nan", [3, 1, 1], [1.0; 3], VoxelData::F32(vec![0.0, f32::NAN, f32::INFINITY]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("2 non-finite") && err.contains("(1, 0, 0)"), "{err}");
+        assert!(Volume::new("big", [MAX_DIMENSION + 1, 1, 1], [1.0; 3], VoxelData::U8(vec![])).is_err());
+    }
+
+    #[test]
+    fn range_and_extent() {
+        let v = Volume::new("i", [2, 1, 1], [0.5, 2.0, 3.0], VoxelData::I16(vec![-1000, 3000])).unwrap();
+        assert_eq!(v.value_range(), (-1000.0, 3000.0));
+        assert_eq!(v.extent(), DVec3::new(1.0, 2.0, 3.0));
+        assert_eq!(v.min_spacing(), 0.5);
+    }
+}
