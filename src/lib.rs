@@ -15,6 +15,8 @@
 //! every path with the Khronos validation layer, failing on any message.
 
 pub mod error;
+pub mod render;
 pub mod scene;
+pub mod vk;
 
 pub use error::{Error, Result};

@@ -96,13 +96,13 @@ impl Camera {
         }
         let view = self.target - self.eye;
         let length = view.length();
-        if !(length > 0.0) || !length.is_finite() {
+        if length.is_nan() || length <= 0.0 || !length.is_finite() {
             return Err(Error::InvalidCamera("eye and target coincide".into()));
         }
         let forward = view / length;
         let right = forward.cross(self.up);
         let right_length = right.length();
-        if !(right_length > 1e-12 * self.up.length()) || self.up.length() == 0.0 {
+        if right_length.is_nan() || right_length <= 1e-12 * self.up.length() || self.up.length() == 0.0 {
             return Err(Error::InvalidCamera(format!(
                 "up {} is zero or parallel to the view direction {forward}",
                 self.up

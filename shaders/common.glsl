@@ -1,0 +1,204 @@
+// Shared by every compute shader and mirrored on the host by src/render/params.rs
+// (`RenderParams`, binding and constant numbers). Change both together: the host side has
+// compile-time size asserts.
+//
+// Optical model: emission–absorption with associated colour (Max 1995), front to back.
+// A segment of length len with extinction sigma and colour c contributes T * alpha * c with
+// alpha = 1 - exp(-sigma * len): exact for a piecewise-constant medium at any step, so no
+// separate opacity correction is needed (it is built in: sigma is per world unit).
+
+#ifndef VKDVR_COMMON_GLSL
+#define VKDVR_COMMON_GLSL
+
+#define WORKGROUP_SIZE_X 8
+#define WORKGROUP_SIZE_Y 8
+
+// Descriptor set 0.
+#define BINDING_VOLUME 0
+#define BINDING_TRANSFER_FUNCTION 1
+#define BINDING_RESULT 2
+#define BINDING_PARAMS 3
+#define BINDING_SAMPLE_COUNTS 4
+#define BINDING_ACCUMULATOR 5
+
+// Specialization constant ids (src/render/params.rs: `SpecId`).
+#define SPEC_PERSPECTIVE 0
+#define SPEC_MANUAL_TRILINEAR 1
+#define SPEC_MANUAL_TF_FILTER 2
+#define SPEC_EARLY_TERMINATION 3
+#define SPEC_JITTER 4
+
+layout(constant_id = SPEC_PERSPECTIVE) const bool PERSPECTIVE = true;
+layout(constant_id = SPEC_MANUAL_TRILINEAR) const bool MANUAL_TRILINEAR = false;
+layout(constant_id = SPEC_MANUAL_TF_FILTER) const bool MANUAL_TF_FILTER = false;
+layout(constant_id = SPEC_EARLY_TERMINATION) const bool EARLY_TERMINATION = true;
+layout(constant_id = SPEC_JITTER) const bool JITTER = false;
+
+// std140; every member is a 16-byte vector so the layout is the same as #[repr(C)].
+struct RenderParams {
+    vec4 eye;          // xyz: eye (orthographic: centre of the ray plane); w: near distance
+    vec4 forward;      // xyz: unit view direction
+    vec4 right;        // xyz: right * half image width (at unit distance for perspective)
+    vec4 up;           // xyz: up * half image height
+    vec4 box_min;      // xyz: world box min; w: world step
+    vec4 box_max;      // xyz: world box max; w: early-termination threshold on T
+    vec4 inv_extent;   // xyz: 1 / (box_max - box_min)
+    vec4 background;   // rgb: background colour
+    vec4 value_map;    // data = texel * x + y; LUT coordinate = (data - z) * w
+    uvec4 image;       // x: width, y: height, z: jitter seed, w: LUT entries
+    ivec4 volume_dims; // xyz: voxels per axis
+};
+
+layout(std140, set = 0, binding = BINDING_PARAMS) uniform ParamsBlock {
+    RenderParams params;
+};
+
+layout(set = 0, binding = BINDING_VOLUME) uniform sampler3D volume_texture;
+layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_function;
+
+// ---- Rays -------------------------------------------------------------------------------
+
+// The ray through the centre of pixel `pixel`; the same formulas as Camera::ray on the host.
+void camera_ray(uvec2 pixel, out vec3 origin, out vec3 direction, out float t_min) {
+    vec2 ndc = vec2(2.0 * (float(pixel.x) + 0.5) / float(params.image.x) - 1.0,
+                    1.0 - 2.0 * (float(pixel.y) + 0.5) / float(params.image.y));
+    if (PERSPECTIVE) {
+        vec3 d = params.forward.xyz + params.right.xyz * ndc.x + params.up.xyz * ndc.y;
+        float len = length(d);
+        origin = params.eye.xyz;
+        direction = d / len;
+        t_min = params.eye.w * len;
+    } else {
+        origin = params.eye.xyz + params.right.xyz * ndc.x + params.up.xyz * ndc.y;
+        direction = params.forward.xyz;
+        t_min = params.eye.w;
+    }
+}
+
+// Slab test without infinities: a ray parallel to a slab is inside it for every t or none.
+bool intersect_volume_box(vec3 origin, vec3 direction, float t_min, out float t_enter, out float t_exit) {
+    t_enter = t_min;
+    t_exit = 3.0e38;
+    for (int axis = 0; axis < 3; ++axis) {
+        float o = origin[axis];
+        float d = direction[axis];
+        float lo = params.box_min[axis];
+        float hi = params.box_max[axis];
+        if (abs(d) < 1.0e-30) {
+            if (o < lo || o > hi) return false;
+            continue;
+        }
+        float a = (lo - o) / d;
+        float b = (hi - o) / d;
+        t_enter = max(t_enter, min(a, b));
+        t_exit = min(t_exit, max(a, b));
+    }
+    return t_exit > t_enter;
+}
+
+// ---- Sampling ---------------------------------------------------------------------------
+
+// Normalized texture coordinate of a world point (texel-centre convention, see volume.rs).
+vec3 volume_coordinate(vec3 p) {
+    return (p - params.box_min.xyz) * params.inv_extent.xyz;
+}
+
+// Trilinear reconstruction in data units: the sampler's linear filter, or eight fetches with
+// f32 weights (exact to f32; the filter's weights have only subTexelPrecisionBits).
+float sample_volume(vec3 p) {
+    vec3 u = volume_coordinate(p);
+    float texel;
+    if (MANUAL_TRILINEAR) {
+        ivec3 dims = params.volume_dims.xyz;
+        vec3 g = u * vec3(dims) - 0.5;
+        vec3 f = floor(g);
+        vec3 w = g - f;
+        ivec3 i0 = clamp(ivec3(f), ivec3(0), dims - 1);
+        ivec3 i1 = clamp(ivec3(f) + 1, ivec3(0), dims - 1);
+        float c000 = texelFetch(volume_texture, ivec3(i0.x, i0.y, i0.z), 0).r;
+        float c100 = texelFetch(volume_texture, ivec3(i1.x, i0.y, i0.z), 0).r;
+        float c010 = texelFetch(volume_texture, ivec3(i0.x, i1.y, i0.z), 0).r;
+        float c110 = texelFetch(volume_texture, ivec3(i1.x, i1.y, i0.z), 0).r;
+        float c001 = texelFetch(volume_texture, ivec3(i0.x, i0.y, i1.z), 0).r;
+        float c101 = texelFetch(volume_texture, ivec3(i1.x, i0.y, i1.z), 0).r;
+        float c011 = texelFetch(volume_texture, ivec3(i0.x, i1.y, i1.z), 0).r;
+        float c111 = texelFetch(volume_texture, ivec3(i1.x, i1.y, i1.z), 0).r;
+        float c00 = mix(c000, c100, w.x);
+        float c10 = mix(c010, c110, w.x);
+        float c01 = mix(c001, c101, w.x);
+        float c11 = mix(c011, c111, w.x);
+        texel = mix(mix(c00, c10, w.y), mix(c01, c11, w.y), w.z);
+    } else {
+        texel = textureLod(volume_texture, u, 0.0).r;
+    }
+    return texel * params.value_map.x + params.value_map.y;
+}
+
+// Transfer function at a data value: rgb colour, a = extinction per world unit. Entry 0 is the
+// first control point and entry N-1 the last; clamped outside.
+vec4 sample_transfer_function(float value) {
+    float f = clamp((value - params.value_map.z) * params.value_map.w, 0.0, 1.0);
+    uint entries = params.image.w;
+    if (MANUAL_TF_FILTER) {
+        float x = f * float(entries - 1u);
+        int i = min(int(x), int(entries) - 2);
+        float w = x - float(i);
+        return mix(texelFetch(transfer_function, i, 0), texelFetch(transfer_function, i + 1, 0), w);
+    }
+    return textureLod(transfer_function, (f * float(entries - 1u) + 0.5) / float(entries), 0.0);
+}
+
+// ---- Optical model ----------------------------------------------------------------------
+
+// alpha = 1 - exp(-x) without cancellation for small x (GLSL has no expm1): the series
+// x (1 - x/2 + x^2/6) has relative error below x^3/24 < 5e-11 for x < 1e-3.
+float opacity_from_optical_depth(float x) {
+    return x < 1.0e-3 ? x * (1.0 - x * (0.5 - x * (1.0 / 6.0))) : 1.0 - exp(-x);
+}
+
+// Front-to-back accumulation state. Transmittance is exp(-tau) with tau summed by Kahan
+// compensation, not the product of (1 - alpha) factors: with many small steps the product
+// forms 1 - alpha next to 1 where f32 spacing is 6e-8 (NUMERICS.md: 1.4e-2 relative error at
+// 1e6 steps), while the compensated sum keeps about 7 digits.
+struct Accumulation {
+    vec3 color;
+    float transmittance;
+    float tau;
+    float tau_compensation;
+};
+
+Accumulation accumulation_start() {
+    return Accumulation(vec3(0.0), 1.0, 0.0, 0.0);
+}
+
+// Adds a segment of optical depth x = sigma * len and colour c.
+void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
+    float alpha = opacity_from_optical_depth(x);
+    acc.color += acc.transmittance * alpha * c;
+    precise float y = x - acc.tau_compensation;
+    precise float t = acc.tau + y;
+    acc.tau_compensation = (t - acc.tau) - y;
+    acc.tau = t;
+    acc.transmittance = exp(-acc.tau);
+}
+
+vec4 composite_over_background(Accumulation acc) {
+    return vec4(acc.color + acc.transmittance * params.background.rgb, 1.0 - acc.transmittance);
+}
+
+// ---- Jitter -----------------------------------------------------------------------------
+
+// PCG hash (Jarzynski & Olano, JCGT 2020); the host has the same (settings.rs: pcg_hash).
+uint pcg_hash(uint v) {
+    uint state = v * 747796405u + 2891336453u;
+    uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+// Random start offset in [0, 1) for a pixel: 24 bits, exact in f32.
+float jitter_offset(uvec2 pixel, uint seed) {
+    uint h = pcg_hash(pixel.x + pcg_hash(pixel.y + pcg_hash(seed)));
+    return float(h >> 8u) * (1.0 / 16777216.0);
+}
+
+#endif

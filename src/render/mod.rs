@@ -1,0 +1,12 @@
+//! The rendering paths, above the Vulkan layer: they speak in images, buffers, pipelines and
+//! barriers, and share the uploaded volume and transfer function ([`SceneResources`]).
+
+pub mod output;
+pub mod params;
+pub mod raycast;
+pub mod resources;
+pub mod target;
+
+pub use output::{image_difference, RenderOutput};
+pub use raycast::{RayCaster, RaycastVariant};
+pub use resources::SceneResources;

@@ -1,0 +1,99 @@
+//! Buffers with their own memory.
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use crate::error::{Error, Result, VkContext};
+use crate::vk::context::GpuContext;
+use crate::vk::memory::{Allocation, MemoryLocation};
+
+/// A buffer and its dedicated memory. Field order matters: the buffer is destroyed (in
+/// `Drop`) before `allocation` frees the memory it is bound to.
+pub struct Buffer {
+    ctx: Arc<GpuContext>,
+    pub(crate) buffer: vk::Buffer,
+    pub(crate) size: u64,
+    pub(crate) allocation: Allocation,
+}
+
+impl Buffer {
+    /// Creates a buffer of `size` bytes.
+    pub fn new(
+        ctx: &Arc<GpuContext>,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        location: MemoryLocation,
+        what: &str,
+    ) -> Result<Self> {
+        if size == 0 {
+            return Err(Error::InvalidSettings(format!("{what}: zero-sized buffer")));
+        }
+        let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: valid device and create info.
+        let buffer = unsafe { ctx.device.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
+        // SAFETY: buffer was just created from this device.
+        let requirements = unsafe { ctx.device.get_buffer_memory_requirements(buffer) };
+        let bind = Allocation::new(ctx, requirements, location, what).and_then(|allocation| {
+            // SAFETY: fresh memory of the required size and type, offset 0.
+            unsafe { ctx.device.bind_buffer_memory(buffer, allocation.memory, 0) }.vk("vkBindBufferMemory")?;
+            Ok(allocation)
+        });
+        match bind {
+            Ok(allocation) => Ok(Self { ctx: ctx.clone(), buffer, size, allocation }),
+            Err(e) => {
+                // SAFETY: the buffer is unused; destroy the half-built object.
+                unsafe { ctx.device.destroy_buffer(buffer, None) };
+                Err(e)
+            }
+        }
+    }
+
+    /// The Vulkan handle.
+    pub fn handle(&self) -> vk::Buffer {
+        self.buffer
+    }
+
+    /// Size in bytes, as asked for.
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+
+    /// True when the host can map this buffer.
+    pub fn is_host_visible(&self) -> bool {
+        self.allocation.is_mapped()
+    }
+
+    /// Copies `bytes` to the start of a host-visible buffer and flushes.
+    pub fn write_bytes(&mut self, bytes: &[u8]) -> Result<()> {
+        let size = self.size as usize;
+        let mapped = self
+            .allocation
+            .mapped_mut()
+            .ok_or_else(|| Error::Unsupported("write to a buffer that is not host-visible".into()))?;
+        if bytes.len() > size {
+            return Err(Error::InvalidSettings(format!("{} bytes do not fit a {size}-byte buffer", bytes.len())));
+        }
+        mapped[..bytes.len()].copy_from_slice(bytes);
+        self.allocation.flush()
+    }
+
+    /// Invalidates and returns the first `size` bytes of a host-visible buffer. Call only
+    /// after the fence of the submission that wrote it.
+    pub fn read_bytes(&self) -> Result<&[u8]> {
+        self.allocation.invalidate()?;
+        let mapped = self
+            .allocation
+            .mapped()
+            .ok_or_else(|| Error::Unsupported("read of a buffer that is not host-visible".into()))?;
+        Ok(&mapped[..self.size as usize])
+    }
+}
+
+impl Drop for Buffer {
+    fn drop(&mut self) {
+        // SAFETY: every submission using the buffer has been waited on; the memory is freed
+        // after this, when `allocation` drops.
+        unsafe { self.ctx.device.destroy_buffer(self.buffer, None) };
+    }
+}

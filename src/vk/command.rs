@@ -1,0 +1,169 @@
+//! One-shot command submission and synchronization2 barrier helpers.
+
+use std::time::Duration;
+
+use ash::vk;
+
+use crate::error::{Error, Result, VkContext};
+use crate::vk::context::GpuContext;
+use crate::vk::image::color_range;
+
+/// How long a submission may run before the wait gives up with an error rather than hang.
+/// Lavapipe renders big scenes slowly, so this is generous.
+pub const FENCE_TIMEOUT: Duration = Duration::from_secs(600);
+
+/// A pipeline stage with the accesses made in it: one side of a barrier.
+#[derive(Debug, Clone, Copy)]
+pub struct Access {
+    /// Stage mask.
+    pub stage: vk::PipelineStageFlags2,
+    /// Access mask.
+    pub access: vk::AccessFlags2,
+}
+
+impl Access {
+    /// Nothing before (first use of a resource).
+    pub const NONE: Self = Self { stage: vk::PipelineStageFlags2::NONE, access: vk::AccessFlags2::NONE };
+    /// Host writes before submission.
+    pub const HOST_WRITE: Self = Self { stage: vk::PipelineStageFlags2::HOST, access: vk::AccessFlags2::HOST_WRITE };
+    /// Host reads after the fence.
+    pub const HOST_READ: Self = Self { stage: vk::PipelineStageFlags2::HOST, access: vk::AccessFlags2::HOST_READ };
+    /// A copy writing the resource.
+    pub const TRANSFER_WRITE: Self =
+        Self { stage: vk::PipelineStageFlags2::COPY, access: vk::AccessFlags2::TRANSFER_WRITE };
+    /// A copy reading the resource.
+    pub const TRANSFER_READ: Self =
+        Self { stage: vk::PipelineStageFlags2::COPY, access: vk::AccessFlags2::TRANSFER_READ };
+    /// A clear writing the resource.
+    pub const CLEAR_WRITE: Self =
+        Self { stage: vk::PipelineStageFlags2::CLEAR, access: vk::AccessFlags2::TRANSFER_WRITE };
+    /// Compute shaders sampling the resource.
+    pub const COMPUTE_SAMPLED_READ: Self =
+        Self { stage: vk::PipelineStageFlags2::COMPUTE_SHADER, access: vk::AccessFlags2::SHADER_SAMPLED_READ };
+    /// Compute shaders reading a storage image or buffer.
+    pub const COMPUTE_STORAGE_READ: Self =
+        Self { stage: vk::PipelineStageFlags2::COMPUTE_SHADER, access: vk::AccessFlags2::SHADER_STORAGE_READ };
+    /// Compute shaders writing a storage image or buffer.
+    pub const COMPUTE_STORAGE_WRITE: Self =
+        Self { stage: vk::PipelineStageFlags2::COMPUTE_SHADER, access: vk::AccessFlags2::SHADER_STORAGE_WRITE };
+    /// Compute shaders reading and writing a storage image (read-modify-write passes).
+    pub const COMPUTE_STORAGE_READ_WRITE: Self = Self {
+        stage: vk::PipelineStageFlags2::COMPUTE_SHADER,
+        access: vk::AccessFlags2::from_raw(
+            vk::AccessFlags2::SHADER_STORAGE_READ.as_raw() | vk::AccessFlags2::SHADER_STORAGE_WRITE.as_raw(),
+        ),
+    };
+    /// Compute shaders reading a uniform buffer.
+    pub const COMPUTE_UNIFORM_READ: Self =
+        Self { stage: vk::PipelineStageFlags2::COMPUTE_SHADER, access: vk::AccessFlags2::UNIFORM_READ };
+}
+
+/// Records a layout transition and/or memory dependency on a whole colour image.
+pub fn image_barrier(
+    device: &ash::Device,
+    cmd: vk::CommandBuffer,
+    image: vk::Image,
+    old_layout: vk::ImageLayout,
+    new_layout: vk::ImageLayout,
+    src: Access,
+    dst: Access,
+) {
+    let barrier = [vk::ImageMemoryBarrier2::default()
+        .src_stage_mask(src.stage)
+        .src_access_mask(src.access)
+        .dst_stage_mask(dst.stage)
+        .dst_access_mask(dst.access)
+        .old_layout(old_layout)
+        .new_layout(new_layout)
+        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+        .image(image)
+        .subresource_range(color_range())];
+    let dependency = vk::DependencyInfo::default().image_memory_barriers(&barrier);
+    // SAFETY: cmd is recording; the image is valid.
+    unsafe { device.cmd_pipeline_barrier2(cmd, &dependency) };
+}
+
+/// Records a memory dependency on a whole buffer.
+pub fn buffer_barrier(device: &ash::Device, cmd: vk::CommandBuffer, buffer: vk::Buffer, src: Access, dst: Access) {
+    let barrier = [vk::BufferMemoryBarrier2::default()
+        .src_stage_mask(src.stage)
+        .src_access_mask(src.access)
+        .dst_stage_mask(dst.stage)
+        .dst_access_mask(dst.access)
+        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+        .buffer(buffer)
+        .offset(0)
+        .size(vk::WHOLE_SIZE)];
+    let dependency = vk::DependencyInfo::default().buffer_memory_barriers(&barrier);
+    // SAFETY: cmd is recording; the buffer is valid.
+    unsafe { device.cmd_pipeline_barrier2(cmd, &dependency) };
+}
+
+/// Work groups needed to cover `n` items with groups of `group` (a ceiling divide; `n / group`
+/// would drop the last partial group).
+pub fn group_count(n: u32, group: u32) -> u32 {
+    n.div_ceil(group)
+}
+
+impl GpuContext {
+    /// Records commands with `record`, submits them, and waits for the fence. Everything the
+    /// renderer does is synchronous: after this returns, the GPU is done with the commands and
+    /// the host may read what they wrote (after invalidating non-coherent memory).
+    pub fn submit_and_wait<T>(&self, record: impl FnOnce(&ash::Device, vk::CommandBuffer) -> Result<T>) -> Result<T> {
+        let submission =
+            self.submission.lock().map_err(|_| Error::Unsupported("a previous submission panicked".into()))?;
+        let device = &self.device;
+        let alloc_info = vk::CommandBufferAllocateInfo::default()
+            .command_pool(submission.command_pool)
+            .level(vk::CommandBufferLevel::PRIMARY)
+            .command_buffer_count(1);
+        // SAFETY: the pool belongs to this device and is externally synchronized by the lock.
+        let cmd = unsafe { device.allocate_command_buffers(&alloc_info) }.vk("vkAllocateCommandBuffers")?[0];
+        let free = || {
+            // SAFETY: cmd is not pending (never submitted, or its fence was waited on).
+            unsafe { device.free_command_buffers(submission.command_pool, &[cmd]) }
+        };
+        let result = (|| {
+            let begin = vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
+            // SAFETY: freshly allocated command buffer.
+            unsafe { device.begin_command_buffer(cmd, &begin) }.vk("vkBeginCommandBuffer")?;
+            let value = record(device, cmd)?;
+            // SAFETY: recording.
+            unsafe { device.end_command_buffer(cmd) }.vk("vkEndCommandBuffer")?;
+            // SAFETY: valid device.
+            let fence = unsafe { device.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
+            let cmd_infos = [vk::CommandBufferSubmitInfo::default().command_buffer(cmd)];
+            let submit = [vk::SubmitInfo2::default().command_buffer_infos(&cmd_infos)];
+            // SAFETY: the queue is externally synchronized by the lock; cmd is executable.
+            let outcome =
+                unsafe { device.queue_submit2(submission.queue, &submit, fence) }.vk("vkQueueSubmit2").and_then(|_| {
+                    // SAFETY: the fence was submitted above.
+                    unsafe { device.wait_for_fences(&[fence], true, FENCE_TIMEOUT.as_nanos() as u64) }
+                        .vk("vkWaitForFences")
+                });
+            if outcome.is_err() {
+                // Do not free anything the GPU may still use; wait for idle first.
+                // SAFETY: valid device.
+                let _ = unsafe { device.device_wait_idle() };
+            }
+            // SAFETY: the fence is signalled or the device idle.
+            unsafe { device.destroy_fence(fence, None) };
+            outcome.map(|_| value)
+        })();
+        free();
+        result
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn group_count_rounds_up() {
+        assert_eq!(super::group_count(1, 8), 1);
+        assert_eq!(super::group_count(8, 8), 1);
+        assert_eq!(super::group_count(17, 8), 3);
+        assert_eq!(super::group_count(0, 8), 0);
+    }
+}

@@ -1,0 +1,28 @@
+//! The only module tree with raw Vulkan (ash). Everything above speaks in images, buffers,
+//! pipelines and barriers.
+//!
+//! Ownership: every object holds an `Arc<GpuContext>` and destroys its handles in `Drop`, so
+//! the device outlives all of them; the context waits for idle before destroying the device.
+
+pub mod buffer;
+pub mod command;
+pub mod context;
+pub mod image;
+pub mod memory;
+pub mod pipeline;
+pub mod query;
+pub mod transfer;
+
+pub use ash::vk as raw;
+pub use buffer::Buffer;
+pub use command::{buffer_barrier, group_count, image_barrier, Access};
+pub use context::{list_devices, ContextOptions, DeviceInfo, DeviceReport, GpuContext, TransferMode, Validation};
+pub use image::{Image, ImageDesc, Sampler};
+pub use memory::MemoryLocation;
+pub use pipeline::{BindingKind, ComputePipeline, Descriptor};
+pub use query::TimestampQueries;
+
+/// The SPIR-V of every shader, embedded at build time.
+pub mod shaders {
+    include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
+}

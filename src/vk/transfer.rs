@@ -1,0 +1,374 @@
+//! Moving data between host and device: a staged path that works everywhere, and a direct
+//! path (mapping the resource itself) where memory and tiling allow.
+//!
+//! Lavapipe has one memory type, device-local, host-visible and coherent, so it forgives a
+//! missing copy or invalidate: the tests run both paths on it.
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use crate::error::{Error, Result};
+use crate::vk::buffer::Buffer;
+use crate::vk::command::{buffer_barrier, image_barrier, Access};
+use crate::vk::context::{GpuContext, TransferMode};
+use crate::vk::image::{format_features, texel_size, Image, ImageDesc};
+use crate::vk::memory::MemoryLocation;
+
+/// Which path a transfer took.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TransferPath {
+    /// Through a staging buffer and a copy command.
+    Staged,
+    /// By mapping the resource itself.
+    Direct,
+}
+
+/// Decides the path for an image: direct needs a LINEAR image of this kind in host-visible
+/// memory with `features`; `Auto` also wants unified memory, since on a discrete GPU a linear
+/// image in host memory is slow to sample.
+fn image_path(
+    ctx: &GpuContext,
+    desc: &ImageDesc,
+    features: vk::FormatFeatureFlags,
+    what: &str,
+) -> Result<TransferPath> {
+    let linear = ImageDesc { tiling: vk::ImageTiling::LINEAR, location: MemoryLocation::Host, ..*desc };
+    let direct_possible = format_features(ctx, desc.format, vk::ImageTiling::LINEAR).contains(features)
+        && Image::check_supported(ctx, &linear, what).is_ok();
+    match ctx.transfer_mode() {
+        TransferMode::Staged => Ok(TransferPath::Staged),
+        TransferMode::Direct if direct_possible => Ok(TransferPath::Direct),
+        TransferMode::Direct => Err(Error::Unsupported(format!(
+            "direct transfer of {what}: no linear-tiled {:?} {:?} images with {features:?}",
+            desc.format, desc.image_type
+        ))),
+        TransferMode::Auto if direct_possible && ctx.device_info().has_unified_memory() => Ok(TransferPath::Direct),
+        TransferMode::Auto => Ok(TransferPath::Staged),
+    }
+}
+
+/// Decides the path for a buffer the host reads back.
+fn buffer_path(ctx: &GpuContext) -> TransferPath {
+    match ctx.transfer_mode() {
+        TransferMode::Staged => TransferPath::Staged,
+        TransferMode::Direct => TransferPath::Direct,
+        TransferMode::Auto if ctx.device_info().has_unified_memory() => TransferPath::Direct,
+        TransferMode::Auto => TransferPath::Staged,
+    }
+}
+
+/// Copies tightly packed texel rows into a mapped linear image, honouring its row and depth
+/// pitch.
+fn write_linear(image: &mut Image, bytes: &[u8]) -> Result<()> {
+    let layout = image.linear_layout();
+    let desc = *image.desc();
+    let row_bytes = desc.extent.width as usize * texel_size(desc.format)?;
+    let mapped = image
+        .allocation_mut()
+        .mapped_mut()
+        .ok_or_else(|| Error::Unsupported("linear image memory is not host-visible".into()))?;
+    for z in 0..desc.extent.depth as usize {
+        for y in 0..desc.extent.height as usize {
+            let src = (z * desc.extent.height as usize + y) * row_bytes;
+            let dst = layout.offset as usize + z * layout.depth_pitch as usize + y * layout.row_pitch as usize;
+            mapped[dst..dst + row_bytes].copy_from_slice(&bytes[src..src + row_bytes]);
+        }
+    }
+    image.allocation().flush()
+}
+
+/// Creates an image for sampling in compute shaders, filled with `bytes` (tightly packed,
+/// x fastest), and leaves it in SHADER_READ_ONLY_OPTIMAL.
+pub fn create_sampled_image(
+    ctx: &Arc<GpuContext>,
+    image_type: vk::ImageType,
+    format: vk::Format,
+    extent: vk::Extent3D,
+    features: vk::FormatFeatureFlags,
+    bytes: &[u8],
+    what: &str,
+) -> Result<(Image, TransferPath)> {
+    let expected = extent.width as usize * extent.height as usize * extent.depth as usize * texel_size(format)?;
+    if bytes.len() != expected {
+        return Err(Error::InvalidVolume(format!("{what}: {} bytes given, {expected} expected", bytes.len())));
+    }
+    let base = ImageDesc {
+        image_type,
+        format,
+        extent,
+        usage: vk::ImageUsageFlags::SAMPLED,
+        tiling: vk::ImageTiling::OPTIMAL,
+        location: MemoryLocation::Device,
+    };
+    match image_path(ctx, &base, features | vk::FormatFeatureFlags::SAMPLED_IMAGE, what)? {
+        TransferPath::Direct => {
+            let desc = ImageDesc { tiling: vk::ImageTiling::LINEAR, location: MemoryLocation::Host, ..base };
+            let mut image = Image::new(ctx, desc, what)?;
+            write_linear(&mut image, bytes)?;
+            ctx.submit_and_wait(|device, cmd| {
+                // PREINITIALIZED keeps the host-written texels through the transition.
+                image_barrier(
+                    device,
+                    cmd,
+                    image.handle(),
+                    vk::ImageLayout::PREINITIALIZED,
+                    vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                    Access::HOST_WRITE,
+                    Access::COMPUTE_SAMPLED_READ,
+                );
+                Ok(())
+            })?;
+            Ok((image, TransferPath::Direct))
+        }
+        TransferPath::Staged => {
+            let desc = ImageDesc { usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST, ..base };
+            let image = Image::new(ctx, desc, what)?;
+            let mut staging = Buffer::new(
+                ctx,
+                bytes.len() as u64,
+                vk::BufferUsageFlags::TRANSFER_SRC,
+                MemoryLocation::Host,
+                &format!("staging buffer for {what}"),
+            )?;
+            staging.write_bytes(bytes)?;
+            ctx.submit_and_wait(|device, cmd| {
+                image_barrier(
+                    device,
+                    cmd,
+                    image.handle(),
+                    vk::ImageLayout::UNDEFINED,
+                    vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                    Access::NONE,
+                    Access::TRANSFER_WRITE,
+                );
+                let region = vk::BufferImageCopy::default()
+                    .image_subresource(vk::ImageSubresourceLayers {
+                        aspect_mask: vk::ImageAspectFlags::COLOR,
+                        mip_level: 0,
+                        base_array_layer: 0,
+                        layer_count: 1,
+                    })
+                    .image_extent(extent);
+                // SAFETY: recording; buffer and image are valid, the region fits both.
+                unsafe {
+                    device.cmd_copy_buffer_to_image(
+                        cmd,
+                        staging.handle(),
+                        image.handle(),
+                        vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                        &[region],
+                    )
+                };
+                image_barrier(
+                    device,
+                    cmd,
+                    image.handle(),
+                    vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                    vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                    Access::TRANSFER_WRITE,
+                    Access::COMPUTE_SAMPLED_READ,
+                );
+                Ok(())
+            })?;
+            Ok((image, TransferPath::Staged))
+        }
+    }
+}
+
+/// A 2D storage image that compute shaders write and the host reads back after the fence.
+pub struct ReadbackImage {
+    image: Image,
+    staging: Option<Buffer>,
+    path: TransferPath,
+}
+
+impl ReadbackImage {
+    /// Creates the image (and its staging buffer on the staged path).
+    pub fn new(ctx: &Arc<GpuContext>, width: u32, height: u32, format: vk::Format, what: &str) -> Result<Self> {
+        let base = ImageDesc {
+            image_type: vk::ImageType::TYPE_2D,
+            format,
+            extent: vk::Extent3D { width, height, depth: 1 },
+            usage: vk::ImageUsageFlags::STORAGE,
+            tiling: vk::ImageTiling::OPTIMAL,
+            location: MemoryLocation::Device,
+        };
+        let path = image_path(ctx, &base, vk::FormatFeatureFlags::STORAGE_IMAGE, what)?;
+        Ok(match path {
+            TransferPath::Direct => {
+                let desc = ImageDesc { tiling: vk::ImageTiling::LINEAR, location: MemoryLocation::Host, ..base };
+                Self { image: Image::new(ctx, desc, what)?, staging: None, path }
+            }
+            TransferPath::Staged => {
+                let desc =
+                    ImageDesc { usage: vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::TRANSFER_SRC, ..base };
+                let bytes = width as u64 * height as u64 * texel_size(format)? as u64;
+                let staging = Buffer::new(
+                    ctx,
+                    bytes,
+                    vk::BufferUsageFlags::TRANSFER_DST,
+                    MemoryLocation::Host,
+                    &format!("readback buffer for {what}"),
+                )?;
+                Self { image: Image::new(ctx, desc, what)?, staging: Some(staging), path }
+            }
+        })
+    }
+
+    /// The storage image.
+    pub fn image(&self) -> &Image {
+        &self.image
+    }
+
+    /// Which path the readback takes.
+    pub fn path(&self) -> TransferPath {
+        self.path
+    }
+
+    /// Records the transition to GENERAL for the shader's writes; the previous contents are
+    /// discarded. `dst` is how the first pass accesses the image.
+    pub fn record_prepare(&self, device: &ash::Device, cmd: vk::CommandBuffer, dst: Access) {
+        image_barrier(
+            device,
+            cmd,
+            self.image.handle(),
+            vk::ImageLayout::UNDEFINED,
+            vk::ImageLayout::GENERAL,
+            Access::NONE,
+            dst,
+        );
+    }
+
+    /// Records what makes the shader's writes (made as `src`) readable by the host.
+    pub fn record_copy_out(&self, device: &ash::Device, cmd: vk::CommandBuffer, src: Access) {
+        match &self.staging {
+            None => image_barrier(
+                device,
+                cmd,
+                self.image.handle(),
+                vk::ImageLayout::GENERAL,
+                vk::ImageLayout::GENERAL,
+                src,
+                Access::HOST_READ,
+            ),
+            Some(staging) => {
+                image_barrier(
+                    device,
+                    cmd,
+                    self.image.handle(),
+                    vk::ImageLayout::GENERAL,
+                    vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                    src,
+                    Access::TRANSFER_READ,
+                );
+                let region = vk::BufferImageCopy::default()
+                    .image_subresource(vk::ImageSubresourceLayers {
+                        aspect_mask: vk::ImageAspectFlags::COLOR,
+                        mip_level: 0,
+                        base_array_layer: 0,
+                        layer_count: 1,
+                    })
+                    .image_extent(self.image.desc().extent);
+                // SAFETY: recording; the region fits the image and the buffer.
+                unsafe {
+                    device.cmd_copy_image_to_buffer(
+                        cmd,
+                        self.image.handle(),
+                        vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                        staging.handle(),
+                        &[region],
+                    )
+                };
+                buffer_barrier(device, cmd, staging.handle(), Access::TRANSFER_WRITE, Access::HOST_READ);
+            }
+        }
+    }
+
+    /// The texels, tightly packed, row 0 first. Call after the fence of the submission that
+    /// recorded [`ReadbackImage::record_copy_out`].
+    pub fn read(&self) -> Result<Vec<u8>> {
+        let desc = self.image.desc();
+        let row_bytes = desc.extent.width as usize * texel_size(desc.format)?;
+        let rows = desc.extent.height as usize;
+        match &self.staging {
+            Some(staging) => Ok(staging.read_bytes()?[..row_bytes * rows].to_vec()),
+            None => {
+                let layout = self.image.linear_layout();
+                let allocation = self.image.allocation();
+                allocation.invalidate()?;
+                let mapped = allocation
+                    .mapped()
+                    .ok_or_else(|| Error::Unsupported("linear image memory is not host-visible".into()))?;
+                let mut out = Vec::with_capacity(row_bytes * rows);
+                for y in 0..rows {
+                    let start = layout.offset as usize + y * layout.row_pitch as usize;
+                    out.extend_from_slice(&mapped[start..start + row_bytes]);
+                }
+                Ok(out)
+            }
+        }
+    }
+}
+
+/// A storage buffer that shaders write and the host reads after the fence.
+pub struct ReadbackBuffer {
+    buffer: Buffer,
+    staging: Option<Buffer>,
+}
+
+impl ReadbackBuffer {
+    /// Creates a storage buffer of `size` bytes (and a staging buffer on the staged path).
+    pub fn new(ctx: &Arc<GpuContext>, size: u64, what: &str) -> Result<Self> {
+        Ok(match buffer_path(ctx) {
+            TransferPath::Direct => Self {
+                buffer: Buffer::new(ctx, size, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryLocation::Host, what)?,
+                staging: None,
+            },
+            TransferPath::Staged => Self {
+                buffer: Buffer::new(
+                    ctx,
+                    size,
+                    vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC,
+                    MemoryLocation::Device,
+                    what,
+                )?,
+                staging: Some(Buffer::new(
+                    ctx,
+                    size,
+                    vk::BufferUsageFlags::TRANSFER_DST,
+                    MemoryLocation::Host,
+                    &format!("readback buffer for {what}"),
+                )?),
+            },
+        })
+    }
+
+    /// The storage buffer.
+    pub fn buffer(&self) -> &Buffer {
+        &self.buffer
+    }
+
+    /// Records what makes the shader's writes (made as `src`) readable by the host.
+    pub fn record_copy_out(&self, device: &ash::Device, cmd: vk::CommandBuffer, src: Access) {
+        match &self.staging {
+            None => buffer_barrier(device, cmd, self.buffer.handle(), src, Access::HOST_READ),
+            Some(staging) => {
+                buffer_barrier(device, cmd, self.buffer.handle(), src, Access::TRANSFER_READ);
+                let region = vk::BufferCopy { src_offset: 0, dst_offset: 0, size: self.buffer.size() };
+                // SAFETY: recording; both buffers hold `size` bytes.
+                unsafe { device.cmd_copy_buffer(cmd, self.buffer.handle(), staging.handle(), &[region]) };
+                buffer_barrier(device, cmd, staging.handle(), Access::TRANSFER_WRITE, Access::HOST_READ);
+            }
+        }
+    }
+
+    /// The bytes, after the fence.
+    pub fn read(&self) -> Result<&[u8]> {
+        match &self.staging {
+            Some(staging) => staging.read_bytes(),
+            None => self.buffer.read_bytes(),
+        }
+    }
+}
