@@ -1,1 +1,221 @@
-fn main() {}
+//! The `vkdvr` command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use serde::Serialize;
+
+use vkdvr::render::{RayCaster, RenderOutput, SceneResources};
+use vkdvr::scene::Scene;
+use vkdvr::vk::{ContextOptions, GpuContext, TransferMode, Validation};
+
+#[derive(Parser)]
+#[command(name = "vkdvr", version, about = "Vulkan direct volume renderer: ray casting and slice compositing")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    global: GlobalArgs,
+}
+
+#[derive(clap::Args, Clone)]
+struct GlobalArgs {
+    /// Print a machine-readable JSON summary instead of text.
+    #[arg(long, global = true)]
+    json: bool,
+    /// Device index or name substring (also VKDVR_DEVICE).
+    #[arg(long, global = true)]
+    device: Option<String>,
+    /// Load the Khronos validation layer (also VKDVR_VALIDATION=1).
+    #[arg(long, global = true)]
+    validation: bool,
+    /// Upload/readback path (also VKDVR_TRANSFER).
+    #[arg(long, global = true, value_enum)]
+    transfer: Option<TransferArg>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TransferArg {
+    Auto,
+    Staged,
+    Direct,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene file to PNG (8-bit) or EXR (linear float RGBA).
+    Render {
+        /// The scene (TOML).
+        scene: PathBuf,
+        /// Output image (.png or .exr).
+        #[arg(short, long, default_value = "out.png")]
+        output: PathBuf,
+        /// Override the scene's image width.
+        #[arg(long)]
+        width: Option<u32>,
+        /// Override the scene's image height.
+        #[arg(long)]
+        height: Option<u32>,
+    },
+    /// Render the built-in demo scene (what `vkdvr` with no command does).
+    Demo {
+        /// Output image (.png or .exr).
+        #[arg(short, long, default_value = "vkdvr-demo.png")]
+        output: PathBuf,
+    },
+    /// List Vulkan devices and why each is or is not usable.
+    Devices,
+}
+
+#[derive(Serialize)]
+struct RenderSummary {
+    scene: String,
+    device: String,
+    device_type: String,
+    driver: String,
+    path: &'static str,
+    width: u32,
+    height: u32,
+    voxels: [u32; 3],
+    voxel_type: &'static str,
+    gpu_ns: Option<u64>,
+    gpu_ms: Option<f64>,
+    wall_ms: f64,
+    upload_ms: f64,
+    samples: u64,
+    samples_per_second: Option<f64>,
+    readback: vkdvr::vk::transfer::TransferPath,
+    output: PathBuf,
+}
+
+fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
+    let mut options = ContextOptions::from_env();
+    if global.validation {
+        options.validation = Validation::IfAvailable;
+    }
+    if let Some(d) = &global.device {
+        options.device_selector = Some(d.clone());
+    }
+    if let Some(t) = global.transfer {
+        options.transfer = match t {
+            TransferArg::Auto => TransferMode::Auto,
+            TransferArg::Staged => TransferMode::Staged,
+            TransferArg::Direct => TransferMode::Direct,
+        };
+    }
+    Ok(GpuContext::new(&options)?)
+}
+
+fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path) -> Result<()> {
+    let ctx = context(global)?;
+    let upload_start = Instant::now();
+    let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+    let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
+    let mut caster = RayCaster::new(&ctx)?;
+    let out: RenderOutput = caster.render(&resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+    out.save(output)?;
+    let info = ctx.device_info();
+    let summary = RenderSummary {
+        scene: scene.name.clone(),
+        device: info.name.clone(),
+        device_type: info.type_name().into(),
+        driver: info.driver.clone(),
+        path: "raycast",
+        width: out.width,
+        height: out.height,
+        voxels: scene.volume.dims(),
+        voxel_type: scene.volume.voxel_type().name(),
+        gpu_ns: out.gpu_ns,
+        gpu_ms: out.gpu_ns.map(|ns| ns as f64 * 1e-6),
+        wall_ms: out.wall.as_secs_f64() * 1e3,
+        upload_ms,
+        samples: out.samples,
+        samples_per_second: out.samples_per_second(),
+        readback: out.readback,
+        output: output.to_path_buf(),
+    };
+    if global.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        let d = scene.volume.dims();
+        println!("rendered `{}` ({}x{}x{} {}) by ray casting on {} ({})", summary.scene, d[0], d[1], d[2], summary.voxel_type, summary.device, summary.device_type);
+        println!("  image     {}x{} -> {}", out.width, out.height, output.display());
+        match summary.gpu_ms {
+            Some(ms) => println!("  GPU time  {ms:.2} ms (timestamps)"),
+            None => println!("  GPU time  unavailable (no timestamps on this queue)"),
+        }
+        println!("  wall time {:.2} ms render, {:.2} ms upload", summary.wall_ms, upload_ms);
+        match summary.samples_per_second {
+            Some(sps) => println!("  samples   {} ({:.1} M samples/s)", out.samples, sps * 1e-6),
+            None => println!("  samples   {}", out.samples),
+        }
+    }
+    report_validation(&ctx);
+    Ok(())
+}
+
+fn report_validation(ctx: &GpuContext) {
+    if ctx.validation_enabled() {
+        let r = ctx.validation_report();
+        eprintln!("validation: {} error(s), {} warning(s)", r.errors(), r.warnings());
+    }
+}
+
+fn devices(global: &GlobalArgs) -> Result<()> {
+    let mut options = ContextOptions::from_env();
+    if let Some(d) = &global.device {
+        options.device_selector = Some(d.clone());
+    }
+    let list = vkdvr::vk::list_devices(&options)?;
+    if global.json {
+        println!("{}", serde_json::to_string_pretty(&list)?);
+        return Ok(());
+    }
+    if list.is_empty() {
+        println!("no Vulkan devices (install a driver, e.g. `apt-get install mesa-vulkan-drivers`)");
+    }
+    for d in &list {
+        let status = if d.chosen {
+            "usable, chosen".to_string()
+        } else if d.problems.is_empty() {
+            "usable".to_string()
+        } else {
+            format!("not usable: {}", d.problems.join("; "))
+        };
+        println!("[{}] {} ({}, Vulkan {}, {}): {status}", d.index, d.name, d.device_type, d.api_version, d.driver);
+    }
+    Ok(())
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        None => render_scene(&cli.global, &Scene::demo()?, Path::new("vkdvr-demo.png")),
+        Some(Command::Demo { output }) => render_scene(&cli.global, &Scene::demo()?, &output),
+        Some(Command::Render { scene, output, width, height }) => {
+            let mut scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
+            if let Some(w) = width {
+                scene.width = w;
+            }
+            if let Some(h) = height {
+                scene.height = h;
+            }
+            render_scene(&cli.global, &scene, &output)
+        }
+        Some(Command::Devices) => devices(&cli.global),
+    }
+}
+
+fn main() -> ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

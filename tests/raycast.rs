@@ -52,3 +52,269 @@ fn constant_slab_matches_closed_form_for_every_extinction_and_step() {
         common::assert_no_validation_messages(&ctx);
     }
 }
+
+use vkdvr::scene::{intersect_box, ControlPoint, Filtering, Volume, VoxelData};
+use vkdvr::vk::transfer::download_sampled_image;
+
+fn volumes_of_every_type() -> Vec<Volume> {
+    let dims = [5, 3, 2];
+    let n = 30;
+    vec![
+        Volume::new("u8", dims, [1.0; 3], VoxelData::U8((0..n).map(|i| (i * 8 + 1) as u8).collect())).unwrap(),
+        Volume::new("u16", dims, [1.0; 3], VoxelData::U16((0..n).map(|i| (i * 2000 + 7) as u16).collect())).unwrap(),
+        Volume::new("i16", dims, [1.0; 3], VoxelData::I16((0..n).map(|i| (i as i16 - 15) * 1000).collect())).unwrap(),
+        Volume::new("f32", dims, [1.0; 3], VoxelData::F32((0..n).map(|i| i as f32 * -1.5e3 + 0.125).collect()))
+            .unwrap(),
+    ]
+}
+
+#[test]
+fn upload_round_trips_every_voxel_type_staged_and_direct() {
+    for transfer in [TransferMode::Staged, TransferMode::Direct] {
+        let ctx = common::context_with(transfer);
+        let tf = TransferFunction::constant([1.0; 3], 1.0).unwrap();
+        for volume in volumes_of_every_type() {
+            let resources = SceneResources::new(&ctx, &volume, &tf, 8).unwrap();
+            let expected_path = match transfer {
+                TransferMode::Staged => vkdvr::vk::transfer::TransferPath::Staged,
+                _ => vkdvr::vk::transfer::TransferPath::Direct,
+            };
+            assert_eq!(resources.volume_path, expected_path);
+            let back = download_sampled_image(&ctx, &resources.volume_image).unwrap();
+            assert_eq!(back, vkdvr::render::resources::volume_bytes(volume.data()), "{} {transfer:?}", volume.name());
+            let table = download_sampled_image(&ctx, &resources.transfer_function_image).unwrap();
+            let expected: Vec<u8> = tf.lookup_table(8).unwrap().iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
+            assert_eq!(table, expected);
+        }
+        common::assert_no_validation_messages(&ctx);
+    }
+}
+
+/// Each voxel type maps back to data units on the GPU: an orthographic ray through a row of
+/// voxel centres with manual trilinear filtering samples exactly the voxel values, so a TF
+/// with σ = value · k gives the closed form of the voxels' sum.
+#[test]
+fn voxel_types_map_to_data_units() {
+    let ctx = common::context();
+    for volume in volumes_of_every_type() {
+        let (lo, hi) = volume.value_range();
+        // Colour 1 and extinction linear in the value, scaled so the total depth is about 1.
+        let k = 1.0 / (hi - lo) / 3.0;
+        let tf = TransferFunction::from_extinction(vec![
+            ControlPoint { value: lo, color: [1.0; 3], extinction: 0.0 },
+            ControlPoint { value: hi, color: [1.0; 3], extinction: (hi - lo) * k },
+        ])
+        .unwrap();
+        // Lookup table entries on every distinct value are not needed: σ is linear in v.
+        let resources = SceneResources::new(&ctx, &volume, &tf, 4096).unwrap();
+        let mut caster = RayCaster::new(&ctx).unwrap();
+        // Look along z through the centre of voxel column (2, 1): z extent is 2 voxels.
+        let eye = DVec3::new(0.0, 0.0, 5.0);
+        let camera = Camera::look_at(eye, DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.5 });
+        let settings = RenderSettings {
+            step: StepSize::World(1.0),
+            early_termination: None,
+            filtering: Filtering::Manual,
+            background: [0.0; 3],
+            ..RenderSettings::default()
+        };
+        let out = caster.render(&resources, &camera, &settings, 1, 1).unwrap();
+        // Segments of length 1 with midpoints on the two voxel centres of column (2, 1).
+        let tau: f64 = (0..2).map(|z| (volume.voxel(2, 1, z) - lo) * k).sum();
+        let exact = 1.0 - (-tau).exp();
+        assert!((out.pixel(0, 0)[0] as f64 - exact).abs() < 2e-5, "{}: {:?} vs {exact}", volume.name(), out.pixel(0, 0));
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// σ piecewise linear along the ray: a ramp along z (value 0 → 1 between the first and last
+/// voxel centres, clamped in the half voxel at each face) under σ = k·max(v − 0.3, 0). Then
+/// τ = k [0.7² / 2 · (L − 2h) + 0.7 h] exactly, and I = c (1 − e^(−τ)) + e^(−τ) bg. Midpoint
+/// sampling is exact on the linear pieces and O(Δ²) in the two segments holding a kink
+/// (v = 0.3, and the clamp at v = 1), so the error must shrink as the step shrinks.
+#[test]
+fn linear_ramp_error_shrinks_with_step() {
+    let ctx = common::context();
+    let volume = vkdvr::scene::builtin::linear_ramp([4, 4, 16], [0.5, 0.5, 0.125], 2).unwrap();
+    let k = 2.0;
+    let c = [0.9, 0.6, 0.3];
+    let tf = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: c, extinction: 0.0 },
+        ControlPoint { value: 0.3, color: c, extinction: 0.0 },
+        ControlPoint { value: 1.0, color: c, extinction: k * 0.7 },
+    ])
+    .unwrap();
+    // 11 entries put every control point on an entry, so the table is exact.
+    let resources = SceneResources::new(&ctx, &volume, &tf, 11).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let camera = Camera::look_at(DVec3::new(0.0, 0.0, 4.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.0 });
+    let (length, half_voxel) = (2.0, 0.0625);
+    let tau = k * (0.7 * 0.7 / 2.0 * (length - 2.0 * half_voxel) + 0.7 * half_voxel);
+    let bg = [0.1, 0.2, 0.3];
+    for filtering in [Filtering::Hardware, Filtering::Manual] {
+        let mut errors = Vec::new();
+        for step in [0.3, 0.1, 0.03, 0.01] {
+            let settings = RenderSettings {
+                step: StepSize::World(step),
+                early_termination: None,
+                background: bg,
+                filtering,
+                ..RenderSettings::default()
+            };
+            let out = caster.render(&resources, &camera, &settings, 5, 5).unwrap();
+            let mut max_error = 0.0f64;
+            for p in &out.pixels {
+                for ch in 0..3 {
+                    let exact = c[ch] * (1.0 - (-tau).exp()) + (-tau).exp() * bg[ch];
+                    max_error = max_error.max((p[ch] as f64 - exact).abs());
+                }
+            }
+            errors.push((step, max_error));
+        }
+        // The two kinks each cost O(Δ²); the floor is f32 (manual) or the 8 sub-texel bits of
+        // the hardware filter.
+        let floor = if filtering == Filtering::Manual { 1e-5 } else { 2e-4 };
+        for &(step, e) in &errors {
+            assert!(e <= 0.5 * step * step + floor, "{filtering:?} step {step}: error {e} ({errors:?})");
+        }
+        assert!(errors[0].1 > 10.0 * errors[3].1, "{filtering:?}: error does not shrink: {errors:?}");
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// Per-pixel closed form for a constant medium: I = c (1 − e^(−σL)) + e^(−σL) bg with L the
+/// f64 length of the pixel's ray inside the box.
+fn assert_constant_medium_closed_form(camera: &Camera, width: u32, height: u32, tolerance: f64) {
+    let ctx = common::context();
+    let volume = vkdvr::scene::builtin::constant([6, 5, 4], [0.3, 0.4, 0.5], 1.0).unwrap();
+    let (sigma, c, bg) = (1.7, [0.8, 0.4, 0.2], [0.05, 0.1, 0.15]);
+    let tf = TransferFunction::constant(c, sigma).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 4).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let settings = RenderSettings {
+        step: StepSize::World(0.07),
+        early_termination: None,
+        jitter_seed: Some(3),
+        background: bg,
+        ..RenderSettings::default()
+    };
+    let out = caster.render(&resources, camera, &settings, width, height).unwrap();
+    assert_eq!(out.pixels.len(), (width * height) as usize);
+    let frame = camera.frame().unwrap();
+    let (bmin, bmax) = volume.world_box();
+    let mut hits = 0;
+    for y in 0..height {
+        for x in 0..width {
+            let ray = camera.pixel_ray(&frame, x, y, width, height);
+            let length = intersect_box(&ray, bmin, bmax).map_or(0.0, |(a, b)| b - a);
+            hits += (length > 0.0) as u32;
+            let t = (-sigma * length).exp();
+            let p = out.pixel(x, y);
+            for ch in 0..3 {
+                let exact = c[ch] * (1.0 - t) + t * bg[ch];
+                assert!((p[ch] as f64 - exact).abs() < tolerance, "pixel ({x}, {y}) ch {ch}: {} vs {exact}", p[ch]);
+            }
+        }
+    }
+    assert!(hits > 0, "no pixel hit the volume");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn camera_inside_the_volume() {
+    // Eye inside the box, looking obliquely: every ray starts inside.
+    let camera = Camera::look_at(
+        DVec3::new(0.2, -0.1, 0.3),
+        DVec3::new(-1.0, 0.5, -2.0),
+        DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 70.0 },
+    );
+    assert_constant_medium_closed_form(&camera, 16, 12, 2e-5);
+}
+
+#[test]
+fn oblique_perspective_view_and_odd_image_sizes() {
+    let camera =
+        Camera::orbit(DVec3::ZERO, 3.5, 37.0, 28.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
+    for (w, h) in [(17, 9), (1, 1), (8, 8), (33, 1)] {
+        assert_constant_medium_closed_form(&camera, w, h, 2e-5);
+    }
+    let ortho = Camera::orbit(DVec3::ZERO, 3.5, -61.0, -33.0, DVec3::Y, Projection::Orthographic { height: 3.0 });
+    assert_constant_medium_closed_form(&ortho, 17, 9, 2e-5);
+}
+
+#[test]
+fn jitter_is_deterministic_and_early_termination_bias_is_bounded() {
+    let ctx = common::context();
+    let volume = vkdvr::scene::builtin::marschner_lobb(24).unwrap();
+    let tf = TransferFunction::from_opacity(&[(0.0, [0.2, 0.4, 0.9], 0.0), (1.0, [1.0, 0.9, 0.7], 0.999)], 0.1)
+        .unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 4.0, 20.0, 30.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 35.0 });
+    let base = RenderSettings { step: StepSize::Voxels(0.5), early_termination: None, ..RenderSettings::default() };
+    let jittered = |seed| RenderSettings { jitter_seed: Some(seed), ..base.clone() };
+    let a = caster.render(&resources, &camera, &jittered(1), 24, 24).unwrap();
+    let b = caster.render(&resources, &camera, &jittered(1), 24, 24).unwrap();
+    let c = caster.render(&resources, &camera, &jittered(2), 24, 24).unwrap();
+    assert_eq!(a.pixels, b.pixels, "same seed must give the same image");
+    assert_ne!(a.pixels, c.pixels, "different seeds must differ");
+    let full = caster.render(&resources, &camera, &base, 24, 24).unwrap();
+    for eps in [0.1, 0.02, 1.0 / 510.0] {
+        let settings = RenderSettings { early_termination: Some(eps), ..base.clone() };
+        let cut = caster.render(&resources, &camera, &settings, 24, 24).unwrap();
+        assert!(cut.samples < full.samples, "early termination at {eps} saved no samples");
+        let bound = eps * (tf.max_color() + 0.0) + 1e-6;
+        let (_, max) = vkdvr::render::image_difference(&cut.pixels, &full.pixels);
+        assert!(max <= bound, "eps {eps}: bias {max} above bound {bound}");
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn too_large_and_bad_inputs_are_clear_errors() {
+    let ctx = common::context();
+    let max = ctx.device_info().limits.max_image_dimension3_d;
+    let long = Volume::new("long", [max + 1, 1, 1], [1.0; 3], VoxelData::U8(vec![0; max as usize + 1])).unwrap();
+    let tf = TransferFunction::constant([1.0; 3], 1.0).unwrap();
+    let err = SceneResources::new(&ctx, &long, &tf, 16).err().expect("must be refused").to_string();
+    assert!(err.contains("maxImageDimension3D") && err.contains(&format!("{}x1x1", max + 1)), "{err}");
+    let small = vkdvr::scene::builtin::constant([2, 2, 2], [1.0; 3], 0.0).unwrap();
+    let resources = SceneResources::new(&ctx, &small, &tf, 16).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let camera = slab_camera();
+    let zero = caster.render(&resources, &camera, &slab_settings(0.1), 0, 4).err().expect("zero width").to_string();
+    assert!(zero.contains("zero"), "{zero}");
+    let step = caster.render(&resources, &camera, &slab_settings(-1.0), 4, 4).err().expect("bad step").to_string();
+    assert!(step.contains("step"), "{step}");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn no_suitable_device_is_a_clear_error() {
+    let options = vkdvr::vk::ContextOptions {
+        device_selector: Some("no-such-device-anywhere".into()),
+        ..Default::default()
+    };
+    let err = vkdvr::vk::GpuContext::new(&options).err().expect("no device should match").to_string();
+    assert!(err.contains("no suitable Vulkan device") && err.contains("no-such-device-anywhere"), "{err}");
+    assert!(err.contains("does not match the selector"), "each device's reason is listed: {err}");
+    let missing = std::process::Command::new(env!("CARGO_BIN_EXE_vkdvr"))
+        .arg("devices")
+        .env("VKDVR_VULKAN_LOADER", "/nonexistent/libvulkan.so.1")
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert!(stderr.contains("Vulkan loader could not be loaded") && stderr.contains("apt-get install"), "{stderr}");
+    let no_driver = std::process::Command::new(env!("CARGO_BIN_EXE_vkdvr"))
+        .args(["render", "scenes/demo.toml", "-o", "/tmp/vkdvr-no-driver.png"])
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .output()
+        .unwrap();
+    assert!(!no_driver.status.success());
+    let stderr = String::from_utf8_lossy(&no_driver.stderr);
+    assert!(stderr.contains("no Vulkan driver found") || stderr.contains("vkEnumeratePhysicalDevices"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -37,16 +37,20 @@ impl RenderOutput {
         self.pixels.iter().flatten().all(|c| c.is_finite())
     }
 
-    /// Writes `.png` (8-bit RGBA, values clamped to [0, 1], no gamma: transfer-function colours
-    /// are taken as display values) or `.exr` (linear f32 RGBA), by extension.
+    /// Writes `.png` (8-bit RGB composited over the background, values clamped to [0, 1], no
+    /// gamma: transfer-function colours are taken as display values) or `.exr` (linear f32
+    /// RGBA with A = 1 − transmittance), by extension.
     pub fn save(&self, path: &Path) -> Result<()> {
         let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
         let fail = |problem: String| Error::ImageOutput { path: path.to_path_buf(), problem };
         match ext.as_deref() {
             Some("png") => {
-                let bytes: Vec<u8> =
-                    self.pixels.iter().flatten().map(|&c| (c.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
-                let img = image::RgbaImage::from_raw(self.width, self.height, bytes)
+                let bytes: Vec<u8> = self
+                    .pixels
+                    .iter()
+                    .flat_map(|p| p[..3].iter().map(|&c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
+                    .collect();
+                let img = image::RgbImage::from_raw(self.width, self.height, bytes)
                     .ok_or_else(|| fail("pixel buffer does not match the size".into()))?;
                 img.save(path).map_err(|e| fail(e.to_string()))
             }

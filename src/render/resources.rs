@@ -18,7 +18,7 @@ pub fn volume_format(t: VoxelType) -> vk::Format {
 }
 
 /// Texel bytes for upload: u8 as is, u16 native, i16 offset binary (+32768, exact), f32.
-fn volume_bytes(data: &VoxelData) -> Vec<u8> {
+pub fn volume_bytes(data: &VoxelData) -> Vec<u8> {
     match data {
         VoxelData::U8(v) => v.clone(),
         VoxelData::U16(v) => v.iter().flat_map(|x| x.to_ne_bytes()).collect(),

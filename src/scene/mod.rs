@@ -2,7 +2,9 @@
 
 pub mod builtin;
 pub mod camera;
+pub mod file;
 pub mod settings;
+pub mod sources;
 pub mod transfer_function;
 pub mod volume;
 
@@ -10,3 +12,4 @@ pub use camera::{intersect_box, Camera, CameraFrame, Projection, Ray};
 pub use settings::{Filtering, RenderSettings, StepSize};
 pub use transfer_function::{ControlPoint, Interpolation, TransferFunction};
 pub use volume::{Volume, VoxelData, VoxelType};
+pub use file::Scene;

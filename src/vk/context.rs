@@ -355,9 +355,16 @@ fn choose(candidates: &[Candidate], selector: Option<&str>) -> Result<usize> {
     })
 }
 
+/// Loads the Vulkan loader: `VKDVR_VULKAN_LOADER` (a path to the library) if set, else the
+/// system's `libvulkan.so.1`.
 fn load_entry() -> Result<ash::Entry> {
-    // SAFETY: loading the system Vulkan loader; its initialisation has no preconditions.
-    unsafe { ash::Entry::load() }.map_err(|e| Error::VulkanLoader(e.to_string()))
+    match std::env::var_os("VKDVR_VULKAN_LOADER") {
+        // SAFETY: loading a Vulkan loader library; its initialisation has no preconditions.
+        Some(path) => unsafe { ash::Entry::load_from(&path) }
+            .map_err(|e| Error::VulkanLoader(format!("{}: {e}", std::path::Path::new(&path).display()))),
+        // SAFETY: as above, the system loader.
+        None => unsafe { ash::Entry::load() }.map_err(|e| Error::VulkanLoader(e.to_string())),
+    }
 }
 
 fn validation_layer_available(entry: &ash::Entry) -> Result<bool> {
@@ -430,7 +437,11 @@ impl InstanceGuard {
             }
         }
         // SAFETY: create_info and everything it points to live until the call returns.
-        let instance = unsafe { entry.create_instance(&create_info, None) }.vk("vkCreateInstance")?;
+        let instance = unsafe { entry.create_instance(&create_info, None) }.map_err(|result| match result {
+            // The loader reports a missing ICD this way.
+            vk::Result::ERROR_INCOMPATIBLE_DRIVER => Error::NoVulkanDriver,
+            result => Error::Vulkan { call: "vkCreateInstance", result },
+        })?;
         let mut guard = Self { entry, instance, debug: None, report };
         if use_layer {
             let loader = debug_utils::Instance::new(&guard.entry, &guard.instance);

@@ -123,7 +123,11 @@ pub fn create_sampled_image(
             Ok((image, TransferPath::Direct))
         }
         TransferPath::Staged => {
-            let desc = ImageDesc { usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST, ..base };
+            // TRANSFER_SRC too, so the upload can be verified by reading it back.
+            let desc = ImageDesc {
+                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST | vk::ImageUsageFlags::TRANSFER_SRC,
+                ..base
+            };
             let image = Image::new(ctx, desc, what)?;
             let mut staging = Buffer::new(
                 ctx,
@@ -371,4 +375,76 @@ impl ReadbackBuffer {
             None => self.buffer.read_bytes(),
         }
     }
+}
+
+/// Reads back a sampled image made by [`create_sampled_image`] (in SHADER_READ_ONLY_OPTIMAL,
+/// left there), tightly packed: by mapping for linear images, by a copy otherwise. Used to
+/// verify uploads.
+pub fn download_sampled_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Vec<u8>> {
+    let desc = *image.desc();
+    let row_bytes = desc.extent.width as usize * texel_size(desc.format)?;
+    let rows = desc.extent.height as usize * desc.extent.depth as usize;
+    if desc.tiling == vk::ImageTiling::LINEAR {
+        let layout = image.linear_layout();
+        let allocation = image.allocation();
+        allocation.invalidate()?;
+        let mapped =
+            allocation.mapped().ok_or_else(|| Error::Unsupported("linear image memory is not host-visible".into()))?;
+        let mut out = Vec::with_capacity(row_bytes * rows);
+        for z in 0..desc.extent.depth as usize {
+            for y in 0..desc.extent.height as usize {
+                let start = layout.offset as usize + z * layout.depth_pitch as usize + y * layout.row_pitch as usize;
+                out.extend_from_slice(&mapped[start..start + row_bytes]);
+            }
+        }
+        return Ok(out);
+    }
+    let staging = Buffer::new(
+        ctx,
+        (row_bytes * rows) as u64,
+        vk::BufferUsageFlags::TRANSFER_DST,
+        MemoryLocation::Host,
+        "image download buffer",
+    )?;
+    ctx.submit_and_wait(|device, cmd| {
+        image_barrier(
+            device,
+            cmd,
+            image.handle(),
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            Access::COMPUTE_SAMPLED_READ,
+            Access::TRANSFER_READ,
+        );
+        let region = vk::BufferImageCopy::default()
+            .image_subresource(vk::ImageSubresourceLayers {
+                aspect_mask: vk::ImageAspectFlags::COLOR,
+                mip_level: 0,
+                base_array_layer: 0,
+                layer_count: 1,
+            })
+            .image_extent(desc.extent);
+        // SAFETY: recording; the region fits the image and the buffer.
+        unsafe {
+            device.cmd_copy_image_to_buffer(
+                cmd,
+                image.handle(),
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                staging.handle(),
+                &[region],
+            )
+        };
+        image_barrier(
+            device,
+            cmd,
+            image.handle(),
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            Access::TRANSFER_READ,
+            Access::COMPUTE_SAMPLED_READ,
+        );
+        buffer_barrier(device, cmd, staging.handle(), Access::TRANSFER_WRITE, Access::HOST_READ);
+        Ok(())
+    })?;
+    Ok(staging.read_bytes()?.to_vec())
 }

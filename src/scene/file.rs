@@ -1,0 +1,455 @@
+//! Scene files (TOML): the volume, the transfer function, the camera, the image and the
+//! settings. The format is documented in the README; examples live in `scenes/`.
+//!
+//! ```toml
+//! [volume]
+//! builtin = "marschner-lobb"   # or: file = "data.nhdr"
+//! size = 41
+//!
+//! [transfer_function]
+//! opacity = [[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 0.8, 0.6, 0.5]]  # value, r, g, b, a per unit
+//!
+//! [camera]
+//! projection = "perspective"
+//! fov = 30.0
+//! orbit = { azimuth = 30.0, elevation = 20.0, distance = 5.0 }
+//!
+//! [image]
+//! width = 256
+//! height = 256
+//!
+//! [render]
+//! step = 0.5
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+use crate::scene::builtin::{self, GaussianBlob};
+use crate::scene::settings::{Filtering, RenderSettings, StepSize};
+use crate::scene::transfer_function::{ControlPoint, TransferFunction};
+use crate::scene::{Camera, Projection, Volume};
+
+/// A parsed scene, with its volume loaded.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// A short name (the file stem, or "demo").
+    pub name: String,
+    /// The volume.
+    pub volume: Volume,
+    /// The transfer function.
+    pub transfer_function: TransferFunction,
+    /// The camera.
+    pub camera: Camera,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Render settings.
+    pub settings: RenderSettings,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    volume: VolumeSection,
+    transfer_function: TransferFunctionSection,
+    #[serde(default)]
+    camera: CameraSection,
+    #[serde(default)]
+    image: ImageSection,
+    #[serde(default)]
+    render: RenderSection,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VolumeSection {
+    builtin: Option<String>,
+    file: Option<PathBuf>,
+    /// Grid size for built-ins (cube side, or `[x, y, z]`).
+    size: Option<SizeSpec>,
+    /// Constant built-in value.
+    value: Option<f32>,
+    /// Ramp axis: "x", "y" or "z".
+    axis: Option<String>,
+    /// World spacing for `constant` and `ramp` (default: box [-1, 1]^3).
+    spacing: Option<[f64; 3]>,
+    blobs: Option<Vec<BlobSpec>>,
+    /// Raw files: voxel type, dims, spacing, endianness.
+    #[serde(rename = "type")]
+    voxel_type: Option<String>,
+    dims: Option<[u32; 3]>,
+    endian: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum SizeSpec {
+    Cube(u32),
+    Dims([u32; 3]),
+}
+
+impl SizeSpec {
+    fn dims(&self) -> [u32; 3] {
+        match *self {
+            SizeSpec::Cube(n) => [n; 3],
+            SizeSpec::Dims(d) => d,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BlobSpec {
+    centre: [f64; 3],
+    sigma: f64,
+    amplitude: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TransferFunctionSection {
+    /// `[value, r, g, b, opacity per unit_distance]` points, opacity linear between them.
+    opacity: Option<Vec<[f64; 5]>>,
+    /// `[value, r, g, b, extinction per world unit]` points, extinction linear between them.
+    extinction: Option<Vec<[f64; 5]>>,
+    #[serde(default = "one")]
+    unit_distance: f64,
+    /// A JSON control-point file like `shared/data/tf/*.json`.
+    file: Option<PathBuf>,
+    /// A named preset.
+    preset: Option<String>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraSection {
+    #[serde(default = "perspective")]
+    projection: String,
+    #[serde(default = "default_fov")]
+    fov: f64,
+    /// Orthographic image height in world units (default: fits the volume).
+    height: Option<f64>,
+    eye: Option<[f64; 3]>,
+    #[serde(default)]
+    target: [f64; 3],
+    #[serde(default = "y_up")]
+    up: [f64; 3],
+    orbit: Option<OrbitSpec>,
+    #[serde(default)]
+    near: f64,
+}
+
+impl Default for CameraSection {
+    fn default() -> Self {
+        Self {
+            projection: perspective(),
+            fov: default_fov(),
+            height: None,
+            eye: None,
+            target: [0.0; 3],
+            up: y_up(),
+            orbit: None,
+            near: 0.0,
+        }
+    }
+}
+
+fn perspective() -> String {
+    "perspective".into()
+}
+fn default_fov() -> f64 {
+    30.0
+}
+fn y_up() -> [f64; 3] {
+    [0.0, 1.0, 0.0]
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OrbitSpec {
+    #[serde(default)]
+    azimuth: f64,
+    #[serde(default)]
+    elevation: f64,
+    /// Distance from the target; default: 2.2 × the volume's diagonal.
+    distance: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImageSection {
+    #[serde(default = "default_size")]
+    width: u32,
+    #[serde(default = "default_size")]
+    height: u32,
+}
+
+impl Default for ImageSection {
+    fn default() -> Self {
+        Self { width: default_size(), height: default_size() }
+    }
+}
+
+fn default_size() -> u32 {
+    512
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RenderSection {
+    /// Step in voxels (fraction of the smallest spacing).
+    step: Option<f64>,
+    /// Step in world units (overrides `step`).
+    step_world: Option<f64>,
+    /// Transmittance threshold for early ray termination; 0 turns it off.
+    early_termination: Option<f64>,
+    jitter_seed: Option<u32>,
+    background: Option<[f64; 3]>,
+    lut_resolution: Option<u32>,
+    /// "hardware" or "manual".
+    filtering: Option<String>,
+}
+
+/// Largest image side a scene file may ask for (devices limit further).
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+
+impl Scene {
+    /// Reads and parses a scene file; relative paths in it are relative to its folder.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("scene").to_string();
+        Self::parse(&text, &name, path.parent().unwrap_or(Path::new(".")), path)
+    }
+
+    /// Parses scene text. `base` resolves relative paths; `origin` names the file in errors.
+    pub fn parse(text: &str, name: &str, base: &Path, origin: &Path) -> Result<Self> {
+        let fail = |problem: String| Error::SceneFile { path: origin.to_path_buf(), problem };
+        let file: SceneFile = toml::from_str(text).map_err(|e| fail(e.to_string()))?;
+        let volume = build_volume(&file.volume, base).map_err(|e| wrap(e, origin))?;
+        let transfer_function =
+            build_transfer_function(&file.transfer_function, base).map_err(|e| wrap(e, origin))?;
+        let settings = build_settings(&file.render).map_err(&fail)?;
+        let (width, height) = (file.image.width, file.image.height);
+        if !(1..=MAX_IMAGE_SIDE).contains(&width) || !(1..=MAX_IMAGE_SIDE).contains(&height) {
+            return Err(fail(format!("image {width}x{height}: each side must be in 1..={MAX_IMAGE_SIDE}")));
+        }
+        let camera = build_camera(&file.camera, &volume).map_err(|e| wrap(e, origin))?;
+        camera.frame().map_err(|e| wrap(e, origin))?;
+        settings.validate(&volume).map_err(|e| wrap(e, origin))?;
+        Ok(Self { name: name.to_string(), volume, transfer_function, camera, width, height, settings })
+    }
+
+    /// The built-in demo scene.
+    pub fn demo() -> Result<Self> {
+        Self::parse(DEMO_SCENE, "demo", Path::new("."), Path::new("<built-in demo>"))
+    }
+}
+
+/// The demo scene's text (also in `scenes/demo.toml`).
+pub const DEMO_SCENE: &str = include_str!("../../scenes/demo.toml");
+
+fn wrap(e: Error, origin: &Path) -> Error {
+    match e {
+        e @ (Error::SceneFile { .. } | Error::VolumeFile { .. } | Error::TransferFunctionFile { .. } | Error::Io { .. }) => e,
+        other => Error::SceneFile { path: origin.to_path_buf(), problem: other.to_string() },
+    }
+}
+
+fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
+    let invalid = |m: String| Error::InvalidVolume(m);
+    match (&v.builtin, &v.file) {
+        (Some(_), Some(_)) => Err(invalid("give either `builtin` or `file`, not both".into())),
+        (None, None) => Err(invalid("the [volume] section needs `builtin` or `file`".into())),
+        (None, Some(file)) => {
+            let path = base.join(file);
+            match (&v.voxel_type, v.dims) {
+                (Some(t), Some(dims)) => {
+                    crate::scene::sources::load_raw_described(&path, dims, t, v.spacing, v.endian.as_deref())
+                }
+                (None, None) => crate::scene::sources::load_volume(&path),
+                _ => Err(invalid("a raw file needs both `type` and `dims`".into())),
+            }
+        }
+        (Some(name), None) => {
+            let dims = v.size.as_ref().map(SizeSpec::dims);
+            let box_spacing = |d: [u32; 3]| [2.0 / d[0] as f64, 2.0 / d[1] as f64, 2.0 / d[2] as f64];
+            match name.as_str() {
+                "marschner-lobb" => {
+                    let d = dims.unwrap_or([41; 3]);
+                    builtin::sample_field("marschner-lobb", d, builtin::marschner_lobb_value)
+                }
+                "constant" => {
+                    let d = dims.unwrap_or([8; 3]);
+                    builtin::constant(d, v.spacing.unwrap_or(box_spacing(d)), v.value.unwrap_or(1.0))
+                }
+                "ramp" => {
+                    let d = dims.unwrap_or([32; 3]);
+                    let axis = match v.axis.as_deref().unwrap_or("z") {
+                        "x" => 0,
+                        "y" => 1,
+                        "z" => 2,
+                        other => return Err(invalid(format!("ramp axis `{other}`: use x, y or z"))),
+                    };
+                    builtin::linear_ramp(d, v.spacing.unwrap_or(box_spacing(d)), axis)
+                }
+                "blobs" | "demo" => {
+                    let d = dims.unwrap_or([96; 3]);
+                    let blobs = match &v.blobs {
+                        Some(list) => list
+                            .iter()
+                            .map(|b| {
+                                if !(b.sigma.is_finite() && b.sigma > 0.0 && b.amplitude.is_finite()) {
+                                    return Err(invalid(format!("blob sigma {} / amplitude {} invalid", b.sigma, b.amplitude)));
+                                }
+                                Ok(GaussianBlob { centre: DVec3::from(b.centre), sigma: b.sigma, amplitude: b.amplitude })
+                            })
+                            .collect::<Result<Vec<_>>>()?,
+                        None => builtin::demo_blobs(),
+                    };
+                    builtin::gaussian_blobs(d, &blobs)
+                }
+                other => Err(invalid(format!(
+                    "unknown built-in volume `{other}`; built-ins: marschner-lobb, constant, ramp, blobs, demo"
+                ))),
+            }
+        }
+    }
+}
+
+fn build_transfer_function(t: &TransferFunctionSection, base: &Path) -> Result<TransferFunction> {
+    let given = [t.opacity.is_some(), t.extinction.is_some(), t.file.is_some(), t.preset.is_some()];
+    if given.iter().filter(|&&g| g).count() != 1 {
+        return Err(Error::InvalidTransferFunction(
+            "give exactly one of `opacity`, `extinction`, `file` or `preset`".into(),
+        ));
+    }
+    if let Some(points) = &t.opacity {
+        let pts: Vec<_> = points.iter().map(|p| (p[0], [p[1], p[2], p[3]], p[4])).collect();
+        return TransferFunction::from_opacity(&pts, t.unit_distance);
+    }
+    if let Some(points) = &t.extinction {
+        let pts = points.iter().map(|p| ControlPoint { value: p[0], color: [p[1], p[2], p[3]], extinction: p[4] }).collect();
+        return TransferFunction::from_extinction(pts);
+    }
+    if let Some(file) = &t.file {
+        return crate::scene::sources::load_transfer_function(&base.join(file));
+    }
+    match &t.preset {
+        Some(name) => crate::scene::sources::preset(name),
+        None => Err(Error::InvalidTransferFunction("no transfer function given".into())),
+    }
+}
+
+fn build_camera(c: &CameraSection, volume: &Volume) -> Result<Camera> {
+    let diagonal = volume.extent().length();
+    let projection = match c.projection.as_str() {
+        "perspective" => Projection::Perspective { fov_y_degrees: c.fov },
+        "orthographic" => Projection::Orthographic { height: c.height.unwrap_or(diagonal * 1.05) },
+        other => return Err(Error::InvalidCamera(format!("projection `{other}`: use perspective or orthographic"))),
+    };
+    let target = DVec3::from(c.target);
+    let up = DVec3::from(c.up);
+    let mut camera = match (&c.eye, &c.orbit) {
+        (Some(_), Some(_)) => return Err(Error::InvalidCamera("give either `eye` or `orbit`, not both".into())),
+        (Some(eye), None) => Camera::look_at(DVec3::from(*eye), target, up, projection),
+        (None, orbit) => {
+            let (az, el, dist) = orbit.as_ref().map_or((30.0, 20.0, None), |o| (o.azimuth, o.elevation, o.distance));
+            // Default distance: the volume's bounding sphere fills the field of view.
+            let distance = dist.unwrap_or_else(|| match projection {
+                Projection::Perspective { fov_y_degrees } => 0.5 * diagonal / (0.5 * fov_y_degrees.to_radians()).sin(),
+                Projection::Orthographic { .. } => 2.0 * diagonal,
+            });
+            Camera::orbit(target, distance, az, el, up, projection)
+        }
+    };
+    camera.near = c.near;
+    Ok(camera)
+}
+
+fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, String> {
+    let mut s = RenderSettings::default();
+    if let Some(step) = r.step {
+        s.step = StepSize::Voxels(step);
+    }
+    if let Some(step) = r.step_world {
+        s.step = StepSize::World(step);
+    }
+    if let Some(eps) = r.early_termination {
+        s.early_termination = (eps > 0.0).then_some(eps);
+    }
+    s.jitter_seed = r.jitter_seed;
+    if let Some(bg) = r.background {
+        s.background = bg;
+    }
+    if let Some(n) = r.lut_resolution {
+        s.lut_resolution = n;
+    }
+    match r.filtering.as_deref() {
+        None | Some("hardware") => {}
+        Some("manual") => s.filtering = Filtering::Manual,
+        Some(other) => return Err(format!("filtering `{other}`: use hardware or manual")),
+    }
+    Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scene> {
+        Scene::parse(text, "t", Path::new("."), Path::new("t.toml"))
+    }
+
+    #[test]
+    fn demo_scene_parses() {
+        let demo = Scene::demo().unwrap();
+        assert!(demo.width > 0 && demo.volume.voxel_count() > 0);
+    }
+
+    #[test]
+    fn minimal_scene_and_defaults() {
+        let s = parse("[volume]\nbuiltin = \"marschner-lobb\"\nsize = 9\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n")
+            .unwrap();
+        assert_eq!(s.volume.dims(), [9, 9, 9]);
+        assert_eq!((s.width, s.height), (512, 512));
+        assert!(matches!(s.camera.projection, Projection::Perspective { .. }));
+    }
+
+    #[test]
+    fn bad_scenes_name_the_problem() {
+        let cases = [
+            ("[volume]\nbuiltin = \"nope\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "unknown built-in"),
+            ("[volume]\nbuiltin = \"constant\"\n[transfer_function]\n", "exactly one"),
+            ("[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,1.5]]\n", "outside [0, 1]"),
+            ("[volume]\nbuiltin = \"constant\"\nsize = 0\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "zero"),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[image]\nwidth = 0\n",
+                "each side",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nstep = -1\n",
+                "step",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\neye = [0,0,0]\n",
+                "coincide",
+            ),
+            ("[volume]\nbuiltin = \"constant\"\ncolour = 3\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "unknown field"),
+            ("not toml at all [", "t.toml"),
+        ];
+        for (text, needle) in cases {
+            let err = parse(text).unwrap_err().to_string();
+            assert!(err.contains(needle), "expected `{needle}` in: {err}");
+            assert!(err.contains("t.toml"), "error should name the file: {err}");
+        }
+    }
+}
