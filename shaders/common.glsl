@@ -27,12 +27,18 @@
 #define SPEC_MANUAL_TF_FILTER 2
 #define SPEC_EARLY_TERMINATION 3
 #define SPEC_JITTER 4
+#define SPEC_TRANSMITTANCE_UPDATE 5
+
+// How transmittance is updated per segment (src/render/params.rs: TransmittanceUpdate).
+#define TRANSMITTANCE_COMPENSATED 0
+#define TRANSMITTANCE_PRODUCT 1
 
 layout(constant_id = SPEC_PERSPECTIVE) const bool PERSPECTIVE = true;
 layout(constant_id = SPEC_MANUAL_TRILINEAR) const bool MANUAL_TRILINEAR = false;
 layout(constant_id = SPEC_MANUAL_TF_FILTER) const bool MANUAL_TF_FILTER = false;
 layout(constant_id = SPEC_EARLY_TERMINATION) const bool EARLY_TERMINATION = true;
 layout(constant_id = SPEC_JITTER) const bool JITTER = false;
+layout(constant_id = SPEC_TRANSMITTANCE_UPDATE) const int TRANSMITTANCE_UPDATE = TRANSMITTANCE_COMPENSATED;
 
 // std140; every member is a 16-byte vector so the layout is the same as #[repr(C)].
 struct RenderParams {
@@ -175,6 +181,11 @@ Accumulation accumulation_start() {
 void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
     float alpha = opacity_from_optical_depth(x);
     acc.color += acc.transmittance * alpha * c;
+    if (TRANSMITTANCE_UPDATE == TRANSMITTANCE_PRODUCT) {
+        // The textbook update, kept only as the demonstrated bad case (stability report).
+        acc.transmittance *= 1.0 - alpha;
+        return;
+    }
     precise float y = x - acc.tau_compensation;
     precise float t = acc.tau + y;
     acc.tau_compensation = (t - acc.tau) - y;

@@ -69,6 +69,96 @@ enum Command {
     },
     /// List Vulkan devices and why each is or is not usable.
     Devices,
+    /// Time a scene: median GPU time of repeated warm renders (timestamps).
+    Bench {
+        /// The scene (TOML).
+        scene: PathBuf,
+        /// Timed runs.
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Untimed warm-up runs (the first dispatch includes lavapipe's shader JIT).
+        #[arg(long, default_value_t = 2)]
+        warmup: usize,
+    },
+}
+
+#[derive(Serialize)]
+struct BenchSummary {
+    scene: String,
+    device: String,
+    path: &'static str,
+    width: u32,
+    height: u32,
+    runs: usize,
+    gpu_ms_median: Option<f64>,
+    gpu_ms_min: Option<f64>,
+    gpu_ms_max: Option<f64>,
+    wall_ms_median: f64,
+    samples: u64,
+    samples_per_second_median: Option<f64>,
+}
+
+/// The median of a non-empty slice (sorted copy; mean of the middle two for even lengths).
+fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize) -> Result<()> {
+    anyhow::ensure!(runs > 0, "--runs must be at least 1");
+    let ctx = context(global)?;
+    let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+    let mut caster = RayCaster::new(&ctx)?;
+    for _ in 0..warmup {
+        caster.render(&resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+    }
+    let mut gpu = Vec::new();
+    let mut wall = Vec::new();
+    let mut samples = 0;
+    for _ in 0..runs {
+        let out = caster.render(&resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+        if let Some(ns) = out.gpu_ns {
+            gpu.push(ns as f64 * 1e-6);
+        }
+        wall.push(out.wall.as_secs_f64() * 1e3);
+        samples = out.samples;
+    }
+    let gpu_median = (!gpu.is_empty()).then(|| median(&gpu));
+    let summary = BenchSummary {
+        scene: scene.name.clone(),
+        device: ctx.device_info().name.clone(),
+        path: "raycast",
+        width: scene.width,
+        height: scene.height,
+        runs,
+        gpu_ms_median: gpu_median,
+        gpu_ms_min: gpu.iter().copied().reduce(f64::min),
+        gpu_ms_max: gpu.iter().copied().reduce(f64::max),
+        wall_ms_median: median(&wall),
+        samples,
+        samples_per_second_median: gpu_median.map(|ms| samples as f64 / (ms * 1e-3)),
+    };
+    if global.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!("bench `{}` on {}: {} runs after {warmup} warm-up", summary.scene, summary.device, runs);
+        if let (Some(med), Some(lo), Some(hi)) = (summary.gpu_ms_median, summary.gpu_ms_min, summary.gpu_ms_max) {
+            println!("  GPU time  median {med:.2} ms (min {lo:.2}, max {hi:.2})");
+        }
+        println!("  wall time median {:.2} ms", summary.wall_ms_median);
+        match summary.samples_per_second_median {
+            Some(sps) => println!("  samples   {} per frame, {:.1} M samples/s", samples, sps * 1e-6),
+            None => println!("  samples   {samples} per frame"),
+        }
+    }
+    report_validation(&ctx);
+    Ok(())
 }
 
 #[derive(Serialize)]
@@ -206,6 +296,10 @@ fn run(cli: Cli) -> Result<()> {
             render_scene(&cli.global, &scene, &output)
         }
         Some(Command::Devices) => devices(&cli.global),
+        Some(Command::Bench { scene, runs, warmup }) => {
+            let scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
+            bench(&cli.global, &scene, runs, warmup)
+        }
     }
 }
 

@@ -37,6 +37,19 @@ pub mod spec {
     pub const EARLY_TERMINATION: u32 = 3;
     /// `JITTER`.
     pub const JITTER: u32 = 4;
+    /// `TRANSMITTANCE_UPDATE`.
+    pub const TRANSMITTANCE_UPDATE: u32 = 5;
+}
+
+/// How transmittance is updated after each segment (common.glsl `TRANSMITTANCE_*`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum TransmittanceUpdate {
+    /// `T = exp(−τ)` with τ summed by Kahan compensation: about 7 digits at any sample count.
+    #[default]
+    Compensated = 0,
+    /// `T ← T (1 − α)`: loses digits with many small steps (NUMERICS.md). Only for showing
+    /// the bad case.
+    Product = 1,
 }
 
 /// The `RenderParams` uniform block (std140; every member a 16-byte vector, so `#[repr(C)]`

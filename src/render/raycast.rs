@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use crate::error::{Error, Result};
 use crate::render::output::RenderOutput;
-use crate::render::params::{binding, render_params, spec, WORKGROUP_SIZE};
+use crate::render::params::{binding, render_params, spec, TransmittanceUpdate, WORKGROUP_SIZE};
 use crate::render::resources::SceneResources;
 use crate::render::target::RenderTarget;
 use crate::scene::{Camera, Filtering, Projection, RenderSettings};
@@ -26,6 +26,8 @@ pub struct RaycastVariant {
     pub early_termination: bool,
     /// Per-pixel random start offset.
     pub jitter: bool,
+    /// Transmittance update scheme.
+    pub transmittance: TransmittanceUpdate,
 }
 
 impl RaycastVariant {
@@ -37,6 +39,7 @@ impl RaycastVariant {
             manual_tf_filter: !resources.transfer_function_linear_filter,
             early_termination: settings.early_termination.is_some_and(|e| e > 0.0),
             jitter: settings.jitter_seed.is_some(),
+            transmittance: TransmittanceUpdate::Compensated,
         }
     }
 
@@ -47,6 +50,7 @@ impl RaycastVariant {
             (spec::MANUAL_TF_FILTER, self.manual_tf_filter as u32),
             (spec::EARLY_TERMINATION, self.early_termination as u32),
             (spec::JITTER, self.jitter as u32),
+            (spec::TRANSMITTANCE_UPDATE, self.transmittance as u32),
         ]
     }
 }
@@ -66,6 +70,7 @@ pub struct RayCaster {
     pipelines: HashMap<RaycastVariant, ComputePipeline>,
     target: Option<RenderTarget>,
     timestamps: Option<TimestampQueries>,
+    transmittance: TransmittanceUpdate,
 }
 
 impl RayCaster {
@@ -76,7 +81,14 @@ impl RayCaster {
             pipelines: HashMap::new(),
             target: None,
             timestamps: TimestampQueries::new(ctx, 2)?,
+            transmittance: TransmittanceUpdate::Compensated,
         })
+    }
+
+    /// Chooses the transmittance update (the default, compensated, is the only one to render
+    /// with; the product is for demonstrating its error).
+    pub fn set_transmittance_update(&mut self, update: TransmittanceUpdate) {
+        self.transmittance = update;
     }
 
     /// Number of pipelines built so far.
@@ -104,7 +116,8 @@ impl RayCaster {
             width,
             height,
         )?;
-        let variant = RaycastVariant::for_render(resources, camera, settings);
+        let mut variant = RaycastVariant::for_render(resources, camera, settings);
+        variant.transmittance = self.transmittance;
         if !self.pipelines.contains_key(&variant) {
             let pipeline = ComputePipeline::new(&self.ctx, shaders::RAYCAST_COMP, BINDINGS, &variant.constants(), 0)?;
             self.pipelines.insert(variant, pipeline);

@@ -122,3 +122,38 @@ mod tests {
         assert!((v.sample(DVec3::new(0.0, 0.0, 0.0)) - 0.5).abs() < 1e-7);
     }
 }
+
+/// Value noise on an `n³` u8 grid over `[−1, 1]³`: random lattice values every `cell` voxels,
+/// trilinearly interpolated, fixed `seed`. The volume of `shared/LAVAPIPE.md`'s throughput
+/// measurements (256³, u8), so benchmarks can be compared with them.
+pub fn value_noise(n: u32, cell: u32, seed: u32) -> Result<Volume> {
+    use crate::scene::settings::pcg_hash;
+    crate::scene::volume::check_dims([n; 3])?;
+    let cell = cell.max(1);
+    let lattice = n / cell + 2;
+    let at = |i: u32, j: u32, k: u32| {
+        let h = pcg_hash(i.wrapping_add(pcg_hash(j.wrapping_add(pcg_hash(k.wrapping_add(pcg_hash(seed)))))));
+        (h >> 8) as f64 / (1u32 << 24) as f64
+    };
+    let mut data = Vec::with_capacity((n as usize).pow(3));
+    for z in 0..n {
+        for y in 0..n {
+            for x in 0..n {
+                let (gx, gy, gz) = (x as f64 / cell as f64, y as f64 / cell as f64, z as f64 / cell as f64);
+                let (ix, iy, iz) = (gx as u32, gy as u32, gz as u32);
+                let (fx, fy, fz) = (gx.fract(), gy.fract(), gz.fract());
+                let mut v = 0.0;
+                for (dz, wz) in [(0, 1.0 - fz), (1, fz)] {
+                    for (dy, wy) in [(0, 1.0 - fy), (1, fy)] {
+                        for (dx, wx) in [(0, 1.0 - fx), (1, fx)] {
+                            v += wx * wy * wz * at((ix + dx).min(lattice), (iy + dy).min(lattice), (iz + dz).min(lattice));
+                        }
+                    }
+                }
+                data.push((v * 255.0).round() as u8);
+            }
+        }
+    }
+    let s = 2.0 / n as f64;
+    Volume::new("value-noise", [n; 3], [s; 3], VoxelData::U8(data))
+}

@@ -79,6 +79,10 @@ struct VolumeSection {
     /// World spacing for `constant` and `ramp` (default: box [-1, 1]^3).
     spacing: Option<[f64; 3]>,
     blobs: Option<Vec<BlobSpec>>,
+    /// Value-noise lattice spacing in voxels.
+    cell: Option<u32>,
+    /// Value-noise seed.
+    seed: Option<u32>,
     /// Raw files: voxel type, dims, spacing, endianness.
     #[serde(rename = "type")]
     voxel_type: Option<String>,
@@ -317,8 +321,9 @@ fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
                     };
                     builtin::gaussian_blobs(d, &blobs)
                 }
+                "noise" => builtin::value_noise(dims.map_or(128, |d| d[0]), v.cell.unwrap_or(16), v.seed.unwrap_or(1)),
                 other => Err(invalid(format!(
-                    "unknown built-in volume `{other}`; built-ins: marschner-lobb, constant, ramp, blobs, demo"
+                    "unknown built-in volume `{other}`; built-ins: marschner-lobb, constant, ramp, blobs, demo, noise"
                 ))),
             }
         }
