@@ -15,6 +15,7 @@
 //! every path with the Khronos validation layer, failing on any message.
 
 pub mod error;
+pub mod reference;
 pub mod scene;
 
 pub use error::{Error, Result};
