@@ -37,5 +37,10 @@
 //! sampler error.
 
 mod erf;
+mod field;
+mod integrate;
+mod quadrature;
 
 pub use erf::{erf, erfc};
+pub use field::ScalarField;
+pub use integrate::{integrate_ray, RayResult, ANALYTIC_BRACKETS, DEFAULT_TOLERANCE};
