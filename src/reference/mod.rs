@@ -38,9 +38,13 @@
 
 mod erf;
 mod field;
+mod image;
 mod integrate;
 mod quadrature;
+mod replay;
 
 pub use erf::{erf, erfc};
 pub use field::ScalarField;
+pub use image::{render_field, render_image, PROGRESS_BAR_PIXELS};
 pub use integrate::{integrate_ray, RayResult, ANALYTIC_BRACKETS, DEFAULT_TOLERANCE};
+pub use replay::{replay_field, replay_ray, replay_raycast, ReplayScheme, TfMode, TfSampler};
