@@ -43,6 +43,9 @@ mod integrate;
 mod quadrature;
 mod replay;
 
+#[cfg(test)]
+mod tests;
+
 pub use erf::{erf, erfc};
 pub use field::ScalarField;
 pub use image::{render_field, render_image, PROGRESS_BAR_PIXELS};
