@@ -445,9 +445,17 @@ fn render_image_of_a_slab_and_its_misses() {
         }
     }
     assert!(hits > 50 && misses > 50, "{hits} hits, {misses} misses");
-    // Row 0 is the top: the camera is above the box, so its top face shows in the upper rows
-    // less than the lower rows show the front; just check orientation by a known miss/hit.
-    assert_eq!(image[0][3], 0.0);
+    // Row 0 is the top: looking level at a point above the box, the box fills the lower rows.
+    let high = Camera::look_at(
+        DVec3::new(0.0, 1.2, 5.0),
+        DVec3::new(0.0, 1.2, 0.0),
+        DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 45.0 },
+    );
+    let image = render_image(&volume, &tf, &high, w, h, BG, DEFAULT_TOLERANCE).unwrap();
+    let row_alpha = |y: u32| (0..w).map(|x| image[(y * w + x) as usize][3]).fold(0.0, f64::max);
+    assert_eq!(row_alpha(0), 0.0);
+    assert!(row_alpha(h - 1) > 0.5);
 }
 
 #[test]
@@ -640,10 +648,10 @@ fn early_termination_stops_below_epsilon_with_bounded_bias() {
         let early = ReplayScheme { early_termination: Some(eps), ..full };
         let a = replay_ray(&volume, &sampler, &r, t0, t1, &full).unwrap();
         let b = replay_ray(&volume, &sampler, &r, t0, t1, &early).unwrap();
-        let bound = eps * (tf.max_color() + 0.7);
-        assert!(
-            max_rel(a.color, b.color) * 1.0 <= bound / 0.1 && (0..3).all(|i| (a.color[i] - b.color[i]).abs() <= bound)
-        );
+        // NUMERICS.md: the bias is at most ε (max colour + background).
+        let bound = eps * (tf.max_color() + BG.iter().copied().fold(0.0, f64::max));
+        let bias = (0..3).map(|i| (a.color[i] - b.color[i]).abs()).fold(0.0, f64::max);
+        assert!(bias <= bound, "bias {bias:e} exceeds {bound:e}");
         if b.transmittance < eps && b.transmittance > a.transmittance {
             stopped += 1;
         }
