@@ -74,13 +74,11 @@ fn main() {
                     spv_path.display().to_string()
                 ));
             }
-            Err(e) => failures.push(format!("shaders/{name}: {e}")),
+            // glslang names the top-level file "0" (string 0); give it its name.
+            Err(e) => failures.push(format!("shaders/{name}: {e}").replace("ERROR: 0:", &format!("ERROR: shaders/{name}:"))),
         }
     }
     if !failures.is_empty() {
-        for f in &failures {
-            eprintln!("{f}");
-        }
         panic!("shader compilation failed:\n{}", failures.join("\n"));
     }
     fs::write(out_dir.join("shaders.rs"), generated).expect("writable OUT_DIR");
