@@ -52,30 +52,45 @@ fn main() {
     for path in entries.iter().filter(|p| p.extension().is_some_and(|e| e == "comp")) {
         let name = path.file_name().and_then(|n| n.to_str()).expect("UTF-8 shader name").to_string();
         let text = fs::read_to_string(path).expect("readable shader");
-        let source = ShaderSource::from(text);
-        let mut includes = ShaderDirIncludes { dir: shader_dir.clone(), seen: BTreeSet::new() };
-        let result = ShaderInput::new(
-            &source,
-            ShaderStage::Compute,
-            &options,
-            None::<&[(&str, Option<&str>)]>,
-            Some(&mut includes),
-        )
-        .and_then(|input| compiler.create_shader(input))
-        .and_then(|shader| shader.compile());
-        match result {
-            Ok(words) => {
-                let spv_path = out_dir.join(format!("{name}.spv"));
-                let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-                fs::write(&spv_path, bytes).expect("writable OUT_DIR");
-                let ident = name.replace('.', "_").to_uppercase();
-                generated.push_str(&format!(
-                    "/// SPIR-V of `shaders/{name}`.\npub const {ident}: (&str, &[u8]) = (\"{name}\", include_bytes!({:?}));\n",
-                    spv_path.display().to_string()
-                ));
+        // `// vkdvr-variant: SUFFIX DEFINE` lines ask for extra builds with `#define DEFINE 1`,
+        // for features that change a shader's resource interface.
+        let mut variants: Vec<(String, Option<String>)> = vec![(String::new(), None)];
+        for line in text.lines() {
+            if let Some(rest) = line.trim().strip_prefix("// vkdvr-variant:") {
+                let mut words = rest.split_whitespace();
+                if let (Some(suffix), Some(define)) = (words.next(), words.next()) {
+                    variants.push((format!("_{suffix}"), Some(define.to_string())));
+                }
             }
-            // glslang names the top-level file "0" (string 0); give it its name.
-            Err(e) => failures.push(format!("shaders/{name}: {e}").replace("ERROR: 0:", &format!("ERROR: shaders/{name}:"))),
+        }
+        let stem = name.trim_end_matches(".comp");
+        for (suffix, define) in variants {
+            let source = ShaderSource::from(text.clone());
+            let mut includes = ShaderDirIncludes { dir: shader_dir.clone(), seen: BTreeSet::new() };
+            let defines: Vec<(&str, Option<&str>)> = define.iter().map(|d| (d.as_str(), Some("1"))).collect();
+            let result =
+                ShaderInput::new(&source, ShaderStage::Compute, &options, Some(&defines[..]), Some(&mut includes))
+                    .and_then(|input| compiler.create_shader(input))
+                    .and_then(|shader| shader.compile());
+            let variant_name = format!("{stem}{suffix}.comp");
+            match result {
+                Ok(words) => {
+                    let spv_path = out_dir.join(format!("{variant_name}.spv"));
+                    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+                    fs::write(&spv_path, bytes).expect("writable OUT_DIR");
+                    let ident = variant_name.replace('.', "_").to_uppercase();
+                    generated.push_str(&format!(
+                        "/// SPIR-V of `shaders/{name}`{}.\npub const {ident}: (&str, &[u8]) = (\"{variant_name}\", include_bytes!({:?}));\n",
+                        define.as_ref().map(|d| format!(" with `{d}`")).unwrap_or_default(),
+                        spv_path.display().to_string()
+                    ));
+                }
+                // glslang names the top-level file "0" (string 0); give it its name.
+                Err(e) => failures.push(
+                    format!("shaders/{name}{}: {e}", define.as_ref().map(|d| format!(" ({d})")).unwrap_or_default())
+                        .replace("ERROR: 0:", &format!("ERROR: shaders/{name}:")),
+                ),
+            }
         }
     }
     if !failures.is_empty() {

@@ -1,7 +1,9 @@
 #version 460
-// Image-order ray casting: one invocation per pixel marches its ray front to back.
+// Image-order ray casting: one invocation per pixel marches its ray.
+// vkdvr-variant: preintegrated PREINTEGRATED
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "features.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE_X, local_size_y = WORKGROUP_SIZE_Y) in;
 
@@ -10,9 +12,44 @@ layout(std430, set = 0, binding = BINDING_SAMPLE_COUNTS) writeonly buffer Sample
     uint sample_counts[];
 };
 
+#ifdef PREINTEGRATED
+// (front value, back value) -> rgb: colour emitted by one full step entering with T = 1;
+// a: the step's optical depth. Built by preintegrate.comp for the current step.
+layout(set = 0, binding = BINDING_PREINTEGRATION_TABLE) uniform sampler2D preintegration_table;
+
+vec4 preintegrated_segment(float front, float back) {
+    float entries = features.iso.y;
+    vec2 f = clamp((vec2(front, back) - features.iso.z) * features.iso.w, 0.0, 1.0);
+    return textureLod(preintegration_table, (f * (entries - 1.0) + 0.5) / entries, 0.0);
+}
+
+bool preintegration_on() { return UBER ? (features.flags.x & FLAG_PREINTEGRATED) != 0u : true; }
+#endif
+
+// Segment i of [t_enter, t_exit]: boundaries t_enter + (i - jitter) * step, clamped; the last
+// ends exactly at t_exit. Positions come from i, never from repeated addition.
+void segment_bounds(uint i, uint segments, float t_enter, float t_exit, float step, float jitter,
+                    out float a, out float b) {
+    a = max(t_enter + (float(i) - jitter) * step, t_enter);
+    b = (i + 1u == segments) ? t_exit : min(t_enter + (float(i + 1u) - jitter) * step, t_exit);
+}
+
+// The TF sample at p with the optional gradient-based modifications.
+vec4 classified_sample(vec3 p, float value, vec3 direction) {
+    vec4 tf = sample_transfer_function(value);
+    if (shading_on() || gradient_opacity_on()) {
+        vec3 g = volume_gradient(p);
+        if (gradient_opacity_on()) tf.a *= gradient_opacity_factor(g);
+        if (shading_on()) tf.rgb = shade(tf.rgb, g, direction);
+    }
+    return tf;
+}
+
 void main() {
     uvec2 pixel = gl_GlobalInvocationID.xy;
     if (pixel.x >= params.image.x || pixel.y >= params.image.y) return;
+    // The compositing mode: specialized, or chosen at run time by the UBER pipeline.
+    int mode = UBER ? int(features.flags.z) : MODE;
 
     vec3 origin, direction;
     float t_min, t_enter, t_exit;
@@ -20,27 +57,118 @@ void main() {
 
     Accumulation acc = accumulation_start();
     uint samples = 0u;
-    if (intersect_volume_box(origin, direction, t_min, t_enter, t_exit)) {
+    // Projections: running max / min / length-weighted sum of the value.
+    float projected = mode == MODE_MINIMUM ? 3.0e38 : (mode == MODE_MAXIMUM ? -3.0e38 : 0.0);
+    float covered = 0.0;
+    vec4 surface = vec4(0.0);
+    bool hit = intersect_volume_box(origin, direction, t_min, t_enter, t_exit);
+    if (hit && (clip_plane_count() > 0 || crop_on())) {
+        clip_interval(origin, direction, t_enter, t_exit);
+        hit = t_exit > t_enter;
+    }
+    if (hit) {
         float step = params.box_min.w;
-        float jitter = JITTER ? jitter_offset(pixel, params.image.z) : 0.0;
-        // Segment boundaries t_enter + (i - jitter) * step, clamped to [t_enter, t_exit];
-        // positions are computed from i, never by repeated addition. Each segment is sampled
-        // at its midpoint (second order on smooth media).
+        float jitter = jitter_on() ? jitter_offset(pixel, params.image.z) : 0.0;
         uint segments = uint(ceil((t_exit - t_enter) / step + jitter));
+#ifdef PREINTEGRATED
+        bool use_table = preintegration_on();
+        float front_value = use_table ? sample_volume(origin + t_enter * direction) : 0.0;
+#endif
+        float previous_value = 0.0;
+        float previous_t = t_enter;
         for (uint i = 0u; i < segments; ++i) {
-            float a = max(t_enter + (float(i) - jitter) * step, t_enter);
-            float b = (i + 1u == segments) ? t_exit : min(t_enter + (float(i + 1u) - jitter) * step, t_exit);
+            float a, b;
+            segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
             float len = b - a;
-            // Zero-length segments are skipped: sigma may be 1e30 (opaque) and 0 * 1e30 is 0,
-            // but an empty segment must not count as a sample.
+            // Zero-length segments are skipped: sigma may be 1e30 (opaque), and an empty
+            // segment must not count as a sample.
             if (len <= 0.0) continue;
-            vec3 p = origin + (0.5 * (a + b)) * direction;
-            vec4 tf = sample_transfer_function(sample_volume(p));
-            accumulate_segment(acc, tf.rgb, tf.a * len);
+            float tm = 0.5 * (a + b);
+            vec3 p = origin + tm * direction;
             samples += 1u;
-            if (EARLY_TERMINATION && acc.transmittance < params.box_max.w) break;
+            if (mode == MODE_EMISSION_ABSORPTION) {
+#ifdef PREINTEGRATED
+                if (use_table) {
+                    float back_value = sample_volume(origin + b * direction);
+                    if (abs(len - step) <= 1.0e-4 * step) {
+                        // A full step: the table holds its exact contribution for a scalar
+                        // linear between front and back.
+                        vec4 seg = preintegrated_segment(front_value, back_value);
+                        if (gradient_opacity_on() || shading_on()) {
+                            vec3 g = volume_gradient(p);
+                            if (gradient_opacity_on()) {
+                                float k = gradient_opacity_factor(g);
+                                seg *= k;
+                            }
+                            // Lighting cannot be pre-integrated: shade the segment's colour
+                            // with the gradient at its midpoint.
+                            if (shading_on()) seg.rgb = shade(seg.rgb, g, direction);
+                        }
+                        accumulate_precomputed(acc, seg.rgb, seg.a);
+                    } else {
+                        // Partial first or last segment: the midpoint rule, exact on slabs.
+                        vec4 tf = classified_sample(p, sample_volume(p), direction);
+                        accumulate_segment(acc, tf.rgb, tf.a * len);
+                    }
+                    front_value = back_value;
+                } else
+#endif
+                {
+                    vec4 tf = classified_sample(p, sample_volume(p), direction);
+                    accumulate_segment(acc, tf.rgb, tf.a * len);
+                }
+                if (early_termination_on() && acc.transmittance < params.box_max.w) break;
+            } else if (mode == MODE_ADDITIVE) {
+                vec4 tf = classified_sample(p, sample_volume(p), direction);
+                acc.color += tf.rgb * (tf.a * len);
+            } else if (mode == MODE_ISOSURFACE) {
+                float value = sample_volume(p);
+                float iso = features.iso.x;
+                if (i > 0u && (previous_value - iso) * (value - iso) <= 0.0 && previous_value != value) {
+                    // Refine the crossing between the two samples by bisection.
+                    float lo = previous_t, hi = tm;
+                    float lo_value = previous_value;
+                    for (int k = 0; k < 12; ++k) {
+                        float mid = 0.5 * (lo + hi);
+                        float mid_value = sample_volume(origin + mid * direction);
+                        if ((lo_value - iso) * (mid_value - iso) <= 0.0) {
+                            hi = mid;
+                        } else {
+                            lo = mid;
+                            lo_value = mid_value;
+                        }
+                    }
+                    vec3 hit_point = origin + (0.5 * (lo + hi)) * direction;
+                    vec3 color = sample_transfer_function(iso).rgb;
+                    surface = vec4(shade(color, volume_gradient(hit_point), direction), 1.0);
+                    break;
+                }
+                previous_value = value;
+                previous_t = tm;
+            } else {
+                float value = sample_volume(p);
+                if (mode == MODE_MAXIMUM) projected = max(projected, value);
+                else if (mode == MODE_MINIMUM) projected = min(projected, value);
+                else projected += value * len;
+                covered += len;
+            }
         }
     }
-    imageStore(result_image, ivec2(pixel), composite_over_background(acc));
+
+    vec4 result;
+    if (mode == MODE_EMISSION_ABSORPTION) {
+        result = composite_over_background(acc);
+    } else if (mode == MODE_ADDITIVE) {
+        result = vec4(acc.color + params.background.rgb, 1.0);
+    } else if (mode == MODE_ISOSURFACE) {
+        result = surface.a > 0.0 ? surface : vec4(params.background.rgb, 0.0);
+    } else if (covered > 0.0) {
+        // Projections: colour of the projected value; alpha holds the value itself.
+        float value = mode == MODE_AVERAGE ? projected / covered : projected;
+        result = vec4(sample_transfer_function(value).rgb, value);
+    } else {
+        result = vec4(params.background.rgb, 0.0);
+    }
+    imageStore(result_image, ivec2(pixel), result);
     sample_counts[pixel.y * params.image.x + pixel.x] = samples;
 }

@@ -3,10 +3,13 @@
 
 pub mod output;
 pub mod params;
+pub mod plan;
+pub mod preintegration;
 pub mod raycast;
 pub mod resources;
 pub mod target;
 
 pub use output::{image_difference, RenderOutput};
-pub use raycast::{RayCaster, RaycastVariant};
+pub use plan::RenderPlan;
+pub use raycast::RayCaster;
 pub use resources::SceneResources;

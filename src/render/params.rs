@@ -129,3 +129,75 @@ pub fn render_params(
         volume_dims: [dims[0] as i32, dims[1] as i32, dims[2] as i32, 0],
     })
 }
+
+/// Binding numbers of shaders/features.glsl.
+pub mod feature_binding {
+    /// `uniform FeatureBlock`.
+    pub const FEATURE_PARAMS: u32 = 6;
+    /// `sampler2D preintegration_table` (PREINTEGRATED builds only).
+    pub const PREINTEGRATION_TABLE: u32 = 7;
+}
+
+/// Specialization constant ids of shaders/features.glsl.
+pub mod feature_spec {
+    /// `MODE`.
+    pub const MODE: u32 = 6;
+    /// `SHADING`.
+    pub const SHADING: u32 = 7;
+    /// `GRADIENT_OPACITY`.
+    pub const GRADIENT_OPACITY: u32 = 8;
+    /// `CLIP_PLANE_COUNT`.
+    pub const CLIP_PLANE_COUNT: u32 = 9;
+    /// `CROP`.
+    pub const CROP: u32 = 10;
+    /// `UBER`.
+    pub const UBER: u32 = 11;
+}
+
+/// `FLAG_*` bits of `FeatureParams::flags[0]` (read only by the UBER pipeline).
+pub mod feature_flag {
+    /// Shading on.
+    pub const SHADING: u32 = 1;
+    /// Gradient-opacity modulation on.
+    pub const GRADIENT_OPACITY: u32 = 2;
+    /// Crop box on.
+    pub const CROP: u32 = 4;
+    /// Pre-integration on.
+    pub const PREINTEGRATED: u32 = 8;
+    /// Early termination on.
+    pub const EARLY_TERMINATION: u32 = 16;
+    /// Jitter on.
+    pub const JITTER: u32 = 32;
+}
+
+/// The `FeatureParams` uniform block of shaders/features.glsl (std140, all 16-byte vectors).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FeatureParams {
+    /// xyz: normal, w: offset; kept where `n · p <= w`.
+    pub clip_planes: [[f32; 4]; 6],
+    /// Crop box min.
+    pub crop_min: [f32; 4],
+    /// Crop box max.
+    pub crop_max: [f32; 4],
+    /// xyz: direction towards the light; w: 1 for a headlight.
+    pub light: [f32; 4],
+    /// ambient, diffuse, specular, shininess.
+    pub shading: [f32; 4],
+    /// xyz: central-difference step per axis; w: gradient-opacity reference.
+    pub gradient: [f32; 4],
+    /// x: iso value; y: pre-integration entries; z: table value min; w: 1 / range.
+    pub iso: [f32; 4],
+    /// UBER only: x: flags, y: clip-plane count, z: mode.
+    pub flags: [u32; 4],
+}
+
+const _: () = assert!(std::mem::size_of::<FeatureParams>() == 13 * 16);
+
+impl FeatureParams {
+    /// The bytes of the block.
+    pub fn as_bytes(&self) -> &[u8] {
+        // SAFETY: repr(C), 4-byte scalars only, no padding (size assert above).
+        unsafe { std::slice::from_raw_parts(self as *const Self as *const u8, std::mem::size_of::<Self>()) }
+    }
+}

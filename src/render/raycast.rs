@@ -6,75 +6,46 @@ use std::time::Instant;
 
 use crate::error::{Error, Result};
 use crate::render::output::RenderOutput;
-use crate::render::params::{binding, render_params, spec, TransmittanceUpdate, WORKGROUP_SIZE};
+use crate::render::params::{binding, feature_binding, render_params, TransmittanceUpdate, WORKGROUP_SIZE};
+use crate::render::plan::RenderPlan;
+use crate::render::preintegration::{PreintegrationBuilder, PreintegrationTable, TableKey};
 use crate::render::resources::SceneResources;
 use crate::render::target::RenderTarget;
-use crate::scene::{Camera, Filtering, Projection, RenderSettings};
+use crate::scene::{Camera, RenderSettings};
 use crate::vk::raw as vk;
 use crate::vk::{group_count, shaders, Access, BindingKind, ComputePipeline, Descriptor, GpuContext, TimestampQueries};
 
-/// The specialization of the ray-casting pipeline: what a scene needs compiled in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct RaycastVariant {
-    /// Perspective (true) or orthographic rays.
-    pub perspective: bool,
-    /// Eight texelFetches with f32 weights instead of the sampler's filter.
-    pub manual_trilinear: bool,
-    /// Manual lerp of the transfer-function table (devices without RGBA32F filtering).
-    pub manual_tf_filter: bool,
-    /// Early ray termination.
-    pub early_termination: bool,
-    /// Per-pixel random start offset.
-    pub jitter: bool,
-    /// Transmittance update scheme.
-    pub transmittance: TransmittanceUpdate,
+/// Bindings of raycast.comp; the pre-integrated build adds the table.
+fn bindings(preintegrated: bool) -> Vec<(u32, BindingKind)> {
+    let mut b = vec![
+        (binding::VOLUME, BindingKind::SampledImage),
+        (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
+        (binding::RESULT, BindingKind::StorageImage),
+        (binding::PARAMS, BindingKind::UniformBuffer),
+        (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
+        (feature_binding::FEATURE_PARAMS, BindingKind::UniformBuffer),
+    ];
+    if preintegrated {
+        b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
+    }
+    b
 }
 
-impl RaycastVariant {
-    /// The variant a render needs.
-    pub fn for_render(resources: &SceneResources, camera: &Camera, settings: &RenderSettings) -> Self {
-        Self {
-            perspective: matches!(camera.projection, Projection::Perspective { .. }),
-            manual_trilinear: settings.filtering == Filtering::Manual || !resources.volume_linear_filter,
-            manual_tf_filter: !resources.transfer_function_linear_filter,
-            early_termination: settings.early_termination.is_some_and(|e| e > 0.0),
-            jitter: settings.jitter_seed.is_some(),
-            transmittance: TransmittanceUpdate::Compensated,
-        }
-    }
-
-    fn constants(&self) -> Vec<(u32, u32)> {
-        vec![
-            (spec::PERSPECTIVE, self.perspective as u32),
-            (spec::MANUAL_TRILINEAR, self.manual_trilinear as u32),
-            (spec::MANUAL_TF_FILTER, self.manual_tf_filter as u32),
-            (spec::EARLY_TERMINATION, self.early_termination as u32),
-            (spec::JITTER, self.jitter as u32),
-            (spec::TRANSMITTANCE_UPDATE, self.transmittance as u32),
-        ]
-    }
-}
-
-const BINDINGS: &[(u32, BindingKind)] = &[
-    (binding::VOLUME, BindingKind::SampledImage),
-    (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
-    (binding::RESULT, BindingKind::StorageImage),
-    (binding::PARAMS, BindingKind::UniformBuffer),
-    (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
-];
-
-/// The ray caster: pipelines cached per variant, and a render target reused while the image
-/// size stays the same.
+/// The ray caster: pipelines cached per plan, a render target reused while the image size
+/// stays the same, and the pre-integration table (built only for plans that use it).
 pub struct RayCaster {
     ctx: Arc<GpuContext>,
-    pipelines: HashMap<RaycastVariant, ComputePipeline>,
+    pipelines: HashMap<RenderPlan, ComputePipeline>,
     target: Option<RenderTarget>,
     timestamps: Option<TimestampQueries>,
     transmittance: TransmittanceUpdate,
+    unspecialized: bool,
+    preintegration: Option<PreintegrationBuilder>,
+    table: Option<PreintegrationTable>,
 }
 
 impl RayCaster {
-    /// Creates a ray caster; pipelines are built on first use of each variant.
+    /// Creates a ray caster; pipelines are built on first use of each plan.
     pub fn new(ctx: &Arc<GpuContext>) -> Result<Self> {
         Ok(Self {
             ctx: ctx.clone(),
@@ -82,6 +53,9 @@ impl RayCaster {
             target: None,
             timestamps: TimestampQueries::new(ctx, 2)?,
             transmittance: TransmittanceUpdate::Compensated,
+            unspecialized: false,
+            preintegration: None,
+            table: None,
         })
     }
 
@@ -91,9 +65,30 @@ impl RayCaster {
         self.transmittance = update;
     }
 
+    /// Renders with every feature compiled in and switched at run time (the plan benchmark's
+    /// baseline) instead of a pipeline specialized to the plan.
+    pub fn set_unspecialized(&mut self, unspecialized: bool) {
+        self.unspecialized = unspecialized;
+    }
+
     /// Number of pipelines built so far.
     pub fn pipeline_count(&self) -> usize {
         self.pipelines.len()
+    }
+
+    /// Number of pre-integration tables built so far.
+    pub fn preintegration_builds(&self) -> u64 {
+        self.preintegration.as_ref().map_or(0, |b| b.builds)
+    }
+
+    /// The plan this caster would use for a render.
+    pub fn plan(&self, resources: &SceneResources, camera: &Camera, settings: &RenderSettings) -> RenderPlan {
+        let mut plan = RenderPlan::new(resources, camera, settings);
+        plan.transmittance = self.transmittance;
+        if self.unspecialized {
+            plan = plan.unspecialized();
+        }
+        plan
     }
 
     /// Renders a `width × height` image.
@@ -116,31 +111,48 @@ impl RayCaster {
             width,
             height,
         )?;
-        let mut variant = RaycastVariant::for_render(resources, camera, settings);
-        variant.transmittance = self.transmittance;
-        if !self.pipelines.contains_key(&variant) {
-            let pipeline = ComputePipeline::new(&self.ctx, shaders::RAYCAST_COMP, BINDINGS, &variant.constants(), 0)?;
-            self.pipelines.insert(variant, pipeline);
+        let plan = self.plan(resources, camera, settings);
+        // The unspecialized pipeline always has the table binding; it gets a 2×2 stand-in when
+        // the scene does not pre-integrate.
+        let table_binding = plan.preintegration.is_some() || plan.uber;
+        if !self.pipelines.contains_key(&plan) {
+            let shader = if table_binding { shaders::RAYCAST_PREINTEGRATED_COMP } else { shaders::RAYCAST_COMP };
+            let pipeline = ComputePipeline::new(&self.ctx, shader, &bindings(table_binding), &plan.specialization(), 0)?;
+            self.pipelines.insert(plan, pipeline);
+        }
+        if table_binding {
+            let key = TableKey {
+                resources_id: resources.id,
+                step: settings.world_step(&resources.volume),
+                resolution: plan.preintegration.unwrap_or(2),
+            };
+            if self.preintegration.is_none() {
+                self.preintegration = Some(PreintegrationBuilder::new(&self.ctx)?);
+            }
+            if let Some(builder) = self.preintegration.as_mut() {
+                builder.table(&mut self.table, resources, key)?;
+            }
         }
         let target = RenderTarget::reuse_or_create(&self.ctx, &mut self.target, width, height)?;
         target.write_params(&params)?;
-        let pipeline = self.pipelines.get(&variant).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
-        let volume_sampler = if variant.manual_trilinear {
+        target.write_features(&plan.feature_params(
+            &resources.volume,
+            settings,
+            resources.transfer_function.domain(),
+        ))?;
+        let pipeline = self.pipelines.get(&plan).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
+        let volume_sampler = if plan.manual_trilinear {
             resources.nearest_sampler.handle()
         } else {
             resources.linear_sampler.handle()
         };
-        let tf_sampler = if variant.manual_tf_filter {
+        let tf_sampler = if plan.manual_tf_filter {
             resources.nearest_sampler.handle()
         } else {
             resources.linear_sampler.handle()
         };
-        pipeline.write_descriptors(&[
-            Descriptor::Sampled {
-                binding: binding::VOLUME,
-                view: resources.volume_image.view(),
-                sampler: volume_sampler,
-            },
+        let mut descriptors = vec![
+            Descriptor::Sampled { binding: binding::VOLUME, view: resources.volume_image.view(), sampler: volume_sampler },
             Descriptor::Sampled {
                 binding: binding::TRANSFER_FUNCTION,
                 view: resources.transfer_function_image.view(),
@@ -149,7 +161,17 @@ impl RayCaster {
             Descriptor::StorageImage { binding: binding::RESULT, view: target.result.image().view() },
             Descriptor::Uniform { binding: binding::PARAMS, buffer: target.params.handle() },
             Descriptor::Storage { binding: binding::SAMPLE_COUNTS, buffer: target.sample_counts.buffer().handle() },
-        ]);
+            Descriptor::Uniform { binding: feature_binding::FEATURE_PARAMS, buffer: target.features.handle() },
+        ];
+        if table_binding {
+            let table = self.table.as_ref().ok_or_else(|| Error::Unsupported("pre-integration table".into()))?;
+            descriptors.push(Descriptor::Sampled {
+                binding: feature_binding::PREINTEGRATION_TABLE,
+                view: table.image.view(),
+                sampler: resources.linear_sampler.handle(),
+            });
+        }
+        pipeline.write_descriptors(&descriptors);
         let timestamps = self.timestamps.as_ref();
         self.ctx.submit_and_wait(|device, cmd| {
             target.result.record_prepare(device, cmd, Access::COMPUTE_STORAGE_WRITE);
@@ -172,14 +194,6 @@ impl RayCaster {
         })?;
         let gpu_ns = timestamps.map(|ts| ts.elapsed_ns(0, 1)).transpose()?;
         let (pixels, samples) = target.read()?;
-        Ok(RenderOutput {
-            width,
-            height,
-            pixels,
-            samples,
-            gpu_ns,
-            wall: start.elapsed(),
-            readback: target.result.path(),
-        })
+        Ok(RenderOutput { width, height, pixels, samples, gpu_ns, wall: start.elapsed(), readback: target.result.path() })
     }
 }

@@ -73,7 +73,11 @@ pub struct SceneResources {
     pub volume: Volume,
     /// The transfer function on the host.
     pub transfer_function: TransferFunction,
+    /// Unique per upload, so caches keyed on it (pre-integration tables) never go stale.
+    pub id: u64,
 }
+
+static NEXT_RESOURCES_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
 fn filter_supported(ctx: &GpuContext, format: vk::Format) -> bool {
     crate::vk::image::format_features(ctx, format, vk::ImageTiling::OPTIMAL)
@@ -133,6 +137,7 @@ impl SceneResources {
             volume_path,
             volume: volume.clone(),
             transfer_function: tf.clone(),
+            id: NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         })
     }
 }

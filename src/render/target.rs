@@ -21,6 +21,8 @@ pub struct RenderTarget {
     pub sample_counts: ReadbackBuffer,
     /// The `RenderParams` uniform block.
     pub params: Buffer,
+    /// The `FeatureParams` uniform block.
+    pub features: Buffer,
 }
 
 impl RenderTarget {
@@ -42,6 +44,13 @@ impl RenderTarget {
                 MemoryLocation::Host,
                 "render parameters",
             )?,
+            features: Buffer::new(
+                ctx,
+                std::mem::size_of::<crate::render::params::FeatureParams>() as u64,
+                vk::BufferUsageFlags::UNIFORM_BUFFER,
+                MemoryLocation::Host,
+                "feature parameters",
+            )?,
         })
     }
 
@@ -62,6 +71,11 @@ impl RenderTarget {
     /// Writes the uniform block (host-visible; visible to the next submission).
     pub fn write_params(&mut self, params: &RenderParams) -> Result<()> {
         self.params.write_bytes(params.as_bytes())
+    }
+
+    /// Writes the feature uniform block.
+    pub fn write_features(&mut self, features: &crate::render::params::FeatureParams) -> Result<()> {
+        self.features.write_bytes(features.as_bytes())
     }
 
     /// Reads pixels and the total sample count, after the fence.

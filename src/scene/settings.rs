@@ -37,7 +37,128 @@ pub struct RenderSettings {
     pub lut_resolution: u32,
     /// Volume reconstruction.
     pub filtering: Filtering,
+    /// How samples along a ray are combined.
+    pub mode: CompositingMode,
+    /// Gradient (Blinn–Phong) shading; `None`: unshaded.
+    pub shading: Option<Shading>,
+    /// Gradient-magnitude opacity modulation: σ is scaled by `min(1, |∇v| / reference)`, with
+    /// the reference in data units per world unit; `None`: off.
+    pub gradient_opacity: Option<f64>,
+    /// Pre-integrated transfer function (emission–absorption only).
+    pub preintegration: Option<Preintegration>,
+    /// Up to [`MAX_CLIP_PLANES`] half-spaces; a point is kept where `normal · p <= offset`.
+    pub clip_planes: Vec<ClipPlane>,
+    /// An axis-aligned world box outside which nothing is integrated.
+    pub crop_box: Option<CropBox>,
 }
+
+/// How samples along a ray are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum CompositingMode {
+    /// Emission–absorption, front to back (the default).
+    #[default]
+    EmissionAbsorption,
+    /// Maximum intensity projection: the largest value along the ray.
+    Maximum,
+    /// Minimum intensity projection.
+    Minimum,
+    /// Length-weighted average value along the ray inside the volume.
+    Average,
+    /// Emission only: `Σ σ c ℓ`, no absorption.
+    Additive,
+    /// The first crossing of `value`, refined between samples and shaded.
+    Isosurface {
+        /// The iso value, in data units.
+        value: f64,
+    },
+}
+
+impl CompositingMode {
+    /// A short name for reports and scene files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            CompositingMode::EmissionAbsorption => "emission-absorption",
+            CompositingMode::Maximum => "maximum",
+            CompositingMode::Minimum => "minimum",
+            CompositingMode::Average => "average",
+            CompositingMode::Additive => "additive",
+            CompositingMode::Isosurface { .. } => "isosurface",
+        }
+    }
+
+    /// True for the projections (max, min, average), whose output alpha holds the projected
+    /// value in data units rather than `1 − T`.
+    pub fn is_projection(&self) -> bool {
+        matches!(self, CompositingMode::Maximum | CompositingMode::Minimum | CompositingMode::Average)
+    }
+}
+
+/// Where the light comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Light {
+    /// At the eye: the direction towards the light is the reverse view direction.
+    Headlight,
+    /// A directional light; `towards` points from the scene towards the light.
+    Directional {
+        /// Direction towards the light (normalized on use).
+        towards: glam::DVec3,
+    },
+}
+
+/// Blinn–Phong shading on the normalized gradient (two-sided).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shading {
+    /// The light.
+    pub light: Light,
+    /// Ambient coefficient.
+    pub ambient: f64,
+    /// Diffuse coefficient.
+    pub diffuse: f64,
+    /// Specular coefficient.
+    pub specular: f64,
+    /// Specular exponent.
+    pub shininess: f64,
+}
+
+impl Default for Shading {
+    fn default() -> Self {
+        Self { light: Light::Headlight, ambient: 0.25, diffuse: 0.7, specular: 0.3, shininess: 32.0 }
+    }
+}
+
+/// Pre-integration table settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Preintegration {
+    /// Entries per axis of the (front value, back value) table.
+    pub resolution: u32,
+}
+
+impl Default for Preintegration {
+    fn default() -> Self {
+        Self { resolution: 256 }
+    }
+}
+
+/// A clipping half-space: points with `normal · p <= offset` are kept.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClipPlane {
+    /// Plane normal (need not be unit).
+    pub normal: glam::DVec3,
+    /// Offset along the normal.
+    pub offset: f64,
+}
+
+/// An axis-aligned world-space crop box.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CropBox {
+    /// Minimum corner.
+    pub min: glam::DVec3,
+    /// Maximum corner.
+    pub max: glam::DVec3,
+}
+
+/// Most clip planes a render may use.
+pub const MAX_CLIP_PLANES: usize = 6;
 
 impl Default for RenderSettings {
     fn default() -> Self {
@@ -48,6 +169,12 @@ impl Default for RenderSettings {
             background: [0.0; 3],
             lut_resolution: 1024,
             filtering: Filtering::Hardware,
+            mode: CompositingMode::EmissionAbsorption,
+            shading: None,
+            gradient_opacity: None,
+            preintegration: None,
+            clip_planes: Vec::new(),
+            crop_box: None,
         }
     }
 }
@@ -91,6 +218,57 @@ impl RenderSettings {
                 "background {:?} must be finite and non-negative",
                 self.background
             )));
+        }
+        if self.clip_planes.len() > MAX_CLIP_PLANES {
+            return Err(Error::InvalidSettings(format!(
+                "{} clip planes; at most {MAX_CLIP_PLANES} are supported",
+                self.clip_planes.len()
+            )));
+        }
+        for (i, p) in self.clip_planes.iter().enumerate() {
+            if !p.normal.is_finite() || p.normal.length() == 0.0 || !p.offset.is_finite() {
+                return Err(Error::InvalidSettings(format!("clip plane {i} ({:?}, {}) is degenerate", p.normal, p.offset)));
+            }
+        }
+        if let Some(b) = &self.crop_box {
+            if !(b.min.is_finite() && b.max.is_finite() && b.min.cmplt(b.max).all()) {
+                return Err(Error::InvalidSettings(format!("crop box {:?}..{:?} is empty or not finite", b.min, b.max)));
+            }
+        }
+        if let Some(shading) = &self.shading {
+            let k = [shading.ambient, shading.diffuse, shading.specular, shading.shininess];
+            if k.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(Error::InvalidSettings(format!("shading coefficients {k:?} must be finite and >= 0")));
+            }
+            if let Light::Directional { towards } = shading.light {
+                if !towards.is_finite() || towards.length() == 0.0 {
+                    return Err(Error::InvalidSettings(format!("light direction {towards} is degenerate")));
+                }
+            }
+        }
+        if let Some(g) = self.gradient_opacity {
+            if !(g.is_finite() && g > 0.0) {
+                return Err(Error::InvalidSettings(format!("gradient-opacity reference {g} must be positive")));
+            }
+        }
+        if let CompositingMode::Isosurface { value } = self.mode {
+            if !value.is_finite() {
+                return Err(Error::InvalidSettings(format!("iso value {value} is not finite")));
+            }
+        }
+        if let Some(p) = &self.preintegration {
+            if !(2..=4096).contains(&p.resolution) {
+                return Err(Error::InvalidSettings(format!(
+                    "pre-integration resolution {} is not in [2, 4096]",
+                    p.resolution
+                )));
+            }
+            if self.mode != CompositingMode::EmissionAbsorption {
+                return Err(Error::InvalidSettings(format!(
+                    "pre-integration applies to emission-absorption only, not {}",
+                    self.mode.name()
+                )));
+            }
         }
         if !(2..=MAX_LUT_RESOLUTION).contains(&self.lut_resolution) {
             return Err(Error::InvalidSettings(format!(

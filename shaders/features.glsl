@@ -1,0 +1,155 @@
+// Optional rendering features, each compiled in only when a scene's plan needs it
+// (src/render/plan.rs). Their parameters live in one small uniform block, mirrored by
+// `FeatureParams` in src/render/params.rs.
+//
+// Specialization constants remove a feature's code; the pre-integration table, which changes
+// the shader's resource interface, is a build-time variant instead (PREINTEGRATED), because a
+// descriptor referenced in SPIR-V stays statically used whatever the constants say.
+//
+// UBER = true is the "everything compiled in" pipeline of the plan benchmark: every feature's
+// code is present and chosen at run time from `features.flags`, so the benchmark measures what
+// specialization saves.
+
+#ifndef VKDVR_FEATURES_GLSL
+#define VKDVR_FEATURES_GLSL
+
+#define BINDING_FEATURE_PARAMS 6
+#define BINDING_PREINTEGRATION_TABLE 7
+
+#define SPEC_MODE 6
+#define SPEC_SHADING 7
+#define SPEC_GRADIENT_OPACITY 8
+#define SPEC_CLIP_PLANE_COUNT 9
+#define SPEC_CROP 10
+#define SPEC_UBER 11
+
+#define MODE_EMISSION_ABSORPTION 0
+#define MODE_MAXIMUM 1
+#define MODE_MINIMUM 2
+#define MODE_AVERAGE 3
+#define MODE_ADDITIVE 4
+#define MODE_ISOSURFACE 5
+
+// Bits of features.flags.x, read only by the UBER pipeline.
+#define FLAG_SHADING 1u
+#define FLAG_GRADIENT_OPACITY 2u
+#define FLAG_CROP 4u
+#define FLAG_PREINTEGRATED 8u
+#define FLAG_EARLY_TERMINATION 16u
+#define FLAG_JITTER 32u
+
+#define MAX_CLIP_PLANES 6
+
+layout(constant_id = SPEC_MODE) const int MODE = MODE_EMISSION_ABSORPTION;
+layout(constant_id = SPEC_SHADING) const bool SHADING = false;
+layout(constant_id = SPEC_GRADIENT_OPACITY) const bool GRADIENT_OPACITY = false;
+layout(constant_id = SPEC_CLIP_PLANE_COUNT) const int CLIP_PLANE_COUNT = 0;
+layout(constant_id = SPEC_CROP) const bool CROP = false;
+layout(constant_id = SPEC_UBER) const bool UBER = false;
+
+struct FeatureParams {
+    vec4 clip_planes[MAX_CLIP_PLANES]; // xyz: normal, w: offset; kept where dot(n, p) <= w
+    vec4 crop_min;                     // xyz
+    vec4 crop_max;                     // xyz
+    vec4 light;                        // xyz: direction towards the light; w: 1 = headlight
+    vec4 shading;                      // ambient, diffuse, specular, shininess
+    vec4 gradient;                     // xyz: central-difference step per axis; w: gradient-opacity reference
+    vec4 iso;                          // x: iso value; y: pre-integration entries; z: table value min; w: 1 / range
+    uvec4 flags;                       // UBER only: x: FLAG_*; y: clip-plane count; z: mode
+};
+
+layout(std140, set = 0, binding = BINDING_FEATURE_PARAMS) uniform FeatureBlock {
+    FeatureParams features;
+};
+
+// Feature switches: the specialization constant, or the run-time flag in the UBER pipeline.
+bool shading_on() { return UBER ? (features.flags.x & FLAG_SHADING) != 0u : SHADING; }
+bool gradient_opacity_on() { return UBER ? (features.flags.x & FLAG_GRADIENT_OPACITY) != 0u : GRADIENT_OPACITY; }
+bool crop_on() { return UBER ? (features.flags.x & FLAG_CROP) != 0u : CROP; }
+bool early_termination_on() { return UBER ? (features.flags.x & FLAG_EARLY_TERMINATION) != 0u : EARLY_TERMINATION; }
+bool jitter_on() { return UBER ? (features.flags.x & FLAG_JITTER) != 0u : JITTER; }
+int clip_plane_count() { return UBER ? int(features.flags.y) : CLIP_PLANE_COUNT; }
+
+// Clips [t0, t1] to the kept half-spaces and the crop box. Convex pieces intersected with a
+// convex box stay one interval, so a clipped slab keeps its closed form.
+void clip_interval(vec3 origin, vec3 direction, inout float t0, inout float t1) {
+    int planes = clip_plane_count();
+    for (int i = 0; i < MAX_CLIP_PLANES; ++i) {
+        if (i >= planes) break;
+        vec3 n = features.clip_planes[i].xyz;
+        float d = features.clip_planes[i].w;
+        float nd = dot(n, direction);
+        float no = dot(n, origin);
+        if (abs(nd) < 1.0e-30) {
+            if (no > d) { t1 = t0; }
+            continue;
+        }
+        float t = (d - no) / nd;
+        if (nd > 0.0) t1 = min(t1, t); else t0 = max(t0, t);
+    }
+    if (crop_on()) {
+        for (int axis = 0; axis < 3; ++axis) {
+            float o = origin[axis];
+            float dd = direction[axis];
+            float lo = features.crop_min[axis];
+            float hi = features.crop_max[axis];
+            if (abs(dd) < 1.0e-30) {
+                if (o < lo || o > hi) t1 = t0;
+                continue;
+            }
+            float a = (lo - o) / dd;
+            float b = (hi - o) / dd;
+            t0 = max(t0, min(a, b));
+            t1 = min(t1, max(a, b));
+        }
+    }
+}
+
+// Central-difference gradient in data units per world unit (anisotropic spacing honoured:
+// the step per axis is one voxel of that axis).
+vec3 volume_gradient(vec3 p) {
+    vec3 h = features.gradient.xyz;
+    return vec3(sample_volume(p + vec3(h.x, 0.0, 0.0)) - sample_volume(p - vec3(h.x, 0.0, 0.0)),
+                sample_volume(p + vec3(0.0, h.y, 0.0)) - sample_volume(p - vec3(0.0, h.y, 0.0)),
+                sample_volume(p + vec3(0.0, 0.0, h.z)) - sample_volume(p - vec3(0.0, 0.0, h.z))) / (2.0 * h);
+}
+
+// Two-sided Blinn–Phong on the normalized gradient. A zero gradient has no normal: the colour
+// is left unshaded rather than made NaN.
+vec3 shade(vec3 color, vec3 gradient, vec3 view_direction) {
+    float len = length(gradient);
+    if (!(len > 1.0e-20)) return color;
+    vec3 n = gradient / len;
+    vec3 v = -view_direction;
+    if (dot(n, v) < 0.0) n = -n;
+    vec3 l = features.light.w > 0.5 ? v : normalize(features.light.xyz);
+    vec3 h = normalize(l + v);
+    float diffuse = max(dot(n, l), 0.0);
+    float specular = diffuse > 0.0 ? pow(max(dot(n, h), 0.0), features.shading.w) : 0.0;
+    return color * (features.shading.x + features.shading.y * diffuse) + vec3(features.shading.z * specular);
+}
+
+// sigma scaled by min(1, |gradient| / reference).
+float gradient_opacity_factor(vec3 gradient) {
+    return min(1.0, length(gradient) / features.gradient.w);
+}
+
+#endif
+
+#ifndef VKDVR_FEATURES_ACCUMULATE
+#define VKDVR_FEATURES_ACCUMULATE
+// Adds a segment whose emitted colour (entering with T = 1) and optical depth are known, as
+// from a pre-integration table.
+void accumulate_precomputed(inout Accumulation acc, vec3 emitted, float x) {
+    acc.color += acc.transmittance * emitted;
+    if (TRANSMITTANCE_UPDATE == TRANSMITTANCE_PRODUCT) {
+        acc.transmittance *= exp(-x);
+        return;
+    }
+    precise float y = x - acc.tau_compensation;
+    precise float t = acc.tau + y;
+    acc.tau_compensation = (t - acc.tau) - y;
+    acc.tau = t;
+    acc.transmittance = exp(-acc.tau);
+}
+#endif

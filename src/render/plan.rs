@@ -1,0 +1,236 @@
+//! A scene's render plan: which features it uses and which resources it needs. Pipelines are
+//! specialized from the plan (and cached by it), so a scene executes only what it uses and the
+//! renderer creates only the resources the plan lists.
+
+use std::fmt::Write as _;
+
+use crate::render::params::{
+    feature_flag, FeatureParams, TransmittanceUpdate,
+};
+use crate::render::resources::SceneResources;
+use crate::scene::{Camera, CompositingMode, Filtering, Light, Projection, RenderSettings, Volume};
+
+/// The compositing mode without its parameters (hashable; common.glsl `MODE_*`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ModeKind {
+    /// Emission–absorption.
+    EmissionAbsorption = 0,
+    /// Maximum intensity projection.
+    Maximum = 1,
+    /// Minimum intensity projection.
+    Minimum = 2,
+    /// Average intensity projection.
+    Average = 3,
+    /// Emission only.
+    Additive = 4,
+    /// First-hit isosurface.
+    Isosurface = 5,
+}
+
+impl From<&CompositingMode> for ModeKind {
+    fn from(m: &CompositingMode) -> Self {
+        match m {
+            CompositingMode::EmissionAbsorption => ModeKind::EmissionAbsorption,
+            CompositingMode::Maximum => ModeKind::Maximum,
+            CompositingMode::Minimum => ModeKind::Minimum,
+            CompositingMode::Average => ModeKind::Average,
+            CompositingMode::Additive => ModeKind::Additive,
+            CompositingMode::Isosurface { .. } => ModeKind::Isosurface,
+        }
+    }
+}
+
+/// What one render needs compiled in. Equal plans share a pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RenderPlan {
+    /// Compositing mode.
+    pub mode: ModeKind,
+    /// Perspective (true) or orthographic rays.
+    pub perspective: bool,
+    /// Eight texel fetches with f32 weights instead of the sampler's filter.
+    pub manual_trilinear: bool,
+    /// Manual lerp of the transfer-function table (devices without RGBA32F filtering).
+    pub manual_tf_filter: bool,
+    /// Early ray termination (emission–absorption only).
+    pub early_termination: bool,
+    /// Per-pixel random start offset.
+    pub jitter: bool,
+    /// Gradient shading (isosurfaces are always shaded).
+    pub shading: bool,
+    /// Gradient-magnitude opacity modulation.
+    pub gradient_opacity: bool,
+    /// Pre-integration table resolution, if used.
+    pub preintegration: Option<u32>,
+    /// Number of clip planes.
+    pub clip_planes: u32,
+    /// Crop box.
+    pub crop: bool,
+    /// Transmittance update scheme.
+    pub transmittance: TransmittanceUpdate,
+    /// Every feature compiled in and chosen at run time (the plan benchmark's baseline).
+    pub uber: bool,
+}
+
+impl RenderPlan {
+    /// The plan of a render: exactly the features the settings use.
+    pub fn new(resources: &SceneResources, camera: &Camera, settings: &RenderSettings) -> Self {
+        let mode = ModeKind::from(&settings.mode);
+        let ea = mode == ModeKind::EmissionAbsorption;
+        let uses_transfer_colour = !matches!(mode, ModeKind::Maximum | ModeKind::Minimum | ModeKind::Average);
+        Self {
+            mode,
+            perspective: matches!(camera.projection, Projection::Perspective { .. }),
+            manual_trilinear: settings.filtering == Filtering::Manual || !resources.volume_linear_filter,
+            manual_tf_filter: !resources.transfer_function_linear_filter,
+            early_termination: ea && settings.early_termination.is_some_and(|e| e > 0.0),
+            jitter: settings.jitter_seed.is_some(),
+            shading: mode == ModeKind::Isosurface || (uses_transfer_colour && settings.shading.is_some()),
+            gradient_opacity: (ea || mode == ModeKind::Additive) && settings.gradient_opacity.is_some(),
+            preintegration: if ea { settings.preintegration.map(|p| p.resolution) } else { None },
+            clip_planes: settings.clip_planes.len() as u32,
+            crop: settings.crop_box.is_some(),
+            transmittance: TransmittanceUpdate::Compensated,
+            uber: false,
+        }
+    }
+
+    /// The same render with every feature compiled in but unused (run-time switches instead
+    /// of specialization), for measuring what specialization saves.
+    pub fn unspecialized(self) -> Self {
+        Self { uber: true, ..self }
+    }
+
+    /// Features and whether each is on, in a fixed order.
+    pub fn features(&self) -> Vec<(&'static str, bool)> {
+        vec![
+            ("emission-absorption", self.mode == ModeKind::EmissionAbsorption),
+            ("maximum-intensity", self.mode == ModeKind::Maximum),
+            ("minimum-intensity", self.mode == ModeKind::Minimum),
+            ("average-intensity", self.mode == ModeKind::Average),
+            ("additive", self.mode == ModeKind::Additive),
+            ("isosurface", self.mode == ModeKind::Isosurface),
+            ("shading", self.shading),
+            ("gradients", self.needs_gradients()),
+            ("gradient-opacity", self.gradient_opacity),
+            ("pre-integration", self.preintegration.is_some()),
+            ("clip-planes", self.clip_planes > 0),
+            ("crop-box", self.crop),
+            ("jitter", self.jitter),
+            ("early-termination", self.early_termination),
+            ("exponentials", self.mode == ModeKind::EmissionAbsorption),
+            ("manual-trilinear", self.manual_trilinear),
+            ("perspective", self.perspective),
+        ]
+    }
+
+    /// Names of the features that are on.
+    pub fn features_on(&self) -> Vec<&'static str> {
+        self.features().into_iter().filter(|(_, on)| *on).map(|(n, _)| n).collect()
+    }
+
+    /// True when gradient fetches run.
+    pub fn needs_gradients(&self) -> bool {
+        self.shading || self.gradient_opacity
+    }
+
+    /// The resources this plan needs and their bytes, for `--explain`.
+    pub fn resources(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> Vec<(String, u64)> {
+        let d = volume.dims();
+        let mut list = vec![
+            (format!("volume image {}x{}x{} {}", d[0], d[1], d[2], volume.voxel_type().name()), volume.size_bytes()),
+            (format!("transfer-function table {lut_resolution} x RGBA32F"), lut_resolution as u64 * 16),
+            (format!("result image {width}x{height} RGBA32F"), width as u64 * height as u64 * 16),
+            (format!("sample counters {width}x{height} u32"), width as u64 * height as u64 * 4),
+            ("render parameters (uniform)".into(), std::mem::size_of::<crate::render::params::RenderParams>() as u64),
+            ("feature parameters (uniform)".into(), std::mem::size_of::<FeatureParams>() as u64),
+        ];
+        if let Some(n) = self.preintegration {
+            list.push((format!("pre-integration table {n}x{n} RGBA32F"), n as u64 * n as u64 * 16));
+        }
+        list
+    }
+
+    /// A human-readable account of the plan.
+    pub fn explain(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "plan:");
+        for (name, on) in self.features() {
+            let _ = writeln!(s, "  {:<20} {}", name, if on { "on" } else { "off" });
+        }
+        let shader = if self.preintegration.is_some() { "raycast_preintegrated.comp" } else { "raycast.comp" };
+        let _ = writeln!(s, "pipeline: {shader} specialized as {:?}", self.specialization());
+        let _ = writeln!(s, "resources:");
+        let mut total = 0;
+        for (name, bytes) in self.resources(volume, lut_resolution, width, height) {
+            total += bytes;
+            let _ = writeln!(s, "  {name:<44} {bytes:>12} bytes");
+        }
+        let _ = writeln!(s, "  {:<44} {total:>12} bytes", "total");
+        s
+    }
+
+    /// `(constant id, value)` pairs for the ray-casting pipeline.
+    pub fn specialization(&self) -> Vec<(u32, u32)> {
+        use crate::render::params::{feature_spec as f, spec as s};
+        let generic = self.uber;
+        vec![
+            (s::PERSPECTIVE, self.perspective as u32),
+            (s::MANUAL_TRILINEAR, self.manual_trilinear as u32),
+            (s::MANUAL_TF_FILTER, self.manual_tf_filter as u32),
+            (s::EARLY_TERMINATION, (self.early_termination && !generic) as u32),
+            (s::JITTER, (self.jitter && !generic) as u32),
+            (s::TRANSMITTANCE_UPDATE, self.transmittance as u32),
+            (f::MODE, self.mode as u32),
+            (f::SHADING, (self.shading && !generic) as u32),
+            (f::GRADIENT_OPACITY, (self.gradient_opacity && !generic) as u32),
+            (f::CLIP_PLANE_COUNT, if generic { 0 } else { self.clip_planes }),
+            (f::CROP, (self.crop && !generic) as u32),
+            (f::UBER, generic as u32),
+        ]
+    }
+
+    /// The feature block for a render under this plan.
+    pub fn feature_params(&self, volume: &Volume, settings: &RenderSettings, table_range: (f64, f64)) -> FeatureParams {
+        let mut p = FeatureParams::default();
+        for (slot, plane) in p.clip_planes.iter_mut().zip(&settings.clip_planes) {
+            *slot = [plane.normal.x as f32, plane.normal.y as f32, plane.normal.z as f32, plane.offset as f32];
+        }
+        if let Some(b) = &settings.crop_box {
+            p.crop_min = [b.min.x as f32, b.min.y as f32, b.min.z as f32, 0.0];
+            p.crop_max = [b.max.x as f32, b.max.y as f32, b.max.z as f32, 0.0];
+        }
+        let shading = settings.shading.unwrap_or_default();
+        p.light = match shading.light {
+            Light::Headlight => [0.0, 0.0, 0.0, 1.0],
+            Light::Directional { towards } => {
+                let t = towards.normalize();
+                [t.x as f32, t.y as f32, t.z as f32, 0.0]
+            }
+        };
+        p.shading = [shading.ambient as f32, shading.diffuse as f32, shading.specular as f32, shading.shininess as f32];
+        let s = volume.spacing();
+        p.gradient = [s[0] as f32, s[1] as f32, s[2] as f32, settings.gradient_opacity.unwrap_or(1.0) as f32];
+        let iso = match settings.mode {
+            CompositingMode::Isosurface { value } => value,
+            _ => 0.0,
+        };
+        let (lo, hi) = table_range;
+        let inv = if hi > lo { 1.0 / (hi - lo) } else { 0.0 };
+        p.iso = [iso as f32, self.preintegration.unwrap_or(2) as f32, lo as f32, inv as f32];
+        let mut flags = 0;
+        for (on, bit) in [
+            (self.shading, feature_flag::SHADING),
+            (self.gradient_opacity, feature_flag::GRADIENT_OPACITY),
+            (self.crop, feature_flag::CROP),
+            (self.preintegration.is_some(), feature_flag::PREINTEGRATED),
+            (self.early_termination, feature_flag::EARLY_TERMINATION),
+            (self.jitter, feature_flag::JITTER),
+        ] {
+            if on {
+                flags |= bit;
+            }
+        }
+        p.flags = [flags, self.clip_planes, self.mode as u32, 0];
+        p
+    }
+}
