@@ -156,11 +156,7 @@ vec4 sample_transfer_function(float value) {
 
 // ---- Optical model ----------------------------------------------------------------------
 
-// alpha = 1 - exp(-x) without cancellation for small x (GLSL has no expm1): the series
-// x (1 - x/2 + x^2/6) has relative error below x^3/24 < 5e-11 for x < 1e-3.
-float opacity_from_optical_depth(float x) {
-    return x < 1.0e-3 ? x * (1.0 - x * (0.5 - x * (1.0 / 6.0))) : 1.0 - exp(-x);
-}
+#include "optics.glsl"
 
 // Front-to-back accumulation state. Transmittance is exp(-tau) with tau summed by Kahan
 // compensation, not the product of (1 - alpha) factors: with many small steps the product

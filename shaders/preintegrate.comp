@@ -5,6 +5,7 @@
 // linear interpolation. Output: rgb = emitted colour entering with T = 1, a = optical depth.
 // Midpoint sub-steps with exponential opacity: exact for a constant medium, O(M^-2) otherwise.
 #extension GL_GOOGLE_include_directive : require
+#include "optics.glsl"
 
 layout(local_size_x = 8, local_size_y = 8) in;
 
@@ -46,7 +47,7 @@ void main() {
         float value = mix(front, back, (float(k) + 0.5) / float(push.substeps));
         vec4 tf = tf_at(value);
         float x = tf.a * h;
-        float alpha = x < 1.0e-3 ? x * (1.0 - x * (0.5 - x * (1.0 / 6.0))) : 1.0 - exp(-x);
+        float alpha = opacity_from_optical_depth(x);
         color += transmittance * alpha * tf.rgb;
         precise float y = x - compensation;
         precise float t = tau + y;

@@ -232,7 +232,10 @@ fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path) -> Result<()>
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         let d = scene.volume.dims();
-        println!("rendered `{}` ({}x{}x{} {}) by ray casting on {} ({})", summary.scene, d[0], d[1], d[2], summary.voxel_type, summary.device, summary.device_type);
+        println!(
+            "rendered `{}` ({}x{}x{} {}) by ray casting on {} ({})",
+            summary.scene, d[0], d[1], d[2], summary.voxel_type, summary.device, summary.device_type
+        );
         println!("  image     {}x{} -> {}", out.width, out.height, output.display());
         match summary.gpu_ms {
             Some(ms) => println!("  GPU time  {ms:.2} ms (timestamps)"),

@@ -4,9 +4,7 @@
 
 use std::fmt::Write as _;
 
-use crate::render::params::{
-    feature_flag, FeatureParams, TransmittanceUpdate,
-};
+use crate::render::params::{feature_flag, FeatureParams, TransmittanceUpdate};
 use crate::render::resources::SceneResources;
 use crate::scene::{Camera, CompositingMode, Filtering, Light, Projection, RenderSettings, Volume};
 

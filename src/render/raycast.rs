@@ -117,7 +117,8 @@ impl RayCaster {
         let table_binding = plan.preintegration.is_some() || plan.uber;
         if !self.pipelines.contains_key(&plan) {
             let shader = if table_binding { shaders::RAYCAST_PREINTEGRATED_COMP } else { shaders::RAYCAST_COMP };
-            let pipeline = ComputePipeline::new(&self.ctx, shader, &bindings(table_binding), &plan.specialization(), 0)?;
+            let pipeline =
+                ComputePipeline::new(&self.ctx, shader, &bindings(table_binding), &plan.specialization(), 0)?;
             self.pipelines.insert(plan, pipeline);
         }
         if table_binding {
@@ -141,18 +142,16 @@ impl RayCaster {
             resources.transfer_function.domain(),
         ))?;
         let pipeline = self.pipelines.get(&plan).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
-        let volume_sampler = if plan.manual_trilinear {
-            resources.nearest_sampler.handle()
-        } else {
-            resources.linear_sampler.handle()
-        };
-        let tf_sampler = if plan.manual_tf_filter {
-            resources.nearest_sampler.handle()
-        } else {
-            resources.linear_sampler.handle()
-        };
+        let volume_sampler =
+            if plan.manual_trilinear { resources.nearest_sampler.handle() } else { resources.linear_sampler.handle() };
+        let tf_sampler =
+            if plan.manual_tf_filter { resources.nearest_sampler.handle() } else { resources.linear_sampler.handle() };
         let mut descriptors = vec![
-            Descriptor::Sampled { binding: binding::VOLUME, view: resources.volume_image.view(), sampler: volume_sampler },
+            Descriptor::Sampled {
+                binding: binding::VOLUME,
+                view: resources.volume_image.view(),
+                sampler: volume_sampler,
+            },
             Descriptor::Sampled {
                 binding: binding::TRANSFER_FUNCTION,
                 view: resources.transfer_function_image.view(),
@@ -194,6 +193,14 @@ impl RayCaster {
         })?;
         let gpu_ns = timestamps.map(|ts| ts.elapsed_ns(0, 1)).transpose()?;
         let (pixels, samples) = target.read()?;
-        Ok(RenderOutput { width, height, pixels, samples, gpu_ns, wall: start.elapsed(), readback: target.result.path() })
+        Ok(RenderOutput {
+            width,
+            height,
+            pixels,
+            samples,
+            gpu_ns,
+            wall: start.elapsed(),
+            readback: target.result.path(),
+        })
     }
 }

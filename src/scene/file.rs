@@ -29,7 +29,9 @@ use serde::Deserialize;
 
 use crate::error::{Error, Result};
 use crate::scene::builtin::{self, GaussianBlob};
-use crate::scene::settings::{Filtering, RenderSettings, StepSize};
+use crate::scene::settings::{
+    ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading, StepSize,
+};
 use crate::scene::transfer_function::{ControlPoint, TransferFunction};
 use crate::scene::{Camera, Projection, Volume};
 
@@ -221,6 +223,59 @@ struct RenderSection {
     lut_resolution: Option<u32>,
     /// "hardware" or "manual".
     filtering: Option<String>,
+    /// "emission-absorption", "maximum", "minimum", "average", "additive", "isosurface".
+    mode: Option<String>,
+    /// Iso value for `mode = "isosurface"`, in data units.
+    iso: Option<f64>,
+    /// Blinn–Phong shading; `true` for the defaults or a table.
+    shading: Option<ShadingSpec>,
+    /// Gradient-opacity reference magnitude (data units per world unit).
+    gradient_opacity: Option<f64>,
+    /// Pre-integration: `true` (256 entries) or the table resolution.
+    preintegration: Option<PreintegrationSpec>,
+    /// Clip planes `[nx, ny, nz, d]`, keeping `n · p <= d`.
+    clip_planes: Option<Vec<[f64; 4]>>,
+    /// Crop box in world units.
+    crop_box: Option<CropSpec>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum ShadingSpec {
+    On(bool),
+    Table(ShadingTable),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ShadingTable {
+    /// "headlight" or a direction `[x, y, z]` towards the light.
+    light: Option<LightSpec>,
+    ambient: Option<f64>,
+    diffuse: Option<f64>,
+    specular: Option<f64>,
+    shininess: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum LightSpec {
+    Named(String),
+    Direction([f64; 3]),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum PreintegrationSpec {
+    On(bool),
+    Resolution(u32),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CropSpec {
+    min: [f64; 3],
+    max: [f64; 3],
 }
 
 /// Largest image side a scene file may ask for (devices limit further).
@@ -239,8 +294,7 @@ impl Scene {
         let fail = |problem: String| Error::SceneFile { path: origin.to_path_buf(), problem };
         let file: SceneFile = toml::from_str(text).map_err(|e| fail(e.to_string()))?;
         let volume = build_volume(&file.volume, base).map_err(|e| wrap(e, origin))?;
-        let transfer_function =
-            build_transfer_function(&file.transfer_function, base).map_err(|e| wrap(e, origin))?;
+        let transfer_function = build_transfer_function(&file.transfer_function, base).map_err(|e| wrap(e, origin))?;
         let settings = build_settings(&file.render).map_err(&fail)?;
         let (width, height) = (file.image.width, file.image.height);
         if !(1..=MAX_IMAGE_SIDE).contains(&width) || !(1..=MAX_IMAGE_SIDE).contains(&height) {
@@ -263,7 +317,10 @@ pub const DEMO_SCENE: &str = include_str!("../../scenes/demo.toml");
 
 fn wrap(e: Error, origin: &Path) -> Error {
     match e {
-        e @ (Error::SceneFile { .. } | Error::VolumeFile { .. } | Error::TransferFunctionFile { .. } | Error::Io { .. }) => e,
+        e @ (Error::SceneFile { .. }
+        | Error::VolumeFile { .. }
+        | Error::TransferFunctionFile { .. }
+        | Error::Io { .. }) => e,
         other => Error::SceneFile { path: origin.to_path_buf(), problem: other.to_string() },
     }
 }
@@ -312,9 +369,16 @@ fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
                             .iter()
                             .map(|b| {
                                 if !(b.sigma.is_finite() && b.sigma > 0.0 && b.amplitude.is_finite()) {
-                                    return Err(invalid(format!("blob sigma {} / amplitude {} invalid", b.sigma, b.amplitude)));
+                                    return Err(invalid(format!(
+                                        "blob sigma {} / amplitude {} invalid",
+                                        b.sigma, b.amplitude
+                                    )));
                                 }
-                                Ok(GaussianBlob { centre: DVec3::from(b.centre), sigma: b.sigma, amplitude: b.amplitude })
+                                Ok(GaussianBlob {
+                                    centre: DVec3::from(b.centre),
+                                    sigma: b.sigma,
+                                    amplitude: b.amplitude,
+                                })
                             })
                             .collect::<Result<Vec<_>>>()?,
                         None => builtin::demo_blobs(),
@@ -342,7 +406,8 @@ fn build_transfer_function(t: &TransferFunctionSection, base: &Path) -> Result<T
         return TransferFunction::from_opacity(&pts, t.unit_distance);
     }
     if let Some(points) = &t.extinction {
-        let pts = points.iter().map(|p| ControlPoint { value: p[0], color: [p[1], p[2], p[3]], extinction: p[4] }).collect();
+        let pts =
+            points.iter().map(|p| ControlPoint { value: p[0], color: [p[1], p[2], p[3]], extinction: p[4] }).collect();
         return TransferFunction::from_extinction(pts);
     }
     if let Some(file) = &t.file {
@@ -403,6 +468,54 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
         Some("manual") => s.filtering = Filtering::Manual,
         Some(other) => return Err(format!("filtering `{other}`: use hardware or manual")),
     }
+    s.mode = match (r.mode.as_deref(), r.iso) {
+        (None | Some("emission-absorption"), None) => CompositingMode::EmissionAbsorption,
+        (Some("maximum"), None) => CompositingMode::Maximum,
+        (Some("minimum"), None) => CompositingMode::Minimum,
+        (Some("average"), None) => CompositingMode::Average,
+        (Some("additive"), None) => CompositingMode::Additive,
+        (Some("isosurface"), Some(value)) => CompositingMode::Isosurface { value },
+        (Some("isosurface"), None) => return Err("mode = \"isosurface\" needs `iso`".into()),
+        (_, Some(_)) => return Err("`iso` is only for mode = \"isosurface\"".into()),
+        (Some(other), None) => {
+            return Err(format!(
+                "mode `{other}`: use emission-absorption, maximum, minimum, average, additive or isosurface"
+            ))
+        }
+    };
+    s.shading = match &r.shading {
+        None | Some(ShadingSpec::On(false)) => None,
+        Some(ShadingSpec::On(true)) => Some(Shading::default()),
+        Some(ShadingSpec::Table(t)) => {
+            let d = Shading::default();
+            let light = match &t.light {
+                None => Light::Headlight,
+                Some(LightSpec::Named(n)) if n == "headlight" => Light::Headlight,
+                Some(LightSpec::Named(n)) => return Err(format!("light `{n}`: use \"headlight\" or [x, y, z]")),
+                Some(LightSpec::Direction(v)) => Light::Directional { towards: DVec3::from(*v) },
+            };
+            Some(Shading {
+                light,
+                ambient: t.ambient.unwrap_or(d.ambient),
+                diffuse: t.diffuse.unwrap_or(d.diffuse),
+                specular: t.specular.unwrap_or(d.specular),
+                shininess: t.shininess.unwrap_or(d.shininess),
+            })
+        }
+    };
+    s.gradient_opacity = r.gradient_opacity;
+    s.preintegration = match r.preintegration {
+        None | Some(PreintegrationSpec::On(false)) => None,
+        Some(PreintegrationSpec::On(true)) => Some(Preintegration::default()),
+        Some(PreintegrationSpec::Resolution(n)) => Some(Preintegration { resolution: n }),
+    };
+    s.clip_planes = r
+        .clip_planes
+        .iter()
+        .flatten()
+        .map(|p| ClipPlane { normal: DVec3::new(p[0], p[1], p[2]), offset: p[3] })
+        .collect();
+    s.crop_box = r.crop_box.as_ref().map(|c| CropBox { min: DVec3::from(c.min), max: DVec3::from(c.max) });
     Ok(s)
 }
 
@@ -422,11 +535,37 @@ mod tests {
 
     #[test]
     fn minimal_scene_and_defaults() {
-        let s = parse("[volume]\nbuiltin = \"marschner-lobb\"\nsize = 9\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n")
-            .unwrap();
+        let s =
+            parse("[volume]\nbuiltin = \"marschner-lobb\"\nsize = 9\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n")
+                .unwrap();
         assert_eq!(s.volume.dims(), [9, 9, 9]);
         assert_eq!((s.width, s.height), (512, 512));
         assert!(matches!(s.camera.projection, Projection::Perspective { .. }));
+    }
+
+    #[test]
+    fn feature_options_parse() {
+        let s = parse(
+            "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\n\
+             mode = \"isosurface\"\niso = 0.5\nshading = { light = [0, 1, 0], specular = 0 }\n\
+             clip_planes = [[1, 0, 0, 0.2]]\ncrop_box = { min = [-1, -1, -1], max = [1, 1, 0.5] }\n",
+        )
+        .unwrap();
+        assert_eq!(s.settings.mode, CompositingMode::Isosurface { value: 0.5 });
+        let sh = s.settings.shading.unwrap();
+        assert_eq!(sh.specular, 0.0);
+        assert_eq!(sh.light, Light::Directional { towards: DVec3::Y });
+        assert_eq!(s.settings.clip_planes.len(), 1);
+        assert!(s.settings.crop_box.is_some());
+        let p = parse(
+            "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\npreintegration = 128\n",
+        )
+        .unwrap();
+        assert_eq!(p.settings.preintegration, Some(Preintegration { resolution: 128 }));
+        let bad = parse(
+            "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nmode = \"isosurface\"\n",
+        );
+        assert!(bad.unwrap_err().to_string().contains("needs `iso`"));
     }
 
     #[test]

@@ -227,12 +227,18 @@ impl RenderSettings {
         }
         for (i, p) in self.clip_planes.iter().enumerate() {
             if !p.normal.is_finite() || p.normal.length() == 0.0 || !p.offset.is_finite() {
-                return Err(Error::InvalidSettings(format!("clip plane {i} ({:?}, {}) is degenerate", p.normal, p.offset)));
+                return Err(Error::InvalidSettings(format!(
+                    "clip plane {i} ({:?}, {}) is degenerate",
+                    p.normal, p.offset
+                )));
             }
         }
         if let Some(b) = &self.crop_box {
             if !(b.min.is_finite() && b.max.is_finite() && b.min.cmplt(b.max).all()) {
-                return Err(Error::InvalidSettings(format!("crop box {:?}..{:?} is empty or not finite", b.min, b.max)));
+                return Err(Error::InvalidSettings(format!(
+                    "crop box {:?}..{:?} is empty or not finite",
+                    b.min, b.max
+                )));
             }
         }
         if let Some(shading) = &self.shading {

@@ -1,0 +1,19 @@
+// The opacity of a segment, shared by every shader that composites.
+
+#ifndef VKDVR_OPTICS_GLSL
+#define VKDVR_OPTICS_GLSL
+
+// alpha = 1 - exp(-x) without cancellation (GLSL has no expm1). For x < 0.5 the Taylor series
+// of 1 - e^-x to degree 8, in Horner form; its truncation error is below x^9/9! (relative
+// 1.4e-8 at x = 0.5). Above, 1 - exp(-x) loses at most 6e-8 / (1 - e^-0.5) = 1.5e-7
+// relative. The plain formula near x = 1e-3 would lose 1e-4 relative: f32 spacing next to 1
+// is 6e-8.
+float opacity_from_optical_depth(float x) {
+    if (x < 0.5) {
+        return x * (1.0 - x * (1.0 / 2.0) * (1.0 - x * (1.0 / 3.0) * (1.0 - x * (1.0 / 4.0) * (1.0 - x * (1.0 / 5.0)
+               * (1.0 - x * (1.0 / 6.0) * (1.0 - x * (1.0 / 7.0) * (1.0 - x * (1.0 / 8.0))))))));
+    }
+    return 1.0 - exp(-x);
+}
+
+#endif

@@ -1,0 +1,402 @@
+//! Rendering features of the ray caster against exact answers, and the render plan.
+
+mod common;
+
+use glam::DVec3;
+use vkdvr::render::{RayCaster, RenderPlan, SceneResources};
+use vkdvr::scene::{
+    builtin, intersect_box, ClipPlane, CompositingMode, ControlPoint, CropBox, Filtering, Light, Preintegration,
+    Projection, RenderSettings, Shading, StepSize, TransferFunction,
+};
+use vkdvr::scene::{Camera, Volume};
+
+fn ortho_z(height: f64) -> Camera {
+    Camera::look_at(DVec3::new(0.0, 0.0, 4.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height })
+}
+
+fn grey_ramp_tf(lo: f64, hi: f64) -> TransferFunction {
+    TransferFunction::from_extinction(vec![
+        ControlPoint { value: lo, color: [0.0; 3], extinction: 0.0 },
+        ControlPoint { value: hi, color: [1.0; 3], extinction: 1.0 },
+    ])
+    .unwrap()
+}
+
+/// Max, min and average of the trilinear field along a ray, by dense sampling in f64.
+fn exact_projections(volume: &Volume, camera: &Camera, x: u32, y: u32, w: u32, h: u32) -> Option<(f64, f64, f64)> {
+    let frame = camera.frame().unwrap();
+    let ray = camera.pixel_ray(&frame, x, y, w, h);
+    let (bmin, bmax) = volume.world_box();
+    let (t0, t1) = intersect_box(&ray, bmin, bmax)?;
+    let n = 20_000;
+    let (mut max, mut min, mut sum) = (f64::NEG_INFINITY, f64::INFINITY, 0.0);
+    for i in 0..n {
+        let t = t0 + (t1 - t0) * (i as f64 + 0.5) / n as f64;
+        let v = volume.sample(ray.origin + ray.direction * t);
+        max = max.max(v);
+        min = min.min(v);
+        sum += v;
+    }
+    Some((max, min, sum / n as f64))
+}
+
+#[test]
+fn projections_equal_the_exact_values_along_each_ray() {
+    let ctx = common::context();
+    let volume = builtin::marschner_lobb(12).unwrap();
+    let tf = grey_ramp_tf(0.0, 1.0);
+    let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 4.0, 25.0, 15.0, DVec3::Y, Projection::Orthographic { height: 2.4 });
+    let (w, h) = (12, 12);
+    for (mode, index) in [(CompositingMode::Maximum, 0), (CompositingMode::Minimum, 1), (CompositingMode::Average, 2)] {
+        let mut errors = Vec::new();
+        for step in [0.5, 0.1, 0.02] {
+            let settings = RenderSettings {
+                step: StepSize::Voxels(step),
+                mode,
+                filtering: Filtering::Manual,
+                early_termination: None,
+                ..RenderSettings::default()
+            };
+            let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
+            let mut worst = 0.0f64;
+            for y in 0..h {
+                for x in 0..w {
+                    let got = out.pixel(x, y)[3] as f64;
+                    match exact_projections(&volume, &camera, x, y, w, h) {
+                        Some(p) => worst = worst.max((got - [p.0, p.1, p.2][index]).abs()),
+                        None => assert_eq!(got, 0.0),
+                    }
+                }
+            }
+            errors.push(worst);
+        }
+        // Sampling misses the true extremum by O(Δ) at worst (O(Δ²) near a smooth extremum).
+        assert!(errors[2] < 2e-3, "{mode:?}: {errors:?}");
+        assert!(errors[2] < errors[0], "{mode:?} error does not shrink with the step: {errors:?}");
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// A sphere: the volume holds |p| and the iso value is r. Seen orthographically with a
+/// headlight and diffuse-only shading, pixel intensity is n·v = sqrt(1 − (b/r)²) for impact
+/// parameter b, which checks both the radius and the shading normal.
+#[test]
+fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
+    let ctx = common::context();
+    let r = 0.6;
+    let volume = builtin::sample_field("radius", [40, 40, 40], |p| p.length()).unwrap();
+    let tf = TransferFunction::constant([1.0; 3], 1.0).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let camera = ortho_z(1.6);
+    let (w, h) = (41, 41);
+    let mut worst_by_step = Vec::new();
+    for step in [1.0, 0.25] {
+        let settings = RenderSettings {
+            step: StepSize::Voxels(step),
+            mode: CompositingMode::Isosurface { value: r },
+            shading: Some(Shading {
+                light: Light::Headlight,
+                ambient: 0.0,
+                diffuse: 1.0,
+                specular: 0.0,
+                shininess: 1.0,
+            }),
+            filtering: Filtering::Manual,
+            ..RenderSettings::default()
+        };
+        let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
+        let frame = camera.frame().unwrap();
+        let (mut worst, mut covered) = (0.0f64, 0.0);
+        for y in 0..h {
+            for x in 0..w {
+                let ray = camera.pixel_ray(&frame, x, y, w, h);
+                let b = (ray.origin - ray.direction * ray.origin.dot(ray.direction)).length();
+                let p = out.pixel(x, y);
+                covered += p[3] as f64;
+                if b < 0.9 * r {
+                    assert_eq!(p[3], 1.0, "pixel ({x}, {y}) at b = {b} must hit");
+                    let exact = (1.0 - (b / r).powi(2)).sqrt();
+                    worst = worst.max((p[0] as f64 - exact).abs());
+                } else if b > 1.1 * r {
+                    assert_eq!(p[3], 0.0, "pixel ({x}, {y}) at b = {b} must miss");
+                }
+            }
+        }
+        // Covered area ≈ π r² in pixels.
+        let pixel = 1.6 / h as f64;
+        let radius = (covered * pixel * pixel / std::f64::consts::PI).sqrt();
+        assert!((radius - r).abs() < 0.02, "step {step}: radius {radius}");
+        worst_by_step.push(worst);
+    }
+    // The normal comes from central differences of a trilinear |p|: a few percent at 40³.
+    assert!(worst_by_step.iter().all(|&e| e < 0.05), "{worst_by_step:?}");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
+    let ctx = common::context();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    // A slab: the table is exact for constant media.
+    let slab = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
+    let (sigma, c) = (2.5, [0.8, 0.5, 0.2]);
+    let tf = TransferFunction::constant(c, sigma).unwrap();
+    let resources = SceneResources::new(&ctx, &slab, &tf, 16).unwrap();
+    for step in [0.1, 0.37] {
+        let settings = RenderSettings {
+            step: StepSize::World(step),
+            early_termination: None,
+            preintegration: Some(Preintegration { resolution: 16 }),
+            ..RenderSettings::default()
+        };
+        let out = caster.render(&resources, &ortho_z(0.7), &settings, 6, 6).unwrap();
+        let t = (-sigma * 2.0f64).exp();
+        for p in &out.pixels {
+            for ch in 0..3 {
+                assert!((p[ch] as f64 - c[ch] * (1.0 - t)).abs() < 1e-5, "step {step}: {p:?}");
+            }
+        }
+    }
+    // A step TF on Marschner–Lobb: pre-integration must be closer to the f64 reference at the
+    // same (coarse) step.
+    let volume = builtin::marschner_lobb(16).unwrap();
+    let step_tf = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [0.2, 0.3, 0.8], extinction: 0.0 },
+        ControlPoint { value: 0.5, color: [0.2, 0.3, 0.8], extinction: 0.0 },
+        ControlPoint { value: 0.5, color: [1.0, 0.8, 0.4], extinction: 8.0 },
+        ControlPoint { value: 1.0, color: [1.0, 0.8, 0.4], extinction: 8.0 },
+    ])
+    .unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &step_tf, 1024).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 4.0, 30.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
+    let (w, h) = (16, 16);
+    let reference = vkdvr::reference::render_image(&volume, &step_tf, &camera, w, h, [0.0; 3], 1e-8).unwrap();
+    let error = |pre: bool, step: f64, caster: &mut RayCaster| {
+        let settings = RenderSettings {
+            step: StepSize::Voxels(step),
+            early_termination: None,
+            preintegration: pre.then_some(Preintegration { resolution: 512 }),
+            ..RenderSettings::default()
+        };
+        let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
+        let sum: f64 = out
+            .pixels
+            .iter()
+            .zip(&reference)
+            .flat_map(|(p, r)| (0..3).map(move |c| (p[c] as f64 - r[c]).powi(2)))
+            .sum();
+        (sum / (3 * w * h) as f64).sqrt()
+    };
+    // The trilinear scalar is not linear between samples, so on Marschner–Lobb
+    // pre-integration removes the TF's aliasing but not the rest; at 2 voxels per step it
+    // measured worse than plain sampling (linear interpolation misplaces the crossings), at
+    // finer steps better. Asserted where it wins; the study reports the whole curve.
+    for step in [1.0, 0.5] {
+        let plain = error(false, step, &mut caster);
+        let pre = error(true, step, &mut caster);
+        eprintln!("step {step} voxels: RMSE plain {plain:.3e}, pre-integrated {pre:.3e}");
+        assert!(pre < plain, "step {step}: pre-integrated RMSE {pre} vs plain {plain}");
+    }
+    // A step TF on a ramp (linear between samples, as pre-integration assumes): against the
+    // f64 reference, pre-integration is exact up to table resolution while the midpoint rule
+    // errs by O(Δ) at the step.
+    let ramp = builtin::linear_ramp([4, 4, 32], [0.5, 0.5, 2.0 / 32.0], 2).unwrap();
+    let (s0, sigma0) = (0.37, 3.0);
+    let ramp_tf = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [0.9; 3], extinction: 0.0 },
+        ControlPoint { value: s0, color: [0.9; 3], extinction: 0.0 },
+        ControlPoint { value: s0, color: [0.9; 3], extinction: sigma0 },
+        ControlPoint { value: 1.0, color: [0.9; 3], extinction: sigma0 },
+    ])
+    .unwrap();
+    let ramp_resources = SceneResources::new(&ctx, &ramp, &ramp_tf, 4096).unwrap();
+    let camera = ortho_z(0.5);
+    let reference = vkdvr::reference::render_image(&ramp, &ramp_tf, &camera, 3, 3, [0.0; 3], 1e-10).unwrap();
+    for step in [0.3, 0.1, 0.03] {
+        let mut errors = [0.0f64; 2];
+        for (k, pre) in [false, true].into_iter().enumerate() {
+            let settings = RenderSettings {
+                step: StepSize::World(step),
+                early_termination: None,
+                filtering: Filtering::Manual,
+                preintegration: pre.then_some(Preintegration { resolution: 512 }),
+                ..RenderSettings::default()
+            };
+            let out = caster.render(&ramp_resources, &camera, &settings, 3, 3).unwrap();
+            errors[k] = out.pixels.iter().zip(&reference).map(|(p, r)| (p[0] as f64 - r[0]).abs()).fold(0.0, f64::max);
+        }
+        eprintln!("ramp step {step}: max error plain {:.3e}, pre-integrated {:.3e}", errors[0], errors[1]);
+        assert!(errors[1] < 3e-5, "step {step}: pre-integrated error {}", errors[1]);
+        assert!(errors[1] < 0.1 * errors[0], "step {step}: {errors:?}");
+    }
+    // The table is rebuilt only when the TF or the step changes.
+    let pre_at = |step: f64| RenderSettings {
+        step: StepSize::World(step),
+        preintegration: Some(Preintegration { resolution: 512 }),
+        ..RenderSettings::default()
+    };
+    let builds = caster.preintegration_builds();
+    caster.render(&ramp_resources, &camera, &pre_at(0.03), 3, 3).unwrap();
+    caster.render(&ramp_resources, &camera, &pre_at(0.03), 5, 5).unwrap();
+    assert_eq!(caster.preintegration_builds(), builds, "same TF and step: no rebuild");
+    caster.render(&ramp_resources, &camera, &pre_at(0.05), 3, 3).unwrap();
+    assert_eq!(caster.preintegration_builds(), builds + 1, "new step: one rebuild");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
+    let ctx = common::context();
+    let slab = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
+    let (sigma, c) = (1.3, [0.9, 0.6, 0.3]);
+    let tf = TransferFunction::constant(c, sigma).unwrap();
+    let resources = SceneResources::new(&ctx, &slab, &tf, 16).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    // Keep z <= 0.3: the path runs from z = 0.3 down to z = −1, length 1.3.
+    let plane = RenderSettings {
+        step: StepSize::World(0.11),
+        early_termination: None,
+        clip_planes: vec![ClipPlane { normal: DVec3::Z, offset: 0.3 }],
+        ..RenderSettings::default()
+    };
+    let crop = RenderSettings {
+        clip_planes: vec![],
+        crop_box: Some(CropBox { min: DVec3::new(-2.0, -2.0, -0.45), max: DVec3::new(2.0, 2.0, 2.0) }),
+        ..plane.clone()
+    };
+    for (settings, length) in [(plane, 1.3), (crop, 1.45)] {
+        let out = caster.render(&resources, &ortho_z(0.7), &settings, 5, 5).unwrap();
+        let t = (-sigma * length).exp();
+        for p in &out.pixels {
+            for ch in 0..3 {
+                assert!((p[ch] as f64 - c[ch] * (1.0 - t)).abs() < 1e-5, "{p:?} vs length {length}");
+            }
+        }
+    }
+    // The camera inside, looking out through a plane that cuts everything: background only.
+    let all_clipped = RenderSettings {
+        clip_planes: vec![ClipPlane { normal: DVec3::Z, offset: -5.0 }],
+        early_termination: None,
+        ..RenderSettings::default()
+    };
+    let inside = Camera::look_at(
+        DVec3::ZERO,
+        DVec3::new(0.0, 0.0, -1.0),
+        DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 60.0 },
+    );
+    let out = caster.render(&resources, &inside, &all_clipped, 4, 4).unwrap();
+    assert!(out.pixels.iter().all(|p| p[3] == 0.0));
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn zero_gradients_never_give_nan_and_gradient_opacity_hides_flat_regions() {
+    let ctx = common::context();
+    let flat = builtin::constant([6, 6, 6], [0.3, 0.3, 0.3], 0.5).unwrap();
+    let tf = TransferFunction::constant([0.8, 0.6, 0.4], 2.0).unwrap();
+    let resources = SceneResources::new(&ctx, &flat, &tf, 16).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let shaded =
+        RenderSettings { shading: Some(Shading::default()), early_termination: None, ..RenderSettings::default() };
+    let unshaded = RenderSettings { shading: None, ..shaded.clone() };
+    let a = caster.render(&resources, &ortho_z(1.0), &shaded, 6, 6).unwrap();
+    let b = caster.render(&resources, &ortho_z(1.0), &unshaded, 6, 6).unwrap();
+    assert!(a.all_finite());
+    assert_eq!(a.pixels, b.pixels, "zero gradient leaves the colour unshaded");
+    let gradient_opacity = RenderSettings { gradient_opacity: Some(1.0), ..unshaded };
+    let c = caster.render(&resources, &ortho_z(1.0), &gradient_opacity, 6, 6).unwrap();
+    assert!(c.pixels.iter().all(|p| p[3] == 0.0), "a flat volume is fully transparent under gradient opacity");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn specialized_and_unspecialized_pipelines_agree() {
+    let ctx = common::context();
+    let volume = builtin::marschner_lobb(14).unwrap();
+    let tf = TransferFunction::from_opacity(&[(0.0, [0.1, 0.2, 0.6], 0.0), (1.0, [1.0, 0.9, 0.7], 0.95)], 0.2).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 3.5, 40.0, 25.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 45.0 });
+    let base = RenderSettings { step: StepSize::Voxels(0.5), ..RenderSettings::default() };
+    let combos = vec![
+        base.clone(),
+        RenderSettings { shading: Some(Shading::default()), jitter_seed: Some(5), ..base.clone() },
+        RenderSettings { gradient_opacity: Some(2.0), early_termination: None, ..base.clone() },
+        RenderSettings { preintegration: Some(Preintegration { resolution: 64 }), ..base.clone() },
+        RenderSettings {
+            clip_planes: vec![ClipPlane { normal: DVec3::new(1.0, 1.0, 0.0), offset: 0.2 }],
+            crop_box: Some(CropBox { min: DVec3::splat(-0.8), max: DVec3::splat(0.9) }),
+            ..base.clone()
+        },
+        RenderSettings { mode: CompositingMode::Maximum, ..base.clone() },
+        RenderSettings { mode: CompositingMode::Minimum, ..base.clone() },
+        RenderSettings { mode: CompositingMode::Average, ..base.clone() },
+        RenderSettings { mode: CompositingMode::Additive, shading: Some(Shading::default()), ..base.clone() },
+        RenderSettings { mode: CompositingMode::Isosurface { value: 0.5 }, ..base.clone() },
+    ];
+    for settings in &combos {
+        caster.set_unspecialized(false);
+        let specialized = caster.render(&resources, &camera, settings, 20, 16).unwrap();
+        caster.set_unspecialized(true);
+        let generic = caster.render(&resources, &camera, settings, 20, 16).unwrap();
+        let (_, max) = vkdvr::render::image_difference(&specialized.pixels, &generic.pixels);
+        assert!(max < 1e-5, "{:?}: specialized and unspecialized differ by {max}", settings.mode);
+        assert_eq!(specialized.samples, generic.samples);
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn the_plan_lists_exactly_the_features_a_scene_uses() {
+    let ctx = common::context();
+    let volume = builtin::constant([2, 2, 2], [1.0; 3], 0.5).unwrap();
+    let tf = TransferFunction::constant([1.0; 3], 1.0).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
+    let camera = ortho_z(1.0);
+    let plain = RenderSettings { early_termination: None, ..RenderSettings::default() };
+    let plan = RenderPlan::new(&resources, &camera, &plain);
+    assert_eq!(plan.features_on(), vec!["emission-absorption", "exponentials"]);
+    let mip = RenderSettings { mode: CompositingMode::Maximum, shading: Some(Shading::default()), ..plain.clone() };
+    let plan = RenderPlan::new(&resources, &camera, &mip);
+    // Shading is meaningless for a projection and early termination for anything but EA.
+    assert_eq!(plan.features_on(), vec!["maximum-intensity"]);
+    let rich = RenderSettings {
+        shading: Some(Shading::default()),
+        preintegration: Some(Preintegration::default()),
+        clip_planes: vec![ClipPlane { normal: DVec3::X, offset: 0.0 }],
+        jitter_seed: Some(1),
+        early_termination: Some(0.01),
+        filtering: Filtering::Manual,
+        ..plain.clone()
+    };
+    let plan = RenderPlan::new(&resources, &camera, &rich);
+    assert_eq!(
+        plan.features_on(),
+        vec![
+            "emission-absorption",
+            "shading",
+            "gradients",
+            "pre-integration",
+            "clip-planes",
+            "jitter",
+            "early-termination",
+            "exponentials",
+            "manual-trilinear"
+        ]
+    );
+    let resources_listed = plan.resources(&volume, 16, 8, 8);
+    assert!(resources_listed.iter().any(|(n, b)| n.contains("pre-integration") && *b == 256 * 256 * 16));
+    let plain_resources = RenderPlan::new(&resources, &camera, &plain).resources(&volume, 16, 8, 8);
+    assert!(!plain_resources.iter().any(|(n, _)| n.contains("pre-integration")));
+    // The caster creates no table for a scene that does not pre-integrate.
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    caster.render(&resources, &camera, &plain, 4, 4).unwrap();
+    assert_eq!(caster.preintegration_builds(), 0);
+    caster.render(&resources, &camera, &rich, 4, 4).unwrap();
+    assert_eq!(caster.preintegration_builds(), 1);
+    common::assert_no_validation_messages(&ctx);
+}
