@@ -289,9 +289,9 @@ fn too_large_and_bad_inputs_are_clear_errors() {
     let resources = SceneResources::new(&ctx, &small, &tf, 16).unwrap();
     let mut caster = RayCaster::new(&ctx).unwrap();
     let camera = slab_camera();
-    let zero = caster.render(&resources, &camera, &slab_settings(0.1), 0, 4).err().expect("zero width").to_string();
+    let zero = caster.render(&resources, &camera, &slab_settings(0.1), 0, 4).expect_err("zero width").to_string();
     assert!(zero.contains("zero"), "{zero}");
-    let step = caster.render(&resources, &camera, &slab_settings(-1.0), 4, 4).err().expect("bad step").to_string();
+    let step = caster.render(&resources, &camera, &slab_settings(-1.0), 4, 4).expect_err("bad step").to_string();
     assert!(step.contains("step"), "{step}");
     common::assert_no_validation_messages(&ctx);
 }
@@ -300,7 +300,7 @@ fn too_large_and_bad_inputs_are_clear_errors() {
 fn no_suitable_device_is_a_clear_error() {
     let options =
         vkdvr::vk::ContextOptions { device_selector: Some("no-such-device-anywhere".into()), ..Default::default() };
-    let err = vkdvr::vk::GpuContext::new(&options).err().expect("no device should match").to_string();
+    let err = vkdvr::vk::GpuContext::new(&options).expect_err("no device should match").to_string();
     assert!(err.contains("no suitable Vulkan device") && err.contains("no-such-device-anywhere"), "{err}");
     assert!(err.contains("does not match the selector"), "each device's reason is listed: {err}");
     let missing = std::process::Command::new(env!("CARGO_BIN_EXE_vkdvr"))
