@@ -2,6 +2,8 @@
 
 pub mod builtin;
 pub mod camera;
+pub mod loaders;
+pub mod presets;
 pub mod settings;
 pub mod transfer_function;
 pub mod volume;

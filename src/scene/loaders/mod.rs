@@ -1,0 +1,290 @@
+//! Reading volumes from files: NRRD, MetaImage, NIfTI-1 and headerless raw data.
+//!
+//! Every loader returns a [`Volume`] together with a [`VolumeInfo`] report (what the file held,
+//! what it became in memory, and what was lost or ignored on the way). [`load`] and
+//! [`describe`] pick the format from the file name, or from the first bytes when the name says
+//! nothing.
+//!
+//! # Type policy
+//!
+//! | in the file | in memory | |
+//! |---|---|---|
+//! | uint8, uint16, int16 | `u8`, `u16`, `i16` | exact |
+//! | int8 | `i16` | exact |
+//! | float32 | `f32` | exact; NaN and ±Inf are refused |
+//! | uint32, int32, uint64, int64 | `f32` | integers beyond ±2^24 are rounded, and the report says how many were |
+//! | float64 | `f32` | rounded to 24 significant bits; values beyond the f32 range are refused |
+//!
+//! NIfTI's `scl_slope`/`scl_inter` are applied; any scaling other than the identity gives `f32`.
+//!
+//! # Safety against hostile headers
+//!
+//! Header numbers are validated before anything is allocated from them: dimensions go through
+//! [`check_dims`](crate::scene::volume::check_dims), byte counts are computed with checked
+//! arithmetic and compared with the file's length, and compressed streams are only decompressed
+//! up to the size the header promises (plus one byte, to detect a mismatch), after a
+//! plausibility check of that size against the compressed length (deflate expands at most about
+//! 1032:1).
+//!
+//! Orientation: only axis-aligned grids are accepted (diagonal or signed-permutation direction
+//! matrices). The spacing along each axis is the length of its direction vector; flips and
+//! permutations are reported in [`VolumeInfo::notes`], and the voxels are used in index order.
+//! Oblique orientations are refused with an error, never resampled silently.
+//!
+//! Header parsers that take bytes ([`parse_nrrd_header`], [`parse_metaimage_header`],
+//! [`parse_nifti_header`]) are public so fuzzers and tools can drive them without files.
+
+mod common;
+pub mod metaimage;
+pub mod nifti;
+pub mod nrrd;
+pub mod raw;
+pub mod transfer_function;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::scene::volume::{Volume, VoxelType};
+
+pub use common::{Encoding, Endian, ParseError, ScalarType, MAX_HEADER_BYTES};
+pub use metaimage::{parse_metaimage_header, MetaImageHeader};
+pub use nifti::{parse_nifti_header, NiftiHeader};
+pub use nrrd::{parse_nrrd_header, NrrdHeader};
+pub use raw::{load_raw, load_raw_with_info, RawLayout};
+pub use transfer_function::{load_transfer_function, parse_transfer_function};
+
+/// The container format a volume came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileFormat {
+    /// NRRD (`.nrrd` with attached data, `.nhdr` with detached data).
+    Nrrd {
+        /// True when the voxels live in separate data file(s).
+        detached: bool,
+    },
+    /// MetaImage (`.mha` with attached data, `.mhd` with detached data).
+    MetaImage {
+        /// True when the voxels live in separate data file(s).
+        detached: bool,
+    },
+    /// NIfTI-1 (`.nii`, `.nii.gz`, or a `.hdr`/`.img` pair).
+    Nifti {
+        /// True for the `.hdr`/`.img` pair (magic `ni1`).
+        pair: bool,
+        /// True when the whole file is gzip-compressed (`.nii.gz`).
+        gzipped: bool,
+    },
+    /// Headerless voxels, described by the caller.
+    Raw,
+}
+
+impl fmt::Display for FileFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            FileFormat::Nrrd { detached: true } => write!(f, "NRRD, detached header"),
+            FileFormat::Nrrd { detached: false } => write!(f, "NRRD, attached data"),
+            FileFormat::MetaImage { detached: true } => write!(f, "MetaImage, detached header (.mhd)"),
+            FileFormat::MetaImage { detached: false } => write!(f, "MetaImage, attached data (.mha)"),
+            FileFormat::Nifti { pair, gzipped } => {
+                write!(f, "NIfTI-1, {}", if pair { "header/image pair (.hdr/.img)" } else { "single file" })?;
+                if gzipped {
+                    write!(f, ", gzip-compressed")?;
+                }
+                Ok(())
+            }
+            FileFormat::Raw => write!(f, "raw (headerless)"),
+        }
+    }
+}
+
+/// What a volume file held and what it became: the report behind `vkdvr info FILE`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VolumeInfo {
+    /// The file that was opened (the header, for detached formats).
+    pub path: PathBuf,
+    /// The container format.
+    pub format: FileFormat,
+    /// How the voxel bytes were encoded.
+    pub encoding: Encoding,
+    /// Separate data files the voxels came from (empty when attached).
+    pub data_files: Vec<PathBuf>,
+    /// The scalar type written in the file.
+    pub original_type: ScalarType,
+    /// The voxel type in memory (see the type policy in the module documentation).
+    pub stored_type: VoxelType,
+    /// Byte order of the file's voxels (`None` for one-byte types and text encodings).
+    pub endian: Option<Endian>,
+    /// Voxel counts along x, y, z.
+    pub dims: [u32; 3],
+    /// World units per voxel along x, y, z.
+    pub spacing: [f64; 3],
+    /// Smallest and largest voxel value in memory, in data units.
+    pub value_range: (f64, f64),
+    /// Bytes of voxel data in the file's own type, uncompressed.
+    pub data_bytes: u64,
+    /// Bytes on disk: the header file and every data file.
+    pub file_bytes: u64,
+    /// Bytes of voxel data in memory.
+    pub memory_bytes: u64,
+    /// Conversions, precision, orientation and other remarks, one sentence each.
+    pub notes: Vec<String>,
+}
+
+impl VolumeInfo {
+    /// Whether the conversion to the in-memory type can change values (the notes say whether
+    /// it actually did).
+    pub fn lossy(&self) -> bool {
+        !self.original_type.is_exact_in_memory()
+    }
+}
+
+fn group_digits(n: u64) -> String {
+    let s = n.to_string();
+    let mut out = String::with_capacity(s.len() + s.len() / 3);
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
+            out.push(' ');
+        }
+        out.push(c);
+    }
+    out
+}
+
+impl fmt::Display for VolumeInfo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let [nx, ny, nz] = self.dims;
+        let [sx, sy, sz] = self.spacing;
+        let voxels = nx as u64 * ny as u64 * nz as u64;
+        writeln!(f, "file:      {}", self.path.display())?;
+        writeln!(f, "format:    {}", self.format)?;
+        for data in &self.data_files {
+            writeln!(f, "data file: {}", data.display())?;
+        }
+        write!(f, "encoding:  {}", self.encoding)?;
+        match self.endian {
+            Some(e) => writeln!(f, ", {e}")?,
+            None => writeln!(f)?,
+        }
+        writeln!(f, "dims:      {nx} x {ny} x {nz} ({} voxels)", group_digits(voxels))?;
+        writeln!(
+            f,
+            "spacing:   {sx} x {sy} x {sz} (extent {} x {} x {})",
+            nx as f64 * sx,
+            ny as f64 * sy,
+            nz as f64 * sz
+        )?;
+        writeln!(
+            f,
+            "type:      {} in the file, {} in memory ({})",
+            self.original_type,
+            self.stored_type.name(),
+            if self.lossy() { "may round" } else { "exact" }
+        )?;
+        writeln!(f, "values:    {} .. {}", self.value_range.0, self.value_range.1)?;
+        writeln!(
+            f,
+            "bytes:     {} of voxels in the file ({} on disk), {} in memory",
+            group_digits(self.data_bytes),
+            group_digits(self.file_bytes),
+            group_digits(self.memory_bytes)
+        )?;
+        if !self.notes.is_empty() {
+            writeln!(f, "notes:")?;
+            for note in &self.notes {
+                writeln!(f, "  - {note}")?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Which loader a path goes to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Nrrd,
+    MetaImage,
+    Nifti,
+}
+
+fn kind_from_name(path: &Path) -> Option<Kind> {
+    let name = path.file_name()?.to_string_lossy().to_ascii_lowercase();
+    if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        Some(Kind::Nrrd)
+    } else if name.ends_with(".mhd") || name.ends_with(".mha") {
+        Some(Kind::MetaImage)
+    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") {
+        Some(Kind::Nifti)
+    } else {
+        None
+    }
+}
+
+fn kind_from_bytes(head: &[u8]) -> Option<Kind> {
+    if head.starts_with(b"NRRD") {
+        return Some(Kind::Nrrd);
+    }
+    if head.starts_with(&[0x1f, 0x8b]) {
+        return Some(Kind::Nifti);
+    }
+    if head.len() >= 4 {
+        let le = i32::from_le_bytes([head[0], head[1], head[2], head[3]]);
+        let be = i32::from_be_bytes([head[0], head[1], head[2], head[3]]);
+        if le == 348 || be == 348 || le == 540 || be == 540 {
+            return Some(Kind::Nifti);
+        }
+    }
+    let text = String::from_utf8_lossy(&head[..head.len().min(256)]).to_ascii_lowercase();
+    let first = text.trim_start();
+    if ["objecttype", "ndims", "dimsize", "comment"].iter().any(|k| first.starts_with(k)) {
+        return Some(Kind::MetaImage);
+    }
+    None
+}
+
+fn detect(path: &Path) -> Result<Kind> {
+    if let Some(kind) = kind_from_name(path) {
+        return Ok(kind);
+    }
+    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if name.ends_with(".raw") || name.ends_with(".img") && !name.ends_with(".nii.img") {
+        let hint = if name.ends_with(".img") {
+            "for a NIfTI/Analyze pair, open the .hdr file"
+        } else {
+            "give its dimensions, voxel type, spacing and byte order (load_raw)"
+        };
+        return Err(Error::VolumeFile {
+            path: path.to_path_buf(),
+            problem: format!("a headerless file carries no dimensions or type: {hint}"),
+        });
+    }
+    let head =
+        common::read_prefix(path, 512).map_err(|problem| Error::VolumeFile { path: path.to_path_buf(), problem })?;
+    kind_from_bytes(&head).ok_or_else(|| Error::VolumeFile {
+        path: path.to_path_buf(),
+        problem: "unrecognised volume format: expected NRRD (.nrrd, .nhdr), MetaImage (.mha, .mhd) or NIfTI-1 \
+                  (.nii, .nii.gz, .hdr), and the first bytes match none of them"
+            .into(),
+    })
+}
+
+/// Loads a volume and its report, choosing the format from the file name (`.nrrd`, `.nhdr`,
+/// `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.hdr`) or, failing that, from the first bytes.
+pub fn load_with_info(path: impl AsRef<Path>) -> Result<(Volume, VolumeInfo)> {
+    let path = path.as_ref();
+    match detect(path)? {
+        Kind::Nrrd => nrrd::load(path),
+        Kind::MetaImage => metaimage::load(path),
+        Kind::Nifti => nifti::load(path),
+    }
+}
+
+/// Loads a volume (see [`load_with_info`]).
+pub fn load(path: impl AsRef<Path>) -> Result<Volume> {
+    load_with_info(path).map(|(volume, _)| volume)
+}
+
+/// Reads a volume file completely and reports what it holds (format, types, spacing,
+/// dimensions, value range, sizes, and precision notes), as `vkdvr info FILE` prints it.
+pub fn describe(path: impl AsRef<Path>) -> Result<VolumeInfo> {
+    load_with_info(path).map(|(_, info)| info)
+}
