@@ -923,6 +923,15 @@ pub(crate) fn expand_pattern(
         .collect())
 }
 
+/// A number as it was most likely written: values that came from an f32 print as the f32.
+pub(crate) fn short(v: f64) -> String {
+    if (v as f32) as f64 == v {
+        (v as f32).to_string()
+    } else {
+        v.to_string()
+    }
+}
+
 /// Names the space axes for orientation notes.
 pub(crate) fn axis_name(names: &[String], axis: usize) -> String {
     names.get(axis).cloned().unwrap_or_else(|| ["x", "y", "z"].get(axis).map_or("?", |s| s).to_string())
@@ -958,7 +967,9 @@ pub(crate) fn axis_aligned(
                 return Err(format!(
                     "{what}: the direction of axis {axis} is ({}, {}, {}), not along one axis of space; oblique \
                      orientations are not supported (resample to an axis-aligned grid first)",
-                    d[0], d[1], d[2]
+                    short(d[0]),
+                    short(d[1]),
+                    short(d[2])
                 ));
             }
             if i != main {
@@ -978,7 +989,7 @@ pub(crate) fn axis_aligned(
             notes.push(format!(
                 "{what}: axis {axis} runs along -{name} (component {}); the spacing is its length and the voxels \
                  are used in index order, so the image is mirrored along that axis relative to the file's space",
-                d[main]
+                short(d[main])
             ));
         }
         if main != axis {

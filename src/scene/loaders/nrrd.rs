@@ -547,10 +547,11 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
     let (file, file_len) = open(path, "the file").map_err(&err)?;
     let mut prefix = Vec::new();
     file.take(MAX_HEADER_BYTES as u64).read_to_end(&mut prefix).map_err(|e| err(format!("reading failed: {e}")))?;
-    let header = parse_nrrd_header(&prefix).map_err(|e| err(e.0))?;
-    if header.data_offset.is_none() && file_len > prefix.len() as u64 {
+    let blank_line = prefix.windows(2).any(|w| w == b"\n\n") || prefix.windows(3).any(|w| w == b"\n\r\n");
+    if !blank_line && file_len > prefix.len() as u64 && prefix.starts_with(b"NRRD") {
         return Err(err(format!("the header does not end (no blank line) within its first {MAX_HEADER_BYTES} bytes")));
     }
+    let header = parse_nrrd_header(&prefix).map_err(|e| err(e.0))?;
     let (files, detached): (Vec<(PathBuf, u64)>, bool) = match &header.data_file {
         NrrdDataFile::Attached => {
             let offset = header.data_offset.ok_or_else(|| {

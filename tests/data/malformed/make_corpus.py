@@ -1,0 +1,221 @@
+#!/usr/bin/env python3
+"""Writes the malformed-volume corpus next to this script, and cases.tsv listing, for each file,
+the phrases its load error must contain. Deterministic (gzip mtime 0, fixed-seed noise).
+
+Run: python3 tests/data/malformed/make_corpus.py  (then commit the files). tests/loaders_malformed.rs
+loads every case and checks its error; no Python is needed to run the tests."""
+
+import gzip
+import os
+import random
+import struct
+import zlib
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+rng = random.Random(1234)
+cases = []  # (file, [phrases]) ; phrases None = a helper data file
+
+
+def write(name, data, *phrases):
+    if isinstance(data, str):
+        data = data.encode()
+    with open(os.path.join(HERE, name), "wb") as f:
+        f.write(data)
+    cases.append((name, list(phrases) if phrases else None))
+
+
+def noise(n):
+    return bytes(rng.randrange(256) for _ in range(n))
+
+
+# ---------------------------------------------------------------- NRRD
+def nrrd(fields, extra="", magic="NRRD0004"):
+    return f"{magic}\n" + "".join(f"{k}: {v}\n" for k, v in fields) + extra
+
+
+U8 = [("type", "uint8"), ("dimension", "3"), ("sizes", "4 4 4"), ("encoding", "raw")]
+
+
+def with_(base, **kw):
+    out = []
+    for k, v in base:
+        key = k.replace(" ", "_")
+        if key in kw:
+            if kw[key] is not None:
+                out.append((k, kw.pop(key)))
+            else:
+                kw.pop(key)
+        else:
+            out.append((k, v))
+    out += [(k.replace("_", " "), v) for k, v in kw.items()]
+    return out
+
+
+write("nrrd_truncated.nrrd", nrrd(U8) + "\n" + "x" * 10, "truncated", "expected 64 bytes", "found 10")
+write("nrrd_size_mismatch.nrrd", nrrd(U8) + "\n" + "x" * 100, "header/size mismatch", "expected 64 bytes", "found 100")
+write("nrrd_unknown_encoding.nrrd", nrrd(with_(U8, encoding="zip")) + "\n" + "x" * 64, "unknown encoding `zip`")
+write("nrrd_unsupported_encoding.nrrd", nrrd(with_(U8, encoding="bzip2")) + "\n", "encoding `bzip2` is not supported")
+write("nrrd_unknown_type.nrrd", nrrd(with_(U8, type="complex")) + "\n", "unknown type `complex`")
+write("nrrd_block_type.nrrd", nrrd(with_(U8, type="block")) + "\n", "type `block` is not supported")
+write("nrrd_missing_data_file.nhdr", nrrd(with_(U8, data_file="nowhere.raw")), "nowhere.raw", "cannot be opened")
+write("nrrd_garbage.nrrd", noise(300), "not a NRRD file", "wrong magic")
+write("nrrd_wrong_magic.nrrd", nrrd(U8, magic="NRRX0004") + "\n", "wrong magic")
+write("nrrd_bad_version.nrrd", nrrd(U8, magic="NRRD0009") + "\n", "unsupported NRRD version 9")
+write("nrrd_absurd_dims.nhdr", nrrd(with_(U8, sizes="100000 100000 100000", data_file="x.raw")),
+      "dimension 100000 exceeds the largest accepted")
+write("nrrd_absurd_total.nhdr", nrrd(with_(U8, sizes="65536 65536 65536", data_file="x.raw")),
+      "voxels exceed the largest accepted count")
+write("nrrd_zero_spacing.nrrd", nrrd(U8 + [("spacings", "1 0 1")]) + "\n", "spacing along axis 1 is 0")
+write("nrrd_negative_spacing.nrrd", nrrd(U8 + [("spacings", "1 1 -2")]) + "\n", "spacing along axis 2 is -2")
+write("nrrd_nan_spacing.nrrd", nrrd(U8 + [("spacings", "nan 1 1")]) + "\n", "spacing along axis 0 is NaN")
+write("nrrd_non_utf8.nrrd", nrrd(U8).encode() + b"content: caf\xe9\n\n" + bytes(64), "not valid UTF-8")
+write("nrrd_duplicate_field.nrrd", nrrd(U8 + [("sizes", "4 4 4")]) + "\n", "duplicate field", "`sizes`")
+write("nrrd_missing_sizes.nrrd", nrrd(with_(U8, sizes=None)) + "\n", "missing required field `sizes`")
+write("nrrd_missing_endian.nrrd", nrrd(with_(U8, type="short")) + "\n", "missing required field `endian`")
+write("nrrd_oblique.nhdr",
+      nrrd(U8 + [("space", "left-posterior-superior"),
+                 ("space directions", "(0.7071,0.7071,0) (-0.7071,0.7071,0) (0,0,1)"),
+                 ("data file", "x.raw")]),
+      "oblique orientations are not supported")
+write("nrrd_degenerate_directions.nhdr",
+      nrrd(U8 + [("space dimension", "3"), ("space directions", "(1,0,0) (2,0,0) (0,0,1)"), ("data file", "x.raw")]),
+      "degenerate")
+payload = gzip.compress(bytes(range(64)), mtime=0)
+write("nrrd_gzip_truncated.nrrd", nrrd(with_(U8, encoding="gzip")).encode() + b"\n" + payload[:-12],
+      "gzip", "truncated")
+write("nrrd_gzip_bomb.nrrd", nrrd(with_(U8, encoding="gzip")).encode() + b"\n" + gzip.compress(bytes(4 << 20), mtime=0),
+      "holds more than the 64 bytes")
+write("nrrd_gzip_ratio.nrrd", nrrd(with_(U8, encoding="gzip", sizes="2048 2048 1024")).encode() + b"\n" + payload,
+      "header/size mismatch", "cannot expand")
+write("nrrd_gzip_garbage.nrrd", nrrd(with_(U8, encoding="gzip")).encode() + b"\n" + noise(200),
+      "gzip data is corrupt")
+write("nrrd_zero_size.nrrd", nrrd(with_(U8, sizes="4 0 4")) + "\n", "axis 1 has size 0")
+write("nrrd_dimension_5.nrrd", nrrd(with_(U8, dimension="5", sizes="2 2 2 2 2")) + "\n", "dimension 5")
+write("nrrd_dimension_4.nrrd", nrrd(with_(U8, dimension="4", sizes="3 4 4 4")) + "\n", "dimension 4",
+      "first or last axis of size 1")
+write("nrrd_sizes_count.nrrd", nrrd(with_(U8, sizes="4 4")) + "\n", "`sizes` has 2 entries")
+write("nrrd_negative_size.nrrd", nrrd(with_(U8, sizes="4 -4 4")) + "\n", "`-4` is not a non-negative integer")
+write("nrrd_float_nan.nrrd",
+      nrrd(with_(U8, type="float", sizes="2 1 1", endian="little")).encode() + b"\n" + struct.pack("<2f", 1.0,
+                                                                                                   float("nan")),
+      "non-finite", "NaN")
+write("nrrd_unknown_field.nrrd", nrrd(U8 + [("endain", "little")]) + "\n", "unknown NRRD field `endain`")
+write("nrrd_no_data.nhdr", nrrd(U8), "no `data file` field and no data follows")
+write("nrrd_list_short.nhdr", nrrd(with_(U8, sizes="4 4 2")) + "data file: LIST\nnrrd_data_32.raw\n",
+      "LIST names 1 file(s) but the sizes need 2")
+write("nrrd_data_32.raw", bytes(32))
+write("nrrd_directions_and_spacings.nrrd",
+      nrrd(U8 + [("spacings", "1 1 1"), ("space dimension", "3"), ("space directions", "(1,0,0) (0,1,0) (0,0,1)")])
+      + "\n", "both `spacings` and `space directions`")
+write("nrrd_line_skip.nhdr", nrrd(U8 + [("line skip", "5"), ("data file", "nrrd_two_lines.txt")]),
+      "line skip 5", "only 2 complete lines")
+write("nrrd_two_lines.txt", "one\ntwo\n")
+write("nrrd_ascii_bad_value.nrrd", nrrd(with_(U8, encoding="ascii", sizes="2 2 1")) + "\n1 2 300 4\n",
+      "value 2 `300` is not a valid uint8")
+write("nrrd_ascii_too_few.nrrd", nrrd(with_(U8, encoding="ascii", sizes="2 2 1")) + "\n1 2 3\n",
+      "truncated", "found 3")
+write("nrrd_ascii_too_many.nrrd", nrrd(with_(U8, encoding="ascii", sizes="2 2 1")) + "\n1 2 3 4 5\n",
+      "more than the 4 text values")
+write("nrrd_byte_skip_negative.nrrd", nrrd(U8 + [("byte skip", "-5")]) + "\n", "byte skip -5")
+write("nrrd_byte_skip_gzip_end.nrrd", nrrd(with_(U8, encoding="gzip") + [("byte skip", "-1")]) + "\n",
+      "byte skip -1 is only allowed with raw encoding")
+write("nrrd_bad_line.nrrd", nrrd(U8) + "this is not a field\n\n", "line 6", "is not `field: value`")
+write("nrrd_int32_truncated.nhdr",
+      nrrd(with_(U8, type="int32", endian="big", data_file="nrrd_data_32.raw")), "truncated",
+      "expected 256 bytes", "found 32")
+
+# ---------------------------------------------------------------- MetaImage
+def mha(pairs, data=b"", datafile="LOCAL"):
+    text = "".join(f"{k} = {v}\n" for k, v in pairs) + f"ElementDataFile = {datafile}\n"
+    return text.encode() + data
+
+
+M8 = [("ObjectType", "Image"), ("NDims", "3"), ("DimSize", "4 4 4"), ("ElementType", "MET_UCHAR")]
+
+write("mha_truncated.mha", mha(M8, bytes(20)), "truncated", "expected 64 bytes", "found 20")
+write("mha_size_mismatch.mha", mha(M8, bytes(70)), "header/size mismatch", "expected 64 bytes", "found 70")
+write("mha_unknown_type.mha", mha(with_(M8, ElementType="MET_HALF"), bytes(64)), "unknown ElementType `MET_HALF`")
+write("mha_array_type.mha", mha(with_(M8, ElementType="MET_FLOAT_ARRAY"), bytes(64)), "is not supported")
+write("mhd_missing_data.mhd", mha(M8, datafile="absent.raw"), "absent.raw", "cannot be opened")
+write("mha_garbage.mha", b"\x00\x01\x02" + noise(200), "not a MetaImage header")
+write("mha_absurd_dims.mha", mha(with_(M8, DimSize="100000 100000 100000")), "exceeds the largest accepted")
+write("mha_negative_spacing.mha", mha(M8 + [("ElementSpacing", "1 -1 1")], bytes(64)), "spacing along axis 1 is -1")
+write("mha_nan_spacing.mha", mha(M8 + [("ElementSpacing", "1 1 nan")], bytes(64)), "spacing along axis 2 is NaN")
+write("mha_non_utf8.mha", b"ObjectType = Image\nComment = \xff\xfe\n" + mha(M8[1:], bytes(64)), "not valid UTF-8")
+write("mha_duplicate.mha", mha(M8 + [("DimSize", "4 4 4")], bytes(64)), "duplicate key", "`DimSize`")
+write("mha_missing_dimsize.mha", mha(with_(M8, DimSize=None), bytes(64)), "missing required key `DimSize`")
+write("mha_no_datafile.mha", "".join(f"{k} = {v}\n" for k, v in M8), "missing required key `ElementDataFile`")
+write("mha_oblique.mha", mha(M8 + [("TransformMatrix", "0.8 0.6 0 -0.6 0.8 0 0 0 1")], bytes(64)),
+      "oblique orientations are not supported")
+write("mha_zlib_garbage.mha", mha(M8 + [("CompressedData", "True")], noise(100)), "zlib data is corrupt")
+write("mha_zlib_bomb.mha", mha(M8 + [("CompressedData", "True")], zlib.compress(bytes(1 << 20))),
+      "holds more than the 64 bytes")
+write("mha_channels.mha", mha(M8 + [("ElementNumberOfChannels", "3")], bytes(192)), "ElementNumberOfChannels is 3")
+write("mha_object_type.mha", mha(with_(M8, ObjectType="Tube"), bytes(64)), "only `Image`")
+write("mha_bad_bool.mha", mha(M8 + [("BinaryDataByteOrderMSB", "perhaps")], bytes(64)), "neither True nor False")
+write("mha_ndims_mismatch.mha", mha(with_(M8, NDims="2"), bytes(64)), "DimSize has 3 entries but NDims is 2")
+write("mha_compressed_size.mha",
+      mha(M8 + [("CompressedData", "True"), ("CompressedDataSize", "9999")], zlib.compress(bytes(64))),
+      "9999 bytes of compressed data")
+
+# ---------------------------------------------------------------- NIfTI-1
+def nifti(dims=(3, 4, 4, 4), datatype=2, bitpix=8, pixdim=(1.0, 1.0, 1.0, 1.0), vox_offset=352.0, magic=b"n+1\0",
+          slope=0.0, inter=0.0, qform=0, sform=0, quatern=(0, 0, 0), srow=None, sizeof=348, endian="<"):
+    h = bytearray(352)
+    struct.pack_into(endian + "i", h, 0, sizeof)
+    d = list(dims) + [1] * (8 - len(dims))
+    struct.pack_into(endian + "8h", h, 40, *d)
+    struct.pack_into(endian + "hh", h, 70, datatype, bitpix)
+    p = list(pixdim) + [0.0] * (8 - len(pixdim))
+    struct.pack_into(endian + "8f", h, 76, *p)
+    struct.pack_into(endian + "fff", h, 108, vox_offset, slope, inter)
+    h[123] = 2
+    struct.pack_into(endian + "hh", h, 252, qform, sform)
+    struct.pack_into(endian + "3f", h, 256, *quatern)
+    if srow is not None:
+        struct.pack_into(endian + "12f", h, 280, *srow)
+    h[344:348] = magic
+    return bytes(h)
+
+
+write("nii_truncated.nii", nifti() + bytes(30), "truncated", "expected 64 bytes", "found 30")
+write("nii_size_mismatch.nii", nifti() + bytes(80), "header/size mismatch", "expected 64 bytes", "found 80")
+write("nii_wrong_magic.nii", nifti(magic=b"abc\0") + bytes(64), "wrong magic", "Analyze")
+write("nii_bad_sizeof.nii", nifti(sizeof=123) + bytes(64), "wrong magic", "sizeof_hdr is 123")
+write("nii_short_header.nii", nifti()[:100], "truncated", "needs 348 bytes")
+write("nii_unknown_datatype.nii", nifti(datatype=99) + bytes(64), "unknown datatype 99")
+write("nii_rgb.nii", nifti(datatype=128, bitpix=24) + bytes(192), "RGB24")
+write("nii_bitpix.nii", nifti(datatype=4, bitpix=8) + bytes(128), "bitpix 8 does not match")
+write("nii_absurd_dims.nii", nifti(dims=(3, 30000, 30000, 30000)) + bytes(64), "voxels exceed the largest accepted")
+write("nii_zero_spacing.nii", nifti(pixdim=(1.0, 1.0, 0.0, 1.0)) + bytes(64), "spacing along axis 1 is 0")
+write("nii_nan_spacing.nii", nifti(pixdim=(1.0, 1.0, 1.0, float("nan"))) + bytes(64), "spacing along axis 2 is NaN")
+write("nii_4d.nii", nifti(dims=(4, 4, 4, 4, 5)) + bytes(320), "dim[4] = 5", "not supported")
+write("nii_negative_dim.nii", nifti(dims=(3, 4, -4, 4)) + bytes(64), "dim[2] is -4")
+write("nii_oblique_qform.nii", nifti(qform=1, quatern=(0.0, 0.0, 0.2)) + bytes(64),
+      "qform", "oblique orientations are not supported")
+write("nii_oblique_sform.nii",
+      nifti(sform=1, srow=(0.8, -0.6, 0, 0, 0.6, 0.8, 0, 0, 0, 0, 1, 0)) + bytes(64),
+      "sform", "oblique orientations are not supported")
+write("nii_vox_offset.nii", nifti(vox_offset=100.0) + bytes(64), "inside the 348-byte header")
+write("nii_vox_offset_fraction.nii", nifti(vox_offset=352.5) + bytes(64), "vox_offset 352.5")
+write("nii_gz_truncated.nii.gz", gzip.compress(nifti() + bytes(64), mtime=0)[:-30], "truncated")
+write("nii_gz_bomb.nii.gz", gzip.compress(nifti() + bytes(1 << 20), mtime=0), "holds more than the 416 bytes")
+write("nii_gz_garbage.nii.gz", b"\x1f\x8b" + noise(100), "gzip data is corrupt")
+write("nii_nifti2.nii", struct.pack("<i", 540) + bytes(600), "NIfTI-2")
+write("nii_float_inf.nii",
+      nifti(dims=(3, 2, 1, 1), datatype=16, bitpix=32) + struct.pack("<2f", 1.0, float("inf")), "non-finite")
+write("nii_f64_overflow.nii",
+      nifti(dims=(3, 2, 1, 1), datatype=64, bitpix=64) + struct.pack("<2d", 1.0, 1e300), "outside the f32 range")
+write("nii_bad_slope.nii", nifti(slope=float("inf")) + bytes(64), "scl_slope inf")
+write("nii_pair_missing_img.hdr", nifti(magic=b"ni1\0", vox_offset=0.0), "nii_pair_missing_img.img",
+      "cannot be opened")
+
+# ---------------------------------------------------------------- neither
+write("unknown_format.dat", noise(100), "unrecognised volume format")
+write("headerless.raw", bytes(64), "headerless file carries no dimensions")
+
+with open(os.path.join(HERE, "cases.tsv"), "w") as f:
+    f.write("# file<TAB>phrases the load error must contain (tab separated); `(data)` marks a helper file\n")
+    for name, phrases in cases:
+        f.write(name + "\t" + ("\t".join(phrases) if phrases else "(data)") + "\n")
+print(f"{len(cases)} files")
