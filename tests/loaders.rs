@@ -724,3 +724,37 @@ fn non_finite_floats_are_refused_naming_the_file() {
         other => panic!("{other}"),
     }
 }
+
+#[test]
+fn committed_fixtures_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/valid");
+    let n = 24;
+    let u8s = VoxelData::U8((0..n).map(|i| 10 * i as u8).collect());
+    let i16s = VoxelData::I16((0..n).map(|i| 100 * i as i16 - 1000).collect());
+    let u16s = VoxelData::U16((0..n).map(|i| 1000 * i as u16).collect());
+    let f32s = VoxelData::F32((0..n).map(|i| 0.25 * i as f32 - 2.0).collect());
+    let f64s = VoxelData::F32((0..n).map(|i| (i as f64 / 3.0) as f32).collect());
+    let scaled = VoxelData::F32((0..n).map(|i| 5.0 * i as f32 - 3.0).collect());
+    for (name, want) in [
+        ("tiny_u8.nrrd", &u8s),
+        ("tiny_i16_gzip.nrrd", &i16s),
+        ("tiny_f32.nhdr", &f32s),
+        ("tiny_u16.mha", &u16s),
+        ("tiny_i16_zlib.mha", &i16s),
+        ("tiny_f64.mhd", &f64s),
+        ("tiny_i16.nii", &i16s),
+        ("tiny_u16_be.nii.gz", &u16s),
+        ("tiny_u8_scaled.nii", &scaled),
+    ] {
+        let (v, info) = loaders::load_with_info(dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(v.data(), want, "{name}");
+        assert_eq!((v.dims(), v.spacing()), ([4, 3, 2], [0.5, 1.0, 2.0]), "{name}");
+        assert!(!info.to_string().is_empty());
+    }
+    let tf = loaders::load_transfer_function(dir.join("tf_object.json")).unwrap();
+    assert_eq!(tf.interpolation(), Interpolation::Opacity { unit_distance: 2.0 });
+    assert_eq!(tf.extinction_at(240.0), f64::INFINITY);
+    let tf = loaders::load_transfer_function(dir.join("tf_extinction.json")).unwrap();
+    assert_eq!(tf.interpolation(), Interpolation::Extinction);
+    assert_eq!(tf.extinction_at(-500.0), 1.5);
+}

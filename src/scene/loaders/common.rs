@@ -267,11 +267,13 @@ pub(crate) struct Region<'a> {
 
 /// Opens a file, saying which file failed and why.
 pub(crate) fn open(path: &Path, role: &str) -> std::result::Result<(File, u64), String> {
-    let file = File::open(path).map_err(|e| format!("{role} cannot be opened: {e}"))?;
-    let len = file.metadata().map_err(|e| format!("{role}: cannot read its size: {e}"))?.len();
-    if !file.metadata().map(|m| m.is_file()).unwrap_or(false) {
+    // Checked before opening: opening a FIFO would block, and a device has no length.
+    let meta = std::fs::metadata(path).map_err(|e| format!("{role} cannot be opened: {e}"))?;
+    if !meta.is_file() {
         return Err(format!("{role} is not a regular file"));
     }
+    let file = File::open(path).map_err(|e| format!("{role} cannot be opened: {e}"))?;
+    let len = file.metadata().map_err(|e| format!("{role}: cannot read its size: {e}"))?.len();
     Ok((file, len))
 }
 

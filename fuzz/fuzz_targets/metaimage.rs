@@ -1,0 +1,15 @@
+//! MetaImage header parser: any bytes, never a panic; an accepted header has sane dimensions.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use vkdvr::scene::loaders::parse_metaimage_header;
+use vkdvr::scene::volume::MAX_VOXELS;
+
+fuzz_target!(|data: &[u8]| {
+    if let Ok(h) = parse_metaimage_header(data) {
+        assert!(h.dims.iter().all(|&d| d > 0));
+        assert!(h.dims.iter().map(|&d| d as u64).product::<u64>() <= MAX_VOXELS);
+        assert!(h.spacing.iter().all(|s| s.is_finite() && *s > 0.0));
+        assert!(h.data_offset <= data.len());
+    }
+});

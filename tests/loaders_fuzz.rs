@@ -1,0 +1,268 @@
+//! A deterministic stand-in for the cargo-fuzz targets in fuzz/: each header parser, and each
+//! full loader through a file, runs on thousands of mutated inputs from a fixed-seed PRNG.
+//! Nothing may panic, and whatever loads must be a consistent volume.
+
+use std::io::Write;
+
+use vkdvr::scene::loaders::{self, parse_metaimage_header, parse_nifti_header, parse_nrrd_header};
+use vkdvr::scene::volume::MAX_VOXELS;
+
+/// xorshift64*: small, fast, and the same sequence everywhere.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        if n == 0 {
+            0
+        } else {
+            (self.next() % n as u64) as usize
+        }
+    }
+}
+
+const INTERESTING: &[&str] = &[
+    "0",
+    "-1",
+    "1",
+    "2",
+    "4",
+    "-0",
+    "65536",
+    "65537",
+    "100000",
+    "4294967296",
+    "18446744073709551616",
+    "99999999999999999999999",
+    "nan",
+    "inf",
+    "-inf",
+    "1e308",
+    "-1e-308",
+    "0.5",
+    "",
+    "LIST",
+    "LOCAL",
+    "none",
+    "(1,0,0)",
+    "(0.7,0.7,0)",
+    "%d",
+    "True",
+    "gzip",
+    "ascii",
+    "hex",
+    "big",
+];
+
+/// One mutation of `seed`: byte edits, spliced tokens, deleted or repeated ranges, truncation.
+fn mutate(rng: &mut Rng, seed: &[u8]) -> Vec<u8> {
+    let mut data = seed.to_vec();
+    for _ in 0..1 + rng.below(4) {
+        let len = data.len();
+        match rng.below(8) {
+            0 if len > 0 => {
+                let i = rng.below(len);
+                data[i] = rng.next() as u8;
+            }
+            1 if len > 0 => {
+                let i = rng.below(len);
+                data[i] ^= 1 << rng.below(8);
+            }
+            2 => {
+                let i = rng.below(len + 1);
+                let token = INTERESTING[rng.below(INTERESTING.len())].as_bytes();
+                data.splice(i..i, token.iter().copied());
+            }
+            3 if len > 0 => {
+                // Replace a run of digits (a header number) with an interesting token.
+                let start = rng.below(len);
+                if let Some(off) = data[start..].iter().position(|b| b.is_ascii_digit()) {
+                    let a = start + off;
+                    let b = a + data[a..].iter().take_while(|b| b.is_ascii_digit() || **b == b'.').count();
+                    let token = INTERESTING[rng.below(INTERESTING.len())].as_bytes();
+                    data.splice(a..b, token.iter().copied());
+                }
+            }
+            4 if len > 0 => {
+                let a = rng.below(len);
+                let b = (a + rng.below(64)).min(len);
+                data.drain(a..b);
+            }
+            5 if len > 0 => {
+                // Repeat a range (duplicate header lines).
+                let a = rng.below(len);
+                let b = (a + rng.below(48)).min(len);
+                let copy = data[a..b].to_vec();
+                data.splice(a..a, copy);
+            }
+            6 => {
+                let keep = rng.below(len + 1);
+                data.truncate(keep);
+            }
+            _ => {
+                let i = rng.below(len + 1);
+                let noise: Vec<u8> = (0..rng.below(16)).map(|_| rng.next() as u8).collect();
+                data.splice(i..i, noise);
+            }
+        }
+    }
+    data
+}
+
+fn nrrd_seed() -> Vec<u8> {
+    let mut s = b"NRRD0005\n# comment\ntype: short\ndimension: 3\nsizes: 3 2 2\nendian: big\nencoding: raw\n\
+                  space: left-posterior-superior\nspace directions: (0.5,0,0) (0,-0.5,0) (0,0,2)\nbyte skip: 0\n\
+                  kinds: domain domain domain\nk:=v\n\n"
+        .to_vec();
+    s.extend((0..24u8).map(|i| i.wrapping_mul(37)));
+    s
+}
+
+fn nrrd_gzip_seed() -> Vec<u8> {
+    let mut s = b"NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 1\nendian: little\nencoding: gzip\nspacings: 1 1 1\n\n"
+        .to_vec();
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    for v in [1.0f32, -2.0, 3.5, 0.0] {
+        e.write_all(&v.to_le_bytes()).expect("gzip");
+    }
+    s.extend(e.finish().expect("gzip"));
+    s
+}
+
+fn metaimage_seed() -> Vec<u8> {
+    let mut s = b"ObjectType = Image\nNDims = 3\nDimSize = 3 2 2\nElementType = MET_USHORT\nElementSpacing = 1 0.5 2\n\
+                  BinaryDataByteOrderMSB = False\nTransformMatrix = 1 0 0 0 -1 0 0 0 1\nHeaderSize = 0\n\
+                  ElementDataFile = LOCAL\n"
+        .to_vec();
+    s.extend((0..24u8).map(|i| i.wrapping_mul(11)));
+    s
+}
+
+fn nifti_seed(big: bool) -> Vec<u8> {
+    let mut h = vec![0u8; 352];
+    let mut put = |at: usize, le: &[u8]| {
+        let mut b = le.to_vec();
+        if big {
+            b.reverse();
+        }
+        h[at..at + b.len()].copy_from_slice(&b);
+    };
+    put(0, &348i32.to_le_bytes());
+    for (i, d) in [3i16, 3, 2, 2, 1, 1, 1, 1].iter().enumerate() {
+        put(40 + 2 * i, &d.to_le_bytes());
+    }
+    put(70, &4i16.to_le_bytes());
+    put(72, &16i16.to_le_bytes());
+    for (i, p) in [1.0f32, 0.5, 1.0, 2.0].iter().enumerate() {
+        put(76 + 4 * i, &p.to_le_bytes());
+    }
+    put(108, &352f32.to_le_bytes());
+    put(112, &2f32.to_le_bytes());
+    put(252, &1i16.to_le_bytes());
+    put(254, &1i16.to_le_bytes());
+    put(264, &1f32.to_le_bytes());
+    for (i, v) in [0.5f32, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0].iter().enumerate() {
+        put(280 + 4 * i, &v.to_le_bytes());
+    }
+    h[344..348].copy_from_slice(b"n+1\0");
+    h.extend((0..24u8).map(|i| i.wrapping_mul(13)));
+    h
+}
+
+#[test]
+fn header_parsers_never_panic() {
+    let mut rng = Rng(0x5eed_1234_abcd_0001);
+    let seeds: [(&str, Vec<u8>); 5] = [
+        ("nrrd", nrrd_seed()),
+        ("nrrd-gzip", nrrd_gzip_seed()),
+        ("metaimage", metaimage_seed()),
+        ("nifti-le", nifti_seed(false)),
+        ("nifti-be", nifti_seed(true)),
+    ];
+    let mut accepted = [0usize; 5];
+    for (k, (name, seed)) in seeds.iter().enumerate() {
+        assert!(
+            match *name {
+                "metaimage" => parse_metaimage_header(seed).is_ok(),
+                n if n.starts_with("nifti") => parse_nifti_header(seed).is_ok(),
+                _ => parse_nrrd_header(seed).is_ok(),
+            },
+            "the {name} seed must parse"
+        );
+        for _ in 0..4000 {
+            let input = mutate(&mut rng, seed);
+            // Every parser sees every input: a parser must survive the others' formats too.
+            let results = [
+                parse_nrrd_header(&input).map(|h| h.dims),
+                parse_metaimage_header(&input).map(|h| h.dims),
+                parse_nifti_header(&input).map(|h| h.dims),
+            ];
+            for dims in results.into_iter().flatten() {
+                assert!(dims.iter().all(|&d| d > 0));
+                assert!(dims.iter().map(|&d| d as u64).product::<u64>() <= MAX_VOXELS);
+                accepted[k] += 1;
+            }
+        }
+    }
+    // The mutations are mild enough that some inputs still parse (the search is not trivial).
+    assert!(accepted.iter().all(|&n| n > 100), "{accepted:?}");
+}
+
+#[test]
+fn loaders_never_panic_on_mutated_files() {
+    let dir = std::env::temp_dir().join(format!("vkdvr-loaders-fuzz-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let mut rng = Rng(0x5eed_1234_abcd_0002);
+    let seeds: [(&str, Vec<u8>); 5] = [
+        ("m.nrrd", nrrd_seed()),
+        ("g.nrrd", nrrd_gzip_seed()),
+        ("m.mha", metaimage_seed()),
+        ("m.nii", nifti_seed(false)),
+        ("b.nii", nifti_seed(true)),
+    ];
+    let mut loaded = 0;
+    for (name, seed) in &seeds {
+        let path = dir.join(name);
+        std::fs::write(&path, seed).expect("write");
+        loaders::load(&path).unwrap_or_else(|e| panic!("seed {name}: {e}"));
+        for _ in 0..400 {
+            std::fs::write(&path, mutate(&mut rng, seed)).expect("write");
+            if let Ok(v) = loaders::load(&path) {
+                assert_eq!(v.data().len() as u64, v.voxel_count());
+                assert!(v.spacing().iter().all(|s| s.is_finite() && *s > 0.0));
+                loaded += 1;
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(loaded > 50, "{loaded}");
+}
+
+#[test]
+fn transfer_function_parser_never_panics() {
+    let mut rng = Rng(0x5eed_1234_abcd_0003);
+    let seeds = [
+        br#"[[0, 0,0,0, 0], [25, 0,0,0, 0], [45, 0.85,0.55,0.45, 0.04], [255, 1,1,1, 1]]"#.to_vec(),
+        br#"{"unit_distance": 2, "points": [[-1024, 0,0,0, 0], [3071, 1,1,1, 0.9]]}"#.to_vec(),
+        br#"{"extinction": [[0, 1,0,0, 2], [1, 1,0,0, "inf"]]}"#.to_vec(),
+    ];
+    for seed in &seeds {
+        for _ in 0..3000 {
+            let input = mutate(&mut rng, seed);
+            if let Ok(text) = std::str::from_utf8(&input) {
+                if let Ok(tf) = loaders::parse_transfer_function(text) {
+                    let (lo, hi) = tf.domain();
+                    for i in 0..=8 {
+                        assert!(!tf.extinction_at(lo + (hi - lo) * i as f64 / 8.0).is_nan());
+                    }
+                }
+            }
+        }
+    }
+}
