@@ -601,7 +601,7 @@ fn read_hex(
     if expected > text_len / 2 {
         return Err(format!(
             "truncated: expected {expected} bytes as hex ({} digits) but {role} holds only {text_len} bytes",
-            expected * 2
+            expected.saturating_mul(2)
         ));
     }
     let len = usize::try_from(expected).map_err(|_| "too many bytes".to_string())?;
@@ -985,7 +985,12 @@ pub(crate) fn axis_aligned(
             ));
         }
         used[main] = Some(axis);
-        lengths.push((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+        // Scaled by the largest component so that neither 1e200 nor 1e-200 over/underflows.
+        let length = m * d.iter().map(|c| (c / m) * (c / m)).sum::<f64>().sqrt();
+        if !(length.is_finite() && length > 0.0) {
+            return Err(format!("{what}: axis {axis} has length {length}, which is not a usable spacing"));
+        }
+        lengths.push(length);
         let name = axis_name(space_names, main);
         if d[main] < 0.0 {
             notes.push(format!(

@@ -131,10 +131,11 @@ pub struct VolumeInfo {
 }
 
 impl VolumeInfo {
-    /// Whether the conversion to the in-memory type can change values (the notes say whether
-    /// it actually did).
+    /// Whether the conversion to the in-memory type can change values: a type that f32 cannot
+    /// hold exactly, or a scaling (NIfTI `scl_slope`/`scl_inter`). The notes say whether it
+    /// actually did.
     pub fn lossy(&self) -> bool {
-        !self.original_type.is_exact_in_memory()
+        !(self.original_type.is_exact_in_memory() && self.stored_type == self.original_type.stored_type())
     }
 }
 
@@ -178,7 +179,7 @@ impl fmt::Display for VolumeInfo {
             "type:      {} in the file, {} in memory ({})",
             self.original_type,
             self.stored_type.name(),
-            if self.lossy() { "may round" } else { "exact" }
+            if self.lossy() { "converted: see the notes" } else { "exact" }
         )?;
         writeln!(f, "values:    {} .. {}", self.value_range.0, self.value_range.1)?;
         writeln!(
@@ -246,7 +247,7 @@ fn detect(path: &Path) -> Result<Kind> {
         return Ok(kind);
     }
     let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-    if name.ends_with(".raw") || name.ends_with(".img") && !name.ends_with(".nii.img") {
+    if name.ends_with(".raw") || name.ends_with(".img") {
         let hint = if name.ends_with(".img") {
             "for a NIfTI/Analyze pair, open the .hdr file"
         } else {
