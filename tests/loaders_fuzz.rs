@@ -125,8 +125,9 @@ fn nrrd_seed() -> Vec<u8> {
 }
 
 fn nrrd_gzip_seed() -> Vec<u8> {
-    let mut s = b"NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 1\nendian: little\nencoding: gzip\nspacings: 1 1 1\n\n"
-        .to_vec();
+    let mut s =
+        b"NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 1\nendian: little\nencoding: gzip\nspacings: 1 1 1\n\n"
+            .to_vec();
     let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
     for v in [1.0f32, -2.0, 3.5, 0.0] {
         e.write_all(&v.to_le_bytes()).expect("gzip");
@@ -231,9 +232,14 @@ fn loaders_never_panic_on_mutated_files() {
         let path = dir.join(name);
         std::fs::write(&path, seed).expect("write");
         loaders::load(&path).unwrap_or_else(|e| panic!("seed {name}: {e}"));
-        for _ in 0..400 {
+        for i in 0..400 {
+            // A new file each time: truncating and rewriting one file makes ext4 flush it on
+            // close (auto_da_alloc), which costs milliseconds per case.
+            let path = dir.join(format!("{i}{name}"));
             std::fs::write(&path, mutate(&mut rng, seed)).expect("write");
-            if let Ok(v) = loaders::load(&path) {
+            let result = loaders::load(&path);
+            let _ = std::fs::remove_file(&path);
+            if let Ok(v) = result {
                 assert_eq!(v.data().len() as u64, v.voxel_count());
                 assert!(v.spacing().iter().all(|s| s.is_finite() && *s > 0.0));
                 loaded += 1;
