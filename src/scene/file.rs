@@ -294,7 +294,7 @@ impl Scene {
         let fail = |problem: String| Error::SceneFile { path: origin.to_path_buf(), problem };
         let file: SceneFile = toml::from_str(text).map_err(|e| fail(e.to_string()))?;
         let volume = build_volume(&file.volume, base).map_err(|e| wrap(e, origin))?;
-        let transfer_function = build_transfer_function(&file.transfer_function, base).map_err(|e| wrap(e, origin))?;
+        let transfer_function = build_transfer_function(&file.transfer_function, base, volume.value_range()).map_err(|e| wrap(e, origin))?;
         let settings = build_settings(&file.render).map_err(&fail)?;
         let (width, height) = (file.image.width, file.image.height);
         if !(1..=MAX_IMAGE_SIDE).contains(&width) || !(1..=MAX_IMAGE_SIDE).contains(&height) {
@@ -394,7 +394,7 @@ fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
     }
 }
 
-fn build_transfer_function(t: &TransferFunctionSection, base: &Path) -> Result<TransferFunction> {
+fn build_transfer_function(t: &TransferFunctionSection, base: &Path, range: (f64, f64)) -> Result<TransferFunction> {
     let given = [t.opacity.is_some(), t.extinction.is_some(), t.file.is_some(), t.preset.is_some()];
     if given.iter().filter(|&&g| g).count() != 1 {
         return Err(Error::InvalidTransferFunction(
@@ -414,7 +414,7 @@ fn build_transfer_function(t: &TransferFunctionSection, base: &Path) -> Result<T
         return crate::scene::sources::load_transfer_function(&base.join(file));
     }
     match &t.preset {
-        Some(name) => crate::scene::sources::preset(name),
+        Some(name) => crate::scene::sources::preset(name, range),
         None => Err(Error::InvalidTransferFunction("no transfer function given".into())),
     }
 }

@@ -3,6 +3,8 @@
 pub mod builtin;
 pub mod camera;
 pub mod file;
+pub mod loaders;
+pub mod presets;
 pub mod settings;
 pub mod sources;
 pub mod transfer_function;

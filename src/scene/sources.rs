@@ -1,33 +1,41 @@
-//! Where scene files get volumes and transfer functions from files and presets.
-//! (Thin adapter over the loaders.)
+//! Where scene files get volumes and transfer functions from: files (through the loaders)
+//! and named presets.
 
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::scene::{TransferFunction, Volume};
+use crate::scene::loaders::{self, Endian, ScalarType};
+use crate::scene::{presets, TransferFunction, Volume};
 
-/// Loads a volume file, format by extension.
+/// Loads a volume file, format by extension (or by its first bytes).
 pub fn load_volume(path: &Path) -> Result<Volume> {
-    Err(Error::VolumeFile { path: path.to_path_buf(), problem: "volume files are not supported yet".into() })
+    loaders::load(path)
 }
 
-/// Loads a headerless raw file described in a scene.
+/// Loads a headerless raw file described in a scene: dims, voxel type (`u8`, `i16`, `float`,
+/// … any NRRD spelling), spacing (default 1) and endianness (default little).
 pub fn load_raw_described(
     path: &Path,
-    _dims: [u32; 3],
-    _voxel_type: &str,
-    _spacing: Option<[f64; 3]>,
-    _endian: Option<&str>,
+    dims: [u32; 3],
+    voxel_type: &str,
+    spacing: Option<[f64; 3]>,
+    endian: Option<&str>,
 ) -> Result<Volume> {
-    Err(Error::VolumeFile { path: path.to_path_buf(), problem: "raw files are not supported yet".into() })
+    let bad = |problem: String| Error::VolumeFile { path: path.to_path_buf(), problem };
+    let scalar: ScalarType = voxel_type.parse().map_err(|e: loaders::ParseError| bad(e.message().to_string()))?;
+    let endian: Endian = match endian {
+        None => Endian::Little,
+        Some(e) => e.parse().map_err(|e: loaders::ParseError| bad(e.message().to_string()))?,
+    };
+    loaders::load_raw(path, dims, scalar, spacing.unwrap_or([1.0; 3]), endian)
 }
 
-/// Loads a transfer-function file.
+/// Loads a transfer-function file (the JSON control-point lists of `shared/data/tf`).
 pub fn load_transfer_function(path: &Path) -> Result<TransferFunction> {
-    Err(Error::TransferFunctionFile { path: path.to_path_buf(), problem: "not supported yet".into() })
+    loaders::load_transfer_function(path)
 }
 
-/// A named preset.
-pub fn preset(name: &str) -> Result<TransferFunction> {
-    Err(Error::InvalidTransferFunction(format!("unknown preset `{name}`")))
+/// A named preset; presets relative to the value range are stretched onto `range`.
+pub fn preset(name: &str, range: (f64, f64)) -> Result<TransferFunction> {
+    presets::preset_for_range(name, range)
 }
