@@ -72,6 +72,11 @@ enum Command {
     },
     /// List Vulkan devices and why each is or is not usable.
     Devices,
+    /// Print what a volume file holds: format, dims, type, spacing, value range, bytes.
+    Info {
+        /// NRRD (.nrrd/.nhdr), MetaImage (.mha/.mhd) or NIfTI-1 (.nii/.nii.gz).
+        file: PathBuf,
+    },
     /// Time scenes rendered with their plan against the same scenes with every feature
     /// compiled in but unused, and write the savings as Markdown.
     PlanBench {
@@ -387,6 +392,11 @@ fn run(cli: Cli) -> Result<()> {
             render_scene(&cli.global, &scene, &output, explain)
         }
         Some(Command::Devices) => devices(&cli.global),
+        Some(Command::Info { file }) => {
+            let info = vkdvr::scene::loaders::describe(&file)?;
+            print!("{info}");
+            Ok(())
+        }
         Some(Command::Bench { scene, runs, warmup }) => {
             let scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
             bench(&cli.global, &scene, runs, warmup)

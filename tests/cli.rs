@@ -85,3 +85,27 @@ fn devices_lists_a_usable_device() {
     let devices = list.as_array().unwrap();
     assert!(devices.iter().any(|d| d["chosen"] == true && d["problems"].as_array().unwrap().is_empty()));
 }
+
+#[test]
+fn info_describes_a_shared_volume_and_refuses_garbage() {
+    let out = vkdvr(&["info", "../shared/data/stent_128x128x256_uint8.nhdr"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("128 x 128 x 256") && text.contains("0 .. 32"), "{text}");
+    let garbage = vkdvr(&["info", "Cargo.toml"]);
+    assert!(!garbage.status.success());
+    assert!(String::from_utf8_lossy(&garbage.stderr).contains("unrecognised volume format"));
+}
+
+#[test]
+fn shared_data_scenes_render() {
+    for scene in ["scenes/data/stent.toml", "scenes/data/brainsmall.toml", "scenes/data/lung1_ct.toml"] {
+        let out_png = temp_path(&format!("{}.png", scene.replace('/', "_")));
+        let out = vkdvr(&["--json", "render", scene, "-o", out_png.to_str().unwrap(), "--width", "48", "--height", "40"]);
+        assert!(out.status.success(), "{scene}: {}", String::from_utf8_lossy(&out.stderr));
+        let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert!(summary["samples"].as_u64().unwrap() > 0, "{scene}");
+        let img = image::open(&out_png).unwrap().to_rgb8();
+        assert!(img.pixels().any(|p| p[0] > 60), "{scene}: the volume must be visible");
+    }
+}
