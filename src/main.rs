@@ -103,6 +103,16 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         warmup: usize,
     },
+    /// Run the numerical-stability matrix (stiff and extreme cases, every path) and write
+    /// DIR/stability.md, DIR/stability.csv and DIR/stability.json.
+    Stress {
+        /// Output directory.
+        #[arg(short, long, default_value = "docs")]
+        output: PathBuf,
+        /// The reduced matrix of the tests instead of the full one.
+        #[arg(long)]
+        reduced: bool,
+    },
 }
 
 #[derive(Serialize)]
@@ -376,6 +386,49 @@ fn devices(global: &GlobalArgs) -> Result<()> {
     Ok(())
 }
 
+/// `vkdvr stress`: runs [`vkdvr::stress::run_matrix`] and writes its report.
+fn stress(global: &GlobalArgs, output: &Path, reduced: bool) -> Result<()> {
+    let ctx = context(global)?;
+    let limits = &ctx.device_info().limits;
+    let (dim3d, bits) = (limits.max_image_dimension3_d, limits.sub_texel_precision_bits);
+    let options = if reduced {
+        vkdvr::stress::MatrixOptions::reduced(dim3d, bits)
+    } else {
+        vkdvr::stress::MatrixOptions::full(dim3d, bits)
+    };
+    let quiet = global.json;
+    let report = vkdvr::stress::run_matrix(&ctx, &options, |i, n, name| {
+        if !quiet {
+            eprintln!("[{:>3}/{n}] {name}", i + 1);
+        }
+    })?;
+    std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
+    let write = |name: &str, text: String| -> Result<()> {
+        let path = output.join(name);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    };
+    write("stability.md", report.to_markdown())?;
+    write("stability.csv", report.to_csv())?;
+    write("stability.json", report.to_json()?)?;
+    let failures = report.failures();
+    if global.json {
+        println!("{}", serde_json::json!({ "cases": report.cases.len(), "failures": failures, "seconds": report.seconds }));
+    } else {
+        println!(
+            "{} cases in {:.1} s; {} counted failure(s); wrote {}/stability.{{md,csv,json}}",
+            report.cases.len(),
+            report.seconds,
+            failures.len(),
+            output.display()
+        );
+        for f in &failures {
+            println!("  FAIL {f}");
+        }
+    }
+    report_validation(&ctx);
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         None => render_scene(&cli.global, &Scene::demo()?, Path::new("vkdvr-demo.png"), false),
@@ -401,6 +454,7 @@ fn run(cli: Cli) -> Result<()> {
             let scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
             bench(&cli.global, &scene, runs, warmup)
         }
+        Some(Command::Stress { output, reduced }) => stress(&cli.global, &output, reduced),
     }
 }
 
