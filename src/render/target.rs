@@ -26,6 +26,16 @@ pub struct RenderTarget {
 impl RenderTarget {
     /// Creates the target after checking the size.
     pub fn new(ctx: &Arc<GpuContext>, width: u32, height: u32) -> Result<Self> {
+        Self::create(ctx, width, height, false)
+    }
+
+    /// A target whose result image and sample counters can also be cleared by transfer
+    /// commands (TRANSFER_DST usage), for passes that write only part of the image.
+    pub fn new_clearable(ctx: &Arc<GpuContext>, width: u32, height: u32) -> Result<Self> {
+        Self::create(ctx, width, height, true)
+    }
+
+    fn create(ctx: &Arc<GpuContext>, width: u32, height: u32, clearable: bool) -> Result<Self> {
         if width == 0 || height == 0 {
             return Err(Error::InvalidSettings(format!("image size {width}x{height} has a zero side")));
         }
@@ -33,8 +43,20 @@ impl RenderTarget {
         Ok(Self {
             width,
             height,
-            result: ReadbackImage::new(ctx, width, height, vk::Format::R32G32B32A32_SFLOAT, "result image")?,
-            sample_counts: ReadbackBuffer::new(ctx, pixels * 4, "sample counters")?,
+            result: ReadbackImage::with_usage(
+                ctx,
+                width,
+                height,
+                vk::Format::R32G32B32A32_SFLOAT,
+                if clearable { vk::ImageUsageFlags::TRANSFER_DST } else { vk::ImageUsageFlags::empty() },
+                "result image",
+            )?,
+            sample_counts: ReadbackBuffer::with_usage(
+                ctx,
+                pixels * 4,
+                if clearable { vk::BufferUsageFlags::TRANSFER_DST } else { vk::BufferUsageFlags::empty() },
+                "sample counters",
+            )?,
             params: Buffer::new(
                 ctx,
                 std::mem::size_of::<RenderParams>() as u64,

@@ -37,6 +37,16 @@ impl Access {
     /// A clear writing the resource.
     pub const CLEAR_WRITE: Self =
         Self { stage: vk::PipelineStageFlags2::CLEAR, access: vk::AccessFlags2::TRANSFER_WRITE };
+    /// A `vkCmdFillBuffer` writing the buffer. The specification puts fills among the clear
+    /// commands (CLEAR stage), while validation layers before 1.3.280 track them in the COPY
+    /// stage (KhronosGroup/Vulkan-ValidationLayers#7406); naming both stages is exact under
+    /// either reading.
+    pub const FILL_WRITE: Self = Self {
+        stage: vk::PipelineStageFlags2::from_raw(
+            vk::PipelineStageFlags2::CLEAR.as_raw() | vk::PipelineStageFlags2::COPY.as_raw(),
+        ),
+        access: vk::AccessFlags2::TRANSFER_WRITE,
+    };
     /// Compute shaders sampling the resource.
     pub const COMPUTE_SAMPLED_READ: Self =
         Self { stage: vk::PipelineStageFlags2::COMPUTE_SHADER, access: vk::AccessFlags2::SHADER_SAMPLED_READ };
@@ -99,6 +109,77 @@ pub fn buffer_barrier(device: &ash::Device, cmd: vk::CommandBuffer, buffer: vk::
     let dependency = vk::DependencyInfo::default().buffer_memory_barriers(&barrier);
     // SAFETY: cmd is recording; the buffer is valid.
     unsafe { device.cmd_pipeline_barrier2(cmd, &dependency) };
+}
+
+/// Records one memory dependency covering several whole colour images (kept in GENERAL) and
+/// whole buffers, as a single `vkCmdPipelineBarrier2`: what a read-modify-write pass over
+/// storage resources needs between dispatches.
+pub fn storage_barrier(
+    device: &ash::Device,
+    cmd: vk::CommandBuffer,
+    images: &[vk::Image],
+    buffers: &[vk::Buffer],
+    src: Access,
+    dst: Access,
+) {
+    let image_barriers: Vec<_> = images
+        .iter()
+        .map(|&image| {
+            vk::ImageMemoryBarrier2::default()
+                .src_stage_mask(src.stage)
+                .src_access_mask(src.access)
+                .dst_stage_mask(dst.stage)
+                .dst_access_mask(dst.access)
+                .old_layout(vk::ImageLayout::GENERAL)
+                .new_layout(vk::ImageLayout::GENERAL)
+                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .image(image)
+                .subresource_range(color_range())
+        })
+        .collect();
+    let buffer_barriers: Vec<_> = buffers
+        .iter()
+        .map(|&buffer| {
+            vk::BufferMemoryBarrier2::default()
+                .src_stage_mask(src.stage)
+                .src_access_mask(src.access)
+                .dst_stage_mask(dst.stage)
+                .dst_access_mask(dst.access)
+                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .buffer(buffer)
+                .offset(0)
+                .size(vk::WHOLE_SIZE)
+        })
+        .collect();
+    let dependency =
+        vk::DependencyInfo::default().image_memory_barriers(&image_barriers).buffer_memory_barriers(&buffer_barriers);
+    // SAFETY: cmd is recording; the images (in GENERAL) and buffers are valid.
+    unsafe { device.cmd_pipeline_barrier2(cmd, &dependency) };
+}
+
+/// Records a clear of a whole colour image to `color` (float formats). The image must be in
+/// `layout` (GENERAL or TRANSFER_DST_OPTIMAL) and created with TRANSFER_DST usage; the clear is
+/// an [`Access::CLEAR_WRITE`].
+pub fn clear_color_image(
+    device: &ash::Device,
+    cmd: vk::CommandBuffer,
+    image: vk::Image,
+    layout: vk::ImageLayout,
+    color: [f32; 4],
+) {
+    let value = vk::ClearColorValue { float32: color };
+    // SAFETY: cmd is recording outside a render pass; the image is valid, in `layout`, with
+    // TRANSFER_DST usage (the caller's contract).
+    unsafe { device.cmd_clear_color_image(cmd, image, layout, &value, &[color_range()]) };
+}
+
+/// Records a fill of a whole buffer with the 32-bit word `value`. The buffer needs
+/// TRANSFER_DST usage; the fill is an [`Access::FILL_WRITE`].
+pub fn fill_buffer(device: &ash::Device, cmd: vk::CommandBuffer, buffer: vk::Buffer, value: u32) {
+    // SAFETY: cmd is recording outside a render pass; WHOLE_SIZE rounds down to a multiple of 4.
+    unsafe { device.cmd_fill_buffer(cmd, buffer, 0, vk::WHOLE_SIZE, value) };
 }
 
 /// Work groups needed to cover `n` items with groups of `group` (a ceiling divide; `n / group`

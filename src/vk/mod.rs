@@ -15,7 +15,9 @@ pub mod transfer;
 
 pub use ash::vk as raw;
 pub use buffer::Buffer;
-pub use command::{buffer_barrier, group_count, image_barrier, Access};
+pub use command::{
+    buffer_barrier, clear_color_image, fill_buffer, group_count, image_barrier, storage_barrier, Access,
+};
 pub use context::{list_devices, ContextOptions, DeviceInfo, DeviceReport, GpuContext, TransferMode, Validation};
 pub use image::{Image, ImageDesc, Sampler};
 pub use memory::MemoryLocation;

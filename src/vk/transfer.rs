@@ -187,23 +187,40 @@ pub struct ReadbackImage {
 impl ReadbackImage {
     /// Creates the image (and its staging buffer on the staged path).
     pub fn new(ctx: &Arc<GpuContext>, width: u32, height: u32, format: vk::Format, what: &str) -> Result<Self> {
+        Self::with_usage(ctx, width, height, format, vk::ImageUsageFlags::empty(), what)
+    }
+
+    /// Like [`ReadbackImage::new`], with `extra_usage` on top of STORAGE (e.g. TRANSFER_DST for
+    /// a pass that clears the image first). The direct path is taken only where linear images
+    /// support the extra usage too.
+    pub fn with_usage(
+        ctx: &Arc<GpuContext>,
+        width: u32,
+        height: u32,
+        format: vk::Format,
+        extra_usage: vk::ImageUsageFlags,
+        what: &str,
+    ) -> Result<Self> {
         let base = ImageDesc {
             image_type: vk::ImageType::TYPE_2D,
             format,
             extent: vk::Extent3D { width, height, depth: 1 },
-            usage: vk::ImageUsageFlags::STORAGE,
+            usage: vk::ImageUsageFlags::STORAGE | extra_usage,
             tiling: vk::ImageTiling::OPTIMAL,
             location: MemoryLocation::Device,
         };
-        let path = image_path(ctx, &base, vk::FormatFeatureFlags::STORAGE_IMAGE, what)?;
+        let mut features = vk::FormatFeatureFlags::STORAGE_IMAGE;
+        if extra_usage.contains(vk::ImageUsageFlags::TRANSFER_DST) {
+            features |= vk::FormatFeatureFlags::TRANSFER_DST;
+        }
+        let path = image_path(ctx, &base, features, what)?;
         Ok(match path {
             TransferPath::Direct => {
                 let desc = ImageDesc { tiling: vk::ImageTiling::LINEAR, location: MemoryLocation::Host, ..base };
                 Self { image: Image::new(ctx, desc, what)?, staging: None, path }
             }
             TransferPath::Staged => {
-                let desc =
-                    ImageDesc { usage: vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::TRANSFER_SRC, ..base };
+                let desc = ImageDesc { usage: base.usage | vk::ImageUsageFlags::TRANSFER_SRC, ..base };
                 let bytes = width as u64 * height as u64 * texel_size(format)? as u64;
                 let staging = Buffer::new(
                     ctx,
@@ -321,16 +338,22 @@ pub struct ReadbackBuffer {
 impl ReadbackBuffer {
     /// Creates a storage buffer of `size` bytes (and a staging buffer on the staged path).
     pub fn new(ctx: &Arc<GpuContext>, size: u64, what: &str) -> Result<Self> {
+        Self::with_usage(ctx, size, vk::BufferUsageFlags::empty(), what)
+    }
+
+    /// Like [`ReadbackBuffer::new`], with `extra_usage` on top of STORAGE_BUFFER (e.g.
+    /// TRANSFER_DST for a pass that fills the buffer first).
+    pub fn with_usage(ctx: &Arc<GpuContext>, size: u64, extra_usage: vk::BufferUsageFlags, what: &str) -> Result<Self> {
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER | extra_usage;
         Ok(match buffer_path(ctx) {
-            TransferPath::Direct => Self {
-                buffer: Buffer::new(ctx, size, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryLocation::Host, what)?,
-                staging: None,
-            },
+            TransferPath::Direct => {
+                Self { buffer: Buffer::new(ctx, size, usage, MemoryLocation::Host, what)?, staging: None }
+            }
             TransferPath::Staged => Self {
                 buffer: Buffer::new(
                     ctx,
                     size,
-                    vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC,
+                    usage | vk::BufferUsageFlags::TRANSFER_SRC,
                     MemoryLocation::Device,
                     what,
                 )?,
