@@ -40,18 +40,26 @@ pub struct ContextOptions {
     pub device_selector: Option<String>,
     /// Upload/readback policy.
     pub transfer: TransferMode,
+    /// Also enable the layer's synchronization validation (hazards between commands), when the
+    /// layer is loaded. The environment variable `VKDVR_SYNC_VALIDATION=1` turns it on too.
+    pub sync_validation: bool,
 }
 
 impl Default for ContextOptions {
     fn default() -> Self {
-        Self { validation: Validation::Off, device_selector: None, transfer: TransferMode::Auto }
+        Self {
+            validation: Validation::Off,
+            device_selector: None,
+            transfer: TransferMode::Auto,
+            sync_validation: false,
+        }
     }
 }
 
 impl ContextOptions {
     /// Options from the environment: `VKDVR_VALIDATION=1` (validation if installed;
     /// `=required` to insist), `VKDVR_DEVICE` (index or name substring), `VKDVR_TRANSFER`
-    /// (`auto`, `staged`, `direct`).
+    /// (`auto`, `staged`, `direct`), `VKDVR_SYNC_VALIDATION=1` (synchronization validation).
     pub fn from_env() -> Self {
         let mut options = Self::default();
         match std::env::var("VKDVR_VALIDATION").ok().as_deref() {
@@ -60,6 +68,7 @@ impl ContextOptions {
             _ => {}
         }
         options.device_selector = std::env::var("VKDVR_DEVICE").ok().filter(|s| !s.is_empty());
+        options.sync_validation = sync_validation_from_env();
         match std::env::var("VKDVR_TRANSFER").ok().as_deref() {
             Some("staged") => options.transfer = TransferMode::Staged,
             Some("direct") => options.transfer = TransferMode::Direct,
@@ -368,6 +377,10 @@ fn validation_layer_available(entry: &ash::Entry) -> Result<bool> {
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
+fn sync_validation_from_env() -> bool {
+    std::env::var("VKDVR_SYNC_VALIDATION").is_ok_and(|v| v == "1")
+}
+
 /// An instance with its optional debug messenger; destroys both on drop. Used while a device
 /// is chosen and then owned by [`GpuContext`].
 struct InstanceGuard {
@@ -378,7 +391,7 @@ struct InstanceGuard {
 }
 
 impl InstanceGuard {
-    fn new(validation: Validation) -> Result<Self> {
+    fn new(validation: Validation, sync_validation: bool) -> Result<Self> {
         let entry = load_entry()?;
         let use_layer = match validation {
             Validation::Off => false,
@@ -425,7 +438,7 @@ impl InstanceGuard {
                 .enabled_layer_names(&layers)
                 .enabled_extension_names(&extensions)
                 .push_next(&mut messenger_info);
-            if std::env::var("VKDVR_SYNC_VALIDATION").is_ok_and(|v| v == "1") {
+            if sync_validation || sync_validation_from_env() {
                 create_info = create_info.push_next(&mut validation_features);
             }
         }
@@ -463,7 +476,7 @@ impl Drop for InstanceGuard {
 
 /// Lists every device, why each is or is not usable, and which would be chosen.
 pub fn list_devices(options: &ContextOptions) -> Result<Vec<DeviceReport>> {
-    let guard = InstanceGuard::new(Validation::Off)?;
+    let guard = InstanceGuard::new(Validation::Off, false)?;
     let candidates = inspect_devices(&guard.instance)?;
     let chosen = choose(&candidates, options.device_selector.as_deref()).ok();
     Ok(candidates
@@ -510,7 +523,7 @@ pub(crate) struct Submission {
 impl GpuContext {
     /// Creates the context.
     pub fn new(options: &ContextOptions) -> Result<std::sync::Arc<Self>> {
-        let instance = InstanceGuard::new(options.validation)?;
+        let instance = InstanceGuard::new(options.validation, options.sync_validation)?;
         let candidates = inspect_devices(&instance.instance)?;
         let chosen = choose(&candidates, options.device_selector.as_deref())?;
         let Candidate { physical, info, .. } = &candidates[chosen];

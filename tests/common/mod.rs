@@ -12,6 +12,7 @@ pub fn context_with(transfer: TransferMode) -> Arc<GpuContext> {
         validation: Validation::Required,
         device_selector: std::env::var("VKDVR_DEVICE").ok().filter(|s| !s.is_empty()),
         transfer,
+        ..ContextOptions::default()
     };
     match GpuContext::new(&options) {
         Ok(ctx) => ctx,
