@@ -20,6 +20,7 @@
 #define BINDING_PARAMS 3
 #define BINDING_SAMPLE_COUNTS 4
 #define BINDING_ACCUMULATOR 5
+#define BINDING_ACCUMULATOR_DEPTH 6
 
 // Specialization constant ids (src/render/params.rs: `SpecId`).
 #define SPEC_PERSPECTIVE 0
@@ -27,6 +28,7 @@
 #define SPEC_MANUAL_TF_FILTER 2
 #define SPEC_EARLY_TERMINATION 3
 #define SPEC_JITTER 4
+#define SPEC_BACK_TO_FRONT 5
 
 layout(constant_id = SPEC_PERSPECTIVE) const bool PERSPECTIVE = true;
 layout(constant_id = SPEC_MANUAL_TRILINEAR) const bool MANUAL_TRILINEAR = false;
@@ -175,6 +177,20 @@ Accumulation accumulation_start() {
 void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
     float alpha = opacity_from_optical_depth(x);
     acc.color += acc.transmittance * alpha * c;
+    precise float y = x - acc.tau_compensation;
+    precise float t = acc.tau + y;
+    acc.tau_compensation = (t - acc.tau) - y;
+    acc.tau = t;
+    acc.transmittance = exp(-acc.tau);
+}
+
+// Back to front: the segment lies in front of everything accumulated so far, so
+// color <- alpha c + (1 - alpha) color (the over operator with the new segment on top), and
+// transmittance is that of the part behind. Written as color + alpha (c - color) so that
+// 1 - alpha is never formed next to 1 (the cancellation the front-to-back state avoids with tau).
+void accumulate_segment_behind(inout Accumulation acc, vec3 c, float x) {
+    float alpha = opacity_from_optical_depth(x);
+    acc.color += alpha * (c - acc.color);
     precise float y = x - acc.tau_compensation;
     precise float t = acc.tau + y;
     acc.tau_compensation = (t - acc.tau) - y;

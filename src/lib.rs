@@ -5,7 +5,8 @@
 //! exponential opacity corrected for the actual sample spacing):
 //!
 //! - image order: [`render::RayCaster`], one invocation per pixel marching its ray;
-//! - object order: slice compositing (see the slice path's issue).
+//! - object order: [`render::SliceCompositor`], slabs of slices composited into an accumulation
+//!   image dispatch after dispatch.
 //!
 //! # Unsafe policy
 //!

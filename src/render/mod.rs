@@ -5,8 +5,12 @@ pub mod output;
 pub mod params;
 pub mod raycast;
 pub mod resources;
+pub mod slice;
 pub mod target;
 
 pub use output::{image_difference, RenderOutput};
 pub use raycast::{RayCaster, RaycastVariant};
 pub use resources::SceneResources;
+pub use slice::{
+    AccumulatorFormat, SliceCompositor, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant,
+};

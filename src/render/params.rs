@@ -23,6 +23,8 @@ pub mod binding {
     pub const SAMPLE_COUNTS: u32 = 4;
     /// The slice path's accumulation image.
     pub const ACCUMULATOR: u32 = 5;
+    /// The slice path's Kahan compensation of the optical depth (RGBA32F accumulator only).
+    pub const ACCUMULATOR_DEPTH: u32 = 6;
 }
 
 /// Specialization constant ids (common.glsl `SPEC_*`).
@@ -37,6 +39,8 @@ pub mod spec {
     pub const EARLY_TERMINATION: u32 = 3;
     /// `JITTER`.
     pub const JITTER: u32 = 4;
+    /// `BACK_TO_FRONT` (slice path).
+    pub const BACK_TO_FRONT: u32 = 5;
 }
 
 /// The `RenderParams` uniform block (std140; every member a 16-byte vector, so `#[repr(C)]`
