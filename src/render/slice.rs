@@ -43,7 +43,8 @@
 //!
 //! Only the screen rectangle covered by the projected visible part of the box is dispatched (the
 //! rest of the image is cleared to the background), and only slabs that intersect the visible
-//! part of the box are traversed. Pixels whose ray misses the box, or crosses none of a
+//! part of the box (the box in front of the near plane; the frustum's sides are not clipped) are
+//! traversed. Pixels whose ray misses the box, or crosses none of a
 //! dispatch's slabs, return without touching the accumulator.
 
 use std::collections::HashMap;
@@ -93,7 +94,9 @@ pub enum AccumulatorFormat {
     /// RGBA32F (colour, optical depth) plus an R32F image for the Kahan compensation of the
     /// optical depth: as precise as the ray caster.
     Rgba32F,
-    /// RGBA16F (colour, transmittance), rounded to half precision at every slab write.
+    /// RGBA16F (colour, transmittance), rounded to half precision at every slab write. Vulkan
+    /// lets the device round these stores to nearest or toward zero; lavapipe truncates, which
+    /// makes the drift several times worse than NUMERICS.md's round-to-nearest table.
     Rgba16F,
     /// RGBA8 UNORM (colour, transmittance), rounded to 8 bits at every slab write; colours are
     /// clamped to [0, 1].
@@ -527,8 +530,8 @@ struct Accumulators {
 }
 
 impl Accumulators {
+    /// Creates the images; the caller has checked [`check_accumulator_support`].
     fn new(ctx: &Arc<GpuContext>, width: u32, height: u32, format: AccumulatorFormat) -> Result<Self> {
-        check_accumulator_support(ctx, format)?;
         let desc = |format| ImageDesc {
             image_type: vk::ImageType::TYPE_2D,
             format,
