@@ -577,3 +577,139 @@ fn synchronization_validation_is_clean() {
     assert!(compositor.pipeline_count() >= 4);
     common::assert_no_validation_messages(&ctx);
 }
+
+// ---- Timing (not a test: run with `cargo test --test slice -- --ignored --nocapture`) ------
+
+fn load_u8(name: &str, dims: [u32; 3]) -> Volume {
+    let path = format!("{}/../shared/data/{name}", env!("CARGO_MANIFEST_DIR"));
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    Volume::new(name, dims, [1.0; 3], VoxelData::U8(bytes)).unwrap()
+}
+
+/// `[[value, r, g, b, opacity per unit], ...]` as in `shared/data/tf/*.json`.
+fn tf_from_rows(rows: &[[f64; 5]]) -> TransferFunction {
+    let points: Vec<_> = rows.iter().map(|r| (r[0], [r[1], r[2], r[3]], r[4])).collect();
+    TransferFunction::from_opacity(&points, 1.0).unwrap()
+}
+
+/// GPU time of slab sizes K, accumulator formats and early termination at 512×512, next to the
+/// ray caster, on the stent (shared/data/tf/stent.json: mostly transparent) and on brainsmall
+/// with an opaque transfer function (so early termination has work to skip). GPU time is from
+/// timestamps, so it measures lavapipe, not this crate's build profile. Configurations are
+/// interleaved over rounds and the minimum is reported with the median, because other work on
+/// the machine's two cores slows single runs by up to 2×.
+#[test]
+#[ignore]
+fn timing_table() {
+    let options = ContextOptions { validation: Validation::Off, ..ContextOptions::default() };
+    let ctx = GpuContext::new(&options).unwrap();
+    let stent = load_u8("stent_128x128x256_uint8.raw", [128, 128, 256]);
+    let stent_tf = tf_from_rows(&[
+        [0.0, 0.0, 0.0, 0.0, 0.0],
+        [2.0, 0.0, 0.0, 0.0, 0.0],
+        [4.0, 0.85, 0.35, 0.25, 0.02],
+        [8.0, 1.0, 0.85, 0.7, 0.15],
+        [18.0, 1.0, 1.0, 1.0, 0.7],
+        [32.0, 1.0, 1.0, 1.0, 1.0],
+    ]);
+    let brain = load_u8("brainsmall_128x128x84_uint8.raw", [128, 128, 84]);
+    let opaque_tf = tf_from_rows(&[
+        [0.0, 0.0, 0.0, 0.0, 0.0],
+        [25.0, 0.0, 0.0, 0.0, 0.0],
+        [35.0, 0.85, 0.55, 0.45, 0.9],
+        [255.0, 1.0, 1.0, 1.0, 0.95],
+    ]);
+    let scenes = [
+        (
+            "stent",
+            SceneResources::new(&ctx, &stent, &stent_tf, 1024).unwrap(),
+            // Mostly along z (256 object-aligned slices), slightly oblique, filling the image.
+            Camera::orbit(DVec3::ZERO, 600.0, 15.0, 10.0, DVec3::Y, Projection::Orthographic { height: 160.0 }),
+        ),
+        (
+            "brainsmall opaque",
+            SceneResources::new(&ctx, &brain, &opaque_tf, 1024).unwrap(),
+            // Mostly along x (128 slices), the face towards the camera.
+            Camera::orbit(DVec3::ZERO, 600.0, -80.0, 10.0, -DVec3::Y, Projection::Orthographic { height: 140.0 }),
+        ),
+    ];
+    let settings = |early: bool| RenderSettings {
+        step: StepSize::Voxels(1.0),
+        early_termination: early.then_some(1.0 / 510.0),
+        background: [0.0; 3],
+        ..RenderSettings::default()
+    };
+    let object = SliceGeometry::ObjectAligned { slices_per_voxel: 1 };
+    // (scene, early termination, None = ray caster or the slice settings)
+    let mut configs: Vec<(usize, bool, Option<SliceSettings>)> = Vec::new();
+    for geometry in [object, SliceGeometry::ViewAligned] {
+        for k in [1, 4, 16, 64, SliceSettings::WHOLE_VOLUME] {
+            configs.push((0, false, Some(slicing(geometry, SliceOrder::FrontToBack, k))));
+        }
+    }
+    for accumulator in [AccumulatorFormat::Rgba16F, AccumulatorFormat::Rgba8] {
+        for k in [1, 16] {
+            configs.push((
+                0,
+                false,
+                Some(SliceSettings { accumulator, ..slicing(object, SliceOrder::FrontToBack, k) }),
+            ));
+        }
+    }
+    for scene in [0, 1] {
+        for early in [false, true] {
+            configs.push((scene, early, None));
+            for k in [1, 16, SliceSettings::WHOLE_VOLUME] {
+                if scene == 1 || k != 16 {
+                    configs.push((scene, early, Some(slicing(object, SliceOrder::FrontToBack, k))));
+                }
+            }
+        }
+    }
+    configs.dedup();
+    let (w, h) = (512, 512);
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let rounds = 5;
+    let mut times = vec![Vec::new(); configs.len()];
+    let mut rows = vec![String::new(); configs.len()];
+    for round in 0..=rounds {
+        for (i, (scene, early, slices)) in configs.iter().enumerate() {
+            let (name, resources, camera) = &scenes[*scene];
+            let settings = settings(*early);
+            let out = match slices {
+                None => caster.render(resources, camera, &settings, w, h).unwrap(),
+                Some(s) => compositor.render(resources, camera, &settings, s, w, h).unwrap(),
+            };
+            if round == 0 {
+                // Warm-up; describe the row.
+                let et = if *early { "on" } else { "off" };
+                let m = out.samples as f64 * 1e-6;
+                rows[i] = match slices {
+                    None => format!("| {name} | ray caster, step 1 voxel | - | - | {et} | 1 | {m:.1} |"),
+                    Some(s) => {
+                        let plan = compositor.last_plan().unwrap();
+                        let k = if s.slices_per_dispatch == SliceSettings::WHOLE_VOLUME {
+                            "all".to_string()
+                        } else {
+                            s.slices_per_dispatch.to_string()
+                        };
+                        let path = if plan.axis.is_some() { "object-aligned r=1" } else { "view-aligned, 1 voxel" };
+                        format!(
+                            "| {name} | {path} ({} slices) | {k} | {:?} | {et} | {} | {m:.1} |",
+                            plan.slices, s.accumulator, plan.dispatches
+                        )
+                    }
+                };
+                continue;
+            }
+            times[i].push(out.gpu_ns.map_or(f64::NAN, |ns| ns as f64 * 1e-6));
+        }
+    }
+    println!("| scene | path | K | accumulator | early termination | dispatches | M samples | GPU ms min | median |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (row, t) in rows.iter().zip(&mut times) {
+        t.sort_by(f64::total_cmp);
+        println!("{row} {:.0} | {:.0} |", t[0], t[t.len() / 2]);
+    }
+}
