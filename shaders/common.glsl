@@ -20,6 +20,8 @@
 #define BINDING_PARAMS 3
 #define BINDING_SAMPLE_COUNTS 4
 #define BINDING_ACCUMULATOR 5
+// 6 and 7: features.glsl.
+#define BINDING_ACCUMULATOR_DEPTH 8
 
 // Specialization constant ids (src/render/params.rs: `SpecId`).
 #define SPEC_PERSPECTIVE 0
@@ -28,6 +30,8 @@
 #define SPEC_EARLY_TERMINATION 3
 #define SPEC_JITTER 4
 #define SPEC_TRANSMITTANCE_UPDATE 5
+// 6 to 11: features.glsl.
+#define SPEC_BACK_TO_FRONT 12
 
 // How transmittance is updated per segment (src/render/params.rs: TransmittanceUpdate).
 #define TRANSMITTANCE_COMPENSATED 0
@@ -182,6 +186,20 @@ void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
         acc.transmittance *= 1.0 - alpha;
         return;
     }
+    precise float y = x - acc.tau_compensation;
+    precise float t = acc.tau + y;
+    acc.tau_compensation = (t - acc.tau) - y;
+    acc.tau = t;
+    acc.transmittance = exp(-acc.tau);
+}
+
+// Back to front: the segment lies in front of everything accumulated so far, so
+// color <- alpha c + (1 - alpha) color (the over operator with the new segment on top), and
+// transmittance is that of the part behind. Written as color + alpha (c - color) so that
+// 1 - alpha is never formed next to 1 (the cancellation the front-to-back state avoids with tau).
+void accumulate_segment_behind(inout Accumulation acc, vec3 c, float x) {
+    float alpha = opacity_from_optical_depth(x);
+    acc.color += alpha * (c - acc.color);
     precise float y = x - acc.tau_compensation;
     precise float t = acc.tau + y;
     acc.tau_compensation = (t - acc.tau) - y;

@@ -7,9 +7,13 @@ pub mod plan;
 pub mod preintegration;
 pub mod raycast;
 pub mod resources;
+pub mod slice;
 pub mod target;
 
 pub use output::{image_difference, RenderOutput};
 pub use plan::RenderPlan;
 pub use raycast::RayCaster;
 pub use resources::SceneResources;
+pub use slice::{
+    AccumulatorFormat, SliceCompositor, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant,
+};
