@@ -65,7 +65,8 @@ fn render_scene_file_with_overrides_and_exr() {
 #[test]
 fn bad_scene_files_are_clear_errors() {
     let bad = temp_path("bad.toml");
-    std::fs::write(&bad, "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0, 1, 1, 1, 2.0]]\n").unwrap();
+    std::fs::write(&bad, "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0, 1, 1, 1, 2.0]]\n")
+        .unwrap();
     let out = vkdvr(&["render", bad.to_str().unwrap()]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);

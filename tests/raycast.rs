@@ -83,7 +83,8 @@ fn upload_round_trips_every_voxel_type_staged_and_direct() {
             let back = download_sampled_image(&ctx, &resources.volume_image).unwrap();
             assert_eq!(back, vkdvr::render::resources::volume_bytes(volume.data()), "{} {transfer:?}", volume.name());
             let table = download_sampled_image(&ctx, &resources.transfer_function_image).unwrap();
-            let expected: Vec<u8> = tf.lookup_table(8).unwrap().iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
+            let expected: Vec<u8> =
+                tf.lookup_table(8).unwrap().iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
             assert_eq!(table, expected);
         }
         common::assert_no_validation_messages(&ctx);
@@ -122,7 +123,12 @@ fn voxel_types_map_to_data_units() {
         // Segments of length 1 with midpoints on the two voxel centres of column (2, 1).
         let tau: f64 = (0..2).map(|z| (volume.voxel(2, 1, z) - lo) * k).sum();
         let exact = 1.0 - (-tau).exp();
-        assert!((out.pixel(0, 0)[0] as f64 - exact).abs() < 2e-5, "{}: {:?} vs {exact}", volume.name(), out.pixel(0, 0));
+        assert!(
+            (out.pixel(0, 0)[0] as f64 - exact).abs() < 2e-5,
+            "{}: {:?} vs {exact}",
+            volume.name(),
+            out.pixel(0, 0)
+        );
     }
     common::assert_no_validation_messages(&ctx);
 }
@@ -147,7 +153,8 @@ fn linear_ramp_error_shrinks_with_step() {
     // 11 entries put every control point on an entry, so the table is exact.
     let resources = SceneResources::new(&ctx, &volume, &tf, 11).unwrap();
     let mut caster = RayCaster::new(&ctx).unwrap();
-    let camera = Camera::look_at(DVec3::new(0.0, 0.0, 4.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.0 });
+    let camera =
+        Camera::look_at(DVec3::new(0.0, 0.0, 4.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.0 });
     let (length, half_voxel) = (2.0, 0.0625);
     let tau = k * (0.7 * 0.7 / 2.0 * (length - 2.0 * half_voxel) + 0.7 * half_voxel);
     let bg = [0.1, 0.2, 0.3];
@@ -234,8 +241,7 @@ fn camera_inside_the_volume() {
 
 #[test]
 fn oblique_perspective_view_and_odd_image_sizes() {
-    let camera =
-        Camera::orbit(DVec3::ZERO, 3.5, 37.0, 28.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
+    let camera = Camera::orbit(DVec3::ZERO, 3.5, 37.0, 28.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
     for (w, h) in [(17, 9), (1, 1), (8, 8), (33, 1)] {
         assert_constant_medium_closed_form(&camera, w, h, 2e-5);
     }
@@ -247,8 +253,8 @@ fn oblique_perspective_view_and_odd_image_sizes() {
 fn jitter_is_deterministic_and_early_termination_bias_is_bounded() {
     let ctx = common::context();
     let volume = vkdvr::scene::builtin::marschner_lobb(24).unwrap();
-    let tf = TransferFunction::from_opacity(&[(0.0, [0.2, 0.4, 0.9], 0.0), (1.0, [1.0, 0.9, 0.7], 0.999)], 0.1)
-        .unwrap();
+    let tf =
+        TransferFunction::from_opacity(&[(0.0, [0.2, 0.4, 0.9], 0.0), (1.0, [1.0, 0.9, 0.7], 0.999)], 0.1).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
     let mut caster = RayCaster::new(&ctx).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 4.0, 20.0, 30.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 35.0 });
@@ -283,20 +289,18 @@ fn too_large_and_bad_inputs_are_clear_errors() {
     let resources = SceneResources::new(&ctx, &small, &tf, 16).unwrap();
     let mut caster = RayCaster::new(&ctx).unwrap();
     let camera = slab_camera();
-    let zero = caster.render(&resources, &camera, &slab_settings(0.1), 0, 4).err().expect("zero width").to_string();
+    let zero = caster.render(&resources, &camera, &slab_settings(0.1), 0, 4).expect_err("zero width").to_string();
     assert!(zero.contains("zero"), "{zero}");
-    let step = caster.render(&resources, &camera, &slab_settings(-1.0), 4, 4).err().expect("bad step").to_string();
+    let step = caster.render(&resources, &camera, &slab_settings(-1.0), 4, 4).expect_err("bad step").to_string();
     assert!(step.contains("step"), "{step}");
     common::assert_no_validation_messages(&ctx);
 }
 
 #[test]
 fn no_suitable_device_is_a_clear_error() {
-    let options = vkdvr::vk::ContextOptions {
-        device_selector: Some("no-such-device-anywhere".into()),
-        ..Default::default()
-    };
-    let err = vkdvr::vk::GpuContext::new(&options).err().expect("no device should match").to_string();
+    let options =
+        vkdvr::vk::ContextOptions { device_selector: Some("no-such-device-anywhere".into()), ..Default::default() };
+    let err = vkdvr::vk::GpuContext::new(&options).expect_err("no device should match").to_string();
     assert!(err.contains("no suitable Vulkan device") && err.contains("no-such-device-anywhere"), "{err}");
     assert!(err.contains("does not match the selector"), "each device's reason is listed: {err}");
     let missing = std::process::Command::new(env!("CARGO_BIN_EXE_vkdvr"))

@@ -100,29 +100,6 @@ pub fn demo_blobs() -> Vec<GaussianBlob> {
     ]
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn marschner_lobb_range_and_grid() {
-        let v = marschner_lobb(16).unwrap();
-        let (lo, hi) = v.value_range();
-        assert!(lo >= 0.0 && hi <= 1.0 && hi > lo);
-        let (bmin, bmax) = v.world_box();
-        assert!((bmin + DVec3::ONE).length() < 1e-12 && (bmax - DVec3::ONE).length() < 1e-12);
-    }
-
-    #[test]
-    fn ramp_is_linear_between_centres() {
-        let v = linear_ramp([8, 2, 2], [0.25, 1.0, 1.0], 0).unwrap();
-        // First centre at x = −1 + 0.125, last at 1 − 0.125.
-        assert!((v.sample(DVec3::new(-0.875, 0.0, 0.0))).abs() < 1e-7);
-        assert!((v.sample(DVec3::new(0.875, 0.0, 0.0)) - 1.0).abs() < 1e-7);
-        assert!((v.sample(DVec3::new(0.0, 0.0, 0.0)) - 0.5).abs() < 1e-7);
-    }
-}
-
 /// Value noise on an `n³` u8 grid over `[−1, 1]³`: random lattice values every `cell` voxels,
 /// trilinearly interpolated, fixed `seed`. The volume of `shared/LAVAPIPE.md`'s throughput
 /// measurements (256³, u8), so benchmarks can be compared with them.
@@ -146,7 +123,10 @@ pub fn value_noise(n: u32, cell: u32, seed: u32) -> Result<Volume> {
                 for (dz, wz) in [(0, 1.0 - fz), (1, fz)] {
                     for (dy, wy) in [(0, 1.0 - fy), (1, fy)] {
                         for (dx, wx) in [(0, 1.0 - fx), (1, fx)] {
-                            v += wx * wy * wz * at((ix + dx).min(lattice), (iy + dy).min(lattice), (iz + dz).min(lattice));
+                            v += wx
+                                * wy
+                                * wz
+                                * at((ix + dx).min(lattice), (iy + dy).min(lattice), (iz + dz).min(lattice));
                         }
                     }
                 }
@@ -156,4 +136,27 @@ pub fn value_noise(n: u32, cell: u32, seed: u32) -> Result<Volume> {
     }
     let s = 2.0 / n as f64;
     Volume::new("value-noise", [n; 3], [s; 3], VoxelData::U8(data))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn marschner_lobb_range_and_grid() {
+        let v = marschner_lobb(16).unwrap();
+        let (lo, hi) = v.value_range();
+        assert!(lo >= 0.0 && hi <= 1.0 && hi > lo);
+        let (bmin, bmax) = v.world_box();
+        assert!((bmin + DVec3::ONE).length() < 1e-12 && (bmax - DVec3::ONE).length() < 1e-12);
+    }
+
+    #[test]
+    fn ramp_is_linear_between_centres() {
+        let v = linear_ramp([8, 2, 2], [0.25, 1.0, 1.0], 0).unwrap();
+        // First centre at x = −1 + 0.125, last at 1 − 0.125.
+        assert!((v.sample(DVec3::new(-0.875, 0.0, 0.0))).abs() < 1e-7);
+        assert!((v.sample(DVec3::new(0.875, 0.0, 0.0)) - 1.0).abs() < 1e-7);
+        assert!((v.sample(DVec3::new(0.0, 0.0, 0.0)) - 0.5).abs() < 1e-7);
+    }
 }

@@ -125,7 +125,9 @@ pub fn create_sampled_image(
         TransferPath::Staged => {
             // TRANSFER_SRC too, so the upload can be verified by reading it back.
             let desc = ImageDesc {
-                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST | vk::ImageUsageFlags::TRANSFER_SRC,
+                usage: vk::ImageUsageFlags::SAMPLED
+                    | vk::ImageUsageFlags::TRANSFER_DST
+                    | vk::ImageUsageFlags::TRANSFER_SRC,
                 ..base
             };
             let image = Image::new(ctx, desc, what)?;
