@@ -18,6 +18,7 @@ pub mod error;
 pub mod reference;
 pub mod render;
 pub mod scene;
+pub mod study;
 pub mod vk;
 
 pub use error::{Error, Result};

@@ -1,0 +1,140 @@
+//! The `vkdvr study` subcommand: its arguments and what it runs.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::error::Result;
+use crate::scene::Scene;
+use crate::study::plan::{halvings, plan, StudyOptions, SweepOptions};
+use crate::study::report::write_report;
+use crate::study::runner::{run_study, StudyReport};
+use crate::study::transform::quantize_u8;
+use crate::vk::GpuContext;
+
+/// Arguments of `vkdvr study SCENE.toml -o DIR`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StudyArgs {
+    /// The scene (TOML); its volume, transfer function, camera and background are used, its
+    /// image size only if --width/--height are not given (the default is 128×128).
+    pub scene: PathBuf,
+    /// Output folder for results.csv, results.json, summary.md and the two plots.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Tiny image (24×24), few points, 3 runs: for tests and smoke checks.
+    #[arg(long)]
+    pub quick: bool,
+    /// No progress bar (it is also hidden when stderr is not a terminal).
+    #[arg(long)]
+    pub quiet: bool,
+    /// Image width.
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Image height.
+    #[arg(long)]
+    pub height: Option<u32>,
+    /// Timed runs per point (default 10; --quick: 3).
+    #[arg(long)]
+    pub runs: Option<usize>,
+    /// Untimed warm-up runs per point (default 1).
+    #[arg(long)]
+    pub warmup: Option<usize>,
+    /// Finest step of the two main polylines, in voxels (default 1/128 = 0.0078125).
+    #[arg(long)]
+    pub min_step: Option<f64>,
+    /// Coarsest step of the two main polylines, in voxels (default 2).
+    #[arg(long)]
+    pub max_step: Option<f64>,
+    /// Relative tolerance of the f64 reference (default 1e-9).
+    #[arg(long)]
+    pub tolerance: Option<f64>,
+    /// Only the two main step polylines (no lookup-table or early-termination sweeps).
+    #[arg(long)]
+    pub steps_only: bool,
+    /// Skip the f64 replays (no discretization / f32 split).
+    #[arg(long)]
+    pub no_replay: bool,
+    /// Folder caching reference images by a hash of the scene (default: recompute).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Quantize the volume to 8 bits first (value range onto 0..=255, transfer function
+    /// mapped alike), so the hardware filter's fixed-point weights show.
+    #[arg(long)]
+    pub quantize_u8: bool,
+}
+
+impl StudyArgs {
+    /// The study options these arguments ask for.
+    pub fn options(&self, scene: &Scene) -> StudyOptions {
+        let mut o = if self.quick { StudyOptions::quick() } else { StudyOptions::full() };
+        if !self.quick {
+            let explicit = self.width.is_some() || self.height.is_some();
+            if explicit {
+                o.width = self.width.unwrap_or(scene.width);
+                o.height = self.height.unwrap_or(scene.height);
+            }
+        } else {
+            o.width = self.width.unwrap_or(o.width);
+            o.height = self.height.unwrap_or(o.height);
+        }
+        o.runs = self.runs.unwrap_or(o.runs);
+        o.warmup = self.warmup.unwrap_or(o.warmup);
+        o.tolerance = self.tolerance.unwrap_or(o.tolerance);
+        o.replay = !self.no_replay;
+        o.cache_dir = self.cache.clone();
+        if !self.quick && (self.min_step.is_some() || self.max_step.is_some()) {
+            let full = SweepOptions::full(self.min_step.unwrap_or(1.0 / 128.0));
+            o.sweep.steps = halvings(self.max_step.unwrap_or(2.0), self.min_step.unwrap_or(1.0 / 128.0));
+            o.sweep.short_steps = full.short_steps;
+        }
+        if self.steps_only {
+            o.sweep.lut_resolutions.clear();
+            o.sweep.early_terminations.clear();
+        }
+        o
+    }
+}
+
+/// A progress bar on stderr, hidden when `quiet` or when stderr is not a terminal.
+pub fn progress_bar(quiet: bool) -> ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(0);
+    let style = ProgressStyle::with_template("[{elapsed_precise}] {wide_bar} {pos}/{len} points  {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar
+}
+
+/// Runs `vkdvr study`: loads the scene, measures the plan, writes the report folder, and
+/// prints where the files are and the generated observations.
+pub fn run(ctx: &Arc<GpuContext>, args: &StudyArgs) -> Result<StudyReport> {
+    let mut scene = Scene::load(&args.scene)?;
+    if args.quantize_u8 {
+        scene = quantize_u8(&scene)?;
+    }
+    let options = args.options(&scene);
+    let points = plan(&scene.settings, &options.sweep);
+    let bar = progress_bar(args.quiet);
+    let report = run_study(ctx, &scene, &points, &options, &bar)?;
+    let files = write_report(&report, &args.output)?;
+    println!(
+        "study `{}`: {} points at {}x{} on {} in {:.0} s",
+        report.scene.name,
+        report.points.len(),
+        options.width,
+        options.height,
+        report.device.name,
+        report.seconds
+    );
+    for f in &files {
+        println!("  wrote {}", f.display());
+    }
+    for o in &report.observations {
+        println!("  - {o}");
+    }
+    Ok(report)
+}

@@ -1,0 +1,212 @@
+//! The study's ground truth: [`crate::reference::render_image`] once per scene and image size,
+//! cached on disk under a hash of everything it depends on.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::reference::render_image;
+use crate::render::resources::volume_bytes;
+use crate::scene::{Camera, Interpolation, Projection, TransferFunction, Volume};
+
+/// Bumped whenever the reference integrator changes what it computes, so stale caches miss.
+const CACHE_VERSION: &str = "vkdvr-study-reference v1";
+
+const MAGIC: &[u8; 8] = b"VKDVRREF";
+
+/// A reference image and where it came from.
+#[derive(Debug, Clone)]
+pub struct GroundTruth {
+    /// Premultiplied linear RGBA per pixel, row 0 at the top, `A = 1 − T`.
+    pub pixels: Vec<[f64; 4]>,
+    /// The key of the cache entry (FNV-1a 64 of the inputs).
+    pub key: u64,
+    /// True when it was read from the cache.
+    pub cached: bool,
+    /// Seconds spent computing (or reading) it.
+    pub seconds: f64,
+}
+
+/// 64-bit FNV-1a (Fowler, Noll, Vo): stable across runs and platforms, enough for a cache key.
+#[derive(Debug, Clone, Copy)]
+pub struct Fnv64(u64);
+
+impl Default for Fnv64 {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv64 {
+    /// Feeds bytes.
+    pub fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    /// Feeds an f64 by its bits (so −0 and 0 differ, which is harmless for a cache).
+    pub fn f64(&mut self, x: f64) {
+        self.write(&x.to_bits().to_le_bytes());
+    }
+
+    /// The hash so far.
+    pub fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+/// The cache key of a reference image: volume (dims, spacing, voxels), transfer function,
+/// camera, image size, background and tolerance.
+pub fn reference_key(
+    volume: &Volume,
+    tf: &TransferFunction,
+    camera: &Camera,
+    width: u32,
+    height: u32,
+    background: [f64; 3],
+    tolerance: f64,
+) -> u64 {
+    let mut h = Fnv64::default();
+    h.write(CACHE_VERSION.as_bytes());
+    for d in volume.dims() {
+        h.write(&d.to_le_bytes());
+    }
+    volume.spacing().iter().for_each(|&s| h.f64(s));
+    h.write(volume.voxel_type().name().as_bytes());
+    h.write(&volume_bytes(volume.data()));
+    for p in tf.points() {
+        h.f64(p.value);
+        p.color.iter().for_each(|&c| h.f64(c));
+        h.f64(p.extinction);
+    }
+    match tf.interpolation() {
+        Interpolation::Extinction => h.write(b"extinction"),
+        Interpolation::Opacity { unit_distance } => {
+            h.write(b"opacity");
+            h.f64(unit_distance);
+        }
+    }
+    for v in [camera.eye, camera.target, camera.up] {
+        v.to_array().iter().for_each(|&c| h.f64(c));
+    }
+    match camera.projection {
+        Projection::Perspective { fov_y_degrees } => {
+            h.write(b"perspective");
+            h.f64(fov_y_degrees);
+        }
+        Projection::Orthographic { height } => {
+            h.write(b"orthographic");
+            h.f64(height);
+        }
+    }
+    h.f64(camera.near);
+    h.write(&width.to_le_bytes());
+    h.write(&height.to_le_bytes());
+    background.iter().for_each(|&c| h.f64(c));
+    h.f64(tolerance);
+    h.finish()
+}
+
+/// The cache file of `key` in `dir`.
+pub fn cache_path(dir: &Path, key: u64) -> PathBuf {
+    dir.join(format!("reference-{key:016x}.bin"))
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+    move |source| Error::Io { path: path.to_path_buf(), source }
+}
+
+/// Reads a cached image; `None` if the file is missing or does not hold `width × height` pixels.
+fn read_cache(path: &Path, width: u32, height: u32) -> Option<Vec<[f64; 4]>> {
+    let bytes = std::fs::read(path).ok()?;
+    let pixels = width as usize * height as usize;
+    let header = MAGIC.len() + 8;
+    if bytes.len() != header + pixels * 32 || &bytes[..8] != MAGIC {
+        return None;
+    }
+    let dims = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    if dims(8) != width || dims(12) != height {
+        return None;
+    }
+    let values: Vec<f64> = bytes[header..]
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+        .collect();
+    Some(values.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect())
+}
+
+/// Writes the image to the cache (through a temporary file, so a crash leaves no torn entry).
+fn write_cache(path: &Path, width: u32, height: u32, pixels: &[[f64; 4]]) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+    }
+    let mut bytes = Vec::with_capacity(16 + pixels.len() * 32);
+    bytes.extend_from_slice(MAGIC);
+    bytes.extend_from_slice(&width.to_le_bytes());
+    bytes.extend_from_slice(&height.to_le_bytes());
+    for v in pixels.iter().flatten() {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, &bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// The reference image of a scene at `width × height`: from `cache_dir` if it holds one for
+/// exactly these inputs, else computed with [`render_image`] (and stored there).
+#[allow(clippy::too_many_arguments)]
+pub fn ground_truth(
+    volume: &Volume,
+    tf: &TransferFunction,
+    camera: &Camera,
+    width: u32,
+    height: u32,
+    background: [f64; 3],
+    tolerance: f64,
+    cache_dir: Option<&Path>,
+) -> Result<GroundTruth> {
+    let start = Instant::now();
+    let key = reference_key(volume, tf, camera, width, height, background, tolerance);
+    let path = cache_dir.map(|d| cache_path(d, key));
+    if let Some(pixels) = path.as_deref().and_then(|p| read_cache(p, width, height)) {
+        return Ok(GroundTruth { pixels, key, cached: true, seconds: start.elapsed().as_secs_f64() });
+    }
+    let pixels = render_image(volume, tf, camera, width, height, background, tolerance)?;
+    if let Some(p) = &path {
+        write_cache(p, width, height, &pixels)?;
+    }
+    Ok(GroundTruth { pixels, key, cached: false, seconds: start.elapsed().as_secs_f64() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::builtin;
+    use glam::DVec3;
+
+    #[test]
+    fn cache_round_trip_and_key_sensitivity() {
+        let volume = builtin::marschner_lobb(6).unwrap();
+        let tf = TransferFunction::constant([0.5, 0.6, 0.7], 1.5).unwrap();
+        let camera =
+            Camera::orbit(DVec3::ZERO, 4.0, 10.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
+        let dir = std::env::temp_dir().join(format!("vkdvr-gt-test-{}", std::process::id()));
+        let bg = [0.1, 0.0, 0.0];
+        let a = ground_truth(&volume, &tf, &camera, 5, 4, bg, 1e-9, Some(&dir)).unwrap();
+        assert!(!a.cached);
+        let b = ground_truth(&volume, &tf, &camera, 5, 4, bg, 1e-9, Some(&dir)).unwrap();
+        assert!(b.cached);
+        assert_eq!(a.pixels, b.pixels);
+        assert_eq!(a.key, b.key);
+        let key = |w, bg: [f64; 3], tol| reference_key(&volume, &tf, &camera, w, 4, bg, tol);
+        assert_ne!(key(5, bg, 1e-9), key(6, bg, 1e-9));
+        assert_ne!(key(5, bg, 1e-9), key(5, [0.0; 3], 1e-9));
+        assert_ne!(key(5, bg, 1e-9), key(5, bg, 1e-10));
+        // A torn file is a miss, not an error.
+        std::fs::write(cache_path(&dir, a.key), b"VKDVRREF short").unwrap();
+        assert!(!ground_truth(&volume, &tf, &camera, 5, 4, bg, 1e-9, Some(&dir)).unwrap().cached);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,0 +1,39 @@
+//! Error against run time: sweeps of the rendering paths' parameters, measured against the f64
+//! ground truth, written as tables, fronts and plots. No raw Vulkan here: the study speaks to
+//! the render API ([`crate::render`]) and the reference ([`crate::reference`]).
+//!
+//! A study point is a method (the rendering path, [`Method`]) with its settings (step in
+//! voxels, lookup-table resolution, hardware or manual trilinear, early-termination threshold;
+//! for slices, their own parameters) and its measurements:
+//!
+//! - time: median, min and max GPU time (timestamps) over `runs` warm runs after `warmup`
+//!   untimed ones, and the median wall time;
+//! - error of the GPU image against [`crate::reference::render_image`] (computed once per scene
+//!   and cached by a hash of the scene, [`ground_truth`]): RMSE, max, p99, PSNR, fraction of
+//!   pixel-channels off by more than 1/510, relative error in transmittance ([`ErrorMetrics`]),
+//!   and the observed order `p = log2(e(Δ)/e(Δ/2))` along each step polyline;
+//! - the split of that error by the f64 replay of the same discrete scheme
+//!   ([`crate::reference::replay_raycast`]): replay against reference is the discretization
+//!   error (step and table), GPU against replay what f32 and the sampler add ([`ReplaySplit`]).
+//!
+//! [`plan`] lists the points, [`run_study`] measures them, [`write_report`] writes
+//! `results.csv`, `results.json`, `summary.md`, `error_vs_time.png` and `error_vs_step.png`.
+//! The slice path plugs in where `method.rs` and `plan.rs` say `SLICE PATH`.
+
+pub mod cli;
+pub mod ground_truth;
+pub mod method;
+pub mod metrics;
+pub mod plan;
+pub mod plot;
+pub mod report;
+pub mod runner;
+pub mod transform;
+
+pub use cli::StudyArgs;
+pub use ground_truth::{ground_truth, GroundTruth};
+pub use method::{replay, Method, PathParameters, Renderers};
+pub use metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread, HALF_LEVEL};
+pub use plan::{plan, PlannedPoint, StudyOptions, SweepOptions};
+pub use report::{write_report, REPORT_FILES};
+pub use runner::{run_study, ReplaySplit, StudyPoint, StudyReport, Timing};

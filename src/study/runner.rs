@@ -1,0 +1,390 @@
+//! Measuring the points of a plan: warm timed runs, errors against the ground truth, and the
+//! f64 replay that splits each error into discretization and f32/sampler parts.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use indicatif::ProgressBar;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::reference::TfMode;
+use crate::render::SceneResources;
+use crate::scene::{Projection, Scene};
+use crate::study::ground_truth::{ground_truth, GroundTruth};
+use crate::study::method::{replay, PathParameters, Renderers};
+use crate::study::metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread};
+use crate::study::plan::{filtering_name, PlannedPoint, StudyOptions};
+use crate::vk::GpuContext;
+
+/// Timings of one point.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Timing {
+    /// Timed runs.
+    pub runs: usize,
+    /// Untimed warm-up runs before them.
+    pub warmup: usize,
+    /// GPU time from timestamps, ms (`None` when the queue has no timestamps).
+    pub gpu_ms: Option<Spread>,
+    /// Host time per render (record, submit, wait, read back), ms.
+    pub wall_ms: Spread,
+}
+
+impl Timing {
+    /// The time the study ranks by: median GPU time, or median wall time without timestamps.
+    pub fn time_ms(&self) -> f64 {
+        self.gpu_ms.map_or(self.wall_ms.median, |s| s.median)
+    }
+}
+
+/// The f64 replay of a point's discrete scheme, splitting its error.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ReplaySplit {
+    /// Replay (same table as the GPU) against the reference: the discretization error (step
+    /// and lookup table), without f32 or sampler error.
+    pub discretization: ErrorMetrics,
+    /// Replay with the exact transfer function against the reference: the step's error alone.
+    pub exact_tf: ErrorMetrics,
+    /// GPU against the replay: what f32 arithmetic and the sampler's fixed-point weights add.
+    pub gpu_vs_replay: ErrorMetrics,
+    /// Observed order of the discretization RMSE against the previous (coarser) point of the
+    /// polyline.
+    pub discretization_order: Option<f64>,
+    /// Seconds the two replays took on the CPU.
+    pub seconds: f64,
+}
+
+/// One measured point.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StudyPoint {
+    /// The path ("raycast").
+    pub method: String,
+    /// The polyline: every parameter but the step.
+    pub setting: String,
+    /// Step Δ in voxels (fraction of the smallest spacing).
+    pub step_voxels: f64,
+    /// Step in world units.
+    pub step_world: f64,
+    /// Transfer-function table entries.
+    pub lut_resolution: u32,
+    /// "hardware" or "manual" trilinear.
+    pub filtering: String,
+    /// Early-termination threshold on T (`None`: off).
+    pub early_termination: Option<f64>,
+    /// Path-specific parameters (slices).
+    #[serde(flatten)]
+    pub path: PathParameters,
+    /// Timings.
+    pub timing: Timing,
+    /// Samples taken per frame.
+    pub samples: u64,
+    /// Errors of the GPU image against the f64 reference.
+    pub error: ErrorMetrics,
+    /// Observed order of the RMSE against the previous (coarser) point of the polyline.
+    pub order: Option<f64>,
+    /// The replay split, when replays were asked for and the path has one.
+    pub replay: Option<ReplaySplit>,
+}
+
+impl StudyPoint {
+    /// `method: setting`, the key of the point's polyline.
+    pub fn series(&self) -> String {
+        format!("{}: {}", self.method, self.setting)
+    }
+}
+
+/// What was rendered.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SceneSummary {
+    /// Scene name.
+    pub name: String,
+    /// Voxels per axis.
+    pub dims: [u32; 3],
+    /// Voxel type.
+    pub voxel_type: String,
+    /// World spacing.
+    pub spacing: [f64; 3],
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// "perspective" or "orthographic".
+    pub projection: String,
+    /// Transfer-function control points.
+    pub tf_points: usize,
+    /// Background.
+    pub background: [f64; 3],
+    /// Fraction of pixels whose reference alpha exceeds 1e-6.
+    pub coverage: f64,
+    /// Mean reference alpha over all pixels.
+    pub mean_alpha: f64,
+    /// Largest reference RGB value.
+    pub max_value: f64,
+}
+
+/// The device the points were timed on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DeviceSummary {
+    /// `deviceName`.
+    pub name: String,
+    /// Driver name and version.
+    pub driver: String,
+    /// `subTexelPrecisionBits`: the fixed-point precision of hardware filter weights.
+    pub sub_texel_precision_bits: u32,
+}
+
+/// The ground truth's provenance.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReferenceSummary {
+    /// Relative tolerance of the integrator.
+    pub tolerance: f64,
+    /// Cache key (hex).
+    pub key: String,
+    /// Read from the cache.
+    pub cached: bool,
+    /// Seconds to compute or read it.
+    pub seconds: f64,
+}
+
+/// The non-dominated front of one metric: indices into [`StudyReport::points`], fastest first.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Front {
+    /// The error metric.
+    pub metric: Metric,
+    /// Points on the front.
+    pub points: Vec<usize>,
+}
+
+/// Everything a study measured.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StudyReport {
+    /// The scene.
+    pub scene: SceneSummary,
+    /// The device.
+    pub device: DeviceSummary,
+    /// The ground truth.
+    pub reference: ReferenceSummary,
+    /// Every point, in plan order (polylines coarse to fine).
+    pub points: Vec<StudyPoint>,
+    /// The non-dominated front (time against error) per metric, over all points.
+    pub fronts: Vec<Front>,
+    /// Short generated observations (also in `summary.md`).
+    pub observations: Vec<String>,
+    /// Wall seconds the whole study took.
+    pub seconds: f64,
+}
+
+impl StudyReport {
+    /// The distinct polylines (`method: setting`), in plan order.
+    pub fn series(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for p in &self.points {
+            let s = p.series();
+            if !out.contains(&s) {
+                out.push(s);
+            }
+        }
+        out
+    }
+
+    /// The points of one polyline, in plan order.
+    pub fn series_points(&self, series: &str) -> Vec<&StudyPoint> {
+        self.points.iter().filter(|p| p.series() == series).collect()
+    }
+}
+
+fn scene_summary(scene: &Scene, options: &StudyOptions, reference: &GroundTruth) -> SceneSummary {
+    let n = reference.pixels.len().max(1) as f64;
+    SceneSummary {
+        name: scene.name.clone(),
+        dims: scene.volume.dims(),
+        voxel_type: scene.volume.voxel_type().name().into(),
+        spacing: scene.volume.spacing(),
+        width: options.width,
+        height: options.height,
+        projection: match scene.camera.projection {
+            Projection::Perspective { .. } => "perspective".into(),
+            Projection::Orthographic { .. } => "orthographic".into(),
+        },
+        tf_points: scene.transfer_function.points().len(),
+        background: scene.settings.background,
+        coverage: reference.pixels.iter().filter(|p| p[3] > 1e-6).count() as f64 / n,
+        mean_alpha: reference.pixels.iter().map(|p| p[3]).sum::<f64>() / n,
+        max_value: reference.pixels.iter().flat_map(|p| p[..3].iter().copied()).fold(0.0, f64::max),
+    }
+}
+
+/// Runs `plan` on `scene` at the options' image size: the reference once (or from the cache),
+/// then per point `warmup` untimed and `runs` timed renders, the errors of the last render
+/// against the reference, and (if asked) the replays. `progress` advances once per point.
+pub fn run_study(
+    ctx: &Arc<GpuContext>,
+    scene: &Scene,
+    plan: &[PlannedPoint],
+    options: &StudyOptions,
+    progress: &ProgressBar,
+) -> Result<StudyReport> {
+    options.validate()?;
+    if plan.is_empty() {
+        return Err(Error::InvalidSettings("the study plan has no points".into()));
+    }
+    let start = Instant::now();
+    let (w, h) = (options.width, options.height);
+    let (volume, tf, camera) = (&scene.volume, &scene.transfer_function, &scene.camera);
+    let background = scene.settings.background;
+    for p in plan {
+        p.settings.validate(volume)?;
+        if p.settings.background != background {
+            return Err(Error::InvalidSettings(format!(
+                "point `{}` has another background than the reference",
+                p.setting
+            )));
+        }
+    }
+    progress.set_length(plan.len() as u64 + 1);
+    progress.set_message(format!("{}: f64 reference {w}x{h}", scene.name));
+    let reference =
+        ground_truth(volume, tf, camera, w, h, background, options.tolerance, options.cache_dir.as_deref())?;
+    progress.inc(1);
+
+    let mut renderers = Renderers::new(ctx);
+    let mut resources: HashMap<u32, SceneResources> = HashMap::new();
+    let mut points = Vec::with_capacity(plan.len());
+    for p in plan {
+        progress.set_message(format!(
+            "{}: {} {}, step {}",
+            scene.name,
+            p.method.name(),
+            p.setting,
+            crate::study::plan::step_label(p.step_voxels())
+        ));
+        let lut = p.settings.lut_resolution;
+        let res = match resources.entry(lut) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => e.insert(SceneResources::new(ctx, volume, tf, lut)?),
+        };
+        let res: &SceneResources = res;
+        for _ in 0..options.warmup {
+            renderers.render(&p.method, res, camera, &p.settings, w, h)?;
+        }
+        let (mut gpu, mut wall) = (Vec::new(), Vec::new());
+        let mut last = None;
+        for _ in 0..options.runs {
+            let out = renderers.render(&p.method, res, camera, &p.settings, w, h)?;
+            if let Some(ns) = out.gpu_ns {
+                gpu.push(ns as f64 * 1e-6);
+            }
+            wall.push(out.wall.as_secs_f64() * 1e3);
+            last = Some(out);
+        }
+        let out = last.ok_or_else(|| Error::InvalidSettings("no timed run".into()))?;
+        if !out.all_finite() {
+            return Err(Error::InvalidSettings(format!(
+                "{} {} at step {} gave non-finite pixels",
+                p.method.name(),
+                p.setting,
+                p.step_voxels()
+            )));
+        }
+        let wall_ms = Spread::of(&wall).ok_or_else(|| Error::InvalidSettings("no timed run".into()))?;
+        let timing = Timing {
+            runs: options.runs,
+            warmup: options.warmup,
+            gpu_ms: (gpu.len() == wall.len()).then(|| Spread::of(&gpu)).flatten(),
+            wall_ms,
+        };
+        let error = ErrorMetrics::compare(&out.pixels, &reference.pixels);
+        let split = if options.replay {
+            let t0 = Instant::now();
+            let table = replay(&p.method, volume, tf, camera, &p.settings, w, h, TfMode::LookupTable)?;
+            let exact = replay(&p.method, volume, tf, camera, &p.settings, w, h, TfMode::Exact)?;
+            match (table, exact) {
+                (Some(table), Some(exact)) => Some(ReplaySplit {
+                    discretization: ErrorMetrics::compare(&table, &reference.pixels),
+                    exact_tf: ErrorMetrics::compare(&exact, &reference.pixels),
+                    gpu_vs_replay: ErrorMetrics::compare(&out.pixels, &table),
+                    discretization_order: None,
+                    seconds: t0.elapsed().as_secs_f64(),
+                }),
+                _ => None,
+            }
+        } else {
+            None
+        };
+        points.push(StudyPoint {
+            method: p.method.name().into(),
+            setting: p.setting.clone(),
+            step_voxels: p.step_voxels(),
+            step_world: p.settings.world_step(volume),
+            lut_resolution: lut,
+            filtering: filtering_name(p.settings.filtering).into(),
+            early_termination: p.settings.early_termination,
+            path: p.method.parameters(),
+            timing,
+            samples: out.samples,
+            error,
+            order: None,
+            replay: split,
+        });
+        progress.inc(1);
+    }
+    fill_orders(&mut points);
+    let fronts = Metric::ALL
+        .iter()
+        .map(|&metric| {
+            let coords: Vec<(usize, f64, f64)> = points
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| p.error.get(metric).map(|e| (i, p.timing.time_ms(), e)))
+                .collect();
+            Front { metric, points: non_dominated(&coords) }
+        })
+        .collect();
+    let info = ctx.device_info();
+    let mut report = StudyReport {
+        scene: scene_summary(scene, options, &reference),
+        device: DeviceSummary {
+            name: info.name.clone(),
+            driver: info.driver.clone(),
+            sub_texel_precision_bits: info.limits.sub_texel_precision_bits,
+        },
+        reference: ReferenceSummary {
+            tolerance: options.tolerance,
+            key: format!("{:016x}", reference.key),
+            cached: reference.cached,
+            seconds: reference.seconds,
+        },
+        points,
+        fronts,
+        observations: Vec::new(),
+        seconds: 0.0,
+    };
+    report.observations = crate::study::report::observations(&report);
+    report.seconds = start.elapsed().as_secs_f64();
+    progress.finish_and_clear();
+    Ok(report)
+}
+
+/// Observed orders along each polyline: each point against the previous point of its polyline.
+fn fill_orders(points: &mut [StudyPoint]) {
+    let mut previous: HashMap<String, usize> = HashMap::new();
+    for i in 0..points.len() {
+        let key = points[i].series();
+        if let Some(&j) = previous.get(&key) {
+            let (a, b) = (&points[j], &points[i]);
+            let order = observed_order(a.step_voxels, a.error.rmse, b.step_voxels, b.error.rmse);
+            let d_order = match (&a.replay, &b.replay) {
+                (Some(ra), Some(rb)) => {
+                    observed_order(a.step_voxels, ra.discretization.rmse, b.step_voxels, rb.discretization.rmse)
+                }
+                _ => None,
+            };
+            points[i].order = order;
+            if let Some(r) = &mut points[i].replay {
+                r.discretization_order = d_order;
+            }
+        }
+        previous.insert(key, i);
+    }
+}
