@@ -80,6 +80,9 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         warmup: usize,
     },
+    /// Error against run time: sweep step, filtering, table size and early termination
+    /// against the f64 reference; writes CSV, JSON, a Markdown summary and two plots.
+    Study(vkdvr::study::StudyArgs),
 }
 
 #[derive(Serialize)]
@@ -232,7 +235,10 @@ fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path) -> Result<()>
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         let d = scene.volume.dims();
-        println!("rendered `{}` ({}x{}x{} {}) by ray casting on {} ({})", summary.scene, d[0], d[1], d[2], summary.voxel_type, summary.device, summary.device_type);
+        println!(
+            "rendered `{}` ({}x{}x{} {}) by ray casting on {} ({})",
+            summary.scene, d[0], d[1], d[2], summary.voxel_type, summary.device, summary.device_type
+        );
         println!("  image     {}x{} -> {}", out.width, out.height, output.display());
         match summary.gpu_ms {
             Some(ms) => println!("  GPU time  {ms:.2} ms (timestamps)"),
@@ -299,6 +305,12 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Bench { scene, runs, warmup }) => {
             let scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
             bench(&cli.global, &scene, runs, warmup)
+        }
+        Some(Command::Study(args)) => {
+            let ctx = context(&cli.global)?;
+            vkdvr::study::cli::run(&ctx, &args).with_context(|| format!("study of {}", args.scene.display()))?;
+            report_validation(&ctx);
+            Ok(())
         }
     }
 }
