@@ -17,8 +17,8 @@ use crate::vk::GpuContext;
 /// Arguments of `vkdvr study SCENE.toml -o DIR`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct StudyArgs {
-    /// The scene (TOML); its volume, transfer function, camera and background are used, its
-    /// image size only if --width/--height are not given (the default is 128×128).
+    /// The scene (TOML): its volume, transfer function, camera and background are used, not
+    /// its image size (a study renders 128×128, --quick 24×24, unless --width/--height say).
     pub scene: PathBuf,
     /// Output folder for results.csv, results.json, summary.md and the two plots.
     #[arg(short, long)]
@@ -67,18 +67,10 @@ pub struct StudyArgs {
 
 impl StudyArgs {
     /// The study options these arguments ask for.
-    pub fn options(&self, scene: &Scene) -> StudyOptions {
+    pub fn options(&self) -> StudyOptions {
         let mut o = if self.quick { StudyOptions::quick() } else { StudyOptions::full() };
-        if !self.quick {
-            let explicit = self.width.is_some() || self.height.is_some();
-            if explicit {
-                o.width = self.width.unwrap_or(scene.width);
-                o.height = self.height.unwrap_or(scene.height);
-            }
-        } else {
-            o.width = self.width.unwrap_or(o.width);
-            o.height = self.height.unwrap_or(o.height);
-        }
+        o.width = self.width.unwrap_or(o.width);
+        o.height = self.height.unwrap_or(o.height);
         o.runs = self.runs.unwrap_or(o.runs);
         o.warmup = self.warmup.unwrap_or(o.warmup);
         o.tolerance = self.tolerance.unwrap_or(o.tolerance);
@@ -116,7 +108,7 @@ pub fn run(ctx: &Arc<GpuContext>, args: &StudyArgs) -> Result<StudyReport> {
     if args.quantize_u8 {
         scene = quantize_u8(&scene)?;
     }
-    let options = args.options(&scene);
+    let options = args.options();
     let points = plan(&scene.settings, &options.sweep);
     let bar = progress_bar(args.quiet);
     let report = run_study(ctx, &scene, &points, &options, &bar)?;

@@ -4,14 +4,16 @@
 //! # Adding the slice path
 //!
 //! The object-order path (`render::slice::SliceCompositor`, with its `SliceSettings`: geometry,
-//! slices per dispatch K, accumulator format, order) plugs in at the three places marked
-//! `SLICE PATH` in this module and one in `plan.rs`:
+//! slices per dispatch K, accumulator format, order) plugs in at the five places marked
+//! `SLICE PATH`, four in this module and one in `plan.rs`:
 //!
-//! 1. a variant `Method::Slice(SliceSettings)`; the compiler then lists every `match` below
-//!    that needs an arm ([`Method::name`], [`Method::parameters`], [`Renderers::render`],
-//!    [`replay`]);
+//! 1. a variant `Method::Slice(SliceSettings)`; the compiler then lists every `match` that
+//!    needs an arm ([`Method::name`], [`Method::parameters`], [`Renderers::render`], [`replay`]);
+//!    `parameters` fills the slice columns of [`PathParameters`] from the settings;
 //! 2. a lazily created `SliceCompositor` in [`Renderers`];
-//! 3. its sweeps in `plan::slice_sweeps` (slices per voxel, K, accumulator format).
+//! 3. its arm in [`Renderers::render`];
+//! 4. its arm in [`replay`] (`Ok(None)` until the reference has a slice replay);
+//! 5. its sweeps in `plan::slice_sweeps` (slices per voxel, K, accumulator format).
 //!
 //! Nothing else in the study (timing, metrics, fronts, reports, plots) knows about paths:
 //! points are grouped into polylines by `(method name, setting label)`.
@@ -33,7 +35,7 @@ pub enum Method {
     /// Image-order ray casting ([`RayCaster`]): midpoint samples of segments `Δ` long,
     /// exponential opacity, compensated transmittance.
     Raycast,
-    // SLICE PATH (1 of 4): `Slice(crate::render::slice::SliceSettings)`.
+    // SLICE PATH (1 of 5): `Slice(crate::render::slice::SliceSettings)`.
 }
 
 /// The path-specific columns of a study point; `None` where a path has no such parameter.
@@ -72,7 +74,7 @@ impl Method {
 pub struct Renderers {
     ctx: Arc<GpuContext>,
     raycaster: Option<RayCaster>,
-    // SLICE PATH (2 of 4): `slice: Option<crate::render::slice::SliceCompositor>`.
+    // SLICE PATH (2 of 5): `slice: Option<crate::render::slice::SliceCompositor>`.
 }
 
 impl Renderers {
@@ -91,6 +93,8 @@ impl Renderers {
         width: u32,
         height: u32,
     ) -> Result<RenderOutput> {
+        // SLICE PATH (3 of 5): `Method::Slice(slice) => compositor.render(resources, camera,
+        // settings, slice, width, height)`, the compositor created like the ray caster.
         match method {
             Method::Raycast => {
                 let caster = match &mut self.raycaster {
@@ -98,8 +102,7 @@ impl Renderers {
                     slot => slot.insert(RayCaster::new(&self.ctx)?),
                 };
                 caster.render(resources, camera, settings, width, height)
-            } // SLICE PATH (3 of 4): `Method::Slice(slice) => compositor.render(resources, camera,
-              // settings, slice, width, height)`, the compositor created like the ray caster.
+            }
         }
     }
 }
@@ -118,9 +121,9 @@ pub fn replay(
     height: u32,
     tf_mode: TfMode,
 ) -> Result<Option<Vec<[f64; 4]>>> {
+    // SLICE PATH (4 of 5): `Method::Slice(_) => Ok(None)` until the reference has a slice
+    // replay (the slab positions of `plan_slices`, the same opacity formula).
     match method {
         Method::Raycast => replay_raycast(volume, tf, camera, width, height, settings, tf_mode).map(Some),
-        // SLICE PATH (3 of 4, continued): `Method::Slice(_) => Ok(None)` until the reference
-        // has a slice replay (the slab positions of `plan_slices`, the same opacity formula).
     }
 }

@@ -209,7 +209,7 @@ pub fn raycast_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<Planne
 
 /// The slice path's sweeps: empty on this branch.
 ///
-/// SLICE PATH (4 of 4): object-aligned slices per voxel 1, 2, 4, 8, … (the slab spacing plays
+/// SLICE PATH (5 of 5): object-aligned slices per voxel 1, 2, 4, 8, … (the slab spacing plays
 /// the step's role, so each accumulator format is one polyline), accumulator RGBA32F / RGBA16F /
 /// RGBA8 at K = 64, and K = 1, 8, 64, whole volume at RGBA32F (time only: K must not change the
 /// image), each a `PlannedPoint { method: Method::Slice(settings), .. }` with

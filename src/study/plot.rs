@@ -230,6 +230,7 @@ pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> 
                 .map_err(|e| f(e.to_string()))?;
         }
     }
+    let mut replay_labelled = false;
     for (i, s) in series.iter().enumerate() {
         let pts = report.series_points(s);
         let c = colour(i);
@@ -237,7 +238,7 @@ pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> 
         chart
             .draw_series(LineSeries::new(gpu.clone(), c.stroke_width(2)))
             .map_err(|e| f(e.to_string()))?
-            .label(format!("{s} (GPU)"))
+            .label(s.clone())
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], c.stroke_width(3)));
         chart.draw_series(gpu.iter().map(|&xy| Circle::new(xy, 4, c.filled()))).map_err(|e| f(e.to_string()))?;
         let replay: Vec<(f64, f64)> = pts
@@ -245,13 +246,15 @@ pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> 
             .filter_map(|p| p.replay.as_ref().map(|r| (p.step_voxels, floor(r.discretization.rmse))))
             .collect();
         if replay.len() >= 2 {
-            chart
+            let drawn = chart
                 .draw_series(DashedLineSeries::new(replay.clone(), 6, 4, c.stroke_width(1)))
-                .map_err(|e| f(e.to_string()))?
-                .label(format!("{s} (f64 replay)"))
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 8, y), (x + 14, y), (x + 24, y)], c.stroke_width(1))
-                });
+                .map_err(|e| f(e.to_string()))?;
+            if !replay_labelled {
+                replay_labelled = true;
+                drawn
+                    .label("dashed, triangles: f64 replay of the same scheme (no f32, no sampler)")
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 24, y)], BLACK.mix(0.6).stroke_width(1)));
+            }
             chart
                 .draw_series(replay.iter().map(|&xy| TriangleMarker::new(xy, 4, c.stroke_width(1))))
                 .map_err(|e| f(e.to_string()))?;

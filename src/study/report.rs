@@ -11,8 +11,8 @@ use crate::study::plot::{plot_error_against_step, plot_error_against_time};
 use crate::study::runner::{StudyPoint, StudyReport};
 
 /// The files [`write_report`] produces, relative to its folder.
-pub const REPORT_FILES: [&str; 5] =
-    ["results.csv", "results.json", "summary.md", "error_vs_time.png", "error_vs_step.png"];
+pub const REPORT_FILES: [&str; 6] =
+    ["results.csv", "results.json", "summary.md", "error_vs_time.png", "error_vs_step.png", "reference.png"];
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
@@ -28,7 +28,21 @@ pub fn write_report(report: &StudyReport, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::write(&paths[2], summary(report)).map_err(io(&paths[2]))?;
     plot_error_against_time(report, &paths[3])?;
     plot_error_against_step(report, &paths[4])?;
+    write_reference_png(report, &paths[5])?;
     Ok(paths)
+}
+
+/// The reference image as 8-bit RGB (clamped, no gamma, like `RenderOutput::save`).
+fn write_reference_png(report: &StudyReport, path: &Path) -> Result<()> {
+    let fail = |problem: String| Error::ImageOutput { path: path.to_path_buf(), problem };
+    let bytes: Vec<u8> = report
+        .reference_pixels
+        .iter()
+        .flat_map(|p| p[..3].iter().map(|&c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
+        .collect();
+    let img = image::RgbImage::from_raw(report.scene.width, report.scene.height, bytes)
+        .ok_or_else(|| fail("reference image does not match the size".into()))?;
+    img.save(path).map_err(|e| fail(e.to_string()))
 }
 
 /// An optional number as a CSV field (empty when missing or not finite).
@@ -313,7 +327,11 @@ pub fn summary(report: &StudyReport) -> String {
         "Timing noise: on lavapipe the same kernel varies by ±10–25 % between runs, more while other jobs \
          compile on the same cores; compare times within one report, as ratios.\n"
     );
-    let _ = writeln!(md, "![RMSE against GPU time](error_vs_time.png)\n\n![RMSE against step](error_vs_step.png)\n");
+    let _ = writeln!(
+        md,
+        "![The f64 reference image](reference.png)\n\n![RMSE against GPU time](error_vs_time.png)\n\n\
+         ![RMSE against step](error_vs_step.png)\n"
+    );
     let _ = writeln!(md, "## Observations\n");
     for o in &report.observations {
         let _ = writeln!(md, "- {o}");

@@ -173,6 +173,9 @@ pub struct StudyReport {
     pub observations: Vec<String>,
     /// Wall seconds the whole study took.
     pub seconds: f64,
+    /// The reference image itself (not serialized; `write_report` saves it as `reference.png`).
+    #[serde(skip)]
+    pub reference_pixels: Vec<[f64; 4]>,
 }
 
 impl StudyReport {
@@ -215,9 +218,11 @@ fn scene_summary(scene: &Scene, options: &StudyOptions, reference: &GroundTruth)
     }
 }
 
-/// Runs `plan` on `scene` at the options' image size: the reference once (or from the cache),
-/// then per point `warmup` untimed and `runs` timed renders, the errors of the last render
-/// against the reference, and (if asked) the replays. `progress` advances once per point.
+/// Runs `plan` on `scene` at the options' image size: the reference once (or from the cache);
+/// `warmup` untimed renders of every point; `runs` rounds of one timed render of every point
+/// (interleaved, so background load spreads evenly); then per point the errors of its last
+/// render against the reference and (if asked) the replays. `progress` advances once per
+/// reference, warm-up, timed render and error evaluation.
 pub fn run_study(
     ctx: &Arc<GpuContext>,
     scene: &Scene,
@@ -242,7 +247,8 @@ pub fn run_study(
             )));
         }
     }
-    progress.set_length(plan.len() as u64 + 1);
+    // Reference, warm-up per point, timed runs per point and round, errors and replays per point.
+    progress.set_length(1 + (plan.len() * (options.runs + 2)) as u64);
     progress.set_message(format!("{}: f64 reference {w}x{h}", scene.name));
     let reference =
         ground_truth(volume, tf, camera, w, h, background, options.tolerance, options.cache_dir.as_deref())?;
@@ -250,35 +256,50 @@ pub fn run_study(
 
     let mut renderers = Renderers::new(ctx);
     let mut resources: HashMap<u32, SceneResources> = HashMap::new();
-    let mut points = Vec::with_capacity(plan.len());
     for p in plan {
+        if let std::collections::hash_map::Entry::Vacant(e) = resources.entry(p.settings.lut_resolution) {
+            e.insert(SceneResources::new(ctx, volume, tf, p.settings.lut_resolution)?);
+        }
+    }
+    let resources_of = |p: &PlannedPoint| {
+        resources.get(&p.settings.lut_resolution).ok_or_else(|| Error::Unsupported("scene resources".into()))
+    };
+    // Warm-up: builds every pipeline variant and runs each point untimed.
+    progress.set_message(format!("{}: warm-up", scene.name));
+    for p in plan {
+        for _ in 0..options.warmup {
+            renderers.render(&p.method, resources_of(p)?, camera, &p.settings, w, h)?;
+        }
+        progress.inc(1);
+    }
+    // Timed runs in rounds over all points, so that load from other processes (bursty on a
+    // shared machine) spreads over every point alike instead of landing on a few.
+    let mut gpu = vec![Vec::with_capacity(options.runs); plan.len()];
+    let mut wall = vec![Vec::with_capacity(options.runs); plan.len()];
+    let mut last = Vec::with_capacity(plan.len());
+    for round in 0..options.runs {
+        progress.set_message(format!("{}: timed round {}/{}", scene.name, round + 1, options.runs));
+        for (i, p) in plan.iter().enumerate() {
+            let out = renderers.render(&p.method, resources_of(p)?, camera, &p.settings, w, h)?;
+            if let Some(ns) = out.gpu_ns {
+                gpu[i].push(ns as f64 * 1e-6);
+            }
+            wall[i].push(out.wall.as_secs_f64() * 1e3);
+            if round + 1 == options.runs {
+                last.push(out);
+            }
+            progress.inc(1);
+        }
+    }
+    let mut points = Vec::with_capacity(plan.len());
+    for (i, (p, out)) in plan.iter().zip(&last).enumerate() {
         progress.set_message(format!(
-            "{}: {} {}, step {}",
+            "{}: errors and replays, {} {} at step {}",
             scene.name,
             p.method.name(),
             p.setting,
             crate::study::plan::step_label(p.step_voxels())
         ));
-        let lut = p.settings.lut_resolution;
-        let res = match resources.entry(lut) {
-            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => e.insert(SceneResources::new(ctx, volume, tf, lut)?),
-        };
-        let res: &SceneResources = res;
-        for _ in 0..options.warmup {
-            renderers.render(&p.method, res, camera, &p.settings, w, h)?;
-        }
-        let (mut gpu, mut wall) = (Vec::new(), Vec::new());
-        let mut last = None;
-        for _ in 0..options.runs {
-            let out = renderers.render(&p.method, res, camera, &p.settings, w, h)?;
-            if let Some(ns) = out.gpu_ns {
-                gpu.push(ns as f64 * 1e-6);
-            }
-            wall.push(out.wall.as_secs_f64() * 1e3);
-            last = Some(out);
-        }
-        let out = last.ok_or_else(|| Error::InvalidSettings("no timed run".into()))?;
         if !out.all_finite() {
             return Err(Error::InvalidSettings(format!(
                 "{} {} at step {} gave non-finite pixels",
@@ -287,11 +308,11 @@ pub fn run_study(
                 p.step_voxels()
             )));
         }
-        let wall_ms = Spread::of(&wall).ok_or_else(|| Error::InvalidSettings("no timed run".into()))?;
+        let wall_ms = Spread::of(&wall[i]).ok_or_else(|| Error::InvalidSettings("no timed run".into()))?;
         let timing = Timing {
             runs: options.runs,
             warmup: options.warmup,
-            gpu_ms: (gpu.len() == wall.len()).then(|| Spread::of(&gpu)).flatten(),
+            gpu_ms: (gpu[i].len() == wall[i].len()).then(|| Spread::of(&gpu[i])).flatten(),
             wall_ms,
         };
         let error = ErrorMetrics::compare(&out.pixels, &reference.pixels);
@@ -317,7 +338,7 @@ pub fn run_study(
             setting: p.setting.clone(),
             step_voxels: p.step_voxels(),
             step_world: p.settings.world_step(volume),
-            lut_resolution: lut,
+            lut_resolution: p.settings.lut_resolution,
             filtering: filtering_name(p.settings.filtering).into(),
             early_termination: p.settings.early_termination,
             path: p.method.parameters(),
@@ -359,6 +380,7 @@ pub fn run_study(
         fronts,
         observations: Vec::new(),
         seconds: 0.0,
+        reference_pixels: reference.pixels,
     };
     report.observations = crate::study::report::observations(&report);
     report.seconds = start.elapsed().as_secs_f64();
