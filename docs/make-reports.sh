@@ -24,7 +24,7 @@ extra=("$@")
 
 {
     echo "# docs/make-reports.sh $* — $(date -u +%Y-%m-%dT%H:%M:%SZ)"
-    echo "# $(git rev-parse --short HEAD 2>/dev/null || echo '?'), $(nproc) cores"
+    echo "# $(git describe --always --dirty 2>/dev/null || echo '?'), $(nproc) cores"
 } >"$log"
 
 study() {
