@@ -103,6 +103,9 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         warmup: usize,
     },
+    /// Error against run time: sweep step, filtering, table size and early termination
+    /// against the f64 reference; writes CSV, JSON, a Markdown summary and two plots.
+    Study(vkdvr::study::StudyArgs),
 }
 
 #[derive(Serialize)]
@@ -400,6 +403,12 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Bench { scene, runs, warmup }) => {
             let scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
             bench(&cli.global, &scene, runs, warmup)
+        }
+        Some(Command::Study(args)) => {
+            let ctx = context(&cli.global)?;
+            vkdvr::study::cli::run(&ctx, &args).with_context(|| format!("study of {}", args.scene.display()))?;
+            report_validation(&ctx);
+            Ok(())
         }
     }
 }
