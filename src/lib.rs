@@ -5,7 +5,8 @@
 //! exponential opacity corrected for the actual sample spacing):
 //!
 //! - image order: [`render::RayCaster`], one invocation per pixel marching its ray;
-//! - object order: slice compositing (see the slice path's issue).
+//! - object order: [`render::SliceCompositor`], slabs of slices composited into an accumulation
+//!   image dispatch after dispatch.
 //!
 //! # Unsafe policy
 //!
@@ -19,6 +20,7 @@ pub mod reference;
 pub mod render;
 pub mod scene;
 pub mod stress;
+pub mod study;
 pub mod vk;
 
 pub use error::{Error, Result};

@@ -113,6 +113,9 @@ enum Command {
         #[arg(long)]
         reduced: bool,
     },
+    /// Error against run time: sweep step, filtering, table size and early termination
+    /// against the f64 reference; writes CSV, JSON, a Markdown summary and two plots.
+    Study(vkdvr::study::StudyArgs),
 }
 
 #[derive(Serialize)]
@@ -455,6 +458,12 @@ fn run(cli: Cli) -> Result<()> {
             bench(&cli.global, &scene, runs, warmup)
         }
         Some(Command::Stress { output, reduced }) => stress(&cli.global, &output, reduced),
+        Some(Command::Study(args)) => {
+            let ctx = context(&cli.global)?;
+            vkdvr::study::cli::run(&ctx, &args).with_context(|| format!("study of {}", args.scene.display()))?;
+            report_validation(&ctx);
+            Ok(())
+        }
     }
 }
 

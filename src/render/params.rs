@@ -23,6 +23,8 @@ pub mod binding {
     pub const SAMPLE_COUNTS: u32 = 4;
     /// The slice path's accumulation image.
     pub const ACCUMULATOR: u32 = 5;
+    /// The slice path's Kahan compensation of the optical depth (RGBA32F accumulator only).
+    pub const ACCUMULATOR_DEPTH: u32 = 8;
 }
 
 /// Specialization constant ids (common.glsl `SPEC_*`).
@@ -39,6 +41,8 @@ pub mod spec {
     pub const JITTER: u32 = 4;
     /// `TRANSMITTANCE_UPDATE`.
     pub const TRANSMITTANCE_UPDATE: u32 = 5;
+    /// `BACK_TO_FRONT` (slice path).
+    pub const BACK_TO_FRONT: u32 = 12;
 }
 
 /// How transmittance is updated after each segment (common.glsl `TRANSMITTANCE_*`).
