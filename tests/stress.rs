@@ -1,16 +1,41 @@
-//! The reduced stability matrix on the default device, validation required: every case kind
-//! at tiny sizes; fails on any non-finite pixel or exceeded bound.
+//! The stability matrix on the default device, validation required: the reduced matrix (every
+//! case kind at tiny sizes) must pass, and each fix the matrix led to has its own test, which
+//! runs the cases that failed before it.
 
 mod common;
 
-use vkdvr::stress::{run_matrix, MatrixOptions};
+use vkdvr::stress::{cases, run_case, run_matrix, CaseResult, MatrixOptions};
+
+fn options(ctx: &vkdvr::vk::GpuContext) -> MatrixOptions {
+    let limits = &ctx.device_info().limits;
+    MatrixOptions::reduced(limits.max_image_dimension3_d, limits.sub_texel_precision_bits)
+}
+
+/// Runs the reduced matrix's cases whose names start with `prefix` (at least one), and fails
+/// on any counted path that does not pass.
+fn run_cases(prefix: &str) -> Vec<CaseResult> {
+    let ctx = common::context();
+    let list = cases(&options(&ctx)).unwrap();
+    let selected: Vec<_> = list.iter().filter(|c| c.name.starts_with(prefix)).collect();
+    assert!(!selected.is_empty(), "no case named {prefix}…");
+    let results: Vec<CaseResult> = selected.iter().map(|c| run_case(&ctx, c).unwrap()).collect();
+    let failures: Vec<String> = results
+        .iter()
+        .flat_map(|r| {
+            r.paths.iter().filter(|p| p.counted && !p.pass).map(move |p| {
+                format!("{} / {}: error {:?} ratio {:?} finite {} ({})", r.name, p.path, p.max_error, p.worst_ratio, p.finite, p.note)
+            })
+        })
+        .collect();
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    common::assert_no_validation_messages(&ctx);
+    results
+}
 
 #[test]
 fn reduced_stability_matrix_passes() {
     let ctx = common::context();
-    let limits = &ctx.device_info().limits;
-    let options = MatrixOptions::reduced(limits.max_image_dimension3_d, limits.sub_texel_precision_bits);
-    let report = run_matrix(&ctx, &options, |_, _, _| {}).unwrap();
+    let report = run_matrix(&ctx, &options(&ctx), |_, _, _| {}).unwrap();
     // VKDVR_STRESS_REPORT=path writes the Markdown report there (for looking at a failure).
     if let Some(path) = std::env::var_os("VKDVR_STRESS_REPORT") {
         std::fs::write(&path, report.to_markdown()).unwrap();
@@ -18,4 +43,45 @@ fn reduced_stability_matrix_passes() {
     assert!(report.all_finite(), "non-finite pixels:\n{}", report.failures().join("\n"));
     assert!(report.failures().is_empty(), "failures:\n{}", report.failures().join("\n"));
     common::assert_no_validation_messages(&ctx);
+}
+
+/// σ = +∞ (SIGMA_MAX in the table) over long segments or many of them: σ·len and the summed τ
+/// overflowed f32, and inf − inf in the compensated sum gave NaN pixels on both paths.
+#[test]
+fn opaque_media_at_world_scale_1e6_stay_finite() {
+    let results = run_cases("σ = +∞ at world scale 1e6");
+    assert!(results.iter().all(|r| r.paths.iter().all(|p| p.finite)));
+}
+
+/// Lavapipe ends all loops of a shader invocation after 65535 iterations in total, silently:
+/// rays of 1e5 segments (and slice dispatches of more than 65535 slices) stopped part-way.
+#[test]
+fn rays_longer_than_the_loop_budget_are_complete() {
+    for r in run_cases("τ = 1 slab, N = 1e5") {
+        for p in r.paths.iter().filter(|p| p.counted) {
+            // Every pixel took every one of its 1e5 segments.
+            assert_eq!(p.samples, 4 * 100_000, "{} / {}", r.name, p.path);
+        }
+    }
+}
+
+/// Ray parameters measured from a distant eye carried its distance: f32 lengths inside the box
+/// lost ~1e-3 (and the pixel ~1e-3 of its value).
+#[test]
+fn distant_cameras_keep_the_length_inside_the_box() {
+    run_cases("distant");
+}
+
+/// A transfer function whose domain width's reciprocal is not a normal f32 cannot be mapped to
+/// the table on the GPU: it must be refused, not rendered as garbage.
+#[test]
+fn transfer_functions_the_gpu_cannot_map_are_refused() {
+    run_cases("TF domain of denormal width");
+}
+
+/// The slice path ignored the crop box (and the other ray-caster-only settings) and rendered
+/// the uncropped volume.
+#[test]
+fn slice_path_refuses_settings_it_does_not_implement() {
+    run_cases("cropped slab");
 }

@@ -5,6 +5,7 @@ use glam::DVec3;
 
 use crate::error::Result;
 use crate::render::params::TransmittanceUpdate;
+use crate::render::{AccumulatorFormat, SliceGeometry, SliceOrder, SliceSettings};
 use crate::scene::builtin;
 use crate::scene::{
     Camera, ControlPoint, CropBox, Filtering, Projection, RenderSettings, StepSize, TransferFunction, Volume, VoxelData,
@@ -50,9 +51,34 @@ fn f32_bound() -> f64 {
     F32_RELATIVE * SCALE
 }
 
-/// The paths every case runs.
+/// Slices per dispatch of the matrix's slice renders (a few dispatches per case).
+const K: u32 = 256;
+
+fn ray_caster() -> PathSpec {
+    PathSpec::counted(RenderPath::RayCast(TransmittanceUpdate::Compensated))
+}
+
+fn slice(geometry: SliceGeometry, slices_per_dispatch: u32, accumulator: AccumulatorFormat) -> RenderPath {
+    RenderPath::Slice(SliceSettings { geometry, order: SliceOrder::FrontToBack, slices_per_dispatch, accumulator })
+}
+
+fn object_slices() -> PathSpec {
+    PathSpec::counted(slice(SliceGeometry::ObjectAligned { slices_per_voxel: 1 }, K, AccumulatorFormat::Rgba32F))
+}
+
+fn view_slices() -> PathSpec {
+    PathSpec::counted(slice(SliceGeometry::ViewAligned, K, AccumulatorFormat::Rgba32F))
+}
+
+/// Closed-form cases: the ray caster and both slice geometries (view-aligned slices are the
+/// settings' step apart, object-aligned ones at the voxel-centre planes).
 fn all_paths() -> Vec<PathSpec> {
-    vec![PathSpec { path: RenderPath::RayCast(TransmittanceUpdate::Compensated), counted: true }]
+    vec![ray_caster(), object_slices(), view_slices()]
+}
+
+/// Reference cases, whose bounds follow from the step: the ray caster and view-aligned slices.
+fn stepped_paths() -> Vec<PathSpec> {
+    vec![ray_caster(), view_slices()]
 }
 
 fn settings(step: f64) -> RenderSettings {
@@ -146,7 +172,7 @@ fn reference_case(
             height,
             expected: Expected::Reference { tolerance: 1e-10 },
             bound,
-            paths: all_paths(),
+            paths: stepped_paths(),
         })),
     }
 }
@@ -174,6 +200,7 @@ pub fn cases(options: &MatrixOptions) -> Result<Vec<Case>> {
         kind: CaseKind::Scheme(euler_table()),
     });
     early_termination_cases(options, &mut out)?;
+    accumulator_cases(options, &mut out)?;
     transfer_function_cases(options, &mut out)?;
     geometry_cases(options, &mut out)?;
     data_cases(options, &mut out)?;
@@ -276,7 +303,19 @@ fn sample_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
             geometric("compensated τ, T = exp(−τ)"),
         )?;
         if let CaseKind::Render(r) = &mut case.kind {
-            r.paths.push(PathSpec { path: RenderPath::RayCast(TransmittanceUpdate::Product), counted: false });
+            r.paths = vec![
+                ray_caster(),
+                PathSpec::reported(
+                    RenderPath::RayCast(TransmittanceUpdate::Product),
+                    "the naive update, kept only as the bad case",
+                ),
+                PathSpec::counted(slice(SliceGeometry::ViewAligned, 1024, AccumulatorFormat::Rgba32F)),
+                PathSpec::counted(slice(
+                    SliceGeometry::ViewAligned,
+                    SliceSettings::WHOLE_VOLUME,
+                    AccumulatorFormat::Rgba32F,
+                )),
+            ];
         }
         out.push(case);
     }
@@ -309,6 +348,52 @@ fn early_termination_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Resu
             (4, 4),
             bound,
         )?);
+    }
+    Ok(())
+}
+
+/// NUMERICS.md's accumulator table (slab c = 0.8, τ = 3, exact I = 0.7602; back to front, round
+/// to nearest): slices, then the error of UNORM8 and FP16.
+const NUMERICS_ACCUMULATORS: [(u32, &str, &str); 4] =
+    [(64, "+6e-4", "+8e-5"), (256, "−0.125", "−2.8e-3"), (1024, "−0.627", "−4.3e-2"), (4096, "−0.760", "−0.26")];
+
+fn accumulator_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
+    // A 1-unit slab along z in 16 voxel layers; r slices per voxel give N = 16 r slices.
+    let volume = builtin::constant([2, 2, 16], [0.25, 0.25, 1.0 / 16.0], 0.5)?;
+    let tf = TransferFunction::constant([0.8; 3], 3.0)?;
+    let camera = ortho(DVec3::new(0.0, 0.0, 3.0), DVec3::ZERO, 0.4);
+    let rows = if options.reduced { &NUMERICS_ACCUMULATORS[..2] } else { &NUMERICS_ACCUMULATORS[..] };
+    for &(n, unorm8, fp16) in rows {
+        let mut s = settings(1.0 / n as f64);
+        s.background = [0.0; 3];
+        let mut case = closed_form_case(
+            format!("slab c = 0.8, τ = 3, N = {n} slices"),
+            Group::Accumulator,
+            "NUMERICS.md's accumulator table: back to front, the state rounded to the accumulator after every slice              (K = 1); exact I = 0.7602",
+            volume.clone(),
+            tf.clone(),
+            camera,
+            s,
+            (4, 4),
+            Bound {
+                absolute: F32_RELATIVE * 0.8,
+                geometric: true,
+                why: format!("{F32_RELATIVE:e} · max c + geometric spread (RGBA32F and the ray caster)"),
+            },
+        )?;
+        let geometry = SliceGeometry::ObjectAligned { slices_per_voxel: n / 16 };
+        let back = |accumulator| {
+            RenderPath::Slice(SliceSettings { geometry, order: SliceOrder::BackToFront, slices_per_dispatch: 1, accumulator })
+        };
+        if let CaseKind::Render(r) = &mut case.kind {
+            r.paths = vec![
+                ray_caster(),
+                PathSpec::counted(back(AccumulatorFormat::Rgba32F)),
+                PathSpec::reported(back(AccumulatorFormat::Rgba16F), format!("NUMERICS.md (round to nearest): {fp16}")),
+                PathSpec::reported(back(AccumulatorFormat::Rgba8), format!("NUMERICS.md: {unorm8}")),
+            ];
+        }
+        out.push(case);
     }
     Ok(())
 }
@@ -555,10 +640,12 @@ fn geometry_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
     let mut near = perspective(DVec3::new(0.0, 0.0, 3.0), DVec3::ZERO, 40.0);
     near.near = 2.5;
     push("near plane inside", "perspective with the near plane at depth 2.5, inside the box", near, d.clone(), (6, 6))?;
+    let far = DVec3::new(6e3, 8e3, 1.7e4 + 0.3137);
     push(
         "distant perspective camera",
-        "the box seen from 1e4 box sizes away (fov 0.008°): t ~ 1e4, so f32 ray parameters lose 1e-3 absolute",
-        perspective(DVec3::new(0.0, 0.0, 2e4), DVec3::ZERO, 2.0 * (0.7f64 / 2e4).atan().to_degrees()),
+        "the box seen obliquely from 1e4 box sizes away (fov 0.004°): t ~ 2e4, so f32 ray parameters lose 2e-3 \
+         absolute",
+        perspective(far, DVec3::ZERO, 2.0 * (0.7 / far.length()).atan().to_degrees()),
         d.clone(),
         (4, 4),
     )?;
@@ -824,7 +911,7 @@ fn image_cases(_options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
     let (volume, tf) = constant_scene([2, 2, 2], [1.0; 3], 0.7)?;
     let mut s = settings(0.05);
     s.crop_box = Some(CropBox { min: DVec3::new(-0.5, -2.0, -0.25), max: DVec3::new(0.75, 0.5, 2.0) });
-    out.push(closed_form_case(
+    let mut case = closed_form_case(
         "cropped slab".into(),
         Group::Geometry,
         "a crop box cutting the slab: the closed form over the box ∩ crop",
@@ -834,6 +921,13 @@ fn image_cases(_options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
         s,
         (6, 6),
         geometric("closed form over the f64 ray in box ∩ crop"),
-    )?);
+    )?;
+    if let CaseKind::Render(r) = &mut case.kind {
+        for p in r.paths.iter_mut().filter(|p| p.path.is_slice()) {
+            p.refusal = Some(vec!["crop".into()]);
+            p.note = "the slice path has no crop box: it must refuse, not ignore it".into();
+        }
+    }
+    out.push(case);
     Ok(())
 }

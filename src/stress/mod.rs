@@ -49,6 +49,7 @@ pub use schemes::{euler_table, SchemeRow};
 use serde::Serialize;
 
 use crate::render::params::TransmittanceUpdate;
+use crate::render::{AccumulatorFormat, SliceGeometry, SliceOrder, SliceSettings};
 use crate::scene::{Camera, RenderSettings, TransferFunction, Volume};
 
 /// What part of `NUMERICS.md` a case exercises.
@@ -97,6 +98,8 @@ impl Group {
 pub enum RenderPath {
     /// The ray caster with a transmittance update.
     RayCast(TransmittanceUpdate),
+    /// The slice compositor with these settings.
+    Slice(SliceSettings),
 }
 
 impl RenderPath {
@@ -105,7 +108,33 @@ impl RenderPath {
         match self {
             RenderPath::RayCast(TransmittanceUpdate::Compensated) => "raycast".into(),
             RenderPath::RayCast(TransmittanceUpdate::Product) => "raycast (naive T(1-α))".into(),
+            RenderPath::Slice(s) => {
+                let geometry = match s.geometry {
+                    SliceGeometry::ObjectAligned { slices_per_voxel } => format!("object r={slices_per_voxel}"),
+                    SliceGeometry::ViewAligned => "view".into(),
+                };
+                let order = match s.order {
+                    SliceOrder::FrontToBack => "",
+                    SliceOrder::BackToFront => " back-to-front",
+                };
+                let k = if s.slices_per_dispatch == SliceSettings::WHOLE_VOLUME {
+                    "all".to_string()
+                } else {
+                    s.slices_per_dispatch.to_string()
+                };
+                let acc = match s.accumulator {
+                    AccumulatorFormat::Rgba32F => "RGBA32F",
+                    AccumulatorFormat::Rgba16F => "RGBA16F",
+                    AccumulatorFormat::Rgba8 => "RGBA8",
+                };
+                format!("slice {geometry}{order} K={k} {acc}")
+            }
         }
+    }
+
+    /// True for the slice compositor.
+    pub fn is_slice(&self) -> bool {
+        matches!(self, RenderPath::Slice(_))
     }
 }
 
@@ -117,6 +146,23 @@ pub struct PathSpec {
     /// False for measurements that are only reported (the naive product update, the
     /// low-precision accumulators): their errors are expected and never fail the matrix.
     pub counted: bool,
+    /// `Some(substrings)`: this path must refuse the case (a setting it does not support) with
+    /// an error containing them, instead of rendering it.
+    pub refusal: Option<Vec<String>>,
+    /// A remark for the report (the value NUMERICS.md gives, ...).
+    pub note: String,
+}
+
+impl PathSpec {
+    /// A counted path.
+    pub fn counted(path: RenderPath) -> Self {
+        Self { path, counted: true, refusal: None, note: String::new() }
+    }
+
+    /// A path that is only reported.
+    pub fn reported(path: RenderPath, note: impl Into<String>) -> Self {
+        Self { path, counted: false, refusal: None, note: note.into() }
+    }
 }
 
 /// The exact answer a case is checked against.
@@ -228,8 +274,10 @@ pub struct PathResult {
     /// Largest absolute error over every channel of every pixel (`NaN` if any pixel was not
     /// finite; `None` when nothing was rendered).
     pub max_error: Option<f64>,
+    /// Mean signed error over the RGB channels of every pixel (the bias).
+    pub mean_signed_error: Option<f64>,
     /// Largest error in transmittance relative to the exact transmittance, over pixels with
-    /// `T > 1e-30`.
+    /// `T > 1e-3`.
     pub max_relative_transmittance_error: Option<f64>,
     /// The bound at the pixel with the largest error-to-bound ratio.
     pub bound_at_worst: Option<f64>,

@@ -4,7 +4,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::error::Result;
-use crate::render::{RayCaster, RenderOutput, SceneResources};
+use crate::render::{RayCaster, RenderOutput, SceneResources, SliceCompositor};
 use crate::stress::expected::{expected_image, ExpectedImage};
 use crate::stress::{
     cases, Case, CaseKind, CaseResult, Expected, MatrixOptions, PathResult, PathSpec, RenderCase, RenderPath, Report,
@@ -18,11 +18,12 @@ const RANGE_SLACK: f64 = 1e-6;
 /// The renderers of the matrix, created once.
 struct Renderers {
     ray_caster: RayCaster,
+    slices: SliceCompositor,
 }
 
 impl Renderers {
     fn new(ctx: &Arc<GpuContext>) -> Result<Self> {
-        Ok(Self { ray_caster: RayCaster::new(ctx)? })
+        Ok(Self { ray_caster: RayCaster::new(ctx)?, slices: SliceCompositor::new(ctx)? })
     }
 
     fn render(&mut self, resources: &SceneResources, case: &RenderCase, path: &RenderPath) -> Result<RenderOutput> {
@@ -32,6 +33,9 @@ impl Renderers {
                 let out = self.ray_caster.render(resources, &case.camera, &case.settings, case.width, case.height);
                 self.ray_caster.set_transmittance_update(Default::default());
                 out
+            }
+            RenderPath::Slice(slicing) => {
+                self.slices.render(resources, &case.camera, &case.settings, slicing, case.width, case.height)
             }
         }
     }
@@ -72,6 +76,7 @@ fn empty_result(path: String, counted: bool, pass: bool, note: String) -> PathRe
         path,
         counted,
         max_error: None,
+        mean_signed_error: None,
         max_relative_transmittance_error: None,
         bound_at_worst: None,
         worst_ratio: None,
@@ -164,7 +169,11 @@ fn run_path(
         renderers.render(r, case, &spec.path).map_err(|e| e.to_string())
     });
     let wall_ms = start.elapsed().as_secs_f64() * 1e3;
-    if let Expected::Refused { contains } = &case.expected {
+    let refusal = match (&spec.refusal, &case.expected) {
+        (Some(contains), _) | (None, Expected::Refused { contains }) => Some(contains),
+        _ => None,
+    };
+    if let Some(contains) = refusal {
         return match output {
             Ok(_) => empty_result(label, spec.counted, false, "rendered instead of refusing".into()),
             Err(message) => {
@@ -186,6 +195,9 @@ fn run_path(
     r.path = label;
     r.counted = spec.counted;
     r.wall_ms = wall_ms;
+    if !spec.note.is_empty() {
+        r.note = if r.note.is_empty() { spec.note.clone() } else { format!("{}; {}", r.note, spec.note) };
+    }
     r
 }
 
@@ -201,6 +213,7 @@ fn measure(case: &RenderCase, expected: &ExpectedImage, output: &RenderOutput) -
     let mut bound_at_worst = case.bound.absolute;
     let mut max_rel_t = 0.0f64;
     let mut max_spread = 0.0f64;
+    let (mut signed, mut channels) = (0.0f64, 0usize);
     for ((g, e), spread) in output.pixels.iter().zip(&expected.rgba).zip(&expected.spread) {
         let bound = case.bound.absolute + spread;
         max_spread = max_spread.max(*spread);
@@ -214,6 +227,10 @@ fn measure(case: &RenderCase, expected: &ExpectedImage, output: &RenderOutput) -
             }
             let ok = if k < 3 { v >= -slack && v <= max_color + bg[k] + slack } else { (0.0..=1.0).contains(&v) };
             in_range &= ok;
+            if k < 3 {
+                signed += v - e[k];
+                channels += 1;
+            }
             let err = (v - e[k]).abs();
             if !max_error.is_nan() {
                 max_error = max_error.max(err);
@@ -236,6 +253,7 @@ fn measure(case: &RenderCase, expected: &ExpectedImage, output: &RenderOutput) -
         path: String::new(),
         counted: true,
         max_error: Some(max_error),
+        mean_signed_error: Some(if finite { signed / channels.max(1) as f64 } else { f64::NAN }),
         max_relative_transmittance_error: Some(max_rel_t),
         bound_at_worst: Some(bound_at_worst),
         worst_ratio: Some(worst_ratio),
