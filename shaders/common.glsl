@@ -177,8 +177,9 @@ Accumulation accumulation_start() {
     return Accumulation(vec3(0.0), 1.0, 0.0, 0.0);
 }
 
-// Adds a segment of optical depth x = sigma * len and colour c.
+// Adds a segment of optical depth x = sigma * len (see optical_depth) and colour c.
 void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
+    x = min(x, OPTICAL_DEPTH_MAX);
     float alpha = opacity_from_optical_depth(x);
     acc.color += acc.transmittance * alpha * c;
     if (TRANSMITTANCE_UPDATE == TRANSMITTANCE_PRODUCT) {
@@ -198,6 +199,7 @@ void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
 // transmittance is that of the part behind. Written as color + alpha (c - color) so that
 // 1 - alpha is never formed next to 1 (the cancellation the front-to-back state avoids with tau).
 void accumulate_segment_behind(inout Accumulation acc, vec3 c, float x) {
+    x = min(x, OPTICAL_DEPTH_MAX);
     float alpha = opacity_from_optical_depth(x);
     acc.color += alpha * (c - acc.color);
     precise float y = x - acc.tau_compensation;

@@ -141,6 +141,7 @@ float gradient_opacity_factor(vec3 gradient) {
 // Adds a segment whose emitted colour (entering with T = 1) and optical depth are known, as
 // from a pre-integration table.
 void accumulate_precomputed(inout Accumulation acc, vec3 emitted, float x) {
+    x = min(x, OPTICAL_DEPTH_MAX);
     acc.color += acc.transmittance * emitted;
     if (TRANSMITTANCE_UPDATE == TRANSMITTANCE_PRODUCT) {
         acc.transmittance *= exp(-x);

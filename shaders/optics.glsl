@@ -16,4 +16,18 @@ float opacity_from_optical_depth(float x) {
     return 1.0 - exp(-x);
 }
 
+// The largest optical depth a segment contributes. Above ~104, exp(-x) is 0 and alpha is 1 in
+// f32, so the cap changes no result; it keeps tau, summed over up to 2^24 segments, finite.
+// Without it, SIGMA_MAX (1e30, an opaque TF point) times a segment longer than 3.4e8, or a few
+// hundred opaque segments at world scale 1e6, overflow f32, and inf - inf in the compensated sum
+// is NaN (stability report, docs/stability.md).
+const float OPTICAL_DEPTH_MAX = 1.0e4;
+
+// sigma * len, capped at OPTICAL_DEPTH_MAX without ever forming an overflowing product
+// (sigma <= SIGMA_MAX, len >= 0). Shaders must not rely on infinities (SPIR-V does not promise
+// IEEE behaviour for them).
+float optical_depth(float sigma, float len) {
+    return min(sigma, OPTICAL_DEPTH_MAX / max(len, 1.0e-30)) * len;
+}
+
 #endif

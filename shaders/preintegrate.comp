@@ -46,7 +46,7 @@ void main() {
     for (uint k = 0u; k < push.substeps; ++k) {
         float value = mix(front, back, (float(k) + 0.5) / float(push.substeps));
         vec4 tf = tf_at(value);
-        float x = tf.a * h;
+        float x = optical_depth(tf.a, h);
         float alpha = opacity_from_optical_depth(x);
         color += transmittance * alpha * tf.rgb;
         precise float y = x - compensation;

@@ -108,14 +108,14 @@ void main() {
                     } else {
                         // Partial first or last segment: the midpoint rule, exact on slabs.
                         vec4 tf = classified_sample(p, sample_volume(p), direction);
-                        accumulate_segment(acc, tf.rgb, tf.a * len);
+                        accumulate_segment(acc, tf.rgb, optical_depth(tf.a, len));
                     }
                     front_value = back_value;
                 } else
 #endif
                 {
                     vec4 tf = classified_sample(p, sample_volume(p), direction);
-                    accumulate_segment(acc, tf.rgb, tf.a * len);
+                    accumulate_segment(acc, tf.rgb, optical_depth(tf.a, len));
                 }
                 if (early_termination_on() && acc.transmittance < params.box_max.w) break;
             } else if (mode == MODE_ADDITIVE) {

@@ -135,10 +135,10 @@ void main() {
         vec3 p = origin + (0.5 * (a + b)) * direction;
         vec4 tf = sample_transfer_function(sample_volume(p));
         if (BACK_TO_FRONT) {
-            accumulate_segment_behind(acc, tf.rgb, tf.a * len);
+            accumulate_segment_behind(acc, tf.rgb, optical_depth(tf.a, len));
         } else {
             // Scaling the colour by t0 adds t0 * T_local * alpha * c, the true contribution.
-            accumulate_segment(acc, t0 * tf.rgb, tf.a * len);
+            accumulate_segment(acc, t0 * tf.rgb, optical_depth(tf.a, len));
         }
         samples += 1u;
         if (EARLY_TERMINATION && !BACK_TO_FRONT) finished = t0 * acc.transmittance < epsilon;

@@ -19,7 +19,17 @@ pub struct Fix {
 }
 
 /// Every fix made for the matrix, in the order they were made.
-pub const FIXES: &[Fix] = &[];
+pub const FIXES: &[Fix] = &[Fix {
+    problem: "NaN pixels from f32 overflow of the optical depth.",
+    change: "An opaque TF point is σ = SIGMA_MAX = 1e30 in the table; σ·len overflowed f32 for segments longer than \
+             3.4e8, and τ summed over a few hundred opaque segments at world scale 1e6 overflowed too; inf − inf in the \
+             Kahan sum is NaN, and the next exp(−τ) made the pixel NaN on both paths. `optical_depth(σ, len)` \
+             (shaders/optics.glsl) now forms min(σ, 1e4 / len) · len, and every accumulate function caps x at \
+             OPTICAL_DEPTH_MAX = 1e4 (exp(−x) and 1 − α are already exact 0 and 1 in f32 above ~104, so no result \
+             changes); used in raycast.comp, slice.glsl and preintegrate.comp.",
+    evidence: "cases `σ = +∞ at world scale 1e6, Δ = 5e5` and `Δ = 4e8`; test \
+               `opaque_media_at_world_scale_1e6_stay_finite`",
+}];
 
 /// Formats an optional number for the tables.
 pub(crate) fn fmt_opt(x: Option<f64>) -> String {
