@@ -83,6 +83,13 @@ void camera_ray(uvec2 pixel, out vec3 origin, out vec3 direction, out float t_mi
         direction = params.forward.xyz;
         t_min = params.eye.w;
     }
+    // Re-base the ray at its closest approach to the volume's centre, the world origin: ray
+    // parameters then have the size of the box however far the eye is. Measured from a distant
+    // eye they carried its distance, and the f32 length inside the box lost ulp(distance), 1e-3
+    // at 1e4 (stability report). The near plane moves with the origin.
+    float t_centre = -dot(origin, direction);
+    origin += t_centre * direction;
+    t_min -= t_centre;
 }
 
 // Slab test without infinities: a ray parallel to a slab is inside it for every t or none.

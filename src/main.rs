@@ -415,7 +415,10 @@ fn stress(global: &GlobalArgs, output: &Path, reduced: bool) -> Result<()> {
     write("stability.json", report.to_json()?)?;
     let failures = report.failures();
     if global.json {
-        println!("{}", serde_json::json!({ "cases": report.cases.len(), "failures": failures, "seconds": report.seconds }));
+        println!(
+            "{}",
+            serde_json::json!({ "cases": report.cases.len(), "failures": failures, "seconds": report.seconds })
+        );
     } else {
         println!(
             "{} cases in {:.1} s; {} counted failure(s); wrote {}/stability.{{md,csv,json}}",
@@ -436,7 +439,9 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         None => render_scene(&cli.global, &Scene::demo()?, Path::new("vkdvr-demo.png"), false),
         Some(Command::Demo { output }) => render_scene(&cli.global, &Scene::demo()?, &output, false),
-        Some(Command::PlanBench { scenes, runs, output, size }) => plan_bench(&cli.global, &scenes, runs, &output, size),
+        Some(Command::PlanBench { scenes, runs, output, size }) => {
+            plan_bench(&cli.global, &scenes, runs, &output, size)
+        }
         Some(Command::Render { scene, output, width, height, explain }) => {
             let mut scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
             if let Some(w) = width {

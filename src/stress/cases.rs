@@ -10,9 +10,7 @@ use crate::scene::builtin;
 use crate::scene::{
     Camera, ControlPoint, CropBox, Filtering, Projection, RenderSettings, StepSize, TransferFunction, Volume, VoxelData,
 };
-use crate::stress::{
-    euler_table, Bound, Case, CaseKind, Expected, Group, PathSpec, RenderCase, RenderPath,
-};
+use crate::stress::{euler_table, Bound, Case, CaseKind, Expected, Group, PathSpec, RenderCase, RenderPath};
 
 /// What the matrix is run with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -249,7 +247,8 @@ fn extinction_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> 
     }
     // Opacity exactly 0 and exactly 1 (σ = +∞, clamped to SIGMA_MAX in the table).
     let opacity_tf = TransferFunction::from_opacity(&[(0.0, COLOR, 0.0), (1.0, COLOR, 1.0)], 1.0)?;
-    for (value, what) in [(0.0f32, "opacity exactly 0: σ = 0, the background"), (1.0, "opacity exactly 1: σ = +∞")] {
+    for (value, what) in [(0.0f32, "opacity exactly 0: σ = 0, the background"), (1.0, "opacity exactly 1: σ = +∞")]
+    {
         let volume = builtin::constant([2, 2, 2], [1.0; 3], value)?;
         out.push(closed_form_case(
             format!("TF opacity {value}"),
@@ -383,7 +382,12 @@ fn accumulator_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()>
         )?;
         let geometry = SliceGeometry::ObjectAligned { slices_per_voxel: n / 16 };
         let back = |accumulator| {
-            RenderPath::Slice(SliceSettings { geometry, order: SliceOrder::BackToFront, slices_per_dispatch: 1, accumulator })
+            RenderPath::Slice(SliceSettings {
+                geometry,
+                order: SliceOrder::BackToFront,
+                slices_per_dispatch: 1,
+                accumulator,
+            })
         };
         if let CaseKind::Render(r) = &mut case.kind {
             r.paths = vec![
@@ -826,7 +830,8 @@ fn data_cases(_options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
         },
     ));
     // A TF whose whole domain is denormal: its reciprocal width is not an f32.
-    let tiny = Volume::new("tiny", [2, 2, 2], [1.0; 3], VoxelData::F32(vec![0.0, 5e-40, 1e-39, 0.0, 0.0, 5e-40, 1e-39, 0.0]))?;
+    let tiny =
+        Volume::new("tiny", [2, 2, 2], [1.0; 3], VoxelData::F32(vec![0.0, 5e-40, 1e-39, 0.0, 0.0, 5e-40, 1e-39, 0.0]))?;
     out.push(Case {
         name: "TF domain of denormal width".into(),
         group: Group::Data,
@@ -847,8 +852,7 @@ fn data_cases(_options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
     });
     // Values near ±1e30 with a TF spanning them.
     let n = 16u32;
-    let huge: Vec<f32> =
-        (0..2 * 2 * n).map(|i| (-1e30 + 2e30 * ((i / 4) as f64 / (n - 1) as f64)) as f32).collect();
+    let huge: Vec<f32> = (0..2 * 2 * n).map(|i| (-1e30 + 2e30 * ((i / 4) as f64 / (n - 1) as f64)) as f32).collect();
     let volume = Volume::new("huge", [2, 2, n], [1.0, 1.0, 2.0 / n as f64], VoxelData::F32(huge))?;
     let dsdz = 2e30 / ((n - 1) as f64 * 2.0 / n as f64);
     let dsigma = 1.8 / 2e30;

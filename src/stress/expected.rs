@@ -121,9 +121,7 @@ pub(crate) fn expected_image(case: &RenderCase) -> Result<ExpectedImage> {
             let spread = vec![0.0; rgba.len()];
             Ok(ExpectedImage { rgba, spread })
         }
-        Expected::Refused { .. } => {
-            Err(Error::InvalidSettings("a refusal case has no expected image".into()))
-        }
+        Expected::Refused { .. } => Err(Error::InvalidSettings("a refusal case has no expected image".into())),
     }
 }
 

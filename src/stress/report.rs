@@ -19,7 +19,8 @@ pub struct Fix {
 }
 
 /// Every fix made for the matrix, in the order they were made.
-pub const FIXES: &[Fix] = &[Fix {
+pub const FIXES: &[Fix] = &[
+    Fix {
     problem: "NaN pixels from f32 overflow of the optical depth.",
     change: "An opaque TF point is σ = SIGMA_MAX = 1e30 in the table; σ·len overflowed f32 for segments longer than \
              3.4e8, and τ summed over a few hundred opaque segments at world scale 1e6 overflowed too; inf − inf in the \
@@ -29,7 +30,18 @@ pub const FIXES: &[Fix] = &[Fix {
              changes); used in raycast.comp, slice.glsl and preintegrate.comp.",
     evidence: "cases `σ = +∞ at world scale 1e6, Δ = 5e5` and `Δ = 4e8`; test \
                `opaque_media_at_world_scale_1e6_stay_finite`",
-}];
+    },
+    Fix {
+        problem: "Lengths inside the box lost ulp(distance) for distant cameras.",
+        change: "Ray parameters were measured from the eye (orthographic: the eye plane), so t_enter and t_exit carried \
+                 the camera's distance and their f32 difference lost its spacing: 9e-4 error in a pixel seen from 1e5 \
+                 away. `camera_ray` (shaders/common.glsl, both paths) now re-bases the origin at the ray's closest \
+                 approach to the volume centre (the world origin) and moves the near plane with it, so t has the size \
+                 of the box.",
+        evidence: "case `distant orthographic camera` (error 9.2e-4 → 5.6e-8, bound 1.2e-5); test \
+                   `distant_cameras_keep_the_length_inside_the_box`",
+    },
+];
 
 /// Formats an optional number for the tables.
 pub(crate) fn fmt_opt(x: Option<f64>) -> String {
@@ -125,15 +137,17 @@ impl Report {
             md.push_str("\nCases and their bounds:\n\n");
             for c in self.cases.iter().filter(|c| c.group == group) {
                 let bound = c.bound.as_ref().map(|b| format!(" Bound: {}.", b.why)).unwrap_or_default();
-                let notes: Vec<String> = c
-                    .paths
-                    .iter()
-                    .filter(|p| !p.note.is_empty())
-                    .map(|p| format!("{}: {}", p.path, p.note))
-                    .collect();
-                let notes =
-                    if notes.is_empty() { String::new() } else { format!(" Notes: {}.", notes.join("; ")) };
-                let _ = writeln!(md, "- **{}**: {}.{}{}", escape(&c.name), escape(&c.description), escape(&bound), escape(&notes));
+                let notes: Vec<String> =
+                    c.paths.iter().filter(|p| !p.note.is_empty()).map(|p| format!("{}: {}", p.path, p.note)).collect();
+                let notes = if notes.is_empty() { String::new() } else { format!(" Notes: {}.", notes.join("; ")) };
+                let _ = writeln!(
+                    md,
+                    "- **{}**: {}.{}{}",
+                    escape(&c.name),
+                    escape(&c.description),
+                    escape(&bound),
+                    escape(&notes)
+                );
             }
             md.push('\n');
             if group == Group::Samples {

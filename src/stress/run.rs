@@ -142,12 +142,8 @@ fn run_with(ctx: &Arc<GpuContext>, renderers: &mut Renderers, case: &Case) -> Ca
                 Expected::Refused { .. } => None,
                 _ => Some(expected_image(render)),
             };
-            let resources = SceneResources::new(
-                ctx,
-                &render.volume,
-                &render.transfer_function,
-                render.settings.lut_resolution,
-            );
+            let resources =
+                SceneResources::new(ctx, &render.volume, &render.transfer_function, render.settings.lut_resolution);
             for spec in &render.paths {
                 result.paths.push(run_path(renderers, render, spec, resources.as_ref(), expected.as_ref()));
             }
@@ -165,9 +161,9 @@ fn run_path(
 ) -> PathResult {
     let label = spec.path.label();
     let start = Instant::now();
-    let output = resources.map_err(|e| e.to_string()).and_then(|r| {
-        renderers.render(r, case, &spec.path).map_err(|e| e.to_string())
-    });
+    let output = resources
+        .map_err(|e| e.to_string())
+        .and_then(|r| renderers.render(r, case, &spec.path).map_err(|e| e.to_string()));
     let wall_ms = start.elapsed().as_secs_f64() * 1e3;
     let refusal = match (&spec.refusal, &case.expected) {
         (Some(contains), _) | (None, Expected::Refused { contains }) => Some(contains),
