@@ -101,6 +101,22 @@ fn v4(v: DVec3, w: f64) -> [f32; 4] {
     [v.x as f32, v.y as f32, v.z as f32, w as f32]
 }
 
+/// Checks that the GPU can map data values to the table in f32: `(value − lo) · scale` needs
+/// `lo` finite and `scale = 1 / (hi − lo)` a normal f32. A domain narrower than ~3e-39 (1/width
+/// overflows) or wider than ~3e38 (1/width is denormal, which devices may flush to 0) cannot be
+/// mapped, and would render every sample at one table entry or as NaN.
+fn check_table_mapping(lo: f64, hi: f64, scale: f64) -> Result<()> {
+    let scale32 = scale as f32;
+    let normal = scale == 0.0 || (scale32.is_finite() && scale32 >= f32::MIN_POSITIVE);
+    if !((lo as f32).is_finite() && (hi as f32).is_finite() && normal) {
+        return Err(crate::error::Error::InvalidTransferFunction(format!(
+            "the domain [{lo:e}, {hi:e}] cannot be mapped to the lookup table in f32 on the GPU (1 / width = {scale:e} \
+             is not a normal f32, or an end is not finite in f32); rescale the data"
+        )));
+    }
+    Ok(())
+}
+
 /// Builds the uniform block for one render.
 pub fn render_params(
     volume: &Volume,
@@ -117,6 +133,7 @@ pub fn render_params(
     let mapping = volume.voxel_type().texel_mapping();
     let (lut_lo, lut_hi) = tf.domain();
     let lut_scale = if lut_hi > lut_lo { 1.0 / (lut_hi - lut_lo) } else { 0.0 };
+    check_table_mapping(lut_lo, lut_hi, lut_scale)?;
     let dims = volume.dims();
     let bg = settings.background;
     Ok(RenderParams {

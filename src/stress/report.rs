@@ -41,6 +41,14 @@ pub const FIXES: &[Fix] = &[
         evidence: "case `distant orthographic camera` (error 9.2e-4 → 5.6e-8, bound 1.2e-5); test \
                    `distant_cameras_keep_the_length_inside_the_box`",
     },
+    Fix {
+        problem: "Transfer functions over a domain f32 cannot map were rendered as garbage.",
+        change: "The shader maps data to the table by (value − lo) · 1/(hi − lo) in f32; for a domain of denormal \
+                 width (e.g. [0, 1e-39]) the reciprocal is +inf in f32 (and for widths above ~3e38 it is denormal, \
+                 which devices may flush to 0). `render_params` (src/render/params.rs, both paths) now refuses such a \
+                 domain with InvalidTransferFunction, saying why.",
+        evidence: "case `TF domain of denormal width`; test `transfer_functions_the_gpu_cannot_map_are_refused`",
+    },
 ];
 
 /// Formats an optional number for the tables.
