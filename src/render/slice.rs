@@ -507,6 +507,38 @@ impl SliceVariant {
     }
 }
 
+/// Refuses the ray caster's features that slice compositing does not implement, rather than
+/// render without them (a crop box or clip planes were silently ignored: the stability report's
+/// `cropped slab` case).
+pub fn check_slice_features(settings: &RenderSettings) -> Result<()> {
+    let mut unsupported = Vec::new();
+    if settings.mode != crate::scene::CompositingMode::EmissionAbsorption {
+        unsupported.push(format!("the {} mode", settings.mode.name()));
+    }
+    if settings.crop_box.is_some() {
+        unsupported.push("a crop box".to_string());
+    }
+    if !settings.clip_planes.is_empty() {
+        unsupported.push("clip planes".to_string());
+    }
+    if settings.shading.is_some() {
+        unsupported.push("shading".to_string());
+    }
+    if settings.gradient_opacity.is_some() {
+        unsupported.push("gradient opacity".to_string());
+    }
+    if settings.preintegration.is_some() {
+        unsupported.push("pre-integration".to_string());
+    }
+    if unsupported.is_empty() {
+        return Ok(());
+    }
+    Err(Error::InvalidSettings(format!(
+        "slice compositing does not implement {} (emission-absorption only); use the ray caster",
+        unsupported.join(", ")
+    )))
+}
+
 /// Checks that `format` can be a storage image (read and write) on this device.
 pub fn check_accumulator_support(ctx: &GpuContext, format: AccumulatorFormat) -> Result<()> {
     let features = format_features(ctx, format.vk_format(), vk::ImageTiling::OPTIMAL);
@@ -609,6 +641,7 @@ impl SliceCompositor {
                 "jitter is not supported by slice compositing (its planes are shared by all pixels)".into(),
             ));
         }
+        check_slice_features(settings)?;
         let params = render_params(
             &resources.volume,
             &resources.transfer_function,

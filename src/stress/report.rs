@@ -49,6 +49,13 @@ pub const FIXES: &[Fix] = &[
                  domain with InvalidTransferFunction, saying why.",
         evidence: "case `TF domain of denormal width`; test `transfer_functions_the_gpu_cannot_map_are_refused`",
     },
+    Fix {
+        problem: "The slice path silently ignored settings it does not implement.",
+        change: "A crop box (and clip planes, shading, gradient opacity, pre-integration, modes other than \
+                 emission-absorption) was ignored and the uncropped volume rendered. `check_slice_features` \
+                 (src/render/slice.rs) now refuses them with InvalidSettings naming each, as jitter already was.",
+        evidence: "case `cropped slab` (slice paths); test `slice_path_refuses_settings_it_does_not_implement`",
+    },
 ];
 
 /// Formats an optional number for the tables.
