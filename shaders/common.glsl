@@ -32,6 +32,7 @@
 #define SPEC_TRANSMITTANCE_UPDATE 5
 // 6 to 11: features.glsl.
 #define SPEC_BACK_TO_FRONT 12
+#define SPEC_RAY_UNROLL 13
 
 // How transmittance is updated per segment (src/render/params.rs: TransmittanceUpdate).
 #define TRANSMITTANCE_COMPENSATED 0

@@ -2,10 +2,16 @@
 // Image-order ray casting: one invocation per pixel marches its ray.
 // vkdvr-variant: preintegrated PREINTEGRATED
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "features.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE_X, local_size_y = WORKGROUP_SIZE_Y) in;
+
+// Segments per iteration of the ray loop (src/render/plan.rs: ray_unroll). Lavapipe ends every
+// loop of an invocation after 65535 iterations in total, silently; rays with more segments take
+// RAY_UNROLL of them per iteration of the outer loop, the inner loop unrolled by the compiler.
+layout(constant_id = SPEC_RAY_UNROLL) const uint RAY_UNROLL = 1u;
 
 layout(set = 0, binding = BINDING_RESULT, rgba32f) uniform writeonly image2D result_image;
 layout(std430, set = 0, binding = BINDING_SAMPLE_COUNTS) writeonly buffer SampleCounts {
@@ -76,7 +82,11 @@ void main() {
 #endif
         float previous_value = 0.0;
         float previous_t = t_enter;
-        for (uint i = 0u; i < segments; ++i) {
+        bool ray_done = false;
+        for (uint block = 0u; block < segments && !ray_done; block += RAY_UNROLL)
+        [[unroll]] for (uint k = 0u; k < RAY_UNROLL; ++k) {
+            uint i = block + k;
+            if (i >= segments) break;
             float a, b;
             segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
             float len = b - a;
@@ -117,7 +127,10 @@ void main() {
                     vec4 tf = classified_sample(p, sample_volume(p), direction);
                     accumulate_segment(acc, tf.rgb, optical_depth(tf.a, len));
                 }
-                if (early_termination_on() && acc.transmittance < params.box_max.w) break;
+                if (early_termination_on() && acc.transmittance < params.box_max.w) {
+                    ray_done = true;
+                    break;
+                }
             } else if (mode == MODE_ADDITIVE) {
                 vec4 tf = classified_sample(p, sample_volume(p), direction);
                 acc.color += tf.rgb * (tf.a * len);
@@ -141,6 +154,7 @@ void main() {
                     vec3 hit_point = origin + (0.5 * (lo + hi)) * direction;
                     vec3 color = sample_transfer_function(iso).rgb;
                     surface = vec4(shade(color, volume_gradient(hit_point), direction), 1.0);
+                    ray_done = true;
                     break;
                 }
                 previous_value = value;

@@ -41,6 +41,8 @@ pub mod spec {
     pub const JITTER: u32 = 4;
     /// `TRANSMITTANCE_UPDATE`.
     pub const TRANSMITTANCE_UPDATE: u32 = 5;
+    /// `RAY_UNROLL` (raycast.comp): segments per iteration of the ray loop.
+    pub const RAY_UNROLL: u32 = 13;
     /// `BACK_TO_FRONT` (slice path).
     pub const BACK_TO_FRONT: u32 = 12;
 }

@@ -67,6 +67,39 @@ pub struct RenderPlan {
     pub transmittance: TransmittanceUpdate,
     /// Every feature compiled in and chosen at run time (the plan benchmark's baseline).
     pub uber: bool,
+    /// Segments per iteration of the ray loop ([`ray_unroll`]): 1 unless a ray may have more
+    /// segments than [`LOOP_ITERATION_BUDGET`].
+    pub unroll: u32,
+}
+
+/// Loop iterations a ray may use in one shader invocation. Lavapipe (llvmpipe) ends every loop
+/// of an invocation once 65535 iterations have run in total, silently (its
+/// `LP_MAX_TGSI_LOOP_ITERATIONS`): longer rays stopped part-way. 255 are left for the other,
+/// short loops (box and clip planes, isosurface refinement).
+pub const LOOP_ITERATION_BUDGET: u64 = 65_535 - 255;
+
+/// Largest [`ray_unroll`] factor: rays of up to 64 · [`LOOP_ITERATION_BUDGET`] (4.2e6)
+/// segments fit the budget; devices with the limit refuse longer ones.
+pub const MAX_RAY_UNROLL: u32 = 64;
+
+/// The most segments a ray through `volume` can have at `settings`' step: the box diagonal in
+/// steps, plus one for the jitter offset and one for rounding.
+pub fn max_ray_segments(volume: &Volume, settings: &RenderSettings) -> u64 {
+    let steps = volume.extent().length() / settings.world_step(volume);
+    if steps.is_finite() {
+        steps.ceil() as u64 + 2
+    } else {
+        u64::MAX
+    }
+}
+
+/// Segments per iteration of the ray loop for rays of up to `segments` segments: the smallest
+/// power of two that keeps the loop within [`LOOP_ITERATION_BUDGET`] iterations (at most
+/// [`MAX_RAY_UNROLL`]). The inner loop of that many segments is unrolled by the compiler, so
+/// only 1 (the common case) costs nothing in code size.
+pub fn ray_unroll(segments: u64) -> u32 {
+    let needed = segments.div_ceil(LOOP_ITERATION_BUDGET).max(1);
+    needed.next_power_of_two().min(MAX_RAY_UNROLL as u64) as u32
 }
 
 impl RenderPlan {
@@ -89,6 +122,7 @@ impl RenderPlan {
             crop: settings.crop_box.is_some(),
             transmittance: TransmittanceUpdate::Compensated,
             uber: false,
+            unroll: ray_unroll(max_ray_segments(&resources.volume, settings)),
         }
     }
 
@@ -184,6 +218,7 @@ impl RenderPlan {
             (f::CLIP_PLANE_COUNT, if generic { 0 } else { self.clip_planes }),
             (f::CROP, (self.crop && !generic) as u32),
             (f::UBER, generic as u32),
+            (s::RAY_UNROLL, self.unroll),
         ]
     }
 

@@ -7,11 +7,11 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::render::output::RenderOutput;
 use crate::render::params::{binding, feature_binding, render_params, TransmittanceUpdate, WORKGROUP_SIZE};
-use crate::render::plan::RenderPlan;
+use crate::render::plan::{max_ray_segments, RenderPlan, LOOP_ITERATION_BUDGET, MAX_RAY_UNROLL};
 use crate::render::preintegration::{PreintegrationBuilder, PreintegrationTable, TableKey};
 use crate::render::resources::SceneResources;
 use crate::render::target::RenderTarget;
-use crate::scene::{Camera, RenderSettings};
+use crate::scene::{Camera, RenderSettings, Volume};
 use crate::vk::raw as vk;
 use crate::vk::{group_count, shaders, Access, BindingKind, ComputePipeline, Descriptor, GpuContext, TimestampQueries};
 
@@ -29,6 +29,26 @@ fn bindings(preintegrated: bool) -> Vec<(u32, BindingKind)> {
         b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
     }
     b
+}
+
+/// Refuses rays the device would cut short: on a driver with a loop-iteration limit
+/// (lavapipe), a ray of more than `unroll ·` [`LOOP_ITERATION_BUDGET`] segments would stop
+/// part-way without a word.
+fn check_loop_budget(ctx: &GpuContext, volume: &Volume, settings: &RenderSettings, plan: &RenderPlan) -> Result<()> {
+    let Some(limit) = ctx.device_info().loop_iteration_limit() else { return Ok(()) };
+    let segments = max_ray_segments(volume, settings);
+    let capacity = plan.unroll as u64 * LOOP_ITERATION_BUDGET.min(limit);
+    if segments > capacity {
+        return Err(Error::TooLarge {
+            what: "ray".into(),
+            asked: format!("up to {segments} segments (step {:e})", settings.world_step(volume)),
+            limit: format!(
+                "{capacity} segments: this driver ends a shader's loops after {limit} iterations, and rays are \
+                 unrolled at most {MAX_RAY_UNROLL} segments per iteration"
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// The ray caster: pipelines cached per plan, a render target reused while the image size
@@ -112,6 +132,7 @@ impl RayCaster {
             height,
         )?;
         let plan = self.plan(resources, camera, settings);
+        check_loop_budget(&self.ctx, &resources.volume, settings, &plan)?;
         // The unspecialized pipeline always has the table binding; it gets a 2×2 stand-in when
         // the scene does not pre-integrate.
         let table_binding = plan.preintegration.is_some() || plan.uber;

@@ -651,6 +651,15 @@ impl SliceCompositor {
             width,
             height,
         )?;
+        // Each dispatch runs one loop iteration per slice: on a driver that ends a shader's loops
+        // after a number of iterations (lavapipe: 65535 in total), more slices per dispatch
+        // would stop part-way, silently.
+        let slicing = &match self.ctx.device_info().loop_iteration_limit() {
+            Some(limit) => {
+                SliceSettings { slices_per_dispatch: slicing.slices_per_dispatch.min((limit / 2) as u32), ..*slicing }
+            }
+            None => *slicing,
+        };
         let plan = plan_slices(&resources.volume, camera, settings, slicing, width, height)?;
         let variant = SliceVariant::for_render(resources, camera, settings, slicing);
         check_accumulator_support(&self.ctx, slicing.accumulator)?;

@@ -56,6 +56,19 @@ pub const FIXES: &[Fix] = &[
                  (src/render/slice.rs) now refuses them with InvalidSettings naming each, as jitter already was.",
         evidence: "case `cropped slab` (slice paths); test `slice_path_refuses_settings_it_does_not_implement`",
     },
+    Fix {
+        problem: "Rays of more than 65535 segments stopped part-way on lavapipe, silently.",
+        change: "llvmpipe ends every loop of a shader invocation once 65535 iterations have run in total \
+                 (LP_MAX_TGSI_LOOP_ITERATIONS); a τ = 1 slab in 1e5 steps came out with T = 0.52 instead of 0.37 on \
+                 the ray caster and on a single-dispatch slice traversal. The ray loop in raycast.comp now takes \
+                 RAY_UNROLL segments per iteration (a specialization constant; the inner loop is unrolled), with \
+                 `RenderPlan::unroll` = the smallest power of two that fits `LOOP_ITERATION_BUDGET` (1 for every \
+                 ray under 65280 segments, so ordinary plans are unchanged; at most 64, i.e. 4.2e6 segments); on a \
+                 driver with the limit (`DeviceInfo::loop_iteration_limit`) the ray caster refuses longer rays \
+                 (TooLarge) and the slice compositor caps slices per dispatch at 32767.",
+        evidence: "cases `τ = 1 slab, N = 1e5` and `N = 1e6` (ray caster, slice K = all); test \
+                   `rays_longer_than_the_loop_budget_are_complete`",
+    },
 ];
 
 /// Formats an optional number for the tables.

@@ -178,6 +178,13 @@ impl DeviceInfo {
         device_type_name(self.device_type)
     }
 
+    /// Loop iterations one shader invocation may run before the driver ends its loops, if the
+    /// driver has such a limit: lavapipe (llvmpipe) stops every loop of an invocation after
+    /// 65535 iterations in total, silently (`LP_MAX_TGSI_LOOP_ITERATIONS` in Mesa's gallivm).
+    pub fn loop_iteration_limit(&self) -> Option<u64> {
+        self.driver.starts_with("llvmpipe").then_some(65_535)
+    }
+
     /// True when some memory type is both device-local and host-visible (unified memory).
     pub fn has_unified_memory(&self) -> bool {
         self.memory_types().any(|t| {
