@@ -174,22 +174,34 @@ vec4 sample_transfer_function(float value) {
 // compensation, not the product of (1 - alpha) factors: with many small steps the product
 // forms 1 - alpha next to 1 where f32 spacing is 6e-8 (NUMERICS.md: 1.4e-2 relative error at
 // 1e6 steps), while the compensated sum keeps about 7 digits.
+//
+// The colour is a compensated sum too: with 1e6 segments each term is ~1e-6 of the sum, and
+// plain f32 addition lost 3.6e-4 of a pixel (stability report, N = 1e6 slab).
 struct Accumulation {
     vec3 color;
     float transmittance;
     float tau;
     float tau_compensation;
+    vec3 color_compensation;
 };
 
 Accumulation accumulation_start() {
-    return Accumulation(vec3(0.0), 1.0, 0.0, 0.0);
+    return Accumulation(vec3(0.0), 1.0, 0.0, 0.0, vec3(0.0));
+}
+
+// color += term, with Kahan compensation.
+void add_color(inout Accumulation acc, vec3 term) {
+    precise vec3 y = term - acc.color_compensation;
+    precise vec3 t = acc.color + y;
+    acc.color_compensation = (t - acc.color) - y;
+    acc.color = t;
 }
 
 // Adds a segment of optical depth x = sigma * len (see optical_depth) and colour c.
 void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
     x = min(x, OPTICAL_DEPTH_MAX);
     float alpha = opacity_from_optical_depth(x);
-    acc.color += acc.transmittance * alpha * c;
+    add_color(acc, acc.transmittance * alpha * c);
     if (TRANSMITTANCE_UPDATE == TRANSMITTANCE_PRODUCT) {
         // The textbook update, kept only as the demonstrated bad case (stability report).
         acc.transmittance *= 1.0 - alpha;
@@ -218,7 +230,8 @@ void accumulate_segment_behind(inout Accumulation acc, vec3 c, float x) {
 }
 
 vec4 composite_over_background(Accumulation acc) {
-    return vec4(acc.color + acc.transmittance * params.background.rgb, 1.0 - acc.transmittance);
+    return vec4((acc.color - acc.color_compensation) + acc.transmittance * params.background.rgb,
+                1.0 - acc.transmittance);
 }
 
 // ---- Jitter -----------------------------------------------------------------------------

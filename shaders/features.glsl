@@ -142,7 +142,7 @@ float gradient_opacity_factor(vec3 gradient) {
 // from a pre-integration table.
 void accumulate_precomputed(inout Accumulation acc, vec3 emitted, float x) {
     x = min(x, OPTICAL_DEPTH_MAX);
-    acc.color += acc.transmittance * emitted;
+    add_color(acc, acc.transmittance * emitted);
     if (TRANSMITTANCE_UPDATE == TRANSMITTANCE_PRODUCT) {
         acc.transmittance *= exp(-x);
         return;

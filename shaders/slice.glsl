@@ -151,10 +151,10 @@ void main() {
     } else if (!started || samples != samples_before) {
         // A finished pixel, or one whose segments in this slab were all empty, keeps its state.
 #ifdef COMPENSATED_DEPTH
-        imageStore(accumulator, ivec2(pixel), vec4(acc.color, acc.tau));
+        imageStore(accumulator, ivec2(pixel), vec4(acc.color - acc.color_compensation, acc.tau));
         imageStore(accumulator_depth, ivec2(pixel), vec4(acc.tau_compensation));
 #else
-        imageStore(accumulator, ivec2(pixel), vec4(acc.color, t0 * acc.transmittance));
+        imageStore(accumulator, ivec2(pixel), vec4(acc.color - acc.color_compensation, t0 * acc.transmittance));
 #endif
         sample_counts[index] = samples;
     }

@@ -14,8 +14,15 @@ fn options(ctx: &vkdvr::vk::GpuContext) -> MatrixOptions {
 /// Runs the reduced matrix's cases whose names start with `prefix` (at least one), and fails
 /// on any counted path that does not pass.
 fn run_cases(prefix: &str) -> Vec<CaseResult> {
+    run_cases_of(prefix, false)
+}
+
+/// [`run_cases`] on the full matrix (`full`) or the reduced one.
+fn run_cases_of(prefix: &str, full: bool) -> Vec<CaseResult> {
     let ctx = common::context();
-    let list = cases(&options(&ctx)).unwrap();
+    let mut options = options(&ctx);
+    options.reduced = !full;
+    let list = cases(&options).unwrap();
     let selected: Vec<_> = list.iter().filter(|c| c.name.starts_with(prefix)).collect();
     assert!(!selected.is_empty(), "no case named {prefix}…");
     let results: Vec<CaseResult> = selected.iter().map(|c| run_case(&ctx, c).unwrap()).collect();
@@ -23,7 +30,10 @@ fn run_cases(prefix: &str) -> Vec<CaseResult> {
         .iter()
         .flat_map(|r| {
             r.paths.iter().filter(|p| p.counted && !p.pass).map(move |p| {
-                format!("{} / {}: error {:?} ratio {:?} finite {} ({})", r.name, p.path, p.max_error, p.worst_ratio, p.finite, p.note)
+                format!(
+                    "{} / {}: error {:?} ratio {:?} finite {} ({})",
+                    r.name, p.path, p.max_error, p.worst_ratio, p.finite, p.note
+                )
             })
         })
         .collect();
@@ -62,6 +72,16 @@ fn rays_longer_than_the_loop_budget_are_complete() {
             // Every pixel took every one of its 1e5 segments.
             assert_eq!(p.samples, 4 * 100_000, "{} / {}", r.name, p.path);
         }
+    }
+}
+
+/// With 1e6 segments each colour term is ~1e-6 of the sum: plain f32 addition lost 3.6e-4 of
+/// the pixel (with T itself exact to 2e-7 by the compensated optical depth).
+#[test]
+fn a_million_segments_keep_the_colour_to_f32() {
+    for r in run_cases_of("τ = 1 slab, N = 1e6", true) {
+        let p = r.paths.iter().find(|p| p.path == "raycast").unwrap();
+        assert!(p.max_error.unwrap() < 1e-6, "{:?}", p.max_error);
     }
 }
 

@@ -69,6 +69,15 @@ pub const FIXES: &[Fix] = &[
         evidence: "cases `τ = 1 slab, N = 1e5` and `N = 1e6` (ray caster, slice K = all); test \
                    `rays_longer_than_the_loop_budget_are_complete`",
     },
+    Fix {
+        problem: "The colour sum lost 3.6e-4 over 1e6 segments.",
+        change: "T was already exp(−τ) with a compensated τ (relative error 1.9e-7 at every N), but the colour was a \
+                 plain f32 sum of ~1e-6-sized terms. `Accumulation` (shaders/common.glsl) now carries a Kahan \
+                 compensation of the colour (`add_color`, used by accumulate_segment and accumulate_precomputed), \
+                 folded in by composite_over_background and before each slice-accumulator store (slice.glsl).",
+        evidence: "case `τ = 1 slab, N = 1e6` (error 3.6e-4 → 1.1e-7 on the ray caster, 2.6e-4 → 1.5e-7 on \
+                   slices); test `a_million_segments_keep_the_colour_to_f32`",
+    },
 ];
 
 /// Formats an optional number for the tables.
