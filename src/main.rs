@@ -383,7 +383,9 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         None => render_scene(&cli.global, &Scene::demo()?, Path::new("vkdvr-demo.png"), false),
         Some(Command::Demo { output }) => render_scene(&cli.global, &Scene::demo()?, &output, false),
-        Some(Command::PlanBench { scenes, runs, output, size }) => plan_bench(&cli.global, &scenes, runs, &output, size),
+        Some(Command::PlanBench { scenes, runs, output, size }) => {
+            plan_bench(&cli.global, &scenes, runs, &output, size)
+        }
         Some(Command::Render { scene, output, width, height, explain }) => {
             let mut scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
             if let Some(w) = width {

@@ -101,7 +101,8 @@ fn info_describes_a_shared_volume_and_refuses_garbage() {
 fn shared_data_scenes_render() {
     for scene in ["scenes/data/stent.toml", "scenes/data/brainsmall.toml", "scenes/data/lung1_ct.toml"] {
         let out_png = temp_path(&format!("{}.png", scene.replace('/', "_")));
-        let out = vkdvr(&["--json", "render", scene, "-o", out_png.to_str().unwrap(), "--width", "48", "--height", "40"]);
+        let out =
+            vkdvr(&["--json", "render", scene, "-o", out_png.to_str().unwrap(), "--width", "48", "--height", "40"]);
         assert!(out.status.success(), "{scene}: {}", String::from_utf8_lossy(&out.stderr));
         let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert!(summary["samples"].as_u64().unwrap() > 0, "{scene}");

@@ -294,7 +294,8 @@ impl Scene {
         let fail = |problem: String| Error::SceneFile { path: origin.to_path_buf(), problem };
         let file: SceneFile = toml::from_str(text).map_err(|e| fail(e.to_string()))?;
         let volume = build_volume(&file.volume, base).map_err(|e| wrap(e, origin))?;
-        let transfer_function = build_transfer_function(&file.transfer_function, base, volume.value_range()).map_err(|e| wrap(e, origin))?;
+        let transfer_function = build_transfer_function(&file.transfer_function, base, volume.value_range())
+            .map_err(|e| wrap(e, origin))?;
         let settings = build_settings(&file.render).map_err(&fail)?;
         let (width, height) = (file.image.width, file.image.height);
         if !(1..=MAX_IMAGE_SIDE).contains(&width) || !(1..=MAX_IMAGE_SIDE).contains(&height) {

@@ -59,6 +59,53 @@ fn buffer_path(ctx: &GpuContext) -> TransferPath {
     }
 }
 
+/// The region of a whole colour image (mip 0, layer 0) for buffer copies.
+fn whole_image_region(extent: vk::Extent3D) -> vk::BufferImageCopy {
+    vk::BufferImageCopy::default()
+        .image_subresource(vk::ImageSubresourceLayers {
+            aspect_mask: vk::ImageAspectFlags::COLOR,
+            mip_level: 0,
+            base_array_layer: 0,
+            layer_count: 1,
+        })
+        .image_extent(extent)
+}
+
+/// Records a copy of a whole image in TRANSFER_SRC_OPTIMAL to the start of `buffer`.
+fn record_image_to_buffer(device: &ash::Device, cmd: vk::CommandBuffer, image: &Image, buffer: &Buffer) {
+    let region = whole_image_region(image.desc().extent);
+    // SAFETY: recording; the region fits the image, and callers size the buffer to hold it.
+    unsafe {
+        device.cmd_copy_image_to_buffer(
+            cmd,
+            image.handle(),
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            buffer.handle(),
+            &[region],
+        )
+    };
+}
+
+/// Reads a host-visible linear image's texels, tightly packed, honouring its row and depth
+/// pitch. Call after the fence of the submission that wrote it.
+fn read_linear(image: &Image) -> Result<Vec<u8>> {
+    let desc = image.desc();
+    let row_bytes = desc.extent.width as usize * texel_size(desc.format)?;
+    let layout = image.linear_layout();
+    let allocation = image.allocation();
+    allocation.invalidate()?;
+    let mapped =
+        allocation.mapped().ok_or_else(|| Error::Unsupported("linear image memory is not host-visible".into()))?;
+    let mut out = Vec::with_capacity(row_bytes * desc.extent.height as usize * desc.extent.depth as usize);
+    for z in 0..desc.extent.depth as usize {
+        for y in 0..desc.extent.height as usize {
+            let start = layout.offset as usize + z * layout.depth_pitch as usize + y * layout.row_pitch as usize;
+            out.extend_from_slice(&mapped[start..start + row_bytes]);
+        }
+    }
+    Ok(out)
+}
+
 /// Copies tightly packed texel rows into a mapped linear image, honouring its row and depth
 /// pitch.
 fn write_linear(image: &mut Image, bytes: &[u8]) -> Result<()> {
@@ -149,14 +196,7 @@ pub fn create_sampled_image(
                     Access::NONE,
                     Access::TRANSFER_WRITE,
                 );
-                let region = vk::BufferImageCopy::default()
-                    .image_subresource(vk::ImageSubresourceLayers {
-                        aspect_mask: vk::ImageAspectFlags::COLOR,
-                        mip_level: 0,
-                        base_array_layer: 0,
-                        layer_count: 1,
-                    })
-                    .image_extent(extent);
+                let region = whole_image_region(extent);
                 // SAFETY: recording; buffer and image are valid, the region fits both.
                 unsafe {
                     device.cmd_copy_buffer_to_image(
@@ -286,24 +326,7 @@ impl ReadbackImage {
                     src,
                     Access::TRANSFER_READ,
                 );
-                let region = vk::BufferImageCopy::default()
-                    .image_subresource(vk::ImageSubresourceLayers {
-                        aspect_mask: vk::ImageAspectFlags::COLOR,
-                        mip_level: 0,
-                        base_array_layer: 0,
-                        layer_count: 1,
-                    })
-                    .image_extent(self.image.desc().extent);
-                // SAFETY: recording; the region fits the image and the buffer.
-                unsafe {
-                    device.cmd_copy_image_to_buffer(
-                        cmd,
-                        self.image.handle(),
-                        vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                        staging.handle(),
-                        &[region],
-                    )
-                };
+                record_image_to_buffer(device, cmd, &self.image, staging);
                 buffer_barrier(device, cmd, staging.handle(), Access::TRANSFER_WRITE, Access::HOST_READ);
             }
         }
@@ -317,20 +340,7 @@ impl ReadbackImage {
         let rows = desc.extent.height as usize;
         match &self.staging {
             Some(staging) => Ok(staging.read_bytes()?[..row_bytes * rows].to_vec()),
-            None => {
-                let layout = self.image.linear_layout();
-                let allocation = self.image.allocation();
-                allocation.invalidate()?;
-                let mapped = allocation
-                    .mapped()
-                    .ok_or_else(|| Error::Unsupported("linear image memory is not host-visible".into()))?;
-                let mut out = Vec::with_capacity(row_bytes * rows);
-                for y in 0..rows {
-                    let start = layout.offset as usize + y * layout.row_pitch as usize;
-                    out.extend_from_slice(&mapped[start..start + row_bytes]);
-                }
-                Ok(out)
-            }
+            None => read_linear(&self.image),
         }
     }
 }
@@ -410,19 +420,7 @@ pub fn download_sampled_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Ve
     let row_bytes = desc.extent.width as usize * texel_size(desc.format)?;
     let rows = desc.extent.height as usize * desc.extent.depth as usize;
     if desc.tiling == vk::ImageTiling::LINEAR {
-        let layout = image.linear_layout();
-        let allocation = image.allocation();
-        allocation.invalidate()?;
-        let mapped =
-            allocation.mapped().ok_or_else(|| Error::Unsupported("linear image memory is not host-visible".into()))?;
-        let mut out = Vec::with_capacity(row_bytes * rows);
-        for z in 0..desc.extent.depth as usize {
-            for y in 0..desc.extent.height as usize {
-                let start = layout.offset as usize + z * layout.depth_pitch as usize + y * layout.row_pitch as usize;
-                out.extend_from_slice(&mapped[start..start + row_bytes]);
-            }
-        }
-        return Ok(out);
+        return read_linear(image);
     }
     let staging = Buffer::new(
         ctx,
@@ -441,24 +439,7 @@ pub fn download_sampled_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Ve
             Access::COMPUTE_SAMPLED_READ,
             Access::TRANSFER_READ,
         );
-        let region = vk::BufferImageCopy::default()
-            .image_subresource(vk::ImageSubresourceLayers {
-                aspect_mask: vk::ImageAspectFlags::COLOR,
-                mip_level: 0,
-                base_array_layer: 0,
-                layer_count: 1,
-            })
-            .image_extent(desc.extent);
-        // SAFETY: recording; the region fits the image and the buffer.
-        unsafe {
-            device.cmd_copy_image_to_buffer(
-                cmd,
-                image.handle(),
-                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                staging.handle(),
-                &[region],
-            )
-        };
+        record_image_to_buffer(device, cmd, image, &staging);
         image_barrier(
             device,
             cmd,
