@@ -52,14 +52,14 @@ fn main() {
     for path in entries.iter().filter(|p| p.extension().is_some_and(|e| e == "comp")) {
         let name = path.file_name().and_then(|n| n.to_str()).expect("UTF-8 shader name").to_string();
         let text = fs::read_to_string(path).expect("readable shader");
-        // `// vkdvr-variant: SUFFIX DEFINE` lines ask for extra builds with `#define DEFINE 1`,
+        // `// vkdvr-variant: SUFFIX DEFINE[,DEFINE]` lines ask for extra builds with `#define DEFINE 1`,
         // for features that change a shader's resource interface.
         let mut variants: Vec<(String, Option<String>)> = vec![(String::new(), None)];
         for line in text.lines() {
             if let Some(rest) = line.trim().strip_prefix("// vkdvr-variant:") {
                 let mut words = rest.split_whitespace();
-                if let (Some(suffix), Some(define)) = (words.next(), words.next()) {
-                    variants.push((format!("_{suffix}"), Some(define.to_string())));
+                if let (Some(suffix), Some(defines)) = (words.next(), words.next()) {
+                    variants.push((format!("_{suffix}"), Some(defines.to_string())));
                 }
             }
         }
@@ -67,7 +67,9 @@ fn main() {
         for (suffix, define) in variants {
             let source = ShaderSource::from(text.clone());
             let mut includes = ShaderDirIncludes { dir: shader_dir.clone(), seen: BTreeSet::new() };
-            let defines: Vec<(&str, Option<&str>)> = define.iter().map(|d| (d.as_str(), Some("1"))).collect();
+            // A variant may set several macros, comma-separated.
+            let defines: Vec<(&str, Option<&str>)> =
+                define.iter().flat_map(|d| d.split(',')).map(|d| (d, Some("1"))).collect();
             let result =
                 ShaderInput::new(&source, ShaderStage::Compute, &options, Some(&defines[..]), Some(&mut includes))
                     .and_then(|input| compiler.create_shader(input))

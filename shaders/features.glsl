@@ -15,6 +15,9 @@
 
 #define BINDING_FEATURE_PARAMS 6
 #define BINDING_PREINTEGRATION_TABLE 7
+// 8: the slice path's accumulator depth (common.glsl).
+#define BINDING_OCCUPANCY 9
+#define BRICK_SIZE 8
 
 #define SPEC_MODE 6
 #define SPEC_SHADING 7
@@ -37,6 +40,7 @@
 #define FLAG_PREINTEGRATED 8u
 #define FLAG_EARLY_TERMINATION 16u
 #define FLAG_JITTER 32u
+#define FLAG_EMPTY_SPACE_SKIPPING 64u
 
 #define MAX_CLIP_PLANES 6
 

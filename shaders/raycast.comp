@@ -1,6 +1,8 @@
 #version 460
 // Image-order ray casting: one invocation per pixel marches its ray.
 // vkdvr-variant: preintegrated PREINTEGRATED
+// vkdvr-variant: skipping EMPTY_SPACE_SKIPPING
+// vkdvr-variant: preintegrated_skipping PREINTEGRATED,EMPTY_SPACE_SKIPPING
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "features.glsl"
@@ -24,6 +26,34 @@ vec4 preintegrated_segment(float front, float back) {
 }
 
 bool preintegration_on() { return UBER ? (features.flags.x & FLAG_PREINTEGRATED) != 0u : true; }
+#endif
+
+#ifdef EMPTY_SPACE_SKIPPING
+// 1 per brick of BRICK_SIZE^3 voxels that may absorb, 0 for empty ones (src/render/empty_space.rs).
+layout(set = 0, binding = BINDING_OCCUPANCY) uniform usampler3D occupancy_grid;
+
+bool skipping_on() { return UBER ? (features.flags.x & FLAG_EMPTY_SPACE_SKIPPING) != 0u : true; }
+
+// The brick holding the point at t.
+ivec3 brick_at(vec3 origin, vec3 direction, float t) {
+    vec3 voxel = volume_coordinate(origin + t * direction) * vec3(params.volume_dims.xyz);
+    return clamp(ivec3(floor(voxel / float(BRICK_SIZE))), ivec3(0), textureSize(occupancy_grid, 0) - 1);
+}
+
+// Where the ray leaves `brick`.
+float brick_exit(vec3 origin, vec3 direction, ivec3 brick) {
+    vec3 dims = vec3(params.volume_dims.xyz);
+    vec3 extent = 1.0 / params.inv_extent.xyz;
+    vec3 lo = params.box_min.xyz + vec3(brick * BRICK_SIZE) / dims * extent;
+    vec3 hi = params.box_min.xyz + min(vec3((brick + 1) * BRICK_SIZE), dims) / dims * extent;
+    float exit = 3.0e38;
+    for (int axis = 0; axis < 3; ++axis) {
+        float d = direction[axis];
+        if (abs(d) < 1.0e-30) continue;
+        exit = min(exit, ((d > 0.0 ? hi[axis] : lo[axis]) - origin[axis]) / d);
+    }
+    return exit;
+}
 #endif
 
 // Segment i of [t_enter, t_exit]: boundaries t_enter + (i - jitter) * step, clamped; the last
@@ -76,6 +106,9 @@ void main() {
 #endif
         float previous_value = 0.0;
         float previous_t = t_enter;
+#ifdef EMPTY_SPACE_SKIPPING
+        ivec3 occupied_brick = ivec3(-1);
+#endif
         for (uint i = 0u; i < segments; ++i) {
             float a, b;
             segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
@@ -84,6 +117,32 @@ void main() {
             // segment must not count as a sample.
             if (len <= 0.0) continue;
             float tm = 0.5 * (a + b);
+#ifdef EMPTY_SPACE_SKIPPING
+            // The occupancy is read once per brick entered, not per sample.
+            if (skipping_on() && (mode == MODE_EMISSION_ABSORPTION || mode == MODE_ADDITIVE)) {
+                ivec3 brick = brick_at(origin, direction, tm);
+                if (brick != occupied_brick) {
+                    if (texelFetch(occupancy_grid, brick, 0).r != 0u) {
+                        occupied_brick = brick;
+                    } else {
+                        // Every segment whose midpoint lies in the brick adds exactly nothing.
+                        // Resume one segment early (rounding), never before the next one.
+                        float exit = brick_exit(origin, direction, brick);
+                        float first_beyond = ceil((exit - t_enter) / step + jitter - 0.5);
+                        uint next = uint(max(first_beyond - 1.0, float(i + 1u)));
+#ifdef PREINTEGRATED
+                        if (use_table && next < segments) {
+                            float next_a, next_b;
+                            segment_bounds(next, segments, t_enter, t_exit, step, jitter, next_a, next_b);
+                            front_value = sample_volume(origin + next_a * direction);
+                        }
+#endif
+                        i = next - 1u;
+                        continue;
+                    }
+                }
+            }
+#endif
             vec3 p = origin + tm * direction;
             samples += 1u;
             if (mode == MODE_EMISSION_ABSORPTION) {

@@ -400,3 +400,41 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
     assert_eq!(caster.preintegration_builds(), 1);
     common::assert_no_validation_messages(&ctx);
 }
+
+/// Empty-space skipping leaves the image unchanged and takes fewer samples, on real data
+/// (the MRI head with its transfer function: two thirds of the bricks are empty) and with every
+/// EA option that interacts with it (jitter, pre-integration, early termination, additive).
+#[test]
+fn empty_space_skipping_changes_nothing_but_the_sample_count() {
+    let ctx = common::context();
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/");
+    let volume = vkdvr::scene::loaders::load(format!("{dir}brainsmall_128x128x84_uint8.nhdr")).unwrap();
+    let tf = vkdvr::scene::loaders::load_transfer_function(format!("{dir}tf/brainsmall.json")).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 1024).unwrap();
+    assert!(resources.brick_grid().empty_fraction > 0.5, "{}", resources.brick_grid().empty_fraction);
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let camera = Camera::look_at(
+        DVec3::new(-110.0, -90.0, 250.0),
+        DVec3::ZERO,
+        -DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 40.0 },
+    );
+    let base = RenderSettings { step: StepSize::Voxels(0.7), ..RenderSettings::default() };
+    let variants = [
+        base.clone(),
+        RenderSettings { jitter_seed: Some(9), early_termination: None, ..base.clone() },
+        RenderSettings { preintegration: Some(Preintegration { resolution: 128 }), ..base.clone() },
+        RenderSettings { mode: CompositingMode::Additive, ..base.clone() },
+    ];
+    for settings in variants {
+        let skip = caster.render(&resources, &camera, &settings, 40, 48).unwrap();
+        assert!(caster.plan(&resources, &camera, &settings).empty_space_skipping);
+        let no_skip_settings = RenderSettings { empty_space_skipping: false, ..settings.clone() };
+        let full = caster.render(&resources, &camera, &no_skip_settings, 40, 48).unwrap();
+        let (_, max) = vkdvr::render::image_difference(&skip.pixels, &full.pixels);
+        eprintln!("{:?}: samples {} -> {}, max difference {max:.2e}", settings.mode, full.samples, skip.samples);
+        assert!(max < 2e-6, "skipping changed the image by {max}");
+        assert!(skip.samples * 3 < full.samples * 2, "skipping saved too little: {} vs {}", skip.samples, full.samples);
+    }
+    common::assert_no_validation_messages(&ctx);
+}

@@ -1,6 +1,7 @@
 //! The rendering paths, above the Vulkan layer: they speak in images, buffers, pipelines and
 //! barriers, and share the uploaded volume and transfer function ([`SceneResources`]).
 
+pub mod empty_space;
 pub mod output;
 pub mod params;
 pub mod plan;

@@ -140,6 +140,8 @@ pub mod feature_binding {
     pub const FEATURE_PARAMS: u32 = 6;
     /// `sampler2D preintegration_table` (PREINTEGRATED builds only).
     pub const PREINTEGRATION_TABLE: u32 = 7;
+    /// `usampler3D occupancy_grid` (EMPTY_SPACE_SKIPPING builds only).
+    pub const OCCUPANCY: u32 = 9;
 }
 
 /// Specialization constant ids of shaders/features.glsl.
@@ -172,6 +174,8 @@ pub mod feature_flag {
     pub const EARLY_TERMINATION: u32 = 16;
     /// Jitter on.
     pub const JITTER: u32 = 32;
+    /// Empty-space skipping on.
+    pub const EMPTY_SPACE_SKIPPING: u32 = 64;
 }
 
 /// The `FeatureParams` uniform block of shaders/features.glsl (std140, all 16-byte vectors).

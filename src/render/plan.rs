@@ -63,6 +63,8 @@ pub struct RenderPlan {
     pub clip_planes: u32,
     /// Crop box.
     pub crop: bool,
+    /// Empty-space skipping (only where enough of the volume's bricks are empty to pay).
+    pub empty_space_skipping: bool,
     /// Transmittance update scheme.
     pub transmittance: TransmittanceUpdate,
     /// Every feature compiled in and chosen at run time (the plan benchmark's baseline).
@@ -87,6 +89,9 @@ impl RenderPlan {
             preintegration: if ea { settings.preintegration.map(|p| p.resolution) } else { None },
             clip_planes: settings.clip_planes.len() as u32,
             crop: settings.crop_box.is_some(),
+            empty_space_skipping: matches!(mode, ModeKind::EmissionAbsorption | ModeKind::Additive)
+                && settings.empty_space_skipping
+                && resources.brick_grid().empty_fraction >= crate::render::empty_space::MIN_EMPTY_FRACTION,
             transmittance: TransmittanceUpdate::Compensated,
             uber: false,
         }
@@ -113,6 +118,7 @@ impl RenderPlan {
             ("pre-integration", self.preintegration.is_some()),
             ("clip-planes", self.clip_planes > 0),
             ("crop-box", self.crop),
+            ("empty-space-skipping", self.empty_space_skipping),
             ("jitter", self.jitter),
             ("early-termination", self.early_termination),
             ("exponentials", self.mode == ModeKind::EmissionAbsorption),
@@ -145,6 +151,14 @@ impl RenderPlan {
         if let Some(n) = self.preintegration {
             list.push((format!("pre-integration table {n}x{n} RGBA32F"), n as u64 * n as u64 * 16));
         }
+        if self.empty_space_skipping {
+            let b = crate::render::empty_space::BRICK_SIZE;
+            let g = [d[0].div_ceil(b), d[1].div_ceil(b), d[2].div_ceil(b)];
+            list.push((
+                format!("occupancy grid {}x{}x{} u8 ({b}^3-voxel bricks)", g[0], g[1], g[2]),
+                g.iter().map(|&x| x as u64).product(),
+            ));
+        }
         list
     }
 
@@ -155,7 +169,7 @@ impl RenderPlan {
         for (name, on) in self.features() {
             let _ = writeln!(s, "  {:<20} {}", name, if on { "on" } else { "off" });
         }
-        let shader = if self.preintegration.is_some() { "raycast_preintegrated.comp" } else { "raycast.comp" };
+        let shader = crate::render::raycast::shader_for(self).0;
         let _ = writeln!(s, "pipeline: {shader} specialized as {:?}", self.specialization());
         let _ = writeln!(s, "resources:");
         let mut total = 0;
@@ -223,6 +237,7 @@ impl RenderPlan {
             (self.preintegration.is_some(), feature_flag::PREINTEGRATED),
             (self.early_termination, feature_flag::EARLY_TERMINATION),
             (self.jitter, feature_flag::JITTER),
+            (self.empty_space_skipping, feature_flag::EMPTY_SPACE_SKIPPING),
         ] {
             if on {
                 flags |= bit;

@@ -15,8 +15,25 @@ use crate::scene::{Camera, RenderSettings};
 use crate::vk::raw as vk;
 use crate::vk::{group_count, shaders, Access, BindingKind, ComputePipeline, Descriptor, GpuContext, TimestampQueries};
 
-/// Bindings of raycast.comp; the pre-integrated build adds the table.
-fn bindings(preintegrated: bool) -> Vec<(u32, BindingKind)> {
+/// The build of raycast.comp a plan needs: optional resources change the shader's interface,
+/// so they are build-time variants (the unspecialized pipeline has them all).
+pub fn shader_for(plan: &RenderPlan) -> (&'static str, &'static [u8]) {
+    let (table, skipping) = optional_bindings(plan);
+    match (table, skipping) {
+        (false, false) => shaders::RAYCAST_COMP,
+        (true, false) => shaders::RAYCAST_PREINTEGRATED_COMP,
+        (false, true) => shaders::RAYCAST_SKIPPING_COMP,
+        (true, true) => shaders::RAYCAST_PREINTEGRATED_SKIPPING_COMP,
+    }
+}
+
+/// Whether the pipeline binds the pre-integration table and the occupancy grid.
+fn optional_bindings(plan: &RenderPlan) -> (bool, bool) {
+    (plan.preintegration.is_some() || plan.uber, plan.empty_space_skipping || plan.uber)
+}
+
+/// Bindings of raycast.comp with the optional ones the build has.
+fn bindings(preintegrated: bool, skipping: bool) -> Vec<(u32, BindingKind)> {
     let mut b = vec![
         (binding::VOLUME, BindingKind::SampledImage),
         (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
@@ -27,6 +44,9 @@ fn bindings(preintegrated: bool) -> Vec<(u32, BindingKind)> {
     ];
     if preintegrated {
         b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
+    }
+    if skipping {
+        b.push((feature_binding::OCCUPANCY, BindingKind::SampledImage));
     }
     b
 }
@@ -42,6 +62,8 @@ pub struct RayCaster {
     unspecialized: bool,
     preintegration: Option<PreintegrationBuilder>,
     table: Option<PreintegrationTable>,
+    /// The occupancy grid on the GPU and the `SceneResources::id` it was made for.
+    occupancy: Option<(u64, crate::vk::Image)>,
 }
 
 impl RayCaster {
@@ -56,6 +78,7 @@ impl RayCaster {
             unspecialized: false,
             preintegration: None,
             table: None,
+            occupancy: None,
         })
     }
 
@@ -112,14 +135,32 @@ impl RayCaster {
             height,
         )?;
         let plan = self.plan(resources, camera, settings);
-        // The unspecialized pipeline always has the table binding; it gets a 2×2 stand-in when
-        // the scene does not pre-integrate.
-        let table_binding = plan.preintegration.is_some() || plan.uber;
+        // The unspecialized pipeline always has the optional bindings; it gets a 2×2 table
+        // when the scene does not pre-integrate.
+        let (table_binding, occupancy_binding) = optional_bindings(&plan);
         if !self.pipelines.contains_key(&plan) {
-            let shader = if table_binding { shaders::RAYCAST_PREINTEGRATED_COMP } else { shaders::RAYCAST_COMP };
-            let pipeline =
-                ComputePipeline::new(&self.ctx, shader, &bindings(table_binding), &plan.specialization(), 0)?;
+            let pipeline = ComputePipeline::new(
+                &self.ctx,
+                shader_for(&plan),
+                &bindings(table_binding, occupancy_binding),
+                &plan.specialization(),
+                0,
+            )?;
             self.pipelines.insert(plan, pipeline);
+        }
+        if occupancy_binding && self.occupancy.as_ref().is_none_or(|(id, _)| *id != resources.id) {
+            self.occupancy = None;
+            let grid = resources.brick_grid();
+            let (image, _) = crate::vk::transfer::create_sampled_image(
+                &self.ctx,
+                vk::ImageType::TYPE_3D,
+                vk::Format::R8_UINT,
+                vk::Extent3D { width: grid.dims[0], height: grid.dims[1], depth: grid.dims[2] },
+                vk::FormatFeatureFlags::empty(),
+                &grid.occupancy,
+                "occupancy grid",
+            )?;
+            self.occupancy = Some((resources.id, image));
         }
         if table_binding {
             let key = TableKey {
@@ -168,6 +209,14 @@ impl RayCaster {
                 binding: feature_binding::PREINTEGRATION_TABLE,
                 view: table.image.view(),
                 sampler: resources.linear_sampler.handle(),
+            });
+        }
+        if occupancy_binding {
+            let (_, grid) = self.occupancy.as_ref().ok_or_else(|| Error::Unsupported("occupancy grid".into()))?;
+            descriptors.push(Descriptor::Sampled {
+                binding: feature_binding::OCCUPANCY,
+                view: grid.view(),
+                sampler: resources.nearest_sampler.handle(),
             });
         }
         pipeline.write_descriptors(&descriptors);

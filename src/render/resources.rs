@@ -75,6 +75,8 @@ pub struct SceneResources {
     pub transfer_function: TransferFunction,
     /// Unique per upload, so caches keyed on it (pre-integration tables) never go stale.
     pub id: u64,
+    /// Per-brick occupancy for empty-space skipping, computed on first use.
+    brick_grid: std::sync::OnceLock<crate::render::empty_space::BrickGrid>,
 }
 
 static NEXT_RESOURCES_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
@@ -138,6 +140,15 @@ impl SceneResources {
             volume: volume.clone(),
             transfer_function: tf.clone(),
             id: NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+            brick_grid: std::sync::OnceLock::new(),
+        })
+    }
+
+    /// The brick occupancy of this volume under this transfer function (computed once, on the
+    /// host, when a plan first asks).
+    pub fn brick_grid(&self) -> &crate::render::empty_space::BrickGrid {
+        self.brick_grid.get_or_init(|| {
+            crate::render::empty_space::BrickGrid::new(&self.volume, &self.transfer_function, self.lut_resolution)
         })
     }
 }

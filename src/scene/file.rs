@@ -237,6 +237,8 @@ struct RenderSection {
     clip_planes: Option<Vec<[f64; 4]>>,
     /// Crop box in world units.
     crop_box: Option<CropSpec>,
+    /// Skip bricks the transfer function leaves empty (default true).
+    empty_space_skipping: Option<bool>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -517,6 +519,9 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
         .map(|p| ClipPlane { normal: DVec3::new(p[0], p[1], p[2]), offset: p[3] })
         .collect();
     s.crop_box = r.crop_box.as_ref().map(|c| CropBox { min: DVec3::from(c.min), max: DVec3::from(c.max) });
+    if let Some(skip) = r.empty_space_skipping {
+        s.empty_space_skipping = skip;
+    }
     Ok(s)
 }
 

@@ -50,6 +50,10 @@ pub struct RenderSettings {
     pub clip_planes: Vec<ClipPlane>,
     /// An axis-aligned world box outside which nothing is integrated.
     pub crop_box: Option<CropBox>,
+    /// Jump over bricks the transfer function makes fully transparent (emission–absorption
+    /// and additive only; the image is unchanged). Used only where enough bricks are empty
+    /// for it to pay (`render::empty_space::MIN_EMPTY_FRACTION`).
+    pub empty_space_skipping: bool,
 }
 
 /// How samples along a ray are combined.
@@ -175,6 +179,7 @@ impl Default for RenderSettings {
             preintegration: None,
             clip_planes: Vec::new(),
             crop_box: None,
+            empty_space_skipping: true,
         }
     }
 }

@@ -246,7 +246,7 @@ impl Drop for Sampler {
 /// Bytes per texel of the formats the renderer uses.
 pub fn texel_size(format: vk::Format) -> Result<usize> {
     Ok(match format {
-        vk::Format::R8_UNORM => 1,
+        vk::Format::R8_UNORM | vk::Format::R8_UINT => 1,
         vk::Format::R16_UNORM | vk::Format::R16_SFLOAT => 2,
         vk::Format::R32_SFLOAT => 4,
         vk::Format::R8G8B8A8_UNORM => 4,
