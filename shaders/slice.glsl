@@ -34,9 +34,10 @@ layout(std430, set = 0, binding = BINDING_SAMPLE_COUNTS) buffer SampleCounts {
 // rgb: composited colour; a: transmittance, or the optical depth tau with COMPENSATED_DEPTH.
 layout(set = 0, binding = BINDING_ACCUMULATOR, ACCUMULATOR_FORMAT) uniform image2D accumulator;
 #ifdef COMPENSATED_DEPTH
-// r: the Kahan compensation of tau, so that T = exp(-tau) keeps the ray caster's ~7 digits
-// however many dispatches the traversal is split into.
-layout(set = 0, binding = BINDING_ACCUMULATOR_DEPTH, r32f) uniform image2D accumulator_depth;
+// rgb: the Kahan compensation of the colour sum, a: that of tau, so that the colour and
+// T = exp(-tau) keep the ray caster's ~7 digits however many dispatches the traversal is split
+// into (the result does not depend on K).
+layout(set = 0, binding = BINDING_ACCUMULATOR_DEPTH, rgba32f) uniform image2D accumulator_depth;
 #endif
 
 // Push constants of one dispatch. Mirrored by `SlicePushConstants` in src/render/slice.rs (size
@@ -106,7 +107,9 @@ void main() {
         acc.color = state.rgb;
 #ifdef COMPENSATED_DEPTH
         acc.tau = state.a;
-        acc.tau_compensation = imageLoad(accumulator_depth, ivec2(pixel)).r;
+        vec4 compensation = imageLoad(accumulator_depth, ivec2(pixel));
+        acc.tau_compensation = compensation.a;
+        acc.color_compensation = compensation.rgb;
         acc.transmittance = exp(-acc.tau);
 #else
         t0 = state.a;
@@ -151,8 +154,8 @@ void main() {
     } else if (!started || samples != samples_before) {
         // A finished pixel, or one whose segments in this slab were all empty, keeps its state.
 #ifdef COMPENSATED_DEPTH
-        imageStore(accumulator, ivec2(pixel), vec4(acc.color - acc.color_compensation, acc.tau));
-        imageStore(accumulator_depth, ivec2(pixel), vec4(acc.tau_compensation));
+        imageStore(accumulator, ivec2(pixel), vec4(acc.color, acc.tau));
+        imageStore(accumulator_depth, ivec2(pixel), vec4(acc.color_compensation, acc.tau_compensation));
 #else
         imageStore(accumulator, ivec2(pixel), vec4(acc.color - acc.color_compensation, t0 * acc.transmittance));
 #endif

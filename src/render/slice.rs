@@ -36,8 +36,8 @@
 //! registers, then stores it; a synchronization2 barrier (compute storage read|write → compute
 //! storage read|write) separates dispatches. The last dispatch composites over the background
 //! into the result image. The default RGBA32F accumulator holds colour and the optical depth τ,
-//! with the Kahan compensation of τ in a second (R32F) image, so splitting the traversal into
-//! dispatches loses nothing: the result does not depend on K. RGBA16F and RGBA8 accumulators
+//! with the Kahan compensations of the colour and of τ in a second (RGBA32F) image, so
+//! splitting the traversal into dispatches loses nothing: the result does not depend on K. RGBA16F and RGBA8 accumulators
 //! hold colour and transmittance and round them at every store, for the precision study of
 //! `NUMERICS.md`.
 //!
@@ -91,8 +91,8 @@ pub enum SliceOrder {
 /// The format of the accumulation image.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum AccumulatorFormat {
-    /// RGBA32F (colour, optical depth) plus an R32F image for the Kahan compensation of the
-    /// optical depth: as precise as the ray caster.
+    /// RGBA32F (colour, optical depth) plus an RGBA32F image for the Kahan compensations of the
+    /// colour and of the optical depth: as precise as the ray caster.
     Rgba32F,
     /// RGBA16F (colour, transmittance), rounded to half precision at every slab write. Vulkan
     /// lets the device round these stores to nearest or toward zero; lavapipe truncates, which
@@ -574,7 +574,7 @@ impl Accumulators {
         };
         let color = Image::new(ctx, desc(format.vk_format()), "slice accumulator")?;
         let depth = if format.compensated() {
-            Some(Image::new(ctx, desc(vk::Format::R32_SFLOAT), "slice optical-depth compensation")?)
+            Some(Image::new(ctx, desc(vk::Format::R32G32B32A32_SFLOAT), "slice colour and optical-depth compensation")?)
         } else {
             None
         };

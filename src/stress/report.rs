@@ -74,7 +74,9 @@ pub const FIXES: &[Fix] = &[
         change: "T was already exp(−τ) with a compensated τ (relative error 1.9e-7 at every N), but the colour was a \
                  plain f32 sum of ~1e-6-sized terms. `Accumulation` (shaders/common.glsl) now carries a Kahan \
                  compensation of the colour (`add_color`, used by accumulate_segment and accumulate_precomputed), \
-                 folded in by composite_over_background and before each slice-accumulator store (slice.glsl).",
+                 folded in by composite_over_background; the RGBA32F slice path keeps it between dispatches \
+                 in its compensation image (now RGBA32F: colour and τ; slice.glsl, src/render/slice.rs), so its result \
+                 still does not depend on K, and the low-precision accumulators fold it in before each store.",
         evidence: "case `τ = 1 slab, N = 1e6` (error 3.6e-4 → 1.1e-7 on the ray caster, 2.6e-4 → 1.5e-7 on \
                    slices); test `a_million_segments_keep_the_colour_to_f32`",
     },
