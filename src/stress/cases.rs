@@ -405,7 +405,21 @@ fn accumulator_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()>
 /// The optical-depth error bound of a midpoint-sampled ray through piecewise-linear σ(t):
 /// each kink (slope jump `J`) inside a segment of length Δ errs by at most `J Δ² / 8`.
 fn kink_bound(kinks: f64, slope_jump: f64, step: f64) -> f64 {
+    // The segments are at most Δ long for the ray caster, and Δ / cos θ for view-aligned slices
+    // under perspective (θ the angle between a ray and forward); the callers pass the longer.
     kinks * slope_jump * step * step / 8.0
+}
+
+/// The longest segment a path cuts at `step`: `step` for the ray caster and for orthographic
+/// slices, `step / cos θ` at the image corner for view-aligned slices under perspective.
+fn longest_segment(camera: &Camera, (width, height): (u32, u32), step: f64) -> f64 {
+    match camera.projection {
+        Projection::Orthographic { .. } => step,
+        Projection::Perspective { .. } => {
+            let (hw, hh) = camera.half_extents(width, height);
+            step * (1.0 + hw * hw + hh * hh).sqrt()
+        }
+    }
 }
 
 /// `max(|c − bg|, 1) · (1 − e^(−δτ))`: the error of a constant-colour medium whose optical depth
@@ -641,6 +655,18 @@ fn geometry_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
             (5, 5),
         )?;
     }
+    for (g, what) in [
+        (DVec3::new(1.0 + 1e-12, 1.0, 0.0), "within the tie tolerance"),
+        (DVec3::new(1.0, 1.0 + 1e-6, 0.0), "just past the tie tolerance: the other slice axis"),
+    ] {
+        push(
+            &format!("view just off 45° ({what})"),
+            "a view a few ulps (or 1e-6) off the x = y diagonal: slice-axis choice must be stable and both axes exact",
+            perspective(g * 3.0, DVec3::ZERO, 50.0),
+            d.clone(),
+            (5, 5),
+        )?;
+    }
     let mut near = perspective(DVec3::new(0.0, 0.0, 3.0), DVec3::ZERO, 40.0);
     near.near = 2.5;
     push("near plane inside", "perspective with the near plane at depth 2.5, inside the box", near, d.clone(), (6, 6))?;
@@ -702,14 +728,15 @@ fn geometry_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
     // σ(t) is linear between the first and last voxel-centre planes along z and constant in the
     // clamped half voxels outside: two kinks, each a slope jump of at most |dσ/ds| |ds/dz|.
     let dsdz = 1.0 / (7.0 * 1e-3);
-    let kinks = kink_bound(2.0, 200.0 * dsdz, 0.5e-3);
+    let camera = perspective(DVec3::new(3.0, 2.0, 1.0), DVec3::ZERO, 20.0);
+    let kinks = kink_bound(2.0, 200.0 * dsdz, longest_segment(&camera, (6, 6), 0.5e-3));
     out.push(reference_case(
         "anisotropic ramp 1000:1".into(),
         Group::Geometry,
         "a ramp across the 1e-3 axis, oblique view",
         ramp,
         tf,
-        perspective(DVec3::new(3.0, 2.0, 1.0), DVec3::ZERO, 20.0),
+        camera,
         s,
         (6, 6),
         ramp_bound(kinks, 200.0, 1.0 / 7.0, 0.012, options),
@@ -735,15 +762,16 @@ fn geometry_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
         let cells = dims[axis] as f64 - 1.0;
         let dsdx = 1.0 / (cells.max(1.0) * spacing[axis]);
         let step = 0.02;
+        let camera = perspective(DVec3::new(2.0, 1.5, 3.0), DVec3::ZERO, 50.0);
         // Linear between the outermost centres, clamped outside: two kinks of |dσ/ds| |ds/dx|.
-        let kinks = kink_bound(2.0, 2.0 * dsdx, step);
+        let kinks = kink_bound(2.0, 2.0 * dsdx, longest_segment(&camera, (6, 6), step));
         out.push(reference_case(
             name.into(),
             Group::Geometry,
             "a ramp on a degenerate grid, oblique perspective",
             volume,
             linear_tf(0.0, 1.0, 0.2, 2.2)?,
-            perspective(DVec3::new(2.0, 1.5, 3.0), DVec3::ZERO, 50.0),
+            camera,
             settings(step),
             (6, 6),
             ramp_bound(kinks, 2.0, 1.0 / cells.max(1.0), 3.5, options),
@@ -758,14 +786,15 @@ fn geometry_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
     // and 1 / spacing, at most two kinks per rise (255 rises) plus the clamped ends, each a slope
     // jump of at most |dσ/ds| / spacing = (2 / 255) · nx / 2.
     let dsdx = 1.0 / (2.0 / nx as f64);
-    let kinks = kink_bound(2.0 * 255.0 + 2.0, (2.0 / 255.0) * dsdx, step);
+    let camera = perspective(DVec3::new(0.3, 0.8, 2.5), DVec3::ZERO, 40.0);
+    let kinks = kink_bound(2.0 * 255.0 + 2.0, (2.0 / 255.0) * dsdx, longest_segment(&camera, (6, 6), step));
     out.push(reference_case(
         format!("volume {nx}×1×1 u8 (maxImageDimension3D)"),
         Group::Geometry,
         "a u8 ramp as long as the device allows along x, oblique view",
         long,
         linear_tf(0.0, 255.0, 0.2, 2.2)?,
-        perspective(DVec3::new(0.3, 0.8, 2.5), DVec3::ZERO, 40.0),
+        camera,
         settings(step),
         (6, 6),
         ramp_bound(kinks, 2.0 / 255.0, 1.0, 3.0, options),

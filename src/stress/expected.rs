@@ -153,4 +153,14 @@ mod tests {
         assert_eq!(a, 0.0);
         assert!((b - 2.0).abs() < 1e-5);
     }
+
+    #[test]
+    fn rays_are_unrolled_only_beyond_the_loop_budget() {
+        use crate::render::plan::{ray_unroll, LOOP_ITERATION_BUDGET, MAX_RAY_UNROLL};
+        assert_eq!(ray_unroll(0), 1);
+        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET), 1);
+        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET + 1), 2);
+        assert_eq!(ray_unroll(1_000_002), 16);
+        assert_eq!(ray_unroll(u64::MAX), MAX_RAY_UNROLL);
+    }
 }

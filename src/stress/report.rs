@@ -82,6 +82,38 @@ pub const FIXES: &[Fix] = &[
     },
 ];
 
+/// What the matrix shows but does not count as a defect, with the reason.
+pub const KNOWN_LIMITS: &[&str] = &[
+    "**Grazing rays, edges and distant perspective cameras are ill-conditioned.** An f32 ray cannot be \
+     placed better than a few ulps of the scene's scale; where the length inside the box changes quickly with the \
+     ray (faces, edges, rays 1e-4 rad off a face, a perspective eye 2e4 away whose f32 direction moves the ray by \
+     ~2e-3 at the box), the closed form itself spreads by up to |c − bg|, and the bound includes that spread \
+     (column *spread*). Re-basing the ray fixed the part that was the renderer's own error (the lengths), not this.",
+    "**The naive update T ← T(1 − α) loses digits with many steps** (relative error in T 3e-5, 7e-4, 6e-3 at \
+     N = 1e4, 1e5, 1e6 here); it is kept only as the demonstrated bad case, never used by default.",
+    "**Euler opacity α = σΔ is unstable for σΔ > 1** (α > 1, T < 0, colour outside [0, 1]); the renderer never \
+     uses it. The table above is the CPU demonstration.",
+    "**Low-precision slice accumulators drift with the number of slices** (RGBA8, RGBA16F: the accumulator table); \
+     they exist for that study. RGBA32F is exact to f32 at every N.",
+    "**Narrow TF peaks need fine steps, large tables and f32 filtering.** With the sampler's 8-bit weights a peak \
+     0.002 of the range wide has a reconstruction bound of ~0.12 in τ (the hardware-filter case), and a table whose \
+     entries miss the peak's knots adds ~0.03; both are stated in the bounds and met, but they are large.",
+    "**Lavapipe's loop budget caps a ray at 4.2e6 segments** (64 unrolled segments per iteration of 65280); longer \
+     rays are refused there (TooLarge), not truncated. Other drivers have no such limit (up to 2^24 samples per ray, \
+     RenderSettings::validate).",
+    "**Additive mode is unbounded by design**: σ·c·len with σ = SIGMA_MAX is not capped (only emission–absorption \
+     composites are in the matrix).",
+];
+
+/// Formats a signed number for the tables.
+fn fmt_signed(x: Option<f64>) -> String {
+    match x {
+        None => "–".into(),
+        Some(v) if v.is_nan() => "NaN".into(),
+        Some(v) => format!("{v:+.2e}"),
+    }
+}
+
 /// Formats an optional number for the tables.
 pub(crate) fn fmt_opt(x: Option<f64>) -> String {
     match x {
@@ -197,6 +229,9 @@ impl Report {
                     md.push_str(&euler_markdown(&c.scheme));
                 }
             }
+            if group == Group::Accumulator {
+                md.push_str(&self.accumulator_table());
+            }
         }
         md.push_str("## What was fixed\n\n");
         if FIXES.is_empty() {
@@ -205,6 +240,38 @@ impl Report {
         for f in FIXES {
             let _ = writeln!(md, "- **{}** {} ({})", f.problem, f.change, f.evidence);
         }
+        md.push_str("\n## Known limits (not failures, not fixed)\n\n");
+        for l in KNOWN_LIMITS {
+            let _ = writeln!(md, "- {l}");
+        }
+        md
+    }
+
+    /// Mean signed colour error of each accumulator against the number of slices.
+    fn accumulator_table(&self) -> String {
+        let mut md = String::from(
+            "Mean signed colour error (GPU − exact) of each accumulator, back to front with K = 1, beside \
+             NUMERICS.md's values (round to nearest; lavapipe rounds RGBA16F stores toward zero, which makes them \
+             worse):\n\n| slices | RGBA32F | RGBA16F | NUMERICS FP16 | RGBA8 | NUMERICS UNORM8 |\n\
+             |---|---|---|---|---|---|\n",
+        );
+        for c in self.cases.iter().filter(|c| c.group == Group::Accumulator) {
+            let find = |tag: &str| c.paths.iter().find(|p| p.path.starts_with("slice") && p.path.ends_with(tag));
+            let signed = |tag: &str| fmt_signed(find(tag).and_then(|p| p.mean_signed_error));
+            let table =
+                |tag: &str| find(tag).and_then(|p| p.note.rsplit(": ").next().map(str::to_string)).unwrap_or_default();
+            let slices = c.name.rsplit("N = ").next().unwrap_or("").trim_end_matches(" slices");
+            let _ = writeln!(
+                md,
+                "| {slices} | {} | {} | {} | {} | {} |",
+                signed("RGBA32F"),
+                signed("RGBA16F"),
+                table("RGBA16F"),
+                signed("RGBA8"),
+                table("RGBA8")
+            );
+        }
+        md.push('\n');
         md
     }
 
