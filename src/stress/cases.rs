@@ -215,7 +215,7 @@ fn slab_camera(scale: f64) -> Camera {
 fn extinction_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
     let exps: Vec<i32> = (-4..=4).map(|k| 2 * k).collect();
     let pairs: Vec<(f64, f64)> = if options.reduced {
-        vec![(1e-8, 1e-10), (1e-2, 1e-6), (1.0, 1e-2), (1e4, 1.0), (1e2, 1e4), (1e8, 1e6)]
+        vec![(1e-8, 1e-10), (1e-2, 1e-6), (1.0, 1e-2), (1e4, 1.0), (1e6, 1e4), (1e8, 1e6)]
     } else {
         let mut p = Vec::new();
         for &s in &exps {
@@ -229,14 +229,16 @@ fn extinction_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> 
     for (sigma, x) in pairs {
         let step = x / sigma;
         // 2 / step samples per ray; beyond max_steps the case belongs to the sample-count group.
-        if 2.0 / step > max_steps {
+        // A step longer than the ray (L = 2) would make σΔ a misnomer: its one segment is σL.
+        if 2.0 / step > max_steps || step > 2.0 {
             continue;
         }
         let (volume, tf) = constant_scene([2, 2, 2], [1.0; 3], sigma)?;
         out.push(closed_form_case(
             format!("σ = {} per unit, σΔ = {}", sci(sigma), sci(x)),
             Group::Extinction,
-            "constant slab L = 2, face-on; exponential opacity must be exact at every σΔ (series below 0.5)",
+            "constant slab L = 2, face-on; exponential opacity must be exact at every σΔ (series below 0.5); \
+             the ray caster and view-aligned slices Δ apart",
             volume,
             tf,
             slab_camera(1.0),
@@ -244,6 +246,9 @@ fn extinction_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> 
             (4, 4),
             geometric("face-on, so the spread is ~0"),
         )?);
+        if let Some(Case { kind: CaseKind::Render(r), .. }) = out.last_mut() {
+            r.paths = stepped_paths();
+        }
     }
     // Opacity exactly 0 and exactly 1 (σ = +∞, clamped to SIGMA_MAX in the table).
     let opacity_tf = TransferFunction::from_opacity(&[(0.0, COLOR, 0.0), (1.0, COLOR, 1.0)], 1.0)?;

@@ -119,7 +119,7 @@ pub(crate) fn fmt_opt(x: Option<f64>) -> String {
     match x {
         None => "–".into(),
         Some(v) if v.is_nan() => "NaN".into(),
-        Some(v) if v == 0.0 => "0".into(),
+        Some(0.0) => "0".into(),
         Some(v) => format!("{v:.2e}"),
     }
 }
