@@ -75,6 +75,27 @@ fn rays_longer_than_the_loop_budget_are_complete() {
     }
 }
 
+/// Beyond what unrolling fits in lavapipe's loop budget, a ray is refused rather than cut short
+/// (before the fix it rendered, with the ray stopped after 65535 segments).
+#[test]
+fn rays_beyond_the_unrolled_budget_are_refused_where_the_driver_limits_loops() {
+    use glam::DVec3;
+    use vkdvr::render::{RayCaster, SceneResources};
+    use vkdvr::scene::{builtin, Camera, Projection, RenderSettings, StepSize, TransferFunction};
+    let ctx = common::context();
+    if ctx.device_info().loop_iteration_limit().is_none() {
+        return;
+    }
+    let volume = builtin::constant([2, 2, 2], [1.0; 3], 0.5).unwrap();
+    let tf = TransferFunction::constant([0.8; 3], 0.5).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
+    let camera = Camera::look_at(DVec3::Z * 5.0, DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.0 });
+    let settings = RenderSettings { step: StepSize::World(2.0 / 8e6), early_termination: None, ..Default::default() };
+    let err = RayCaster::new(&ctx).unwrap().render(&resources, &camera, &settings, 2, 2).unwrap_err();
+    assert!(matches!(err, vkdvr::Error::TooLarge { .. }), "{err}");
+    common::assert_no_validation_messages(&ctx);
+}
+
 /// With 1e6 segments each colour term is ~1e-6 of the sum: plain f32 addition lost 3.6e-4 of
 /// the pixel (with T itself exact to 2e-7 by the compensated optical depth).
 #[test]
