@@ -373,7 +373,8 @@ fn accumulator_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()>
         let mut case = closed_form_case(
             format!("slab c = 0.8, τ = 3, N = {n} slices"),
             Group::Accumulator,
-            "NUMERICS.md's accumulator table: back to front, the state rounded to the accumulator after every slice              (K = 1); exact I = 0.7602",
+            "NUMERICS.md's accumulator table: back to front, the state rounded to the accumulator after every \
+             slice (K = 1); exact I = 0.7602",
             volume.clone(),
             tf.clone(),
             camera,

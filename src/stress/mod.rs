@@ -341,6 +341,8 @@ pub struct Report {
     pub cases: Vec<CaseResult>,
     /// Wall-clock seconds of the whole run.
     pub seconds: f64,
+    /// Validation-layer `(errors, warnings)` after the run, if the layer was on.
+    pub validation: Option<(u64, u64)>,
 }
 
 impl Report {

@@ -62,6 +62,9 @@ pub fn run_matrix(
         reduced: options.reduced,
         cases: results,
         seconds: start.elapsed().as_secs_f64(),
+        validation: ctx
+            .validation_enabled()
+            .then(|| (ctx.validation_report().errors(), ctx.validation_report().warnings())),
     })
 }
 
