@@ -134,6 +134,68 @@ float gradient_opacity_factor(vec3 gradient) {
     return min(1.0, length(gradient) / features.gradient.w);
 }
 
+// The TF sample at p with the optional gradient-based modifications (both paths).
+vec4 classified_sample(vec3 p, float value, vec3 direction) {
+    vec4 tf = sample_transfer_function(value);
+    if (shading_on() || gradient_opacity_on()) {
+        vec3 g = volume_gradient(p);
+        if (gradient_opacity_on()) tf.a *= gradient_opacity_factor(g);
+        if (shading_on()) tf.rgb = shade(tf.rgb, g, direction);
+    }
+    return tf;
+}
+
+// The iso crossing between the samples at t_lo (value value_lo) and t_hi, refined by bisection
+// and shaded with the gradient there: rgb colour, a = 1 (both paths).
+vec4 isosurface_hit(vec3 origin, vec3 direction, float t_lo, float value_lo, float t_hi) {
+    float iso = features.iso.x;
+    float lo = t_lo, hi = t_hi;
+    float lo_value = value_lo;
+    for (int k = 0; k < 12; ++k) {
+        float mid = 0.5 * (lo + hi);
+        float mid_value = sample_volume(origin + mid * direction);
+        if ((lo_value - iso) * (mid_value - iso) <= 0.0) {
+            hi = mid;
+        } else {
+            lo = mid;
+            lo_value = mid_value;
+        }
+    }
+    vec3 hit_point = origin + (0.5 * (lo + hi)) * direction;
+    vec3 color = sample_transfer_function(iso).rgb;
+    return vec4(shade(color, volume_gradient(hit_point), direction), 1.0);
+}
+
+#ifdef PREINTEGRATED
+// (front value, back value) -> rgb: colour emitted by one full segment entering with T = 1;
+// a: the segment's optical depth. Built by preintegrate.comp for one segment length.
+layout(set = 0, binding = BINDING_PREINTEGRATION_TABLE) uniform sampler2D preintegration_table;
+
+vec4 preintegrated_segment(float front, float back) {
+    float entries = features.iso.y;
+    vec2 f = clamp((vec2(front, back) - features.iso.z) * features.iso.w, 0.0, 1.0);
+    return textureLod(preintegration_table, (f * (entries - 1.0) + 0.5) / entries, 0.0);
+}
+
+bool preintegration_on() { return UBER ? (features.flags.x & FLAG_PREINTEGRATED) != 0u : true; }
+
+// A table entry `seg` for the segment whose midpoint is p, with the optional gradient-based
+// modifications.
+vec4 preintegrated_classified(vec4 seg, vec3 p, vec3 direction) {
+    if (gradient_opacity_on() || shading_on()) {
+        vec3 g = volume_gradient(p);
+        if (gradient_opacity_on()) {
+            float k = gradient_opacity_factor(g);
+            seg *= k;
+        }
+        // Lighting cannot be pre-integrated: shade the segment's colour with the gradient at
+        // its midpoint.
+        if (shading_on()) seg.rgb = shade(seg.rgb, g, direction);
+    }
+    return seg;
+}
+#endif
+
 #endif
 
 #ifndef VKDVR_FEATURES_ACCUMULATE

@@ -12,37 +12,12 @@ layout(std430, set = 0, binding = BINDING_SAMPLE_COUNTS) writeonly buffer Sample
     uint sample_counts[];
 };
 
-#ifdef PREINTEGRATED
-// (front value, back value) -> rgb: colour emitted by one full step entering with T = 1;
-// a: the step's optical depth. Built by preintegrate.comp for the current step.
-layout(set = 0, binding = BINDING_PREINTEGRATION_TABLE) uniform sampler2D preintegration_table;
-
-vec4 preintegrated_segment(float front, float back) {
-    float entries = features.iso.y;
-    vec2 f = clamp((vec2(front, back) - features.iso.z) * features.iso.w, 0.0, 1.0);
-    return textureLod(preintegration_table, (f * (entries - 1.0) + 0.5) / entries, 0.0);
-}
-
-bool preintegration_on() { return UBER ? (features.flags.x & FLAG_PREINTEGRATED) != 0u : true; }
-#endif
-
 // Segment i of [t_enter, t_exit]: boundaries t_enter + (i - jitter) * step, clamped; the last
 // ends exactly at t_exit. Positions come from i, never from repeated addition.
 void segment_bounds(uint i, uint segments, float t_enter, float t_exit, float step, float jitter,
                     out float a, out float b) {
     a = max(t_enter + (float(i) - jitter) * step, t_enter);
     b = (i + 1u == segments) ? t_exit : min(t_enter + (float(i + 1u) - jitter) * step, t_exit);
-}
-
-// The TF sample at p with the optional gradient-based modifications.
-vec4 classified_sample(vec3 p, float value, vec3 direction) {
-    vec4 tf = sample_transfer_function(value);
-    if (shading_on() || gradient_opacity_on()) {
-        vec3 g = volume_gradient(p);
-        if (gradient_opacity_on()) tf.a *= gradient_opacity_factor(g);
-        if (shading_on()) tf.rgb = shade(tf.rgb, g, direction);
-    }
-    return tf;
 }
 
 void main() {
@@ -93,17 +68,7 @@ void main() {
                     if (abs(len - step) <= 1.0e-4 * step) {
                         // A full step: the table holds its exact contribution for a scalar
                         // linear between front and back.
-                        vec4 seg = preintegrated_segment(front_value, back_value);
-                        if (gradient_opacity_on() || shading_on()) {
-                            vec3 g = volume_gradient(p);
-                            if (gradient_opacity_on()) {
-                                float k = gradient_opacity_factor(g);
-                                seg *= k;
-                            }
-                            // Lighting cannot be pre-integrated: shade the segment's colour
-                            // with the gradient at its midpoint.
-                            if (shading_on()) seg.rgb = shade(seg.rgb, g, direction);
-                        }
+                        vec4 seg = preintegrated_classified(preintegrated_segment(front_value, back_value), p, direction);
                         accumulate_precomputed(acc, seg.rgb, seg.a);
                     } else {
                         // Partial first or last segment: the midpoint rule, exact on slabs.
@@ -125,22 +90,7 @@ void main() {
                 float value = sample_volume(p);
                 float iso = features.iso.x;
                 if (i > 0u && (previous_value - iso) * (value - iso) <= 0.0 && previous_value != value) {
-                    // Refine the crossing between the two samples by bisection.
-                    float lo = previous_t, hi = tm;
-                    float lo_value = previous_value;
-                    for (int k = 0; k < 12; ++k) {
-                        float mid = 0.5 * (lo + hi);
-                        float mid_value = sample_volume(origin + mid * direction);
-                        if ((lo_value - iso) * (mid_value - iso) <= 0.0) {
-                            hi = mid;
-                        } else {
-                            lo = mid;
-                            lo_value = mid_value;
-                        }
-                    }
-                    vec3 hit_point = origin + (0.5 * (lo + hi)) * direction;
-                    vec3 color = sample_transfer_function(iso).rgb;
-                    surface = vec4(shade(color, volume_gradient(hit_point), direction), 1.0);
+                    surface = isosurface_hit(origin, direction, previous_t, previous_value, tm);
                     break;
                 }
                 previous_value = value;

@@ -148,23 +148,17 @@ impl RenderPlan {
         list
     }
 
-    /// A human-readable account of the plan.
+    /// A human-readable account of the plan (the ray caster's; the slice path has
+    /// [`crate::render::SliceVariant::explain`]).
     pub fn explain(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> String {
-        let mut s = String::new();
-        let _ = writeln!(s, "plan:");
-        for (name, on) in self.features() {
-            let _ = writeln!(s, "  {:<20} {}", name, if on { "on" } else { "off" });
-        }
         let shader = if self.preintegration.is_some() { "raycast_preintegrated.comp" } else { "raycast.comp" };
-        let _ = writeln!(s, "pipeline: {shader} specialized as {:?}", self.specialization());
-        let _ = writeln!(s, "resources:");
-        let mut total = 0;
-        for (name, bytes) in self.resources(volume, lut_resolution, width, height) {
-            total += bytes;
-            let _ = writeln!(s, "  {name:<44} {bytes:>12} bytes");
-        }
-        let _ = writeln!(s, "  {:<44} {total:>12} bytes", "total");
-        s
+        format_explanation(
+            "plan:",
+            &self.features(),
+            shader,
+            &self.specialization(),
+            &self.resources(volume, lut_resolution, width, height),
+        )
     }
 
     /// `(constant id, value)` pairs for the ray-casting pipeline.
@@ -231,4 +225,29 @@ impl RenderPlan {
         p.flags = [flags, self.clip_planes, self.mode as u32, 0];
         p
     }
+}
+
+/// The text of an `explain`: features on and off, the pipeline with its specialization, and the
+/// resources with their bytes. Shared by both paths so their accounts read alike.
+pub(crate) fn format_explanation(
+    title: &str,
+    features: &[(&'static str, bool)],
+    shader: &str,
+    specialization: &[(u32, u32)],
+    resources: &[(String, u64)],
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "{title}");
+    for (name, on) in features {
+        let _ = writeln!(s, "  {:<20} {}", name, if *on { "on" } else { "off" });
+    }
+    let _ = writeln!(s, "pipeline: {shader} specialized as {specialization:?}");
+    let _ = writeln!(s, "resources:");
+    let mut total = 0;
+    for (name, bytes) in resources {
+        total += bytes;
+        let _ = writeln!(s, "  {name:<44} {bytes:>12} bytes");
+    }
+    let _ = writeln!(s, "  {:<44} {total:>12} bytes", "total");
+    s
 }
