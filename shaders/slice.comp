@@ -2,7 +2,13 @@
 // Object-order slice compositing with the default RGBA32F accumulator (colour, optical depth)
 // and an R32F image for the Kahan compensation of the optical depth. The algorithm is in
 // slice.glsl; slice_rgba16f.comp and slice_rgba8.comp are the low-precision variants.
+// Pre-integration adds the table binding; the modes other than emission-absorption keep their
+// whole state in the RGBA32F image, so their build has no compensation image.
+// vkdvr-variant: preintegrated PREINTEGRATED
+// vkdvr-variant: uncompensated UNCOMPENSATED
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba32f
+#ifndef UNCOMPENSATED
 #define COMPENSATED_DEPTH
+#endif
 #include "slice.glsl"

@@ -1,7 +1,9 @@
 // Object-order slice compositing: the body of slice.comp (RGBA32F accumulator) and of
 // slice_rgba16f.comp / slice_rgba8.comp, which differ only in the accumulator's format
 // qualifier. Each entry point defines ACCUMULATOR_FORMAT, and COMPENSATED_DEPTH where the
-// accumulator is precise enough for the Kahan-compensated optical depth to matter.
+// accumulator is precise enough for the Kahan-compensated optical depth to matter. Build
+// variants (build.rs) add PREINTEGRATED (the table binding) to each, and slice.comp has an
+// UNCOMPENSATED one without the compensation image, for the modes that have no optical depth.
 //
 // Geometry (see src/render/slice.rs, `SlicePlan`): the volume is cut into N slabs of thickness h
 // between parallel planes; slab j holds the points with slab coordinate
@@ -19,9 +21,30 @@
 //
 // State between dispatches lives in the accumulator image (plus the compensation image and the
 // per-pixel sample counter); within one dispatch of K steps it stays in registers.
+//
+// Features (features.glsl, chosen by the plan's specialization constants or, with UBER, at run
+// time) work as in raycast.comp, on the slab segments instead of the ray steps:
+// - clip planes and the crop box clip each pixel's [t_enter, t_exit] before the slab range is
+//   found, so slabs outside the kept interval are skipped and the segments tile it exactly;
+// - shading and gradient opacity classify each segment's midpoint sample (classified_sample);
+// - modes: each keeps its per-pixel state in the accumulator's four channels (below), so the
+//   image does not depend on K. Emission-absorption runs in either order and every accumulator
+//   format; the other modes need RGBA32F (they store data values and unbounded sums), and
+//   back to front supports additive and the projections only (the host refuses the rest);
+// - pre-integration (PREINTEGRATED builds): a segment between two consecutive planes looks up
+//   the table with the scalars at its two plane intersections; clipped (partial) segments use
+//   the midpoint rule as in raycast.comp.
+//
+// Accumulator channels per mode (between dispatches):
+//   emission-absorption  rgb colour, a: tau (COMPENSATED_DEPTH) or transmittance
+//   additive             rgb colour
+//   max / min / average  r: running max / min / length-weighted sum, g: length covered
+//   isosurface           before the hit: r, g = value and t of the last sample, a = 1 (0: none
+//                        yet); after: rgb = shaded surface colour, a = 2
 
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "features.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE_X, local_size_y = WORKGROUP_SIZE_Y) in;
 
@@ -31,7 +54,7 @@ layout(set = 0, binding = BINDING_RESULT, rgba32f) uniform writeonly image2D res
 layout(std430, set = 0, binding = BINDING_SAMPLE_COUNTS) buffer SampleCounts {
     uint sample_counts[];
 };
-// rgb: composited colour; a: transmittance, or the optical depth tau with COMPENSATED_DEPTH.
+// The per-pixel state of the mode (table above).
 layout(set = 0, binding = BINDING_ACCUMULATOR, ACCUMULATOR_FORMAT) uniform image2D accumulator;
 #ifdef COMPENSATED_DEPTH
 // r: the Kahan compensation of tau, so that T = exp(-tau) keeps the ray caster's ~7 digits
@@ -43,10 +66,53 @@ layout(set = 0, binding = BINDING_ACCUMULATOR_DEPTH, r32f) uniform image2D accum
 // asserted there); change both together.
 layout(push_constant) uniform SlicePushConstants {
     vec4 plane_origin; // xyz: a point on slab boundary 0; w: slab thickness h along the normal
-    vec4 plane_normal; // xyz: unit normal of the planes
+    vec4 plane_normal; // xyz: unit normal of the planes; w: segment length of the pre-integration table
     uvec4 rect;        // xy: first pixel of the dispatched rectangle; zw: one past its last pixel
     uvec4 steps;       // x: first step of this dispatch; y: steps in it; z: steps in all (N)
 } pc;
+
+// Isosurface progress in the accumulator's alpha.
+#define ISO_NO_SAMPLE 0.0
+#define ISO_SAMPLED 1.0
+#define ISO_HIT 2.0
+
+// The segment of ray-order slab r: its planes' crossings, clipped to [t_enter, t_exit]. Slab 0
+// and slab N-1 extend to the interval's ends. Neighbouring segments share each boundary through
+// the same expression, so the segments tile [t_enter, t_exit].
+void slab_segment(uint r, uint total, float w0, float dw, bool parallel, float t_enter, float t_exit,
+                  out float a, out float b) {
+    a = t_enter;
+    b = t_exit;
+    if (!parallel) {
+        if (r > 0u) a = max(t_enter, (float(r) - w0) / dw);
+        if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) / dw);
+    }
+}
+
+#ifdef PREINTEGRATED
+// A table entry for a segment `ratio` times as long as the table's: the optical depth scales
+// exactly; the colour by alpha(ratio tau) / alpha(tau), exact for a constant medium and a
+// first-order correction otherwise. Only perspective rays need it (their full segments vary
+// in length across the image); an orthographic view's table is built for its segment length.
+vec4 rescaled_segment(vec4 seg, float ratio) {
+    float x = seg.a * ratio;
+    float alpha = opacity_from_optical_depth(seg.a);
+    float scale = alpha > 1.0e-30 ? opacity_from_optical_depth(x) / alpha : ratio;
+    return vec4(seg.rgb * scale, x);
+}
+#endif
+
+// Back to front: a segment with known emitted colour and optical depth in front of everything
+// so far (C <- E + (1 - alpha) C, as accumulate_segment_behind).
+void accumulate_precomputed_behind(inout Accumulation acc, vec3 emitted, float x) {
+    float alpha = opacity_from_optical_depth(x);
+    acc.color += emitted - alpha * acc.color;
+    precise float y = x - acc.tau_compensation;
+    precise float t = acc.tau + y;
+    acc.tau_compensation = (t - acc.tau) - y;
+    acc.tau = t;
+    acc.transmittance = exp(-acc.tau);
+}
 
 void main() {
     uvec2 pixel = pc.rect.xy + gl_GlobalInvocationID.xy;
@@ -56,11 +122,18 @@ void main() {
     uint end = first + pc.steps.y;
     bool last = end == total;
     uint index = pixel.y * params.image.x + pixel.x;
+    // The compositing mode: specialized, or chosen at run time by the UBER pipeline.
+    int mode = UBER ? int(features.flags.z) : MODE;
+    bool ea = mode == MODE_EMISSION_ABSORPTION;
 
     vec3 origin, direction;
     float t_min, t_enter, t_exit;
     camera_ray(pixel, origin, direction, t_min);
     bool hit = intersect_volume_box(origin, direction, t_min, t_enter, t_exit);
+    if (hit && (clip_plane_count() > 0 || crop_on())) {
+        clip_interval(origin, direction, t_enter, t_exit);
+        hit = t_exit > t_enter;
+    }
 
     // Ray-order slab coordinate w(t) = w0 + t * dw, increasing with t: ray-order slab r spans
     // w in [r, r + 1]. A ray going against the normal counts slabs from the far end.
@@ -95,67 +168,169 @@ void main() {
     if (lo >= hi && !last) return;
     bool started = q_begin < min(first, q_end);
 
-    // Low-precision accumulators store the transmittance T itself; it enters as the scale t0
-    // of a fresh compensated accumulation (T = t0 * exp(-tau)), and is rounded again at the
-    // store: rounding after every slab write is what the precision study measures.
+    // Emission-absorption (and additive: its colour). Low-precision accumulators store the
+    // transmittance T itself; it enters as the scale t0 of a fresh compensated accumulation
+    // (T = t0 * exp(-tau)), and is rounded again at the store: rounding after every slab write
+    // is what the precision study measures.
     Accumulation acc = accumulation_start();
     float t0 = 1.0;
+    // Projections: running max / min / length-weighted sum of the value, and the length seen.
+    float projected = mode == MODE_MINIMUM ? 3.0e38 : (mode == MODE_MAXIMUM ? -3.0e38 : 0.0);
+    float covered = 0.0;
+    // Isosurface: the last sample (value, t) and, once hit, the shaded surface.
+    float iso_state = ISO_NO_SAMPLE;
+    float previous_value = 0.0;
+    float previous_t = 0.0;
+    vec4 surface = vec4(0.0);
     uint samples = 0u;
     if (started) {
         vec4 state = imageLoad(accumulator, ivec2(pixel));
-        acc.color = state.rgb;
+        if (ea) {
+            acc.color = state.rgb;
 #ifdef COMPENSATED_DEPTH
-        acc.tau = state.a;
-        acc.tau_compensation = imageLoad(accumulator_depth, ivec2(pixel)).r;
-        acc.transmittance = exp(-acc.tau);
+            acc.tau = state.a;
+            acc.tau_compensation = imageLoad(accumulator_depth, ivec2(pixel)).r;
+            acc.transmittance = exp(-acc.tau);
 #else
-        t0 = state.a;
+            t0 = state.a;
 #endif
+        } else if (mode == MODE_ADDITIVE) {
+            acc.color = state.rgb;
+        } else if (mode == MODE_ISOSURFACE) {
+            iso_state = state.a;
+            if (iso_state == ISO_HIT) {
+                surface = vec4(state.rgb, 1.0);
+            } else {
+                previous_value = state.r;
+                previous_t = state.g;
+            }
+        } else {
+            projected = state.r;
+            covered = state.g;
+        }
         samples = sample_counts[index];
     }
     uint samples_before = samples;
 
-    // Early termination applies front to back only (back to front, the front is still unseen).
+    // Early termination applies to emission-absorption front to back only (back to front, the
+    // front is still unseen); an isosurface is finished at its first hit.
     float epsilon = params.box_max.w;
-    bool finished = EARLY_TERMINATION && !BACK_TO_FRONT && t0 * acc.transmittance < epsilon;
+    bool terminate = ea && !BACK_TO_FRONT && early_termination_on();
+    bool finished = (terminate && t0 * acc.transmittance < epsilon) || iso_state == ISO_HIT;
+#ifdef PREINTEGRATED
+    bool use_table = ea && preintegration_on();
+    // The scalar at the last plane crossing sampled: the next segment shares that plane.
+    bool plane_cached = false;
+    float plane_t = 0.0;
+    float plane_value = 0.0;
+#endif
     for (uint q = lo; q < hi && !finished; ++q) {
         uint r = BACK_TO_FRONT ? total - 1u - q : q;
-        float a = t_enter;
-        float b = t_exit;
-        if (!parallel) {
-            // Neighbouring segments share each boundary through the same expression, and the
-            // first and last are clipped at the box, so the segments tile [t_enter, t_exit].
-            if (r > 0u) a = max(t_enter, (float(r) - w0) / dw);
-            if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) / dw);
-        }
+        float a, b;
+        slab_segment(r, total, w0, dw, parallel, t_enter, t_exit, a, b);
         float len = b - a;
         // Empty segments are skipped: sigma may be 1e30 (opaque), and an empty segment must not
         // count as a sample.
         if (len <= 0.0) continue;
-        vec3 p = origin + (0.5 * (a + b)) * direction;
-        vec4 tf = sample_transfer_function(sample_volume(p));
-        if (BACK_TO_FRONT) {
-            accumulate_segment_behind(acc, tf.rgb, tf.a * len);
-        } else {
-            // Scaling the colour by t0 adds t0 * T_local * alpha * c, the true contribution.
-            accumulate_segment(acc, t0 * tf.rgb, tf.a * len);
-        }
+        float tm = 0.5 * (a + b);
+        vec3 p = origin + tm * direction;
         samples += 1u;
-        if (EARLY_TERMINATION && !BACK_TO_FRONT) finished = t0 * acc.transmittance < epsilon;
+        if (ea) {
+            bool precomputed = false;
+            vec4 seg = vec4(0.0);
+#ifdef PREINTEGRATED
+            // A full segment (between two consecutive planes; 1 / dw long): the table holds its
+            // exact contribution for a scalar linear between its plane crossings.
+            if (use_table && abs(len * dw - 1.0) <= 1.0e-4) {
+                float front = plane_cached && plane_t == a ? plane_value : sample_volume(origin + a * direction);
+                float back = plane_cached && plane_t == b ? plane_value : sample_volume(origin + b * direction);
+                plane_cached = true;
+                plane_t = BACK_TO_FRONT ? a : b;
+                plane_value = BACK_TO_FRONT ? front : back;
+                seg = preintegrated_segment(front, back);
+                if (PERSPECTIVE) seg = rescaled_segment(seg, 1.0 / (dw * pc.plane_normal.w));
+                seg = preintegrated_classified(seg, p, direction);
+                precomputed = true;
+            }
+#endif
+            if (precomputed) {
+                if (BACK_TO_FRONT) {
+                    accumulate_precomputed_behind(acc, seg.rgb, seg.a);
+                } else {
+                    accumulate_precomputed(acc, t0 * seg.rgb, seg.a);
+                }
+            } else {
+                // A partial segment, or no table: the midpoint rule, exact on slabs.
+                vec4 tf = classified_sample(p, sample_volume(p), direction);
+                if (BACK_TO_FRONT) {
+                    accumulate_segment_behind(acc, tf.rgb, tf.a * len);
+                } else {
+                    // Scaling the colour by t0 adds t0 * T_local * alpha * c, the true
+                    // contribution.
+                    accumulate_segment(acc, t0 * tf.rgb, tf.a * len);
+                }
+            }
+            if (terminate) finished = t0 * acc.transmittance < epsilon;
+        } else if (mode == MODE_ADDITIVE) {
+            vec4 tf = classified_sample(p, sample_volume(p), direction);
+            acc.color += tf.rgb * (tf.a * len);
+        } else if (mode == MODE_ISOSURFACE) {
+            float value = sample_volume(p);
+            float iso = features.iso.x;
+            if (iso_state == ISO_SAMPLED && (previous_value - iso) * (value - iso) <= 0.0 && previous_value != value) {
+                surface = isosurface_hit(origin, direction, previous_t, previous_value, tm);
+                iso_state = ISO_HIT;
+                finished = true;
+            } else {
+                previous_value = value;
+                previous_t = tm;
+                iso_state = ISO_SAMPLED;
+            }
+        } else {
+            float value = sample_volume(p);
+            if (mode == MODE_MAXIMUM) projected = max(projected, value);
+            else if (mode == MODE_MINIMUM) projected = min(projected, value);
+            else projected += value * len;
+            covered += len;
+        }
     }
 
     if (last) {
-        acc.transmittance *= t0;
-        imageStore(result_image, ivec2(pixel), composite_over_background(acc));
+        vec4 result;
+        if (ea) {
+            acc.transmittance *= t0;
+            result = composite_over_background(acc);
+        } else if (mode == MODE_ADDITIVE) {
+            result = vec4(acc.color + params.background.rgb, 1.0);
+        } else if (mode == MODE_ISOSURFACE) {
+            result = iso_state == ISO_HIT ? surface : vec4(params.background.rgb, 0.0);
+        } else if (covered > 0.0) {
+            // Projections: colour of the projected value; alpha holds the value itself.
+            float value = mode == MODE_AVERAGE ? projected / covered : projected;
+            result = vec4(sample_transfer_function(value).rgb, value);
+        } else {
+            result = vec4(params.background.rgb, 0.0);
+        }
+        imageStore(result_image, ivec2(pixel), result);
         sample_counts[index] = samples;
     } else if (!started || samples != samples_before) {
         // A finished pixel, or one whose segments in this slab were all empty, keeps its state.
+        vec4 state;
+        if (ea) {
 #ifdef COMPENSATED_DEPTH
-        imageStore(accumulator, ivec2(pixel), vec4(acc.color, acc.tau));
-        imageStore(accumulator_depth, ivec2(pixel), vec4(acc.tau_compensation));
+            state = vec4(acc.color, acc.tau);
+            imageStore(accumulator_depth, ivec2(pixel), vec4(acc.tau_compensation));
 #else
-        imageStore(accumulator, ivec2(pixel), vec4(acc.color, t0 * acc.transmittance));
+            state = vec4(acc.color, t0 * acc.transmittance);
 #endif
+        } else if (mode == MODE_ADDITIVE) {
+            state = vec4(acc.color, 0.0);
+        } else if (mode == MODE_ISOSURFACE) {
+            state = iso_state == ISO_HIT ? vec4(surface.rgb, ISO_HIT) : vec4(previous_value, previous_t, 0.0, iso_state);
+        } else {
+            state = vec4(projected, covered, 0.0, 0.0);
+        }
+        imageStore(accumulator, ivec2(pixel), state);
         sample_counts[index] = samples;
     }
 }

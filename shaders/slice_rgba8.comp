@@ -1,6 +1,7 @@
 #version 460
 // Slice compositing with an RGBA8 (UNORM) accumulator (colour, transmittance), rounded to 8
 // bits after every slab write: the precision study's UNORM8 column. See slice.glsl.
+// vkdvr-variant: preintegrated PREINTEGRATED
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba8
 #include "slice.glsl"

@@ -43,9 +43,36 @@
 //!
 //! Only the screen rectangle covered by the projected visible part of the box is dispatched (the
 //! rest of the image is cleared to the background), and only slabs that intersect the visible
-//! part of the box (the box in front of the near plane; the frustum's sides are not clipped) are
-//! traversed. Pixels whose ray misses the box, or crosses none of a
-//! dispatch's slabs, return without touching the accumulator.
+//! part of the box (the box, cut to the crop box, in front of the near plane; the frustum's sides
+//! and the clip planes are not culled) are traversed. Pixels whose ray misses the box, or crosses
+//! none of a dispatch's slabs, return without touching the accumulator.
+//!
+//! # Features
+//!
+//! The features of [`RenderSettings`] are chosen by the ray caster's [`RenderPlan`] (wrapped in a
+//! [`SliceVariant`] with the order and the accumulator format) and compiled in by the same
+//! specialization constants of `shaders/features.glsl`; the unspecialized pipeline
+//! ([`SliceCompositor::set_unspecialized`]) switches them at run time instead.
+//!
+//! - Compositing modes: emission–absorption, maximum, minimum, length-weighted average, additive
+//!   and the first-hit isosurface, each keeping its per-pixel state in the accumulator between
+//!   dispatches (see `shaders/slice.glsl`), so the image does not depend on K. The isosurface is
+//!   searched slab by slab in ray order: a crossing between the midpoint samples of two
+//!   consecutive segments is refined by bisection and shaded, as in the ray caster. Back to front
+//!   supports emission–absorption, additive and the projections; the isosurface is refused, as
+//!   are modes other than emission–absorption with the low-precision accumulators (they store
+//!   data values and unbounded sums).
+//! - Shading and gradient opacity classify each segment's midpoint sample.
+//! - Clip planes and the crop box clip each pixel's `[t_enter, t_exit]` (camera inside
+//!   included); the crop box also narrows the slabs traversed and the screen rectangle.
+//! - Pre-integration: a full segment (between two consecutive planes) is looked up in the table
+//!   with the scalars at its two plane crossings; partial segments (cut by the box, a clip plane
+//!   or the crop box) use the midpoint rule. The table is built by the ray caster's
+//!   [`PreintegrationBuilder`] for [`SlicePlan::segment_length`], the full-segment length of
+//!   the central ray (of every ray, for orthographic views), so it is rebuilt when that length
+//!   changes (object-aligned: with the view angle). Perspective rays have longer full segments
+//!   off-centre; their entries are rescaled (optical depth exactly, colour by the ratio of
+//!   opacities: exact for constant media, first order otherwise).
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -55,10 +82,12 @@ use glam::DVec3;
 
 use crate::error::{Error, Result};
 use crate::render::output::RenderOutput;
-use crate::render::params::{binding, render_params, spec, WORKGROUP_SIZE};
+use crate::render::params::{binding, feature_binding, render_params, spec, TransmittanceUpdate, WORKGROUP_SIZE};
+use crate::render::plan::{ModeKind, RenderPlan};
+use crate::render::preintegration::{PreintegrationBuilder, PreintegrationTable, TableKey};
 use crate::render::resources::SceneResources;
 use crate::render::target::RenderTarget;
-use crate::scene::{Camera, Filtering, Projection, RenderSettings, Volume};
+use crate::scene::{Camera, Projection, RenderSettings, Volume};
 use crate::vk::image::format_features;
 use crate::vk::raw as vk;
 use crate::vk::{
@@ -111,20 +140,6 @@ impl AccumulatorFormat {
             AccumulatorFormat::Rgba16F => vk::Format::R16G16B16A16_SFLOAT,
             AccumulatorFormat::Rgba8 => vk::Format::R8G8B8A8_UNORM,
         }
-    }
-
-    /// The entry point compiled for this format (format qualifiers cannot be specialized).
-    fn shader(self) -> (&'static str, &'static [u8]) {
-        match self {
-            AccumulatorFormat::Rgba32F => shaders::SLICE_COMP,
-            AccumulatorFormat::Rgba16F => shaders::SLICE_RGBA16F_COMP,
-            AccumulatorFormat::Rgba8 => shaders::SLICE_RGBA8_COMP,
-        }
-    }
-
-    /// True when the optical depth and its compensation are kept instead of the transmittance.
-    fn compensated(self) -> bool {
-        self == AccumulatorFormat::Rgba32F
     }
 }
 
@@ -238,6 +253,10 @@ pub struct SlicePlan {
     pub slices: u32,
     /// Dispatches: `ceil(N / K)`.
     pub dispatches: u32,
+    /// Length of a full segment (between two consecutive planes) along the central ray:
+    /// `thickness / |normal · forward|`; along every ray for orthographic views. The
+    /// pre-integration table is built for it.
+    pub segment_length: f64,
     /// Pixels dispatched: the projected visible part of the box, clamped to the image.
     pub rect: PixelRect,
 }
@@ -362,7 +381,17 @@ pub fn plan_slices(
     }
     let frame = camera.frame()?;
     let (box_min, box_max) = volume.world_box();
-    let vertices = visible_vertices(box_min, box_max, camera.eye, frame.forward, camera.near);
+    // Only the part of the box inside the crop box can contribute (clip planes are left to the
+    // shader). Object-aligned planes stay anchored at the volume's own voxel layers.
+    let (visible_min, visible_max) = match &settings.crop_box {
+        Some(crop) => (box_min.max(crop.min), box_max.min(crop.max)),
+        None => (box_min, box_max),
+    };
+    let vertices = if visible_min.cmplt(visible_max).all() {
+        visible_vertices(visible_min, visible_max, camera.eye, frame.forward, camera.near)
+    } else {
+        Vec::new()
+    };
     let diagonal = (box_max - box_min).length();
     let (axis, normal, thickness, origin, slices) = match slicing.geometry {
         SliceGeometry::ObjectAligned { slices_per_voxel } => {
@@ -414,7 +443,18 @@ pub fn plan_slices(
         screen_rect(&vertices, camera, frame.forward, frame.right, frame.up, width, height)
     };
     let dispatches = if rect.is_empty() { 0 } else { slices.div_ceil(slicing.slices_per_dispatch) };
-    Ok(SlicePlan { axis, plane_origin: origin, plane_normal: normal, thickness, slices, dispatches, rect })
+    // |normal · forward| >= 1/√3: the object-aligned axis is forward's largest component.
+    let segment_length = thickness / normal.dot(frame.forward).abs();
+    Ok(SlicePlan {
+        axis,
+        plane_origin: origin,
+        plane_normal: normal,
+        thickness,
+        slices,
+        dispatches,
+        rect,
+        segment_length,
+    })
 }
 
 /// The push constants of one dispatch (`SlicePushConstants` in `shaders/slice.glsl`; every member
@@ -424,7 +464,7 @@ pub fn plan_slices(
 pub struct SlicePushConstants {
     /// xyz: a point on slab boundary 0; w: slab thickness.
     pub plane_origin: [f32; 4],
-    /// xyz: unit plane normal.
+    /// xyz: unit plane normal; w: the full-segment length the pre-integration table was built for.
     pub plane_normal: [f32; 4],
     /// First pixel (xy) and one past the last (zw) of the dispatched rectangle.
     pub rect: [u32; 4],
@@ -444,18 +484,15 @@ impl SlicePushConstants {
     }
 }
 
-/// The specialization of the slice pipeline: what a render needs compiled in. The geometry is
-/// not part of it: both geometries run the same code with different planes.
+/// The slice path's render plan: the features a render uses, as a [`RenderPlan`] built by the
+/// same rules as the ray caster's (so both paths compile in the same features), plus the
+/// compositing order and the accumulator format. It chooses the entry point and its build
+/// variant, the specialization constants and the resources; pipelines are cached by it. The
+/// slice geometry is not part of it: both geometries run the same code with different planes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct SliceVariant {
-    /// Perspective (true) or orthographic rays.
-    pub perspective: bool,
-    /// Eight texelFetches with f32 weights instead of the sampler's filter.
-    pub manual_trilinear: bool,
-    /// Manual lerp of the transfer-function table.
-    pub manual_tf_filter: bool,
-    /// Per-pixel early termination (front to back only).
-    pub early_termination: bool,
+    /// The features compiled in (jitter is refused; early termination is off back to front).
+    pub plan: RenderPlan,
     /// Back-to-front compositing.
     pub back_to_front: bool,
     /// Accumulator format (selects the entry point).
@@ -463,7 +500,7 @@ pub struct SliceVariant {
 }
 
 impl SliceVariant {
-    /// The variant a render needs.
+    /// The variant a render needs (not yet checked: see [`SliceVariant::check`]).
     pub fn for_render(
         resources: &SceneResources,
         camera: &Camera,
@@ -471,24 +508,118 @@ impl SliceVariant {
         slicing: &SliceSettings,
     ) -> Self {
         let back_to_front = slicing.order == SliceOrder::BackToFront;
-        Self {
-            perspective: matches!(camera.projection, Projection::Perspective { .. }),
-            manual_trilinear: settings.filtering == Filtering::Manual || !resources.volume_linear_filter,
-            manual_tf_filter: !resources.transfer_function_linear_filter,
-            early_termination: !back_to_front && settings.early_termination.is_some_and(|e| e > 0.0),
-            back_to_front,
-            accumulator: slicing.accumulator,
+        let mut plan = RenderPlan::new(resources, camera, settings);
+        // Back to front, the front of the ray is still unseen: nothing can terminate early.
+        plan.early_termination &= !back_to_front;
+        plan.transmittance = TransmittanceUpdate::Compensated;
+        Self { plan, back_to_front, accumulator: slicing.accumulator }
+    }
+
+    /// The same render with every feature compiled in and switched at run time.
+    pub fn unspecialized(self) -> Self {
+        Self { plan: self.plan.unspecialized(), ..self }
+    }
+
+    /// Refuses what the slice path cannot render, with the reason.
+    pub fn check(&self) -> Result<()> {
+        if self.plan.jitter {
+            return Err(Error::InvalidSettings(
+                "jitter is not supported by slice compositing (its planes are shared by all pixels)".into(),
+            ));
+        }
+        let mode = self.plan.mode;
+        if self.back_to_front && mode == ModeKind::Isosurface {
+            return Err(Error::InvalidSettings(
+                "the isosurface mode needs front-to-back slice compositing: its first hit is undefined \
+                 while the slabs in front are unseen (back to front supports emission-absorption, \
+                 additive, maximum, minimum and average)"
+                    .into(),
+            ));
+        }
+        if mode != ModeKind::EmissionAbsorption && self.accumulator != AccumulatorFormat::Rgba32F {
+            return Err(Error::InvalidSettings(format!(
+                "mode {mode:?} needs the RGBA32F slice accumulator (it stores data values and unbounded sums); \
+                 {:?} is for the emission-absorption precision study",
+                self.accumulator
+            )));
+        }
+        Ok(())
+    }
+
+    /// True when the pipeline has the pre-integration table binding: pre-integrated plans and
+    /// the unspecialized pipeline (which gets a 2 × 2 stand-in when the scene does not use it).
+    pub fn table_binding(&self) -> bool {
+        self.plan.preintegration.is_some() || self.plan.uber
+    }
+
+    /// True when the R32F compensation image of the optical depth is created and bound: the
+    /// RGBA32F accumulator in emission-absorption (and the unspecialized pipeline, which has
+    /// every mode); the other modes keep their whole state in the accumulator.
+    pub fn compensation_image(&self) -> bool {
+        self.accumulator == AccumulatorFormat::Rgba32F
+            && (self.plan.mode == ModeKind::EmissionAbsorption || self.table_binding())
+    }
+
+    /// The entry point and build variant: the format qualifier of the accumulator, the table
+    /// binding, the compensation image (all resource-interface changes).
+    pub fn shader(&self) -> (&'static str, &'static [u8]) {
+        match (self.accumulator, self.table_binding(), self.compensation_image()) {
+            (AccumulatorFormat::Rgba32F, true, _) => shaders::SLICE_PREINTEGRATED_COMP,
+            (AccumulatorFormat::Rgba32F, false, true) => shaders::SLICE_COMP,
+            (AccumulatorFormat::Rgba32F, false, false) => shaders::SLICE_UNCOMPENSATED_COMP,
+            (AccumulatorFormat::Rgba16F, true, _) => shaders::SLICE_RGBA16F_PREINTEGRATED_COMP,
+            (AccumulatorFormat::Rgba16F, false, _) => shaders::SLICE_RGBA16F_COMP,
+            (AccumulatorFormat::Rgba8, true, _) => shaders::SLICE_RGBA8_PREINTEGRATED_COMP,
+            (AccumulatorFormat::Rgba8, false, _) => shaders::SLICE_RGBA8_COMP,
         }
     }
 
-    fn constants(&self) -> Vec<(u32, u32)> {
-        vec![
-            (spec::PERSPECTIVE, self.perspective as u32),
-            (spec::MANUAL_TRILINEAR, self.manual_trilinear as u32),
-            (spec::MANUAL_TF_FILTER, self.manual_tf_filter as u32),
-            (spec::EARLY_TERMINATION, self.early_termination as u32),
-            (spec::BACK_TO_FRONT, self.back_to_front as u32),
-        ]
+    /// `(constant id, value)` pairs: the ray caster's (the same features.glsl constants) and the
+    /// order.
+    pub fn specialization(&self) -> Vec<(u32, u32)> {
+        let mut constants = self.plan.specialization();
+        constants.push((spec::BACK_TO_FRONT, self.back_to_front as u32));
+        constants
+    }
+
+    /// Features and whether each is on, in a fixed order: the render plan's, then the order.
+    pub fn features(&self) -> Vec<(&'static str, bool)> {
+        let mut features = self.plan.features();
+        features.push(("back-to-front", self.back_to_front));
+        features
+    }
+
+    /// Names of the features that are on.
+    pub fn features_on(&self) -> Vec<&'static str> {
+        self.features().into_iter().filter(|(_, on)| *on).map(|(n, _)| n).collect()
+    }
+
+    /// The resources this variant needs and their bytes: the render plan's, the accumulator and,
+    /// where used, the compensation image.
+    pub fn resources(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> Vec<(String, u64)> {
+        let pixels = width as u64 * height as u64;
+        let mut list = self.plan.resources(volume, lut_resolution, width, height);
+        let (name, bytes) = match self.accumulator {
+            AccumulatorFormat::Rgba32F => ("RGBA32F", 16),
+            AccumulatorFormat::Rgba16F => ("RGBA16F", 8),
+            AccumulatorFormat::Rgba8 => ("RGBA8", 4),
+        };
+        list.push((format!("slice accumulator {width}x{height} {name}"), pixels * bytes));
+        if self.compensation_image() {
+            list.push((format!("optical-depth compensation {width}x{height} R32F"), pixels * 4));
+        }
+        list
+    }
+
+    /// A human-readable account of the variant, like [`RenderPlan::explain`] for the ray caster.
+    pub fn explain(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> String {
+        super::plan::format_explanation(
+            "plan (slice compositing):",
+            &self.features(),
+            self.shader().0,
+            &self.specialization(),
+            &self.resources(volume, lut_resolution, width, height),
+        )
     }
 
     fn bindings(&self) -> Vec<(u32, BindingKind)> {
@@ -499,8 +630,12 @@ impl SliceVariant {
             (binding::PARAMS, BindingKind::UniformBuffer),
             (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
             (binding::ACCUMULATOR, BindingKind::StorageImage),
+            (feature_binding::FEATURE_PARAMS, BindingKind::UniformBuffer),
         ];
-        if self.accumulator.compensated() {
+        if self.table_binding() {
+            b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
+        }
+        if self.compensation_image() {
             b.push((binding::ACCUMULATOR_DEPTH, BindingKind::StorageImage));
         }
         b
@@ -526,12 +661,13 @@ struct Accumulators {
     height: u32,
     format: AccumulatorFormat,
     color: Image,
+    /// The optical-depth compensation, created for the first variant that binds it.
     depth: Option<Image>,
 }
 
 impl Accumulators {
     /// Creates the images; the caller has checked [`check_accumulator_support`].
-    fn new(ctx: &Arc<GpuContext>, width: u32, height: u32, format: AccumulatorFormat) -> Result<Self> {
+    fn new(ctx: &Arc<GpuContext>, width: u32, height: u32, format: AccumulatorFormat, depth: bool) -> Result<Self> {
         let desc = |format| ImageDesc {
             image_type: vk::ImageType::TYPE_2D,
             format,
@@ -541,7 +677,7 @@ impl Accumulators {
             location: MemoryLocation::Device,
         };
         let color = Image::new(ctx, desc(format.vk_format()), "slice accumulator")?;
-        let depth = if format.compensated() {
+        let depth = if depth {
             Some(Image::new(ctx, desc(vk::Format::R32_SFLOAT), "slice optical-depth compensation")?)
         } else {
             None
@@ -549,13 +685,16 @@ impl Accumulators {
         Ok(Self { width, height, format, color, depth })
     }
 
-    fn images(&self) -> Vec<vk::Image> {
-        std::iter::once(self.color.handle()).chain(self.depth.as_ref().map(|d| d.handle())).collect()
+    /// True when these images serve a render of this size, format and need for compensation.
+    fn fits(&self, width: u32, height: u32, format: AccumulatorFormat, depth: bool) -> bool {
+        self.width == width && self.height == height && self.format == format && (self.depth.is_some() || !depth)
     }
 }
 
-/// The slice compositor: pipelines cached per variant; render target and accumulators reused
-/// while the image size (and accumulator format) stays the same.
+/// The slice compositor: pipelines cached per [`SliceVariant`]; render target and accumulators
+/// reused while the image size (and accumulator format) stays the same; the pre-integration
+/// table built only for variants that use it, and rebuilt only when the transfer function, the
+/// full-segment length or the resolution changes.
 pub struct SliceCompositor {
     ctx: Arc<GpuContext>,
     pipelines: HashMap<SliceVariant, ComputePipeline>,
@@ -563,6 +702,10 @@ pub struct SliceCompositor {
     accumulators: Option<Accumulators>,
     timestamps: Option<TimestampQueries>,
     last_plan: Option<SlicePlan>,
+    last_variant: Option<SliceVariant>,
+    unspecialized: bool,
+    preintegration: Option<PreintegrationBuilder>,
+    table: Option<PreintegrationTable>,
 }
 
 impl SliceCompositor {
@@ -575,7 +718,18 @@ impl SliceCompositor {
             accumulators: None,
             timestamps: TimestampQueries::new(ctx, 2)?,
             last_plan: None,
+            last_variant: None,
+            unspecialized: false,
+            preintegration: None,
+            table: None,
         })
+    }
+
+    /// Renders with every feature compiled in and switched at run time (the plan benchmark's
+    /// baseline) instead of a pipeline specialized to the variant. The order and the accumulator
+    /// format stay compiled in: they are the algorithm, not features.
+    pub fn set_unspecialized(&mut self, unspecialized: bool) {
+        self.unspecialized = unspecialized;
     }
 
     /// Number of pipelines built so far.
@@ -583,16 +737,43 @@ impl SliceCompositor {
         self.pipelines.len()
     }
 
-    /// The plan of the last successful render.
+    /// Number of pre-integration tables built so far.
+    pub fn preintegration_builds(&self) -> u64 {
+        self.preintegration.as_ref().map_or(0, |b| b.builds)
+    }
+
+    /// The slab plan of the last successful render.
     pub fn last_plan(&self) -> Option<&SlicePlan> {
         self.last_plan.as_ref()
+    }
+
+    /// The variant (features) of the last successful render.
+    pub fn last_variant(&self) -> Option<&SliceVariant> {
+        self.last_variant.as_ref()
+    }
+
+    /// The variant this compositor would use for a render, checked.
+    pub fn plan(
+        &self,
+        resources: &SceneResources,
+        camera: &Camera,
+        settings: &RenderSettings,
+        slicing: &SliceSettings,
+    ) -> Result<SliceVariant> {
+        let mut variant = SliceVariant::for_render(resources, camera, settings, slicing);
+        if self.unspecialized {
+            variant = variant.unspecialized();
+        }
+        variant.check()?;
+        Ok(variant)
     }
 
     /// Renders a `width × height` image by slice compositing.
     ///
     /// `settings.step` is the view-aligned slice spacing (object-aligned slices take theirs from
-    /// the voxel spacing and `slicing`); jitter is refused, since the planes are shared by all
-    /// pixels.
+    /// the voxel spacing and `slicing`). Refused: jitter, since the planes are shared by all
+    /// pixels; the isosurface back to front; modes other than emission-absorption with a
+    /// low-precision accumulator (see [`SliceVariant::check`]).
     pub fn render(
         &mut self,
         resources: &SceneResources,
@@ -604,11 +785,7 @@ impl SliceCompositor {
     ) -> Result<RenderOutput> {
         let start = Instant::now();
         settings.validate(&resources.volume)?;
-        if settings.jitter_seed.is_some() {
-            return Err(Error::InvalidSettings(
-                "jitter is not supported by slice compositing (its planes are shared by all pixels)".into(),
-            ));
-        }
+        let variant = self.plan(resources, camera, settings, slicing)?;
         let params = render_params(
             &resources.volume,
             &resources.transfer_function,
@@ -619,33 +796,47 @@ impl SliceCompositor {
             height,
         )?;
         let plan = plan_slices(&resources.volume, camera, settings, slicing, width, height)?;
-        let variant = SliceVariant::for_render(resources, camera, settings, slicing);
         check_accumulator_support(&self.ctx, slicing.accumulator)?;
         if !self.pipelines.contains_key(&variant) {
             let pipeline = ComputePipeline::new(
                 &self.ctx,
-                variant.accumulator.shader(),
+                variant.shader(),
                 &variant.bindings(),
-                &variant.constants(),
+                &variant.specialization(),
                 std::mem::size_of::<SlicePushConstants>() as u32,
             )?;
             self.pipelines.insert(variant, pipeline);
+        }
+        if variant.table_binding() {
+            let key = TableKey {
+                resources_id: resources.id,
+                step: plan.segment_length,
+                resolution: variant.plan.preintegration.unwrap_or(2),
+            };
+            if self.preintegration.is_none() {
+                self.preintegration = Some(PreintegrationBuilder::new(&self.ctx)?);
+            }
+            if let Some(builder) = self.preintegration.as_mut() {
+                builder.table(&mut self.table, resources, key)?;
+            }
         }
         if self.target.as_ref().is_none_or(|t| t.width != width || t.height != height) {
             self.target = None;
             self.target = Some(RenderTarget::new_clearable(&self.ctx, width, height)?);
         }
-        if self
-            .accumulators
-            .as_ref()
-            .is_none_or(|a| a.width != width || a.height != height || a.format != slicing.accumulator)
-        {
+        let compensated = variant.compensation_image();
+        if self.accumulators.as_ref().is_none_or(|a| !a.fits(width, height, slicing.accumulator, compensated)) {
             self.accumulators = None;
-            self.accumulators = Some(Accumulators::new(&self.ctx, width, height, slicing.accumulator)?);
+            self.accumulators = Some(Accumulators::new(&self.ctx, width, height, slicing.accumulator, compensated)?);
         }
         let missing = || Error::Unsupported("slice compositor resources".into());
         let target = self.target.as_mut().ok_or_else(missing)?;
         target.write_params(&params)?;
+        target.write_features(&variant.plan.feature_params(
+            &resources.volume,
+            settings,
+            resources.transfer_function.domain(),
+        ))?;
         let target = &*target;
         let accumulators = self.accumulators.as_ref().ok_or_else(missing)?;
         let pipeline = self.pipelines.get(&variant).ok_or_else(missing)?;
@@ -661,39 +852,54 @@ impl SliceCompositor {
             Descriptor::Sampled {
                 binding: binding::VOLUME,
                 view: resources.volume_image.view(),
-                sampler: sampler(variant.manual_trilinear),
+                sampler: sampler(variant.plan.manual_trilinear),
             },
             Descriptor::Sampled {
                 binding: binding::TRANSFER_FUNCTION,
                 view: resources.transfer_function_image.view(),
-                sampler: sampler(variant.manual_tf_filter),
+                sampler: sampler(variant.plan.manual_tf_filter),
             },
             Descriptor::StorageImage { binding: binding::RESULT, view: target.result.image().view() },
             Descriptor::Uniform { binding: binding::PARAMS, buffer: target.params.handle() },
             Descriptor::Storage { binding: binding::SAMPLE_COUNTS, buffer: target.sample_counts.buffer().handle() },
             Descriptor::StorageImage { binding: binding::ACCUMULATOR, view: accumulators.color.view() },
+            Descriptor::Uniform { binding: feature_binding::FEATURE_PARAMS, buffer: target.features.handle() },
         ];
-        if let Some(depth) = &accumulators.depth {
+        // The images the dispatches read and write (an unbound compensation image left from an
+        // earlier render is not touched).
+        let mut accumulator_images = vec![accumulators.color.handle()];
+        if compensated {
+            let depth = accumulators.depth.as_ref().ok_or_else(missing)?;
             descriptors.push(Descriptor::StorageImage { binding: binding::ACCUMULATOR_DEPTH, view: depth.view() });
+            accumulator_images.push(depth.handle());
+        }
+        if variant.table_binding() {
+            let table = self.table.as_ref().ok_or_else(|| Error::Unsupported("pre-integration table".into()))?;
+            descriptors.push(Descriptor::Sampled {
+                binding: feature_binding::PREINTEGRATION_TABLE,
+                view: table.image.view(),
+                sampler: resources.linear_sampler.handle(),
+            });
         }
         pipeline.write_descriptors(&descriptors);
 
         let rect = plan.rect;
         let full = rect == PixelRect { x0: 0, y0: 0, x1: width, y1: height };
-        // Pixels outside the rectangle are never dispatched: they get the background, 0 samples.
+        // Pixels outside the rectangle are never dispatched: they get what a ray that misses
+        // gives (the background; alpha 1 in additive mode, as in raycast.comp), 0 samples.
         let clear = !full || plan.dispatches == 0;
         let steps_per_dispatch = slicing.slices_per_dispatch.min(plan.slices.max(1));
         let origin = plan.plane_origin;
         let normal = plan.plane_normal;
         let mut push = SlicePushConstants {
             plane_origin: [origin.x as f32, origin.y as f32, origin.z as f32, plan.thickness as f32],
-            plane_normal: [normal.x as f32, normal.y as f32, normal.z as f32, 0.0],
+            plane_normal: [normal.x as f32, normal.y as f32, normal.z as f32, plan.segment_length as f32],
             rect: [rect.x0, rect.y0, rect.x1, rect.y1],
             steps: [0, 0, plan.slices, 0],
         };
         let groups = [group_count(rect.width(), WORKGROUP_SIZE[0]), group_count(rect.height(), WORKGROUP_SIZE[1]), 1];
         let background = settings.background;
-        let accumulator_images = accumulators.images();
+        let miss_alpha = if variant.plan.mode == ModeKind::Additive { 1.0 } else { 0.0 };
         let counts = target.sample_counts.buffer().handle();
         let timestamps = self.timestamps.as_ref();
         self.ctx.submit_and_wait(|device, cmd| {
@@ -720,7 +926,7 @@ impl SliceCompositor {
                 ts.write(device, cmd, vk::PipelineStageFlags2::NONE, 0);
             }
             if clear {
-                let bg = [background[0] as f32, background[1] as f32, background[2] as f32, 0.0];
+                let bg = [background[0] as f32, background[1] as f32, background[2] as f32, miss_alpha];
                 clear_color_image(device, cmd, target.result.image().handle(), vk::ImageLayout::GENERAL, bg);
                 fill_buffer(device, cmd, counts, 0);
                 if plan.dispatches > 0 {
@@ -772,6 +978,7 @@ impl SliceCompositor {
         let gpu_ns = timestamps.map(|ts| ts.elapsed_ns(0, 1)).transpose()?;
         let (pixels, samples) = target.read()?;
         self.last_plan = Some(plan);
+        self.last_variant = Some(variant);
         Ok(RenderOutput {
             width,
             height,
