@@ -1079,6 +1079,31 @@ mod tests {
     }
 
     #[test]
+    fn crop_box_narrows_the_slabs_and_segment_length_follows_the_angle() {
+        use crate::scene::CropBox;
+        let volume = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
+        let camera = ortho(DVec3::new(0.0, 0.0, 5.0));
+        let crop = |lo: f64, hi: f64| RenderSettings {
+            crop_box: Some(CropBox { min: DVec3::new(-2.0, -2.0, lo), max: DVec3::new(2.0, 2.0, hi) }),
+            ..RenderSettings::default()
+        };
+        let slicing = SliceSettings::default();
+        // z in [-0.45, 0.05] overlaps layers 2, 3, 4 of [-1, 1] in quarters; planes stay on them.
+        let plan = plan_slices(&volume, &camera, &crop(-0.45, 0.05), &slicing, 20, 20).unwrap();
+        assert_eq!(plan.slices, 3);
+        assert!((plan.plane_origin.z + 0.5).abs() < 1e-15);
+        assert!((plan.segment_length - 0.25).abs() < 1e-15);
+        // A crop box beside the volume leaves nothing to dispatch.
+        let plan = plan_slices(&volume, &camera, &crop(1.5, 2.0), &slicing, 20, 20).unwrap();
+        assert_eq!((plan.slices, plan.dispatches), (0, 0));
+        // Seen 30° off the z axis, a full object-aligned segment is h / cos 30°.
+        let tilted = ortho(DVec3::new(5.0 * 0.5, 0.0, 5.0 * 0.75f64.sqrt()));
+        let plan = plan_slices(&volume, &tilted, &RenderSettings::default(), &slicing, 20, 20).unwrap();
+        assert_eq!(plan.axis, Some(2));
+        assert!((plan.segment_length - 0.25 / 0.75f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
     fn settings_are_checked() {
         let bad = SliceSettings { slices_per_dispatch: 0, ..SliceSettings::default() };
         assert!(bad.validate().is_err());
