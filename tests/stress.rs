@@ -120,9 +120,11 @@ fn transfer_functions_the_gpu_cannot_map_are_refused() {
     run_cases("TF domain of denormal width");
 }
 
-/// The slice path ignored the crop box (and the other ray-caster-only settings) and rendered
-/// the uncropped volume.
+/// The slice path ignored the crop box (found by the matrix on the branch; the slice path now
+/// implements it): both paths must give the closed form over the box ∩ crop box.
 #[test]
-fn slice_path_refuses_settings_it_does_not_implement() {
-    run_cases("cropped slab");
+fn both_paths_honour_the_crop_box() {
+    for r in run_cases("cropped slab") {
+        assert!(r.paths.iter().any(|p| p.path.starts_with("slice")) && r.paths.iter().all(|p| p.pass));
+    }
 }

@@ -950,7 +950,7 @@ fn image_cases(_options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
     let (volume, tf) = constant_scene([2, 2, 2], [1.0; 3], 0.7)?;
     let mut s = settings(0.05);
     s.crop_box = Some(CropBox { min: DVec3::new(-0.5, -2.0, -0.25), max: DVec3::new(0.75, 0.5, 2.0) });
-    let mut case = closed_form_case(
+    let case = closed_form_case(
         "cropped slab".into(),
         Group::Geometry,
         "a crop box cutting the slab: the closed form over the box ∩ crop",
@@ -961,12 +961,6 @@ fn image_cases(_options: &MatrixOptions, out: &mut Vec<Case>) -> Result<()> {
         (6, 6),
         geometric("closed form over the f64 ray in box ∩ crop"),
     )?;
-    if let CaseKind::Render(r) = &mut case.kind {
-        for p in r.paths.iter_mut().filter(|p| p.path.is_slice()) {
-            p.refusal = Some(vec!["crop".into()]);
-            p.note = "the slice path has no crop box: it must refuse, not ignore it".into();
-        }
-    }
     out.push(case);
     Ok(())
 }

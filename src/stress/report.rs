@@ -50,11 +50,12 @@ pub const FIXES: &[Fix] = &[
         evidence: "case `TF domain of denormal width`; test `transfer_functions_the_gpu_cannot_map_are_refused`",
     },
     Fix {
-        problem: "The slice path silently ignored settings it does not implement.",
+        problem: "The slice path silently ignored settings it did not implement.",
         change: "A crop box (and clip planes, shading, gradient opacity, pre-integration, modes other than \
-                 emission-absorption) was ignored and the uncropped volume rendered. `check_slice_features` \
-                 (src/render/slice.rs) now refuses them with InvalidSettings naming each, as jitter already was.",
-        evidence: "case `cropped slab` (slice paths); test `slice_path_refuses_settings_it_does_not_implement`",
+                 emission-absorption) was ignored and the uncropped volume rendered. This branch first refused them \
+                 (InvalidSettings); main has since implemented every one of them in the slice path, so the refusal \
+                 was dropped in the merge and the case now checks the slice path's crop box against the closed form.",
+        evidence: "case `cropped slab` (slice paths); test `both_paths_honour_the_crop_box`",
     },
     Fix {
         problem: "Rays of more than 65535 segments stopped part-way on lavapipe, silently.",
