@@ -197,6 +197,15 @@ void add_color(inout Accumulation acc, vec3 term) {
     acc.color = t;
 }
 
+// tau += x with Kahan compensation, then T = exp(-tau).
+void add_optical_depth(inout Accumulation acc, float x) {
+    precise float y = x - acc.tau_compensation;
+    precise float t = acc.tau + y;
+    acc.tau_compensation = (t - acc.tau) - y;
+    acc.tau = t;
+    acc.transmittance = exp(-acc.tau);
+}
+
 // Adds a segment of optical depth x = sigma * len (see optical_depth) and colour c.
 void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
     x = min(x, OPTICAL_DEPTH_MAX);
@@ -207,11 +216,7 @@ void accumulate_segment(inout Accumulation acc, vec3 c, float x) {
         acc.transmittance *= 1.0 - alpha;
         return;
     }
-    precise float y = x - acc.tau_compensation;
-    precise float t = acc.tau + y;
-    acc.tau_compensation = (t - acc.tau) - y;
-    acc.tau = t;
-    acc.transmittance = exp(-acc.tau);
+    add_optical_depth(acc, x);
 }
 
 // Back to front: the segment lies in front of everything accumulated so far, so
@@ -222,11 +227,7 @@ void accumulate_segment_behind(inout Accumulation acc, vec3 c, float x) {
     x = min(x, OPTICAL_DEPTH_MAX);
     float alpha = opacity_from_optical_depth(x);
     acc.color += alpha * (c - acc.color);
-    precise float y = x - acc.tau_compensation;
-    precise float t = acc.tau + y;
-    acc.tau_compensation = (t - acc.tau) - y;
-    acc.tau = t;
-    acc.transmittance = exp(-acc.tau);
+    add_optical_depth(acc, x);
 }
 
 vec4 composite_over_background(Accumulation acc) {

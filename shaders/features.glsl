@@ -213,10 +213,6 @@ void accumulate_precomputed(inout Accumulation acc, vec3 emitted, float x) {
         acc.transmittance *= exp(-x);
         return;
     }
-    precise float y = x - acc.tau_compensation;
-    precise float t = acc.tau + y;
-    acc.tau_compensation = (t - acc.tau) - y;
-    acc.tau = t;
-    acc.transmittance = exp(-acc.tau);
+    add_optical_depth(acc, x);
 }
 #endif
