@@ -1,6 +1,7 @@
-//! The study end to end on lavapipe with validation: the quick sweep writes sane files, the
-//! GPU agrees with the f64 replay of its own scheme to f32 precision, and the GPU's observed
-//! order on a smooth scene is midpoint sampling's 2.
+//! The study end to end on lavapipe with validation: the quick sweep of both paths writes sane
+//! files (slices: plans, K invariance, the 8-bit accumulator's drift), the GPU agrees with the
+//! f64 replay of its own scheme to f32 precision, and the GPU's observed order on a smooth scene
+//! is midpoint sampling's 2.
 
 mod common;
 
@@ -60,12 +61,51 @@ fn quick_study_writes_sane_files() {
     assert_eq!(report.points.len(), points.len());
     for p in &report.points {
         assert!(finite_nonnegative(&p.error), "{p:?}");
-        let r = p.replay.as_ref().expect("the ray caster has a replay");
-        assert!(finite_nonnegative(&r.discretization) && finite_nonnegative(&r.gpu_vs_replay));
+        // The ray caster without pre-integration has a replay; the other schemes have none.
+        if p.method == "raycast" && p.path.preintegration.is_none() {
+            let r = p.replay.as_ref().expect("the ray caster has a replay");
+            assert!(finite_nonnegative(&r.discretization) && finite_nonnegative(&r.gpu_vs_replay));
+        } else {
+            assert!(p.replay.is_none(), "{p:?}");
+        }
         let t = p.timing.gpu_ms.expect("lavapipe has timestamps");
         assert!(t.min > 0.0 && t.min <= t.median && t.median <= t.max);
         assert!(p.samples > 0 && p.timing.wall_ms.median > 0.0);
     }
+    // Both paths are there, each slice point with its slab plan.
+    let slices: Vec<_> = report.points.iter().filter(|p| p.method == "slice").collect();
+    assert_eq!(slices.len(), 7);
+    for p in &slices {
+        let (n, d) = (p.path.slices.unwrap(), p.path.dispatches.unwrap());
+        assert!(n > 0 && d >= 1 && d <= n, "{p:?}");
+        assert!(p.path.slice_geometry.is_some() && p.path.accumulator.is_some());
+    }
+    // Object-aligned RGBA32F: one slab per voxel layer of the 12³ volume at 1 per voxel, the
+    // step is the slab thickness, and the error falls with the second slice per voxel.
+    let object = report.series_points("slice: object-aligned, RGBA32F, K 64");
+    assert_eq!(object.len(), 2);
+    assert_eq!(object[0].path.slices, Some(12));
+    assert!((object[0].step_voxels - 1.0).abs() < 1e-12 && (object[1].step_voxels - 0.5).abs() < 1e-12);
+    assert!(
+        object[1].error.rmse < 0.6 * object[0].error.rmse,
+        "{:?}",
+        object.iter().map(|p| p.error.rmse).collect::<Vec<_>>()
+    );
+    // K changes the dispatches, not the image.
+    let k = report.series_points("slice: object-aligned, RGBA32F, K sweep at 1 per voxel");
+    assert_eq!(k.iter().map(|p| p.label.as_str()).collect::<Vec<_>>(), ["K=1", "K=all"]);
+    assert_eq!((k[0].path.dispatches, k[1].path.dispatches), (Some(12), Some(1)));
+    assert_eq!(k[0].error, k[1].error);
+    assert_eq!(k[1].error, object[0].error);
+    // An 8-bit accumulator rounded after every slab (K = 1) is worse than RGBA32F, and more
+    // slabs make it worse, not better (NUMERICS.md).
+    let rgba8 = report.series_points("slice: object-aligned, RGBA8, K 1");
+    assert_eq!(rgba8.len(), 2);
+    assert!(rgba8[1].error.rmse > 2.0 * object[1].error.rmse, "{} vs {}", rgba8[1].error.rmse, object[1].error.rmse);
+    // Pre-integration renders and converges too (no replay).
+    let pre = report.series_points("raycast: hardware, LUT 4096, pre-integrated 256×256");
+    assert_eq!(pre.len(), 2);
+    assert!(pre[1].error.rmse < pre[0].error.rmse);
     // The error falls as the step halves over the first octaves (manual trilinear, no LUT or
     // threshold floor in the way), with an order near 2 already at these coarse steps.
     let manual = report.series_points("raycast: manual, LUT 4096");
@@ -82,16 +122,21 @@ fn quick_study_writes_sane_files() {
     // The files hold the same numbers.
     let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();
     assert_eq!(csv.lines().count(), report.points.len() + 1);
+    assert!(csv.lines().next().unwrap().contains("slices_per_dispatch,accumulator,order,slices,dispatches"));
+    assert!(csv.contains("\"K=all\",1e0,") && csv.contains(",all,rgba32f,front-to-back,12,1,"), "{csv}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
     assert_eq!(json["points"].as_array().unwrap().len(), report.points.len());
     let rmse0 = json["points"][0]["error"]["rmse"].as_f64().unwrap();
     assert!((rmse0 / report.points[0].error.rmse - 1.0).abs() < 1e-12);
+    assert_eq!(json["points"].as_array().unwrap().iter().filter(|p| p["method"] == "slice").count(), 7);
     let summary = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     assert!(summary.contains("## Observations") && summary.contains("| Δ |") && summary.contains("error_vs_time.png"));
+    assert!(summary.contains("### slice: object-aligned, RGBA8, K 1") && summary.contains("| K=1 |"), "{summary}");
+    assert!(summary.contains("Slices per dispatch at Δ = 1"), "{summary}");
     for png in ["error_vs_time.png", "error_vs_step.png"] {
         let img = image::open(dir.join(png)).unwrap();
-        assert_eq!((img.width(), img.height()), (1100, 760));
+        assert_eq!((img.width(), img.height()), study::plot::SIZE);
     }
     // A second run reads the reference from the cache.
     let again = study::run_study(&ctx, &scene, &points[..1], &options, &indicatif::ProgressBar::hidden()).unwrap();
@@ -115,7 +160,9 @@ fn study_command_line_quick() {
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("validation: 0 error(s), 0 warning(s)"), "{stderr}");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("8 points"), "{stdout}");
+    // --steps-only: the ray caster's two main polylines (4 steps each) and the slice path's
+    // main one (1 and 2 slices per voxel).
+    assert!(stdout.contains("10 points"), "{stdout}");
     for f in study::REPORT_FILES {
         assert!(dir.join("out").join(f).is_file(), "{f} missing; {stdout}");
     }

@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::error::Result;
 use crate::scene::Scene;
-use crate::study::plan::{halvings, plan, StudyOptions, SweepOptions};
+use crate::study::plan::{doublings, halvings, plan, PreintegrationSweep, StudyOptions, SweepOptions};
 use crate::study::report::write_report;
 use crate::study::runner::{run_study, StudyReport};
 use crate::study::transform::quantize_u8;
@@ -50,9 +50,21 @@ pub struct StudyArgs {
     /// Relative tolerance of the f64 reference (default 1e-9).
     #[arg(long)]
     pub tolerance: Option<f64>,
-    /// Only the two main step polylines (no lookup-table or early-termination sweeps).
+    /// Only the main step polylines: hardware and manual trilinear for the ray caster,
+    /// object-aligned RGBA32F for slices (no table, early-termination, pre-integration,
+    /// accumulator, view-aligned or K sweeps).
     #[arg(long)]
     pub steps_only: bool,
+    /// Which rendering paths to sweep.
+    #[arg(long, value_enum, default_value_t = StudyPaths::Both)]
+    pub path: StudyPaths,
+    /// Largest object-aligned slices per voxel (powers of two from 1; default 16).
+    #[arg(long)]
+    pub max_slices_per_voxel: Option<u32>,
+    /// Pre-integration table resolutions, comma-separated (default 256; up to 256 at steps
+    /// 2 … 1/16, larger tables at 1 and 1/4 only, since a 1024² table takes seconds to build).
+    #[arg(long, value_delimiter = ',')]
+    pub preintegration: Option<Vec<u32>>,
     /// Skip the f64 replays (no discretization / f32 split).
     #[arg(long)]
     pub no_replay: bool,
@@ -63,6 +75,17 @@ pub struct StudyArgs {
     /// mapped alike), so the hardware filter's fixed-point weights show.
     #[arg(long)]
     pub quantize_u8: bool,
+}
+
+/// The paths a study sweeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StudyPaths {
+    /// The ray caster only.
+    Raycast,
+    /// The slice compositor only.
+    Slice,
+    /// Both.
+    Both,
 }
 
 impl StudyArgs {
@@ -81,9 +104,19 @@ impl StudyArgs {
             o.sweep.steps = halvings(self.max_step.unwrap_or(2.0), self.min_step.unwrap_or(1.0 / 128.0));
             o.sweep.short_steps = full.short_steps;
         }
+        if let Some(r) = self.max_slices_per_voxel {
+            o.sweep.slices_per_voxel = doublings(r);
+        }
+        if let Some(res) = &self.preintegration {
+            o.sweep.preintegration = PreintegrationSweep::for_resolutions(res);
+        }
         if self.steps_only {
-            o.sweep.lut_resolutions.clear();
-            o.sweep.early_terminations.clear();
+            o.sweep.main_only();
+        }
+        match self.path {
+            StudyPaths::Raycast => o.sweep.without_slices(),
+            StudyPaths::Slice => o.sweep.without_raycast(),
+            StudyPaths::Both => {}
         }
         o
     }

@@ -1,30 +1,27 @@
 //! The method axis of a study: which rendering path renders a point, with that path's own
 //! parameters, and the f64 replay of its discrete scheme where one exists.
 //!
-//! # Adding the slice path
+//! Two paths: [`Method::Raycast`] (image order, [`RayCaster`]) and [`Method::Slice`] (object
+//! order, [`SliceCompositor`] with its [`SliceSettings`]: geometry, slices per dispatch K,
+//! accumulator format, order). Nothing else in the study (timing, metrics, fronts, reports,
+//! plots) knows about paths: points are grouped into polylines by `(method name, setting
+//! label)`.
 //!
-//! The object-order path (`render::slice::SliceCompositor`, with its `SliceSettings`: geometry,
-//! slices per dispatch K, accumulator format, order) plugs in at the five places marked
-//! `SLICE PATH`, four in this module and one in `plan.rs`:
-//!
-//! 1. a variant `Method::Slice(SliceSettings)`; the compiler then lists every `match` that
-//!    needs an arm ([`Method::name`], [`Method::parameters`], [`Renderers::render`], [`replay`]);
-//!    `parameters` fills the slice columns of [`PathParameters`] from the settings;
-//! 2. a lazily created `SliceCompositor` in [`Renderers`];
-//! 3. its arm in [`Renderers::render`];
-//! 4. its arm in [`replay`] (`Ok(None)` until the reference has a slice replay);
-//! 5. its sweeps in `plan::slice_sweeps` (slices per voxel, K, accumulator format).
-//!
-//! Nothing else in the study (timing, metrics, fronts, reports, plots) knows about paths:
-//! points are grouped into polylines by `(method name, setting label)`.
+//! Replays: the ray caster's scheme is replayed in f64 by [`replay_raycast`], except with
+//! pre-integration, which the replay does not model; the slice path has no replay yet
+//! ([`replay`] returns `None` for it, and its points carry no discretization/f32 split).
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
-use serde::Serialize;
+use serde::{Serialize, Serializer};
 
 use crate::error::Result;
 use crate::reference::{replay_raycast, TfMode};
-use crate::render::{RayCaster, RenderOutput, SceneResources};
+use crate::render::{
+    AccumulatorFormat, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry, SliceOrder, SlicePlan,
+    SliceSettings,
+};
 use crate::scene::{Camera, RenderSettings, TransferFunction, Volume};
 use crate::vk::GpuContext;
 
@@ -33,9 +30,12 @@ use crate::vk::GpuContext;
 #[derive(Debug, Clone, PartialEq)]
 pub enum Method {
     /// Image-order ray casting ([`RayCaster`]): midpoint samples of segments `Δ` long,
-    /// exponential opacity, compensated transmittance.
+    /// exponential opacity, compensated transmittance (or the pre-integrated table when
+    /// [`RenderSettings::preintegration`] is set).
     Raycast,
-    // SLICE PATH (1 of 5): `Slice(crate::render::slice::SliceSettings)`.
+    /// Object-order slice compositing ([`SliceCompositor`]): one midpoint sample per slab and
+    /// pixel, slabs composited K per dispatch into an accumulator of the given format.
+    Slice(SliceSettings),
 }
 
 /// The path-specific columns of a study point; `None` where a path has no such parameter.
@@ -45,42 +45,113 @@ pub struct PathParameters {
     pub slice_geometry: Option<String>,
     /// Object-aligned slices per voxel layer.
     pub slices_per_voxel: Option<f64>,
-    /// Slices composited per dispatch (K).
+    /// Slices composited per dispatch (K); [`SliceSettings::WHOLE_VOLUME`] is written `"all"`.
+    #[serde(serialize_with = "serialize_k")]
     pub slices_per_dispatch: Option<u32>,
     /// Accumulator format ("rgba32f", "rgba16f", "rgba8").
     pub accumulator: Option<String>,
     /// Compositing order ("front-to-back", "back-to-front").
     pub order: Option<String>,
+    /// Slabs the render traversed (from its [`SlicePlan`]).
+    pub slices: Option<u32>,
+    /// Dispatches the render recorded (`ceil(slices / K)`).
+    pub dispatches: Option<u32>,
+    /// Pre-integration table entries per axis (ray caster; `None`: off).
+    pub preintegration: Option<u32>,
+}
+
+fn serialize_k<S: Serializer>(k: &Option<u32>, s: S) -> std::result::Result<S::Ok, S::Error> {
+    match k {
+        Some(SliceSettings::WHOLE_VOLUME) => s.serialize_str("all"),
+        Some(k) => s.serialize_u32(*k),
+        None => s.serialize_none(),
+    }
+}
+
+/// K as text: the number, or "all" for [`SliceSettings::WHOLE_VOLUME`].
+pub fn k_label(k: u32) -> String {
+    if k == SliceSettings::WHOLE_VOLUME {
+        "all".into()
+    } else {
+        k.to_string()
+    }
+}
+
+/// "rgba32f", "rgba16f" or "rgba8" (the scene-file spelling).
+pub fn accumulator_name(format: AccumulatorFormat) -> &'static str {
+    match format {
+        AccumulatorFormat::Rgba32F => "rgba32f",
+        AccumulatorFormat::Rgba16F => "rgba16f",
+        AccumulatorFormat::Rgba8 => "rgba8",
+    }
+}
+
+/// "front-to-back" or "back-to-front".
+pub fn order_name(order: SliceOrder) -> &'static str {
+    match order {
+        SliceOrder::FrontToBack => "front-to-back",
+        SliceOrder::BackToFront => "back-to-front",
+    }
+}
+
+/// "object-aligned" or "view-aligned".
+pub fn geometry_name(geometry: SliceGeometry) -> &'static str {
+    match geometry {
+        SliceGeometry::ObjectAligned { .. } => "object-aligned",
+        SliceGeometry::ViewAligned => "view-aligned",
+    }
 }
 
 impl Method {
-    /// The path's short name in reports: "raycast" (later "slice").
+    /// The path's short name in reports: "raycast" or "slice".
     pub fn name(&self) -> &'static str {
         match self {
             Method::Raycast => "raycast",
+            Method::Slice(_) => "slice",
         }
     }
 
-    /// The path-specific parameters, for the report's columns.
-    pub fn parameters(&self) -> PathParameters {
+    /// The path-specific parameters, for the report's columns (the slab and dispatch counts
+    /// are filled in after rendering, from the plan).
+    pub fn parameters(&self, settings: &RenderSettings) -> PathParameters {
         match self {
-            Method::Raycast => PathParameters::default(),
+            Method::Raycast => {
+                PathParameters { preintegration: settings.preintegration.map(|p| p.resolution), ..Default::default() }
+            }
+            Method::Slice(s) => PathParameters {
+                slice_geometry: Some(geometry_name(s.geometry).into()),
+                slices_per_voxel: match s.geometry {
+                    SliceGeometry::ObjectAligned { slices_per_voxel } => Some(slices_per_voxel as f64),
+                    SliceGeometry::ViewAligned => None,
+                },
+                slices_per_dispatch: Some(s.slices_per_dispatch),
+                accumulator: Some(accumulator_name(s.accumulator).into()),
+                order: Some(order_name(s.order).into()),
+                ..Default::default()
+            },
         }
     }
 }
 
 /// The GPU renderers of every path, created on first use and kept across points (their
 /// pipeline caches make warm runs warm).
+///
+/// Pre-integrated points get a ray caster of their own per (table resolution, step): a
+/// caster keeps one table and rebuilds it when the step changes, which at 1024² entries takes
+/// seconds on lavapipe; with the study's interleaved rounds one shared caster would rebuild it
+/// before every render.
 pub struct Renderers {
     ctx: Arc<GpuContext>,
     raycaster: Option<RayCaster>,
-    // SLICE PATH (2 of 5): `slice: Option<crate::render::slice::SliceCompositor>`.
+    preintegrated: HashMap<(u32, u64), RayCaster>,
+    slice: Option<SliceCompositor>,
+    last_slice_plan: Option<SlicePlan>,
 }
 
 impl Renderers {
     /// Renderers on `ctx`; nothing is created yet.
     pub fn new(ctx: &Arc<GpuContext>) -> Self {
-        Self { ctx: ctx.clone(), raycaster: None }
+        Self { ctx: ctx.clone(), raycaster: None, preintegrated: HashMap::new(), slice: None, last_slice_plan: None }
     }
 
     /// Renders one `width × height` image of `resources` with `method`.
@@ -93,23 +164,45 @@ impl Renderers {
         width: u32,
         height: u32,
     ) -> Result<RenderOutput> {
-        // SLICE PATH (3 of 5): `Method::Slice(slice) => compositor.render(resources, camera,
-        // settings, slice, width, height)`, the compositor created like the ray caster.
         match method {
             Method::Raycast => {
-                let caster = match &mut self.raycaster {
-                    Some(c) => c,
-                    slot => slot.insert(RayCaster::new(&self.ctx)?),
+                self.last_slice_plan = None;
+                let caster = match settings.preintegration {
+                    Some(p) => {
+                        let key = (p.resolution, settings.world_step(&resources.volume).to_bits());
+                        match self.preintegrated.entry(key) {
+                            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                            std::collections::hash_map::Entry::Vacant(e) => e.insert(RayCaster::new(&self.ctx)?),
+                        }
+                    }
+                    None => match &mut self.raycaster {
+                        Some(c) => c,
+                        slot => slot.insert(RayCaster::new(&self.ctx)?),
+                    },
                 };
                 caster.render(resources, camera, settings, width, height)
             }
+            Method::Slice(slicing) => {
+                let compositor = match &mut self.slice {
+                    Some(c) => c,
+                    slot => slot.insert(SliceCompositor::new(&self.ctx)?),
+                };
+                let out = compositor.render(resources, camera, settings, slicing, width, height)?;
+                self.last_slice_plan = compositor.last_plan().copied();
+                Ok(out)
+            }
         }
+    }
+
+    /// The slab plan of the last render, when it was a slice render.
+    pub fn last_slice_plan(&self) -> Option<&SlicePlan> {
+        self.last_slice_plan.as_ref()
     }
 }
 
 /// The f64 replay of `method`'s discrete scheme (same sample positions, same opacity formula,
 /// the transfer function read as `tf_mode` says), premultiplied RGBA per pixel; `None` for a
-/// path without a replay.
+/// scheme without a replay: the slice path, and the ray caster with pre-integration.
 #[allow(clippy::too_many_arguments)]
 pub fn replay(
     method: &Method,
@@ -121,9 +214,9 @@ pub fn replay(
     height: u32,
     tf_mode: TfMode,
 ) -> Result<Option<Vec<[f64; 4]>>> {
-    // SLICE PATH (4 of 5): `Method::Slice(_) => Ok(None)` until the reference has a slice
-    // replay (the slab positions of `plan_slices`, the same opacity formula).
     match method {
+        Method::Raycast if settings.preintegration.is_some() => Ok(None),
         Method::Raycast => replay_raycast(volume, tf, camera, width, height, settings, tf_mode).map(Some),
+        Method::Slice(_) => Ok(None),
     }
 }

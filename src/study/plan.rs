@@ -3,8 +3,9 @@
 use std::path::PathBuf;
 
 use crate::error::{Error, Result};
-use crate::scene::{Filtering, RenderSettings, StepSize};
-use crate::study::method::Method;
+use crate::render::{AccumulatorFormat, SliceGeometry, SliceOrder, SliceSettings};
+use crate::scene::{Filtering, Preintegration, RenderSettings, StepSize};
+use crate::study::method::{accumulator_name, k_label, Method};
 
 /// One configuration to measure.
 #[derive(Debug, Clone, PartialEq)]
@@ -16,6 +17,9 @@ pub struct PlannedPoint {
     pub setting: String,
     /// The settings of the render (the step is `StepSize::Voxels`).
     pub settings: RenderSettings,
+    /// The point's label in plots and tables when it is not its step (the K sweep labels its
+    /// points `K = 8`); `None`: the step.
+    pub label: Option<String>,
 }
 
 impl PlannedPoint {
@@ -43,6 +47,62 @@ pub struct SweepOptions {
     pub lut_resolutions: Vec<u32>,
     /// Early-termination thresholds (hardware trilinear, base table).
     pub early_terminations: Vec<f64>,
+    /// Pre-integrated ray casting (hardware trilinear, base table): one polyline per entry.
+    pub preintegration: Vec<PreintegrationSweep>,
+    /// Object-aligned slices per voxel of the slice path's main polyline (RGBA32F, K =
+    /// `slice_k`) and of the accumulator polylines, coarse to fine.
+    pub slices_per_voxel: Vec<u32>,
+    /// Slices per dispatch of every slice polyline but the K sweep.
+    pub slice_k: u32,
+    /// Low-precision accumulators with their K, each a polyline over the `slices_per_voxel` up
+    /// to `accumulator_max_slices_per_voxel` (RGBA32F at `slice_k` is the main polyline). An
+    /// accumulator is rounded only when a dispatch stores it, so K = 1 is the classical
+    /// per-slice rounding of NUMERICS.md, and at K ≥ the slab count the format does not matter.
+    pub accumulators: Vec<(AccumulatorFormat, u32)>,
+    /// Largest slices per voxel of the accumulator polylines (K = 1 costs a dispatch per slab).
+    pub accumulator_max_slices_per_voxel: u32,
+    /// Slab spacings in voxels of the view-aligned polyline (RGBA32F, K = `slice_k`).
+    pub view_steps: Vec<f64>,
+    /// Slices per dispatch of the K sweep (object-aligned, RGBA32F): K must not change the image,
+    /// only the time.
+    pub dispatch_sizes: Vec<u32>,
+    /// Slices per voxel of the K sweep.
+    pub k_sweep_slices_per_voxel: u32,
+}
+
+/// One pre-integrated polyline: a table resolution and its steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreintegrationSweep {
+    /// Table entries per axis.
+    pub resolution: u32,
+    /// Steps in voxels (one table per step: 1024² entries take seconds to build on lavapipe).
+    pub steps: Vec<f64>,
+}
+
+impl PreintegrationSweep {
+    /// Table resolutions up to 256 at steps 2 … 1/16 voxel; larger ones, whose tables take
+    /// seconds each to build on lavapipe (1024²: ~6 s), at steps 1 and 1/4 only.
+    pub fn for_resolutions(resolutions: &[u32]) -> Vec<Self> {
+        resolutions
+            .iter()
+            .map(|&resolution| Self {
+                resolution,
+                steps: if resolution <= 256 { halvings(2.0, 1.0 / 16.0) } else { vec![1.0, 0.25] },
+            })
+            .collect()
+    }
+}
+
+/// `1, 2, 4, …` up to `max` (at least `[1]`).
+pub fn doublings(max: u32) -> Vec<u32> {
+    let mut out = vec![1u32];
+    while let Some(&last) = out.last() {
+        match last.checked_mul(2) {
+            Some(next) if next <= max => out.push(next),
+            _ => break,
+        }
+    }
+    out
 }
 
 /// `start, start/2, …` down to `min` (inclusive, within rounding).
@@ -57,8 +117,12 @@ pub fn halvings(start: f64, min: f64) -> Vec<f64> {
 }
 
 impl SweepOptions {
-    /// The report sweeps: steps 2 … `min_step` voxels for the main polylines, 1 … 1/16 for
-    /// the others, tables of 64, 256 and 1024 entries besides 4096, ε = 1/510 and 0.01.
+    /// The report sweeps. Ray caster: steps 2 … `min_step` voxels for the main polylines, 1 …
+    /// 1/16 for the others, tables of 64, 256 and 1024 entries besides 4096, ε = 1/510 and 0.01,
+    /// pre-integration with 256² entries at steps 2 … 1/16. Slices:
+    /// object-aligned 1, 2, 4, 8, 16 slices per voxel with RGBA32F at K = 64, RGBA16F and RGBA8 at
+    /// K = 1 and RGBA8 at K = 64 up to 4 per voxel, view-aligned at 1 … 1/16 voxel, and K = 1,
+    /// 8, 64, all at one slice per voxel.
     pub fn full(min_step: f64) -> Self {
         Self {
             steps: halvings(2.0, min_step),
@@ -66,11 +130,24 @@ impl SweepOptions {
             base_lut: 4096,
             lut_resolutions: vec![64, 256, 1024],
             early_terminations: vec![1.0 / 510.0, 0.01],
+            preintegration: PreintegrationSweep::for_resolutions(&[256]),
+            slices_per_voxel: doublings(16),
+            slice_k: 64,
+            accumulators: vec![
+                (AccumulatorFormat::Rgba16F, 1),
+                (AccumulatorFormat::Rgba8, 1),
+                (AccumulatorFormat::Rgba8, 64),
+            ],
+            accumulator_max_slices_per_voxel: 4,
+            view_steps: halvings(1.0, 1.0 / 16.0),
+            dispatch_sizes: vec![1, 8, 64, SliceSettings::WHOLE_VOLUME],
+            k_sweep_slices_per_voxel: 1,
         }
     }
 
     /// A few points, for tests: steps 1 … 1/8, one other table (64) and one threshold (0.01)
-    /// at two steps each.
+    /// at two steps each, pre-integration (256²) at two steps; slices: 1 and 2 per voxel with
+    /// RGBA32F (K = 64) and RGBA8 (K = 1), view-aligned at 1/2 voxel, K = 1 and all.
     pub fn quick() -> Self {
         Self {
             steps: halvings(1.0, 0.125),
@@ -78,7 +155,42 @@ impl SweepOptions {
             base_lut: 4096,
             lut_resolutions: vec![64],
             early_terminations: vec![0.01],
+            preintegration: vec![PreintegrationSweep { resolution: 256, steps: vec![1.0, 0.5] }],
+            slices_per_voxel: vec![1, 2],
+            slice_k: 64,
+            accumulators: vec![(AccumulatorFormat::Rgba8, 1)],
+            accumulator_max_slices_per_voxel: 2,
+            view_steps: vec![0.5],
+            dispatch_sizes: vec![1, SliceSettings::WHOLE_VOLUME],
+            k_sweep_slices_per_voxel: 1,
         }
+    }
+
+    /// Drops every polyline but the main ones (ray caster: hardware and manual trilinear at the
+    /// base table; slices: object-aligned RGBA32F).
+    pub fn main_only(&mut self) {
+        self.lut_resolutions.clear();
+        self.early_terminations.clear();
+        self.preintegration.clear();
+        self.accumulators.clear();
+        self.view_steps.clear();
+        self.dispatch_sizes.clear();
+    }
+
+    /// Drops every slice polyline.
+    pub fn without_slices(&mut self) {
+        self.slices_per_voxel.clear();
+        self.accumulators.clear();
+        self.view_steps.clear();
+        self.dispatch_sizes.clear();
+    }
+
+    /// Drops every ray-caster polyline.
+    pub fn without_raycast(&mut self) {
+        self.steps.clear();
+        self.lut_resolutions.clear();
+        self.early_terminations.clear();
+        self.preintegration.clear();
     }
 }
 
@@ -136,12 +248,26 @@ impl StudyOptions {
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return bad(format!("reference tolerance {} must be positive", self.tolerance));
         }
-        let steps = self.sweep.steps.iter().chain(&self.sweep.short_steps);
-        if let Some(s) = steps.clone().find(|s| !(s.is_finite() && **s > 0.0)) {
+        let sweep = &self.sweep;
+        let mut steps = sweep
+            .steps
+            .iter()
+            .chain(&sweep.short_steps)
+            .chain(&sweep.view_steps)
+            .chain(sweep.preintegration.iter().flat_map(|p| &p.steps));
+        if let Some(s) = steps.find(|s| !(s.is_finite() && **s > 0.0)) {
             return bad(format!("step {s} voxels must be positive"));
         }
-        if self.sweep.steps.is_empty() {
-            return bad("the main step sweep is empty".into());
+        if sweep.steps.is_empty() && sweep.slices_per_voxel.is_empty() && sweep.view_steps.is_empty() {
+            return bad("both main sweeps (ray-caster steps, slices per voxel) are empty".into());
+        }
+        let k_values = std::iter::once(&sweep.slice_k).chain(&sweep.dispatch_sizes);
+        let r_values = sweep.slices_per_voxel.iter().chain(std::iter::once(&sweep.k_sweep_slices_per_voxel));
+        if k_values.chain(r_values).any(|&n| n == 0) {
+            return bad("slices per dispatch and slices per voxel must be at least 1".into());
+        }
+        if let Some(p) = sweep.preintegration.iter().find(|p| !(2..=4096).contains(&p.resolution)) {
+            return bad(format!("pre-integration resolution {} is not in [2, 4096]", p.resolution));
         }
         Ok(())
     }
@@ -173,7 +299,15 @@ pub fn step_label(step: f64) -> String {
     if (inv - inv.round()).abs() < 1e-9 * inv {
         return format!("1/{}", inv.round());
     }
-    format!("{step}")
+    // Three significant digits at most (slab thicknesses of anisotropic volumes are not
+    // dyadic), trailing zeros dropped.
+    let digits = (2 - step.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let text = format!("{step:.digits$}");
+    if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    }
 }
 
 /// The ray caster's sweeps on top of `base` (background and jitter are kept; step, table,
@@ -187,8 +321,10 @@ pub fn raycast_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<Planne
             lut_resolution: lut,
             filtering,
             early_termination: eps,
+            preintegration: None,
             ..base.clone()
         },
+        label: None,
     };
     let mut points = Vec::new();
     let lut = sweep.base_lut;
@@ -204,18 +340,77 @@ pub fn raycast_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<Planne
         let setting = format!("hardware, LUT {lut}, ε = {}", threshold_label(eps));
         points.extend(sweep.short_steps.iter().map(|&s| point(&setting, s, lut, Filtering::Hardware, Some(eps))));
     }
+    for p in &sweep.preintegration {
+        let setting = format!("hardware, LUT {lut}, pre-integrated {0}×{0}", p.resolution);
+        points.extend(p.steps.iter().map(|&s| {
+            let mut point = point(&setting, s, lut, Filtering::Hardware, None);
+            point.settings.preintegration = Some(Preintegration { resolution: p.resolution });
+            point
+        }));
+    }
     points
 }
 
-/// The slice path's sweeps: empty on this branch.
+/// The accumulator format as the reports spell it: "RGBA32F", "RGBA16F", "RGBA8".
+pub fn accumulator_label(format: AccumulatorFormat) -> String {
+    accumulator_name(format).to_uppercase()
+}
+
+/// The slice path's sweeps on top of `base` (hardware trilinear, the base table, front to
+/// back, no early termination, background kept):
 ///
-/// SLICE PATH (5 of 5): object-aligned slices per voxel 1, 2, 4, 8, … (the slab spacing plays
-/// the step's role, so each accumulator format is one polyline), accumulator RGBA32F / RGBA16F /
-/// RGBA8 at K = 64, and K = 1, 8, 64, whole volume at RGBA32F (time only: K must not change the
-/// image), each a `PlannedPoint { method: Method::Slice(settings), .. }` with
-/// `settings.step = StepSize::Voxels(1 / slices_per_voxel)` so the step axis is shared.
-pub fn slice_sweeps(_base: &RenderSettings, _sweep: &SweepOptions) -> Vec<PlannedPoint> {
-    Vec::new()
+/// - object-aligned, `slices_per_voxel` r = 1, 2, 4, … with RGBA32F at K = `slice_k`, then each
+///   low-precision accumulator at its K (up to `accumulator_max_slices_per_voxel`): the slab
+///   spacing plays the step's role, `settings.step = Voxels(1 / r)` (the runner replaces it by
+///   the plan's slab thickness, which differs for anisotropic volumes);
+/// - view-aligned at `view_steps` (the slab spacing is `settings.step`), RGBA32F;
+/// - K = `dispatch_sizes` at `k_sweep_slices_per_voxel`, RGBA32F: one polyline at one step whose
+///   points are labelled by K (time only: K must not change the image).
+pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedPoint> {
+    let settings = |step: f64| RenderSettings {
+        step: StepSize::Voxels(step),
+        lut_resolution: sweep.base_lut,
+        filtering: Filtering::Hardware,
+        early_termination: None,
+        preintegration: None,
+        ..base.clone()
+    };
+    let slicing = |geometry: SliceGeometry, accumulator: AccumulatorFormat, k: u32| SliceSettings {
+        geometry,
+        order: SliceOrder::FrontToBack,
+        slices_per_dispatch: k,
+        accumulator,
+    };
+    let object = |r: u32| SliceGeometry::ObjectAligned { slices_per_voxel: r };
+    let k = sweep.slice_k;
+    let mut points = Vec::new();
+    let main = std::iter::once((AccumulatorFormat::Rgba32F, k, u32::MAX));
+    let low = sweep.accumulators.iter().map(|&(format, k)| (format, k, sweep.accumulator_max_slices_per_voxel));
+    for (format, k, max_r) in main.chain(low) {
+        let setting = format!("object-aligned, {}, K {}", accumulator_label(format), k_label(k));
+        points.extend(sweep.slices_per_voxel.iter().filter(|&&r| r <= max_r).map(|&r| PlannedPoint {
+            method: Method::Slice(slicing(object(r), format, k)),
+            setting: setting.clone(),
+            settings: settings(1.0 / r as f64),
+            label: None,
+        }));
+    }
+    let setting = format!("view-aligned, RGBA32F, K {}", k_label(k));
+    points.extend(sweep.view_steps.iter().map(|&s| PlannedPoint {
+        method: Method::Slice(slicing(SliceGeometry::ViewAligned, AccumulatorFormat::Rgba32F, k)),
+        setting: setting.clone(),
+        settings: settings(s),
+        label: None,
+    }));
+    let r = sweep.k_sweep_slices_per_voxel;
+    let setting = format!("object-aligned, RGBA32F, K sweep at {r} per voxel");
+    points.extend(sweep.dispatch_sizes.iter().map(|&k| PlannedPoint {
+        method: Method::Slice(slicing(object(r), AccumulatorFormat::Rgba32F, k)),
+        setting: setting.clone(),
+        settings: settings(1.0 / r as f64),
+        label: Some(format!("K={}", k_label(k))),
+    }));
+    points
 }
 
 /// Every point of a study: the ray caster's sweeps, then the slice path's.
@@ -235,6 +430,8 @@ mod tests {
         assert_eq!(step_label(1.0), "1");
         assert_eq!(step_label(0.125), "1/8");
         assert_eq!(step_label(0.3), "0.3");
+        assert_eq!(step_label(5.0 / 0.5703125), "8.77");
+        assert_eq!(step_label(5.0 / 0.5703125 / 16.0), "0.548");
         assert_eq!(threshold_label(1.0 / 510.0), "1/510");
         assert_eq!(threshold_label(0.01), "0.01");
     }
@@ -242,16 +439,38 @@ mod tests {
     #[test]
     fn sweeps() {
         assert_eq!(halvings(2.0, 0.25), vec![2.0, 1.0, 0.5, 0.25]);
+        assert_eq!(doublings(16), vec![1, 2, 4, 8, 16]);
+        assert_eq!(doublings(0), vec![1]);
         let quick = plan(&RenderSettings::default(), &SweepOptions::quick());
-        // 2 × 4 main points, 2 table points, 2 threshold points.
-        assert_eq!(quick.len(), 12);
-        assert!(quick.iter().all(|p| p.method == Method::Raycast));
-        let series: std::collections::BTreeSet<_> = quick.iter().map(|p| p.setting.clone()).collect();
-        assert_eq!(series.len(), 4, "{series:?}");
+        // Ray caster: 2 × 4 main points, 2 table, 2 threshold, 2 pre-integrated points.
+        // Slices: 2 RGBA32F, 2 RGBA8, 1 view-aligned, 2 K points.
+        assert_eq!(quick.len(), 21);
+        assert_eq!(quick.iter().filter(|p| p.method == Method::Raycast).count(), 14);
+        let series: std::collections::BTreeSet<_> =
+            quick.iter().map(|p| format!("{}: {}", p.method.name(), p.setting)).collect();
+        assert_eq!(series.len(), 9, "{series:?}");
+        assert!(series.contains("slice: object-aligned, RGBA32F, K 64"), "{series:?}");
+        let k_sweep: Vec<_> = quick.iter().filter(|p| p.label.is_some()).collect();
+        assert_eq!(k_sweep.len(), 2);
+        assert_eq!(k_sweep[1].label.as_deref(), Some("K=all"));
+        assert!(quick.iter().filter(|p| p.method != Method::Raycast).all(|p| p.settings.early_termination.is_none()));
         let full = plan(&RenderSettings::default(), &SweepOptions::full(1.0 / 128.0));
         assert_eq!(full.iter().filter(|p| p.setting == "manual, LUT 4096").count(), 9);
+        assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64").count(), 5);
+        assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA8, K 1").count(), 3);
+        assert_eq!(full.iter().filter(|p| p.settings.preintegration.is_some()).count(), 6);
+        assert_eq!(PreintegrationSweep::for_resolutions(&[256, 1024])[1].steps, vec![1.0, 0.25]);
+        let mut main = SweepOptions::quick();
+        main.main_only();
+        assert_eq!(plan(&RenderSettings::default(), &main).len(), 10);
+        main.without_slices();
+        assert_eq!(plan(&RenderSettings::default(), &main).len(), 8);
         assert!(StudyOptions::quick().validate().is_ok());
         let bad = StudyOptions { runs: 0, ..StudyOptions::quick() };
         assert!(bad.validate().is_err());
+        let mut empty = StudyOptions::quick();
+        empty.sweep.without_raycast();
+        empty.sweep.without_slices();
+        assert!(empty.validate().is_err());
     }
 }

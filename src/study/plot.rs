@@ -19,8 +19,11 @@ const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 /// The family name plot text asks for.
 const FAMILY: &str = "sans-serif";
 
-/// Plot size in pixels.
-const SIZE: (u32, u32) = (1100, 760);
+/// Plot size in pixels: the chart on the left, the legend beside it on the right.
+pub const SIZE: (u32, u32) = (1500, 800);
+
+/// Width of the chart part of a plot; the rest is the legend.
+const CHART_WIDTH: u32 = 1080;
 
 /// Errors at or below this are drawn at this value (log axes cannot show 0).
 const PLOT_FLOOR: f64 = 1e-12;
@@ -35,8 +38,8 @@ fn ensure_font() -> Result<()> {
     }
 }
 
-/// Distinct colours for polylines (Tableau 10).
-const PALETTE: [RGBColor; 10] = [
+/// Distinct colours for polylines: Tableau 10, then six darker or more saturated ones.
+const PALETTE: [RGBColor; 16] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -47,10 +50,74 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(127, 127, 127),
     RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
+    RGBColor(0, 0, 128),
+    RGBColor(128, 0, 0),
+    RGBColor(0, 100, 80),
+    RGBColor(200, 150, 0),
+    RGBColor(90, 0, 140),
+    RGBColor(0, 0, 0),
 ];
 
 fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
+}
+
+/// How a polyline's points are marked: circles for the ray caster, squares for slices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Marker {
+    Circle,
+    Square,
+}
+
+fn marker_of(points: &[&StudyPoint]) -> Marker {
+    if points.first().is_some_and(|p| p.method == "slice") {
+        Marker::Square
+    } else {
+        Marker::Circle
+    }
+}
+
+/// One legend row: a line sample in `style`, a marker (or none) and the text.
+struct LegendEntry {
+    text: String,
+    colour: RGBColor,
+    marker: Option<Marker>,
+    dashed: bool,
+    open_circle: bool,
+}
+
+/// Draws `entries` top-down into `area` (the right-hand part of a plot).
+fn draw_legend(
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    entries: &[LegendEntry],
+    path: &Path,
+) -> Result<()> {
+    let f = fail(path);
+    let (x0, mut y) = (8i32, 60i32);
+    let row = 22i32;
+    for e in entries {
+        let style = e.colour.stroke_width(if e.dashed { 1 } else { 3 });
+        if e.dashed {
+            for k in 0..3 {
+                area.draw(&PathElement::new([(x0 + k * 10, y), (x0 + k * 10 + 6, y)], style))
+                    .map_err(|err| f(err.to_string()))?;
+            }
+        } else {
+            area.draw(&PathElement::new([(x0, y), (x0 + 28, y)], style)).map_err(|err| f(err.to_string()))?;
+        }
+        match e.marker {
+            Some(Marker::Circle) => area.draw(&Circle::new((x0 + 14, y), 4, e.colour.filled())),
+            Some(Marker::Square) => area.draw(&Rectangle::new([(x0 + 10, y - 4), (x0 + 18, y + 4)], e.colour.filled())),
+            None => Ok(()),
+        }
+        .map_err(|err| f(err.to_string()))?;
+        if e.open_circle {
+            area.draw(&Circle::new((x0 + 14, y), 8, e.colour.stroke_width(2))).map_err(|err| f(err.to_string()))?;
+        }
+        area.draw(&Text::new(e.text.clone(), (x0 + 38, y - 8), (FAMILY, 14))).map_err(|err| f(err.to_string()))?;
+        y += row;
+    }
+    Ok(())
 }
 
 fn floor(e: f64) -> f64 {
@@ -82,9 +149,26 @@ fn fail(path: &Path) -> impl Fn(String) -> Error + '_ {
     move |problem| Error::ImageOutput { path: path.to_path_buf(), problem }
 }
 
-/// Plot (a): RMSE against median GPU time, log-log; one polyline per method and setting, each
-/// point labelled with its step in voxels; the non-dominated RMSE front as large open circles
-/// joined by a dashed black line; horizontal lines at half an 8-bit level (1/510) and 1e-4.
+/// Draws the markers of one polyline.
+macro_rules! draw_markers {
+    ($chart:expr, $coords:expr, $marker:expr, $c:expr, $f:expr) => {
+        match $marker {
+            Marker::Circle => $chart.draw_series($coords.iter().map(|&xy| Circle::new(xy, 4, $c.filled()))).map(|_| ()),
+            Marker::Square => $chart
+                .draw_series(
+                    $coords.iter().map(|&xy| EmptyElement::at(xy) + Rectangle::new([(-4, -4), (4, 4)], $c.filled())),
+                )
+                .map(|_| ()),
+        }
+        .map_err(|e| $f(e.to_string()))
+    };
+}
+
+/// Plot (a): RMSE against median GPU time, log-log; one polyline per method and setting (ray
+/// caster: circles, slices: squares), each point labelled with its step in voxels (or, in the K
+/// sweep, its K); the non-dominated RMSE front over both paths as large open circles joined by
+/// a dashed black line; horizontal lines at half an 8-bit level (1/510) and 1e-4. The legend is
+/// beside the chart.
 pub fn plot_error_against_time(report: &StudyReport, path: &Path) -> Result<()> {
     ensure_font()?;
     let f = fail(path);
@@ -93,12 +177,13 @@ pub fn plot_error_against_time(report: &StudyReport, path: &Path) -> Result<()> 
     let y_range = log_range(report.points.iter().map(|p| floor(p.error.rmse)).chain([HALF_LEVEL, 1e-4]));
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| f(e.to_string()))?;
+    let (left, right) = root.split_horizontally(CHART_WIDTH);
     let time_axis = if report.points.iter().all(|p| p.timing.gpu_ms.is_some()) {
         "median GPU time per frame (ms, timestamps)"
     } else {
         "median wall time per frame (ms)"
     };
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&left)
         .caption(
             format!(
                 "{}: RMSE against time ({}x{}, {})",
@@ -134,22 +219,26 @@ pub fn plot_error_against_time(report: &StudyReport, path: &Path) -> Result<()> 
             .draw_series([Text::new(name.to_string(), (x_range.start * 1.05, level * 1.15), (FAMILY, 14))])
             .map_err(|e| f(e.to_string()))?;
     }
+    let mut legend = Vec::new();
     for (i, s) in series.iter().enumerate() {
         let pts: Vec<&StudyPoint> = report.series_points(s);
         let c = colour(i);
+        let marker = marker_of(&pts);
         let coords: Vec<(f64, f64)> = pts.iter().map(|p| (p.timing.time_ms(), floor(p.error.rmse))).collect();
-        chart
-            .draw_series(LineSeries::new(coords.clone(), c.stroke_width(2)))
-            .map_err(|e| f(e.to_string()))?
-            .label(s.clone())
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], c.stroke_width(3)));
-        chart.draw_series(coords.iter().map(|&xy| Circle::new(xy, 4, c.filled()))).map_err(|e| f(e.to_string()))?;
+        chart.draw_series(LineSeries::new(coords.clone(), c.stroke_width(2))).map_err(|e| f(e.to_string()))?;
+        draw_markers!(chart, coords, marker, c, f)?;
         chart
             .draw_series(pts.iter().zip(&coords).map(|(p, &xy)| {
-                EmptyElement::at(xy)
-                    + Text::new(step_label(p.step_voxels), (5, -16), (FAMILY, 12).into_font().color(&c))
+                EmptyElement::at(xy) + Text::new(p.label.clone(), (5, -16), (FAMILY, 12).into_font().color(&c))
             }))
             .map_err(|e| f(e.to_string()))?;
+        legend.push(LegendEntry {
+            text: s.clone(),
+            colour: c,
+            marker: Some(marker),
+            dashed: false,
+            open_circle: false,
+        });
     }
     if let Some(front) = report.fronts.iter().find(|fr| fr.metric == Metric::Rmse) {
         let coords: Vec<(f64, f64)> = front
@@ -162,35 +251,37 @@ pub fn plot_error_against_time(report: &StudyReport, path: &Path) -> Result<()> 
             .map_err(|e| f(e.to_string()))?;
         chart
             .draw_series(coords.iter().map(|&xy| Circle::new(xy, 9, BLACK.stroke_width(2))))
-            .map_err(|e| f(e.to_string()))?
-            .label("non-dominated front (RMSE)")
-            .legend(|(x, y)| Circle::new((x + 12, y), 7, BLACK.stroke_width(2)));
+            .map_err(|e| f(e.to_string()))?;
+        legend.push(LegendEntry {
+            text: "non-dominated front (RMSE, both paths)".into(),
+            colour: BLACK,
+            marker: None,
+            dashed: true,
+            open_circle: true,
+        });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .label_font((FAMILY, 14))
-        .draw()
-        .map_err(|e| f(e.to_string()))?;
+    draw_legend(&right, &legend, path)?;
     root.present().map_err(|e| f(e.to_string()))
 }
 
-/// Plot (b): RMSE against step in voxels, log-log; solid lines are the GPU against the
-/// reference, dashed lines the f64 replay of the same scheme against the reference (the
-/// discretization error alone), so where they part is the round-off / sampler floor; slope-1
-/// and slope-2 guides through the coarsest point of the first polyline.
+/// Plot (b): RMSE against step in voxels (for slices the slab thickness), log-log; solid
+/// lines are the GPU against the reference (ray caster: circles, slices: squares), dashed lines
+/// the f64 replay of the same scheme against the reference (the discretization error alone), so
+/// where they part is the round-off / sampler floor; slope-1 and slope-2 guides through the
+/// coarsest point of the first polyline. Polylines at a single step (the K sweep) are left out.
 pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> {
     ensure_font()?;
     let f = fail(path);
-    let series = report.series();
-    let x_range = log_range(report.points.iter().map(|p| p.step_voxels));
-    let replay_errors = report.points.iter().filter_map(|p| p.replay.as_ref().map(|r| floor(r.discretization.rmse)));
-    let y_range = log_range(report.points.iter().map(|p| floor(p.error.rmse)).chain(replay_errors));
+    let series: Vec<String> =
+        report.series().into_iter().filter(|s| report.series_points(s).iter().all(|p| p.labelled_by_step())).collect();
+    let shown: Vec<&StudyPoint> = series.iter().flat_map(|s| report.series_points(s)).collect();
+    let x_range = log_range(shown.iter().map(|p| p.step_voxels));
+    let replay_errors = shown.iter().filter_map(|p| p.replay.as_ref().map(|r| floor(r.discretization.rmse)));
+    let y_range = log_range(shown.iter().map(|p| floor(p.error.rmse)).chain(replay_errors));
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| f(e.to_string()))?;
-    let mut chart = ChartBuilder::on(&root)
+    let (left, right) = root.split_horizontally(CHART_WIDTH);
+    let mut chart = ChartBuilder::on(&left)
         .caption(
             format!("{}: RMSE against step ({}x{})", report.scene.name, report.scene.width, report.scene.height),
             (FAMILY, 22),
@@ -202,7 +293,7 @@ pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> 
         .map_err(|e| f(e.to_string()))?;
     chart
         .configure_mesh()
-        .x_desc("step Δ (voxels)")
+        .x_desc("step Δ (voxels of the smallest spacing; slices: slab thickness)")
         .y_desc("RMSE against the f64 reference (linear RGB)")
         .label_style((FAMILY, 15))
         .axis_desc_style((FAMILY, 17))
@@ -230,43 +321,55 @@ pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> 
                 .map_err(|e| f(e.to_string()))?;
         }
     }
-    let mut replay_labelled = false;
-    for (i, s) in series.iter().enumerate() {
+    let mut legend = Vec::new();
+    let mut any_replay = false;
+    let all_series = report.series();
+    for s in &series {
+        // The colour of a polyline is the same in both plots.
+        let i = all_series.iter().position(|x| x == s).unwrap_or(0);
         let pts = report.series_points(s);
         let c = colour(i);
+        let marker = marker_of(&pts);
         let gpu: Vec<(f64, f64)> = pts.iter().map(|p| (p.step_voxels, floor(p.error.rmse))).collect();
-        chart
-            .draw_series(LineSeries::new(gpu.clone(), c.stroke_width(2)))
-            .map_err(|e| f(e.to_string()))?
-            .label(s.clone())
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], c.stroke_width(3)));
-        chart.draw_series(gpu.iter().map(|&xy| Circle::new(xy, 4, c.filled()))).map_err(|e| f(e.to_string()))?;
+        chart.draw_series(LineSeries::new(gpu.clone(), c.stroke_width(2))).map_err(|e| f(e.to_string()))?;
+        draw_markers!(chart, gpu, marker, c, f)?;
+        legend.push(LegendEntry {
+            text: s.clone(),
+            colour: c,
+            marker: Some(marker),
+            dashed: false,
+            open_circle: false,
+        });
         let replay: Vec<(f64, f64)> = pts
             .iter()
             .filter_map(|p| p.replay.as_ref().map(|r| (p.step_voxels, floor(r.discretization.rmse))))
             .collect();
         if replay.len() >= 2 {
-            let drawn = chart
+            any_replay = true;
+            chart
                 .draw_series(DashedLineSeries::new(replay.clone(), 6, 4, c.stroke_width(1)))
                 .map_err(|e| f(e.to_string()))?;
-            if !replay_labelled {
-                replay_labelled = true;
-                drawn
-                    .label("dashed, triangles: f64 replay of the same scheme (no f32, no sampler)")
-                    .legend(|(x, y)| PathElement::new([(x, y), (x + 24, y)], BLACK.mix(0.6).stroke_width(1)));
-            }
             chart
                 .draw_series(replay.iter().map(|&xy| TriangleMarker::new(xy, 4, c.stroke_width(1))))
                 .map_err(|e| f(e.to_string()))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .label_font((FAMILY, 13))
-        .draw()
-        .map_err(|e| f(e.to_string()))?;
+    if any_replay {
+        legend.push(LegendEntry {
+            text: "dashed, triangles: f64 replay of the same scheme".into(),
+            colour: RGBColor(100, 100, 100),
+            marker: None,
+            dashed: true,
+            open_circle: false,
+        });
+        legend.push(LegendEntry {
+            text: "   (no f32, no sampler; ray caster only)".into(),
+            colour: WHITE,
+            marker: None,
+            dashed: false,
+            open_circle: false,
+        });
+    }
+    draw_legend(&right, &legend, path)?;
     root.present().map_err(|e| f(e.to_string()))
 }

@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::study::method::k_label;
 use crate::study::metrics::HALF_LEVEL;
 use crate::study::plan::step_label;
 use crate::study::plot::{plot_error_against_step, plot_error_against_time};
@@ -61,28 +62,33 @@ fn text(s: &str) -> String {
 /// The CSV table: one row per point.
 pub fn csv(report: &StudyReport) -> String {
     let mut out = String::from(
-        "method,setting,step_voxels,step_world,lut_resolution,filtering,early_termination,\
-         slice_geometry,slices_per_voxel,slices_per_dispatch,accumulator,order,\
+        "method,setting,label,step_voxels,step_world,lut_resolution,filtering,early_termination,preintegration,\
+         slice_geometry,slices_per_voxel,slices_per_dispatch,accumulator,order,slices,dispatches,\
          runs,warmup,gpu_ms_median,gpu_ms_min,gpu_ms_max,wall_ms_median,samples,\
          rmse,max_abs,p99_abs,psnr_db,frac_over_half_level,transmittance_rel,observed_order,\
          replay_rmse,replay_max_abs,replay_order,exact_tf_replay_rmse,gpu_vs_replay_rmse,gpu_vs_replay_max_abs\n",
     );
+    let count = |n: Option<u32>| n.map(|v| v.to_string()).unwrap_or_default();
     for p in &report.points {
         let r = p.replay.as_ref();
         let gpu = p.timing.gpu_ms;
         let cols = [
             text(&p.method),
             text(&p.setting),
+            text(&p.label),
             field(Some(p.step_voxels)),
             field(Some(p.step_world)),
             p.lut_resolution.to_string(),
             p.filtering.clone(),
             field(p.early_termination),
+            count(p.path.preintegration),
             p.path.slice_geometry.clone().unwrap_or_default(),
             field(p.path.slices_per_voxel),
-            p.path.slices_per_dispatch.map(|k| k.to_string()).unwrap_or_default(),
+            p.path.slices_per_dispatch.map(k_label).unwrap_or_default(),
             p.path.accumulator.clone().unwrap_or_default(),
             p.path.order.clone().unwrap_or_default(),
+            count(p.path.slices),
+            count(p.path.dispatches),
             p.timing.runs.to_string(),
             p.timing.warmup.to_string(),
             field(gpu.map(|s| s.median)),
@@ -128,36 +134,99 @@ fn fixed(x: Option<f64>, digits: usize) -> String {
     }
 }
 
-fn point_name(p: &StudyPoint) -> String {
-    format!("{} at Δ = {}", p.series(), step_label(p.step_voxels))
+/// `method: setting at Δ = 1/4`, or `… at Δ = 1, K=8` for a point labelled by another parameter.
+pub fn point_name(p: &StudyPoint) -> String {
+    if p.labelled_by_step() {
+        format!("{} at Δ = {}", p.series(), step_label(p.step_voxels))
+    } else {
+        format!("{} at Δ = {}, {}", p.series(), step_label(p.step_voxels), p.label)
+    }
 }
 
-/// The fastest point whose RMSE is at most `target`.
-fn fastest_below(report: &StudyReport, target: f64) -> Option<&StudyPoint> {
+/// The fastest point of `points` whose RMSE is at most `target`.
+fn fastest_below<'a>(points: impl Iterator<Item = &'a StudyPoint>, target: f64) -> Option<&'a StudyPoint> {
+    points.filter(|p| p.error.rmse <= target).min_by(|a, b| a.timing.time_ms().total_cmp(&b.timing.time_ms()))
+}
+
+/// Same step to within rounding (slab thicknesses are computed, not given).
+fn same_step(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs())
+}
+
+/// A ray-caster point without pre-integration.
+fn plain_raycast(p: &StudyPoint) -> bool {
+    p.method == "raycast" && p.path.preintegration.is_none()
+}
+
+/// The ray caster's main hardware polyline: hardware trilinear, no early termination, no
+/// pre-integration, at the table of `lut`.
+fn hardware_main(p: &StudyPoint, lut: Option<u32>) -> bool {
+    plain_raycast(p) && p.filtering == "hardware" && p.early_termination.is_none() && Some(p.lut_resolution) == lut
+}
+
+/// Slice points labelled by their step (not the K sweep) with this geometry and accumulator.
+fn slice_polyline<'a>(report: &'a StudyReport, geometry: &str, accumulator: &str) -> Vec<&'a StudyPoint> {
+    let k = report
+        .points
+        .iter()
+        .filter(|p| p.method == "slice" && p.labelled_by_step())
+        .filter_map(|p| p.path.slices_per_dispatch)
+        .next();
     report
         .points
         .iter()
-        .filter(|p| p.error.rmse <= target)
-        .min_by(|a, b| a.timing.time_ms().total_cmp(&b.timing.time_ms()))
+        .filter(|p| p.method == "slice" && p.labelled_by_step() && p.path.slices_per_dispatch == k)
+        .filter(|p| {
+            p.path.slice_geometry.as_deref() == Some(geometry) && p.path.accumulator.as_deref() == Some(accumulator)
+        })
+        .collect()
+}
+
+/// `lo–hi` of the ratios, or the one value.
+fn ratio_range(ratios: &[f64]) -> String {
+    let (lo, hi) = ratios.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+    if (hi - lo).abs() < 0.005 {
+        format!("{lo:.2}×")
+    } else {
+        format!("{lo:.2}–{hi:.2}×")
+    }
 }
 
 /// Short observations generated from the numbers (they state what was measured, nothing more).
 pub fn observations(report: &StudyReport) -> Vec<String> {
     let mut out = Vec::new();
     for (target, name) in [(HALF_LEVEL, "1/510"), (1e-4, "1e-4")] {
-        out.push(match fastest_below(report, target) {
+        let mut line = match fastest_below(report.points.iter(), target) {
             Some(p) => format!(
-                "RMSE ≤ {name} is reached fastest by {} ({:.3} ms, RMSE {:.2e}).",
+                "RMSE ≤ {name} is reached fastest by {} ({:.3} ms, RMSE {:.2e})",
                 point_name(p),
                 p.timing.time_ms(),
                 p.error.rmse
             ),
-            None => format!("No point reaches RMSE ≤ {name}."),
+            None => format!("No point reaches RMSE ≤ {name}"),
+        };
+        let methods: Vec<&str> = report.points.iter().map(|p| p.method.as_str()).fold(Vec::new(), |mut v, m| {
+            if !v.contains(&m) {
+                v.push(m);
+            }
+            v
         });
+        if methods.len() > 1 {
+            let parts: Vec<String> = methods
+                .iter()
+                .map(|&m| match fastest_below(report.points.iter().filter(|p| p.method == m), target) {
+                    Some(p) => format!("{m}: {} ({:.3} ms)", p.setting_and_label(), p.timing.time_ms()),
+                    None => format!("{m}: none"),
+                })
+                .collect();
+            let _ = write!(line, "; fastest per path: {}", parts.join("; "));
+        }
+        line.push('.');
+        out.push(line);
     }
     for s in report.series() {
         let pts = report.series_points(&s);
-        if pts.len() < 3 {
+        if pts.len() < 3 || pts.iter().all(|p| same_step(p.step_voxels, pts[0].step_voxels)) {
             continue;
         }
         let orders: Vec<String> = pts.iter().skip(1).map(|p| fixed(p.order, 2)).collect();
@@ -202,35 +271,37 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
         line.push('.');
         out.push(line);
     }
-    // Hardware against manual trilinear on the main polylines, step by step.
-    let hw: Vec<&StudyPoint> =
-        report.points.iter().filter(|p| p.filtering == "hardware" && p.early_termination.is_none()).collect();
-    let main_lut = hw.first().map(|p| p.lut_resolution);
-    let manual: Vec<&StudyPoint> =
-        report.points.iter().filter(|p| p.filtering == "manual" && Some(p.lut_resolution) == main_lut).collect();
-    let pairs: Vec<(&StudyPoint, &StudyPoint)> = hw
+    // Hardware against manual trilinear on the ray caster's main polylines, step by step.
+    let main_lut =
+        report.points.iter().find(|p| plain_raycast(p) && p.filtering == "hardware").map(|p| p.lut_resolution);
+    let hw: Vec<&StudyPoint> = report.points.iter().filter(|p| hardware_main(p, main_lut)).collect();
+    let manual: Vec<&StudyPoint> = report
+        .points
         .iter()
-        .filter_map(|h| {
-            manual.iter().find(|m| m.step_voxels == h.step_voxels && m.method == h.method).map(|m| (*h, *m))
-        })
+        .filter(|p| plain_raycast(p) && p.filtering == "manual" && Some(p.lut_resolution) == main_lut)
         .collect();
+    let pairs: Vec<(&StudyPoint, &StudyPoint)> =
+        hw.iter().filter_map(|h| manual.iter().find(|m| m.step_voxels == h.step_voxels).map(|m| (*h, *m))).collect();
     if !pairs.is_empty() {
         let ratios: Vec<f64> = pairs.iter().map(|(h, m)| m.timing.time_ms() / h.timing.time_ms()).collect();
-        let (lo, hi) = ratios.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
         let best = |v: &[(&StudyPoint, &StudyPoint)], hw: bool| {
             v.iter().map(|(h, m)| if hw { h.error.rmse } else { m.error.rmse }).fold(f64::INFINITY, f64::min)
         };
         out.push(format!(
-            "Manual trilinear takes {lo:.2}–{hi:.2}× the time of hardware trilinear at the same step; the smallest RMSE \
+            "Manual trilinear takes {} the time of hardware trilinear at the same step; the smallest RMSE \
              is {:.2e} with hardware filtering (subTexelPrecisionBits = {}) and {:.2e} with manual.",
+            ratio_range(&ratios),
             best(&pairs, true),
             report.device.sub_texel_precision_bits,
             best(&pairs, false)
         ));
     }
     // Lookup tables: each resolution against the base table at the finest common step.
-    let tables: Vec<&StudyPoint> =
-        report.points.iter().filter(|p| p.filtering == "manual" && Some(p.lut_resolution) != main_lut).collect();
+    let tables: Vec<&StudyPoint> = report
+        .points
+        .iter()
+        .filter(|p| plain_raycast(p) && p.filtering == "manual" && Some(p.lut_resolution) != main_lut)
+        .collect();
     let mut resolutions: Vec<u32> = tables.iter().map(|p| p.lut_resolution).collect();
     resolutions.sort_unstable();
     resolutions.dedup();
@@ -251,20 +322,23 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
         }
     }
     // Early termination: time saved and error added against the same step without it.
-    let mut thresholds: Vec<f64> = report.points.iter().filter_map(|p| p.early_termination).collect();
+    let mut thresholds: Vec<f64> =
+        report.points.iter().filter(|p| plain_raycast(p)).filter_map(|p| p.early_termination).collect();
     thresholds.sort_by(f64::total_cmp);
     thresholds.dedup();
     for eps in thresholds {
-        let with: Vec<&StudyPoint> = report.points.iter().filter(|p| p.early_termination == Some(eps)).collect();
+        let with: Vec<&StudyPoint> =
+            report.points.iter().filter(|p| plain_raycast(p) && p.early_termination == Some(eps)).collect();
         let mut parts = Vec::new();
         for p in with {
             if let Some(off) =
                 hw.iter().find(|h| h.step_voxels == p.step_voxels && h.lut_resolution == p.lut_resolution)
             {
                 parts.push(format!(
-                    "Δ = {}: {:.0} % of the time, max abs {:.2e} (off: {:.2e})",
+                    "Δ = {}: {:.0} % of the time, {:.0} % of the samples, max abs {:.2e} (off: {:.2e})",
                     step_label(p.step_voxels),
                     100.0 * p.timing.time_ms() / off.timing.time_ms(),
+                    100.0 * p.samples as f64 / off.samples.max(1) as f64,
                     p.error.max_abs,
                     off.error.max_abs
                 ));
@@ -278,7 +352,199 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
             ));
         }
     }
+    // Pre-integration against the same step without it.
+    let mut tables: Vec<u32> = report.points.iter().filter_map(|p| p.path.preintegration).collect();
+    tables.sort_unstable();
+    tables.dedup();
+    for n in tables {
+        let mut parts = Vec::new();
+        for p in report.points.iter().filter(|p| p.method == "raycast" && p.path.preintegration == Some(n)) {
+            if let Some(off) = hw.iter().find(|h| same_step(h.step_voxels, p.step_voxels)) {
+                parts.push(format!(
+                    "Δ = {}: RMSE {:.2e} (off: {:.2e}), {:.0} % of the time",
+                    step_label(p.step_voxels),
+                    p.error.rmse,
+                    off.error.rmse,
+                    100.0 * p.timing.time_ms() / off.timing.time_ms()
+                ));
+            }
+        }
+        if !parts.is_empty() {
+            out.push(format!("Pre-integration {n}×{n} against hardware trilinear without it: {}.", parts.join("; ")));
+        }
+    }
+    // Slices against the ray caster at the same step.
+    let object = slice_polyline(report, "object-aligned", "rgba32f");
+    let pairs: Vec<(&StudyPoint, &StudyPoint)> = object
+        .iter()
+        .filter_map(|s| hw.iter().find(|h| same_step(h.step_voxels, s.step_voxels)).map(|h| (*s, *h)))
+        .collect();
+    if !pairs.is_empty() {
+        let time: Vec<f64> = pairs.iter().map(|(s, h)| s.timing.time_ms() / h.timing.time_ms()).collect();
+        let error: Vec<f64> = pairs.iter().map(|(s, h)| s.error.rmse / h.error.rmse).collect();
+        let parts: Vec<String> = pairs
+            .iter()
+            .map(|(s, h)| {
+                format!(
+                    "Δ = {}: {:.3} ms / RMSE {:.2e} against {:.3} ms / {:.2e}",
+                    step_label(s.step_voxels),
+                    s.timing.time_ms(),
+                    s.error.rmse,
+                    h.timing.time_ms(),
+                    h.error.rmse
+                )
+            })
+            .collect();
+        out.push(format!(
+            "Object-aligned slices (RGBA32F) against the ray caster (hardware, no early termination) at the same \
+             step: {} the time, {} the RMSE ({}).",
+            ratio_range(&time),
+            ratio_range(&error),
+            parts.join("; ")
+        ));
+    } else if !object.is_empty() && !hw.is_empty() {
+        out.push(
+            "Object-aligned slab thicknesses match no ray-caster step (anisotropic spacing along the slicing axis): \
+             compare them on the plots."
+                .into(),
+        );
+    }
+    // View-aligned against object-aligned slices at the same spacing.
+    let view = slice_polyline(report, "view-aligned", "rgba32f");
+    let pairs: Vec<String> = view
+        .iter()
+        .filter_map(|v| {
+            object.iter().find(|o| same_step(o.step_voxels, v.step_voxels)).map(|o| {
+                format!(
+                    "Δ = {}: RMSE {:.2e} against {:.2e}, {:.2}× the time",
+                    step_label(v.step_voxels),
+                    v.error.rmse,
+                    o.error.rmse,
+                    v.timing.time_ms() / o.timing.time_ms()
+                )
+            })
+        })
+        .collect();
+    if !pairs.is_empty() {
+        out.push(format!("View-aligned against object-aligned slices (RGBA32F): {}.", pairs.join("; ")));
+    }
+    // Low-precision accumulators against RGBA32F at the same slices per voxel.
+    for series in report.series() {
+        let low: Vec<&StudyPoint> = report
+            .series_points(&series)
+            .into_iter()
+            .filter(|p| p.method == "slice" && p.labelled_by_step())
+            .filter(|p| p.path.slice_geometry.as_deref() == Some("object-aligned"))
+            .filter(|p| p.path.accumulator.as_deref().is_some_and(|a| a != "rgba32f"))
+            .collect();
+        let parts: Vec<String> = low
+            .iter()
+            .filter_map(|l| {
+                object.iter().find(|o| o.path.slices_per_voxel == l.path.slices_per_voxel).map(|o| {
+                    format!(
+                        "{} per voxel ({} slabs, {} dispatches): {:.2e} (RGBA32F {:.2e})",
+                        l.path.slices_per_voxel.map_or_else(|| "?".into(), |r| r.to_string()),
+                        l.path.slices.map_or_else(|| "?".into(), |n| n.to_string()),
+                        l.path.dispatches.map_or_else(|| "?".into(), |n| n.to_string()),
+                        l.error.rmse,
+                        o.error.rmse
+                    )
+                })
+            })
+            .collect();
+        if !parts.is_empty() {
+            out.push(format!("{series}: RMSE at {}.", parts.join("; ")));
+        }
+    }
+    // The K sweep: the same image at every K, in different times.
+    let k_points: Vec<&StudyPoint> =
+        report.points.iter().filter(|p| p.method == "slice" && !p.labelled_by_step()).collect();
+    if k_points.len() >= 2 {
+        let first = k_points[0];
+        let spread = k_points.iter().map(|p| (p.error.rmse - first.error.rmse).abs()).fold(0.0, f64::max);
+        let fastest = k_points.iter().map(|p| p.timing.time_ms()).fold(f64::INFINITY, f64::min);
+        let parts: Vec<String> = k_points
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} ({} dispatches): {:.3} ms = {:.2}×",
+                    p.label,
+                    p.path.dispatches.map_or_else(|| "?".into(), |d| d.to_string()),
+                    p.timing.time_ms(),
+                    p.timing.time_ms() / fastest
+                )
+            })
+            .collect();
+        out.push(format!(
+            "Slices per dispatch at Δ = {} (RGBA32F): {}; the RMSE differs across K by at most {:.1e} (K must not \
+             change the image).",
+            step_label(first.step_voxels),
+            parts.join("; "),
+            spread
+        ));
+    }
     out
+}
+
+/// The table of one polyline: the ray caster's columns with the replay split, or the slice
+/// path's with slab and dispatch counts.
+fn series_table(md: &mut String, report: &StudyReport, series: &str) {
+    let points = report.series_points(series);
+    let slices = points.iter().any(|p| p.method == "slice");
+    if slices {
+        let _ = writeln!(
+            md,
+            "| point | Δ | slabs | dispatches | GPU ms | samples | RMSE | max | p99 | PSNR dB | >1/510 | rel. T | p |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    } else {
+        let _ = writeln!(
+            md,
+            "| Δ | GPU ms | samples | RMSE | max | p99 | PSNR dB | >1/510 | rel. T | p | replay RMSE | replay p | exact-TF RMSE | GPU−replay RMSE |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    }
+    for p in points {
+        let time = match p.timing.gpu_ms {
+            Some(g) => format!("{:.3} ({:.3}–{:.3})", g.median, g.min, g.max),
+            None => format!("{:.3} (wall)", p.timing.wall_ms.median),
+        };
+        let errors = format!(
+            "{} | {} | {} | {} | {} | {} | {}",
+            sci(Some(p.error.rmse)),
+            sci(Some(p.error.max_abs)),
+            sci(Some(p.error.p99_abs)),
+            fixed(Some(p.error.psnr_db), 1),
+            sci(Some(p.error.frac_over_half_level)),
+            sci(p.error.transmittance_rel),
+            fixed(p.order, 2),
+        );
+        let count = |n: Option<u32>| n.map_or_else(|| "—".into(), |v| v.to_string());
+        if slices {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {time} | {} | {errors} |",
+                p.label,
+                step_label(p.step_voxels),
+                count(p.path.slices),
+                count(p.path.dispatches),
+                p.samples,
+            );
+        } else {
+            let rp = p.replay.as_ref();
+            let _ = writeln!(
+                md,
+                "| {} | {time} | {} | {errors} | {} | {} | {} | {} |",
+                p.label,
+                p.samples,
+                sci(rp.map(|r| r.discretization.rmse)),
+                fixed(rp.and_then(|r| r.discretization_order), 2),
+                sci(rp.map(|r| r.exact_tf.rmse)),
+                sci(rp.map(|r| r.gpu_vs_replay.rmse)),
+            );
+        }
+    }
+    let _ = writeln!(md);
 }
 
 /// The Markdown summary: scene and device, one table per polyline, the fronts, observations.
@@ -339,46 +605,18 @@ pub fn summary(report: &StudyReport) -> String {
     let _ = writeln!(md, "\n## Points\n");
     let _ = writeln!(
         md,
-        "Columns: step Δ (voxels); GPU ms median (min–max); samples per frame; RMSE, max, p99 of |error|; PSNR; \
-         fraction of pixel-channels off by more than 1/510; mean relative error in T; observed order p of the RMSE \
-         against the previous row; the f64 replay of the same scheme against the reference (discretization: step and \
-         table) with its order; the replay with the exact TF (step alone); GPU against replay (f32 and sampler).\n"
+        "Columns: step Δ (voxels of the smallest spacing; for slices the slab thickness); GPU ms median (min–max); \
+         samples per frame; RMSE, max, p99 of |error|; PSNR; fraction of pixel-channels off by more than 1/510; mean \
+         relative error in T; observed order p of the RMSE against the previous row. Ray caster only: the f64 replay \
+         of the same scheme against the reference (discretization: step and table) with its order; the replay with \
+         the exact TF (step alone); GPU against replay (f32 and sampler); pre-integrated points have no replay. \
+         Slices only: slabs traversed and dispatches recorded.\n"
     );
     for series in report.series() {
         let _ = writeln!(md, "### {series}\n");
-        let _ = writeln!(
-            md,
-            "| Δ | GPU ms | samples | RMSE | max | p99 | PSNR dB | >1/510 | rel. T | p | replay RMSE | replay p | exact-TF RMSE | GPU−replay RMSE |"
-        );
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-        for p in report.series_points(&series) {
-            let time = match p.timing.gpu_ms {
-                Some(g) => format!("{:.3} ({:.3}–{:.3})", g.median, g.min, g.max),
-                None => format!("{:.3} (wall)", p.timing.wall_ms.median),
-            };
-            let rp = p.replay.as_ref();
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                step_label(p.step_voxels),
-                time,
-                p.samples,
-                sci(Some(p.error.rmse)),
-                sci(Some(p.error.max_abs)),
-                sci(Some(p.error.p99_abs)),
-                fixed(Some(p.error.psnr_db), 1),
-                sci(Some(p.error.frac_over_half_level)),
-                sci(p.error.transmittance_rel),
-                fixed(p.order, 2),
-                sci(rp.map(|r| r.discretization.rmse)),
-                fixed(rp.and_then(|r| r.discretization_order), 2),
-                sci(rp.map(|r| r.exact_tf.rmse)),
-                sci(rp.map(|r| r.gpu_vs_replay.rmse)),
-            );
-        }
-        let _ = writeln!(md);
+        series_table(&mut md, report, &series);
     }
-    let _ = writeln!(md, "## Non-dominated fronts (time against error, all points)\n");
+    let _ = writeln!(md, "## Non-dominated fronts (time against error, all points of both paths)\n");
     for front in &report.fronts {
         let list: Vec<String> = front
             .points

@@ -15,7 +15,7 @@ use crate::scene::{Projection, Scene};
 use crate::study::ground_truth::{ground_truth, GroundTruth};
 use crate::study::method::{replay, PathParameters, Renderers};
 use crate::study::metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread};
-use crate::study::plan::{filtering_name, PlannedPoint, StudyOptions};
+use crate::study::plan::{filtering_name, step_label, PlannedPoint, StudyOptions};
 use crate::vk::GpuContext;
 
 /// Timings of one point.
@@ -62,9 +62,11 @@ pub struct StudyPoint {
     pub method: String,
     /// The polyline: every parameter but the step.
     pub setting: String,
-    /// Step Δ in voxels (fraction of the smallest spacing).
+    /// The point's label in plots: its step, or what its polyline sweeps (`K=8`).
+    pub label: String,
+    /// Step Δ in voxels (fraction of the smallest spacing); for slices, the slab thickness.
     pub step_voxels: f64,
-    /// Step in world units.
+    /// Step in world units; for slices, the slab thickness along the slab normal.
     pub step_world: f64,
     /// Transfer-function table entries.
     pub lut_resolution: u32,
@@ -72,7 +74,7 @@ pub struct StudyPoint {
     pub filtering: String,
     /// Early-termination threshold on T (`None`: off).
     pub early_termination: Option<f64>,
-    /// Path-specific parameters (slices).
+    /// Path-specific parameters (slices, pre-integration).
     #[serde(flatten)]
     pub path: PathParameters,
     /// Timings.
@@ -91,6 +93,20 @@ impl StudyPoint {
     /// `method: setting`, the key of the point's polyline.
     pub fn series(&self) -> String {
         format!("{}: {}", self.method, self.setting)
+    }
+
+    /// `setting at Δ = 1/4` (or `setting at Δ = 1, K=8`), without the method.
+    pub fn setting_and_label(&self) -> String {
+        if self.labelled_by_step() {
+            format!("{} at Δ = {}", self.setting, self.label)
+        } else {
+            format!("{} at Δ = {}, {}", self.setting, step_label(self.step_voxels), self.label)
+        }
+    }
+
+    /// True when the point's label is its step (not a swept parameter like K).
+    pub fn labelled_by_step(&self) -> bool {
+        self.label == step_label(self.step_voxels)
     }
 }
 
@@ -277,6 +293,7 @@ pub fn run_study(
     let mut gpu = vec![Vec::with_capacity(options.runs); plan.len()];
     let mut wall = vec![Vec::with_capacity(options.runs); plan.len()];
     let mut last = Vec::with_capacity(plan.len());
+    let mut slice_plans = Vec::with_capacity(plan.len());
     for round in 0..options.runs {
         progress.set_message(format!("{}: timed round {}/{}", scene.name, round + 1, options.runs));
         for (i, p) in plan.iter().enumerate() {
@@ -287,18 +304,20 @@ pub fn run_study(
             wall[i].push(out.wall.as_secs_f64() * 1e3);
             if round + 1 == options.runs {
                 last.push(out);
+                slice_plans.push(renderers.last_slice_plan().copied());
             }
             progress.inc(1);
         }
     }
     let mut points = Vec::with_capacity(plan.len());
+    let mut replays = ReplayCache::default();
     for (i, (p, out)) in plan.iter().zip(&last).enumerate() {
+        let label = p.label.clone().unwrap_or_else(|| step_label(p.step_voxels()));
         progress.set_message(format!(
-            "{}: errors and replays, {} {} at step {}",
+            "{}: errors and replays, {} {} at {label}",
             scene.name,
             p.method.name(),
-            p.setting,
-            crate::study::plan::step_label(p.step_voxels())
+            p.setting
         ));
         if !out.all_finite() {
             return Err(Error::InvalidSettings(format!(
@@ -318,8 +337,8 @@ pub fn run_study(
         let error = ErrorMetrics::compare(&out.pixels, &reference.pixels);
         let split = if options.replay {
             let t0 = Instant::now();
-            let table = replay(&p.method, volume, tf, camera, &p.settings, w, h, TfMode::LookupTable)?;
-            let exact = replay(&p.method, volume, tf, camera, &p.settings, w, h, TfMode::Exact)?;
+            let table = replays.get(p, volume, tf, camera, w, h, TfMode::LookupTable)?;
+            let exact = replays.get(p, volume, tf, camera, w, h, TfMode::Exact)?;
             match (table, exact) {
                 (Some(table), Some(exact)) => Some(ReplaySplit {
                     discretization: ErrorMetrics::compare(&table, &reference.pixels),
@@ -333,15 +352,30 @@ pub fn run_study(
         } else {
             None
         };
+        // Slices: the step is the plan's slab thickness (spacing / r along the slicing axis for
+        // object-aligned slabs, which is not 1/r voxel of the smallest spacing when the volume is
+        // anisotropic).
+        let slice_plan = slice_plans.get(i).copied().flatten();
+        let (step_voxels, step_world) = match &slice_plan {
+            Some(sp) => (sp.thickness / volume.min_spacing(), sp.thickness),
+            None => (p.step_voxels(), p.settings.world_step(volume)),
+        };
+        let mut path = p.method.parameters(&p.settings);
+        if let Some(sp) = &slice_plan {
+            path.slices = Some(sp.slices);
+            path.dispatches = Some(sp.dispatches);
+        }
+        let label = p.label.clone().unwrap_or_else(|| step_label(step_voxels));
         points.push(StudyPoint {
             method: p.method.name().into(),
             setting: p.setting.clone(),
-            step_voxels: p.step_voxels(),
-            step_world: p.settings.world_step(volume),
+            label,
+            step_voxels,
+            step_world,
             lut_resolution: p.settings.lut_resolution,
             filtering: filtering_name(p.settings.filtering).into(),
             early_termination: p.settings.early_termination,
-            path: p.method.parameters(),
+            path,
             timing,
             samples: out.samples,
             error,
@@ -386,6 +420,49 @@ pub fn run_study(
     report.seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
     Ok(report)
+}
+
+/// What a replay depends on: the method with its own settings, world step, early termination, jitter,
+/// pre-integration, and the table's resolution (`None` for the exact transfer function).
+/// Hardware and manual trilinear share a replay (it has no sampler), and every table shares the
+/// exact-TF one.
+type ReplayKey = (String, u64, Option<u64>, Option<u32>, Option<u32>, Option<u32>);
+
+/// Replays computed so far in one study, by [`ReplayKey`].
+#[derive(Default)]
+struct ReplayCache {
+    images: HashMap<ReplayKey, Option<Arc<Vec<[f64; 4]>>>>,
+}
+
+impl ReplayCache {
+    /// The replay of `p` in `tf_mode`, computed on first use.
+    #[allow(clippy::too_many_arguments)]
+    fn get(
+        &mut self,
+        p: &PlannedPoint,
+        volume: &crate::scene::Volume,
+        tf: &crate::scene::TransferFunction,
+        camera: &crate::scene::Camera,
+        w: u32,
+        h: u32,
+        tf_mode: TfMode,
+    ) -> Result<Option<Arc<Vec<[f64; 4]>>>> {
+        let s = &p.settings;
+        let key = (
+            format!("{:?}", p.method),
+            s.world_step(volume).to_bits(),
+            s.early_termination.map(f64::to_bits),
+            s.jitter_seed,
+            s.preintegration.map(|q| q.resolution),
+            (tf_mode == TfMode::LookupTable).then_some(s.lut_resolution),
+        );
+        if let Some(hit) = self.images.get(&key) {
+            return Ok(hit.clone());
+        }
+        let image = replay(&p.method, volume, tf, camera, s, w, h, tf_mode)?.map(Arc::new);
+        self.images.insert(key, image.clone());
+        Ok(image)
+    }
 }
 
 /// Observed orders along each polyline: each point against the previous point of its polyline.
