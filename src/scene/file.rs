@@ -20,6 +20,13 @@
 //!
 //! [render]
 //! step = 0.5
+//!
+//! [slice]                      # the slice path's settings (`vkdvr render --path slice`)
+//! geometry = "object"          # or "view" (spacing = [render] step)
+//! slices_per_voxel = 1
+//! order = "front-to-back"
+//! slices_per_dispatch = 64     # or "all"
+//! accumulator = "rgba32f"
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -28,6 +35,7 @@ use glam::DVec3;
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
+use crate::render::{AccumulatorFormat, SliceGeometry, SliceOrder, SliceSettings};
 use crate::scene::builtin::{self, GaussianBlob};
 use crate::scene::settings::{
     ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading, StepSize,
@@ -52,6 +60,8 @@ pub struct Scene {
     pub height: u32,
     /// Render settings.
     pub settings: RenderSettings,
+    /// Settings of the slice path (the `[slice]` section; defaults when absent).
+    pub slice: SliceSettings,
 }
 
 #[derive(Debug, Deserialize)]
@@ -65,6 +75,31 @@ struct SceneFile {
     image: ImageSection,
     #[serde(default)]
     render: RenderSection,
+    #[serde(default)]
+    slice: SliceSection,
+}
+
+/// The `[slice]` section: settings of the slice path.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SliceSection {
+    /// "object" (object-aligned) or "view" (view-aligned).
+    geometry: Option<String>,
+    /// Object-aligned slices per voxel layer.
+    slices_per_voxel: Option<u32>,
+    /// "front-to-back" or "back-to-front".
+    order: Option<String>,
+    /// K, or "all".
+    slices_per_dispatch: Option<DispatchSpec>,
+    /// "rgba32f", "rgba16f" or "rgba8".
+    accumulator: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum DispatchSpec {
+    Count(i64),
+    Named(String),
 }
 
 #[derive(Debug, Deserialize)]
@@ -294,16 +329,18 @@ impl Scene {
         let fail = |problem: String| Error::SceneFile { path: origin.to_path_buf(), problem };
         let file: SceneFile = toml::from_str(text).map_err(|e| fail(e.to_string()))?;
         let volume = build_volume(&file.volume, base).map_err(|e| wrap(e, origin))?;
-        let transfer_function = build_transfer_function(&file.transfer_function, base, volume.value_range()).map_err(|e| wrap(e, origin))?;
+        let transfer_function = build_transfer_function(&file.transfer_function, base, volume.value_range())
+            .map_err(|e| wrap(e, origin))?;
         let settings = build_settings(&file.render).map_err(&fail)?;
         let (width, height) = (file.image.width, file.image.height);
         if !(1..=MAX_IMAGE_SIDE).contains(&width) || !(1..=MAX_IMAGE_SIDE).contains(&height) {
             return Err(fail(format!("image {width}x{height}: each side must be in 1..={MAX_IMAGE_SIDE}")));
         }
+        let slice = build_slice(&file.slice).map_err(|m| fail(format!("[slice]: {m}")))?;
         let camera = build_camera(&file.camera, &volume).map_err(|e| wrap(e, origin))?;
         camera.frame().map_err(|e| wrap(e, origin))?;
         settings.validate(&volume).map_err(|e| wrap(e, origin))?;
-        Ok(Self { name: name.to_string(), volume, transfer_function, camera, width, height, settings })
+        Ok(Self { name: name.to_string(), volume, transfer_function, camera, width, height, settings, slice })
     }
 
     /// The built-in demo scene.
@@ -519,6 +556,48 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
     Ok(s)
 }
 
+/// The slice path's settings from the `[slice]` section; missing keys keep
+/// [`SliceSettings::default`].
+fn build_slice(section: &SliceSection) -> std::result::Result<SliceSettings, String> {
+    let geometry = match (section.geometry.as_deref(), section.slices_per_voxel) {
+        (None | Some("object"), r) => SliceGeometry::ObjectAligned { slices_per_voxel: r.unwrap_or(1) },
+        (Some("view"), None) => SliceGeometry::ViewAligned,
+        (Some("view"), Some(_)) => {
+            return Err(
+                "`slices_per_voxel` is for geometry = \"object\"; view-aligned slices are [render] step apart".into()
+            )
+        }
+        (Some(other), _) => return Err(format!("geometry `{other}`: use \"object\" or \"view\"")),
+    };
+    let mut s = SliceSettings { geometry, ..SliceSettings::default() };
+    if let Some(order) = section.order.as_deref() {
+        s.order = match order {
+            "front-to-back" => SliceOrder::FrontToBack,
+            "back-to-front" => SliceOrder::BackToFront,
+            other => return Err(format!("order `{other}`: use \"front-to-back\" or \"back-to-front\"")),
+        };
+    }
+    s.slices_per_dispatch = match &section.slices_per_dispatch {
+        None => s.slices_per_dispatch,
+        Some(DispatchSpec::Named(n)) if n == "all" => SliceSettings::WHOLE_VOLUME,
+        Some(DispatchSpec::Named(n)) => return Err(format!("slices_per_dispatch `{n}`: use a count >= 1 or \"all\"")),
+        Some(DispatchSpec::Count(k)) => match u32::try_from(*k) {
+            Ok(k) if k >= 1 => k,
+            _ => return Err(format!("slices_per_dispatch {k}: use a count in 1..={} or \"all\"", u32::MAX - 1)),
+        },
+    };
+    if let Some(a) = section.accumulator.as_deref() {
+        s.accumulator = match a {
+            "rgba32f" => AccumulatorFormat::Rgba32F,
+            "rgba16f" => AccumulatorFormat::Rgba16F,
+            "rgba8" => AccumulatorFormat::Rgba8,
+            other => return Err(format!("accumulator `{other}`: use \"rgba32f\", \"rgba16f\" or \"rgba8\"")),
+        };
+    }
+    s.validate().map_err(|e| e.to_string())?;
+    Ok(s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -566,6 +645,40 @@ mod tests {
             "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nmode = \"isosurface\"\n",
         );
         assert!(bad.unwrap_err().to_string().contains("needs `iso`"));
+    }
+
+    #[test]
+    fn slice_section_parses() {
+        let base = "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n";
+        assert_eq!(parse(base).unwrap().slice, SliceSettings::default());
+        let s = parse(&format!(
+            "{base}[slice]\ngeometry = \"object\"\nslices_per_voxel = 4\norder = \"back-to-front\"\n\
+             slices_per_dispatch = \"all\"\naccumulator = \"rgba16f\"\n"
+        ))
+        .unwrap()
+        .slice;
+        assert_eq!(s.geometry, SliceGeometry::ObjectAligned { slices_per_voxel: 4 });
+        assert_eq!(s.order, SliceOrder::BackToFront);
+        assert_eq!(s.slices_per_dispatch, SliceSettings::WHOLE_VOLUME);
+        assert_eq!(s.accumulator, AccumulatorFormat::Rgba16F);
+        let v = parse(&format!("{base}[slice]\ngeometry = \"view\"\nslices_per_dispatch = 8\n")).unwrap().slice;
+        assert_eq!((v.geometry, v.slices_per_dispatch), (SliceGeometry::ViewAligned, 8));
+        let bad = [
+            ("geometry = \"diagonal\"", "geometry `diagonal`"),
+            ("geometry = \"view\"\nslices_per_voxel = 2", "`slices_per_voxel` is for"),
+            ("slices_per_voxel = 0", "slices per voxel 0"),
+            ("slices_per_voxel = 5000", "slices per voxel 5000"),
+            ("slices_per_dispatch = 0", "slices_per_dispatch 0"),
+            ("slices_per_dispatch = -3", "slices_per_dispatch -3"),
+            ("slices_per_dispatch = \"many\"", "slices_per_dispatch `many`"),
+            ("order = \"sideways\"", "order `sideways`"),
+            ("accumulator = \"rgba4\"", "accumulator `rgba4`"),
+            ("thickness = 2", "unknown field"),
+        ];
+        for (line, needle) in bad {
+            let err = parse(&format!("{base}[slice]\n{line}\n")).unwrap_err().to_string();
+            assert!(err.contains(needle) && err.contains("t.toml"), "expected `{needle}` in: {err}");
+        }
     }
 
     #[test]
