@@ -9,8 +9,12 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
-use vkdvr::render::{RayCaster, RenderOutput, SceneResources};
-use vkdvr::scene::Scene;
+use vkdvr::render::slice::plan_slices;
+use vkdvr::render::{
+    image_difference, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry, SlicePlan, SliceSettings,
+};
+use vkdvr::scene::{CompositingMode, RenderSettings, Scene};
+use vkdvr::study::method::{accumulator_name, geometry_name, k_label, order_name};
 use vkdvr::vk::{ContextOptions, GpuContext, TransferMode, Validation};
 
 #[derive(Parser)]
@@ -60,9 +64,14 @@ enum Command {
         /// Override the scene's image height.
         #[arg(long)]
         height: Option<u32>,
-        /// Print the render plan (features on and off, pipeline, resources and their bytes).
+        /// Print the render plan (features on and off, pipeline, resources and their bytes; for
+        /// slices the slab plan).
         #[arg(long)]
         explain: bool,
+        /// Rendering path: ray casting, slice compositing (the scene's [slice] section), or
+        /// both (OUT gets `-raycast` and `-slice` before its extension).
+        #[arg(long, value_enum, default_value_t = PathArg::Raycast)]
+        path: PathArg,
     },
     /// Render the built-in demo scene (what `vkdvr` with no command does).
     Demo {
@@ -103,9 +112,58 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         warmup: usize,
     },
-    /// Error against run time: sweep step, filtering, table size and early termination
-    /// against the f64 reference; writes CSV, JSON, a Markdown summary and two plots.
+    /// Error against run time: sweep both paths (ray caster: step, filtering, table size, early
+    /// termination, pre-integration; slices: slices per voxel, view-aligned spacing, K,
+    /// accumulator) against the f64 reference; writes CSV, JSON, a Markdown summary and two plots.
     Study(vkdvr::study::StudyArgs),
+    /// Render a scene by ray casting and by slice compositing (its [slice] section) and print
+    /// each path's GPU time, wall time and samples, and the difference between the two images.
+    Compare {
+        /// The scene (TOML).
+        scene: PathBuf,
+        /// Override the scene's image width.
+        #[arg(long)]
+        width: Option<u32>,
+        /// Override the scene's image height.
+        #[arg(long)]
+        height: Option<u32>,
+        /// Timed runs per path (interleaved; medians are printed).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Untimed warm-up runs per path before them.
+        #[arg(long, default_value_t = 1)]
+        warmup: usize,
+        /// Also write both images: OUT with `-raycast` and `-slice` before its extension.
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+}
+
+/// `--path` of `vkdvr render`.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PathArg {
+    /// Image-order ray casting.
+    Raycast,
+    /// Object-order slice compositing with the scene's [slice] settings.
+    Slice,
+    /// Both, one image each.
+    Both,
+}
+
+/// One rendering path of `render` and `compare`.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum RenderPath {
+    Raycast,
+    Slice,
+}
+
+impl RenderPath {
+    fn name(self) -> &'static str {
+        match self {
+            RenderPath::Raycast => "raycast",
+            RenderPath::Slice => "slice",
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -206,6 +264,149 @@ struct RenderSummary {
     samples_per_second: Option<f64>,
     readback: vkdvr::vk::transfer::TransferPath,
     output: PathBuf,
+    /// The slice path's settings and slab plan (slice renders only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    slice: Option<SliceSummary>,
+}
+
+/// The slice settings of a render and what its plan made of them.
+#[derive(Serialize, Clone)]
+struct SliceSummary {
+    geometry: &'static str,
+    slices_per_voxel: Option<u32>,
+    order: &'static str,
+    /// K, or "all".
+    slices_per_dispatch: serde_json::Value,
+    accumulator: &'static str,
+    /// Slicing axis ("x", "y", "z") of object-aligned slabs.
+    axis: Option<&'static str>,
+    /// Slabs traversed and dispatches recorded.
+    slices: u32,
+    dispatches: u32,
+    /// Slab thickness along the normal, world units.
+    slab_thickness: f64,
+    #[serde(skip)]
+    k: u32,
+}
+
+impl SliceSummary {
+    fn new(settings: &SliceSettings, plan: &SlicePlan) -> Self {
+        let k = settings.slices_per_dispatch;
+        Self {
+            geometry: geometry_name(settings.geometry),
+            slices_per_voxel: match settings.geometry {
+                SliceGeometry::ObjectAligned { slices_per_voxel } => Some(slices_per_voxel),
+                SliceGeometry::ViewAligned => None,
+            },
+            order: order_name(settings.order),
+            slices_per_dispatch: if k == SliceSettings::WHOLE_VOLUME { "all".into() } else { k.into() },
+            accumulator: accumulator_name(settings.accumulator),
+            axis: plan.axis.and_then(|a| ["x", "y", "z"].get(a).copied()),
+            slices: plan.slices,
+            dispatches: plan.dispatches,
+            slab_thickness: plan.thickness,
+            k,
+        }
+    }
+
+    /// One line for the text summaries.
+    fn describe(&self) -> String {
+        let r = self.slices_per_voxel.map_or(String::new(), |r| format!(", {r} per voxel"));
+        let axis = self.axis.map_or(String::new(), |a| format!(" along {a}"));
+        format!(
+            "{}{axis}{r}, {} slabs of {:.4} world units, K = {} ({} dispatches), {}, {}",
+            self.geometry,
+            self.slices,
+            self.slab_thickness,
+            k_label(self.k),
+            self.dispatches,
+            self.accumulator.to_uppercase(),
+            self.order
+        )
+    }
+}
+
+/// The scene features the slice path does not implement (it renders emission–absorption with
+/// no per-sample features); each would otherwise be silently ignored.
+fn slice_unsupported(settings: &RenderSettings) -> Vec<String> {
+    let mut out = Vec::new();
+    if settings.mode != CompositingMode::EmissionAbsorption {
+        out.push(format!("mode = \"{}\"", settings.mode.name()));
+    }
+    let flags = [
+        (settings.shading.is_some(), "shading"),
+        (settings.gradient_opacity.is_some(), "gradient_opacity"),
+        (settings.preintegration.is_some(), "preintegration"),
+        (!settings.clip_planes.is_empty(), "clip_planes"),
+        (settings.crop_box.is_some(), "crop_box"),
+        (settings.jitter_seed.is_some(), "jitter_seed"),
+    ];
+    out.extend(flags.iter().filter(|(on, _)| *on).map(|(_, name)| name.to_string()));
+    out
+}
+
+/// Fails with the list of [`slice_unsupported`] features, if any.
+fn check_slice_supported(scene: &Scene) -> Result<()> {
+    let unsupported = slice_unsupported(&scene.settings);
+    anyhow::ensure!(
+        unsupported.is_empty(),
+        "scene `{}` uses {}, which the slice path does not implement; render it with --path raycast",
+        scene.name,
+        unsupported.join(", ")
+    );
+    Ok(())
+}
+
+/// `out.png` → `out-raycast.png` (the suffix before the extension).
+fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-{suffix}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{suffix}"),
+    };
+    path.with_file_name(name)
+}
+
+/// The renderers of both paths, created on first use.
+struct PathRenderers {
+    ctx: Arc<GpuContext>,
+    caster: Option<RayCaster>,
+    compositor: Option<SliceCompositor>,
+}
+
+impl PathRenderers {
+    fn new(ctx: &Arc<GpuContext>) -> Self {
+        Self { ctx: ctx.clone(), caster: None, compositor: None }
+    }
+
+    fn caster(&mut self) -> Result<&mut RayCaster> {
+        Ok(match &mut self.caster {
+            Some(c) => c,
+            slot => slot.insert(RayCaster::new(&self.ctx)?),
+        })
+    }
+
+    /// Renders `scene` with `path`; for slices also returns the settings and plan.
+    fn render(
+        &mut self,
+        path: RenderPath,
+        resources: &SceneResources,
+        scene: &Scene,
+    ) -> Result<(RenderOutput, Option<SliceSummary>)> {
+        let (camera, settings, w, h) = (&scene.camera, &scene.settings, scene.width, scene.height);
+        match path {
+            RenderPath::Raycast => Ok((self.caster()?.render(resources, camera, settings, w, h)?, None)),
+            RenderPath::Slice => {
+                let compositor = match &mut self.compositor {
+                    Some(c) => c,
+                    slot => slot.insert(SliceCompositor::new(&self.ctx)?),
+                };
+                let out = compositor.render(resources, camera, settings, &scene.slice, w, h)?;
+                let plan = compositor.last_plan().context("the slice compositor kept no plan")?;
+                Ok((out, Some(SliceSummary::new(&scene.slice, plan))))
+            }
+        }
+    }
 }
 
 fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
@@ -226,61 +427,270 @@ fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
     Ok(GpuContext::new(&options)?)
 }
 
-fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool) -> Result<()> {
+/// The paths `--path` asks for.
+fn paths_of(path: PathArg) -> Vec<RenderPath> {
+    match path {
+        PathArg::Raycast => vec![RenderPath::Raycast],
+        PathArg::Slice => vec![RenderPath::Slice],
+        PathArg::Both => vec![RenderPath::Raycast, RenderPath::Slice],
+    }
+}
+
+fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool, path: PathArg) -> Result<()> {
+    let paths = paths_of(path);
+    if paths.contains(&RenderPath::Slice) {
+        check_slice_supported(scene)?;
+    }
     let ctx = context(global)?;
     let upload_start = Instant::now();
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
     let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
-    let mut caster = RayCaster::new(&ctx)?;
-    if explain {
-        let plan = caster.plan(&resources, &scene.camera, &scene.settings);
-        let text = plan.explain(&scene.volume, scene.settings.lut_resolution, scene.width, scene.height);
-        if global.json {
-            eprint!("{text}");
-        } else {
-            print!("{text}");
+    let mut renderers = PathRenderers::new(&ctx);
+    let info = ctx.device_info();
+    let mut summaries = Vec::new();
+    for &p in &paths {
+        if explain {
+            let text = match p {
+                RenderPath::Raycast => {
+                    let plan = renderers.caster()?.plan(&resources, &scene.camera, &scene.settings);
+                    plan.explain(&scene.volume, scene.settings.lut_resolution, scene.width, scene.height)
+                }
+                RenderPath::Slice => {
+                    let plan = plan_slices(
+                        &scene.volume,
+                        &scene.camera,
+                        &scene.settings,
+                        &scene.slice,
+                        scene.width,
+                        scene.height,
+                    )?;
+                    let r = plan.rect;
+                    format!(
+                        "slice plan: {}\n  pixels dispatched: [{}, {}) x [{}, {}) ({} of {})\n",
+                        SliceSummary::new(&scene.slice, &plan).describe(),
+                        r.x0,
+                        r.x1,
+                        r.y0,
+                        r.y1,
+                        r.pixel_count(),
+                        scene.width as u64 * scene.height as u64
+                    )
+                }
+            };
+            if global.json {
+                eprint!("{text}");
+            } else {
+                print!("{text}");
+            }
+        }
+        let (out, slice) = renderers.render(p, &resources, scene)?;
+        let out_path = if paths.len() > 1 { with_suffix(output, p.name()) } else { output.to_path_buf() };
+        out.save(&out_path)?;
+        summaries.push(RenderSummary {
+            scene: scene.name.clone(),
+            device: info.name.clone(),
+            device_type: info.type_name().into(),
+            driver: info.driver.clone(),
+            path: p.name(),
+            width: out.width,
+            height: out.height,
+            voxels: scene.volume.dims(),
+            voxel_type: scene.volume.voxel_type().name(),
+            gpu_ns: out.gpu_ns,
+            gpu_ms: out.gpu_ns.map(|ns| ns as f64 * 1e-6),
+            wall_ms: out.wall.as_secs_f64() * 1e3,
+            upload_ms,
+            samples: out.samples,
+            samples_per_second: out.samples_per_second(),
+            readback: out.readback,
+            output: out_path,
+            slice,
+        });
+    }
+    if global.json {
+        match summaries.as_slice() {
+            [one] => println!("{}", serde_json::to_string_pretty(one)?),
+            many => println!("{}", serde_json::to_string_pretty(many)?),
+        }
+    } else {
+        for summary in &summaries {
+            let d = summary.voxels;
+            let how = match summary.path {
+                "slice" => "slice compositing",
+                _ => "ray casting",
+            };
+            println!(
+                "rendered `{}` ({}x{}x{} {}) by {how} on {} ({})",
+                summary.scene, d[0], d[1], d[2], summary.voxel_type, summary.device, summary.device_type
+            );
+            println!("  image     {}x{} -> {}", summary.width, summary.height, summary.output.display());
+            if let Some(slice) = &summary.slice {
+                println!("  slices    {}", slice.describe());
+            }
+            match summary.gpu_ms {
+                Some(ms) => println!("  GPU time  {ms:.2} ms (timestamps)"),
+                None => println!("  GPU time  unavailable (no timestamps on this queue)"),
+            }
+            println!("  wall time {:.2} ms render, {:.2} ms upload", summary.wall_ms, summary.upload_ms);
+            match summary.samples_per_second {
+                Some(sps) => println!("  samples   {} ({:.1} M samples/s)", summary.samples, sps * 1e-6),
+                None => println!("  samples   {}", summary.samples),
+            }
         }
     }
-    let out: RenderOutput = caster.render(&resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
-    out.save(output)?;
-    let info = ctx.device_info();
-    let summary = RenderSummary {
-        scene: scene.name.clone(),
-        device: info.name.clone(),
-        device_type: info.type_name().into(),
-        driver: info.driver.clone(),
-        path: "raycast",
-        width: out.width,
-        height: out.height,
-        voxels: scene.volume.dims(),
-        voxel_type: scene.volume.voxel_type().name(),
-        gpu_ns: out.gpu_ns,
-        gpu_ms: out.gpu_ns.map(|ns| ns as f64 * 1e-6),
-        wall_ms: out.wall.as_secs_f64() * 1e3,
-        upload_ms,
+    report_validation(&ctx);
+    Ok(())
+}
+
+/// One path's measurements in `vkdvr compare`.
+#[derive(Serialize)]
+struct PathTiming {
+    path: &'static str,
+    gpu_ms_median: Option<f64>,
+    gpu_ms_min: Option<f64>,
+    gpu_ms_max: Option<f64>,
+    wall_ms_median: f64,
+    samples: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    output: Option<PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    slice: Option<SliceSummary>,
+}
+
+/// The difference between the two images of `vkdvr compare`, over all pixel-channels.
+#[derive(Serialize)]
+struct ImageDifference {
+    /// RMSE over the RGB channels.
+    rmse: f64,
+    /// Largest absolute RGB difference.
+    max_abs: f64,
+    /// Largest absolute difference in alpha (1 − T).
+    alpha_max_abs: f64,
+    /// Fraction of RGB pixel-channels differing by more than half an 8-bit level.
+    frac_over_half_level: f64,
+}
+
+#[derive(Serialize)]
+struct CompareSummary {
+    scene: String,
+    device: String,
+    width: u32,
+    height: u32,
+    runs: usize,
+    warmup: usize,
+    raycast: PathTiming,
+    slice: PathTiming,
+    difference: ImageDifference,
+}
+
+/// `vkdvr compare`: both paths on one scene, warm-up then interleaved timed runs.
+fn compare(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, output: Option<&Path>) -> Result<()> {
+    anyhow::ensure!(runs > 0, "--runs must be at least 1");
+    check_slice_supported(scene)?;
+    let ctx = context(global)?;
+    let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+    let mut renderers = PathRenderers::new(&ctx);
+    let paths = [RenderPath::Raycast, RenderPath::Slice];
+    for _ in 0..warmup {
+        for p in paths {
+            renderers.render(p, &resources, scene)?;
+        }
+    }
+    let mut gpu: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut wall: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut last: [Option<(RenderOutput, Option<SliceSummary>)>; 2] = [None, None];
+    for _ in 0..runs {
+        for (i, p) in paths.into_iter().enumerate() {
+            let (out, slice) = renderers.render(p, &resources, scene)?;
+            if let Some(ns) = out.gpu_ns {
+                gpu[i].push(ns as f64 * 1e-6);
+            }
+            wall[i].push(out.wall.as_secs_f64() * 1e3);
+            last[i] = Some((out, slice));
+        }
+    }
+    let [Some((ray_out, _)), Some((slice_out, slice))] = last else {
+        anyhow::bail!("no timed run");
+    };
+    let mut outputs = [None, None];
+    if let Some(o) = output {
+        for (i, (p, out)) in paths.iter().zip([&ray_out, &slice_out]).enumerate() {
+            let path = with_suffix(o, p.name());
+            out.save(&path)?;
+            outputs[i] = Some(path);
+        }
+    }
+    let [ray_path, slice_path] = outputs;
+    let timing = |i: usize, out: &RenderOutput, output: Option<PathBuf>, slice: Option<SliceSummary>| PathTiming {
+        path: paths[i].name(),
+        gpu_ms_median: (gpu[i].len() == runs).then(|| median(&gpu[i])),
+        gpu_ms_min: gpu[i].iter().copied().reduce(f64::min),
+        gpu_ms_max: gpu[i].iter().copied().reduce(f64::max),
+        wall_ms_median: median(&wall[i]),
         samples: out.samples,
-        samples_per_second: out.samples_per_second(),
-        readback: out.readback,
-        output: output.to_path_buf(),
+        output,
+        slice,
+    };
+    let (rmse, max_abs) = image_difference(&ray_out.pixels, &slice_out.pixels);
+    let alpha_max_abs = ray_out
+        .pixels
+        .iter()
+        .zip(&slice_out.pixels)
+        .map(|(a, b)| (a[3] as f64 - b[3] as f64).abs())
+        .fold(0.0, f64::max);
+    let channels = ray_out.pixels.len().max(1) * 3;
+    let over = ray_out
+        .pixels
+        .iter()
+        .zip(&slice_out.pixels)
+        .flat_map(|(a, b)| (0..3).map(move |c| (a[c] as f64 - b[c] as f64).abs()))
+        .filter(|&d| d > 1.0 / 510.0)
+        .count();
+    let summary = CompareSummary {
+        scene: scene.name.clone(),
+        device: ctx.device_info().name.clone(),
+        width: scene.width,
+        height: scene.height,
+        runs,
+        warmup,
+        raycast: timing(0, &ray_out, ray_path, None),
+        slice: timing(1, &slice_out, slice_path, slice),
+        difference: ImageDifference {
+            rmse,
+            max_abs,
+            alpha_max_abs,
+            frac_over_half_level: over as f64 / channels as f64,
+        },
     };
     if global.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        let d = scene.volume.dims();
         println!(
-            "rendered `{}` ({}x{}x{} {}) by ray casting on {} ({})",
-            summary.scene, d[0], d[1], d[2], summary.voxel_type, summary.device, summary.device_type
+            "compare `{}` at {}x{} on {}: {runs} interleaved timed runs per path after {warmup} warm-up",
+            summary.scene, summary.width, summary.height, summary.device
         );
-        println!("  image     {}x{} -> {}", out.width, out.height, output.display());
-        match summary.gpu_ms {
-            Some(ms) => println!("  GPU time  {ms:.2} ms (timestamps)"),
-            None => println!("  GPU time  unavailable (no timestamps on this queue)"),
+        for t in [&summary.raycast, &summary.slice] {
+            let gpu = match (t.gpu_ms_median, t.gpu_ms_min, t.gpu_ms_max) {
+                (Some(m), Some(lo), Some(hi)) => format!("GPU {m:.2} ms (min {lo:.2}, max {hi:.2})"),
+                _ => "GPU time unavailable".into(),
+            };
+            println!("  {:<8} {gpu}, wall {:.2} ms, {} samples", t.path, t.wall_ms_median, t.samples);
+            if let Some(s) = &t.slice {
+                println!("           {}", s.describe());
+            }
+            if let Some(o) = &t.output {
+                println!("           -> {}", o.display());
+            }
         }
-        println!("  wall time {:.2} ms render, {:.2} ms upload", summary.wall_ms, upload_ms);
-        match summary.samples_per_second {
-            Some(sps) => println!("  samples   {} ({:.1} M samples/s)", out.samples, sps * 1e-6),
-            None => println!("  samples   {}", out.samples),
-        }
+        let d = &summary.difference;
+        println!(
+            "  difference (slice − raycast, linear RGB): RMSE {:.3e}, max abs {:.3e}, alpha max abs {:.3e}, {:.2} % of \
+             channels off by more than 1/510",
+            d.rmse,
+            d.max_abs,
+            d.alpha_max_abs,
+            100.0 * d.frac_over_half_level
+        );
     }
     report_validation(&ctx);
     Ok(())
@@ -381,18 +791,14 @@ fn devices(global: &GlobalArgs) -> Result<()> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        None => render_scene(&cli.global, &Scene::demo()?, Path::new("vkdvr-demo.png"), false),
-        Some(Command::Demo { output }) => render_scene(&cli.global, &Scene::demo()?, &output, false),
-        Some(Command::PlanBench { scenes, runs, output, size }) => plan_bench(&cli.global, &scenes, runs, &output, size),
-        Some(Command::Render { scene, output, width, height, explain }) => {
-            let mut scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
-            if let Some(w) = width {
-                scene.width = w;
-            }
-            if let Some(h) = height {
-                scene.height = h;
-            }
-            render_scene(&cli.global, &scene, &output, explain)
+        None => render_scene(&cli.global, &Scene::demo()?, Path::new("vkdvr-demo.png"), false, PathArg::Raycast),
+        Some(Command::Demo { output }) => render_scene(&cli.global, &Scene::demo()?, &output, false, PathArg::Raycast),
+        Some(Command::PlanBench { scenes, runs, output, size }) => {
+            plan_bench(&cli.global, &scenes, runs, &output, size)
+        }
+        Some(Command::Render { scene, output, width, height, explain, path }) => {
+            let scene = load_sized(&scene, width, height)?;
+            render_scene(&cli.global, &scene, &output, explain, path)
         }
         Some(Command::Devices) => devices(&cli.global),
         Some(Command::Info { file }) => {
@@ -410,7 +816,23 @@ fn run(cli: Cli) -> Result<()> {
             report_validation(&ctx);
             Ok(())
         }
+        Some(Command::Compare { scene, width, height, runs, warmup, output }) => {
+            let scene = load_sized(&scene, width, height)?;
+            compare(&cli.global, &scene, runs, warmup, output.as_deref())
+        }
     }
+}
+
+/// Loads a scene file and applies `--width` / `--height`.
+fn load_sized(path: &Path, width: Option<u32>, height: Option<u32>) -> Result<Scene> {
+    let mut scene = Scene::load(path).with_context(|| format!("loading {}", path.display()))?;
+    if let Some(w) = width {
+        scene.width = w;
+    }
+    if let Some(h) = height {
+        scene.height = h;
+    }
+    Ok(scene)
 }
 
 fn main() -> ExitCode {

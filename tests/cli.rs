@@ -101,11 +101,132 @@ fn info_describes_a_shared_volume_and_refuses_garbage() {
 fn shared_data_scenes_render() {
     for scene in ["scenes/data/stent.toml", "scenes/data/brainsmall.toml", "scenes/data/lung1_ct.toml"] {
         let out_png = temp_path(&format!("{}.png", scene.replace('/', "_")));
-        let out = vkdvr(&["--json", "render", scene, "-o", out_png.to_str().unwrap(), "--width", "48", "--height", "40"]);
+        let out =
+            vkdvr(&["--json", "render", scene, "-o", out_png.to_str().unwrap(), "--width", "48", "--height", "40"]);
         assert!(out.status.success(), "{scene}: {}", String::from_utf8_lossy(&out.stderr));
         let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert!(summary["samples"].as_u64().unwrap() > 0, "{scene}");
         let img = image::open(&out_png).unwrap().to_rgb8();
         assert!(img.pixels().any(|p| p[0] > 60), "{scene}: the volume must be visible");
+    }
+}
+
+#[test]
+fn render_both_paths_writes_two_images_and_two_summaries() {
+    let out_png = temp_path("both.png");
+    let out = vkdvr(&[
+        "--json",
+        "render",
+        "scenes/marschner-lobb.toml",
+        "--path",
+        "both",
+        "-o",
+        out_png.to_str().unwrap(),
+        "--width",
+        "32",
+        "--height",
+        "24",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("validation: 0 error(s), 0 warning(s)"), "{stderr}");
+    let summaries: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let list = summaries.as_array().expect("--path both prints an array of two summaries");
+    assert_eq!(list.len(), 2);
+    assert_eq!(list[0]["path"], "raycast");
+    assert_eq!(list[1]["path"], "slice");
+    assert!(list[0].get("slice").is_none(), "{}", list[0]);
+    let slice = &list[1]["slice"];
+    assert_eq!(slice["geometry"], "object-aligned");
+    assert_eq!(slice["accumulator"], "rgba32f");
+    assert_eq!(slice["slices_per_dispatch"], 64);
+    assert_eq!(slice["slices"], 41, "one slab per voxel layer of the 41³ volume: {slice}");
+    for (summary, suffix) in list.iter().zip(["raycast", "slice"]) {
+        assert!(summary["samples"].as_u64().unwrap() > 0);
+        let path = temp_path(&format!("both-{suffix}.png"));
+        assert_eq!(summary["output"].as_str().unwrap(), path.to_str().unwrap());
+        let img = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (32, 24));
+        assert!(img.pixels().any(|p| p[0] > 60), "{suffix}: the volume must be visible");
+    }
+    assert!(!out_png.exists(), "--path both writes only the suffixed files");
+    // Text mode prints both summaries.
+    let text = vkdvr(&[
+        "render",
+        "scenes/marschner-lobb.toml",
+        "--path",
+        "both",
+        "-o",
+        out_png.to_str().unwrap(),
+        "--width",
+        "16",
+        "--height",
+        "16",
+    ]);
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(text.status.success(), "{}", String::from_utf8_lossy(&text.stderr));
+    assert!(stdout.contains("by ray casting") && stdout.contains("by slice compositing"), "{stdout}");
+    assert_eq!(stdout.matches("GPU time").count(), 2, "{stdout}");
+}
+
+#[test]
+fn compare_prints_both_paths_and_their_difference() {
+    let scene = temp_path("compare.toml");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/marschner-lobb.toml")).unwrap();
+    let scene_text =
+        text + "\n[slice]\ngeometry = \"view\"\nslices_per_dispatch = \"all\"\naccumulator = \"rgba16f\"\n";
+    std::fs::write(&scene, scene_text).unwrap();
+    let out = vkdvr(&["--json", "compare", scene.to_str().unwrap(), "--width", "24", "--height", "24", "--runs", "2"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("validation: 0 error(s), 0 warning(s)"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!((summary["width"].as_u64(), summary["runs"].as_u64()), (Some(24), Some(2)));
+    for path in ["raycast", "slice"] {
+        let t = &summary[path];
+        assert_eq!(t["path"], path);
+        assert!(t["samples"].as_u64().unwrap() > 0, "{t}");
+        assert!(t["wall_ms_median"].as_f64().unwrap() > 0.0, "{t}");
+        assert!(t["gpu_ms_median"].as_f64().is_some(), "{t}");
+    }
+    let slice = &summary["slice"]["slice"];
+    assert_eq!(slice["geometry"], "view-aligned");
+    assert_eq!(slice["slices_per_dispatch"], "all");
+    assert_eq!(slice["accumulator"], "rgba16f");
+    assert_eq!(slice["dispatches"], 1);
+    let d = &summary["difference"];
+    let (rmse, max) = (d["rmse"].as_f64().unwrap(), d["max_abs"].as_f64().unwrap());
+    // Two discretizations of one integral: close, not identical.
+    assert!(rmse > 0.0 && rmse <= max && max < 0.25, "{d}");
+    // Text mode names both paths and the difference.
+    let text = vkdvr(&["compare", scene.to_str().unwrap(), "--width", "16", "--height", "16", "--runs", "1"]);
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(text.status.success(), "{}", String::from_utf8_lossy(&text.stderr));
+    assert!(stdout.contains("raycast") && stdout.contains("slice") && stdout.contains("RMSE"), "{stdout}");
+    // The slice path refuses scenes with features it does not implement, and says which.
+    let shaded = vkdvr(&["compare", "scenes/modes/ml-shaded.toml", "--width", "8", "--height", "8"]);
+    assert!(!shaded.status.success());
+    let stderr = String::from_utf8_lossy(&shaded.stderr);
+    assert!(stderr.contains("shading") && stderr.contains("--path raycast"), "{stderr}");
+}
+
+#[test]
+fn bad_slice_sections_are_clear_errors() {
+    let base = "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0, 1, 1, 1, 0.5]]\n[slice]\n";
+    let cases = [
+        ("geometry = \"oblique\"", "geometry `oblique`: use \"object\" or \"view\""),
+        ("accumulator = \"rgba64f\"", "accumulator `rgba64f`"),
+        ("slices_per_dispatch = 0", "slices_per_dispatch 0"),
+        ("geometry = \"view\"\nslices_per_voxel = 4", "`slices_per_voxel` is for geometry = \"object\""),
+    ];
+    for (i, (section, needle)) in cases.iter().enumerate() {
+        let path = temp_path(&format!("bad-slice-{i}.toml"));
+        std::fs::write(&path, format!("{base}{section}\n")).unwrap();
+        let out = vkdvr(&["render", path.to_str().unwrap(), "--path", "slice", "--width", "8", "--height", "8"]);
+        assert!(!out.status.success(), "{section}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let name = format!("bad-slice-{i}.toml");
+        assert!(stderr.contains(&name) && stderr.contains("[slice]") && stderr.contains(needle), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
     }
 }
