@@ -26,9 +26,11 @@ log=$out/make-reports.log
 mkdir -p "$out"
 extra=("$@")
 
+# Before the log is truncated (it is tracked: truncating it first would mark the tree dirty).
+rev=$(git describe --always --dirty 2>/dev/null || echo '?')
 {
     echo "# docs/make-reports.sh $* — $(date -u +%Y-%m-%dT%H:%M:%SZ)"
-    echo "# $(git describe --always --dirty 2>/dev/null || echo '?'), $(nproc) cores"
+    echo "# $rev, $(nproc) cores"
 } >"$log"
 
 start=$(date +%s)
