@@ -54,6 +54,9 @@ pub struct SweepOptions {
     pub slices_per_voxel: Vec<u32>,
     /// Slices per dispatch of every slice polyline but the K sweep.
     pub slice_k: u32,
+    /// Also the main slice polyline with manual trilinear (on integer volumes the hardware
+    /// filter's fixed-point weights floor the error of both paths).
+    pub slice_manual: bool,
     /// Low-precision accumulators with their K, each a polyline over the `slices_per_voxel` up
     /// to `accumulator_max_slices_per_voxel` (RGBA32F at `slice_k` is the main polyline). An
     /// accumulator is rounded only when a dispatch stores it, so K = 1 is the classical
@@ -120,7 +123,8 @@ impl SweepOptions {
     /// The report sweeps. Ray caster: steps 2 … `min_step` voxels for the main polylines, 1 …
     /// 1/16 for the others, tables of 64, 256 and 1024 entries besides 4096, ε = 1/510 and 0.01,
     /// pre-integration with 256² entries at steps 2 … 1/16. Slices:
-    /// object-aligned 1, 2, 4, 8, 16 slices per voxel with RGBA32F at K = 64, RGBA16F and RGBA8 at
+    /// object-aligned 1, 2, 4, 8, 16 slices per voxel with RGBA32F at K = 64 (hardware and manual
+    /// trilinear), RGBA16F and RGBA8 at
     /// K = 1 and RGBA8 at K = 64 up to 4 per voxel, view-aligned at 1 … 1/16 voxel, and K = 1,
     /// 8, 64, all at one slice per voxel.
     pub fn full(min_step: f64) -> Self {
@@ -133,6 +137,7 @@ impl SweepOptions {
             preintegration: PreintegrationSweep::for_resolutions(&[256]),
             slices_per_voxel: doublings(16),
             slice_k: 64,
+            slice_manual: true,
             accumulators: vec![
                 (AccumulatorFormat::Rgba16F, 1),
                 (AccumulatorFormat::Rgba8, 1),
@@ -158,6 +163,7 @@ impl SweepOptions {
             preintegration: vec![PreintegrationSweep { resolution: 256, steps: vec![1.0, 0.5] }],
             slices_per_voxel: vec![1, 2],
             slice_k: 64,
+            slice_manual: false,
             accumulators: vec![(AccumulatorFormat::Rgba8, 1)],
             accumulator_max_slices_per_voxel: 2,
             view_steps: vec![0.5],
@@ -167,7 +173,7 @@ impl SweepOptions {
     }
 
     /// Drops every polyline but the main ones (ray caster: hardware and manual trilinear at the
-    /// base table; slices: object-aligned RGBA32F).
+    /// base table; slices: object-aligned RGBA32F, with manual trilinear too if `slice_manual`).
     pub fn main_only(&mut self) {
         self.lut_resolutions.clear();
         self.early_terminations.clear();
@@ -356,25 +362,27 @@ pub fn accumulator_label(format: AccumulatorFormat) -> String {
     accumulator_name(format).to_uppercase()
 }
 
-/// The slice path's sweeps on top of `base` (hardware trilinear, the base table, front to
-/// back, no early termination, background kept):
+/// The slice path's sweeps on top of `base` (hardware trilinear unless said otherwise, the base
+/// table, front to back, no early termination, background kept):
 ///
 /// - object-aligned, `slices_per_voxel` r = 1, 2, 4, … with RGBA32F at K = `slice_k`, then each
 ///   low-precision accumulator at its K (up to `accumulator_max_slices_per_voxel`): the slab
 ///   spacing plays the step's role, `settings.step = Voxels(1 / r)` (the runner replaces it by
 ///   the plan's slab thickness, which differs for anisotropic volumes);
+/// - the same RGBA32F polyline with manual trilinear, if `slice_manual`;
 /// - view-aligned at `view_steps` (the slab spacing is `settings.step`), RGBA32F;
 /// - K = `dispatch_sizes` at `k_sweep_slices_per_voxel`, RGBA32F: one polyline at one step whose
 ///   points are labelled by K (time only: K must not change the image).
 pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedPoint> {
-    let settings = |step: f64| RenderSettings {
+    let filtered = |step: f64, filtering: Filtering| RenderSettings {
         step: StepSize::Voxels(step),
         lut_resolution: sweep.base_lut,
-        filtering: Filtering::Hardware,
+        filtering,
         early_termination: None,
         preintegration: None,
         ..base.clone()
     };
+    let settings = |step: f64| filtered(step, Filtering::Hardware);
     let slicing = |geometry: SliceGeometry, accumulator: AccumulatorFormat, k: u32| SliceSettings {
         geometry,
         order: SliceOrder::FrontToBack,
@@ -392,6 +400,15 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
             method: Method::Slice(slicing(object(r), format, k)),
             setting: setting.clone(),
             settings: settings(1.0 / r as f64),
+            label: None,
+        }));
+    }
+    if sweep.slice_manual {
+        let setting = format!("object-aligned, RGBA32F, K {}, manual", k_label(k));
+        points.extend(sweep.slices_per_voxel.iter().map(|&r| PlannedPoint {
+            method: Method::Slice(slicing(object(r), AccumulatorFormat::Rgba32F, k)),
+            setting: setting.clone(),
+            settings: filtered(1.0 / r as f64, Filtering::Manual),
             label: None,
         }));
     }
@@ -457,6 +474,8 @@ mod tests {
         let full = plan(&RenderSettings::default(), &SweepOptions::full(1.0 / 128.0));
         assert_eq!(full.iter().filter(|p| p.setting == "manual, LUT 4096").count(), 9);
         assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64").count(), 5);
+        let manual = full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64, manual");
+        assert!(manual.clone().count() == 5 && manual.clone().all(|p| p.settings.filtering == Filtering::Manual));
         assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA8, K 1").count(), 3);
         assert_eq!(full.iter().filter(|p| p.settings.preintegration.is_some()).count(), 6);
         assert_eq!(PreintegrationSweep::for_resolutions(&[256, 1024])[1].steps, vec![1.0, 0.25]);

@@ -164,8 +164,14 @@ fn hardware_main(p: &StudyPoint, lut: Option<u32>) -> bool {
     plain_raycast(p) && p.filtering == "hardware" && p.early_termination.is_none() && Some(p.lut_resolution) == lut
 }
 
-/// Slice points labelled by their step (not the K sweep) with this geometry and accumulator.
-fn slice_polyline<'a>(report: &'a StudyReport, geometry: &str, accumulator: &str) -> Vec<&'a StudyPoint> {
+/// Slice points labelled by their step (not the K sweep) with this geometry, accumulator and
+/// filtering, at the K of the main slice polylines.
+fn slice_polyline<'a>(
+    report: &'a StudyReport,
+    geometry: &str,
+    accumulator: &str,
+    filtering: &str,
+) -> Vec<&'a StudyPoint> {
     let k = report
         .points
         .iter()
@@ -176,6 +182,7 @@ fn slice_polyline<'a>(report: &'a StudyReport, geometry: &str, accumulator: &str
         .points
         .iter()
         .filter(|p| p.method == "slice" && p.labelled_by_step() && p.path.slices_per_dispatch == k)
+        .filter(|p| p.filtering == filtering)
         .filter(|p| {
             p.path.slice_geometry.as_deref() == Some(geometry) && p.path.accumulator.as_deref() == Some(accumulator)
         })
@@ -373,44 +380,46 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
             out.push(format!("Pre-integration {n}×{n} against hardware trilinear without it: {}.", parts.join("; ")));
         }
     }
-    // Slices against the ray caster at the same step.
-    let object = slice_polyline(report, "object-aligned", "rgba32f");
-    let pairs: Vec<(&StudyPoint, &StudyPoint)> = object
-        .iter()
-        .filter_map(|s| hw.iter().find(|h| same_step(h.step_voxels, s.step_voxels)).map(|h| (*s, *h)))
-        .collect();
-    if !pairs.is_empty() {
-        let time: Vec<f64> = pairs.iter().map(|(s, h)| s.timing.time_ms() / h.timing.time_ms()).collect();
-        let error: Vec<f64> = pairs.iter().map(|(s, h)| s.error.rmse / h.error.rmse).collect();
-        let parts: Vec<String> = pairs
+    // Slices against the ray caster at the same step and filtering.
+    let object = slice_polyline(report, "object-aligned", "rgba32f", "hardware");
+    let object_manual = slice_polyline(report, "object-aligned", "rgba32f", "manual");
+    for (slices, rays, filtering) in [(&object, &hw, "hardware"), (&object_manual, &manual, "manual")] {
+        let pairs: Vec<(&StudyPoint, &StudyPoint)> = slices
             .iter()
-            .map(|(s, h)| {
-                format!(
-                    "Δ = {}: {:.3} ms / RMSE {:.2e} against {:.3} ms / {:.2e}",
-                    step_label(s.step_voxels),
-                    s.timing.time_ms(),
-                    s.error.rmse,
-                    h.timing.time_ms(),
-                    h.error.rmse
-                )
-            })
+            .filter_map(|s| rays.iter().find(|h| same_step(h.step_voxels, s.step_voxels)).map(|h| (*s, *h)))
             .collect();
-        out.push(format!(
-            "Object-aligned slices (RGBA32F) against the ray caster (hardware, no early termination) at the same \
-             step: {} the time, {} the RMSE ({}).",
-            ratio_range(&time),
-            ratio_range(&error),
-            parts.join("; ")
-        ));
-    } else if !object.is_empty() && !hw.is_empty() {
-        out.push(
-            "Object-aligned slab thicknesses match no ray-caster step (anisotropic spacing along the slicing axis): \
-             compare them on the plots."
-                .into(),
-        );
+        if !pairs.is_empty() {
+            let time: Vec<f64> = pairs.iter().map(|(s, h)| s.timing.time_ms() / h.timing.time_ms()).collect();
+            let error: Vec<f64> = pairs.iter().map(|(s, h)| s.error.rmse / h.error.rmse).collect();
+            let parts: Vec<String> = pairs
+                .iter()
+                .map(|(s, h)| {
+                    format!(
+                        "Δ = {}: {:.3} ms / RMSE {:.2e} against {:.3} ms / {:.2e}",
+                        step_label(s.step_voxels),
+                        s.timing.time_ms(),
+                        s.error.rmse,
+                        h.timing.time_ms(),
+                        h.error.rmse
+                    )
+                })
+                .collect();
+            out.push(format!(
+                "Object-aligned slices (RGBA32F, {filtering} trilinear) against the ray caster ({filtering}, no early \
+                 termination) at the same step: {} the time, {} the RMSE ({}).",
+                ratio_range(&time),
+                ratio_range(&error),
+                parts.join("; ")
+            ));
+        } else if !slices.is_empty() && !rays.is_empty() {
+            out.push(format!(
+                "Object-aligned slab thicknesses ({filtering} trilinear) match no ray-caster step (anisotropic \
+                 spacing along the slicing axis): compare them on the plots."
+            ));
+        }
     }
     // View-aligned against object-aligned slices at the same spacing.
-    let view = slice_polyline(report, "view-aligned", "rgba32f");
+    let view = slice_polyline(report, "view-aligned", "rgba32f", "hardware");
     let pairs: Vec<String> = view
         .iter()
         .filter_map(|v| {
