@@ -60,10 +60,11 @@ done
 study stiff-w0.002 stiff-w0.002 --preintegration 256,1024
 
 # Real data: long rays (up to ~330 voxels; lung1_ct's 0.57 mm in-plane spacing makes ~800
-# steps of one voxel), so the main polylines stop at 1/16 voxel (lung1_ct: 1/8).
+# steps of one voxel), so the main polylines stop at 1/16 voxel (lung1_ct: 1/8). lung1_ct's
+# object-aligned slabs run along z, whose voxels are 8.8 in-plane voxels deep: 1 … 64 per voxel.
 study stent stent --min-step 0.0625
 study brainsmall brainsmall --min-step 0.0625
-study lung1_ct lung1_ct --min-step 0.125
+study lung1_ct lung1_ct --min-step 0.125 --max-slices-per-voxel 64
 rm -f "$out/.load-error" "$out/.probe.png"
 echo "total: $(($(date +%s) - start)) s" >>"$log"
 echo "done: $out"

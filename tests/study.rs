@@ -102,6 +102,9 @@ fn quick_study_writes_sane_files() {
     let rgba8 = report.series_points("slice: object-aligned, RGBA8, K 1");
     assert_eq!(rgba8.len(), 2);
     assert!(rgba8[1].error.rmse > 2.0 * object[1].error.rmse, "{} vs {}", rgba8[1].error.rmse, object[1].error.rmse);
+    let drift: Vec<f64> = rgba8.iter().map(|p| p.accumulator_error.expect("against the RGBA32F image").rmse).collect();
+    assert!(drift[0] > 0.0 && drift[1] > drift[0], "{drift:?}");
+    assert!(object.iter().all(|p| p.accumulator_error.is_none()));
     // Pre-integration renders and converges too (no replay).
     let pre = report.series_points("raycast: hardware, LUT 4096, pre-integrated 256×256");
     assert_eq!(pre.len(), 2);

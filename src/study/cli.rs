@@ -41,7 +41,8 @@ pub struct StudyArgs {
     /// Untimed warm-up runs per point (default 1).
     #[arg(long)]
     pub warmup: Option<usize>,
-    /// Finest step of the two main polylines, in voxels (default 1/128 = 0.0078125).
+    /// Finest step of the two main polylines, in voxels (default 1/128 = 0.0078125); no other
+    /// polyline goes finer, and slices go up to 1/min_step per voxel.
     #[arg(long)]
     pub min_step: Option<f64>,
     /// Coarsest step of the two main polylines, in voxels (default 2).
@@ -58,7 +59,7 @@ pub struct StudyArgs {
     /// Which rendering paths to sweep.
     #[arg(long, value_enum, default_value_t = StudyPaths::Both)]
     pub path: StudyPaths,
-    /// Largest object-aligned slices per voxel (powers of two from 1; default 16).
+    /// Largest object-aligned slices per voxel (powers of two from 1; default 1/min_step).
     #[arg(long)]
     pub max_slices_per_voxel: Option<u32>,
     /// Pre-integration table resolutions, comma-separated (default 256; up to 256 at steps
@@ -100,15 +101,18 @@ impl StudyArgs {
         o.replay = !self.no_replay;
         o.cache_dir = self.cache.clone();
         if !self.quick && (self.min_step.is_some() || self.max_step.is_some()) {
-            let full = SweepOptions::full(self.min_step.unwrap_or(1.0 / 128.0));
-            o.sweep.steps = halvings(self.max_step.unwrap_or(2.0), self.min_step.unwrap_or(1.0 / 128.0));
-            o.sweep.short_steps = full.short_steps;
+            let min_step = self.min_step.unwrap_or(1.0 / 128.0);
+            o.sweep = SweepOptions::full(min_step);
+            o.sweep.steps = halvings(self.max_step.unwrap_or(2.0), min_step);
         }
         if let Some(r) = self.max_slices_per_voxel {
             o.sweep.slices_per_voxel = doublings(r);
         }
         if let Some(res) = &self.preintegration {
             o.sweep.preintegration = PreintegrationSweep::for_resolutions(res);
+        }
+        if let (false, Some(min_step)) = (self.quick, self.min_step) {
+            o.sweep.limit_to(min_step);
         }
         if self.steps_only {
             o.sweep.main_only();

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use crate::error::{Error, Result};
+use crate::render::slice::MAX_SLICES_PER_VOXEL;
 use crate::render::{AccumulatorFormat, SliceGeometry, SliceOrder, SliceSettings};
 use crate::scene::{Filtering, Preintegration, RenderSettings, StepSize};
 use crate::study::method::{accumulator_name, k_label, Method};
@@ -54,9 +55,10 @@ pub struct SweepOptions {
     pub slices_per_voxel: Vec<u32>,
     /// Slices per dispatch of every slice polyline but the K sweep.
     pub slice_k: u32,
-    /// Also the main slice polyline with manual trilinear (on integer volumes the hardware
-    /// filter's fixed-point weights floor the error of both paths).
-    pub slice_manual: bool,
+    /// The main slice polyline also with manual trilinear, up to this many slices per voxel
+    /// (on integer volumes the hardware filter's fixed-point weights floor the error of both
+    /// paths); `None`: no manual polyline.
+    pub slice_manual: Option<u32>,
     /// Low-precision accumulators with their K, each a polyline over the `slices_per_voxel` up
     /// to `accumulator_max_slices_per_voxel` (RGBA32F at `slice_k` is the main polyline). An
     /// accumulator is rounded only when a dispatch stores it, so K = 1 is the classical
@@ -122,9 +124,9 @@ pub fn halvings(start: f64, min: f64) -> Vec<f64> {
 impl SweepOptions {
     /// The report sweeps. Ray caster: steps 2 … `min_step` voxels for the main polylines, 1 …
     /// 1/16 for the others, tables of 64, 256 and 1024 entries besides 4096, ε = 1/510 and 0.01,
-    /// pre-integration with 256² entries at steps 2 … 1/16. Slices:
-    /// object-aligned 1, 2, 4, 8, 16 slices per voxel with RGBA32F at K = 64 (hardware and manual
-    /// trilinear), RGBA16F and RGBA8 at
+    /// pre-integration with 256² entries at steps 2 … 1/16. Slices: object-aligned 1, 2, 4, …
+    /// `1/min_step` slices per voxel with RGBA32F at K = 64 (manual trilinear up to 16),
+    /// RGBA16F and RGBA8 at
     /// K = 1 and RGBA8 at K = 64 up to 4 per voxel, view-aligned at 1 … 1/16 voxel, and K = 1,
     /// 8, 64, all at one slice per voxel.
     pub fn full(min_step: f64) -> Self {
@@ -135,9 +137,9 @@ impl SweepOptions {
             lut_resolutions: vec![64, 256, 1024],
             early_terminations: vec![1.0 / 510.0, 0.01],
             preintegration: PreintegrationSweep::for_resolutions(&[256]),
-            slices_per_voxel: doublings(16),
+            slices_per_voxel: doublings((1.0 / min_step).round().clamp(1.0, MAX_SLICES_PER_VOXEL as f64) as u32),
             slice_k: 64,
-            slice_manual: true,
+            slice_manual: Some(16),
             accumulators: vec![
                 (AccumulatorFormat::Rgba16F, 1),
                 (AccumulatorFormat::Rgba8, 1),
@@ -163,7 +165,7 @@ impl SweepOptions {
             preintegration: vec![PreintegrationSweep { resolution: 256, steps: vec![1.0, 0.5] }],
             slices_per_voxel: vec![1, 2],
             slice_k: 64,
-            slice_manual: false,
+            slice_manual: None,
             accumulators: vec![(AccumulatorFormat::Rgba8, 1)],
             accumulator_max_slices_per_voxel: 2,
             view_steps: vec![0.5],
@@ -173,7 +175,8 @@ impl SweepOptions {
     }
 
     /// Drops every polyline but the main ones (ray caster: hardware and manual trilinear at the
-    /// base table; slices: object-aligned RGBA32F, with manual trilinear too if `slice_manual`).
+    /// base table; slices: object-aligned RGBA32F, hardware and (`slice_manual`) manual
+    /// trilinear).
     pub fn main_only(&mut self) {
         self.lut_resolutions.clear();
         self.early_terminations.clear();
@@ -181,6 +184,18 @@ impl SweepOptions {
         self.accumulators.clear();
         self.view_steps.clear();
         self.dispatch_sizes.clear();
+    }
+
+    /// Drops the steps finer than `min_step` from the secondary polylines (tables, thresholds,
+    /// pre-integration, view-aligned slices), so none goes below the main ones.
+    pub fn limit_to(&mut self, min_step: f64) {
+        let keep = |s: &f64| *s >= min_step * (1.0 - 1e-9);
+        self.short_steps.retain(keep);
+        self.view_steps.retain(keep);
+        for p in &mut self.preintegration {
+            p.steps.retain(keep);
+        }
+        self.preintegration.retain(|p| !p.steps.is_empty());
     }
 
     /// Drops every slice polyline.
@@ -369,7 +384,7 @@ pub fn accumulator_label(format: AccumulatorFormat) -> String {
 ///   low-precision accumulator at its K (up to `accumulator_max_slices_per_voxel`): the slab
 ///   spacing plays the step's role, `settings.step = Voxels(1 / r)` (the runner replaces it by
 ///   the plan's slab thickness, which differs for anisotropic volumes);
-/// - the same RGBA32F polyline with manual trilinear, if `slice_manual`;
+/// - the same RGBA32F polyline with manual trilinear, up to `slice_manual` slices per voxel;
 /// - view-aligned at `view_steps` (the slab spacing is `settings.step`), RGBA32F;
 /// - K = `dispatch_sizes` at `k_sweep_slices_per_voxel`, RGBA32F: one polyline at one step whose
 ///   points are labelled by K (time only: K must not change the image).
@@ -403,9 +418,9 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
             label: None,
         }));
     }
-    if sweep.slice_manual {
+    if let Some(max_r) = sweep.slice_manual {
         let setting = format!("object-aligned, RGBA32F, K {}, manual", k_label(k));
-        points.extend(sweep.slices_per_voxel.iter().map(|&r| PlannedPoint {
+        points.extend(sweep.slices_per_voxel.iter().filter(|&&r| r <= max_r).map(|&r| PlannedPoint {
             method: Method::Slice(slicing(object(r), AccumulatorFormat::Rgba32F, k)),
             setting: setting.clone(),
             settings: filtered(1.0 / r as f64, Filtering::Manual),
@@ -473,12 +488,18 @@ mod tests {
         assert!(quick.iter().filter(|p| p.method != Method::Raycast).all(|p| p.settings.early_termination.is_none()));
         let full = plan(&RenderSettings::default(), &SweepOptions::full(1.0 / 128.0));
         assert_eq!(full.iter().filter(|p| p.setting == "manual, LUT 4096").count(), 9);
-        assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64").count(), 5);
+        // Slices follow the ray caster's finest step: 1 … 128 per voxel, manual up to 16.
+        assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64").count(), 8);
         let manual = full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64, manual");
         assert!(manual.clone().count() == 5 && manual.clone().all(|p| p.settings.filtering == Filtering::Manual));
         assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA8, K 1").count(), 3);
         assert_eq!(full.iter().filter(|p| p.settings.preintegration.is_some()).count(), 6);
         assert_eq!(PreintegrationSweep::for_resolutions(&[256, 1024])[1].steps, vec![1.0, 0.25]);
+        let mut limited = SweepOptions::full(0.125);
+        limited.limit_to(0.125);
+        assert_eq!(limited.short_steps, vec![1.0, 0.5, 0.25, 0.125]);
+        assert_eq!(limited.slices_per_voxel, vec![1, 2, 4, 8]);
+        assert_eq!(limited.preintegration[0].steps.last(), Some(&0.125));
         let mut main = SweepOptions::quick();
         main.main_only();
         assert_eq!(plan(&RenderSettings::default(), &main).len(), 10);

@@ -66,7 +66,8 @@ pub fn csv(report: &StudyReport) -> String {
          slice_geometry,slices_per_voxel,slices_per_dispatch,accumulator,order,slices,dispatches,\
          runs,warmup,gpu_ms_median,gpu_ms_min,gpu_ms_max,wall_ms_median,samples,\
          rmse,max_abs,p99_abs,psnr_db,frac_over_half_level,transmittance_rel,observed_order,\
-         replay_rmse,replay_max_abs,replay_order,exact_tf_replay_rmse,gpu_vs_replay_rmse,gpu_vs_replay_max_abs\n",
+         replay_rmse,replay_max_abs,replay_order,exact_tf_replay_rmse,gpu_vs_replay_rmse,gpu_vs_replay_max_abs,\
+         vs_rgba32f_rmse,vs_rgba32f_max_abs\n",
     );
     let count = |n: Option<u32>| n.map(|v| v.to_string()).unwrap_or_default();
     for p in &report.points {
@@ -109,6 +110,8 @@ pub fn csv(report: &StudyReport) -> String {
             field(r.map(|r| r.exact_tf.rmse)),
             field(r.map(|r| r.gpu_vs_replay.rmse)),
             field(r.map(|r| r.gpu_vs_replay.max_abs)),
+            field(p.accumulator_error.map(|a| a.rmse)),
+            field(p.accumulator_error.map(|a| a.max_abs)),
         ];
         out += &cols.join(",");
         out.push('\n');
@@ -451,12 +454,13 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
             .filter_map(|l| {
                 object.iter().find(|o| o.path.slices_per_voxel == l.path.slices_per_voxel).map(|o| {
                     format!(
-                        "{} per voxel ({} slabs, {} dispatches): {:.2e} (RGBA32F {:.2e})",
+                        "{} per voxel ({} slabs, {} dispatches): {:.2e} (RGBA32F {:.2e}; against the RGBA32F image {})",
                         l.path.slices_per_voxel.map_or_else(|| "?".into(), |r| r.to_string()),
                         l.path.slices.map_or_else(|| "?".into(), |n| n.to_string()),
                         l.path.dispatches.map_or_else(|| "?".into(), |n| n.to_string()),
                         l.error.rmse,
-                        o.error.rmse
+                        o.error.rmse,
+                        sci(l.accumulator_error.map(|a| a.rmse))
                     )
                 })
             })
@@ -503,9 +507,9 @@ fn series_table(md: &mut String, report: &StudyReport, series: &str) {
     if slices {
         let _ = writeln!(
             md,
-            "| point | Δ | slabs | dispatches | GPU ms | samples | RMSE | max | p99 | PSNR dB | >1/510 | rel. T | p |"
+            "| point | Δ | slabs | dispatches | GPU ms | samples | RMSE | max | p99 | PSNR dB | >1/510 | rel. T | p | vs RGBA32F RMSE | vs RGBA32F max |"
         );
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     } else {
         let _ = writeln!(
             md,
@@ -532,12 +536,14 @@ fn series_table(md: &mut String, report: &StudyReport, series: &str) {
         if slices {
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {time} | {} | {errors} |",
+                "| {} | {} | {} | {} | {time} | {} | {errors} | {} | {} |",
                 p.label,
                 step_label(p.step_voxels),
                 count(p.path.slices),
                 count(p.path.dispatches),
                 p.samples,
+                sci(p.accumulator_error.map(|a| a.rmse)),
+                sci(p.accumulator_error.map(|a| a.max_abs)),
             );
         } else {
             let rp = p.replay.as_ref();
@@ -619,7 +625,8 @@ pub fn summary(report: &StudyReport) -> String {
          relative error in T; observed order p of the RMSE against the previous row. Ray caster only: the f64 replay \
          of the same scheme against the reference (discretization: step and table) with its order; the replay with \
          the exact TF (step alone); GPU against replay (f32 and sampler); pre-integrated points have no replay. \
-         Slices only: slabs traversed and dispatches recorded.\n"
+         Slices only: slabs traversed and dispatches recorded; for RGBA16F/RGBA8 accumulators the image against the \
+         RGBA32F image of the same slabs (the accumulator's rounding alone).\n"
     );
     for series in report.series() {
         let _ = writeln!(md, "### {series}\n");

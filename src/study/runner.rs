@@ -10,10 +10,10 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::reference::TfMode;
-use crate::render::SceneResources;
+use crate::render::{AccumulatorFormat, RenderOutput, SceneResources};
 use crate::scene::{Projection, Scene};
 use crate::study::ground_truth::{ground_truth, GroundTruth};
-use crate::study::method::{replay, PathParameters, Renderers};
+use crate::study::method::{replay, Method, PathParameters, Renderers};
 use crate::study::metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread};
 use crate::study::plan::{filtering_name, step_label, PlannedPoint, StudyOptions};
 use crate::vk::GpuContext;
@@ -87,6 +87,10 @@ pub struct StudyPoint {
     pub order: Option<f64>,
     /// The replay split, when replays were asked for and the path has one.
     pub replay: Option<ReplaySplit>,
+    /// Slices with an RGBA16F or RGBA8 accumulator: the image against the RGBA32F image of the
+    /// same slabs (same geometry, order, step, table and filtering, measured in the same study),
+    /// i.e. the accumulator's rounding alone, separated from the discretization.
+    pub accumulator_error: Option<ErrorMetrics>,
 }
 
 impl StudyPoint {
@@ -381,6 +385,7 @@ pub fn run_study(
             error,
             order: None,
             replay: split,
+            accumulator_error: accumulator_error(plan, &last, i),
         });
         progress.inc(1);
     }
@@ -420,6 +425,27 @@ pub fn run_study(
     report.seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
     Ok(report)
+}
+
+/// The image of slice point `i` against the RGBA32F image of the same slabs, when `i` has a
+/// low-precision accumulator and the plan has such a companion (K does not change an RGBA32F
+/// image, so any K will do).
+fn accumulator_error(plan: &[PlannedPoint], outputs: &[RenderOutput], i: usize) -> Option<ErrorMetrics> {
+    let Method::Slice(s) = &plan[i].method else { return None };
+    if s.accumulator == AccumulatorFormat::Rgba32F {
+        return None;
+    }
+    let j = plan.iter().position(|q| match &q.method {
+        Method::Slice(t) => {
+            t.accumulator == AccumulatorFormat::Rgba32F
+                && t.geometry == s.geometry
+                && t.order == s.order
+                && q.settings == plan[i].settings
+        }
+        Method::Raycast => false,
+    })?;
+    let reference: Vec<[f64; 4]> = outputs.get(j)?.pixels.iter().map(|p| p.map(f64::from)).collect();
+    Some(ErrorMetrics::compare(&outputs.get(i)?.pixels, &reference))
 }
 
 /// What a replay depends on: the method with its own settings, world step, early termination, jitter,
