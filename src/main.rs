@@ -13,7 +13,7 @@ use vkdvr::render::slice::plan_slices;
 use vkdvr::render::{
     image_difference, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry, SlicePlan, SliceSettings,
 };
-use vkdvr::scene::{CompositingMode, RenderSettings, Scene};
+use vkdvr::scene::Scene;
 use vkdvr::study::method::{accumulator_name, geometry_name, k_label, order_name};
 use vkdvr::vk::{ContextOptions, GpuContext, TransferMode, Validation};
 
@@ -336,37 +336,6 @@ impl SliceSummary {
     }
 }
 
-/// The scene features the slice path does not implement (it renders emission–absorption with
-/// no per-sample features); each would otherwise be silently ignored.
-fn slice_unsupported(settings: &RenderSettings) -> Vec<String> {
-    let mut out = Vec::new();
-    if settings.mode != CompositingMode::EmissionAbsorption {
-        out.push(format!("mode = \"{}\"", settings.mode.name()));
-    }
-    let flags = [
-        (settings.shading.is_some(), "shading"),
-        (settings.gradient_opacity.is_some(), "gradient_opacity"),
-        (settings.preintegration.is_some(), "preintegration"),
-        (!settings.clip_planes.is_empty(), "clip_planes"),
-        (settings.crop_box.is_some(), "crop_box"),
-        (settings.jitter_seed.is_some(), "jitter_seed"),
-    ];
-    out.extend(flags.iter().filter(|(on, _)| *on).map(|(_, name)| name.to_string()));
-    out
-}
-
-/// Fails with the list of [`slice_unsupported`] features, if any.
-fn check_slice_supported(scene: &Scene) -> Result<()> {
-    let unsupported = slice_unsupported(&scene.settings);
-    anyhow::ensure!(
-        unsupported.is_empty(),
-        "scene `{}` uses {}, which the slice path does not implement; render it with --path raycast",
-        scene.name,
-        unsupported.join(", ")
-    );
-    Ok(())
-}
-
 /// `out.png` → `out-raycast.png` (the suffix before the extension).
 fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
@@ -448,9 +417,7 @@ fn paths_of(path: PathArg) -> Vec<RenderPath> {
 
 fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool, path: PathArg) -> Result<()> {
     let paths = paths_of(path);
-    if paths.contains(&RenderPath::Slice) {
-        check_slice_supported(scene)?;
-    }
+    if paths.contains(&RenderPath::Slice) {}
     let ctx = context(global)?;
     let upload_start = Instant::now();
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
@@ -596,7 +563,6 @@ struct CompareSummary {
 /// `vkdvr compare`: both paths on one scene, warm-up then interleaved timed runs.
 fn compare(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, output: Option<&Path>) -> Result<()> {
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
-    check_slice_supported(scene)?;
     let ctx = context(global)?;
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
     let mut renderers = PathRenderers::new(&ctx);

@@ -203,11 +203,20 @@ fn compare_prints_both_paths_and_their_difference() {
     let stdout = String::from_utf8_lossy(&text.stdout);
     assert!(text.status.success(), "{}", String::from_utf8_lossy(&text.stderr));
     assert!(stdout.contains("raycast") && stdout.contains("slice") && stdout.contains("RMSE"), "{stdout}");
-    // The slice path refuses scenes with features it does not implement, and says which.
-    let shaded = vkdvr(&["compare", "scenes/modes/ml-shaded.toml", "--width", "8", "--height", "8"]);
-    assert!(!shaded.status.success());
-    let stderr = String::from_utf8_lossy(&shaded.stderr);
-    assert!(stderr.contains("shading") && stderr.contains("--path raycast"), "{stderr}");
+    // Features run in both paths: a shaded, clipped scene compares too.
+    let shaded = vkdvr(&["compare", "scenes/modes/ml-shaded.toml", "--width", "8", "--height", "8", "--runs", "1"]);
+    assert!(shaded.status.success(), "{}", String::from_utf8_lossy(&shaded.stderr));
+    // What the slice path cannot do is refused with the reason: jitter (planes are shared).
+    let jittered = temp_path("jittered.toml");
+    std::fs::write(
+        &jittered,
+        "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0, 1, 1, 1, 0.5]]\n[render]\njitter_seed = 3\n",
+    )
+    .unwrap();
+    let refused = vkdvr(&["render", jittered.to_str().unwrap(), "--path", "slice", "--width", "8", "--height", "8"]);
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("jitter"), "{stderr}");
 }
 
 #[test]
