@@ -417,7 +417,7 @@ fn paths_of(path: PathArg) -> Vec<RenderPath> {
 
 fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool, path: PathArg) -> Result<()> {
     let paths = paths_of(path);
-    if paths.contains(&RenderPath::Slice) {}
+
     let ctx = context(global)?;
     let upload_start = Instant::now();
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
