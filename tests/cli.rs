@@ -2,13 +2,20 @@
 
 use std::process::Command;
 
+/// Runs the binary with the validation layer required. Every command that renders reports
+/// `validation: E error(s), W warning(s)` on stderr; any non-zero count fails the test.
 fn vkdvr(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vkdvr"))
+    let out = Command::new(env!("CARGO_BIN_EXE_vkdvr"))
         .args(args)
         .env("VKDVR_VALIDATION", "required")
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
-        .expect("the binary runs")
+        .expect("the binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    for line in stderr.lines().filter(|l| l.starts_with("validation:")) {
+        assert_eq!(line, "validation: 0 error(s), 0 warning(s)", "{args:?}:\n{stderr}");
+    }
+    out
 }
 
 fn temp_path(name: &str) -> std::path::PathBuf {
