@@ -108,26 +108,7 @@ fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
             ..RenderSettings::default()
         };
         let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
-        let frame = camera.frame().unwrap();
-        let (mut worst, mut covered) = (0.0f64, 0.0);
-        for y in 0..h {
-            for x in 0..w {
-                let ray = camera.pixel_ray(&frame, x, y, w, h);
-                let b = (ray.origin - ray.direction * ray.origin.dot(ray.direction)).length();
-                let p = out.pixel(x, y);
-                covered += p[3] as f64;
-                if b < 0.9 * r {
-                    assert_eq!(p[3], 1.0, "pixel ({x}, {y}) at b = {b} must hit");
-                    let exact = (1.0 - (b / r).powi(2)).sqrt();
-                    worst = worst.max((p[0] as f64 - exact).abs());
-                } else if b > 1.1 * r {
-                    assert_eq!(p[3], 0.0, "pixel ({x}, {y}) at b = {b} must miss");
-                }
-            }
-        }
-        // Covered area ≈ π r² in pixels.
-        let pixel = 1.6 / h as f64;
-        let radius = (covered * pixel * pixel / std::f64::consts::PI).sqrt();
+        let (worst, radius) = common::sphere_isosurface_errors(&out, &camera, r, 1.6, &format!("step {step}"));
         assert!((radius - r).abs() < 0.02, "step {step}: radius {radius}");
         worst_by_step.push(worst);
     }

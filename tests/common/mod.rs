@@ -37,3 +37,37 @@ pub fn assert_no_validation_messages(ctx: &GpuContext) {
         report.messages().join("\n")
     );
 }
+
+/// Checks an orthographic render of the isosurface `|p| = r` shaded by a diffuse headlight:
+/// pixels with impact parameter b < 0.9 r must hit, those beyond 1.1 r must miss. Returns the
+/// worst error of the intensity against the analytic n·v = sqrt(1 − (b/r)²) and the radius
+/// implied by the covered area (`view_height`: the camera's orthographic image height).
+pub fn sphere_isosurface_errors(
+    out: &vkdvr::render::RenderOutput,
+    camera: &vkdvr::scene::Camera,
+    r: f64,
+    view_height: f64,
+    what: &str,
+) -> (f64, f64) {
+    let (w, h) = (out.width, out.height);
+    let frame = camera.frame().unwrap();
+    let (mut worst, mut covered) = (0.0f64, 0.0);
+    for y in 0..h {
+        for x in 0..w {
+            let ray = camera.pixel_ray(&frame, x, y, w, h);
+            let b = (ray.origin - ray.direction * ray.origin.dot(ray.direction)).length();
+            let p = out.pixel(x, y);
+            covered += p[3] as f64;
+            if b < 0.9 * r {
+                assert_eq!(p[3], 1.0, "{what}: pixel ({x}, {y}) at b = {b} must hit");
+                let exact = (1.0 - (b / r).powi(2)).sqrt();
+                worst = worst.max((p[0] as f64 - exact).abs());
+            } else if b > 1.1 * r {
+                assert_eq!(p[3], 0.0, "{what}: pixel ({x}, {y}) at b = {b} must miss");
+            }
+        }
+    }
+    // Covered area ≈ π r² in pixels.
+    let pixel = view_height / h as f64;
+    (worst, (covered * pixel * pixel / std::f64::consts::PI).sqrt())
+}
