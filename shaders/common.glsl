@@ -33,6 +33,7 @@
 // 6 to 11: features.glsl.
 #define SPEC_BACK_TO_FRONT 12
 #define SPEC_RAY_UNROLL 13
+#define SPEC_BRICK_SIZE 14
 
 // How transmittance is updated per segment (src/render/params.rs: TransmittanceUpdate).
 #define TRANSMITTANCE_COMPENSATED 0

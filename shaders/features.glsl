@@ -17,7 +17,6 @@
 #define BINDING_PREINTEGRATION_TABLE 7
 // 8: the slice path's accumulator depth (common.glsl).
 #define BINDING_OCCUPANCY 9
-#define BRICK_SIZE 8
 
 #define SPEC_MODE 6
 #define SPEC_SHADING 7

@@ -8,12 +8,13 @@
 // 1.4e-8 at x = 0.5). Above, 1 - exp(-x) loses at most 6e-8 / (1 - e^-0.5) = 1.5e-7
 // relative. The plain formula near x = 1e-3 would lose 1e-4 relative: f32 spacing next to 1
 // is 6e-8.
+//
+// Both forms are evaluated and one selected: in lock-step SIMD lanes (lavapipe, GPUs) a branch on
+// x costs every lane both sides anyway, and a select keeps the ray loop free of control flow.
 float opacity_from_optical_depth(float x) {
-    if (x < 0.5) {
-        return x * (1.0 - x * (1.0 / 2.0) * (1.0 - x * (1.0 / 3.0) * (1.0 - x * (1.0 / 4.0) * (1.0 - x * (1.0 / 5.0)
-               * (1.0 - x * (1.0 / 6.0) * (1.0 - x * (1.0 / 7.0) * (1.0 - x * (1.0 / 8.0))))))));
-    }
-    return 1.0 - exp(-x);
+    float series = x * (1.0 - x * (1.0 / 2.0) * (1.0 - x * (1.0 / 3.0) * (1.0 - x * (1.0 / 4.0) * (1.0 - x * (1.0 / 5.0)
+                   * (1.0 - x * (1.0 / 6.0) * (1.0 - x * (1.0 / 7.0) * (1.0 - x * (1.0 / 8.0))))))));
+    return x < 0.5 ? series : 1.0 - exp(-x);
 }
 
 // The largest optical depth a segment contributes. Above ~104, exp(-x) is 0 and alpha is 1 in

@@ -3,16 +3,28 @@
 // vkdvr-variant: preintegrated PREINTEGRATED
 // vkdvr-variant: skipping EMPTY_SPACE_SKIPPING
 // vkdvr-variant: preintegrated_skipping PREINTEGRATED,EMPTY_SPACE_SKIPPING
+//
+// The shape of the loop is the performance (docs/performance.md). Invocations run in lock-step
+// SIMD lanes: 8 per 256-bit vector on lavapipe, 32 per warp on NVIDIA. A lane group runs as
+// long as its slowest lane, and both sides of a divergent branch cost every lane. So:
+//   - the sample loop is one plain `for` whose body has no branch: a zero-length segment
+//     contributes zero by arithmetic, the opacity is a select, early termination is part of the
+//     loop condition (a terminated lane leaves the loop; the group leaves when all have);
+//   - empty space is left out before the sample loop, not tested inside it: the ray leaps over
+//     cubes of empty bricks (a distance map over the brick grid) from the front to its first
+//     occupied brick and from the back to its last, and samples everything between in step;
+//   - the lanes of a group are a compact 4x2 pixel block on lavapipe (8x4 in a warp of 32), not
+//     a row, so their rays stay close (similar lengths, empty space and termination).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "features.glsl"
 
-layout(local_size_x = WORKGROUP_SIZE_X, local_size_y = WORKGROUP_SIZE_Y) in;
+layout(local_size_x = WORKGROUP_SIZE_X * WORKGROUP_SIZE_Y) in;
 
-// Segments per iteration of the ray loop (src/render/plan.rs: ray_unroll). Lavapipe ends every
-// loop of an invocation after 65535 iterations in total, silently; rays with more segments take
-// RAY_UNROLL of them per iteration of the outer loop, the inner loop unrolled by the compiler.
+// Segments per iteration of the sample loop (src/render/plan.rs: ray_unroll). Lavapipe ends
+// a shader's loops after 65535 iterations in total, silently; rays with more segments take
+// RAY_UNROLL of them per iteration, the inner loop unrolled by the compiler.
 layout(constant_id = SPEC_RAY_UNROLL) const uint RAY_UNROLL = 1u;
 
 layout(set = 0, binding = BINDING_RESULT, rgba32f) uniform writeonly image2D result_image;
@@ -20,44 +32,143 @@ layout(std430, set = 0, binding = BINDING_SAMPLE_COUNTS) writeonly buffer Sample
     uint sample_counts[];
 };
 
-#ifdef EMPTY_SPACE_SKIPPING
-// 1 per brick of BRICK_SIZE^3 voxels that may absorb, 0 for empty ones (src/render/empty_space.rs).
-layout(set = 0, binding = BINDING_OCCUPANCY) uniform usampler3D occupancy_grid;
-
-bool skipping_on() { return UBER ? (features.flags.x & FLAG_EMPTY_SPACE_SKIPPING) != 0u : true; }
-
-// The brick holding the point at t.
-ivec3 brick_at(vec3 origin, vec3 direction, float t) {
-    vec3 voxel = volume_coordinate(origin + t * direction) * vec3(params.volume_dims.xyz);
-    return clamp(ivec3(floor(voxel / float(BRICK_SIZE))), ivec3(0), textureSize(occupancy_grid, 0) - 1);
+// The pixel of an invocation: the 64 invocations of a workgroup cover an 8x8 tile in Morton
+// order, so any 8 consecutive ones form a 4x2 block and any 32 an 8x4 block.
+uvec2 tile_pixel() {
+    uint i = gl_LocalInvocationIndex;
+    uvec2 local = uvec2((i & 1u) | ((i >> 1u) & 2u) | ((i >> 2u) & 4u),
+                        ((i >> 1u) & 1u) | ((i >> 2u) & 2u) | ((i >> 3u) & 4u));
+    return gl_WorkGroupID.xy * uvec2(WORKGROUP_SIZE_X, WORKGROUP_SIZE_Y) + local;
 }
 
-// Where the ray leaves `brick`.
-float brick_exit(vec3 origin, vec3 direction, ivec3 brick) {
-    vec3 dims = vec3(params.volume_dims.xyz);
-    vec3 extent = 1.0 / params.inv_extent.xyz;
-    vec3 lo = params.box_min.xyz + vec3(brick * BRICK_SIZE) / dims * extent;
-    vec3 hi = params.box_min.xyz + min(vec3((brick + 1) * BRICK_SIZE), dims) / dims * extent;
-    float exit = 3.0e38;
-    for (int axis = 0; axis < 3; ++axis) {
-        float d = direction[axis];
-        if (abs(d) < 1.0e-30) continue;
-        exit = min(exit, ((d > 0.0 ? hi[axis] : lo[axis]) - origin[axis]) / d);
-    }
-    return exit;
+#ifdef EMPTY_SPACE_SKIPPING
+// Per brick of BRICK_SIZE^3 voxels (src/render/empty_space.rs): bit 7 set where the transfer
+// function may absorb; for empty bricks, bits 0-6 hold the Chebyshev distance d >= 1, in
+// bricks, to the nearest occupied one, so the cube of bricks within d - 1 is all empty.
+layout(set = 0, binding = BINDING_OCCUPANCY) uniform usampler3D occupancy_grid;
+layout(constant_id = SPEC_BRICK_SIZE) const int BRICK_SIZE = 8;
+
+bool skipping_on() {
+    bool modes = MODE == MODE_EMISSION_ABSORPTION || MODE == MODE_ADDITIVE;
+    return UBER ? ((features.flags.x & FLAG_EMPTY_SPACE_SKIPPING) != 0u
+                   && (features.flags.z == MODE_EMISSION_ABSORPTION || features.flags.z == MODE_ADDITIVE))
+                : modes;
+}
+
+// One step over the distance map at the point `voxel` (voxel units) of the ray
+// voxel(t) = voxel_origin + t * voxel_direction: whether the brick there is occupied, and
+// where the ray enters and leaves the cube of empty bricks around it.
+bool classify_bricks(vec3 voxel, vec3 voxel_origin, vec3 inverse_voxel_direction,
+                     out float cube_entry, out float cube_exit) {
+    ivec3 grid = textureSize(occupancy_grid, 0);
+    ivec3 brick = clamp(ivec3(floor(voxel / float(BRICK_SIZE))), ivec3(0), grid - 1);
+    uint code = texelFetch(occupancy_grid, brick, 0).r;
+    int radius = int(code & 127u) - 1;
+    vec3 lo = vec3((brick - radius) * BRICK_SIZE);
+    vec3 hi = vec3((brick + radius + 1) * BRICK_SIZE);
+    bvec3 forward = greaterThanEqual(inverse_voxel_direction, vec3(0.0));
+    vec3 exits = (mix(lo, hi, forward) - voxel_origin) * inverse_voxel_direction;
+    vec3 entries = (mix(hi, lo, forward) - voxel_origin) * inverse_voxel_direction;
+    cube_exit = min(exits.x, min(exits.y, exits.z));
+    cube_entry = max(entries.x, max(entries.y, entries.z));
+    return code >= 128u;
 }
 #endif
 
 // Segment i of [t_enter, t_exit]: boundaries t_enter + (i - jitter) * step, clamped; the last
-// ends exactly at t_exit. Positions come from i, never from repeated addition.
+// ends exactly at t_exit. Positions come from i, never from repeated addition. Segments past
+// the last have a <= b = t_exit: zero length.
 void segment_bounds(uint i, uint segments, float t_enter, float t_exit, float step, float jitter,
                     out float a, out float b) {
     a = max(t_enter + (float(i) - jitter) * step, t_enter);
     b = (i + 1u == segments) ? t_exit : min(t_enter + (float(i + 1u) - jitter) * step, t_exit);
 }
 
+// What a ray has gathered so far, for every mode.
+struct RayState {
+    Accumulation acc;
+    uint samples;
+    float projected;        // maximum / minimum / length-weighted sum of the value
+    float covered;          // length sampled (projections)
+    float previous_value;   // isosurface: the value at the previous midpoint...
+    float previous_t;       // ...and its t
+    float crossing_t;       // isosurface: the midpoint past the first crossing
+    float front_value;      // pre-integration: the value at the current segment's front
+    bool done;              // isosurface crossing found, or early termination
+};
+
+// Composites segment i. No branch depends on the lane's data except through selects, so the
+// loop around it stays in step across lanes.
+void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 origin, vec3 direction,
+                   float t_enter, float t_exit, float step, float jitter) {
+    float a, b;
+    segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
+    // A zero-length segment (sigma may be 1e30: opaque) adds nothing and is not a sample.
+    float len = max(b - a, 0.0);
+    bool counts = len > 0.0;
+    float tm = 0.5 * (a + b);
+    vec3 p = origin + tm * direction;
+    ray.samples += counts ? 1u : 0u;
+    if (mode == MODE_EMISSION_ABSORPTION) {
+#ifdef PREINTEGRATED
+        if (preintegration_on()) {
+            float back_value = sample_volume(origin + b * direction);
+            if (abs(len - step) <= 1.0e-4 * step) {
+                // A full step: the table holds its exact contribution for a scalar linear
+                // between front and back.
+                vec4 seg = preintegrated_classified(preintegrated_segment(ray.front_value, back_value), p, direction);
+                accumulate_precomputed(ray.acc, seg.rgb, seg.a);
+            } else {
+                // Partial first or last segment (or one of zero length): the midpoint rule,
+                // exact on slabs.
+                vec4 tf = classified_sample(p, sample_volume(p), direction);
+                accumulate_segment(ray.acc, tf.rgb, optical_depth(tf.a, len));
+            }
+            ray.front_value = back_value;
+        } else
+#endif
+        {
+            vec4 tf = classified_sample(p, sample_volume(p), direction);
+            accumulate_segment(ray.acc, tf.rgb, optical_depth(tf.a, len));
+        }
+        ray.done = early_termination_on() && ray.acc.transmittance < params.box_max.w;
+    } else if (mode == MODE_ADDITIVE) {
+        vec4 tf = classified_sample(p, sample_volume(p), direction);
+        ray.acc.color += tf.rgb * (tf.a * len);
+    } else if (mode == MODE_ISOSURFACE) {
+        // The first crossing ends the ray; it is refined after the loop, so the bisection is
+        // not a branch that every lane pays in every iteration.
+        float value = sample_volume(p);
+        float iso = features.iso.x;
+        bool crossing = counts && i > 0u && (ray.previous_value - iso) * (value - iso) <= 0.0 && ray.previous_value != value;
+        ray.crossing_t = crossing ? tm : ray.crossing_t;
+        ray.done = crossing;
+        ray.previous_value = (counts && !crossing) ? value : ray.previous_value;
+        ray.previous_t = (counts && !crossing) ? tm : ray.previous_t;
+    } else {
+        float value = sample_volume(p);
+        float projected = mode == MODE_MAXIMUM ? max(ray.projected, value)
+                        : (mode == MODE_MINIMUM ? min(ray.projected, value) : ray.projected + value * len);
+        ray.projected = counts ? projected : ray.projected;
+        ray.covered += len;
+    }
+}
+
+// Segments [i, end) in one loop; RAY_UNROLL per iteration where rays are long (segments past
+// the ray's last have zero length and add nothing).
+void march_run(inout RayState ray, int mode, inout uint i, uint end, uint segments, vec3 origin, vec3 direction,
+               float t_enter, float t_exit, float step, float jitter) {
+    for (; i < end && !ray.done; i += RAY_UNROLL) {
+        [[unroll]] for (uint k = 0u; k < RAY_UNROLL; ++k) {
+            if (k == 0u || !ray.done) {
+                march_segment(ray, mode, i + k, segments, origin, direction, t_enter, t_exit, step, jitter);
+            }
+        }
+    }
+}
+
 void main() {
-    uvec2 pixel = gl_GlobalInvocationID.xy;
+    uvec2 pixel = tile_pixel();
     if (pixel.x >= params.image.x || pixel.y >= params.image.y) return;
     // The compositing mode: specialized, or chosen at run time by the UBER pipeline.
     int mode = UBER ? int(features.flags.z) : MODE;
@@ -66,12 +177,16 @@ void main() {
     float t_min, t_enter, t_exit;
     camera_ray(pixel, origin, direction, t_min);
 
-    Accumulation acc = accumulation_start();
-    uint samples = 0u;
-    // Projections: running max / min / length-weighted sum of the value.
-    float projected = mode == MODE_MINIMUM ? 3.0e38 : (mode == MODE_MAXIMUM ? -3.0e38 : 0.0);
-    float covered = 0.0;
-    vec4 surface = vec4(0.0);
+    RayState ray;
+    ray.acc = accumulation_start();
+    ray.samples = 0u;
+    ray.projected = mode == MODE_MINIMUM ? 3.0e38 : (mode == MODE_MAXIMUM ? -3.0e38 : 0.0);
+    ray.covered = 0.0;
+    ray.crossing_t = 0.0;
+    ray.previous_value = 0.0;
+    ray.previous_t = 0.0;
+    ray.front_value = 0.0;
+    ray.done = false;
     bool hit = intersect_volume_box(origin, direction, t_min, t_enter, t_exit);
     if (hit && (clip_plane_count() > 0 || crop_on())) {
         clip_interval(origin, direction, t_enter, t_exit);
@@ -81,119 +196,82 @@ void main() {
         float step = params.box_min.w;
         float jitter = jitter_on() ? jitter_offset(pixel, params.image.z) : 0.0;
         uint segments = uint(ceil((t_exit - t_enter) / step + jitter));
-#ifdef PREINTEGRATED
-        bool use_table = preintegration_on();
-        float front_value = use_table ? sample_volume(origin + t_enter * direction) : 0.0;
-#endif
-        float previous_value = 0.0;
-        float previous_t = t_enter;
-#ifdef EMPTY_SPACE_SKIPPING
-        ivec3 occupied_brick = ivec3(-1);
-#endif
-        // RAY_UNROLL segments per iteration of the outer loop (lavapipe's loop budget, above);
-        // `continue` moves to segment i + 1 (or past a skipped brick), `ray_done` ends the ray.
-        bool ray_done = false;
+        ray.previous_t = t_enter;
         uint i = 0u;
-        while (i < segments && !ray_done)
-        [[unroll]] for (uint unrolled = 0u; unrolled < RAY_UNROLL; ++unrolled, ++i) {
-            if (i >= segments) break;
-            float a, b;
-            segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
-            float len = b - a;
-            // Zero-length segments are skipped: sigma may be 1e30 (opaque), and an empty
-            // segment must not count as a sample.
-            if (len <= 0.0) continue;
-            float tm = 0.5 * (a + b);
 #ifdef EMPTY_SPACE_SKIPPING
-            // The occupancy is read once per brick entered, not per sample.
-            if (skipping_on() && (mode == MODE_EMISSION_ABSORPTION || mode == MODE_ADDITIVE)) {
-                ivec3 brick = brick_at(origin, direction, tm);
-                if (brick != occupied_brick) {
-                    if (texelFetch(occupancy_grid, brick, 0).r != 0u) {
-                        occupied_brick = brick;
-                    } else {
-                        // Every segment whose midpoint lies in the brick adds exactly nothing.
-                        // Resume one segment early (rounding), never before the next one.
-                        float exit = brick_exit(origin, direction, brick);
-                        float first_beyond = ceil((exit - t_enter) / step + jitter - 0.5);
-                        uint next = uint(max(first_beyond - 1.0, float(i + 1u)));
+        if (skipping_on()) {
+            // The ray in voxel units, for the walk over the brick grid.
+            vec3 voxels_per_world = vec3(params.volume_dims.xyz) * params.inv_extent.xyz;
+            vec3 voxel_origin = (origin - params.box_min.xyz) * voxels_per_world;
+            vec3 voxel_direction = direction * voxels_per_world;
+            // Axes the ray does not move along never bound a cube: a huge inverse of the
+            // right sign (the bound minus the origin is then >= 0 for points inside).
+            vec3 inverse_voxel_direction = 1.0 / mix(voxel_direction, vec3(1.0e-30),
+                                                     lessThan(abs(voxel_direction), vec3(1.0e-30)));
+            // Tight entry: leap from the front over cubes of empty bricks to the first segment
+            // whose midpoint may be occupied.
+            while (i < segments) {
+                float a, b;
+                segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
+                float cube_entry, cube_exit;
+                bool occupied = classify_bricks(voxel_origin + (0.5 * (a + b)) * voxel_direction, voxel_origin,
+                                                inverse_voxel_direction, cube_entry, cube_exit);
+                if (occupied) break;
+                // Every segment whose midpoint lies in the cube adds exactly nothing. Resume one
+                // segment before the first beyond it (f32 rounding), never before the next one.
+                float beyond = clamp(ceil((cube_exit - t_enter) / step + jitter - 0.5), 0.0, float(segments));
+                i = max(uint(max(beyond - 1.0, 0.0)), i + 1u);
+            }
+            // Tight exit: the same from the back; `last` is one past the last segment to sample.
+            uint last = segments;
+            while (last > i) {
+                float a, b;
+                segment_bounds(last - 1u, segments, t_enter, t_exit, step, jitter, a, b);
+                float cube_entry, cube_exit;
+                bool occupied = classify_bricks(voxel_origin + (0.5 * (a + b)) * voxel_direction, voxel_origin,
+                                                inverse_voxel_direction, cube_entry, cube_exit);
+                if (occupied) break;
+                // The last segment whose midpoint lies before the cube, plus one for rounding.
+                float before = floor((cube_entry - t_enter) / step + jitter - 0.5);
+                last = min(uint(clamp(before + 2.0, 0.0, float(segments))), last - 1u);
+            }
+            // Between them, every lane samples in step. Leaping over the empty runs inside as
+            // well (per lane, or when the whole group is empty) took up to 16 % fewer samples on
+            // the shared volumes but ran 1.3-1.6x slower on lavapipe: lanes leaping at different
+            // times wait for each other (docs/performance.md).
 #ifdef PREINTEGRATED
-                        if (use_table && next < segments) {
-                            float next_a, next_b;
-                            segment_bounds(next, segments, t_enter, t_exit, step, jitter, next_a, next_b);
-                            front_value = sample_volume(origin + next_a * direction);
-                        }
-#endif
-                        i = next - 1u;
-                        continue;
-                    }
-                }
+            if (preintegration_on() && i < last) {
+                float a, b;
+                segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
+                ray.front_value = sample_volume(origin + a * direction);
             }
 #endif
-            vec3 p = origin + tm * direction;
-            samples += 1u;
-            if (mode == MODE_EMISSION_ABSORPTION) {
-#ifdef PREINTEGRATED
-                if (use_table) {
-                    float back_value = sample_volume(origin + b * direction);
-                    if (abs(len - step) <= 1.0e-4 * step) {
-                        // A full step: the table holds its exact contribution for a scalar
-                        // linear between front and back.
-                        vec4 seg = preintegrated_classified(preintegrated_segment(front_value, back_value), p, direction);
-                        accumulate_precomputed(acc, seg.rgb, seg.a);
-                    } else {
-                        // Partial first or last segment: the midpoint rule, exact on slabs.
-                        vec4 tf = classified_sample(p, sample_volume(p), direction);
-                        accumulate_segment(acc, tf.rgb, optical_depth(tf.a, len));
-                    }
-                    front_value = back_value;
-                } else
+            march_run(ray, mode, i, last, segments, origin, direction, t_enter, t_exit, step, jitter);
+        } else
 #endif
-                {
-                    vec4 tf = classified_sample(p, sample_volume(p), direction);
-                    accumulate_segment(acc, tf.rgb, optical_depth(tf.a, len));
-                }
-                if (early_termination_on() && acc.transmittance < params.box_max.w) {
-                    ray_done = true;
-                    break;
-                }
-            } else if (mode == MODE_ADDITIVE) {
-                vec4 tf = classified_sample(p, sample_volume(p), direction);
-                acc.color += tf.rgb * (tf.a * len);
-            } else if (mode == MODE_ISOSURFACE) {
-                float value = sample_volume(p);
-                float iso = features.iso.x;
-                if (i > 0u && (previous_value - iso) * (value - iso) <= 0.0 && previous_value != value) {
-                    surface = isosurface_hit(origin, direction, previous_t, previous_value, tm);
-                    ray_done = true;
-                    break;
-                }
-                previous_value = value;
-                previous_t = tm;
-            } else {
-                float value = sample_volume(p);
-                if (mode == MODE_MAXIMUM) projected = max(projected, value);
-                else if (mode == MODE_MINIMUM) projected = min(projected, value);
-                else projected += value * len;
-                covered += len;
-            }
+        {
+#ifdef PREINTEGRATED
+            if (preintegration_on()) ray.front_value = sample_volume(origin + t_enter * direction);
+#endif
+            march_run(ray, mode, i, segments, segments, origin, direction, t_enter, t_exit, step, jitter);
         }
     }
 
     vec4 result;
     if (mode == MODE_EMISSION_ABSORPTION) {
-        result = composite_over_background(acc);
+        result = composite_over_background(ray.acc);
     } else if (mode == MODE_ADDITIVE) {
-        result = vec4(acc.color + params.background.rgb, 1.0);
+        result = vec4(ray.acc.color + params.background.rgb, 1.0);
     } else if (mode == MODE_ISOSURFACE) {
-        result = surface.a > 0.0 ? surface : vec4(params.background.rgb, 0.0);
-    } else if (covered > 0.0) {
+        result = ray.done ? isosurface_hit(origin, direction, ray.previous_t, ray.previous_value, ray.crossing_t)
+                          : vec4(params.background.rgb, 0.0);
+    } else if (ray.covered > 0.0) {
         // Projections: colour of the projected value; alpha holds the value itself.
-        float value = mode == MODE_AVERAGE ? projected / covered : projected;
+        float value = mode == MODE_AVERAGE ? ray.projected / ray.covered : ray.projected;
         result = vec4(sample_transfer_function(value).rgb, value);
     } else {
         result = vec4(params.background.rgb, 0.0);
     }
     imageStore(result_image, ivec2(pixel), result);
-    sample_counts[pixel.y * params.image.x + pixel.x] = samples;
+    sample_counts[pixel.y * params.image.x + pixel.x] = ray.samples;
 }

@@ -382,6 +382,43 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
     common::assert_no_validation_messages(&ctx);
 }
 
+/// Rays that leap over empty space share lavapipe's loop budget (65535 iterations in all) with
+/// their samples: a ray of ~70 000 segments whose occupied half lies at its far end is sampled to
+/// the end, and equals the render without skipping.
+#[test]
+fn skipping_rays_near_the_loop_budget_are_sampled_to_the_end() {
+    let ctx = common::context();
+    // A ramp along x; only values above 0.6 (the far part seen from -x) absorb.
+    let volume = builtin::linear_ramp([64, 4, 4], [1.0; 3], 0).unwrap();
+    let tf = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [0.2, 0.5, 1.0], extinction: 0.0 },
+        ControlPoint { value: 0.6, color: [0.2, 0.5, 1.0], extinction: 0.0 },
+        ControlPoint { value: 1.0, color: [1.0, 0.8, 0.4], extinction: 0.05 },
+    ])
+    .unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let camera =
+        Camera::look_at(DVec3::new(-100.0, 0.0, 0.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 2.0 });
+    let settings =
+        RenderSettings { step: StepSize::World(64.0 / 70_000.0), early_termination: None, ..RenderSettings::default() };
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let plan = caster.plan(&resources, &camera, &settings);
+    assert!(plan.empty_space_skipping && plan.unroll >= 2, "{plan:?}");
+    let skip = caster.render(&resources, &camera, &settings, 4, 4).unwrap();
+    let full = caster
+        .render(&resources, &camera, &RenderSettings { empty_space_skipping: false, ..settings.clone() }, 4, 4)
+        .unwrap();
+    let (_, max) = vkdvr::render::image_difference(&skip.pixels, &full.pixels);
+    assert!(max < 2e-6, "skipping changed the image by {max}");
+    // Every pixel took all ~70 000 segments without skipping, and at most the occupied ~45 %
+    // (plus a brick of margin) with it.
+    assert!(full.samples >= 16 * 69_990, "{}", full.samples);
+    assert!(skip.samples * 2 < full.samples, "{} vs {}", skip.samples, full.samples);
+    // The colour is there: the far, absorbing part was reached.
+    assert!(skip.pixels.iter().all(|p| p[0] > 0.05), "{:?}", skip.pixels[0]);
+    common::assert_no_validation_messages(&ctx);
+}
+
 /// Empty-space skipping leaves the image unchanged and takes fewer samples, on real data
 /// (the MRI head with its transfer function: two thirds of the bricks are empty) and with every
 /// EA option that interacts with it (jitter, pre-integration, early termination, additive).

@@ -63,8 +63,10 @@ pub struct RenderPlan {
     pub clip_planes: u32,
     /// Crop box.
     pub crop: bool,
-    /// Empty-space skipping (only where enough of the volume's bricks are empty to pay).
+    /// Empty-space skipping (where some brick of the volume is empty).
     pub empty_space_skipping: bool,
+    /// Voxels per side of the bricks of the skipping grid.
+    pub brick_size: u32,
     /// Transmittance update scheme.
     pub transmittance: TransmittanceUpdate,
     /// Every feature compiled in and chosen at run time (the plan benchmark's baseline).
@@ -95,13 +97,38 @@ pub fn max_ray_segments(volume: &Volume, settings: &RenderSettings) -> u64 {
     }
 }
 
-/// Segments per iteration of the ray loop for rays of up to `segments` segments: the smallest
-/// power of two that keeps the loop within [`LOOP_ITERATION_BUDGET`] iterations (at most
-/// [`MAX_RAY_UNROLL`]). The inner loop of that many segments is unrolled by the compiler, so
-/// only 1 (the common case) costs nothing in code size.
-pub fn ray_unroll(segments: u64) -> u32 {
-    let needed = segments.div_ceil(LOOP_ITERATION_BUDGET).max(1);
+/// Segments per iteration of the ray loop for rays of up to `segments` segments, when the
+/// shader's other loops may run `other_iterations` times: the smallest power of two that keeps
+/// all of them within [`LOOP_ITERATION_BUDGET`] iterations (at most [`MAX_RAY_UNROLL`]). The
+/// inner loop of that many segments is unrolled by the compiler, so only 1 (the common case)
+/// costs nothing in code size.
+pub fn ray_unroll(segments: u64, other_iterations: u64) -> u32 {
+    let budget = LOOP_ITERATION_BUDGET.saturating_sub(other_iterations).max(1);
+    let needed = segments.div_ceil(budget).max(1);
     needed.next_power_of_two().min(MAX_RAY_UNROLL as u64) as u32
+}
+
+/// Loop iterations the empty-space leaps of one ray may take (raycast.comp): at most one per
+/// brick the ray crosses, which is at most the sum of the grid's sides, from each end.
+pub fn leap_iterations(grid_dims: [u32; 3]) -> u64 {
+    2 * grid_dims.iter().map(|&d| d as u64).sum::<u64>()
+}
+
+/// The most bricks a skipping grid gets by choice of brick size ([`brick_size_for`]); one byte each.
+const MAX_SKIPPING_BRICKS: u64 = 1 << 20;
+
+/// The skipping grid's brick size for a volume of `dims` voxels: the smallest of 2, 4, 8 and 16
+/// whose grid has at most [`MAX_SKIPPING_BRICKS`] bricks, else 16.
+/// Measured on lavapipe (docs/performance.md): finer bricks bound rays more tightly and their
+/// extra leaps cost little, until the grid grows past about a million bricks.
+pub fn brick_size_for(dims: [u32; 3]) -> u32 {
+    for b in [2u32, 4, 8] {
+        let bricks: u64 = dims.iter().map(|&d| d.div_ceil(b) as u64).product();
+        if bricks <= MAX_SKIPPING_BRICKS {
+            return b;
+        }
+    }
+    16
 }
 
 impl RenderPlan {
@@ -110,6 +137,10 @@ impl RenderPlan {
         let mode = ModeKind::from(&settings.mode);
         let ea = mode == ModeKind::EmissionAbsorption;
         let uses_transfer_colour = !matches!(mode, ModeKind::Maximum | ModeKind::Minimum | ModeKind::Average);
+        // Skipping costs two leaps from each end of a ray and pays wherever a brick is empty.
+        let empty_space_skipping = matches!(mode, ModeKind::EmissionAbsorption | ModeKind::Additive)
+            && settings.empty_space_skipping
+            && resources.brick_grid().empty_fraction > 0.0;
         Self {
             mode,
             perspective: matches!(camera.projection, Projection::Perspective { .. }),
@@ -122,12 +153,14 @@ impl RenderPlan {
             preintegration: if ea { settings.preintegration.map(|p| p.resolution) } else { None },
             clip_planes: settings.clip_planes.len() as u32,
             crop: settings.crop_box.is_some(),
-            empty_space_skipping: matches!(mode, ModeKind::EmissionAbsorption | ModeKind::Additive)
-                && settings.empty_space_skipping
-                && resources.brick_grid().empty_fraction >= crate::render::empty_space::MIN_EMPTY_FRACTION,
+            empty_space_skipping,
+            brick_size: resources.brick_grid().brick_size,
             transmittance: TransmittanceUpdate::Compensated,
             uber: false,
-            unroll: ray_unroll(max_ray_segments(&resources.volume, settings)),
+            unroll: ray_unroll(
+                max_ray_segments(&resources.volume, settings),
+                if empty_space_skipping { leap_iterations(resources.brick_grid().dims) } else { 0 },
+            ),
         }
     }
 
@@ -186,7 +219,7 @@ impl RenderPlan {
             list.push((format!("pre-integration table {n}x{n} RGBA32F"), n as u64 * n as u64 * 16));
         }
         if self.empty_space_skipping {
-            let b = crate::render::empty_space::BRICK_SIZE;
+            let b = self.brick_size;
             let g = [d[0].div_ceil(b), d[1].div_ceil(b), d[2].div_ceil(b)];
             list.push((
                 format!("occupancy grid {}x{}x{} u8 ({b}^3-voxel bricks)", g[0], g[1], g[2]),
@@ -227,6 +260,7 @@ impl RenderPlan {
             (f::CROP, (self.crop && !generic) as u32),
             (f::UBER, generic as u32),
             (s::RAY_UNROLL, self.unroll),
+            (s::BRICK_SIZE, self.brick_size),
         ]
     }
 

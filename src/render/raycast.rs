@@ -7,11 +7,11 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::render::output::RenderOutput;
 use crate::render::params::{binding, feature_binding, render_params, TransmittanceUpdate, WORKGROUP_SIZE};
-use crate::render::plan::{max_ray_segments, RenderPlan, LOOP_ITERATION_BUDGET, MAX_RAY_UNROLL};
+use crate::render::plan::{leap_iterations, max_ray_segments, RenderPlan, LOOP_ITERATION_BUDGET, MAX_RAY_UNROLL};
 use crate::render::preintegration::{PreintegrationBuilder, PreintegrationTable, TableKey};
 use crate::render::resources::SceneResources;
 use crate::render::target::RenderTarget;
-use crate::scene::{Camera, RenderSettings, Volume};
+use crate::scene::{Camera, RenderSettings};
 use crate::vk::raw as vk;
 use crate::vk::{group_count, shaders, Access, BindingKind, ComputePipeline, Descriptor, GpuContext, TimestampQueries};
 
@@ -54,10 +54,17 @@ fn bindings(preintegrated: bool, skipping: bool) -> Vec<(u32, BindingKind)> {
 /// Refuses rays the device would cut short: on a driver with a loop-iteration limit
 /// (lavapipe), a ray of more than `unroll ·` [`LOOP_ITERATION_BUDGET`] segments would stop
 /// part-way without a word.
-fn check_loop_budget(ctx: &GpuContext, volume: &Volume, settings: &RenderSettings, plan: &RenderPlan) -> Result<()> {
+fn check_loop_budget(
+    ctx: &GpuContext,
+    resources: &SceneResources,
+    settings: &RenderSettings,
+    plan: &RenderPlan,
+) -> Result<()> {
     let Some(limit) = ctx.device_info().loop_iteration_limit() else { return Ok(()) };
+    let volume = &resources.volume;
     let segments = max_ray_segments(volume, settings);
-    let capacity = plan.unroll as u64 * LOOP_ITERATION_BUDGET.min(limit);
+    let leaps = if plan.empty_space_skipping { leap_iterations(resources.brick_grid().dims) } else { 0 };
+    let capacity = plan.unroll as u64 * LOOP_ITERATION_BUDGET.min(limit).saturating_sub(leaps);
     if segments > capacity {
         return Err(Error::TooLarge {
             what: "ray".into(),
@@ -155,7 +162,7 @@ impl RayCaster {
             height,
         )?;
         let plan = self.plan(resources, camera, settings);
-        check_loop_budget(&self.ctx, &resources.volume, settings, &plan)?;
+        check_loop_budget(&self.ctx, resources, settings, &plan)?;
         // The unspecialized pipeline always has the optional bindings; it gets a 2×2 table
         // when the scene does not pre-integrate.
         let (table_binding, occupancy_binding) = optional_bindings(&plan);
@@ -178,8 +185,8 @@ impl RayCaster {
                 vk::Format::R8_UINT,
                 vk::Extent3D { width: grid.dims[0], height: grid.dims[1], depth: grid.dims[2] },
                 vk::FormatFeatureFlags::empty(),
-                &grid.occupancy,
-                "occupancy grid",
+                &grid.codes,
+                "brick distance map",
             )?;
             self.occupancy = Some((resources.id, image));
         }

@@ -148,7 +148,12 @@ impl SceneResources {
     /// host, when a plan first asks).
     pub fn brick_grid(&self) -> &crate::render::empty_space::BrickGrid {
         self.brick_grid.get_or_init(|| {
-            crate::render::empty_space::BrickGrid::new(&self.volume, &self.transfer_function, self.lut_resolution)
+            crate::render::empty_space::BrickGrid::new(
+                &self.volume,
+                &self.transfer_function,
+                self.lut_resolution,
+                crate::render::plan::brick_size_for(self.volume.dims()),
+            )
         })
     }
 }

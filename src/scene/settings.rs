@@ -51,8 +51,7 @@ pub struct RenderSettings {
     /// An axis-aligned world box outside which nothing is integrated.
     pub crop_box: Option<CropBox>,
     /// Jump over bricks the transfer function makes fully transparent (emission–absorption
-    /// and additive only; the image is unchanged). Used only where enough bricks are empty
-    /// for it to pay (`render::empty_space::MIN_EMPTY_FRACTION`).
+    /// and additive only; the image is unchanged). Used where some brick is empty.
     pub empty_space_skipping: bool,
 }
 

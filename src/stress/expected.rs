@@ -157,10 +157,13 @@ mod tests {
     #[test]
     fn rays_are_unrolled_only_beyond_the_loop_budget() {
         use crate::render::plan::{ray_unroll, LOOP_ITERATION_BUDGET, MAX_RAY_UNROLL};
-        assert_eq!(ray_unroll(0), 1);
-        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET), 1);
-        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET + 1), 2);
-        assert_eq!(ray_unroll(1_000_002), 16);
-        assert_eq!(ray_unroll(u64::MAX), MAX_RAY_UNROLL);
+        assert_eq!(ray_unroll(0, 0), 1);
+        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET, 0), 1);
+        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET + 1, 0), 2);
+        assert_eq!(ray_unroll(1_000_002, 0), 16);
+        assert_eq!(ray_unroll(u64::MAX, 0), MAX_RAY_UNROLL);
+        // Leaps over empty space share the budget.
+        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET - 100, 100), 1);
+        assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET - 100, 101), 2);
     }
 }
