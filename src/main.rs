@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
-use vkdvr::render::slice::plan_slices;
+use vkdvr::render::slice::plan_slices_for;
 use vkdvr::render::{
     image_difference, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry, SlicePlan, SliceSettings,
 };
@@ -433,8 +433,8 @@ fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool
                     plan.explain(&scene.volume, scene.settings.lut_resolution, scene.width, scene.height)
                 }
                 RenderPath::Slice => {
-                    let plan = plan_slices(
-                        &scene.volume,
+                    let plan = plan_slices_for(
+                        &resources,
                         &scene.camera,
                         &scene.settings,
                         &scene.slice,
@@ -547,6 +547,43 @@ struct ImageDifference {
     frac_over_half_level: f64,
 }
 
+/// The slice path's GPU time over the ray caster's, per interleaved pair of runs: one pair is
+/// two renders back to back, so load that drifts on a shared machine affects both alike.
+#[derive(Serialize)]
+struct PairRatio {
+    /// Median over the pairs.
+    median: f64,
+    /// Smallest and largest ratio of a pair.
+    min: f64,
+    max: f64,
+    /// False when the min–max interval contains 1: which path is faster is not resolved.
+    resolved: bool,
+}
+
+impl PairRatio {
+    /// `None` without GPU times.
+    fn new(numerator: &[f64], denominator: &[f64]) -> Option<Self> {
+        let ratios: Vec<f64> = numerator.iter().zip(denominator).map(|(a, b)| a / b).collect();
+        if ratios.is_empty() || numerator.len() != denominator.len() {
+            return None;
+        }
+        let min = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = ratios.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Some(Self { median: median(&ratios), min, max, resolved: min > 1.0 || max < 1.0 })
+    }
+
+    fn describe(&self) -> String {
+        let verdict = if !self.resolved {
+            "not resolved: the interval contains 1"
+        } else if self.max < 1.0 {
+            "slices faster"
+        } else {
+            "ray casting faster"
+        };
+        format!("{:.3} (min {:.3}, max {:.3} over the pairs; {verdict})", self.median, self.min, self.max)
+    }
+}
+
 #[derive(Serialize)]
 struct CompareSummary {
     scene: String,
@@ -557,6 +594,8 @@ struct CompareSummary {
     warmup: usize,
     raycast: PathTiming,
     slice: PathTiming,
+    /// Slice GPU time / ray-casting GPU time, per interleaved pair.
+    slice_over_raycast: Option<PairRatio>,
     difference: ImageDifference,
 }
 
@@ -631,6 +670,7 @@ fn compare(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, outpu
         warmup,
         raycast: timing(0, &ray_out, ray_path, None),
         slice: timing(1, &slice_out, slice_path, slice),
+        slice_over_raycast: PairRatio::new(&gpu[1], &gpu[0]),
         difference: ImageDifference {
             rmse,
             max_abs,
@@ -657,6 +697,9 @@ fn compare(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, outpu
             if let Some(o) = &t.output {
                 println!("           -> {}", o.display());
             }
+        }
+        if let Some(r) = &summary.slice_over_raycast {
+            println!("  slice / raycast GPU time per pair: {}", r.describe());
         }
         let d = &summary.difference;
         println!(

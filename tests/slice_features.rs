@@ -895,3 +895,51 @@ fn the_slice_plan_lists_exactly_the_features_a_scene_uses() {
     assert_eq!(compositor.last_variant().unwrap().features_on(), v.features_on());
     common::assert_no_validation_messages(&ctx);
 }
+
+/// Empty-space skipping in the slice path: pixels whose rays miss the occupied bricks are not
+/// dispatched, and the image is the same (the MRI head, whose transfer function leaves two thirds of
+/// the bricks empty), for both geometries and both orders.
+#[test]
+fn pixels_that_miss_the_occupied_bricks_are_not_dispatched_and_the_image_is_unchanged() {
+    let ctx = common::context();
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/");
+    let volume = vkdvr::scene::loaders::load(format!("{dir}brainsmall_128x128x84_uint8.nhdr")).unwrap();
+    let tf = vkdvr::scene::loaders::load_transfer_function(format!("{dir}tf/brainsmall.json")).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 1024).unwrap();
+    let camera = Camera::look_at(
+        DVec3::new(-110.0, -90.0, 250.0),
+        DVec3::ZERO,
+        -DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 40.0 },
+    );
+    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let base = RenderSettings { step: StepSize::Voxels(0.7), ..RenderSettings::default() };
+    for (geometry, order) in [
+        (object_aligned(1), FRONT_TO_BACK),
+        (SliceGeometry::ViewAligned, FRONT_TO_BACK),
+        (object_aligned(2), BACK_TO_FRONT),
+    ] {
+        let slicing = slicing(geometry, order, 8);
+        let skip = compositor.render(&resources, &camera, &base, &slicing, 40, 48).unwrap();
+        let skip_plan = *compositor.last_plan().unwrap();
+        let off = RenderSettings { empty_space_skipping: false, ..base.clone() };
+        let full = compositor.render(&resources, &camera, &off, &slicing, 40, 48).unwrap();
+        let full_plan = *compositor.last_plan().unwrap();
+        let (_, max) = image_difference(&skip.pixels, &full.pixels);
+        eprintln!(
+            "{geometry:?} {order:?}: slabs {} -> {}, pixels {} -> {}, samples {} -> {}, max difference {max:.2e}",
+            full_plan.slices,
+            skip_plan.slices,
+            full_plan.rect.pixel_count(),
+            skip_plan.rect.pixel_count(),
+            full.samples,
+            skip.samples
+        );
+        assert_eq!(max, 0.0, "{geometry:?} {order:?}: skipping changed the image");
+        // The same slabs, over fewer pixels.
+        assert_eq!(skip_plan.slices, full_plan.slices);
+        assert!(skip_plan.rect.pixel_count() * 4 < full_plan.rect.pixel_count() * 3, "{skip_plan:?} vs {full_plan:?}");
+        assert!(skip.samples < full.samples, "{geometry:?}: {} vs {} samples", skip.samples, full.samples);
+    }
+    common::assert_no_validation_messages(&ctx);
+}

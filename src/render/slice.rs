@@ -87,7 +87,7 @@ use crate::render::plan::{ModeKind, RenderPlan};
 use crate::render::preintegration::{PreintegrationBuilder, PreintegrationTable, TableKey};
 use crate::render::resources::SceneResources;
 use crate::render::target::RenderTarget;
-use crate::scene::{Camera, Projection, RenderSettings, Volume};
+use crate::scene::{Camera, CompositingMode, Projection, RenderSettings, Volume};
 use crate::vk::image::format_features;
 use crate::vk::raw as vk;
 use crate::vk::{
@@ -367,6 +367,12 @@ fn screen_rect(
 }
 
 /// Plans one render: slab planes, slab range, dispatches and screen rectangle.
+///
+/// `contributing`, where given, is a world box outside which nothing adds to the image (the
+/// occupied bricks of the empty-space grid): pixels whose rays miss it are not dispatched. The
+/// slabs stay those of the whole visible box: moving the planes' origin would move every
+/// sample by its f32 rounding (2e-4 in a pixel on the MRI head, view-aligned), so each pixel
+/// still steps through the empty slabs its ray crosses.
 pub fn plan_slices(
     volume: &Volume,
     camera: &Camera,
@@ -374,6 +380,7 @@ pub fn plan_slices(
     slicing: &SliceSettings,
     width: u32,
     height: u32,
+    contributing: Option<(DVec3, DVec3)>,
 ) -> Result<SlicePlan> {
     slicing.validate()?;
     if width == 0 || height == 0 {
@@ -387,10 +394,17 @@ pub fn plan_slices(
         Some(crop) => (box_min.max(crop.min), box_max.min(crop.max)),
         None => (box_min, box_max),
     };
-    let vertices = if visible_min.cmplt(visible_max).all() {
-        visible_vertices(visible_min, visible_max, camera.eye, frame.forward, camera.near)
-    } else {
-        Vec::new()
+    let vertices_of = |lo: DVec3, hi: DVec3| {
+        if lo.cmplt(hi).all() {
+            visible_vertices(lo, hi, camera.eye, frame.forward, camera.near)
+        } else {
+            Vec::new()
+        }
+    };
+    let whole = vertices_of(visible_min, visible_max);
+    let vertices = match contributing {
+        Some((lo, hi)) => vertices_of(visible_min.max(lo), visible_max.min(hi)),
+        None => whole.clone(),
     };
     let diagonal = (box_max - box_min).length();
     let (axis, normal, thickness, origin, slices) = match slicing.geometry {
@@ -404,9 +418,9 @@ pub fn plan_slices(
             }
             let h = volume.spacing()[axis] / slices_per_voxel as f64;
             let u = |p: DVec3| (p[axis] - box_min[axis]) / h;
-            let u_lo = vertices.iter().map(|&p| u(p)).fold(f64::INFINITY, f64::min);
-            let u_hi = vertices.iter().map(|&p| u(p)).fold(f64::NEG_INFINITY, f64::max);
-            let (j_lo, j_hi) = if vertices.is_empty() {
+            let u_lo = whole.iter().map(|&p| u(p)).fold(f64::INFINITY, f64::min);
+            let u_hi = whole.iter().map(|&p| u(p)).fold(f64::NEG_INFINITY, f64::max);
+            let (j_lo, j_hi) = if whole.is_empty() {
                 (0.0, 0.0)
             } else {
                 (snap(u_lo, false).clamp(0.0, layers as f64), snap(u_hi, true).clamp(0.0, layers as f64))
@@ -422,11 +436,10 @@ pub fn plan_slices(
                 return Err(Error::InvalidSettings(format!("slice spacing {h} must be positive")));
             }
             let depth = |p: DVec3| (p - camera.eye).dot(frame.forward);
-            let z_lo = vertices.iter().map(|&p| depth(p)).fold(f64::INFINITY, f64::min);
-            let z_hi = vertices.iter().map(|&p| depth(p)).fold(f64::NEG_INFINITY, f64::max);
+            let z_lo = whole.iter().map(|&p| depth(p)).fold(f64::INFINITY, f64::min);
+            let z_hi = whole.iter().map(|&p| depth(p)).fold(f64::NEG_INFINITY, f64::max);
             let span = z_hi - z_lo;
-            let count =
-                if vertices.is_empty() || span <= 1e-12 * diagonal { 0.0 } else { snap(span / h, true).max(1.0) };
+            let count = if whole.is_empty() || span <= 1e-12 * diagonal { 0.0 } else { snap(span / h, true).max(1.0) };
             if count > MAX_SLICES as f64 {
                 return Err(Error::InvalidSettings(format!(
                     "{count} view-aligned slices of {h}; at most {MAX_SLICES} are supported"
@@ -437,7 +450,7 @@ pub fn plan_slices(
         }
     };
     let slices = slices as u32;
-    let rect = if slices == 0 {
+    let rect = if slices == 0 || vertices.is_empty() {
         PixelRect::default()
     } else {
         screen_rect(&vertices, camera, frame.forward, frame.right, frame.up, width, height)
@@ -455,6 +468,25 @@ pub fn plan_slices(
         rect,
         segment_length,
     })
+}
+
+/// [`plan_slices`] for a render of `resources`: with empty-space skipping on, pixels whose rays
+/// miss the occupied bricks are left out (emission–absorption and additive, where empty space
+/// adds exactly nothing; not with pre-integration, whose segments may cross values their ends
+/// do not hold).
+pub fn plan_slices_for(
+    resources: &SceneResources,
+    camera: &Camera,
+    settings: &RenderSettings,
+    slicing: &SliceSettings,
+    width: u32,
+    height: u32,
+) -> Result<SlicePlan> {
+    let skipping = settings.empty_space_skipping
+        && matches!(settings.mode, CompositingMode::EmissionAbsorption | CompositingMode::Additive)
+        && settings.preintegration.is_none();
+    let contributing = skipping.then(|| resources.brick_grid().occupied_world_box(&resources.volume));
+    plan_slices(&resources.volume, camera, settings, slicing, width, height, contributing)
 }
 
 /// The push constants of one dispatch (`SlicePushConstants` in `shaders/slice.glsl`; every member
@@ -807,7 +839,7 @@ impl SliceCompositor {
             }
             None => *slicing,
         };
-        let plan = plan_slices(&resources.volume, camera, settings, slicing, width, height)?;
+        let plan = plan_slices_for(resources, camera, settings, slicing, width, height)?;
         check_accumulator_support(&self.ctx, slicing.accumulator)?;
         if !self.pipelines.contains_key(&variant) {
             let pipeline = ComputePipeline::new(
@@ -1034,7 +1066,7 @@ mod tests {
                 slices_per_dispatch: 5,
                 ..SliceSettings::default()
             };
-            let plan = plan_slices(&volume, &camera, &settings, &slicing, 30, 30).unwrap();
+            let plan = plan_slices(&volume, &camera, &settings, &slicing, 30, 30, None).unwrap();
             assert_eq!(plan.axis, Some(2));
             assert_eq!(plan.slices, 8 * r);
             assert_eq!(plan.dispatches, (8 * r).div_ceil(5));
@@ -1051,7 +1083,7 @@ mod tests {
         let camera = ortho(DVec3::new(3.0, 0.0, 3.0));
         let settings = RenderSettings { step: crate::scene::StepSize::World(0.1), ..RenderSettings::default() };
         let slicing = SliceSettings { geometry: SliceGeometry::ViewAligned, ..SliceSettings::default() };
-        let plan = plan_slices(&volume, &camera, &settings, &slicing, 16, 16).unwrap();
+        let plan = plan_slices(&volume, &camera, &settings, &slicing, 16, 16, None).unwrap();
         // Depth range of a 2-unit cube seen along a face diagonal: 2√2.
         assert_eq!(plan.slices, (2.0 * 2f64.sqrt() / 0.1).ceil() as u32);
         assert_eq!(plan.axis, None);
@@ -1070,13 +1102,13 @@ mod tests {
             DVec3::Y,
             Projection::Perspective { fov_y_degrees: 60.0 },
         );
-        let plan = plan_slices(&volume, &inside, &settings, &slicing, 20, 10).unwrap();
+        let plan = plan_slices(&volume, &inside, &settings, &slicing, 20, 10, None).unwrap();
         assert_eq!(plan.rect, PixelRect { x0: 0, y0: 0, x1: 20, y1: 10 });
         // Looking down z from z = 0.3, inside layer 2 of 4 ([0, 0.5]): layers 0, 1, 2 are visible.
         assert_eq!(plan.slices, 3);
         // With a near plane past the eye, the layers behind it are skipped.
         let near = Camera { near: 0.35, ..inside };
-        let plan = plan_slices(&volume, &near, &settings, &slicing, 20, 10).unwrap();
+        let plan = plan_slices(&volume, &near, &settings, &slicing, 20, 10, None).unwrap();
         assert_eq!(plan.slices, 2);
         // Looking away from the box: nothing to dispatch.
         let away = Camera::look_at(
@@ -1085,7 +1117,7 @@ mod tests {
             DVec3::Y,
             Projection::Perspective { fov_y_degrees: 60.0 },
         );
-        let plan = plan_slices(&volume, &away, &settings, &slicing, 20, 10).unwrap();
+        let plan = plan_slices(&volume, &away, &settings, &slicing, 20, 10, None).unwrap();
         assert_eq!((plan.slices, plan.dispatches), (0, 0));
         assert!(plan.rect.is_empty());
     }
@@ -1101,16 +1133,16 @@ mod tests {
         };
         let slicing = SliceSettings::default();
         // z in [-0.45, 0.05] overlaps layers 2, 3, 4 of [-1, 1] in quarters; planes stay on them.
-        let plan = plan_slices(&volume, &camera, &crop(-0.45, 0.05), &slicing, 20, 20).unwrap();
+        let plan = plan_slices(&volume, &camera, &crop(-0.45, 0.05), &slicing, 20, 20, None).unwrap();
         assert_eq!(plan.slices, 3);
         assert!((plan.plane_origin.z + 0.5).abs() < 1e-15);
         assert!((plan.segment_length - 0.25).abs() < 1e-15);
         // A crop box beside the volume leaves nothing to dispatch.
-        let plan = plan_slices(&volume, &camera, &crop(1.5, 2.0), &slicing, 20, 20).unwrap();
+        let plan = plan_slices(&volume, &camera, &crop(1.5, 2.0), &slicing, 20, 20, None).unwrap();
         assert_eq!((plan.slices, plan.dispatches), (0, 0));
         // Seen 30° off the z axis, a full object-aligned segment is h / cos 30°.
         let tilted = ortho(DVec3::new(5.0 * 0.5, 0.0, 5.0 * 0.75f64.sqrt()));
-        let plan = plan_slices(&volume, &tilted, &RenderSettings::default(), &slicing, 20, 20).unwrap();
+        let plan = plan_slices(&volume, &tilted, &RenderSettings::default(), &slicing, 20, 20, None).unwrap();
         assert_eq!(plan.axis, Some(2));
         assert!((plan.segment_length - 0.25 / 0.75f64.sqrt()).abs() < 1e-12);
     }
