@@ -1,0 +1,311 @@
+#!/usr/bin/env python3
+"""vkdvr against VTK's two volume ray casters on the same machine, in one run.
+
+For each shared volume: writes vkdvr scenes with VTK's camera, transfer function and sample
+distance; renders a fine reference with vkdvr (manual trilinear, 1/16 of the smallest spacing,
+no early termination, cropped to the voxel-centre box VTK integrates over); then R rounds, each
+one `vkdvr compare` (ray caster and slice compositor, interleaved inside, GPU timestamps) and
+warm renders by vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL,
+here on llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
+per round (one round = every renderer back to back), reported as median and min-max.
+
+Writes OUT/performance.json and the Markdown tables of docs/performance.md to stdout.
+Run through bench/peer.sh, which makes the Python environment.
+
+Camera model (VTK): voxel i at i*s, focal point at the centre of the voxel-centre box, position
+c + D*(cos el sin az, -cos el cos az, sin el), D = half-diagonal((n-1)*s) / sin(15 deg), view
+angle 30 degrees. vkdvr centres its box on the origin with voxel i at (i + 0.5)*s - n*s/2, the
+same point relative to the centre, so eye = D*d, target = origin, fov = 30.
+"""
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+# name, header, transfer function, azimuth, elevation, view up, sample distance (world units)
+CASES = [
+    ("stent", "stent_128x128x256_uint8.nhdr", "stent.json", 30, 15, (0, 0, 1), 0.5),
+    ("brainsmall", "brainsmall_128x128x84_uint8.nhdr", "brainsmall.json", -60, 20, (0, -1, 0), 0.5),
+    ("lung1_ct", "lung1_ct_512x512x48_int16.nhdr", "lung1_ct.json", 30, 15, (0, 0, 1), 0.28515625),
+]
+SIZE = 512
+
+
+def read_nhdr(path):
+    fields = {}
+    for line in open(path):
+        line = line.strip()
+        if line and not line.startswith("#") and not line.startswith("NRRD") and ":" in line:
+            k, v = line.split(":", 1)
+            fields[k.strip()] = v.strip()
+    dims = [int(x) for x in fields["sizes"].split()]
+    spacing = [float(x) for x in fields.get("spacings", "1 1 1").split()]
+    raw = os.path.join(os.path.dirname(path), fields["data file"])
+    return raw, dims, fields["type"], spacing
+
+
+def camera(dims, spacing, az, el):
+    extent = [(n - 1) * s for n, s in zip(dims, spacing)]
+    half_diagonal = 0.5 * math.sqrt(sum(e * e for e in extent))
+    distance = half_diagonal / math.sin(math.radians(15))
+    a, e = math.radians(az), math.radians(el)
+    direction = (math.cos(e) * math.sin(a), -math.cos(e) * math.cos(a), math.sin(e))
+    return [0.5 * x for x in extent], [distance * d for d in direction]
+
+
+def write_scene(path, header, tf, dims, spacing, eye, up, step_voxels, render_extra=""):
+    with open(path, "w") as f:
+        f.write(f"""[volume]
+file = "{header}"
+
+[transfer_function]
+file = "{tf}"
+
+[camera]
+projection = "perspective"
+fov = 30.0
+eye = [{eye[0]:.6f}, {eye[1]:.6f}, {eye[2]:.6f}]
+target = [0.0, 0.0, 0.0]
+up = [{up[0]:.1f}, {up[1]:.1f}, {up[2]:.1f}]
+
+[image]
+width = {SIZE}
+height = {SIZE}
+
+[render]
+step = {step_voxels!r}
+{render_extra}""")
+
+
+def voxel_centre_crop(dims, spacing):
+    half = [0.5 * (n - 1) * s for n, s in zip(dims, spacing)]
+    lo = ", ".join(f"{-h!r}" for h in half)
+    hi = ", ".join(f"{h!r}" for h in half)
+    return f"crop_box = {{ min = [{lo}], max = [{hi}] }}\n"
+
+
+def run_json(cmd):
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    # The JSON summary is followed by the validation line.
+    return json.loads(out[: out.rindex("}") + 1])
+
+
+def read_image(path):
+    if path.endswith(".exr"):
+        import OpenEXR
+
+        with OpenEXR.File(path) as f:
+            channels = f.channels()
+            if "RGBA" in channels:
+                rgba = channels["RGBA"].pixels
+            else:
+                rgba = np.stack([channels[c].pixels for c in "RGBA"], axis=-1)
+        return np.asarray(rgba, dtype=np.float64)[..., :3]
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("RGB"), dtype=np.float64) / 255.0
+
+
+def rmse(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+class VtkRenderer:
+    """One VTK mapper with its window, kept alive so every timed render is warm."""
+
+    def __init__(self, kind, raw, dims, dtype, spacing, tf_points, az, el, up, sample_distance):
+        import vtk
+        from vtk.util.numpy_support import numpy_to_vtk
+
+        self.vtk = vtk
+        types = {"uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "float": np.float32}
+        voxels = np.fromfile(raw, dtype=np.dtype(types[dtype]).newbyteorder("<")).astype(types[dtype])
+        image = vtk.vtkImageData()
+        image.SetDimensions(*dims)
+        image.SetSpacing(*spacing)
+        image.SetOrigin(0, 0, 0)
+        scalars = numpy_to_vtk(voxels, deep=True)
+        image.GetPointData().SetScalars(scalars)
+        colour = vtk.vtkColorTransferFunction()
+        opacity = vtk.vtkPiecewiseFunction()
+        for value, r, g, b, a in tf_points:
+            colour.AddRGBPoint(value, r, g, b)
+            opacity.AddPoint(value, a)
+        prop = vtk.vtkVolumeProperty()
+        prop.SetColor(colour)
+        prop.SetScalarOpacity(opacity)
+        prop.SetInterpolationTypeToLinear()
+        prop.SetScalarOpacityUnitDistance(1.0)
+        prop.ShadeOff()
+        if kind == "cpu":
+            mapper = vtk.vtkFixedPointVolumeRayCastMapper()
+        else:
+            mapper = vtk.vtkGPUVolumeRayCastMapper()
+            mapper.SetUseJittering(0)
+        mapper.SetLockSampleDistanceToInputSpacing(0)
+        mapper.SetInputData(image)
+        mapper.SetAutoAdjustSampleDistances(0)
+        mapper.SetSampleDistance(sample_distance)
+        mapper.SetImageSampleDistance(1.0)
+        mapper.SetBlendModeToComposite()
+        volume = vtk.vtkVolume()
+        volume.SetMapper(mapper)
+        volume.SetProperty(prop)
+        renderer = vtk.vtkRenderer()
+        renderer.SetBackground(0, 0, 0)
+        renderer.AddVolume(volume)
+        centre, offset = camera(dims, spacing, az, el)
+        cam = renderer.GetActiveCamera()
+        cam.SetFocalPoint(*centre)
+        cam.SetPosition(*[c + o for c, o in zip(centre, offset)])
+        cam.SetViewUp(*up)
+        cam.SetViewAngle(30)
+        cam.OrthogonalizeViewUp()
+        renderer.ResetCameraClippingRange()
+        window = vtk.vtkRenderWindow()
+        window.SetOffScreenRendering(1)
+        window.SetMultiSamples(0)
+        window.SetSize(SIZE, SIZE)
+        window.AddRenderer(renderer)
+        self.keep = (image, scalars, colour, opacity, prop, mapper, volume, renderer)
+        self.camera, self.window = cam, window
+        self.render_once()  # warm-up: texture upload, shader compilation
+
+    def render_once(self):
+        self.camera.Modified()  # a fresh ray cast every frame
+        start = time.perf_counter()
+        self.window.Render()
+        self.window.WaitForCompletion()
+        return (time.perf_counter() - start) * 1e3
+
+    def save(self, path):
+        vtk = self.vtk
+        grab = vtk.vtkWindowToImageFilter()
+        grab.SetInput(self.window)
+        grab.SetInputBufferTypeToRGB()
+        grab.ReadFrontBufferOff()
+        grab.Update()
+        writer = vtk.vtkPNGWriter()
+        writer.SetFileName(path)
+        writer.SetInputConnection(grab.GetOutputPort())
+        writer.Write()
+
+
+def ratio_summary(ratios):
+    return {"median": statistics.median(ratios), "min": min(ratios), "max": max(ratios)}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vkdvr", required=True, help="the vkdvr binary")
+    ap.add_argument("--data", required=True, help="folder with the volumes and tf/")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=3, help="renders per renderer per round")
+    ap.add_argument("--cases", nargs="*", default=[c[0] for c in CASES])
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    import vtk
+
+    report = {"vtk": vtk.vtkVersion.GetVTKVersion(), "size": SIZE, "rounds": a.rounds, "runs": a.runs, "cases": []}
+    for name, header, tf_file, az, el, up, sample_distance in CASES:
+        if name not in a.cases:
+            continue
+        header = os.path.abspath(os.path.join(a.data, header))
+        tf = os.path.abspath(os.path.join(a.data, "tf", tf_file))
+        raw, dims, dtype, spacing = read_nhdr(header)
+        _, eye = camera(dims, spacing, az, el)
+        step = sample_distance / min(spacing)
+        crop = voxel_centre_crop(dims, spacing)
+        scenes = {
+            "default": "",
+            "cropped": crop,
+            "reference": f'filtering = "manual"\nearly_termination = 0.0\n{crop}',
+        }
+        paths = {}
+        for kind, extra in scenes.items():
+            paths[kind] = os.path.join(a.out, f"{name}-{kind}.toml")
+            s = step / 16 if kind == "reference" else step
+            write_scene(paths[kind], header, tf, dims, spacing, eye, up, s, extra)
+        vk = [a.vkdvr, "--json", "--validation"]
+        print(f"{name}: fine reference", file=sys.stderr)
+        reference_exr = os.path.join(a.out, f"{name}-reference.exr")
+        ref = run_json(vk + ["render", paths["reference"], "-o", reference_exr])
+        # Images for the error: vkdvr cropped alike (both paths), VTK as it renders.
+        cropped = run_json(vk + ["compare", paths["cropped"], "--runs", "1", "--warmup", "0", "-o",
+                                 os.path.join(a.out, f"{name}-vkdvr.exr")])
+        reference = read_image(reference_exr)
+        errors = {
+            "raycast": rmse(read_image(cropped["raycast"]["output"]), reference),
+            "slice": rmse(read_image(cropped["slice"]["output"]), reference),
+        }
+        print(f"{name}: VTK mappers", file=sys.stderr)
+        peers = {kind: VtkRenderer(kind, raw, dims, dtype, spacing, json.load(open(tf)), az, el, up, sample_distance)
+                 for kind in ("cpu", "gpu")}
+        for kind, peer in peers.items():
+            png = os.path.join(a.out, f"{name}-vtk-{kind}.png")
+            peer.save(png)
+            errors[f"vtk_{kind}"] = rmse(read_image(png), reference)
+        times = {k: [] for k in ("raycast", "slice", "vtk_cpu", "vtk_gpu")}
+        samples = {}
+        for r in range(a.rounds):
+            print(f"{name}: round {r + 1}/{a.rounds}", file=sys.stderr)
+            c = run_json(vk + ["compare", paths["default"], "--runs", str(a.runs), "--warmup", "1"])
+            times["raycast"].append(c["raycast"]["gpu_ms_median"])
+            times["slice"].append(c["slice"]["gpu_ms_median"])
+            samples = {"raycast": c["raycast"]["samples"], "slice": c["slice"]["samples"]}
+            for kind, peer in peers.items():
+                times[f"vtk_{kind}"].append(statistics.median(peer.render_once() for _ in range(a.runs)))
+        del peers
+        ratios = {
+            "vtk_cpu_over_raycast": ratio_summary([v / r for v, r in zip(times["vtk_cpu"], times["raycast"])]),
+            "vtk_gpu_over_raycast": ratio_summary([v / r for v, r in zip(times["vtk_gpu"], times["raycast"])]),
+            "slice_over_raycast": ratio_summary([s / r for s, r in zip(times["slice"], times["raycast"])]),
+            "vtk_cpu_over_slice": ratio_summary([v / s for v, s in zip(times["vtk_cpu"], times["slice"])]),
+        }
+        report["cases"].append({
+            "name": name, "dims": dims, "type": dtype, "spacing": spacing, "sample_distance": sample_distance,
+            "times_ms": times, "samples": samples, "rmse": errors, "ratios": ratios,
+            "reference_samples": ref["samples"], "device": c["device"],
+        })
+        with open(os.path.join(a.out, "performance.json"), "w") as f:
+            json.dump(report, f, indent=1)
+    print(markdown(report))
+
+
+def markdown(report):
+    lines = [
+        f"VTK {report['vtk']}, {report['size']}x{report['size']}, {report['rounds']} rounds of {report['runs']} "
+        "warm renders per renderer; times are the median and min-max of the per-round medians, ratios per round.",
+        "",
+        "| volume | renderer | time ms (median, min-max) | RMSE vs fine reference | samples | M samples/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    names = {"raycast": "vkdvr ray caster", "slice": "vkdvr slices (1/voxel, K=64)",
+             "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
+    for case in report["cases"]:
+        for key, label in names.items():
+            t = case["times_ms"][key]
+            n = case["samples"].get(key)
+            rate = f"{n / statistics.median(t) / 1e3:.1f}" if n else "–"
+            lines.append(f"| {case['name']} | {label} | {statistics.median(t):.0f} ({min(t):.0f}–{max(t):.0f}) | "
+                         f"{case['rmse'][key]:.4f} | {f'{n / 1e6:.1f} M' if n else '–'} | {rate} |")
+    lines += ["", "| volume | VTK CPU / ray caster | VTK GPU / ray caster | slices / ray caster | VTK CPU / slices |",
+              "|---|---|---|---|---|"]
+    for case in report["cases"]:
+        cells = []
+        for key in ("vtk_cpu_over_raycast", "vtk_gpu_over_raycast", "slice_over_raycast", "vtk_cpu_over_slice"):
+            r = case["ratios"][key]
+            cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
+        lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

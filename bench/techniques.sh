@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# What empty-space skipping and early termination each buy the ray caster: every scene with both
+# on (the default), each off, and both off, interleaved in rounds (one `vkdvr bench` process per
+# variant per round, GPU timestamps, median of RUNS warm renders). Prints a Markdown table: the
+# median over rounds of each variant's time, its samples, and the median and min-max over rounds
+# of its time relative to both-on in the same round (> 1: slower than the default).
+#
+# Usage: bash bench/techniques.sh [SCENE...]   (ROUNDS, RUNS; default: the peer scenes and demo).
+# The variants' settings are appended to the scene, so its [render] section must come last.
+set -euo pipefail
+repo=$(cd "$(dirname "$0")/.." && pwd)
+rounds=${ROUNDS:-5}
+runs=${RUNS:-3}
+scenes=("$@")
+[ ${#scenes[@]} -gt 0 ] || scenes=("$repo"/scenes/bench/peer-*.toml "$repo/scenes/demo.toml")
+cargo build --release --manifest-path "$repo/Cargo.toml" >&2
+vkdvr="$repo/target/release/vkdvr"
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+variants=(default no-skipping no-early-termination neither)
+
+echo "| scene | variant | GPU ms (median of rounds) | samples | time / default (median, min-max) |"
+echo "|---|---|---|---|---|"
+for scene in "${scenes[@]}"; do
+    name=$(basename "$scene" .toml)
+    dir=$(cd "$(dirname "$scene")" && pwd)
+    for v in "${variants[@]}"; do
+        # Relative paths in a scene are relative to its file: keep the copies beside it in spirit
+        # by making them absolute.
+        sed -e "s|file = \"\\([^/\"][^\"]*\\)\"|file = \"$dir/\\1\"|" \
+            -e '/^early_termination *=/d' -e '/^empty_space_skipping *=/d' "$scene" > "$work/$name-$v.toml"
+        # The default's own settings, for the variants that keep them.
+        grep -E '^(early_termination|empty_space_skipping) *=' "$scene" > "$work/keep" || true
+        case $v in
+            default) cat "$work/keep" >> "$work/$name-$v.toml" ;;
+            no-skipping)
+                { grep '^early_termination' "$work/keep" || true; printf 'empty_space_skipping = false\n'; } \
+                    >> "$work/$name-$v.toml" ;;
+            no-early-termination)
+                { grep '^empty_space_skipping' "$work/keep" || true; printf 'early_termination = 0.0\n'; } \
+                    >> "$work/$name-$v.toml" ;;
+            neither) printf 'empty_space_skipping = false\nearly_termination = 0.0\n' >> "$work/$name-$v.toml" ;;
+        esac
+    done
+    for r in $(seq "$rounds"); do
+        for v in "${variants[@]}"; do
+            "$vkdvr" --json bench "$work/$name-$v.toml" --runs "$runs" --warmup 1 2>/dev/null \
+                | python3 -c 'import json,sys; t=sys.stdin.read(); d=json.loads(t[:t.rindex("}")+1]); print(d["gpu_ms_median"], d["samples"])' \
+                > "$work/$name-$v.$r"
+        done
+    done
+    python3 - "$work" "$name" "$rounds" "${variants[@]}" <<'EOF'
+import statistics, sys
+work, name, rounds, variants = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
+def read(v, r):
+    ms, samples = open(f"{work}/{name}-{v}.{r}").read().split()
+    return float(ms), int(samples)
+for v in variants:
+    times = [read(v, r)[0] for r in range(1, rounds + 1)]
+    ratios = [read(v, r)[0] / read("default", r)[0] for r in range(1, rounds + 1)]
+    samples = read(v, 1)[1]
+    print(f"| {name} | {v} | {statistics.median(times):.0f} | {samples / 1e6:.1f} M | "
+          f"{statistics.median(ratios):.2f} ({min(ratios):.2f}–{max(ratios):.2f}) |")
+EOF
+done
