@@ -34,6 +34,7 @@
 #define SPEC_BACK_TO_FRONT 12
 #define SPEC_RAY_UNROLL 13
 #define SPEC_BRICK_SIZE 14
+#define SPEC_PACKED_VOLUME 15
 
 // How transmittance is updated per segment (src/render/params.rs: TransmittanceUpdate).
 #define TRANSMITTANCE_COMPENSATED 0
@@ -41,6 +42,7 @@
 
 layout(constant_id = SPEC_PERSPECTIVE) const bool PERSPECTIVE = true;
 layout(constant_id = SPEC_MANUAL_TRILINEAR) const bool MANUAL_TRILINEAR = false;
+layout(constant_id = SPEC_PACKED_VOLUME) const bool PACKED_VOLUME = false;
 layout(constant_id = SPEC_MANUAL_TF_FILTER) const bool MANUAL_TF_FILTER = false;
 layout(constant_id = SPEC_EARLY_TERMINATION) const bool EARLY_TERMINATION = true;
 layout(constant_id = SPEC_JITTER) const bool JITTER = false;
@@ -122,12 +124,28 @@ vec3 volume_coordinate(vec3 p) {
     return (p - params.box_min.xyz) * params.inv_extent.xyz;
 }
 
-// Trilinear reconstruction in data units: the sampler's linear filter, or eight fetches with
-// f32 weights (exact to f32; the filter's weights have only subTexelPrecisionBits).
+// Trilinear reconstruction in data units: the sampler's linear filter, or f32 weights (exact to
+// f32; the filter's weights have only subTexelPrecisionBits) over eight fetches or, from the
+// neighbour-packed copy (render/resources.rs: texel (x, y, z) holds voxels x..x+1, y..y+1 of
+// slice z), two. On lavapipe the sampler's filter loads its eight texels one lane at a time;
+// the two packed fetches load four at once, so they beat the filter (docs/performance.md).
 float sample_volume(vec3 p) {
     vec3 u = volume_coordinate(p);
     float texel;
-    if (MANUAL_TRILINEAR) {
+    if (PACKED_VOLUME) {
+        // Clamping the coordinate to the outermost centres is CLAMP_TO_EDGE; the copy's last
+        // row and column repeat the edge, so f + 1 never leaves the volume.
+        ivec3 dims = params.volume_dims.xyz;
+        vec3 g = clamp(u * vec3(dims) - 0.5, vec3(0.0), vec3(dims - 1));
+        vec3 f = floor(g);
+        vec3 w = g - f;
+        ivec3 i0 = ivec3(f);
+        vec4 front = texelFetch(volume_texture, i0, 0);
+        vec4 back = texelFetch(volume_texture, ivec3(i0.xy, min(i0.z + 1, dims.z - 1)), 0);
+        vec4 c = mix(front, back, w.z);       // (x0 y0, x1 y0, x0 y1, x1 y1) at z
+        vec2 row = mix(c.xz, c.yw, w.x);      // (y0, y1) at x
+        texel = mix(row.x, row.y, w.y);
+    } else if (MANUAL_TRILINEAR) {
         ivec3 dims = params.volume_dims.xyz;
         vec3 g = u * vec3(dims) - 0.5;
         vec3 f = floor(g);

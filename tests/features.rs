@@ -340,11 +340,11 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
     let camera = ortho_z(1.0);
     let plain = RenderSettings { early_termination: None, ..RenderSettings::default() };
     let plan = RenderPlan::new(&resources, &camera, &plain);
-    assert_eq!(plan.features_on(), vec!["emission-absorption", "exponentials"]);
+    assert_eq!(plan.features_on(), vec!["emission-absorption", "exponentials", "packed-volume"]);
     let mip = RenderSettings { mode: CompositingMode::Maximum, shading: Some(Shading::default()), ..plain.clone() };
     let plan = RenderPlan::new(&resources, &camera, &mip);
     // Shading is meaningless for a projection and early termination for anything but EA.
-    assert_eq!(plan.features_on(), vec!["maximum-intensity"]);
+    assert_eq!(plan.features_on(), vec!["maximum-intensity", "packed-volume"]);
     let rich = RenderSettings {
         shading: Some(Shading::default()),
         preintegration: Some(Preintegration::default()),
@@ -379,6 +379,59 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
     assert_eq!(caster.preintegration_builds(), 0);
     caster.render(&resources, &camera, &rich, 4, 4).unwrap();
     assert_eq!(caster.preintegration_builds(), 1);
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// Packed filtering (two fetches of the neighbour-packed copy) reconstructs the same field as
+/// manual filtering (eight fetches, f32 weights), up to the order of the f32 lerps, for every
+/// voxel type, in both paths.
+#[test]
+fn packed_filtering_equals_manual_filtering() {
+    use vkdvr::render::{SliceCompositor, SliceSettings};
+    use vkdvr::scene::{VoxelData, VoxelType};
+    let ctx = common::context();
+    let noise = builtin::value_noise(24, 3, 11).unwrap();
+    let VoxelData::U8(bytes) = noise.data() else { panic!("value noise is u8") };
+    let as_type = |t: VoxelType| {
+        let data = match t {
+            VoxelType::U8 => VoxelData::U8(bytes.clone()),
+            VoxelType::U16 => VoxelData::U16(bytes.iter().map(|&b| b as u16 * 257).collect()),
+            VoxelType::I16 => VoxelData::I16(bytes.iter().map(|&b| b as i16 * 100 - 12000).collect()),
+            VoxelType::F32 => VoxelData::F32(bytes.iter().map(|&b| b as f32 / 255.0).collect()),
+        };
+        Volume::new("noise", noise.dims(), [1.0, 0.8, 1.3], data).unwrap()
+    };
+    let camera = Camera::look_at(
+        DVec3::new(30.0, 22.0, 40.0),
+        DVec3::ZERO,
+        DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 35.0 },
+    );
+    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    for t in [VoxelType::U8, VoxelType::U16, VoxelType::I16, VoxelType::F32] {
+        let volume = as_type(t);
+        let (lo, hi) = volume.value_range();
+        let tf = grey_ramp_tf(lo + 0.3 * (hi - lo), hi);
+        let resources = SceneResources::new(&ctx, &volume, &tf, 512).unwrap();
+        let settings =
+            |filtering| RenderSettings { filtering, step: StepSize::Voxels(0.4), ..RenderSettings::default() };
+        let packed_settings = settings(Filtering::Packed);
+        assert!(caster.plan(&resources, &camera, &packed_settings).packed_volume, "{t:?}");
+        let packed = caster.render(&resources, &camera, &packed_settings, 24, 20).unwrap();
+        let manual = caster.render(&resources, &camera, &settings(Filtering::Manual), 24, 20).unwrap();
+        let hardware = caster.render(&resources, &camera, &settings(Filtering::Hardware), 24, 20).unwrap();
+        let (_, packed_vs_manual) = vkdvr::render::image_difference(&packed.pixels, &manual.pixels);
+        let (_, hardware_vs_manual) = vkdvr::render::image_difference(&hardware.pixels, &manual.pixels);
+        eprintln!("{t:?}: packed - manual {packed_vs_manual:.1e}, hardware - manual {hardware_vs_manual:.1e}");
+        assert!(packed_vs_manual < 2e-6, "{t:?}: ray caster, packed differs from manual by {packed_vs_manual}");
+        assert!(packed.samples == manual.samples);
+        let slicing = SliceSettings::default();
+        let packed = compositor.render(&resources, &camera, &packed_settings, &slicing, 24, 20).unwrap();
+        let manual = compositor.render(&resources, &camera, &settings(Filtering::Manual), &slicing, 24, 20).unwrap();
+        let (_, slices) = vkdvr::render::image_difference(&packed.pixels, &manual.pixels);
+        assert!(slices < 2e-6, "{t:?}: slices, packed differs from manual by {slices}");
+    }
     common::assert_no_validation_messages(&ctx);
 }
 

@@ -816,10 +816,10 @@ fn the_slice_plan_lists_exactly_the_features_a_scene_uses() {
     };
     let plain = RenderSettings { early_termination: None, ..RenderSettings::default() };
     let v = variant(&plain, &ftb).unwrap();
-    assert_eq!(v.features_on(), vec!["emission-absorption", "exponentials"]);
+    assert_eq!(v.features_on(), vec!["emission-absorption", "exponentials", "packed-volume"]);
     // Back to front: the order is listed, and early termination cannot apply.
     let v = variant(&RenderSettings { early_termination: Some(0.01), ..plain.clone() }, &btf).unwrap();
-    assert_eq!(v.features_on(), vec!["emission-absorption", "exponentials", "back-to-front"]);
+    assert_eq!(v.features_on(), vec!["emission-absorption", "exponentials", "packed-volume", "back-to-front"]);
     // Shading is meaningless for a projection, early termination for anything but EA.
     let mip = RenderSettings {
         mode: CompositingMode::Maximum,
@@ -828,7 +828,7 @@ fn the_slice_plan_lists_exactly_the_features_a_scene_uses() {
         ..plain.clone()
     };
     let v = variant(&mip, &btf).unwrap();
-    assert_eq!(v.features_on(), vec!["maximum-intensity", "back-to-front"]);
+    assert_eq!(v.features_on(), vec!["maximum-intensity", "packed-volume", "back-to-front"]);
     let rich = RenderSettings {
         shading: Some(Shading::default()),
         preintegration: Some(Preintegration::default()),

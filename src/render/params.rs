@@ -43,6 +43,8 @@ pub mod spec {
     pub const TRANSMITTANCE_UPDATE: u32 = 5;
     /// `RAY_UNROLL` (raycast.comp): segments per iteration of the ray loop.
     pub const RAY_UNROLL: u32 = 13;
+    /// `PACKED_VOLUME`: the volume binding holds the neighbour-packed copy.
+    pub const PACKED_VOLUME: u32 = 15;
     /// `BRICK_SIZE` (raycast.comp): voxels per side of a skipping brick.
     pub const BRICK_SIZE: u32 = 14;
     /// `BACK_TO_FRONT` (slice path).

@@ -47,6 +47,8 @@ pub struct RenderPlan {
     pub perspective: bool,
     /// Eight texel fetches with f32 weights instead of the sampler's filter.
     pub manual_trilinear: bool,
+    /// Two fetches of the neighbour-packed copy with f32 weights ([`Filtering::Packed`]).
+    pub packed_volume: bool,
     /// Manual lerp of the transfer-function table (devices without RGBA32F filtering).
     pub manual_tf_filter: bool,
     /// Early ray termination (emission–absorption only).
@@ -137,6 +139,7 @@ impl RenderPlan {
         let mode = ModeKind::from(&settings.mode);
         let ea = mode == ModeKind::EmissionAbsorption;
         let uses_transfer_colour = !matches!(mode, ModeKind::Maximum | ModeKind::Minimum | ModeKind::Average);
+        let packed_volume = settings.filtering == Filtering::Packed && resources.packed_volume_fits();
         // Skipping costs two leaps from each end of a ray and pays wherever a brick is empty.
         let empty_space_skipping = matches!(mode, ModeKind::EmissionAbsorption | ModeKind::Additive)
             && settings.empty_space_skipping
@@ -144,7 +147,12 @@ impl RenderPlan {
         Self {
             mode,
             perspective: matches!(camera.projection, Projection::Perspective { .. }),
-            manual_trilinear: settings.filtering == Filtering::Manual || !resources.volume_linear_filter,
+            manual_trilinear: match settings.filtering {
+                Filtering::Manual => true,
+                Filtering::Packed => !packed_volume,
+                Filtering::Hardware => !resources.volume_linear_filter,
+            },
+            packed_volume,
             manual_tf_filter: !resources.transfer_function_linear_filter,
             early_termination: ea && settings.early_termination.is_some_and(|e| e > 0.0),
             jitter: settings.jitter_seed.is_some(),
@@ -190,6 +198,7 @@ impl RenderPlan {
             ("early-termination", self.early_termination),
             ("exponentials", self.mode == ModeKind::EmissionAbsorption),
             ("manual-trilinear", self.manual_trilinear),
+            ("packed-volume", self.packed_volume),
             ("perspective", self.perspective),
         ]
     }
@@ -207,14 +216,23 @@ impl RenderPlan {
     /// The resources this plan needs and their bytes, for `--explain`.
     pub fn resources(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> Vec<(String, u64)> {
         let d = volume.dims();
-        let mut list = vec![
-            (format!("volume image {}x{}x{} {}", d[0], d[1], d[2], volume.voxel_type().name()), volume.size_bytes()),
+        let mut list = vec![(
+            format!("volume image {}x{}x{} {}", d[0], d[1], d[2], volume.voxel_type().name()),
+            volume.size_bytes(),
+        )];
+        if self.packed_volume {
+            list.push((
+                format!("neighbour-packed volume {}x{}x{} {} x4", d[0], d[1], d[2], volume.voxel_type().name()),
+                volume.size_bytes() * 4,
+            ));
+        }
+        list.extend([
             (format!("transfer-function table {lut_resolution} x RGBA32F"), lut_resolution as u64 * 16),
             (format!("result image {width}x{height} RGBA32F"), width as u64 * height as u64 * 16),
             (format!("sample counters {width}x{height} u32"), width as u64 * height as u64 * 4),
             ("render parameters (uniform)".into(), std::mem::size_of::<crate::render::params::RenderParams>() as u64),
             ("feature parameters (uniform)".into(), std::mem::size_of::<FeatureParams>() as u64),
-        ];
+        ]);
         if let Some(n) = self.preintegration {
             list.push((format!("pre-integration table {n}x{n} RGBA32F"), n as u64 * n as u64 * 16));
         }
@@ -249,6 +267,7 @@ impl RenderPlan {
         vec![
             (s::PERSPECTIVE, self.perspective as u32),
             (s::MANUAL_TRILINEAR, self.manual_trilinear as u32),
+            (s::PACKED_VOLUME, self.packed_volume as u32),
             (s::MANUAL_TF_FILTER, self.manual_tf_filter as u32),
             (s::EARLY_TERMINATION, (self.early_termination && !generic) as u32),
             (s::JITTER, (self.jitter && !generic) as u32),

@@ -211,16 +211,11 @@ impl RayCaster {
             resources.transfer_function.domain(),
         ))?;
         let pipeline = self.pipelines.get(&plan).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
-        let volume_sampler =
-            if plan.manual_trilinear { resources.nearest_sampler.handle() } else { resources.linear_sampler.handle() };
+        let (volume_view, volume_sampler) = resources.volume_binding(&self.ctx, &plan)?;
         let tf_sampler =
             if plan.manual_tf_filter { resources.nearest_sampler.handle() } else { resources.linear_sampler.handle() };
         let mut descriptors = vec![
-            Descriptor::Sampled {
-                binding: binding::VOLUME,
-                view: resources.volume_image.view(),
-                sampler: volume_sampler,
-            },
+            Descriptor::Sampled { binding: binding::VOLUME, view: volume_view, sampler: volume_sampler },
             Descriptor::Sampled {
                 binding: binding::TRANSFER_FUNCTION,
                 view: resources.transfer_function_image.view(),

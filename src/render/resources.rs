@@ -17,6 +17,39 @@ pub fn volume_format(t: VoxelType) -> vk::Format {
     }
 }
 
+/// The format of the neighbour-packed copy ([`crate::scene::Filtering::Packed`]): four channels
+/// of the single-channel format.
+pub fn packed_volume_format(t: VoxelType) -> vk::Format {
+    match t {
+        VoxelType::U8 => vk::Format::R8G8B8A8_UNORM,
+        VoxelType::U16 | VoxelType::I16 => vk::Format::R16G16B16A16_UNORM,
+        VoxelType::F32 => vk::Format::R32G32B32A32_SFLOAT,
+    }
+}
+
+/// Texels of the neighbour-packed copy: texel (x, y, z) holds voxels (x, y), (x + 1, y),
+/// (x, y + 1), (x + 1, y + 1) of slice z, clamped to the volume (the sampler's CLAMP_TO_EDGE),
+/// each in [`volume_bytes`]' encoding.
+pub fn packed_volume_bytes(volume: &Volume) -> Vec<u8> {
+    let single = volume_bytes(volume.data());
+    let [nx, ny, nz] = volume.dims().map(|d| d as usize);
+    let size = single.len() / (nx * ny * nz).max(1);
+    let mut packed = Vec::with_capacity(single.len() * 4);
+    for z in 0..nz {
+        for y in 0..ny {
+            let (y0, y1) = (y, (y + 1).min(ny - 1));
+            for x in 0..nx {
+                let (x0, x1) = (x, (x + 1).min(nx - 1));
+                for (xi, yi) in [(x0, y0), (x1, y0), (x0, y1), (x1, y1)] {
+                    let at = (xi + nx * (yi + ny * z)) * size;
+                    packed.extend_from_slice(&single[at..at + size]);
+                }
+            }
+        }
+    }
+    packed
+}
+
 /// Texel bytes for upload: u8 as is, u16 native, i16 offset binary (+32768, exact), f32.
 pub fn volume_bytes(data: &VoxelData) -> Vec<u8> {
     match data {
@@ -77,6 +110,17 @@ pub struct SceneResources {
     pub id: u64,
     /// Per-brick occupancy for empty-space skipping, computed on first use.
     brick_grid: std::sync::OnceLock<crate::render::empty_space::BrickGrid>,
+    /// The neighbour-packed copy of the volume, uploaded when a plan first uses it.
+    packed_volume: std::sync::OnceLock<Image>,
+    /// Whether the packed copy fits (see [`SceneResources::packed_volume_fits`]).
+    packed_fits: bool,
+}
+
+fn packed_fits(ctx: &GpuContext, volume: &Volume) -> bool {
+    let format = packed_volume_format(volume.voxel_type());
+    let sampled = crate::vk::image::format_features(ctx, format, vk::ImageTiling::OPTIMAL)
+        .contains(vk::FormatFeatureFlags::SAMPLED_IMAGE);
+    sampled && volume.size_bytes().saturating_mul(4) <= ctx.device_info().device_local_heap_size() / 4
 }
 
 static NEXT_RESOURCES_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
@@ -141,7 +185,48 @@ impl SceneResources {
             transfer_function: tf.clone(),
             id: NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             brick_grid: std::sync::OnceLock::new(),
+            packed_volume: std::sync::OnceLock::new(),
+            packed_fits: packed_fits(ctx, volume),
         })
+    }
+
+    /// True when the neighbour-packed copy (four times the volume's bytes) can be made: its
+    /// format is sampled on this device and it takes at most a quarter of the largest
+    /// device-local heap, beside the single-channel image every render keeps.
+    pub fn packed_volume_fits(&self) -> bool {
+        self.packed_fits
+    }
+
+    /// The image view and sampler a render under `plan` binds as its volume (both paths): the
+    /// packed copy or the single-channel image, nearest for f32-weighted filtering.
+    pub fn volume_binding(
+        &self,
+        ctx: &Arc<GpuContext>,
+        plan: &crate::render::RenderPlan,
+    ) -> Result<(vk::ImageView, vk::Sampler)> {
+        if plan.packed_volume {
+            return Ok((self.packed_volume(ctx)?.view(), self.nearest_sampler.handle()));
+        }
+        let sampler = if plan.manual_trilinear { &self.nearest_sampler } else { &self.linear_sampler };
+        Ok((self.volume_image.view(), sampler.handle()))
+    }
+
+    /// The neighbour-packed copy, uploaded on first use.
+    pub fn packed_volume(&self, ctx: &Arc<GpuContext>) -> Result<&Image> {
+        if let Some(image) = self.packed_volume.get() {
+            return Ok(image);
+        }
+        let dims = self.volume.dims();
+        let (image, _) = create_sampled_image(
+            ctx,
+            vk::ImageType::TYPE_3D,
+            packed_volume_format(self.volume.voxel_type()),
+            vk::Extent3D { width: dims[0], height: dims[1], depth: dims[2] },
+            vk::FormatFeatureFlags::empty(),
+            &packed_volume_bytes(&self.volume),
+            &format!("neighbour-packed volume `{}`", self.volume.name()),
+        )?;
+        Ok(self.packed_volume.get_or_init(|| image))
     }
 
     /// The brick occupancy of this volume under this transfer function (computed once, on the
@@ -155,5 +240,31 @@ impl SceneResources {
                 crate::render::plan::brick_size_for(self.volume.dims()),
             )
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packed_texels_hold_the_four_neighbours_in_their_slice_clamped_at_the_edges() {
+        // 3 x 2 x 2 voxels, value = x + 10 y + 100 z.
+        let data: Vec<u8> =
+            (0..2).flat_map(|z| (0..2).flat_map(move |y| (0..3).map(move |x| x + 10 * y + 100 * z))).collect();
+        let volume = Volume::new("grid", [3, 2, 2], [1.0; 3], VoxelData::U8(data)).unwrap();
+        let packed = packed_volume_bytes(&volume);
+        assert_eq!(packed.len(), 3 * 2 * 2 * 4);
+        let texel = |x: usize, y: usize, z: usize| &packed[4 * (x + 3 * (y + 2 * z))..][..4];
+        assert_eq!(texel(0, 0, 0), [0, 1, 10, 11]);
+        assert_eq!(texel(1, 0, 1), [101, 102, 111, 112]);
+        // The last column and row repeat the edge (CLAMP_TO_EDGE).
+        assert_eq!(texel(2, 0, 0), [2, 2, 12, 12]);
+        assert_eq!(texel(2, 1, 1), [112, 112, 112, 112]);
+        // Wider voxels keep their encoding: i16 as offset binary, two bytes each.
+        let wide = Volume::new("i16", [2, 1, 1], [1.0; 3], VoxelData::I16(vec![-32768, 5])).unwrap();
+        let bytes = packed_volume_bytes(&wide);
+        let values: Vec<u16> = bytes.chunks(2).map(|c| u16::from_ne_bytes([c[0], c[1]])).collect();
+        assert_eq!(values, [0, 32773, 0, 32773, 32773, 32773, 32773, 32773]);
     }
 }

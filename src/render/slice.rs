@@ -892,12 +892,9 @@ impl SliceCompositor {
                 resources.linear_sampler.handle()
             }
         };
+        let (volume_view, volume_sampler) = resources.volume_binding(&self.ctx, &variant.plan)?;
         let mut descriptors = vec![
-            Descriptor::Sampled {
-                binding: binding::VOLUME,
-                view: resources.volume_image.view(),
-                sampler: sampler(variant.plan.manual_trilinear),
-            },
+            Descriptor::Sampled { binding: binding::VOLUME, view: volume_view, sampler: volume_sampler },
             Descriptor::Sampled {
                 binding: binding::TRANSFER_FUNCTION,
                 view: resources.transfer_function_image.view(),

@@ -256,7 +256,7 @@ struct RenderSection {
     jitter_seed: Option<u32>,
     background: Option<[f64; 3]>,
     lut_resolution: Option<u32>,
-    /// "hardware" or "manual".
+    /// "packed" (the default), "manual" or "hardware".
     filtering: Option<String>,
     /// "emission-absorption", "maximum", "minimum", "average", "additive", "isosurface".
     mode: Option<String>,
@@ -503,9 +503,10 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
         s.lut_resolution = n;
     }
     match r.filtering.as_deref() {
-        None | Some("hardware") => {}
+        None | Some("packed") => {}
+        Some("hardware") => s.filtering = Filtering::Hardware,
         Some("manual") => s.filtering = Filtering::Manual,
-        Some(other) => return Err(format!("filtering `{other}`: use hardware or manual")),
+        Some(other) => return Err(format!("filtering `{other}`: use packed, manual or hardware")),
     }
     s.mode = match (r.mode.as_deref(), r.iso) {
         (None | Some("emission-absorption"), None) => CompositingMode::EmissionAbsorption,

@@ -19,6 +19,13 @@ pub enum Filtering {
     Hardware,
     /// Eight texel fetches with f32 weights (exact to f32, slower).
     Manual,
+    /// f32 weights like [`Filtering::Manual`], from a copy of the volume whose texel (x, y, z)
+    /// holds the four voxels (x..=x+1, y..=y+1) of slice z: two fetches per sample instead of
+    /// eight, at four times the volume's memory. The default: on lavapipe it is faster than the
+    /// sampler's filter and as exact as manual filtering (docs/performance.md). Where the copy
+    /// does not fit ([`crate::render::SceneResources::packed_volume_fits`]) renders fall back
+    /// to [`Filtering::Manual`], the same image.
+    Packed,
 }
 
 /// Settings of one render.
@@ -171,7 +178,7 @@ impl Default for RenderSettings {
             jitter_seed: None,
             background: [0.0; 3],
             lut_resolution: 1024,
-            filtering: Filtering::Hardware,
+            filtering: Filtering::Packed,
             mode: CompositingMode::EmissionAbsorption,
             shading: None,
             gradient_opacity: None,

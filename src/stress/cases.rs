@@ -519,7 +519,7 @@ fn transfer_function_cases(options: &MatrixOptions, out: &mut Vec<Case>) -> Resu
         let table = if label == "on table entries" { 0.0 } else { sigma_peak * e * e / (w * slope_ray) };
         // Value error of the reconstruction: ∫ |dσ/ds| |δs| dt = 4 δs / w.
         let ds = match filtering {
-            Filtering::Manual => 4.0 * f32::EPSILON as f64,
+            Filtering::Manual | Filtering::Packed => 4.0 * f32::EPSILON as f64,
             Filtering::Hardware => (1.0 / (n - 1) as f64) * 2f64.powf(-bits),
         };
         let value = 4.0 * ds / w;

@@ -294,11 +294,12 @@ impl StudyOptions {
     }
 }
 
-/// "hardware" or "manual".
+/// "hardware", "manual" or "packed".
 pub fn filtering_name(f: Filtering) -> &'static str {
     match f {
         Filtering::Hardware => "hardware",
         Filtering::Manual => "manual",
+        Filtering::Packed => "packed",
     }
 }
 
