@@ -236,8 +236,8 @@ void main() {
                 last = min(uint(clamp(before + 2.0, 0.0, float(segments))), last - 1u);
             }
             // Between them, every lane samples in step. Leaping over the empty runs inside as
-            // well (per lane, or when the whole group is empty) took up to 16 % fewer samples on
-            // the shared volumes but ran 1.3-1.6x slower on lavapipe: lanes leaping at different
+            // well (per lane, or when the whole group is empty) took up to 30 % fewer samples on
+            // the shared volumes but ran 1.3-3.5x slower on lavapipe: lanes leaping at different
             // times wait for each other (docs/performance.md).
 #ifdef PREINTEGRATED
             if (preintegration_on() && i < last) {

@@ -478,18 +478,9 @@ fn skipping_rays_near_the_loop_budget_are_sampled_to_the_end() {
 #[test]
 fn empty_space_skipping_changes_nothing_but_the_sample_count() {
     let ctx = common::context();
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/");
-    let volume = vkdvr::scene::loaders::load(format!("{dir}brainsmall_128x128x84_uint8.nhdr")).unwrap();
-    let tf = vkdvr::scene::loaders::load_transfer_function(format!("{dir}tf/brainsmall.json")).unwrap();
-    let resources = SceneResources::new(&ctx, &volume, &tf, 1024).unwrap();
+    let (resources, camera) = common::brainsmall(&ctx);
     assert!(resources.brick_grid().empty_fraction > 0.5, "{}", resources.brick_grid().empty_fraction);
     let mut caster = RayCaster::new(&ctx).unwrap();
-    let camera = Camera::look_at(
-        DVec3::new(-110.0, -90.0, 250.0),
-        DVec3::ZERO,
-        -DVec3::Y,
-        Projection::Perspective { fov_y_degrees: 40.0 },
-    );
     let base = RenderSettings { step: StepSize::Voxels(0.7), ..RenderSettings::default() };
     let variants = [
         base.clone(),

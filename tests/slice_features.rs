@@ -902,16 +902,7 @@ fn the_slice_plan_lists_exactly_the_features_a_scene_uses() {
 #[test]
 fn pixels_that_miss_the_occupied_bricks_are_not_dispatched_and_the_image_is_unchanged() {
     let ctx = common::context();
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/");
-    let volume = vkdvr::scene::loaders::load(format!("{dir}brainsmall_128x128x84_uint8.nhdr")).unwrap();
-    let tf = vkdvr::scene::loaders::load_transfer_function(format!("{dir}tf/brainsmall.json")).unwrap();
-    let resources = SceneResources::new(&ctx, &volume, &tf, 1024).unwrap();
-    let camera = Camera::look_at(
-        DVec3::new(-110.0, -90.0, 250.0),
-        DVec3::ZERO,
-        -DVec3::Y,
-        Projection::Perspective { fov_y_degrees: 40.0 },
-    );
+    let (resources, camera) = common::brainsmall(&ctx);
     let mut compositor = SliceCompositor::new(&ctx).unwrap();
     let base = RenderSettings { step: StepSize::Voxels(0.7), ..RenderSettings::default() };
     for (geometry, order) in [

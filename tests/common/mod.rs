@@ -71,3 +71,19 @@ pub fn sphere_isosurface_errors(
     let pixel = view_height / h as f64;
     (worst, (covered * pixel * pixel / std::f64::consts::PI).sqrt())
 }
+
+/// The MRI head of `../shared/data` with its transfer function (two thirds of its bricks are
+/// empty), uploaded, and a perspective camera that sees all of it at a slant.
+pub fn brainsmall(ctx: &Arc<GpuContext>) -> (vkdvr::render::SceneResources, vkdvr::scene::Camera) {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/");
+    let volume = vkdvr::scene::loaders::load(format!("{dir}brainsmall_128x128x84_uint8.nhdr")).unwrap();
+    let tf = vkdvr::scene::loaders::load_transfer_function(format!("{dir}tf/brainsmall.json")).unwrap();
+    let resources = vkdvr::render::SceneResources::new(ctx, &volume, &tf, 1024).unwrap();
+    let camera = vkdvr::scene::Camera::look_at(
+        glam::DVec3::new(-110.0, -90.0, 250.0),
+        glam::DVec3::ZERO,
+        -glam::DVec3::Y,
+        vkdvr::scene::Projection::Perspective { fov_y_degrees: 40.0 },
+    );
+    (resources, camera)
+}
