@@ -4,7 +4,9 @@
 For each shared volume: writes vkdvr scenes with VTK's camera, transfer function and sample
 distance; renders a fine reference with vkdvr (manual trilinear, 1/16 of the smallest spacing,
 no early termination, cropped to the voxel-centre box VTK integrates over); then R rounds, each
-one `vkdvr compare` (ray caster and slice compositor, interleaved inside, GPU timestamps) and
+one `vkdvr compare` (ray caster and slice compositor, interleaved inside, GPU timestamps), one
+more for the slices at the fewest slices per voxel (2, 4, 8, 16) whose error is no worse than
+the ray caster's, and
 warm renders by vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL,
 here on llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
 per round (one round = every renderer back to back), reported as median and min-max.
@@ -245,6 +247,22 @@ def main():
             "raycast": rmse(read_image(cropped["raycast"]["output"]), reference),
             "slice": rmse(read_image(cropped["slice"]["output"]), reference),
         }
+        # Slices per voxel for the ray caster's error: the fewest of 2, 4, 8, 16 whose image is
+        # no worse (or 16).
+        matched = 16
+        for r in (2, 4, 8, 16):
+            probe = os.path.join(a.out, f"{name}-slices{r}.toml")
+            write_scene(probe, header, tf, dims, spacing, eye, up, step, crop + f"\n[slice]\nslices_per_voxel = {r}\n")
+            out = os.path.join(a.out, f"{name}-slices{r}.exr")
+            run_json(vk + ["render", probe, "--path", "slice", "-o", out])
+            errors[f"slice_{r}"] = rmse(read_image(out), reference)
+            if errors[f"slice_{r}"] <= errors["raycast"]:
+                matched = r
+                break
+        errors["slice_matched"] = errors[f"slice_{matched}"]
+        paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
+        write_scene(paths["matched"], header, tf, dims, spacing, eye, up, step,
+                    f"\n[slice]\nslices_per_voxel = {matched}\n")
         print(f"{name}: VTK mappers", file=sys.stderr)
         peers = {kind: VtkRenderer(kind, raw, dims, dtype, spacing, json.load(open(tf)), az, el, up, sample_distance)
                  for kind in ("cpu", "gpu")}
@@ -252,14 +270,17 @@ def main():
             png = os.path.join(a.out, f"{name}-vtk-{kind}.png")
             peer.save(png)
             errors[f"vtk_{kind}"] = rmse(read_image(png), reference)
-        times = {k: [] for k in ("raycast", "slice", "vtk_cpu", "vtk_gpu")}
+        times = {k: [] for k in ("raycast", "slice", "slice_matched", "vtk_cpu", "vtk_gpu")}
         samples = {}
         for r in range(a.rounds):
             print(f"{name}: round {r + 1}/{a.rounds}", file=sys.stderr)
             c = run_json(vk + ["compare", paths["default"], "--runs", str(a.runs), "--warmup", "1"])
             times["raycast"].append(c["raycast"]["gpu_ms_median"])
             times["slice"].append(c["slice"]["gpu_ms_median"])
-            samples = {"raycast": c["raycast"]["samples"], "slice": c["slice"]["samples"]}
+            m = run_json(vk + ["compare", paths["matched"], "--runs", str(a.runs), "--warmup", "1"])
+            times["slice_matched"].append(m["slice"]["gpu_ms_median"])
+            samples = {"raycast": c["raycast"]["samples"], "slice": c["slice"]["samples"],
+                       "slice_matched": m["slice"]["samples"]}
             for kind, peer in peers.items():
                 times[f"vtk_{kind}"].append(statistics.median(peer.render_once() for _ in range(a.runs)))
         del peers
@@ -267,12 +288,14 @@ def main():
             "vtk_cpu_over_raycast": ratio_summary([v / r for v, r in zip(times["vtk_cpu"], times["raycast"])]),
             "vtk_gpu_over_raycast": ratio_summary([v / r for v, r in zip(times["vtk_gpu"], times["raycast"])]),
             "slice_over_raycast": ratio_summary([s / r for s, r in zip(times["slice"], times["raycast"])]),
+            "matched_slice_over_raycast": ratio_summary(
+                [s / r for s, r in zip(times["slice_matched"], times["raycast"])]),
             "vtk_cpu_over_slice": ratio_summary([v / s for v, s in zip(times["vtk_cpu"], times["slice"])]),
         }
         report["cases"].append({
             "name": name, "dims": dims, "type": dtype, "spacing": spacing, "sample_distance": sample_distance,
             "times_ms": times, "samples": samples, "rmse": errors, "ratios": ratios,
-            "reference_samples": ref["samples"], "device": c["device"],
+            "reference_samples": ref["samples"], "device": c["device"], "matched_slices_per_voxel": matched,
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -287,20 +310,22 @@ def markdown(report):
         "| volume | renderer | time ms (median, min-max) | RMSE vs fine reference | samples | M samples/s |",
         "|---|---|---|---|---|---|",
     ]
-    names = {"raycast": "vkdvr ray caster", "slice": "vkdvr slices (1/voxel, K=64)",
-             "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
     for case in report["cases"]:
+        names = {"raycast": "vkdvr ray caster", "slice": "vkdvr slices (1/voxel, K=64)",
+                 "slice_matched": f"vkdvr slices ({case['matched_slices_per_voxel']}/voxel: the ray caster's RMSE)",
+                 "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
             t = case["times_ms"][key]
             n = case["samples"].get(key)
             rate = f"{n / statistics.median(t) / 1e3:.1f}" if n else "–"
             lines.append(f"| {case['name']} | {label} | {statistics.median(t):.0f} ({min(t):.0f}–{max(t):.0f}) | "
                          f"{case['rmse'][key]:.4f} | {f'{n / 1e6:.1f} M' if n else '–'} | {rate} |")
-    lines += ["", "| volume | VTK CPU / ray caster | VTK GPU / ray caster | slices / ray caster | VTK CPU / slices |",
-              "|---|---|---|---|---|"]
+    lines += ["", "| volume | VTK CPU / ray caster | VTK GPU / ray caster | slices / ray caster | "
+              "slices at its RMSE / ray caster | VTK CPU / slices |", "|---|---|---|---|---|---|"]
     for case in report["cases"]:
         cells = []
-        for key in ("vtk_cpu_over_raycast", "vtk_gpu_over_raycast", "slice_over_raycast", "vtk_cpu_over_slice"):
+        for key in ("vtk_cpu_over_raycast", "vtk_gpu_over_raycast", "slice_over_raycast",
+                    "matched_slice_over_raycast", "vtk_cpu_over_slice"):
             r = case["ratios"][key]
             cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
         lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")

@@ -201,6 +201,11 @@ fn compare_prints_both_paths_and_their_difference() {
     assert_eq!(slice["slices_per_dispatch"], "all");
     assert_eq!(slice["accumulator"], "rgba16f");
     assert_eq!(slice["dispatches"], 1);
+    // The time ratio per interleaved pair, and whether its interval leaves out 1.
+    let r = &summary["slice_over_raycast"];
+    let (median, lo, hi) = (r["median"].as_f64().unwrap(), r["min"].as_f64().unwrap(), r["max"].as_f64().unwrap());
+    assert!(0.0 < lo && lo <= median && median <= hi, "{r}");
+    assert_eq!(r["resolved"].as_bool(), Some(lo > 1.0 || hi < 1.0), "{r}");
     let d = &summary["difference"];
     let (rmse, max) = (d["rmse"].as_f64().unwrap(), d["max_abs"].as_f64().unwrap());
     // Two discretizations of one integral: close, not identical.
@@ -210,6 +215,7 @@ fn compare_prints_both_paths_and_their_difference() {
     let stdout = String::from_utf8_lossy(&text.stdout);
     assert!(text.status.success(), "{}", String::from_utf8_lossy(&text.stderr));
     assert!(stdout.contains("raycast") && stdout.contains("slice") && stdout.contains("RMSE"), "{stdout}");
+    assert!(stdout.contains("slice / raycast GPU time per pair"), "{stdout}");
     // Features run in both paths: a shaded, clipped scene compares too.
     let shaded = vkdvr(&["compare", "scenes/modes/ml-shaded.toml", "--width", "8", "--height", "8", "--runs", "1"]);
     assert!(shaded.status.success(), "{}", String::from_utf8_lossy(&shaded.stderr));
