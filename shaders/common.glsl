@@ -35,6 +35,7 @@
 #define SPEC_RAY_UNROLL 13
 #define SPEC_BRICK_SIZE 14
 #define SPEC_PACKED_VOLUME 15
+#define SPEC_BOUNDED_DEPTH 16
 
 // How transmittance is updated per segment (src/render/params.rs: TransmittanceUpdate).
 #define TRANSMITTANCE_COMPENSATED 0

@@ -84,6 +84,16 @@ void segment_bounds(uint i, uint segments, float t_enter, float t_exit, float st
     b = (i + 1u == segments) ? t_exit : min(t_enter + (float(i + 1u) - jitter) * step, t_exit);
 }
 
+// True when no segment's sigma * len can overflow f32 (len <= step, sigma <= SIGMA_MAX and
+// step * SIGMA_MAX < 1e37: src/render/plan.rs). The product is then capped directly, without the
+// division optical_depth needs to stay finite for any length (~5 % of a sample on lavapipe).
+layout(constant_id = SPEC_BOUNDED_DEPTH) const bool BOUNDED_DEPTH = false;
+
+// sigma * len capped at OPTICAL_DEPTH_MAX, as optics.glsl's optical_depth.
+float segment_optical_depth(float sigma, float len) {
+    return BOUNDED_DEPTH ? min(sigma * len, OPTICAL_DEPTH_MAX) : optical_depth(sigma, len);
+}
+
 // What a ray has gathered so far, for every mode.
 struct RayState {
     Accumulation acc;
@@ -122,14 +132,14 @@ void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 ori
                 // Partial first or last segment (or one of zero length): the midpoint rule,
                 // exact on slabs.
                 vec4 tf = classified_sample(p, sample_volume(p), direction);
-                accumulate_segment(ray.acc, tf.rgb, optical_depth(tf.a, len));
+                accumulate_segment(ray.acc, tf.rgb, segment_optical_depth(tf.a, len));
             }
             ray.front_value = back_value;
         } else
 #endif
         {
             vec4 tf = classified_sample(p, sample_volume(p), direction);
-            accumulate_segment(ray.acc, tf.rgb, optical_depth(tf.a, len));
+            accumulate_segment(ray.acc, tf.rgb, segment_optical_depth(tf.a, len));
         }
         ray.done = early_termination_on() && ray.acc.transmittance < params.box_max.w;
     } else if (mode == MODE_ADDITIVE) {

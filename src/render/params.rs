@@ -45,6 +45,8 @@ pub mod spec {
     pub const RAY_UNROLL: u32 = 13;
     /// `PACKED_VOLUME`: the volume binding holds the neighbour-packed copy.
     pub const PACKED_VOLUME: u32 = 15;
+    /// `BOUNDED_DEPTH` (raycast.comp): `σ · len` cannot overflow at this step.
+    pub const BOUNDED_DEPTH: u32 = 16;
     /// `BRICK_SIZE` (raycast.comp): voxels per side of a skipping brick.
     pub const BRICK_SIZE: u32 = 14;
     /// `BACK_TO_FRONT` (slice path).

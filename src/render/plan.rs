@@ -69,6 +69,8 @@ pub struct RenderPlan {
     pub empty_space_skipping: bool,
     /// Voxels per side of the bricks of the skipping grid.
     pub brick_size: u32,
+    /// No segment's `σ · len` can overflow f32 at this step ([`bounded_optical_depth`]).
+    pub bounded_depth: bool,
     /// Transmittance update scheme.
     pub transmittance: TransmittanceUpdate,
     /// Every feature compiled in and chosen at run time (the plan benchmark's baseline).
@@ -108,6 +110,13 @@ pub fn ray_unroll(segments: u64, other_iterations: u64) -> u32 {
     let budget = LOOP_ITERATION_BUDGET.saturating_sub(other_iterations).max(1);
     let needed = segments.div_ceil(budget).max(1);
     needed.next_power_of_two().min(MAX_RAY_UNROLL as u64) as u32
+}
+
+/// True when a ray-casting segment (at most `world_step` long) of extinction up to
+/// [`crate::scene::transfer_function::SIGMA_MAX`] has an optical depth that is finite in f32 with room to spare, so
+/// the shader may cap the product itself instead of dividing to avoid forming it.
+pub fn bounded_optical_depth(world_step: f64) -> bool {
+    world_step.is_finite() && world_step * crate::scene::transfer_function::SIGMA_MAX as f64 <= 1e37
 }
 
 /// Loop iterations the empty-space leaps of one ray may take (raycast.comp): at most one per
@@ -163,6 +172,7 @@ impl RenderPlan {
             crop: settings.crop_box.is_some(),
             empty_space_skipping,
             brick_size: resources.brick_grid().brick_size,
+            bounded_depth: bounded_optical_depth(settings.world_step(&resources.volume)),
             transmittance: TransmittanceUpdate::Compensated,
             uber: false,
             unroll: ray_unroll(
@@ -280,6 +290,7 @@ impl RenderPlan {
             (f::UBER, generic as u32),
             (s::RAY_UNROLL, self.unroll),
             (s::BRICK_SIZE, self.brick_size),
+            (s::BOUNDED_DEPTH, self.bounded_depth as u32),
         ]
     }
 

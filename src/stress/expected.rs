@@ -162,6 +162,12 @@ mod tests {
         assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET + 1, 0), 2);
         assert_eq!(ray_unroll(1_000_002, 0), 16);
         assert_eq!(ray_unroll(u64::MAX, 0), MAX_RAY_UNROLL);
+        // The bounded optical-depth product only where sigma_max * step stays far from overflow.
+        use crate::render::plan::bounded_optical_depth;
+        assert!(bounded_optical_depth(1e-6) && bounded_optical_depth(1e6));
+        assert!(
+            !bounded_optical_depth(1e8) && !bounded_optical_depth(f64::INFINITY) && !bounded_optical_depth(f64::NAN)
+        );
         // Leaps over empty space share the budget.
         assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET - 100, 100), 1);
         assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET - 100, 101), 2);
