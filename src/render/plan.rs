@@ -119,10 +119,14 @@ pub fn bounded_optical_depth(world_step: f64) -> bool {
     world_step.is_finite() && world_step * crate::scene::transfer_function::SIGMA_MAX as f64 <= 1e37
 }
 
-/// Loop iterations the empty-space leaps of one ray may take (raycast.comp): at most one per
-/// brick the ray crosses, which is at most the sum of the grid's sides, from each end.
-pub fn leap_iterations(grid_dims: [u32; 3]) -> u64 {
-    2 * grid_dims.iter().map(|&d| d as u64).sum::<u64>()
+/// Loop iterations the empty-space leaps of one ray may take (raycast.comp): none without
+/// skipping; else at most one per brick the ray crosses, which is at most the sum of the grid's
+/// sides, from each end.
+pub fn leap_iterations(resources: &SceneResources, skipping: bool) -> u64 {
+    if !skipping {
+        return 0;
+    }
+    2 * resources.brick_grid().dims.iter().map(|&d| d as u64).sum::<u64>()
 }
 
 /// The most bricks a skipping grid gets by choice of brick size ([`brick_size_for`]); one byte each.
@@ -177,7 +181,7 @@ impl RenderPlan {
             uber: false,
             unroll: ray_unroll(
                 max_ray_segments(&resources.volume, settings),
-                if empty_space_skipping { leap_iterations(resources.brick_grid().dims) } else { 0 },
+                leap_iterations(resources, empty_space_skipping),
             ),
         }
     }

@@ -63,7 +63,7 @@ fn check_loop_budget(
     let Some(limit) = ctx.device_info().loop_iteration_limit() else { return Ok(()) };
     let volume = &resources.volume;
     let segments = max_ray_segments(volume, settings);
-    let leaps = if plan.empty_space_skipping { leap_iterations(resources.brick_grid().dims) } else { 0 };
+    let leaps = leap_iterations(resources, plan.empty_space_skipping);
     let capacity = plan.unroll as u64 * LOOP_ITERATION_BUDGET.min(limit).saturating_sub(leaps);
     if segments > capacity {
         return Err(Error::TooLarge {
