@@ -144,6 +144,28 @@ pub enum Error {
         problem: String,
     },
 
+    /// A host application's Vulkan objects lack what the renderer needs
+    /// ([`crate::vk::GpuContext::adopt`]).
+    #[error("the host's Vulkan device cannot run vkdvr: {}", reasons.join("; "))]
+    HostDeviceRefused {
+        /// Every reason, in words.
+        reasons: Vec<String>,
+    },
+
+    /// A frame cannot be recorded as asked: the target image or command buffer is not one the
+    /// renderer can use.
+    #[error("cannot record the frame: {0}")]
+    InvalidFrameTarget(String),
+
+    /// The pipeline-cache file could not be read or written.
+    #[error("pipeline cache {}: {problem}", path.display())]
+    PipelineCache {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        problem: String,
+    },
+
     /// A shader module embedded at build time is not valid SPIR-V.
     #[error("embedded shader {name} is not valid SPIR-V: {problem}")]
     Shader {

@@ -15,6 +15,8 @@
 //! fully initialised, host access after the fence that guards it), and the test suite runs
 //! every path with the Khronos validation layer, failing on any message.
 
+#![warn(missing_docs)]
+
 pub mod error;
 pub mod reference;
 pub mod render;
@@ -24,3 +26,9 @@ pub mod study;
 pub mod vk;
 
 pub use error::{Error, Result};
+pub use render::{Frame, RenderPath, Renderer, SceneResources};
+
+/// The ash the renderer was built against: hosts that embed it use the same Vulkan bindings.
+pub use ash;
+/// The glam the renderer's cameras and boxes are written in.
+pub use glam;

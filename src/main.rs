@@ -9,9 +9,9 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
-use vkdvr::render::slice::plan_slices_for;
 use vkdvr::render::{
-    image_difference, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry, SlicePlan, SliceSettings,
+    image_difference, Frame, FramePlan, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry, SlicePlan,
+    SliceSettings,
 };
 use vkdvr::scene::Scene;
 use vkdvr::study::method::{accumulator_name, geometry_name, k_label, order_name};
@@ -160,22 +160,6 @@ enum PathArg {
     Both,
 }
 
-/// One rendering path of `render` and `compare`.
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum RenderPath {
-    Raycast,
-    Slice,
-}
-
-impl RenderPath {
-    fn name(self) -> &'static str {
-        match self {
-            RenderPath::Raycast => "raycast",
-            RenderPath::Slice => "slice",
-        }
-    }
-}
-
 #[derive(Serialize)]
 struct BenchSummary {
     scene: String,
@@ -208,15 +192,22 @@ fn bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize) -> Resu
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
-    let mut caster = RayCaster::new(&ctx)?;
+    let mut renderer = Renderer::new(&ctx)?;
     for _ in 0..warmup {
-        caster.render(&resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+        renderer.render(&RenderPath::RayCast, &resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
     }
     let mut gpu = Vec::new();
     let mut wall = Vec::new();
     let mut samples = 0;
     for _ in 0..runs {
-        let out = caster.render(&resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+        let out = renderer.render(
+            &RenderPath::RayCast,
+            &resources,
+            &scene.camera,
+            &scene.settings,
+            scene.width,
+            scene.height,
+        )?;
         if let Some(ns) = out.gpu_ns {
             gpu.push(ns as f64 * 1e-6);
         }
@@ -346,46 +337,29 @@ fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     path.with_file_name(name)
 }
 
-/// The renderers of both paths, created on first use.
-struct PathRenderers {
-    ctx: Arc<GpuContext>,
-    caster: Option<RayCaster>,
-    compositor: Option<SliceCompositor>,
+/// The scene's frame on `path`: for slices, the scene's [slice] settings.
+fn scene_path(scene: &Scene, slice: bool) -> RenderPath {
+    if slice {
+        RenderPath::Slices(scene.slice)
+    } else {
+        RenderPath::RayCast
+    }
 }
 
-impl PathRenderers {
-    fn new(ctx: &Arc<GpuContext>) -> Self {
-        Self { ctx: ctx.clone(), caster: None, compositor: None }
-    }
-
-    fn caster(&mut self) -> Result<&mut RayCaster> {
-        Ok(match &mut self.caster {
-            Some(c) => c,
-            slot => slot.insert(RayCaster::new(&self.ctx)?),
-        })
-    }
-
-    /// Renders `scene` with `path`; for slices also returns the settings and plan.
-    fn render(
-        &mut self,
-        path: RenderPath,
-        resources: &SceneResources,
-        scene: &Scene,
-    ) -> Result<(RenderOutput, Option<SliceSummary>)> {
-        let (camera, settings, w, h) = (&scene.camera, &scene.settings, scene.width, scene.height);
-        match path {
-            RenderPath::Raycast => Ok((self.caster()?.render(resources, camera, settings, w, h)?, None)),
-            RenderPath::Slice => {
-                let compositor = match &mut self.compositor {
-                    Some(c) => c,
-                    slot => slot.insert(SliceCompositor::new(&self.ctx)?),
-                };
-                let out = compositor.render(resources, camera, settings, &scene.slice, w, h)?;
-                let plan = compositor.last_plan().context("the slice compositor kept no plan")?;
-                Ok((out, Some(SliceSummary::new(&scene.slice, plan))))
-            }
-        }
-    }
+/// Renders `scene` on `path`; for slices also returns the settings and the slab plan.
+fn render_path(
+    renderer: &mut Renderer,
+    path: &RenderPath,
+    resources: &SceneResources,
+    scene: &Scene,
+) -> Result<(RenderOutput, Option<SliceSummary>)> {
+    let out = renderer.render(path, resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+    // The settings as asked (K = "all" stays "all"; the plan says how many dispatches it made).
+    let slice = match (&out.plan, path) {
+        (FramePlan::Slices { slabs, .. }, RenderPath::Slices(asked)) => Some(SliceSummary::new(asked, slabs)),
+        _ => None,
+    };
+    Ok((out, slice))
 }
 
 fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
@@ -407,60 +381,55 @@ fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
 }
 
 /// The paths `--path` asks for.
-fn paths_of(path: PathArg) -> Vec<RenderPath> {
+fn paths_of(path: PathArg, scene: &Scene) -> Vec<RenderPath> {
     match path {
-        PathArg::Raycast => vec![RenderPath::Raycast],
-        PathArg::Slice => vec![RenderPath::Slice],
-        PathArg::Both => vec![RenderPath::Raycast, RenderPath::Slice],
+        PathArg::Raycast => vec![scene_path(scene, false)],
+        PathArg::Slice => vec![scene_path(scene, true)],
+        PathArg::Both => vec![scene_path(scene, false), scene_path(scene, true)],
     }
 }
 
 fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool, path: PathArg) -> Result<()> {
-    let paths = paths_of(path);
+    let paths = paths_of(path, scene);
 
     let ctx = context(global)?;
     let upload_start = Instant::now();
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
     let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
-    let mut renderers = PathRenderers::new(&ctx);
+    let mut renderer = Renderer::new(&ctx)?;
     let info = ctx.device_info();
     let mut summaries = Vec::new();
-    for &p in &paths {
+    for p in &paths {
         if explain {
-            let text = match p {
-                RenderPath::Raycast => {
-                    let plan = renderers.caster()?.plan(&resources, &scene.camera, &scene.settings);
-                    plan.explain(&scene.volume, scene.settings.lut_resolution, scene.width, scene.height)
-                }
-                RenderPath::Slice => {
-                    let plan = plan_slices_for(
-                        &resources,
-                        &scene.camera,
-                        &scene.settings,
-                        &scene.slice,
-                        scene.width,
-                        scene.height,
-                    )?;
-                    let r = plan.rect;
-                    format!(
-                        "slice plan: {}\n  pixels dispatched: [{}, {}) x [{}, {}) ({} of {})\n",
-                        SliceSummary::new(&scene.slice, &plan).describe(),
-                        r.x0,
-                        r.x1,
-                        r.y0,
-                        r.y1,
-                        r.pixel_count(),
-                        scene.width as u64 * scene.height as u64
-                    )
-                }
+            let frame = Frame {
+                path: p,
+                camera: &scene.camera,
+                settings: &scene.settings,
+                width: scene.width,
+                height: scene.height,
             };
+            let plan = renderer.plan(&resources, &frame)?;
+            let mut text = plan.explain(&resources, scene.width, scene.height);
+            if let (FramePlan::Slices { slabs, .. }, RenderPath::Slices(asked)) = (&plan, p) {
+                let r = slabs.rect;
+                text.push_str(&format!(
+                    "slice plan: {}\n  pixels dispatched: [{}, {}) x [{}, {}) ({} of {})\n",
+                    SliceSummary::new(asked, slabs).describe(),
+                    r.x0,
+                    r.x1,
+                    r.y0,
+                    r.y1,
+                    r.pixel_count(),
+                    scene.width as u64 * scene.height as u64
+                ));
+            }
             if global.json {
                 eprint!("{text}");
             } else {
                 print!("{text}");
             }
         }
-        let (out, slice) = renderers.render(p, &resources, scene)?;
+        let (out, slice) = render_path(&mut renderer, p, &resources, scene)?;
         let out_path = if paths.len() > 1 { with_suffix(output, p.name()) } else { output.to_path_buf() };
         out.save(&out_path)?;
         summaries.push(RenderSummary {
@@ -604,19 +573,19 @@ fn compare(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, outpu
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
-    let mut renderers = PathRenderers::new(&ctx);
-    let paths = [RenderPath::Raycast, RenderPath::Slice];
+    let mut renderer = Renderer::new(&ctx)?;
+    let paths = [scene_path(scene, false), scene_path(scene, true)];
     for _ in 0..warmup {
-        for p in paths {
-            renderers.render(p, &resources, scene)?;
+        for p in &paths {
+            render_path(&mut renderer, p, &resources, scene)?;
         }
     }
     let mut gpu: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     let mut wall: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     let mut last: [Option<(RenderOutput, Option<SliceSummary>)>; 2] = [None, None];
     for _ in 0..runs {
-        for (i, p) in paths.into_iter().enumerate() {
-            let (out, slice) = renderers.render(p, &resources, scene)?;
+        for (i, p) in paths.iter().enumerate() {
+            let (out, slice) = render_path(&mut renderer, p, &resources, scene)?;
             if let Some(ns) = out.gpu_ns {
                 gpu[i].push(ns as f64 * 1e-6);
             }
@@ -729,14 +698,28 @@ fn plan_bench(global: &GlobalArgs, scenes: &[PathBuf], runs: usize, output: &Pat
         }
         let resources =
             SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
-        let mut caster = RayCaster::new(&ctx)?;
-        let features = caster.plan(&resources, &scene.camera, &scene.settings).features_on().join(", ");
+        let mut renderer = Renderer::new(&ctx)?;
+        let frame = Frame {
+            path: &RenderPath::RayCast,
+            camera: &scene.camera,
+            settings: &scene.settings,
+            width: scene.width,
+            height: scene.height,
+        };
+        let features = renderer.plan(&resources, &frame)?.features_on().join(", ");
         let mut times = [Vec::new(), Vec::new()];
         // Warm both pipelines, then interleave so load changes hit both alike.
         for round in 0..=runs {
             for (k, unspecialized) in [false, true].into_iter().enumerate() {
-                caster.set_unspecialized(unspecialized);
-                let out = caster.render(&resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+                renderer.set_unspecialized(unspecialized);
+                let out = renderer.render(
+                    &RenderPath::RayCast,
+                    &resources,
+                    &scene.camera,
+                    &scene.settings,
+                    scene.width,
+                    scene.height,
+                )?;
                 if round > 0 {
                     times[k].push(out.gpu_ns.map_or(out.wall.as_secs_f64() * 1e3, |ns| ns as f64 * 1e-6));
                 }

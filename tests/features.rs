@@ -3,7 +3,7 @@
 mod common;
 
 use glam::DVec3;
-use vkdvr::render::{RayCaster, RenderPlan, SceneResources};
+use vkdvr::render::{RenderPath, RenderPlan, Renderer, SceneResources};
 use vkdvr::scene::{
     builtin, intersect_box, ClipPlane, CompositingMode, ControlPoint, CropBox, Filtering, Light, Preintegration,
     Projection, RenderSettings, Shading, StepSize, TransferFunction,
@@ -46,7 +46,7 @@ fn projections_equal_the_exact_values_along_each_ray() {
     let volume = builtin::marschner_lobb(12).unwrap();
     let tf = grey_ramp_tf(0.0, 1.0);
     let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 4.0, 25.0, 15.0, DVec3::Y, Projection::Orthographic { height: 2.4 });
     let (w, h) = (12, 12);
     for (mode, index) in [(CompositingMode::Maximum, 0), (CompositingMode::Minimum, 1), (CompositingMode::Average, 2)] {
@@ -59,7 +59,7 @@ fn projections_equal_the_exact_values_along_each_ray() {
                 early_termination: None,
                 ..RenderSettings::default()
             };
-            let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
+            let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, w, h).unwrap();
             let mut worst = 0.0f64;
             for y in 0..h {
                 for x in 0..w {
@@ -89,7 +89,7 @@ fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
     let volume = builtin::sample_field("radius", [40, 40, 40], |p| p.length()).unwrap();
     let tf = TransferFunction::constant([1.0; 3], 1.0).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let camera = ortho_z(1.6);
     let (w, h) = (41, 41);
     let mut worst_by_step = Vec::new();
@@ -107,7 +107,7 @@ fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
             filtering: Filtering::Manual,
             ..RenderSettings::default()
         };
-        let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
+        let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, w, h).unwrap();
         let (worst, radius) = common::sphere_isosurface_errors(&out, &camera, r, 1.6, &format!("step {step}"));
         assert!((radius - r).abs() < 0.02, "step {step}: radius {radius}");
         worst_by_step.push(worst);
@@ -120,7 +120,7 @@ fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
 #[test]
 fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
     let ctx = common::context();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     // A slab: the table is exact for constant media.
     let slab = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
     let (sigma, c) = (2.5, [0.8, 0.5, 0.2]);
@@ -133,7 +133,7 @@ fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
             preintegration: Some(Preintegration { resolution: 16 }),
             ..RenderSettings::default()
         };
-        let out = caster.render(&resources, &ortho_z(0.7), &settings, 6, 6).unwrap();
+        let out = caster.render(&RenderPath::RayCast, &resources, &ortho_z(0.7), &settings, 6, 6).unwrap();
         let t = (-sigma * 2.0f64).exp();
         for p in &out.pixels {
             for ch in 0..3 {
@@ -155,14 +155,14 @@ fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
     let camera = Camera::orbit(DVec3::ZERO, 4.0, 30.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
     let (w, h) = (16, 16);
     let reference = vkdvr::reference::render_image(&volume, &step_tf, &camera, w, h, [0.0; 3], 1e-8).unwrap();
-    let error = |pre: bool, step: f64, caster: &mut RayCaster| {
+    let error = |pre: bool, step: f64, caster: &mut Renderer| {
         let settings = RenderSettings {
             step: StepSize::Voxels(step),
             early_termination: None,
             preintegration: pre.then_some(Preintegration { resolution: 512 }),
             ..RenderSettings::default()
         };
-        let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
+        let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, w, h).unwrap();
         let sum: f64 = out
             .pixels
             .iter()
@@ -206,7 +206,7 @@ fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
                 preintegration: pre.then_some(Preintegration { resolution: 512 }),
                 ..RenderSettings::default()
             };
-            let out = caster.render(&ramp_resources, &camera, &settings, 3, 3).unwrap();
+            let out = caster.render(&RenderPath::RayCast, &ramp_resources, &camera, &settings, 3, 3).unwrap();
             errors[k] = out.pixels.iter().zip(&reference).map(|(p, r)| (p[0] as f64 - r[0]).abs()).fold(0.0, f64::max);
         }
         eprintln!("ramp step {step}: max error plain {:.3e}, pre-integrated {:.3e}", errors[0], errors[1]);
@@ -220,10 +220,10 @@ fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
         ..RenderSettings::default()
     };
     let builds = caster.preintegration_builds();
-    caster.render(&ramp_resources, &camera, &pre_at(0.03), 3, 3).unwrap();
-    caster.render(&ramp_resources, &camera, &pre_at(0.03), 5, 5).unwrap();
+    caster.render(&RenderPath::RayCast, &ramp_resources, &camera, &pre_at(0.03), 3, 3).unwrap();
+    caster.render(&RenderPath::RayCast, &ramp_resources, &camera, &pre_at(0.03), 5, 5).unwrap();
     assert_eq!(caster.preintegration_builds(), builds, "same TF and step: no rebuild");
-    caster.render(&ramp_resources, &camera, &pre_at(0.05), 3, 3).unwrap();
+    caster.render(&RenderPath::RayCast, &ramp_resources, &camera, &pre_at(0.05), 3, 3).unwrap();
     assert_eq!(caster.preintegration_builds(), builds + 1, "new step: one rebuild");
     common::assert_no_validation_messages(&ctx);
 }
@@ -235,7 +235,7 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
     let (sigma, c) = (1.3, [0.9, 0.6, 0.3]);
     let tf = TransferFunction::constant(c, sigma).unwrap();
     let resources = SceneResources::new(&ctx, &slab, &tf, 16).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     // Keep z <= 0.3: the path runs from z = 0.3 down to z = −1, length 1.3.
     let plane = RenderSettings {
         step: StepSize::World(0.11),
@@ -249,7 +249,7 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
         ..plane.clone()
     };
     for (settings, length) in [(plane, 1.3), (crop, 1.45)] {
-        let out = caster.render(&resources, &ortho_z(0.7), &settings, 5, 5).unwrap();
+        let out = caster.render(&RenderPath::RayCast, &resources, &ortho_z(0.7), &settings, 5, 5).unwrap();
         let t = (-sigma * length).exp();
         for p in &out.pixels {
             for ch in 0..3 {
@@ -269,7 +269,7 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
         DVec3::Y,
         Projection::Perspective { fov_y_degrees: 60.0 },
     );
-    let out = caster.render(&resources, &inside, &all_clipped, 4, 4).unwrap();
+    let out = caster.render(&RenderPath::RayCast, &resources, &inside, &all_clipped, 4, 4).unwrap();
     assert!(out.pixels.iter().all(|p| p[3] == 0.0));
     common::assert_no_validation_messages(&ctx);
 }
@@ -280,16 +280,16 @@ fn zero_gradients_never_give_nan_and_gradient_opacity_hides_flat_regions() {
     let flat = builtin::constant([6, 6, 6], [0.3, 0.3, 0.3], 0.5).unwrap();
     let tf = TransferFunction::constant([0.8, 0.6, 0.4], 2.0).unwrap();
     let resources = SceneResources::new(&ctx, &flat, &tf, 16).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let shaded =
         RenderSettings { shading: Some(Shading::default()), early_termination: None, ..RenderSettings::default() };
     let unshaded = RenderSettings { shading: None, ..shaded.clone() };
-    let a = caster.render(&resources, &ortho_z(1.0), &shaded, 6, 6).unwrap();
-    let b = caster.render(&resources, &ortho_z(1.0), &unshaded, 6, 6).unwrap();
+    let a = caster.render(&RenderPath::RayCast, &resources, &ortho_z(1.0), &shaded, 6, 6).unwrap();
+    let b = caster.render(&RenderPath::RayCast, &resources, &ortho_z(1.0), &unshaded, 6, 6).unwrap();
     assert!(a.all_finite());
     assert_eq!(a.pixels, b.pixels, "zero gradient leaves the colour unshaded");
     let gradient_opacity = RenderSettings { gradient_opacity: Some(1.0), ..unshaded };
-    let c = caster.render(&resources, &ortho_z(1.0), &gradient_opacity, 6, 6).unwrap();
+    let c = caster.render(&RenderPath::RayCast, &resources, &ortho_z(1.0), &gradient_opacity, 6, 6).unwrap();
     assert!(c.pixels.iter().all(|p| p[3] == 0.0), "a flat volume is fully transparent under gradient opacity");
     common::assert_no_validation_messages(&ctx);
 }
@@ -300,7 +300,7 @@ fn specialized_and_unspecialized_pipelines_agree() {
     let volume = builtin::marschner_lobb(14).unwrap();
     let tf = TransferFunction::from_opacity(&[(0.0, [0.1, 0.2, 0.6], 0.0), (1.0, [1.0, 0.9, 0.7], 0.95)], 0.2).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 3.5, 40.0, 25.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 45.0 });
     let base = RenderSettings { step: StepSize::Voxels(0.5), ..RenderSettings::default() };
     let combos = vec![
@@ -321,9 +321,9 @@ fn specialized_and_unspecialized_pipelines_agree() {
     ];
     for settings in &combos {
         caster.set_unspecialized(false);
-        let specialized = caster.render(&resources, &camera, settings, 20, 16).unwrap();
+        let specialized = caster.render(&RenderPath::RayCast, &resources, &camera, settings, 20, 16).unwrap();
         caster.set_unspecialized(true);
-        let generic = caster.render(&resources, &camera, settings, 20, 16).unwrap();
+        let generic = caster.render(&RenderPath::RayCast, &resources, &camera, settings, 20, 16).unwrap();
         let (_, max) = vkdvr::render::image_difference(&specialized.pixels, &generic.pixels);
         assert!(max < 1e-5, "{:?}: specialized and unspecialized differ by {max}", settings.mode);
         assert_eq!(specialized.samples, generic.samples);
@@ -374,10 +374,10 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
     let plain_resources = RenderPlan::new(&resources, &camera, &plain).resources(&volume, 16, 8, 8);
     assert!(!plain_resources.iter().any(|(n, _)| n.contains("pre-integration")));
     // The caster creates no table for a scene that does not pre-integrate.
-    let mut caster = RayCaster::new(&ctx).unwrap();
-    caster.render(&resources, &camera, &plain, 4, 4).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
+    caster.render(&RenderPath::RayCast, &resources, &camera, &plain, 4, 4).unwrap();
     assert_eq!(caster.preintegration_builds(), 0);
-    caster.render(&resources, &camera, &rich, 4, 4).unwrap();
+    caster.render(&RenderPath::RayCast, &resources, &camera, &rich, 4, 4).unwrap();
     assert_eq!(caster.preintegration_builds(), 1);
     common::assert_no_validation_messages(&ctx);
 }
@@ -387,7 +387,7 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
 /// voxel type, in both paths.
 #[test]
 fn packed_filtering_equals_manual_filtering() {
-    use vkdvr::render::{SliceCompositor, SliceSettings};
+    use vkdvr::render::SliceSettings;
     use vkdvr::scene::{VoxelData, VoxelType};
     let ctx = common::context();
     let noise = builtin::value_noise(24, 3, 11).unwrap();
@@ -407,8 +407,8 @@ fn packed_filtering_equals_manual_filtering() {
         DVec3::Y,
         Projection::Perspective { fov_y_degrees: 35.0 },
     );
-    let mut caster = RayCaster::new(&ctx).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     for t in [VoxelType::U8, VoxelType::U16, VoxelType::I16, VoxelType::F32] {
         let volume = as_type(t);
         let (lo, hi) = volume.value_range();
@@ -417,18 +417,23 @@ fn packed_filtering_equals_manual_filtering() {
         let settings =
             |filtering| RenderSettings { filtering, step: StepSize::Voxels(0.4), ..RenderSettings::default() };
         let packed_settings = settings(Filtering::Packed);
-        assert!(caster.plan(&resources, &camera, &packed_settings).packed_volume, "{t:?}");
-        let packed = caster.render(&resources, &camera, &packed_settings, 24, 20).unwrap();
-        let manual = caster.render(&resources, &camera, &settings(Filtering::Manual), 24, 20).unwrap();
-        let hardware = caster.render(&resources, &camera, &settings(Filtering::Hardware), 24, 20).unwrap();
+        assert!(RenderPlan::new(&resources, &camera, &packed_settings).packed_volume, "{t:?}");
+        let packed = caster.render(&RenderPath::RayCast, &resources, &camera, &packed_settings, 24, 20).unwrap();
+        let manual =
+            caster.render(&RenderPath::RayCast, &resources, &camera, &settings(Filtering::Manual), 24, 20).unwrap();
+        let hardware =
+            caster.render(&RenderPath::RayCast, &resources, &camera, &settings(Filtering::Hardware), 24, 20).unwrap();
         let (_, packed_vs_manual) = vkdvr::render::image_difference(&packed.pixels, &manual.pixels);
         let (_, hardware_vs_manual) = vkdvr::render::image_difference(&hardware.pixels, &manual.pixels);
         eprintln!("{t:?}: packed - manual {packed_vs_manual:.1e}, hardware - manual {hardware_vs_manual:.1e}");
         assert!(packed_vs_manual < 2e-6, "{t:?}: ray caster, packed differs from manual by {packed_vs_manual}");
         assert!(packed.samples == manual.samples);
         let slicing = SliceSettings::default();
-        let packed = compositor.render(&resources, &camera, &packed_settings, &slicing, 24, 20).unwrap();
-        let manual = compositor.render(&resources, &camera, &settings(Filtering::Manual), &slicing, 24, 20).unwrap();
+        let packed =
+            compositor.render(&RenderPath::Slices(slicing), &resources, &camera, &packed_settings, 24, 20).unwrap();
+        let manual = compositor
+            .render(&RenderPath::Slices(slicing), &resources, &camera, &settings(Filtering::Manual), 24, 20)
+            .unwrap();
         let (_, slices) = vkdvr::render::image_difference(&packed.pixels, &manual.pixels);
         assert!(slices < 2e-6, "{t:?}: slices, packed differs from manual by {slices}");
     }
@@ -454,12 +459,19 @@ fn skipping_rays_near_the_loop_budget_are_sampled_to_the_end() {
         Camera::look_at(DVec3::new(-100.0, 0.0, 0.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 2.0 });
     let settings =
         RenderSettings { step: StepSize::World(64.0 / 70_000.0), early_termination: None, ..RenderSettings::default() };
-    let mut caster = RayCaster::new(&ctx).unwrap();
-    let plan = caster.plan(&resources, &camera, &settings);
+    let mut caster = Renderer::new(&ctx).unwrap();
+    let plan = RenderPlan::new(&resources, &camera, &settings);
     assert!(plan.empty_space_skipping && plan.unroll >= 2, "{plan:?}");
-    let skip = caster.render(&resources, &camera, &settings, 4, 4).unwrap();
+    let skip = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 4, 4).unwrap();
     let full = caster
-        .render(&resources, &camera, &RenderSettings { empty_space_skipping: false, ..settings.clone() }, 4, 4)
+        .render(
+            &RenderPath::RayCast,
+            &resources,
+            &camera,
+            &RenderSettings { empty_space_skipping: false, ..settings.clone() },
+            4,
+            4,
+        )
         .unwrap();
     let (_, max) = vkdvr::render::image_difference(&skip.pixels, &full.pixels);
     assert!(max < 2e-6, "skipping changed the image by {max}");
@@ -480,7 +492,7 @@ fn empty_space_skipping_changes_nothing_but_the_sample_count() {
     let ctx = common::context();
     let (resources, camera) = common::brainsmall(&ctx);
     assert!(resources.brick_grid().empty_fraction > 0.5, "{}", resources.brick_grid().empty_fraction);
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let base = RenderSettings { step: StepSize::Voxels(0.7), ..RenderSettings::default() };
     let variants = [
         base.clone(),
@@ -489,10 +501,10 @@ fn empty_space_skipping_changes_nothing_but_the_sample_count() {
         RenderSettings { mode: CompositingMode::Additive, ..base.clone() },
     ];
     for settings in variants {
-        let skip = caster.render(&resources, &camera, &settings, 40, 48).unwrap();
-        assert!(caster.plan(&resources, &camera, &settings).empty_space_skipping);
+        let skip = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 40, 48).unwrap();
+        assert!(RenderPlan::new(&resources, &camera, &settings).empty_space_skipping);
         let no_skip_settings = RenderSettings { empty_space_skipping: false, ..settings.clone() };
-        let full = caster.render(&resources, &camera, &no_skip_settings, 40, 48).unwrap();
+        let full = caster.render(&RenderPath::RayCast, &resources, &camera, &no_skip_settings, 40, 48).unwrap();
         let (_, max) = vkdvr::render::image_difference(&skip.pixels, &full.pixels);
         eprintln!("{:?}: samples {} -> {}, max difference {max:.2e}", settings.mode, full.samples, skip.samples);
         assert!(max < 2e-6, "skipping changed the image by {max}");

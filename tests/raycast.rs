@@ -3,7 +3,7 @@
 mod common;
 
 use glam::DVec3;
-use vkdvr::render::{RayCaster, SceneResources};
+use vkdvr::render::{RenderPath, Renderer, SceneResources};
 use vkdvr::scene::{builtin, Camera, Projection, RenderSettings, StepSize, TransferFunction};
 use vkdvr::vk::TransferMode;
 
@@ -28,13 +28,13 @@ fn constant_slab_matches_closed_form_for_every_extinction_and_step() {
         let volume = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
         let length = 2.0; // 8 voxels of 0.25 along z
         let color = [0.8, 0.5, 0.1];
-        let mut caster = RayCaster::new(&ctx).unwrap();
+        let mut caster = Renderer::new(&ctx).unwrap();
         for sigma in [1e-6, 1e-4, 1e-2, 0.1, 1.0, 3.0, 10.0, 100.0, 1e4] {
             let tf = TransferFunction::constant(color, sigma).unwrap();
             let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
             for step in [0.013, 0.1, 0.3333, 0.7, 5.0] {
                 let settings = slab_settings(step);
-                let out = caster.render(&resources, &slab_camera(), &settings, 9, 7).unwrap();
+                let out = caster.render(&RenderPath::RayCast, &resources, &slab_camera(), &settings, 9, 7).unwrap();
                 let t = (-sigma * length).exp();
                 for (i, p) in out.pixels.iter().enumerate() {
                     for c in 0..3 {
@@ -108,7 +108,7 @@ fn voxel_types_map_to_data_units() {
         .unwrap();
         // Lookup table entries on every distinct value are not needed: σ is linear in v.
         let resources = SceneResources::new(&ctx, &volume, &tf, 4096).unwrap();
-        let mut caster = RayCaster::new(&ctx).unwrap();
+        let mut caster = Renderer::new(&ctx).unwrap();
         // Look along z through the centre of voxel column (2, 1): z extent is 2 voxels.
         let eye = DVec3::new(0.0, 0.0, 5.0);
         let camera = Camera::look_at(eye, DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.5 });
@@ -119,7 +119,7 @@ fn voxel_types_map_to_data_units() {
             background: [0.0; 3],
             ..RenderSettings::default()
         };
-        let out = caster.render(&resources, &camera, &settings, 1, 1).unwrap();
+        let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 1, 1).unwrap();
         // Segments of length 1 with midpoints on the two voxel centres of column (2, 1).
         let tau: f64 = (0..2).map(|z| (volume.voxel(2, 1, z) - lo) * k).sum();
         let exact = 1.0 - (-tau).exp();
@@ -152,7 +152,7 @@ fn linear_ramp_error_shrinks_with_step() {
     .unwrap();
     // 11 entries put every control point on an entry, so the table is exact.
     let resources = SceneResources::new(&ctx, &volume, &tf, 11).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let camera =
         Camera::look_at(DVec3::new(0.0, 0.0, 4.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.0 });
     let (length, half_voxel) = (2.0, 0.0625);
@@ -168,7 +168,7 @@ fn linear_ramp_error_shrinks_with_step() {
                 filtering,
                 ..RenderSettings::default()
             };
-            let out = caster.render(&resources, &camera, &settings, 5, 5).unwrap();
+            let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 5, 5).unwrap();
             let mut max_error = 0.0f64;
             for p in &out.pixels {
                 for ch in 0..3 {
@@ -197,7 +197,7 @@ fn assert_constant_medium_closed_form(camera: &Camera, width: u32, height: u32, 
     let (sigma, c, bg) = (1.7, [0.8, 0.4, 0.2], [0.05, 0.1, 0.15]);
     let tf = TransferFunction::constant(c, sigma).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 4).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let settings = RenderSettings {
         step: StepSize::World(0.07),
         early_termination: None,
@@ -205,7 +205,7 @@ fn assert_constant_medium_closed_form(camera: &Camera, width: u32, height: u32, 
         background: bg,
         ..RenderSettings::default()
     };
-    let out = caster.render(&resources, camera, &settings, width, height).unwrap();
+    let out = caster.render(&RenderPath::RayCast, &resources, camera, &settings, width, height).unwrap();
     assert_eq!(out.pixels.len(), (width * height) as usize);
     let frame = camera.frame().unwrap();
     let (bmin, bmax) = volume.world_box();
@@ -256,19 +256,19 @@ fn jitter_is_deterministic_and_early_termination_bias_is_bounded() {
     let tf =
         TransferFunction::from_opacity(&[(0.0, [0.2, 0.4, 0.9], 0.0), (1.0, [1.0, 0.9, 0.7], 0.999)], 0.1).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 4.0, 20.0, 30.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 35.0 });
     let base = RenderSettings { step: StepSize::Voxels(0.5), early_termination: None, ..RenderSettings::default() };
     let jittered = |seed| RenderSettings { jitter_seed: Some(seed), ..base.clone() };
-    let a = caster.render(&resources, &camera, &jittered(1), 24, 24).unwrap();
-    let b = caster.render(&resources, &camera, &jittered(1), 24, 24).unwrap();
-    let c = caster.render(&resources, &camera, &jittered(2), 24, 24).unwrap();
+    let a = caster.render(&RenderPath::RayCast, &resources, &camera, &jittered(1), 24, 24).unwrap();
+    let b = caster.render(&RenderPath::RayCast, &resources, &camera, &jittered(1), 24, 24).unwrap();
+    let c = caster.render(&RenderPath::RayCast, &resources, &camera, &jittered(2), 24, 24).unwrap();
     assert_eq!(a.pixels, b.pixels, "same seed must give the same image");
     assert_ne!(a.pixels, c.pixels, "different seeds must differ");
-    let full = caster.render(&resources, &camera, &base, 24, 24).unwrap();
+    let full = caster.render(&RenderPath::RayCast, &resources, &camera, &base, 24, 24).unwrap();
     for eps in [0.1, 0.02, 1.0 / 510.0] {
         let settings = RenderSettings { early_termination: Some(eps), ..base.clone() };
-        let cut = caster.render(&resources, &camera, &settings, 24, 24).unwrap();
+        let cut = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 24, 24).unwrap();
         assert!(cut.samples < full.samples, "early termination at {eps} saved no samples");
         let bound = eps * (tf.max_color() + 0.0) + 1e-6;
         let (_, max) = vkdvr::render::image_difference(&cut.pixels, &full.pixels);
@@ -287,11 +287,17 @@ fn too_large_and_bad_inputs_are_clear_errors() {
     assert!(err.contains("maxImageDimension3D") && err.contains(&format!("{}x1x1", max + 1)), "{err}");
     let small = vkdvr::scene::builtin::constant([2, 2, 2], [1.0; 3], 0.0).unwrap();
     let resources = SceneResources::new(&ctx, &small, &tf, 16).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let camera = slab_camera();
-    let zero = caster.render(&resources, &camera, &slab_settings(0.1), 0, 4).expect_err("zero width").to_string();
+    let zero = caster
+        .render(&RenderPath::RayCast, &resources, &camera, &slab_settings(0.1), 0, 4)
+        .expect_err("zero width")
+        .to_string();
     assert!(zero.contains("zero"), "{zero}");
-    let step = caster.render(&resources, &camera, &slab_settings(-1.0), 4, 4).expect_err("bad step").to_string();
+    let step = caster
+        .render(&RenderPath::RayCast, &resources, &camera, &slab_settings(-1.0), 4, 4)
+        .expect_err("bad step")
+        .to_string();
     assert!(step.contains("step"), "{step}");
     common::assert_no_validation_messages(&ctx);
 }

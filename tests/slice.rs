@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use glam::DVec3;
 use vkdvr::render::{
-    image_difference, AccumulatorFormat, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry,
-    SliceOrder, SliceSettings,
+    image_difference, AccumulatorFormat, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry, SliceOrder,
+    SliceSettings,
 };
 use vkdvr::scene::{
     builtin, intersect_box, Camera, Filtering, Projection, RenderSettings, StepSize, TransferFunction, Volume,
@@ -120,7 +120,7 @@ fn constant_slab_matches_closed_form_at_every_angle() {
     // An anisotropic box, 1.8 × 1.25 × 1.4.
     let volume = builtin::constant([6, 5, 4], [0.3, 0.25, 0.35], 0.5).unwrap();
     let color = [0.8, 0.5, 0.1];
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let geometries = [
         SliceGeometry::ObjectAligned { slices_per_voxel: 1 },
         SliceGeometry::ObjectAligned { slices_per_voxel: 2 },
@@ -140,7 +140,14 @@ fn constant_slab_matches_closed_form_at_every_angle() {
                 for order in [SliceOrder::FrontToBack, SliceOrder::BackToFront] {
                     let k = [1, 3, SliceSettings::WHOLE_VOLUME][(i + g) % 3];
                     let out = compositor
-                        .render(&resources, camera, &exact_settings(0.07), &slicing(*geometry, order, k), 13, 11)
+                        .render(
+                            &RenderPath::Slices(slicing(*geometry, order, k)),
+                            &resources,
+                            camera,
+                            &exact_settings(0.07),
+                            13,
+                            11,
+                        )
                         .unwrap();
                     let err = closed_form_error(&out, &volume, camera, color, sigma);
                     assert!(err < 1e-5, "{name}, {geometry:?}, {order:?}, K={k}, sigma {sigma}: error {err:.3e}");
@@ -177,19 +184,33 @@ fn orders_and_slab_sizes_agree() {
     let ctx = common::context();
     let volume = builtin::marschner_lobb(40).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &marschner_lobb_tf(), 1024).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let settings = exact_settings(0.04);
     let mut worst_order = 0.0f64;
     for camera in marschner_lobb_cameras() {
         for geometry in [SliceGeometry::ObjectAligned { slices_per_voxel: 1 }, SliceGeometry::ViewAligned] {
             let reference = compositor
-                .render(&resources, &camera, &settings, &slicing(geometry, SliceOrder::FrontToBack, 1), 24, 20)
+                .render(
+                    &RenderPath::Slices(slicing(geometry, SliceOrder::FrontToBack, 1)),
+                    &resources,
+                    &camera,
+                    &settings,
+                    24,
+                    20,
+                )
                 .unwrap();
             // The RGBA32F state (colour, tau, compensation) is stored exactly between dispatches,
             // so the slab size K does not change a single bit.
             for k in [5, SliceSettings::WHOLE_VOLUME] {
                 let out = compositor
-                    .render(&resources, &camera, &settings, &slicing(geometry, SliceOrder::FrontToBack, k), 24, 20)
+                    .render(
+                        &RenderPath::Slices(slicing(geometry, SliceOrder::FrontToBack, k)),
+                        &resources,
+                        &camera,
+                        &settings,
+                        24,
+                        20,
+                    )
                     .unwrap();
                 assert_eq!(out.pixels, reference.pixels, "{geometry:?} K={k}");
                 assert_eq!(out.samples, reference.samples);
@@ -197,7 +218,14 @@ fn orders_and_slab_sizes_agree() {
             // Back to front composites the same segments in the other order: equal to rounding.
             for k in [1, 7, SliceSettings::WHOLE_VOLUME] {
                 let out = compositor
-                    .render(&resources, &camera, &settings, &slicing(geometry, SliceOrder::BackToFront, k), 24, 20)
+                    .render(
+                        &RenderPath::Slices(slicing(geometry, SliceOrder::BackToFront, k)),
+                        &resources,
+                        &camera,
+                        &settings,
+                        24,
+                        20,
+                    )
                     .unwrap();
                 assert_eq!(out.samples, reference.samples);
                 let (_, max) = image_difference(&out.pixels, &reference.pixels);
@@ -226,37 +254,37 @@ fn refinement_differences(
     voxel: f64,
     size: (u32, u32),
 ) -> [Vec<(f64, f64)>; 2] {
-    let mut caster = RayCaster::new(ctx).unwrap();
-    let mut compositor = SliceCompositor::new(ctx).unwrap();
+    let mut caster = Renderer::new(ctx).unwrap();
+    let mut compositor = Renderer::new(ctx).unwrap();
     let mut view_aligned = Vec::new();
     let mut object_aligned = Vec::new();
     for level in 0..3 {
         let r = 1u32 << level;
         let step = 2.0 * voxel / r as f64;
         let settings = RenderSettings { step: StepSize::World(step), ..base.clone() };
-        let ray = caster.render(resources, camera, &settings, size.0, size.1).unwrap();
+        let ray = caster.render(&RenderPath::RayCast, resources, camera, &settings, size.0, size.1).unwrap();
         let va = compositor
             .render(
+                &RenderPath::Slices(SliceSettings { geometry: SliceGeometry::ViewAligned, ..SliceSettings::default() }),
                 resources,
                 camera,
                 &settings,
-                &SliceSettings { geometry: SliceGeometry::ViewAligned, ..SliceSettings::default() },
                 size.0,
                 size.1,
             )
             .unwrap();
         view_aligned.push(image_difference(&va.pixels, &ray.pixels));
         let settings = RenderSettings { step: StepSize::World(voxel / r as f64), ..base.clone() };
-        let ray = caster.render(resources, camera, &settings, size.0, size.1).unwrap();
+        let ray = caster.render(&RenderPath::RayCast, resources, camera, &settings, size.0, size.1).unwrap();
         let oa = compositor
             .render(
+                &RenderPath::Slices(SliceSettings {
+                    geometry: SliceGeometry::ObjectAligned { slices_per_voxel: r },
+                    ..SliceSettings::default()
+                }),
                 resources,
                 camera,
                 &settings,
-                &SliceSettings {
-                    geometry: SliceGeometry::ObjectAligned { slices_per_voxel: r },
-                    ..SliceSettings::default()
-                },
                 size.0,
                 size.1,
             )
@@ -395,7 +423,7 @@ fn accumulator_precision_follows_the_numerics_table() {
         Camera::look_at(DVec3::new(0.0, 0.0, 3.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.4 });
     let settings = RenderSettings { early_termination: None, background: [0.0; 3], ..RenderSettings::default() };
     let exact = c as f64 * (1.0 - (-(tau as f64)).exp());
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let mut report = Vec::new();
     for order in [SliceOrder::BackToFront, SliceOrder::FrontToBack] {
         for format in [AccumulatorFormat::Rgba32F, AccumulatorFormat::Rgba16F, AccumulatorFormat::Rgba8] {
@@ -404,7 +432,7 @@ fn accumulator_precision_follows_the_numerics_table() {
             for (i, n) in [64u32, 256, 1024].into_iter().enumerate() {
                 let geometry = SliceGeometry::ObjectAligned { slices_per_voxel: n / 16 };
                 let slices = SliceSettings { geometry, order, slices_per_dispatch: 1, accumulator: format };
-                let out = compositor.render(&resources, &camera, &settings, &slices, 4, 4).unwrap();
+                let out = compositor.render(&RenderPath::Slices(slices), &resources, &camera, &settings, 4, 4).unwrap();
                 assert_eq!(out.samples, 16 * n as u64);
                 let value = out.pixel(1, 2)[0];
                 assert!(out.pixels.iter().all(|p| p[0] == value), "{format:?} {order:?} N={n}: pixels differ");
@@ -464,14 +492,21 @@ fn only_the_projected_box_is_dispatched_and_samples_are_counted() {
     let volume = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
     let tf = TransferFunction::constant([0.8, 0.5, 0.1], 1.0).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     // Looking down z at a 1 × 1 face in a 4-unit-wide image: the face covers a quarter.
     let camera = look(DVec3::new(0.0, 0.0, 5.0), Projection::Orthographic { height: 4.0 });
     for geometry in [SliceGeometry::ObjectAligned { slices_per_voxel: 3 }, SliceGeometry::ViewAligned] {
         let out = compositor
-            .render(&resources, &camera, &exact_settings(0.1), &slicing(geometry, SliceOrder::FrontToBack, 4), 32, 32)
+            .render(
+                &RenderPath::Slices(slicing(geometry, SliceOrder::FrontToBack, 4)),
+                &resources,
+                &camera,
+                &exact_settings(0.1),
+                32,
+                32,
+            )
             .unwrap();
-        let plan = *compositor.last_plan().unwrap();
+        let plan = *out.plan.slabs().unwrap();
         assert_eq!(plan.slices, if geometry == SliceGeometry::ViewAligned { 20 } else { 24 });
         assert_eq!(plan.rect.pixel_count(), 10 * 10, "{:?}", plan.rect);
         // Outside the box: exactly the background, transparent, no samples; inside: every slice.
@@ -493,12 +528,16 @@ fn only_the_projected_box_is_dispatched_and_samples_are_counted() {
     }
     // Looking away from the volume: nothing is dispatched, the image is the background.
     let away = Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 9.0), DVec3::Y, camera.projection);
-    let out = compositor.render(&resources, &away, &exact_settings(0.1), &SliceSettings::default(), 8, 8).unwrap();
-    assert_eq!((compositor.last_plan().unwrap().dispatches, out.samples), (0, 0));
+    let out = compositor
+        .render(&RenderPath::Slices(SliceSettings::default()), &resources, &away, &exact_settings(0.1), 8, 8)
+        .unwrap();
+    assert_eq!((out.plan.slabs().unwrap().dispatches, out.samples), (0, 0));
     assert!(out.pixels.iter().all(|p| p[3] == 0.0 && (p[0] - 0.2).abs() < 1e-7));
     // Jitter is refused rather than ignored.
     let jittered = RenderSettings { jitter_seed: Some(1), ..exact_settings(0.1) };
-    assert!(compositor.render(&resources, &camera, &jittered, &SliceSettings::default(), 8, 8).is_err());
+    assert!(compositor
+        .render(&RenderPath::Slices(SliceSettings::default()), &resources, &camera, &jittered, 8, 8)
+        .is_err());
     common::assert_no_validation_messages(&ctx);
 }
 
@@ -515,14 +554,15 @@ fn early_termination_skips_finished_pixels_within_its_bound() {
         .unwrap()
     };
     let resources = SceneResources::new(&ctx, &volume, &tf, 1024).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let camera = marschner_lobb_cameras()[0];
     let epsilon = 1.0 / 510.0;
     for k in [1, 16] {
         let slices = slicing(SliceGeometry::ObjectAligned { slices_per_voxel: 1 }, SliceOrder::FrontToBack, k);
-        let full = compositor.render(&resources, &camera, &exact_settings(0.05), &slices, 24, 24).unwrap();
+        let full =
+            compositor.render(&RenderPath::Slices(slices), &resources, &camera, &exact_settings(0.05), 24, 24).unwrap();
         let settings = RenderSettings { early_termination: Some(epsilon), ..exact_settings(0.05) };
-        let early = compositor.render(&resources, &camera, &settings, &slices, 24, 24).unwrap();
+        let early = compositor.render(&RenderPath::Slices(slices), &resources, &camera, &settings, 24, 24).unwrap();
         let (_, max) = image_difference(&early.pixels, &full.pixels);
         // The bias is at most ε (max colour + background).
         assert!(max <= epsilon * (1.0 + 0.4) + 1e-6, "K={k}: {max:.3e}");
@@ -532,8 +572,8 @@ fn early_termination_skips_finished_pixels_within_its_bound() {
     // Back to front has no early termination: the setting changes nothing.
     let btf = slicing(SliceGeometry::ViewAligned, SliceOrder::BackToFront, 8);
     let settings = RenderSettings { early_termination: Some(epsilon), ..exact_settings(0.05) };
-    let a = compositor.render(&resources, &camera, &settings, &btf, 16, 16).unwrap();
-    let b = compositor.render(&resources, &camera, &exact_settings(0.05), &btf, 16, 16).unwrap();
+    let a = compositor.render(&RenderPath::Slices(btf), &resources, &camera, &settings, 16, 16).unwrap();
+    let b = compositor.render(&RenderPath::Slices(btf), &resources, &camera, &exact_settings(0.05), 16, 16).unwrap();
     assert_eq!((a.pixels, a.samples), (b.pixels, b.samples));
     common::assert_no_validation_messages(&ctx);
 }
@@ -546,11 +586,12 @@ fn synchronization_validation_is_clean() {
         device_selector: std::env::var("VKDVR_DEVICE").ok().filter(|s| !s.is_empty()),
         transfer: TransferMode::Staged,
         sync_validation: true,
+        pipeline_cache: None,
     };
     let ctx = GpuContext::new(&options).unwrap();
     let volume = builtin::marschner_lobb(12).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &marschner_lobb_tf(), 64).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let settings = RenderSettings { early_termination: Some(1.0 / 510.0), ..exact_settings(0.3) };
     let [ortho, persp] = marschner_lobb_cameras();
     let inside = Camera::look_at(DVec3::new(0.1, 0.0, 0.2), DVec3::new(0.0, 0.0, -1.0), DVec3::Y, persp.projection);
@@ -569,7 +610,8 @@ fn synchronization_validation_is_clean() {
             };
             // Twice: the second render reuses the target and accumulators.
             for _ in 0..2 {
-                let out = compositor.render(&resources, &camera, &settings, &slices, 12, 10).unwrap();
+                let out =
+                    compositor.render(&RenderPath::Slices(slices), &resources, &camera, &settings, 12, 10).unwrap();
                 assert!(out.all_finite());
             }
         }
@@ -668,8 +710,8 @@ fn timing_table() {
     }
     configs.dedup();
     let (w, h) = (512, 512);
-    let mut caster = RayCaster::new(&ctx).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let rounds = 5;
     let mut times = vec![Vec::new(); configs.len()];
     let mut rows = vec![String::new(); configs.len()];
@@ -678,8 +720,8 @@ fn timing_table() {
             let (name, resources, camera) = &scenes[*scene];
             let settings = settings(*early);
             let out = match slices {
-                None => caster.render(resources, camera, &settings, w, h).unwrap(),
-                Some(s) => compositor.render(resources, camera, &settings, s, w, h).unwrap(),
+                None => caster.render(&RenderPath::RayCast, resources, camera, &settings, w, h).unwrap(),
+                Some(s) => compositor.render(&RenderPath::Slices(*s), resources, camera, &settings, w, h).unwrap(),
             };
             if round == 0 {
                 // Warm-up; describe the row.
@@ -688,7 +730,7 @@ fn timing_table() {
                 rows[i] = match slices {
                     None => format!("| {name} | ray caster, step 1 voxel | - | - | {et} | 1 | {m:.1} |"),
                     Some(s) => {
-                        let plan = compositor.last_plan().unwrap();
+                        let plan = out.plan.slabs().unwrap();
                         let k = if s.slices_per_dispatch == SliceSettings::WHOLE_VOLUME {
                             "all".to_string()
                         } else {

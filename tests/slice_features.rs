@@ -6,8 +6,8 @@ mod common;
 
 use glam::DVec3;
 use vkdvr::render::{
-    image_difference, AccumulatorFormat, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry,
-    SliceOrder, SliceSettings, SliceVariant,
+    image_difference, AccumulatorFormat, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry, SliceOrder,
+    SliceSettings, SliceVariant,
 };
 use vkdvr::scene::{
     builtin, intersect_box, Camera, ClipPlane, CompositingMode, ControlPoint, CropBox, Filtering, Light,
@@ -158,7 +158,7 @@ fn projections_equal_the_exact_values_along_each_ray() {
     let lip = lipschitz(&volume);
     let tf = grey_ramp_tf(0.0, 1.0);
     let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let cameras = [
         Camera::orbit(DVec3::ZERO, 4.0, 25.0, 15.0, DVec3::Y, Projection::Orthographic { height: 2.4 }),
         Camera::orbit(DVec3::ZERO, 4.0, -50.0, 30.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 }),
@@ -196,9 +196,16 @@ fn projections_equal_the_exact_values_along_each_ray() {
                         ..RenderSettings::default()
                     };
                     let out = compositor
-                        .render(&resources, camera, &settings, &slicing(geometry, FRONT_TO_BACK, 4), w, h)
+                        .render(
+                            &RenderPath::Slices(slicing(geometry, FRONT_TO_BACK, 4)),
+                            &resources,
+                            camera,
+                            &settings,
+                            w,
+                            h,
+                        )
                         .unwrap();
-                    let plan = *compositor.last_plan().unwrap();
+                    let plan = *out.plan.slabs().unwrap();
                     let mut worst = 0.0f64;
                     let mut worst_ratio = 0.0f64;
                     for y in 0..h {
@@ -256,7 +263,7 @@ fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
     let volume = builtin::sample_field("radius", [40, 40, 40], |p| p.length()).unwrap();
     let tf = TransferFunction::constant([1.0; 3], 1.0).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let camera = ortho_z(1.6);
     let (w, h) = (41, 41);
     let mut report = Vec::new();
@@ -273,8 +280,9 @@ fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
             filtering: Filtering::Manual,
             ..RenderSettings::default()
         };
-        let out =
-            compositor.render(&resources, &camera, &settings, &slicing(geometry, FRONT_TO_BACK, 3), w, h).unwrap();
+        let out = compositor
+            .render(&RenderPath::Slices(slicing(geometry, FRONT_TO_BACK, 3)), &resources, &camera, &settings, w, h)
+            .unwrap();
         let (worst, radius) = common::sphere_isosurface_errors(&out, &camera, r, 1.6, &format!("{geometry:?}"));
         report.push(format!("{geometry:?} step {step}: radius {radius:.4}, normal error {worst:.2e}"));
         assert!((radius - r).abs() < 0.02, "{geometry:?}: radius {radius}");
@@ -284,8 +292,14 @@ fn isosurface_of_a_sphere_has_the_right_radius_and_normal() {
     println!("{}", report.join("\n"));
     // The first hit needs the slabs in front: back to front refuses it.
     let settings = RenderSettings { mode: CompositingMode::Isosurface { value: r }, ..RenderSettings::default() };
-    let refused =
-        compositor.render(&resources, &camera, &settings, &slicing(object_aligned(1), BACK_TO_FRONT, 3), w, h);
+    let refused = compositor.render(
+        &RenderPath::Slices(slicing(object_aligned(1), BACK_TO_FRONT, 3)),
+        &resources,
+        &camera,
+        &settings,
+        w,
+        h,
+    );
     let message = refused.err().map(|e| e.to_string()).unwrap_or_default();
     assert!(message.contains("front-to-back"), "{message}");
     common::assert_no_validation_messages(&ctx);
@@ -306,7 +320,7 @@ fn every_mode_gives_the_same_image_for_every_slab_size() {
     ])
     .unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 3.5, 35.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 45.0 });
     let base = RenderSettings { step: StepSize::Voxels(0.5), ..RenderSettings::default() };
     let scenes = [
@@ -329,17 +343,18 @@ fn every_mode_gives_the_same_image_for_every_slab_size() {
             for &order in orders {
                 let whole = compositor
                     .render(
+                        &RenderPath::Slices(slicing(geometry, order, SliceSettings::WHOLE_VOLUME)),
                         &resources,
                         &camera,
                         settings,
-                        &slicing(geometry, order, SliceSettings::WHOLE_VOLUME),
                         14,
                         12,
                     )
                     .unwrap();
                 for k in [1, 4] {
-                    let out =
-                        compositor.render(&resources, &camera, settings, &slicing(geometry, order, k), 14, 12).unwrap();
+                    let out = compositor
+                        .render(&RenderPath::Slices(slicing(geometry, order, k)), &resources, &camera, settings, 14, 12)
+                        .unwrap();
                     assert_eq!(out.pixels, whole.pixels, "{:?} {geometry:?} {order:?} K={k}", settings.mode);
                     assert_eq!(out.samples, whole.samples);
                 }
@@ -354,7 +369,7 @@ fn every_mode_gives_the_same_image_for_every_slab_size() {
 #[test]
 fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
     let ctx = common::context();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     // A slab: the table is exact for constant media, and so is its rescaling to the full
     // segments of perspective rays.
     let slab = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
@@ -378,7 +393,9 @@ fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
                     preintegration: Some(Preintegration { resolution: 16 }),
                     ..RenderSettings::default()
                 };
-                let out = compositor.render(&resources, camera, &settings, &slicing(geometry, order, 3), 9, 7).unwrap();
+                let out = compositor
+                    .render(&RenderPath::Slices(slicing(geometry, order, 3)), &resources, camera, &settings, 9, 7)
+                    .unwrap();
                 let error = slab_error(&out, &slab, camera, &settings, c, sigma);
                 assert!(error < 1e-5, "{geometry:?} {order:?}: slab error {error:.3e}");
                 worst = worst.max(error);
@@ -419,7 +436,14 @@ fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
                 ..RenderSettings::default()
             };
             let out = compositor
-                .render(&ramp_resources, &camera, &settings, &slicing(geometry, FRONT_TO_BACK, 5), 3, 3)
+                .render(
+                    &RenderPath::Slices(slicing(geometry, FRONT_TO_BACK, 5)),
+                    &ramp_resources,
+                    &camera,
+                    &settings,
+                    3,
+                    3,
+                )
                 .unwrap();
             errors[k] = out.pixels.iter().zip(&reference).map(|(p, r)| (p[0] as f64 - r[0]).abs()).fold(0.0, f64::max);
         }
@@ -435,21 +459,28 @@ fn preintegration_matches_a_slab_and_lowers_step_tf_error() {
         ..RenderSettings::default()
     };
     let va = slicing(SliceGeometry::ViewAligned, FRONT_TO_BACK, 8);
-    compositor.render(&ramp_resources, &camera, &pre_at(0.03), &va, 3, 3).unwrap();
+    compositor.render(&RenderPath::Slices(va), &ramp_resources, &camera, &pre_at(0.03), 3, 3).unwrap();
     let builds = compositor.preintegration_builds();
-    compositor.render(&ramp_resources, &camera, &pre_at(0.03), &va, 5, 5).unwrap();
+    compositor.render(&RenderPath::Slices(va), &ramp_resources, &camera, &pre_at(0.03), 5, 5).unwrap();
     compositor
-        .render(&ramp_resources, &camera, &pre_at(0.03), &slicing(SliceGeometry::ViewAligned, BACK_TO_FRONT, 2), 3, 3)
+        .render(
+            &RenderPath::Slices(slicing(SliceGeometry::ViewAligned, BACK_TO_FRONT, 2)),
+            &ramp_resources,
+            &camera,
+            &pre_at(0.03),
+            3,
+            3,
+        )
         .unwrap();
     assert_eq!(compositor.preintegration_builds(), builds, "same TF and segment length: no rebuild");
-    compositor.render(&ramp_resources, &camera, &pre_at(0.05), &va, 3, 3).unwrap();
+    compositor.render(&RenderPath::Slices(va), &ramp_resources, &camera, &pre_at(0.05), 3, 3).unwrap();
     assert_eq!(compositor.preintegration_builds(), builds + 1, "new spacing: one rebuild");
     // Object-aligned, the full segment is spacing / |cos θ|: a new view angle is a new table.
     let oa = slicing(object_aligned(1), FRONT_TO_BACK, 8);
-    compositor.render(&ramp_resources, &camera, &pre_at(0.05), &oa, 3, 3).unwrap();
+    compositor.render(&RenderPath::Slices(oa), &ramp_resources, &camera, &pre_at(0.05), 3, 3).unwrap();
     let tilted = Camera::orbit(DVec3::ZERO, 4.0, 20.0, 0.0, DVec3::Y, Projection::Orthographic { height: 0.5 });
-    compositor.render(&ramp_resources, &tilted, &pre_at(0.05), &oa, 3, 3).unwrap();
-    compositor.render(&ramp_resources, &tilted, &pre_at(0.05), &oa, 3, 3).unwrap();
+    compositor.render(&RenderPath::Slices(oa), &ramp_resources, &tilted, &pre_at(0.05), 3, 3).unwrap();
+    compositor.render(&RenderPath::Slices(oa), &ramp_resources, &tilted, &pre_at(0.05), 3, 3).unwrap();
     assert_eq!(compositor.preintegration_builds(), builds + 3);
     common::assert_no_validation_messages(&ctx);
 }
@@ -463,7 +494,7 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
     let (sigma, c) = (1.3, [0.9, 0.6, 0.3]);
     let tf = TransferFunction::constant(c, sigma).unwrap();
     let resources = SceneResources::new(&ctx, &slab, &tf, 16).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let base = RenderSettings {
         step: StepSize::World(0.11),
         early_termination: None,
@@ -505,7 +536,9 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
     for (name, settings, camera) in &cases {
         for geometry in [object_aligned(1), object_aligned(2), SliceGeometry::ViewAligned] {
             for order in [FRONT_TO_BACK, BACK_TO_FRONT] {
-                let out = compositor.render(&resources, camera, settings, &slicing(geometry, order, 3), 11, 9).unwrap();
+                let out = compositor
+                    .render(&RenderPath::Slices(slicing(geometry, order, 3)), &resources, camera, settings, 11, 9)
+                    .unwrap();
                 let error = slab_error(&out, &slab, camera, settings, c, sigma);
                 assert!(error < 1e-5, "{name} {geometry:?} {order:?}: error {error:.3e}");
                 worst = worst.max(error);
@@ -518,12 +551,23 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
         crop_box: Some(CropBox { min: DVec3::new(-2.0, -2.0, -0.45), max: DVec3::new(2.0, 2.0, 0.05) }),
         ..base.clone()
     };
-    compositor.render(&resources, &ortho_z(0.7), &narrow, &slicing(object_aligned(1), FRONT_TO_BACK, 3), 5, 5).unwrap();
-    assert_eq!(compositor.last_plan().unwrap().slices, 3, "layers [-0.5, 0.25] of 8");
+    let out = compositor
+        .render(
+            &RenderPath::Slices(slicing(object_aligned(1), FRONT_TO_BACK, 3)),
+            &resources,
+            &ortho_z(0.7),
+            &narrow,
+            5,
+            5,
+        )
+        .unwrap();
+    assert_eq!(out.plan.slabs().unwrap().slices, 3, "layers [-0.5, 0.25] of 8");
     // The camera inside, looking out through a plane that cuts everything: background only.
     let all_clipped =
         RenderSettings { clip_planes: vec![ClipPlane { normal: DVec3::Z, offset: -5.0 }], ..base.clone() };
-    let out = compositor.render(&resources, &inside, &all_clipped, &SliceSettings::default(), 4, 4).unwrap();
+    let out = compositor
+        .render(&RenderPath::Slices(SliceSettings::default()), &resources, &inside, &all_clipped, 4, 4)
+        .unwrap();
     assert!(out.pixels.iter().all(|p| p[3] == 0.0 && (p[0] - 0.2).abs() < 1e-7));
     assert_eq!(out.samples, 0);
     common::assert_no_validation_messages(&ctx);
@@ -597,8 +641,8 @@ fn both_paths_agree_for_every_mode_and_tighten_as_they_refine() {
     let volume = builtin::marschner_lobb(20).unwrap();
     let voxel = volume.min_spacing();
     let resources = SceneResources::new(&ctx, &volume, &marschner_lobb_tf(), 1024).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let cameras = [
         Camera::orbit(DVec3::ZERO, 4.0, 30.0, 20.0, DVec3::Y, Projection::Orthographic { height: 3.6 }),
         Camera::orbit(DVec3::ZERO, 4.0, 60.0, -25.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 45.0 }),
@@ -661,9 +705,17 @@ fn both_paths_agree_for_every_mode_and_tighten_as_they_refine() {
                         .enumerate()
                 {
                     let settings = RenderSettings { step: StepSize::World(step), ..settings.clone() };
-                    let ray = caster.render(&resources, camera, &settings, size.0, size.1).unwrap();
+                    let ray =
+                        caster.render(&RenderPath::RayCast, &resources, camera, &settings, size.0, size.1).unwrap();
                     let slices = compositor
-                        .render(&resources, camera, &settings, &slicing(geometry, FRONT_TO_BACK, 16), size.0, size.1)
+                        .render(
+                            &RenderPath::Slices(slicing(geometry, FRONT_TO_BACK, 16)),
+                            &resources,
+                            camera,
+                            &settings,
+                            size.0,
+                            size.1,
+                        )
                         .unwrap();
                     levels[g].push(match agreement {
                         Agreement::Tightens { .. } => rgba_difference(&slices.pixels, &ray.pixels),
@@ -715,7 +767,7 @@ fn specialized_and_unspecialized_pipelines_agree() {
     let volume = builtin::marschner_lobb(14).unwrap();
     let tf = TransferFunction::from_opacity(&[(0.0, [0.1, 0.2, 0.6], 0.0), (1.0, [1.0, 0.9, 0.7], 0.95)], 0.2).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 3.5, 40.0, 25.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 45.0 });
     let base = RenderSettings { step: StepSize::Voxels(0.5), ..RenderSettings::default() };
     let clipped = RenderSettings {
@@ -760,11 +812,13 @@ fn specialized_and_unspecialized_pipelines_agree() {
             }
             let slices = slicing(geometry, order, 5);
             compositor.set_unspecialized(false);
-            let specialized = compositor.render(&resources, &camera, settings, &slices, 16, 12).unwrap();
-            assert!(!compositor.last_variant().unwrap().plan.uber);
+            let specialized =
+                compositor.render(&RenderPath::Slices(slices), &resources, &camera, settings, 16, 12).unwrap();
+            assert!(!specialized.plan.render_plan().uber);
             compositor.set_unspecialized(true);
-            let generic = compositor.render(&resources, &camera, settings, &slices, 16, 12).unwrap();
-            assert!(compositor.last_variant().unwrap().plan.uber);
+            let generic =
+                compositor.render(&RenderPath::Slices(slices), &resources, &camera, settings, 16, 12).unwrap();
+            assert!(generic.plan.render_plan().uber);
             let max = specialized
                 .pixels
                 .iter()
@@ -787,9 +841,11 @@ fn specialized_and_unspecialized_pipelines_agree() {
         for order in [FRONT_TO_BACK, BACK_TO_FRONT] {
             let slices = SliceSettings { accumulator, ..slicing(SliceGeometry::ViewAligned, order, 3) };
             compositor.set_unspecialized(false);
-            let specialized = compositor.render(&resources, &camera, &combos[5], &slices, 16, 12).unwrap();
+            let specialized =
+                compositor.render(&RenderPath::Slices(slices), &resources, &camera, &combos[5], 16, 12).unwrap();
             compositor.set_unspecialized(true);
-            let generic = compositor.render(&resources, &camera, &combos[5], &slices, 16, 12).unwrap();
+            let generic =
+                compositor.render(&RenderPath::Slices(slices), &resources, &camera, &combos[5], 16, 12).unwrap();
             assert_eq!(specialized.pixels, generic.pixels, "{accumulator:?} {order:?}");
             assert_eq!(specialized.samples, generic.samples);
             runs += 1;
@@ -885,14 +941,14 @@ fn the_slice_plan_lists_exactly_the_features_a_scene_uses() {
     assert!(variant(&RenderSettings { jitter_seed: Some(1), ..plain.clone() }, &ftb).is_err());
     // The compositor builds no table for a scene that does not pre-integrate, one pipeline per
     // variant, and the compensation image only when a variant binds it.
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
-    compositor.render(&resources, &camera, &plain, &ftb, 4, 4).unwrap();
-    compositor.render(&resources, &camera, &mip, &ftb, 4, 4).unwrap();
-    compositor.render(&resources, &camera, &plain, &ftb, 4, 4).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
+    compositor.render(&RenderPath::Slices(ftb), &resources, &camera, &plain, 4, 4).unwrap();
+    compositor.render(&RenderPath::Slices(ftb), &resources, &camera, &mip, 4, 4).unwrap();
+    compositor.render(&RenderPath::Slices(ftb), &resources, &camera, &plain, 4, 4).unwrap();
     assert_eq!((compositor.preintegration_builds(), compositor.pipeline_count()), (0, 2));
-    compositor.render(&resources, &camera, &rich, &ftb, 4, 4).unwrap();
+    let out = compositor.render(&RenderPath::Slices(ftb), &resources, &camera, &rich, 4, 4).unwrap();
     assert_eq!((compositor.preintegration_builds(), compositor.pipeline_count()), (1, 3));
-    assert_eq!(compositor.last_variant().unwrap().features_on(), v.features_on());
+    assert_eq!(out.plan.features_on(), v.features_on());
     common::assert_no_validation_messages(&ctx);
 }
 
@@ -903,7 +959,7 @@ fn the_slice_plan_lists_exactly_the_features_a_scene_uses() {
 fn pixels_that_miss_the_occupied_bricks_are_not_dispatched_and_the_image_is_unchanged() {
     let ctx = common::context();
     let (resources, camera) = common::brainsmall(&ctx);
-    let mut compositor = SliceCompositor::new(&ctx).unwrap();
+    let mut compositor = Renderer::new(&ctx).unwrap();
     let base = RenderSettings { step: StepSize::Voxels(0.7), ..RenderSettings::default() };
     for (geometry, order) in [
         (object_aligned(1), FRONT_TO_BACK),
@@ -911,11 +967,11 @@ fn pixels_that_miss_the_occupied_bricks_are_not_dispatched_and_the_image_is_unch
         (object_aligned(2), BACK_TO_FRONT),
     ] {
         let slicing = slicing(geometry, order, 8);
-        let skip = compositor.render(&resources, &camera, &base, &slicing, 40, 48).unwrap();
-        let skip_plan = *compositor.last_plan().unwrap();
+        let skip = compositor.render(&RenderPath::Slices(slicing), &resources, &camera, &base, 40, 48).unwrap();
+        let skip_plan = *skip.plan.slabs().unwrap();
         let off = RenderSettings { empty_space_skipping: false, ..base.clone() };
-        let full = compositor.render(&resources, &camera, &off, &slicing, 40, 48).unwrap();
-        let full_plan = *compositor.last_plan().unwrap();
+        let full = compositor.render(&RenderPath::Slices(slicing), &resources, &camera, &off, 40, 48).unwrap();
+        let full_plan = *full.plan.slabs().unwrap();
         let (_, max) = image_difference(&skip.pixels, &full.pixels);
         eprintln!(
             "{geometry:?} {order:?}: slabs {} -> {}, pixels {} -> {}, samples {} -> {}, max difference {max:.2e}",

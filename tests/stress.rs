@@ -80,7 +80,7 @@ fn rays_longer_than_the_loop_budget_are_complete() {
 #[test]
 fn rays_beyond_the_unrolled_budget_are_refused_where_the_driver_limits_loops() {
     use glam::DVec3;
-    use vkdvr::render::{RayCaster, SceneResources};
+    use vkdvr::render::{RenderPath, Renderer, SceneResources};
     use vkdvr::scene::{builtin, Camera, Projection, RenderSettings, StepSize, TransferFunction};
     let ctx = common::context();
     if ctx.device_info().loop_iteration_limit().is_none() {
@@ -91,7 +91,8 @@ fn rays_beyond_the_unrolled_budget_are_refused_where_the_driver_limits_loops() {
     let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
     let camera = Camera::look_at(DVec3::Z * 5.0, DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.0 });
     let settings = RenderSettings { step: StepSize::World(2.0 / 8e6), early_termination: None, ..Default::default() };
-    let err = RayCaster::new(&ctx).unwrap().render(&resources, &camera, &settings, 2, 2).unwrap_err();
+    let err =
+        Renderer::new(&ctx).unwrap().render(&RenderPath::RayCast, &resources, &camera, &settings, 2, 2).unwrap_err();
     assert!(matches!(err, vkdvr::Error::TooLarge { .. }), "{err}");
     common::assert_no_validation_messages(&ctx);
 }

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 use vkdvr::reference::{render_image, replay_raycast, TfMode};
-use vkdvr::render::{RayCaster, SceneResources};
+use vkdvr::render::{RenderPath, Renderer, SceneResources};
 use vkdvr::scene::TransferFunction;
 use vkdvr::scene::{builtin, Camera, ControlPoint, Filtering, Projection, RenderSettings, Scene, StepSize};
 use vkdvr::study::{self, ErrorMetrics, StudyOptions};
@@ -213,7 +213,7 @@ fn gpu_matches_its_discrete_replay_to_f32_precision() {
     let lut = 1025; // entries i/1024: every knot is one
     let resources = SceneResources::new(&ctx, &volume, &tf, lut).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 4.2, 30.0, 25.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 32.0 });
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let (w, h) = (24, 24);
     let mut measured = Vec::new();
     for step in [1.0, 0.25, 1.0 / 16.0, 1.0 / 64.0] {
@@ -225,7 +225,7 @@ fn gpu_matches_its_discrete_replay_to_f32_precision() {
             background: [0.05, 0.05, 0.1],
             ..RenderSettings::default()
         };
-        let gpu = caster.render(&resources, &camera, &settings, w, h).unwrap();
+        let gpu = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, w, h).unwrap();
         let table = replay_raycast(&volume, &tf, &camera, w, h, &settings, TfMode::LookupTable).unwrap();
         let exact = replay_raycast(&volume, &tf, &camera, w, h, &settings, TfMode::Exact).unwrap();
         // The table is the transfer function here: the two replays agree to f32 entries.
@@ -258,7 +258,7 @@ fn gpu_observed_order_on_a_smooth_scene_is_two() {
     let (w, h) = (24, 24);
     let background = [0.0; 3];
     let reference = render_image(&volume, &tf, &camera, w, h, background, 1e-10).unwrap();
-    let mut caster = RayCaster::new(&ctx).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
     let steps = [2.0, 1.0, 0.5, 0.25];
     let rmse: Vec<f64> = steps
         .iter()
@@ -271,7 +271,7 @@ fn gpu_observed_order_on_a_smooth_scene_is_two() {
                 background,
                 ..RenderSettings::default()
             };
-            let out = caster.render(&resources, &camera, &settings, w, h).unwrap();
+            let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, w, h).unwrap();
             ErrorMetrics::compare(&out.pixels, &reference).rmse
         })
         .collect();

@@ -1,5 +1,6 @@
 //! The rendering paths, above the Vulkan layer: they speak in images, buffers, pipelines and
-//! barriers, and share the uploaded volume and transfer function ([`SceneResources`]).
+//! barriers, and share the uploaded volume and transfer function ([`SceneResources`]). One
+//! [`Renderer`] runs both, with the path ([`RenderPath`]) as a value.
 
 pub mod empty_space;
 pub mod output;
@@ -7,14 +8,13 @@ pub mod params;
 pub mod plan;
 pub mod preintegration;
 pub mod raycast;
+pub mod renderer;
 pub mod resources;
 pub mod slice;
 pub mod target;
 
 pub use output::{image_difference, RenderOutput};
 pub use plan::RenderPlan;
-pub use raycast::RayCaster;
+pub use renderer::{Frame, FramePlan, FrameStats, RenderPath, Renderer};
 pub use resources::SceneResources;
-pub use slice::{
-    AccumulatorFormat, SliceCompositor, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant,
-};
+pub use slice::{AccumulatorFormat, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant};

@@ -24,6 +24,8 @@ pub struct RenderOutput {
     pub wall: Duration,
     /// How the result came back to the host.
     pub readback: TransferPath,
+    /// What the frame compiled in and dispatched (for slices, the slab plan).
+    pub plan: crate::render::FramePlan,
 }
 
 impl RenderOutput {

@@ -51,6 +51,65 @@ pub struct PreintegrationTable {
     pub key: TableKey,
 }
 
+/// Tables kept by a renderer for both paths, keyed by what they were built for (transfer
+/// function upload, step, resolution). A few are kept, least recently used first out: a study
+/// that interleaves pre-integrated points at several steps, or a frame loop alternating the two
+/// paths (whose segment lengths differ), then builds each table once instead of before every
+/// frame — a 1024² table takes seconds on lavapipe.
+pub struct TableCache {
+    builder: Option<PreintegrationBuilder>,
+    /// Most recently used last.
+    tables: Vec<PreintegrationTable>,
+}
+
+/// Tables a [`TableCache`] keeps (at most 4 × 16 MiB for 1024² entries).
+pub const CACHED_TABLES: usize = 4;
+
+impl TableCache {
+    /// An empty cache; the builder's pipeline is made for the first table.
+    pub fn new() -> Self {
+        Self { builder: None, tables: Vec::new() }
+    }
+
+    /// Tables built so far.
+    pub fn builds(&self) -> u64 {
+        self.builder.as_ref().map_or(0, |b| b.builds)
+    }
+
+    /// The table for `key`, built (and submitted, waiting for it) if not cached.
+    pub fn table(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        resources: &SceneResources,
+        key: TableKey,
+    ) -> Result<&PreintegrationTable> {
+        match self.tables.iter().position(|t| t.key == key) {
+            Some(i) => {
+                let table = self.tables.remove(i);
+                self.tables.push(table);
+            }
+            None => {
+                let builder = match &mut self.builder {
+                    Some(b) => b,
+                    slot => slot.insert(PreintegrationBuilder::new(ctx)?),
+                };
+                let table = builder.build(resources, key)?;
+                if self.tables.len() >= CACHED_TABLES {
+                    self.tables.remove(0);
+                }
+                self.tables.push(table);
+            }
+        }
+        self.tables.last().ok_or_else(|| crate::error::Error::Unsupported("pre-integration table".into()))
+    }
+}
+
+impl Default for TableCache {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// Builds tables; holds the pipeline.
 pub struct PreintegrationBuilder {
     ctx: Arc<GpuContext>,
@@ -70,20 +129,6 @@ impl PreintegrationBuilder {
             std::mem::size_of::<PreintegrationPush>() as u32,
         )?;
         Ok(Self { ctx: ctx.clone(), pipeline, builds: 0 })
-    }
-
-    /// Returns a table for `key`, reusing `slot` when it matches.
-    pub fn table<'a>(
-        &mut self,
-        slot: &'a mut Option<PreintegrationTable>,
-        resources: &SceneResources,
-        key: TableKey,
-    ) -> Result<&'a PreintegrationTable> {
-        if slot.as_ref().is_none_or(|t| t.key != key) {
-            *slot = None;
-            *slot = Some(self.build(resources, key)?);
-        }
-        slot.as_ref().ok_or_else(|| crate::error::Error::Unsupported("pre-integration table".into()))
     }
 
     fn build(&mut self, resources: &SceneResources, key: TableKey) -> Result<PreintegrationTable> {

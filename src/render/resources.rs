@@ -106,7 +106,8 @@ pub struct SceneResources {
     pub volume: Volume,
     /// The transfer function on the host.
     pub transfer_function: TransferFunction,
-    /// Unique per upload, so caches keyed on it (pre-integration tables) never go stale.
+    /// Unique per upload of the volume or the transfer function, so caches keyed on it
+    /// (pre-integration tables, occupancy grids) never go stale.
     pub id: u64,
     /// Per-brick occupancy for empty-space skipping, computed on first use.
     brick_grid: std::sync::OnceLock<crate::render::empty_space::BrickGrid>,
@@ -121,6 +122,26 @@ fn packed_fits(ctx: &GpuContext, volume: &Volume) -> bool {
     let sampled = crate::vk::image::format_features(ctx, format, vk::ImageTiling::OPTIMAL)
         .contains(vk::FormatFeatureFlags::SAMPLED_IMAGE);
     sampled && volume.size_bytes().saturating_mul(4) <= ctx.device_info().device_local_heap_size() / 4
+}
+
+/// The transfer function's `resolution`-entry table (RGBA32F: colour, extinction) as a 1D image.
+fn upload_table(ctx: &Arc<GpuContext>, tf: &TransferFunction, resolution: u32, linear_filter: bool) -> Result<Image> {
+    let table: Vec<u8> = tf.lookup_table(resolution)?.iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
+    let feature = if linear_filter {
+        vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
+    } else {
+        vk::FormatFeatureFlags::empty()
+    };
+    let (image, _) = create_sampled_image(
+        ctx,
+        vk::ImageType::TYPE_1D,
+        vk::Format::R32G32B32A32_SFLOAT,
+        vk::Extent3D { width: resolution, height: 1, depth: 1 },
+        feature,
+        &table,
+        "transfer-function table",
+    )?;
+    Ok(image)
 }
 
 static NEXT_RESOURCES_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
@@ -162,16 +183,7 @@ impl SceneResources {
             &volume_bytes(volume.data()),
             &format!("volume `{}`", volume.name()),
         )?;
-        let table: Vec<u8> = tf.lookup_table(lut_resolution)?.iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
-        let (transfer_function_image, _) = create_sampled_image(
-            ctx,
-            vk::ImageType::TYPE_1D,
-            vk::Format::R32G32B32A32_SFLOAT,
-            vk::Extent3D { width: lut_resolution, height: 1, depth: 1 },
-            filter_feature(transfer_function_linear_filter),
-            &table,
-            "transfer-function table",
-        )?;
+        let transfer_function_image = upload_table(ctx, tf, lut_resolution, transfer_function_linear_filter)?;
         Ok(Self {
             volume_image,
             transfer_function_image,
@@ -188,6 +200,20 @@ impl SceneResources {
             packed_volume: std::sync::OnceLock::new(),
             packed_fits: packed_fits(ctx, volume),
         })
+    }
+
+    /// Replaces the transfer function: only its table is uploaded (the volume stays), at the
+    /// same resolution. The `id` changes, so renderers rebuild what depends on the transfer
+    /// function (pre-integration tables, the occupancy grid) on their next frame.
+    ///
+    /// A host recording frames itself must have waited for the frames that use the old table.
+    pub fn set_transfer_function(&mut self, ctx: &Arc<GpuContext>, tf: &TransferFunction) -> Result<()> {
+        self.transfer_function_image =
+            upload_table(ctx, tf, self.lut_resolution, self.transfer_function_linear_filter)?;
+        self.transfer_function = tf.clone();
+        self.id = NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.brick_grid = std::sync::OnceLock::new();
+        Ok(())
     }
 
     /// True when the neighbour-packed copy (four times the volume's bytes) can be made: its

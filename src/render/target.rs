@@ -1,22 +1,49 @@
-//! The per-size resources of a render: result image, sample counters, uniform block.
+//! The per-size resources of a frame: result image, sample counters, uniform blocks.
 
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::render::params::RenderParams;
+use crate::render::params::{FeatureParams, RenderParams};
 use crate::vk::memory::MemoryLocation;
 use crate::vk::raw as vk;
 use crate::vk::transfer::{ReadbackBuffer, ReadbackImage};
-use crate::vk::{Buffer, GpuContext};
+use crate::vk::{Buffer, GpuContext, Image, ImageDesc};
 
-/// Result image (RGBA32F), per-pixel sample counts and the uniform block of one image size.
+/// Where a frame's result goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResultUse {
+    /// Read back to the host after the renderer's own submission.
+    Readback,
+    /// Blitted into a host application's image inside the host's command buffer.
+    Blit,
+}
+
+/// The RGBA32F image the shaders write.
+pub enum ResultImage {
+    /// Copied (or mapped) to the host.
+    Readback(ReadbackImage),
+    /// Device-local, the source of the blit into the host's image.
+    Blit(Image),
+}
+
+impl ResultImage {
+    /// The storage image the passes write.
+    pub fn image(&self) -> &Image {
+        match self {
+            ResultImage::Readback(r) => r.image(),
+            ResultImage::Blit(i) => i,
+        }
+    }
+}
+
+/// Result image (RGBA32F), per-pixel sample counts and the uniform blocks of one image size.
 pub struct RenderTarget {
     /// Image width.
     pub width: u32,
     /// Image height.
     pub height: u32,
     /// The RGBA32F result.
-    pub result: ReadbackImage,
+    pub result: ResultImage,
     /// One u32 per pixel: samples taken.
     pub sample_counts: ReadbackBuffer,
     /// The `RenderParams` uniform block.
@@ -26,37 +53,46 @@ pub struct RenderTarget {
 }
 
 impl RenderTarget {
-    /// Creates the target after checking the size.
-    pub fn new(ctx: &Arc<GpuContext>, width: u32, height: u32) -> Result<Self> {
-        Self::create(ctx, width, height, false)
-    }
-
-    /// A target whose result image and sample counters can also be cleared by transfer
-    /// commands (TRANSFER_DST usage), for passes that write only part of the image.
-    pub fn new_clearable(ctx: &Arc<GpuContext>, width: u32, height: u32) -> Result<Self> {
-        Self::create(ctx, width, height, true)
-    }
-
-    fn create(ctx: &Arc<GpuContext>, width: u32, height: u32, clearable: bool) -> Result<Self> {
+    /// Creates the target after checking the size. The result image and the sample counters
+    /// can also be cleared by transfer commands (TRANSFER_DST usage), for the slice path, which
+    /// writes only part of the image.
+    pub fn new(ctx: &Arc<GpuContext>, width: u32, height: u32, usage: ResultUse) -> Result<Self> {
         if width == 0 || height == 0 {
             return Err(Error::InvalidSettings(format!("image size {width}x{height} has a zero side")));
         }
         let pixels = width as u64 * height as u64;
-        Ok(Self {
-            width,
-            height,
-            result: ReadbackImage::with_usage(
+        let result = match usage {
+            ResultUse::Readback => ResultImage::Readback(ReadbackImage::with_usage(
                 ctx,
                 width,
                 height,
                 vk::Format::R32G32B32A32_SFLOAT,
-                if clearable { vk::ImageUsageFlags::TRANSFER_DST } else { vk::ImageUsageFlags::empty() },
+                vk::ImageUsageFlags::TRANSFER_DST,
                 "result image",
-            )?,
+            )?),
+            ResultUse::Blit => ResultImage::Blit(Image::new(
+                ctx,
+                ImageDesc {
+                    image_type: vk::ImageType::TYPE_2D,
+                    format: vk::Format::R32G32B32A32_SFLOAT,
+                    extent: vk::Extent3D { width, height, depth: 1 },
+                    usage: vk::ImageUsageFlags::STORAGE
+                        | vk::ImageUsageFlags::TRANSFER_SRC
+                        | vk::ImageUsageFlags::TRANSFER_DST,
+                    tiling: vk::ImageTiling::OPTIMAL,
+                    location: MemoryLocation::Device,
+                },
+                "result image (blit source)",
+            )?),
+        };
+        Ok(Self {
+            width,
+            height,
+            result,
             sample_counts: ReadbackBuffer::with_usage(
                 ctx,
                 pixels * 4,
-                if clearable { vk::BufferUsageFlags::TRANSFER_DST } else { vk::BufferUsageFlags::empty() },
+                vk::BufferUsageFlags::TRANSFER_DST,
                 "sample counters",
             )?,
             params: Buffer::new(
@@ -68,7 +104,7 @@ impl RenderTarget {
             )?,
             features: Buffer::new(
                 ctx,
-                std::mem::size_of::<crate::render::params::FeatureParams>() as u64,
+                std::mem::size_of::<FeatureParams>() as u64,
                 vk::BufferUsageFlags::UNIFORM_BUFFER,
                 MemoryLocation::Host,
                 "feature parameters",
@@ -76,16 +112,25 @@ impl RenderTarget {
         })
     }
 
-    /// Returns the cached target if it has this size, else replaces it.
+    /// What the result is for.
+    pub fn result_use(&self) -> ResultUse {
+        match self.result {
+            ResultImage::Readback(_) => ResultUse::Readback,
+            ResultImage::Blit(_) => ResultUse::Blit,
+        }
+    }
+
+    /// Returns the cached target if it has this size and use, else replaces it.
     pub fn reuse_or_create<'a>(
         ctx: &Arc<GpuContext>,
         slot: &'a mut Option<RenderTarget>,
         width: u32,
         height: u32,
+        usage: ResultUse,
     ) -> Result<&'a mut RenderTarget> {
-        if slot.as_ref().is_none_or(|t| t.width != width || t.height != height) {
+        if slot.as_ref().is_none_or(|t| t.width != width || t.height != height || t.result_use() != usage) {
             *slot = None;
-            *slot = Some(RenderTarget::new(ctx, width, height)?);
+            *slot = Some(RenderTarget::new(ctx, width, height, usage)?);
         }
         slot.as_mut().ok_or_else(|| Error::Unsupported("render target".into()))
     }
@@ -96,13 +141,22 @@ impl RenderTarget {
     }
 
     /// Writes the feature uniform block.
-    pub fn write_features(&mut self, features: &crate::render::params::FeatureParams) -> Result<()> {
+    pub fn write_features(&mut self, features: &FeatureParams) -> Result<()> {
         self.features.write_bytes(features.as_bytes())
+    }
+
+    /// The total sample count, after the frame completed.
+    pub fn read_samples(&self) -> Result<u64> {
+        let counts = self.sample_counts.read()?;
+        Ok(counts.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]]) as u64).sum())
     }
 
     /// Reads pixels and the total sample count, after the fence.
     pub fn read(&self) -> Result<(Vec<[f32; 4]>, u64)> {
-        let bytes = self.result.read()?;
+        let ResultImage::Readback(result) = &self.result else {
+            return Err(Error::Unsupported("this frame's result was blitted, not read back".into()));
+        };
+        let bytes = result.read()?;
         let pixels = bytes
             .chunks_exact(16)
             .map(|c| {
@@ -110,8 +164,6 @@ impl RenderTarget {
                 [f(0), f(4), f(8), f(12)]
             })
             .collect();
-        let counts = self.sample_counts.read()?;
-        let samples = counts.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]]) as u64).sum();
-        Ok((pixels, samples))
+        Ok((pixels, self.read_samples()?))
     }
 }

@@ -4,7 +4,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::error::Result;
-use crate::render::{RayCaster, RenderOutput, SceneResources, SliceCompositor};
+use crate::render::{RenderOutput, Renderer, SceneResources};
 use crate::stress::expected::{expected_image, ExpectedImage};
 use crate::stress::{
     cases, Case, CaseKind, CaseResult, Expected, MatrixOptions, PathResult, PathSpec, RenderCase, RenderPath, Report,
@@ -15,29 +15,25 @@ use crate::vk::GpuContext;
 /// colour sum (a few ulps).
 const RANGE_SLACK: f64 = 1e-6;
 
-/// The renderers of the matrix, created once.
+/// The renderer of the matrix, created once (its pipelines serve every case).
 struct Renderers {
-    ray_caster: RayCaster,
-    slices: SliceCompositor,
+    renderer: Renderer,
 }
 
 impl Renderers {
     fn new(ctx: &Arc<GpuContext>) -> Result<Self> {
-        Ok(Self { ray_caster: RayCaster::new(ctx)?, slices: SliceCompositor::new(ctx)? })
+        Ok(Self { renderer: Renderer::new(ctx)? })
     }
 
     fn render(&mut self, resources: &SceneResources, case: &RenderCase, path: &RenderPath) -> Result<RenderOutput> {
-        match path {
-            RenderPath::RayCast(update) => {
-                self.ray_caster.set_transmittance_update(*update);
-                let out = self.ray_caster.render(resources, &case.camera, &case.settings, case.width, case.height);
-                self.ray_caster.set_transmittance_update(Default::default());
-                out
-            }
-            RenderPath::Slice(slicing) => {
-                self.slices.render(resources, &case.camera, &case.settings, slicing, case.width, case.height)
-            }
-        }
+        let (update, path) = match path {
+            RenderPath::RayCast(update) => (*update, crate::render::RenderPath::RayCast),
+            RenderPath::Slice(slicing) => (Default::default(), crate::render::RenderPath::Slices(*slicing)),
+        };
+        self.renderer.set_transmittance_update(update);
+        let out = self.renderer.render(&path, resources, &case.camera, &case.settings, case.width, case.height);
+        self.renderer.set_transmittance_update(Default::default());
+        out
     }
 }
 

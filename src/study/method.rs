@@ -1,7 +1,7 @@
 //! The method axis of a study: which rendering path renders a point, with that path's own
 //! parameters, and the f64 replay of its discrete scheme where one exists.
 //!
-//! Two paths: [`Method::Raycast`] (image order, [`RayCaster`]) and [`Method::Slice`] (object
+//! Two paths: [`RenderPath::RayCast`] (image order, [`RayCaster`]) and [`Method::Slice`] (object
 //! order, [`SliceCompositor`] with its [`SliceSettings`]: geometry, slices per dispatch K,
 //! accumulator format, order). Nothing else in the study (timing, metrics, fronts, reports,
 //! plots) knows about paths: points are grouped into polylines by `(method name, setting
@@ -11,32 +11,22 @@
 //! pre-integration, which the replay does not model; the slice path has no replay yet
 //! ([`replay`] returns `None` for it, and its points carry no discretization/f32 split).
 
-use std::collections::HashMap;
-use std::sync::Arc;
-
 use serde::{Serialize, Serializer};
 
 use crate::error::Result;
 use crate::reference::{replay_raycast, TfMode};
-use crate::render::{
-    AccumulatorFormat, RayCaster, RenderOutput, SceneResources, SliceCompositor, SliceGeometry, SliceOrder, SlicePlan,
-    SliceSettings,
-};
+use crate::render::{AccumulatorFormat, RenderPath, SliceGeometry, SliceOrder, SliceSettings};
 use crate::scene::{Camera, RenderSettings, TransferFunction, Volume};
-use crate::vk::GpuContext;
 
-/// A rendering path and its path-specific parameters (the parameters both paths share live in
-/// [`RenderSettings`]).
-#[derive(Debug, Clone, PartialEq)]
-pub enum Method {
-    /// Image-order ray casting ([`RayCaster`]): midpoint samples of segments `Δ` long,
-    /// exponential opacity, compensated transmittance (or the pre-integrated table when
-    /// [`RenderSettings::preintegration`] is set).
-    Raycast,
-    /// Object-order slice compositing ([`SliceCompositor`]): one midpoint sample per slab and
-    /// pixel, slabs composited K per dispatch into an accumulator of the given format.
-    Slice(SliceSettings),
-}
+/// A study point's rendering path with its path-specific parameters: the renderer's own
+/// [`RenderPath`] (the parameters both paths share live in [`RenderSettings`]).
+///
+/// - [`RenderPath::RayCast`]: midpoint samples of segments `Δ` long, exponential opacity,
+///   compensated transmittance (or the pre-integrated table when
+///   [`RenderSettings::preintegration`] is set).
+/// - [`RenderPath::Slices`]: one midpoint sample per slab and pixel, slabs composited K per
+///   dispatch into an accumulator of the given format.
+pub type Method = RenderPath;
 
 /// The path-specific columns of a study point; `None` where a path has no such parameter.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -102,23 +92,20 @@ pub fn geometry_name(geometry: SliceGeometry) -> &'static str {
     }
 }
 
-impl Method {
-    /// The path's short name in reports: "raycast" or "slice".
-    pub fn name(&self) -> &'static str {
-        match self {
-            Method::Raycast => "raycast",
-            Method::Slice(_) => "slice",
-        }
-    }
-
+/// The path-specific parameters of study points.
+pub trait MethodParameters {
     /// The path-specific parameters, for the report's columns (the slab and dispatch counts
     /// are filled in after rendering, from the plan).
-    pub fn parameters(&self, settings: &RenderSettings) -> PathParameters {
+    fn parameters(&self, settings: &RenderSettings) -> PathParameters;
+}
+
+impl MethodParameters for RenderPath {
+    fn parameters(&self, settings: &RenderSettings) -> PathParameters {
         match self {
-            Method::Raycast => {
+            RenderPath::RayCast => {
                 PathParameters { preintegration: settings.preintegration.map(|p| p.resolution), ..Default::default() }
             }
-            Method::Slice(s) => PathParameters {
+            RenderPath::Slices(s) => PathParameters {
                 slice_geometry: Some(geometry_name(s.geometry).into()),
                 slices_per_voxel: match s.geometry {
                     SliceGeometry::ObjectAligned { slices_per_voxel } => Some(slices_per_voxel as f64),
@@ -130,73 +117,6 @@ impl Method {
                 ..Default::default()
             },
         }
-    }
-}
-
-/// The GPU renderers of every path, created on first use and kept across points (their
-/// pipeline caches make warm runs warm).
-///
-/// Pre-integrated points get a ray caster of their own per (table resolution, step): a
-/// caster keeps one table and rebuilds it when the step changes, which at 1024² entries takes
-/// seconds on lavapipe; with the study's interleaved rounds one shared caster would rebuild it
-/// before every render.
-pub struct Renderers {
-    ctx: Arc<GpuContext>,
-    raycaster: Option<RayCaster>,
-    preintegrated: HashMap<(u32, u64), RayCaster>,
-    slice: Option<SliceCompositor>,
-    last_slice_plan: Option<SlicePlan>,
-}
-
-impl Renderers {
-    /// Renderers on `ctx`; nothing is created yet.
-    pub fn new(ctx: &Arc<GpuContext>) -> Self {
-        Self { ctx: ctx.clone(), raycaster: None, preintegrated: HashMap::new(), slice: None, last_slice_plan: None }
-    }
-
-    /// Renders one `width × height` image of `resources` with `method`.
-    pub fn render(
-        &mut self,
-        method: &Method,
-        resources: &SceneResources,
-        camera: &Camera,
-        settings: &RenderSettings,
-        width: u32,
-        height: u32,
-    ) -> Result<RenderOutput> {
-        match method {
-            Method::Raycast => {
-                self.last_slice_plan = None;
-                let caster = match settings.preintegration {
-                    Some(p) => {
-                        let key = (p.resolution, settings.world_step(&resources.volume).to_bits());
-                        match self.preintegrated.entry(key) {
-                            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-                            std::collections::hash_map::Entry::Vacant(e) => e.insert(RayCaster::new(&self.ctx)?),
-                        }
-                    }
-                    None => match &mut self.raycaster {
-                        Some(c) => c,
-                        slot => slot.insert(RayCaster::new(&self.ctx)?),
-                    },
-                };
-                caster.render(resources, camera, settings, width, height)
-            }
-            Method::Slice(slicing) => {
-                let compositor = match &mut self.slice {
-                    Some(c) => c,
-                    slot => slot.insert(SliceCompositor::new(&self.ctx)?),
-                };
-                let out = compositor.render(resources, camera, settings, slicing, width, height)?;
-                self.last_slice_plan = compositor.last_plan().copied();
-                Ok(out)
-            }
-        }
-    }
-
-    /// The slab plan of the last render, when it was a slice render.
-    pub fn last_slice_plan(&self) -> Option<&SlicePlan> {
-        self.last_slice_plan.as_ref()
     }
 }
 
@@ -215,8 +135,8 @@ pub fn replay(
     tf_mode: TfMode,
 ) -> Result<Option<Vec<[f64; 4]>>> {
     match method {
-        Method::Raycast if settings.preintegration.is_some() => Ok(None),
-        Method::Raycast => replay_raycast(volume, tf, camera, width, height, settings, tf_mode).map(Some),
-        Method::Slice(_) => Ok(None),
+        RenderPath::RayCast if settings.preintegration.is_some() => Ok(None),
+        RenderPath::RayCast => replay_raycast(volume, tf, camera, width, height, settings, tf_mode).map(Some),
+        RenderPath::Slices(_) => Ok(None),
     }
 }

@@ -35,7 +35,7 @@ pub mod transform;
 
 pub use cli::StudyArgs;
 pub use ground_truth::{ground_truth, GroundTruth};
-pub use method::{replay, Method, PathParameters, Renderers};
+pub use method::{replay, Method, MethodParameters, PathParameters};
 pub use metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread, HALF_LEVEL};
 pub use plan::{plan, PlannedPoint, PreintegrationSweep, StudyOptions, SweepOptions};
 pub use report::{write_report, REPORT_FILES};

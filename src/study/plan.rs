@@ -336,7 +336,7 @@ pub fn step_label(step: f64) -> String {
 /// filtering and early termination are set per point).
 pub fn raycast_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedPoint> {
     let point = |setting: &str, step: f64, lut: u32, filtering: Filtering, eps: Option<f64>| PlannedPoint {
-        method: Method::Raycast,
+        method: Method::RayCast,
         setting: setting.to_string(),
         settings: RenderSettings {
             step: StepSize::Voxels(step),
@@ -413,7 +413,7 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
     for (format, k, max_r) in main.chain(low) {
         let setting = format!("object-aligned, {}, K {}", accumulator_label(format), k_label(k));
         points.extend(sweep.slices_per_voxel.iter().filter(|&&r| r <= max_r).map(|&r| PlannedPoint {
-            method: Method::Slice(slicing(object(r), format, k)),
+            method: Method::Slices(slicing(object(r), format, k)),
             setting: setting.clone(),
             settings: settings(1.0 / r as f64),
             label: None,
@@ -422,7 +422,7 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
     if let Some(max_r) = sweep.slice_manual {
         let setting = format!("object-aligned, RGBA32F, K {}, manual", k_label(k));
         points.extend(sweep.slices_per_voxel.iter().filter(|&&r| r <= max_r).map(|&r| PlannedPoint {
-            method: Method::Slice(slicing(object(r), AccumulatorFormat::Rgba32F, k)),
+            method: Method::Slices(slicing(object(r), AccumulatorFormat::Rgba32F, k)),
             setting: setting.clone(),
             settings: filtered(1.0 / r as f64, Filtering::Manual),
             label: None,
@@ -430,7 +430,7 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
     }
     let setting = format!("view-aligned, RGBA32F, K {}", k_label(k));
     points.extend(sweep.view_steps.iter().map(|&s| PlannedPoint {
-        method: Method::Slice(slicing(SliceGeometry::ViewAligned, AccumulatorFormat::Rgba32F, k)),
+        method: Method::Slices(slicing(SliceGeometry::ViewAligned, AccumulatorFormat::Rgba32F, k)),
         setting: setting.clone(),
         settings: settings(s),
         label: None,
@@ -438,7 +438,7 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
     let r = sweep.k_sweep_slices_per_voxel;
     let setting = format!("object-aligned, RGBA32F, K sweep at {r} per voxel");
     points.extend(sweep.dispatch_sizes.iter().map(|&k| PlannedPoint {
-        method: Method::Slice(slicing(object(r), AccumulatorFormat::Rgba32F, k)),
+        method: Method::Slices(slicing(object(r), AccumulatorFormat::Rgba32F, k)),
         setting: setting.clone(),
         settings: settings(1.0 / r as f64),
         label: Some(format!("K={}", k_label(k))),
@@ -478,7 +478,7 @@ mod tests {
         // Ray caster: 2 × 4 main points, 2 table, 2 threshold, 2 pre-integrated points.
         // Slices: 2 RGBA32F, 2 RGBA8, 1 view-aligned, 2 K points.
         assert_eq!(quick.len(), 21);
-        assert_eq!(quick.iter().filter(|p| p.method == Method::Raycast).count(), 14);
+        assert_eq!(quick.iter().filter(|p| p.method == Method::RayCast).count(), 14);
         let series: std::collections::BTreeSet<_> =
             quick.iter().map(|p| format!("{}: {}", p.method.name(), p.setting)).collect();
         assert_eq!(series.len(), 9, "{series:?}");
@@ -486,7 +486,7 @@ mod tests {
         let k_sweep: Vec<_> = quick.iter().filter(|p| p.label.is_some()).collect();
         assert_eq!(k_sweep.len(), 2);
         assert_eq!(k_sweep[1].label.as_deref(), Some("K=all"));
-        assert!(quick.iter().filter(|p| p.method != Method::Raycast).all(|p| p.settings.early_termination.is_none()));
+        assert!(quick.iter().filter(|p| p.method != Method::RayCast).all(|p| p.settings.early_termination.is_none()));
         let full = plan(&RenderSettings::default(), &SweepOptions::full(1.0 / 128.0));
         assert_eq!(full.iter().filter(|p| p.setting == "manual, LUT 4096").count(), 9);
         // Slices follow the ray caster's finest step: 1 … 128 per voxel, manual up to 16.

@@ -10,10 +10,11 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::reference::TfMode;
+use crate::render::Renderer;
 use crate::render::{AccumulatorFormat, RenderOutput, SceneResources};
 use crate::scene::{Projection, Scene};
 use crate::study::ground_truth::{ground_truth, GroundTruth};
-use crate::study::method::{replay, Method, PathParameters, Renderers};
+use crate::study::method::{replay, Method, MethodParameters, PathParameters};
 use crate::study::metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread};
 use crate::study::plan::{filtering_name, step_label, PlannedPoint, StudyOptions};
 use crate::vk::GpuContext;
@@ -274,7 +275,9 @@ pub fn run_study(
         ground_truth(volume, tf, camera, w, h, background, options.tolerance, options.cache_dir.as_deref())?;
     progress.inc(1);
 
-    let mut renderers = Renderers::new(ctx);
+    // One renderer for every point: its pipelines (by plan) and pre-integration tables (by
+    // step and resolution) are built once and kept across the interleaved rounds.
+    let mut renderer = Renderer::new(ctx)?;
     let mut resources: HashMap<u32, SceneResources> = HashMap::new();
     for p in plan {
         if let std::collections::hash_map::Entry::Vacant(e) = resources.entry(p.settings.lut_resolution) {
@@ -288,7 +291,7 @@ pub fn run_study(
     progress.set_message(format!("{}: warm-up", scene.name));
     for p in plan {
         for _ in 0..options.warmup {
-            renderers.render(&p.method, resources_of(p)?, camera, &p.settings, w, h)?;
+            renderer.render(&p.method, resources_of(p)?, camera, &p.settings, w, h)?;
         }
         progress.inc(1);
     }
@@ -301,14 +304,14 @@ pub fn run_study(
     for round in 0..options.runs {
         progress.set_message(format!("{}: timed round {}/{}", scene.name, round + 1, options.runs));
         for (i, p) in plan.iter().enumerate() {
-            let out = renderers.render(&p.method, resources_of(p)?, camera, &p.settings, w, h)?;
+            let out = renderer.render(&p.method, resources_of(p)?, camera, &p.settings, w, h)?;
             if let Some(ns) = out.gpu_ns {
                 gpu[i].push(ns as f64 * 1e-6);
             }
             wall[i].push(out.wall.as_secs_f64() * 1e3);
             if round + 1 == options.runs {
+                slice_plans.push(out.plan.slabs().copied());
                 last.push(out);
-                slice_plans.push(renderers.last_slice_plan().copied());
             }
             progress.inc(1);
         }
@@ -431,18 +434,18 @@ pub fn run_study(
 /// low-precision accumulator and the plan has such a companion (K does not change an RGBA32F
 /// image, so any K will do).
 fn accumulator_error(plan: &[PlannedPoint], outputs: &[RenderOutput], i: usize) -> Option<ErrorMetrics> {
-    let Method::Slice(s) = &plan[i].method else { return None };
+    let Method::Slices(s) = &plan[i].method else { return None };
     if s.accumulator == AccumulatorFormat::Rgba32F {
         return None;
     }
     let j = plan.iter().position(|q| match &q.method {
-        Method::Slice(t) => {
+        Method::Slices(t) => {
             t.accumulator == AccumulatorFormat::Rgba32F
                 && t.geometry == s.geometry
                 && t.order == s.order
                 && q.settings == plan[i].settings
         }
-        Method::Raycast => false,
+        Method::RayCast => false,
     })?;
     let reference: Vec<[f64; 4]> = outputs.get(j)?.pixels.iter().map(|p| p.map(f64::from)).collect();
     Some(ErrorMetrics::compare(&outputs.get(i)?.pixels, &reference))

@@ -43,6 +43,10 @@ pub struct ContextOptions {
     /// Also enable the layer's synchronization validation (hazards between commands), when the
     /// layer is loaded. The environment variable `VKDVR_SYNC_VALIDATION=1` turns it on too.
     pub sync_validation: bool,
+    /// A file the pipeline cache is loaded from (when it exists and was saved by this device
+    /// and driver) and saved to when the context is dropped, so the next run skips the shader
+    /// compilation of every pipeline it has seen (`VKDVR_PIPELINE_CACHE`).
+    pub pipeline_cache: Option<std::path::PathBuf>,
 }
 
 impl Default for ContextOptions {
@@ -52,6 +56,7 @@ impl Default for ContextOptions {
             device_selector: None,
             transfer: TransferMode::Auto,
             sync_validation: false,
+            pipeline_cache: None,
         }
     }
 }
@@ -59,7 +64,8 @@ impl Default for ContextOptions {
 impl ContextOptions {
     /// Options from the environment: `VKDVR_VALIDATION=1` (validation if installed;
     /// `=required` to insist), `VKDVR_DEVICE` (index or name substring), `VKDVR_TRANSFER`
-    /// (`auto`, `staged`, `direct`), `VKDVR_SYNC_VALIDATION=1` (synchronization validation).
+    /// (`auto`, `staged`, `direct`), `VKDVR_SYNC_VALIDATION=1` (synchronization validation),
+    /// `VKDVR_PIPELINE_CACHE` (a pipeline-cache file).
     pub fn from_env() -> Self {
         let mut options = Self::default();
         match std::env::var("VKDVR_VALIDATION").ok().as_deref() {
@@ -69,6 +75,7 @@ impl ContextOptions {
         }
         options.device_selector = std::env::var("VKDVR_DEVICE").ok().filter(|s| !s.is_empty());
         options.sync_validation = sync_validation_from_env();
+        options.pipeline_cache = std::env::var_os("VKDVR_PIPELINE_CACHE").filter(|s| !s.is_empty()).map(Into::into);
         match std::env::var("VKDVR_TRANSFER").ok().as_deref() {
             Some("staged") => options.transfer = TransferMode::Staged,
             Some("direct") => options.transfer = TransferMode::Direct,
@@ -170,6 +177,12 @@ pub struct DeviceInfo {
     pub queue_family: u32,
     /// `timestampValidBits` of that family (0: no timestamps).
     pub timestamp_valid_bits: u32,
+    /// `vendorID`, for the pipeline-cache header.
+    pub vendor_id: u32,
+    /// `deviceID`, for the pipeline-cache header.
+    pub device_id: u32,
+    /// `pipelineCacheUUID`: a cache saved by another driver build is not loaded.
+    pub pipeline_cache_uuid: [u8; 16],
 }
 
 impl DeviceInfo {
@@ -270,68 +283,94 @@ fn version_string(v: u32) -> String {
 fn inspect_devices(instance: &ash::Instance) -> Result<Vec<Candidate>> {
     // SAFETY: instance is valid; the returned handles live as long as it does.
     let physicals = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
-    let mut out = Vec::new();
-    for (index, &physical) in physicals.iter().enumerate() {
-        let mut driver_props = vk::PhysicalDeviceDriverProperties::default();
-        let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver_props);
-        let mut features13 = vk::PhysicalDeviceVulkan13Features::default();
-        let mut features2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut features13);
-        // SAFETY: physical comes from this instance; the chained structs are valid and live.
-        let (memory, families) = unsafe {
-            instance.get_physical_device_properties2(physical, &mut props2);
-            instance.get_physical_device_features2(physical, &mut features2);
-            (
-                instance.get_physical_device_memory_properties(physical),
-                instance.get_physical_device_queue_family_properties(physical),
-            )
-        };
-        let props = props2.properties;
-        let synchronization2 = features13.synchronization2 == vk::TRUE;
-        let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let driver = format!(
-            "{} {}",
-            driver_props.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-            driver_props.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
-        );
-        let mut problems = Vec::new();
-        if props.api_version < vk::API_VERSION_1_3 {
-            problems.push(format!("Vulkan {} < 1.3", version_string(props.api_version)));
-        }
-        if !synchronization2 {
-            problems.push("no synchronization2".into());
-        }
+    Ok(physicals.iter().enumerate().map(|(index, &physical)| inspect_device(instance, index, physical, None)).collect())
+}
+
+/// One physical device's properties and every reason it is unusable. `queue_family`: the
+/// family to use (a host's), or `None` to pick the first with compute.
+fn inspect_device(
+    instance: &ash::Instance,
+    index: usize,
+    physical: vk::PhysicalDevice,
+    queue_family: Option<u32>,
+) -> Candidate {
+    let mut driver_props = vk::PhysicalDeviceDriverProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver_props);
+    let mut features13 = vk::PhysicalDeviceVulkan13Features::default();
+    let mut features2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut features13);
+    // SAFETY: physical comes from this instance; the chained structs are valid and live.
+    let (memory, families) = unsafe {
+        instance.get_physical_device_properties2(physical, &mut props2);
+        instance.get_physical_device_features2(physical, &mut features2);
+        (
+            instance.get_physical_device_memory_properties(physical),
+            instance.get_physical_device_queue_family_properties(physical),
+        )
+    };
+    let props = props2.properties;
+    let synchronization2 = features13.synchronization2 == vk::TRUE;
+    let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let driver = format!(
+        "{} {}",
+        driver_props.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        driver_props.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+    );
+    let mut problems = Vec::new();
+    if props.api_version < vk::API_VERSION_1_3 {
+        problems.push(format!("Vulkan {} < 1.3", version_string(props.api_version)));
+    }
+    if !synchronization2 {
+        problems.push("no synchronization2".into());
+    }
+    let family = match queue_family {
+        Some(f) => match families.get(f as usize) {
+            Some(p) if p.queue_flags.contains(vk::QueueFlags::COMPUTE) => Some(f as usize),
+            Some(p) => {
+                problems.push(format!("queue family {f} has no compute ({:?})", p.queue_flags));
+                None
+            }
+            None => {
+                problems.push(format!("queue family {f} does not exist ({} families)", families.len()));
+                None
+            }
+        },
         // Prefer a compute queue without graphics (an async compute family) only if nothing
         // else; a universal queue is the common, best-tested path.
-        let family = families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE));
-        if family.is_none() {
-            problems.push("no compute queue".into());
-        }
-        for &(format, feature, what) in REQUIRED_FORMATS {
-            // SAFETY: valid physical device.
-            let fp = unsafe { instance.get_physical_device_format_properties(physical, format) };
-            if !fp.optimal_tiling_features.contains(feature) {
-                problems.push(format!("{format:?} lacks {feature:?} (needed for {what})"));
+        None => {
+            let f = families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE));
+            if f.is_none() {
+                problems.push("no compute queue".into());
             }
+            f
         }
-        let queue_family = family.unwrap_or(0) as u32;
-        let timestamp_valid_bits = families.get(queue_family as usize).map(|f| f.timestamp_valid_bits).unwrap_or(0);
-        out.push(Candidate {
-            physical,
-            info: DeviceInfo {
-                index,
-                name,
-                device_type: props.device_type,
-                api_version: props.api_version,
-                driver: driver.trim().to_string(),
-                limits: props.limits,
-                memory,
-                queue_family,
-                timestamp_valid_bits,
-            },
-            problems,
-        });
+    };
+    for &(format, feature, what) in REQUIRED_FORMATS {
+        // SAFETY: valid physical device.
+        let fp = unsafe { instance.get_physical_device_format_properties(physical, format) };
+        if !fp.optimal_tiling_features.contains(feature) {
+            problems.push(format!("{format:?} lacks {feature:?} (needed for {what})"));
+        }
     }
-    Ok(out)
+    let queue_family = family.unwrap_or(0) as u32;
+    let timestamp_valid_bits = families.get(queue_family as usize).map(|f| f.timestamp_valid_bits).unwrap_or(0);
+    Candidate {
+        physical,
+        info: DeviceInfo {
+            index,
+            name,
+            device_type: props.device_type,
+            api_version: props.api_version,
+            driver: driver.trim().to_string(),
+            limits: props.limits,
+            memory,
+            queue_family,
+            timestamp_valid_bits,
+            vendor_id: props.vendor_id,
+            device_id: props.device_id,
+            pipeline_cache_uuid: props.pipeline_cache_uuid,
+        },
+        problems,
+    }
 }
 
 fn matches_selector(info: &DeviceInfo, selector: &str) -> bool {
@@ -512,10 +551,44 @@ pub fn list_devices(options: &ContextOptions) -> Result<Vec<DeviceReport>> {
         .collect())
 }
 
-/// The Vulkan context: instance, device, one compute queue and a command pool.
+/// The Vulkan objects of a host application that embeds the renderer
+/// ([`GpuContext::adopt`]). The renderer uses them and never destroys them.
+#[derive(Clone)]
+pub struct HostVulkan {
+    /// The host's instance (its function table; the renderer queries device properties with it).
+    pub instance: ash::Instance,
+    /// The physical device the host's device was created on.
+    pub physical_device: vk::PhysicalDevice,
+    /// The host's logical device.
+    pub device: ash::Device,
+    /// The family of `queue`; it must support compute.
+    pub queue_family_index: u32,
+    /// The queue the renderer submits its setup work to (uploads, table builds). Submission to
+    /// a queue must be externally synchronized: the host must not submit to it from another
+    /// thread while a renderer call runs.
+    pub queue: vk::Queue,
+    /// The `apiVersion` the host's instance was created with (the renderer needs 1.3).
+    pub api_version: u32,
+    /// Whether the host enabled `synchronization2` (`VkPhysicalDeviceVulkan13Features`) when it
+    /// created the device: the renderer records only synchronization2 barriers. Vulkan cannot be
+    /// asked which features a device was created with, so the host states it.
+    pub synchronization2_enabled: bool,
+}
+
+/// Who owns the instance and the device.
+enum Owner {
+    /// The renderer created them ([`GpuContext::new`]) and destroys them.
+    Renderer(InstanceGuard),
+    /// A host application did ([`GpuContext::adopt`]); only its instance table is kept.
+    Host(ash::Instance),
+}
+
+/// The Vulkan context: instance, device, one compute queue, a command pool and a pipeline
+/// cache.
 ///
 /// Every GPU resource holds an `Arc<GpuContext>`, so the device outlives everything created
-/// from it; `Drop` waits for the device to go idle before destroying it.
+/// from it. An owned context's `Drop` waits for the device to go idle before destroying it; an
+/// adopted one destroys only what the renderer created (its pool and pipeline cache).
 pub struct GpuContext {
     /// The logical device.
     pub(crate) device: ash::Device,
@@ -528,8 +601,14 @@ pub struct GpuContext {
     pub(crate) info: DeviceInfo,
     /// The upload/readback policy.
     pub(crate) transfer: TransferMode,
-    /// Instance, messenger and the validation report; dropped after the device.
-    instance: InstanceGuard,
+    /// Every pipeline is created through it, so a variant built once (or loaded from the file)
+    /// skips the driver's shader compilation.
+    pub(crate) pipeline_cache: vk::PipelineCache,
+    /// Where the pipeline cache is saved on drop, if anywhere.
+    pipeline_cache_path: Option<std::path::PathBuf>,
+    /// Instance, messenger and the validation report (owned), or the host's instance; dropped
+    /// after the device.
+    instance: Owner,
 }
 
 /// The queue and the pool its command buffers come from.
@@ -538,8 +617,45 @@ pub(crate) struct Submission {
     pub(crate) command_pool: vk::CommandPool,
 }
 
+/// Bytes of `VkPipelineCacheHeaderVersionOne`.
+const PIPELINE_CACHE_HEADER_BYTES: usize = 32;
+
+/// The initial data of the pipeline cache: the file's contents when its header names this
+/// device and driver build (vendor, device, `pipelineCacheUUID`), else nothing — a stale or
+/// foreign cache is ignored with a log line, as drivers may not check it themselves.
+fn pipeline_cache_data(path: &std::path::Path, info: &DeviceInfo) -> Vec<u8> {
+    let data = match std::fs::read(path) {
+        Ok(d) => d,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Vec::new(),
+        Err(e) => {
+            log::warn!("pipeline cache {}: {e}; starting empty", path.display());
+            return Vec::new();
+        }
+    };
+    let word = |i: usize| data.get(4 * i..4 * i + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+    let header_ok = data.len() >= PIPELINE_CACHE_HEADER_BYTES
+        && word(0) == Some(PIPELINE_CACHE_HEADER_BYTES as u32)
+        && word(1) == Some(vk::PipelineCacheHeaderVersion::ONE.as_raw() as u32)
+        && word(2) == Some(info.vendor_id)
+        && word(3) == Some(info.device_id)
+        && data[16..32] == info.pipeline_cache_uuid;
+    if header_ok {
+        data
+    } else {
+        log::info!("pipeline cache {} is for another device or driver; starting empty", path.display());
+        Vec::new()
+    }
+}
+
+fn create_pipeline_cache(device: &ash::Device, initial: &[u8]) -> Result<vk::PipelineCache> {
+    let info = vk::PipelineCacheCreateInfo::default().initial_data(initial);
+    // SAFETY: valid device; the initial data's header was checked against this device.
+    unsafe { device.create_pipeline_cache(&info, None) }.vk("vkCreatePipelineCache")
+}
+
 impl GpuContext {
-    /// Creates the context.
+    /// Creates the context: its own instance (with the validation layer as `options` say),
+    /// the best usable device, one compute queue.
     pub fn new(options: &ContextOptions) -> Result<std::sync::Arc<Self>> {
         let instance = InstanceGuard::new(options.validation, options.sync_validation)?;
         let candidates = inspect_devices(&instance.instance)?;
@@ -560,16 +676,14 @@ impl GpuContext {
         let device = unsafe { instance.instance.create_device(physical, &create_info, None) }.vk("vkCreateDevice")?;
         // SAFETY: the family and index were requested above.
         let queue = unsafe { device.get_device_queue(info.queue_family, 0) };
-        let pool_info = vk::CommandPoolCreateInfo::default()
-            .queue_family_index(info.queue_family)
-            .flags(vk::CommandPoolCreateFlags::TRANSIENT | vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
-        // SAFETY: valid device and create info.
-        let command_pool = match unsafe { device.create_command_pool(&pool_info, None) } {
-            Ok(pool) => pool,
-            Err(result) => {
-                // SAFETY: nothing was created from the device yet.
+        let cache_path = options.pipeline_cache.clone();
+        let parts = Self::create_parts(&device, &info, cache_path.as_deref());
+        let (command_pool, pipeline_cache) = match parts {
+            Ok(p) => p,
+            Err(e) => {
+                // SAFETY: nothing else was created from the device.
                 unsafe { device.destroy_device(None) };
-                return Err(Error::Vulkan { call: "vkCreateCommandPool", result });
+                return Err(e);
             }
         };
         log::info!("using device [{}] {} ({}, {})", info.index, info.name, info.type_name(), info.driver);
@@ -579,8 +693,78 @@ impl GpuContext {
             physical,
             info,
             transfer: options.transfer,
-            instance,
+            pipeline_cache,
+            pipeline_cache_path: cache_path,
+            instance: Owner::Renderer(instance),
         }))
+    }
+
+    /// Adopts a host application's instance, device and queue: checks that they can run the
+    /// renderer (Vulkan 1.3 on the instance and the device, synchronization2 enabled, a
+    /// compute queue family, the formats the renderer samples and writes) and refuses with every
+    /// reason otherwise ([`Error::HostDeviceRefused`]). The renderer creates its own command
+    /// pool and pipeline cache on the device and destroys only those; the host's objects must
+    /// outlive the context (and every resource and renderer made from it).
+    ///
+    /// There is no validation report: the host's debug messenger, if any, gets the messages.
+    pub fn adopt(host: HostVulkan, options: &ContextOptions) -> Result<std::sync::Arc<Self>> {
+        let Candidate { info, mut problems, .. } =
+            inspect_device(&host.instance, 0, host.physical_device, Some(host.queue_family_index));
+        if host.api_version < vk::API_VERSION_1_3 {
+            problems.push(format!("the instance was created for Vulkan {} < 1.3", version_string(host.api_version)));
+        }
+        if !host.synchronization2_enabled {
+            problems.push("synchronization2 was not enabled on the device".into());
+        }
+        if host.queue == vk::Queue::null() {
+            problems.push("the queue handle is null".into());
+        }
+        if !problems.is_empty() {
+            return Err(Error::HostDeviceRefused { reasons: problems });
+        }
+        let cache_path = options.pipeline_cache.clone();
+        let (command_pool, pipeline_cache) = Self::create_parts(&host.device, &info, cache_path.as_deref())?;
+        log::info!("adopted the host's device {} ({}, {})", info.name, info.type_name(), info.driver);
+        Ok(std::sync::Arc::new(Self {
+            device: host.device,
+            submission: Mutex::new(Submission { queue: host.queue, command_pool }),
+            physical: host.physical_device,
+            info,
+            transfer: options.transfer,
+            pipeline_cache,
+            pipeline_cache_path: cache_path,
+            instance: Owner::Host(host.instance),
+        }))
+    }
+
+    /// The command pool for the queue's family and the pipeline cache (from the file, if any).
+    fn create_parts(
+        device: &ash::Device,
+        info: &DeviceInfo,
+        cache_path: Option<&std::path::Path>,
+    ) -> Result<(vk::CommandPool, vk::PipelineCache)> {
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(info.queue_family)
+            .flags(vk::CommandPoolCreateFlags::TRANSIENT | vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+        // SAFETY: valid device and create info.
+        let command_pool = unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+        let initial = cache_path.map(|p| pipeline_cache_data(p, info)).unwrap_or_default();
+        match create_pipeline_cache(device, &initial).or_else(|e| {
+            // A driver may still reject data whose header matched; start empty then.
+            if initial.is_empty() {
+                Err(e)
+            } else {
+                log::warn!("the driver rejected the saved pipeline cache ({e}); starting empty");
+                create_pipeline_cache(device, &[])
+            }
+        }) {
+            Ok(cache) => Ok((command_pool, cache)),
+            Err(e) => {
+                // SAFETY: the pool is unused.
+                unsafe { device.destroy_command_pool(command_pool, None) };
+                Err(e)
+            }
+        }
     }
 
     /// The chosen device.
@@ -588,14 +772,24 @@ impl GpuContext {
         &self.info
     }
 
-    /// Validation messages counted so far (all zero when validation is off).
+    /// Validation messages counted so far (all zero when validation is off or the context is
+    /// adopted).
     pub fn validation_report(&self) -> &ValidationReport {
-        &self.instance.report
+        static EMPTY: std::sync::OnceLock<ValidationReport> = std::sync::OnceLock::new();
+        match &self.instance {
+            Owner::Renderer(guard) => &guard.report,
+            Owner::Host(_) => EMPTY.get_or_init(ValidationReport::default),
+        }
     }
 
-    /// True when the validation layer is loaded.
+    /// True when the renderer loaded the validation layer itself.
     pub fn validation_enabled(&self) -> bool {
-        self.instance.debug.is_some()
+        matches!(&self.instance, Owner::Renderer(guard) if guard.debug.is_some())
+    }
+
+    /// True for a context made by [`GpuContext::adopt`].
+    pub fn is_adopted(&self) -> bool {
+        matches!(self.instance, Owner::Host(_))
     }
 
     /// The transfer policy in force.
@@ -604,20 +798,58 @@ impl GpuContext {
     }
 
     pub(crate) fn instance(&self) -> &ash::Instance {
-        &self.instance.instance
+        match &self.instance {
+            Owner::Renderer(guard) => &guard.instance,
+            Owner::Host(instance) => instance,
+        }
+    }
+
+    /// The pipeline cache's contents (`vkGetPipelineCacheData`), to save.
+    pub fn pipeline_cache_data(&self) -> Result<Vec<u8>> {
+        // SAFETY: the cache belongs to this device; pipeline creation is not concurrent with
+        // this call (pipelines are made through `&mut` renderers on this thread, and the
+        // cache is internally synchronized by the driver for reads).
+        unsafe { self.device.get_pipeline_cache_data(self.pipeline_cache) }.vk("vkGetPipelineCacheData")
+    }
+
+    /// Writes the pipeline cache to `path` (through a temporary file, so a concurrent reader
+    /// never sees half a cache).
+    pub fn save_pipeline_cache(&self, path: &std::path::Path) -> Result<()> {
+        let fail = |problem: String| Error::PipelineCache { path: path.to_path_buf(), problem };
+        let data = self.pipeline_cache_data()?;
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
+        }
+        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+        std::fs::write(&tmp, &data).map_err(|e| fail(e.to_string()))?;
+        std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string()))
     }
 }
 
 impl Drop for GpuContext {
     fn drop(&mut self) {
-        // SAFETY: resources hold Arc<GpuContext>, so none is alive now; after idle nothing is
-        // executing, and the pool and device are destroyed in reverse creation order.
+        if let Some(path) = self.pipeline_cache_path.take() {
+            if let Err(e) = self.save_pipeline_cache(&path) {
+                log::warn!("{e}");
+            }
+        }
+        // SAFETY: resources hold Arc<GpuContext>, so none is alive now. An owned device is
+        // idled and destroyed after its pool and cache; on an adopted device the host keeps
+        // its work in flight and its device, and only the renderer's own objects go (the host
+        // waits for the frames it submitted before dropping the renderer: the contract of
+        // `GpuContext::adopt`).
         unsafe {
-            let _ = self.device.device_wait_idle();
+            let owned = matches!(self.instance, Owner::Renderer(_));
+            if owned {
+                let _ = self.device.device_wait_idle();
+            }
             if let Ok(submission) = self.submission.get_mut() {
                 self.device.destroy_command_pool(submission.command_pool, None);
             }
-            self.device.destroy_device(None);
+            self.device.destroy_pipeline_cache(self.pipeline_cache, None);
+            if owned {
+                self.device.destroy_device(None);
+            }
         }
     }
 }
@@ -645,6 +877,9 @@ mod tests {
                 memory: vk::PhysicalDeviceMemoryProperties::default(),
                 queue_family: 0,
                 timestamp_valid_bits: 64,
+                vendor_id: 0,
+                device_id: 0,
+                pipeline_cache_uuid: [0; 16],
             },
             problems,
         }

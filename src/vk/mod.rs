@@ -7,6 +7,7 @@
 pub mod buffer;
 pub mod command;
 pub mod context;
+pub mod frame;
 pub mod image;
 pub mod memory;
 pub mod pipeline;
@@ -18,7 +19,10 @@ pub use buffer::Buffer;
 pub use command::{
     buffer_barrier, clear_color_image, fill_buffer, group_count, image_barrier, storage_barrier, Access,
 };
-pub use context::{list_devices, ContextOptions, DeviceInfo, DeviceReport, GpuContext, TransferMode, Validation};
+pub use context::{
+    list_devices, ContextOptions, DeviceInfo, DeviceReport, GpuContext, HostVulkan, TransferMode, Validation,
+};
+pub use frame::{FrameCommands, ImageFit, ImageState, TargetImage};
 pub use image::{Image, ImageDesc, Sampler};
 pub use memory::MemoryLocation;
 pub use pipeline::{BindingKind, ComputePipeline, Descriptor};

@@ -188,7 +188,7 @@ impl ComputePipeline {
                 .specialization_info(&spec_info);
             let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(parts.layout)];
             // SAFETY: module and layout are valid; the create info lives until the call returns.
-            let pipeline = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
+            let pipeline = unsafe { device.create_compute_pipelines(ctx.pipeline_cache, &info, None) }
                 .map_err(|(_, result)| Error::Vulkan { call: "vkCreateComputePipelines", result })?[0];
             Ok((set, pipeline))
         })();

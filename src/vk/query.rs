@@ -39,20 +39,28 @@ impl TimestampQueries {
         unsafe { device.cmd_write_timestamp2(cmd, stage, self.pool, index) };
     }
 
-    /// Nanoseconds between timestamps `from` and `to`, after the submission's fence: raw
-    /// ticks masked to `timestampValidBits`, scaled by `timestampPeriod` (ns per tick).
-    pub fn elapsed_ns(&self, from: u32, to: u32) -> Result<u64> {
+    /// Nanoseconds between timestamps `from` and `to`: raw ticks masked to
+    /// `timestampValidBits`, scaled by `timestampPeriod` (ns per tick). `wait`: after the
+    /// submission's fence, waiting for the results; without it, a frame that has not
+    /// completed (a host's, whose submission the renderer cannot see) is an error.
+    pub fn elapsed_ns(&self, from: u32, to: u32, wait: bool) -> Result<u64> {
         let mut ticks = vec![0u64; self.count as usize];
-        // SAFETY: the submission that wrote the queries has completed (fence waited).
-        unsafe {
-            self.ctx.device.get_query_pool_results(
-                self.pool,
-                0,
-                &mut ticks,
-                vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
-            )
+        let flags = if wait {
+            vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT
+        } else {
+            vk::QueryResultFlags::TYPE_64
+        };
+        // SAFETY: with WAIT, the submission that wrote the queries has completed (fence
+        // waited); without it the call only reads what is available.
+        match unsafe { self.ctx.device.get_query_pool_results(self.pool, 0, &mut ticks, flags) } {
+            Ok(()) => {}
+            Err(vk::Result::NOT_READY) => {
+                return Err(crate::error::Error::InvalidFrameTarget(
+                    "the frame has not completed yet (or was never submitted): wait for its submission first".into(),
+                ))
+            }
+            Err(result) => return Err(crate::error::Error::Vulkan { call: "vkGetQueryPoolResults", result }),
         }
-        .vk("vkGetQueryPoolResults")?;
         let bits = self.ctx.info.timestamp_valid_bits;
         let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
         let (a, b) = (ticks[from as usize] & mask, ticks[to as usize] & mask);

@@ -1,0 +1,611 @@
+//! The renderer: one type over both paths, with the path as a value.
+//!
+//! A frame is prepared on the host (plan, pipeline by plan, tables, uniform blocks,
+//! descriptors) and recorded as one command sequence: the result image made writable, the
+//! timestamps, the path's dispatches (one for the ray caster, ⌈N/K⌉ slab dispatches with a
+//! barrier between each for slices), then the output — a copy for the host to read
+//! ([`Renderer::render`], which submits and waits) or a blit into a host application's image
+//! ([`Renderer::record`], which only records). What differs between the paths is the pipeline
+//! variant, a few bindings and the dispatch list; everything else here is shared.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::render::output::RenderOutput;
+use crate::render::params::{binding, feature_binding, render_params, TransmittanceUpdate, WORKGROUP_SIZE};
+use crate::render::plan::{ModeKind, RenderPlan};
+use crate::render::preintegration::{TableCache, TableKey};
+use crate::render::raycast;
+use crate::render::resources::SceneResources;
+use crate::render::slice::variant::Accumulators;
+use crate::render::slice::{
+    check_accumulator_support, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants, SliceSettings, SliceVariant,
+};
+use crate::render::target::{RenderTarget, ResultImage, ResultUse};
+use crate::scene::{Camera, RenderSettings};
+use crate::vk::frame::{check_target, record_blit_to_target};
+use crate::vk::raw as vk;
+use crate::vk::{
+    buffer_barrier, clear_color_image, fill_buffer, group_count, image_barrier, storage_barrier, Access,
+    ComputePipeline, Descriptor, FrameCommands, GpuContext, Image, TargetImage, TimestampQueries,
+};
+
+/// The rendering path of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RenderPath {
+    /// Image order: one invocation per pixel marches its ray.
+    RayCast,
+    /// Object order: slabs of slices composited into an accumulation image, with these
+    /// settings.
+    Slices(SliceSettings),
+}
+
+impl RenderPath {
+    /// Slice compositing with the default settings (object-aligned, one slice per voxel,
+    /// K = 64, front to back, RGBA32F).
+    pub fn slices() -> Self {
+        RenderPath::Slices(SliceSettings::default())
+    }
+
+    /// "raycast" or "slice".
+    pub fn name(&self) -> &'static str {
+        match self {
+            RenderPath::RayCast => "raycast",
+            RenderPath::Slices(_) => "slice",
+        }
+    }
+}
+
+/// One frame: the path, the camera, the settings and the image size. Everything here may
+/// change from frame to frame without re-uploading the volume; a change of the features
+/// compiled in (the [`RenderPlan`]) makes a new pipeline the first time only.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// The path.
+    pub path: &'a RenderPath,
+    /// The camera.
+    pub camera: &'a Camera,
+    /// Step, mode, features, background, clip planes...
+    pub settings: &'a RenderSettings,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+/// What a frame compiled in and dispatched.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FramePlan {
+    /// A ray cast: one dispatch of this plan.
+    RayCast(RenderPlan),
+    /// Slice compositing: the variant, the slab plan, and the settings in force (K limited by
+    /// the driver's loop budget).
+    Slices {
+        /// Pipeline variant (features, order, accumulator).
+        variant: SliceVariant,
+        /// Slabs and dispatched pixels.
+        slabs: SlicePlan,
+        /// The settings the slabs were planned with.
+        settings: SliceSettings,
+    },
+}
+
+impl FramePlan {
+    /// The features compiled in.
+    pub fn render_plan(&self) -> &RenderPlan {
+        match self {
+            FramePlan::RayCast(plan) => plan,
+            FramePlan::Slices { variant, .. } => &variant.plan,
+        }
+    }
+
+    /// The slab plan of a slice frame.
+    pub fn slabs(&self) -> Option<&SlicePlan> {
+        match self {
+            FramePlan::RayCast(_) => None,
+            FramePlan::Slices { slabs, .. } => Some(slabs),
+        }
+    }
+
+    /// Names of the features that are on.
+    pub fn features_on(&self) -> Vec<&'static str> {
+        match self {
+            FramePlan::RayCast(plan) => plan.features_on(),
+            FramePlan::Slices { variant, .. } => variant.features_on(),
+        }
+    }
+
+    /// Compute dispatches the frame records.
+    pub fn dispatches(&self) -> u32 {
+        match self {
+            FramePlan::RayCast(_) => 1,
+            FramePlan::Slices { slabs, .. } => slabs.dispatches,
+        }
+    }
+
+    /// A human-readable account: features, build, specialization, resources and bytes.
+    pub fn explain(&self, resources: &SceneResources, width: u32, height: u32) -> String {
+        let (volume, lut) = (&resources.volume, resources.lut_resolution);
+        match self {
+            FramePlan::RayCast(plan) => plan.explain(volume, lut, width, height),
+            FramePlan::Slices { variant, .. } => variant.explain(volume, lut, width, height),
+        }
+    }
+}
+
+/// Measurements of a frame recorded with [`Renderer::record`], read after it completed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameStats {
+    /// GPU time of the passes (timestamps), where the queue has timestamps.
+    pub gpu_ns: Option<u64>,
+    /// Samples taken, summed over all pixels.
+    pub samples: u64,
+}
+
+/// Pipelines are cached by this: the path's plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum PipelineKey {
+    RayCast(RenderPlan),
+    Slices(SliceVariant),
+}
+
+/// What the recording of a prepared frame needs.
+struct Prepared {
+    plan: FramePlan,
+    key: PipelineKey,
+    /// The image is cleared to this first (pixels no dispatch reaches get the background).
+    clear: Option<[f32; 4]>,
+    /// Group counts and push constants of each dispatch, in order.
+    dispatches: Vec<([u32; 3], Option<SlicePushConstants>)>,
+    /// Storage images the dispatches read and write between each other (slice accumulators).
+    accumulators: Vec<vk::Image>,
+}
+
+/// How the frame leaves the renderer.
+enum Output<'a> {
+    Readback,
+    Blit(&'a TargetImage),
+}
+
+/// The renderer. One per thread of rendering: it keeps pipelines by plan, pre-integration
+/// tables, the occupancy grid, the frame's target and its descriptor sets, all reused across
+/// frames, so a frame that changes only the camera, the step or the background records
+/// without creating anything.
+///
+/// Frames are single-buffered: the uniform blocks, descriptor sets and result image of a frame
+/// are rewritten by the next one, so a host using [`Renderer::record`] waits for a frame to
+/// complete before recording the next (or before dropping the renderer).
+pub struct Renderer {
+    ctx: Arc<GpuContext>,
+    pipelines: HashMap<PipelineKey, ComputePipeline>,
+    tables: TableCache,
+    /// The occupancy grid on the GPU and the `SceneResources::id` it was made for.
+    occupancy: Option<(u64, Image)>,
+    target: Option<RenderTarget>,
+    accumulators: Option<Accumulators>,
+    timestamps: Option<TimestampQueries>,
+    transmittance: TransmittanceUpdate,
+    unspecialized: bool,
+}
+
+impl Renderer {
+    /// A renderer on `ctx`; pipelines are built on first use of each plan.
+    pub fn new(ctx: &Arc<GpuContext>) -> Result<Self> {
+        Ok(Self {
+            ctx: ctx.clone(),
+            pipelines: HashMap::new(),
+            tables: TableCache::new(),
+            occupancy: None,
+            target: None,
+            accumulators: None,
+            timestamps: TimestampQueries::new(ctx, 2)?,
+            transmittance: TransmittanceUpdate::Compensated,
+            unspecialized: false,
+        })
+    }
+
+    /// The context.
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    /// Chooses the ray caster's transmittance update (the default, compensated, is the only
+    /// one to render with; the product is for demonstrating its error). Slices always
+    /// compensate.
+    pub fn set_transmittance_update(&mut self, update: TransmittanceUpdate) {
+        self.transmittance = update;
+    }
+
+    /// Renders with every feature compiled in and switched at run time (the plan benchmark's
+    /// baseline) instead of pipelines specialized to the plan. For slices, the order and the
+    /// accumulator format stay compiled in: they are the algorithm, not features.
+    pub fn set_unspecialized(&mut self, unspecialized: bool) {
+        self.unspecialized = unspecialized;
+    }
+
+    /// Number of pipelines built so far (both paths).
+    pub fn pipeline_count(&self) -> usize {
+        self.pipelines.len()
+    }
+
+    /// Number of pre-integration tables built so far (both paths share them).
+    pub fn preintegration_builds(&self) -> u64 {
+        self.tables.builds()
+    }
+
+    /// The plan of a frame, checked, without rendering it.
+    pub fn plan(&self, resources: &SceneResources, frame: &Frame) -> Result<FramePlan> {
+        frame.settings.validate(&resources.volume)?;
+        match frame.path {
+            RenderPath::RayCast => {
+                let mut plan = RenderPlan::new(resources, frame.camera, frame.settings);
+                plan.transmittance = self.transmittance;
+                if self.unspecialized {
+                    plan = plan.unspecialized();
+                }
+                Ok(FramePlan::RayCast(plan))
+            }
+            RenderPath::Slices(slicing) => {
+                slicing.validate()?;
+                let mut variant = SliceVariant::for_render(resources, frame.camera, frame.settings, slicing);
+                if self.unspecialized {
+                    variant = variant.unspecialized();
+                }
+                variant.check()?;
+                // Each dispatch runs one loop iteration per slice: on a driver that ends a
+                // shader's loops after a number of iterations (lavapipe: 65535 in total), more
+                // slices per dispatch would stop part-way, silently.
+                let settings = match self.ctx.device_info().loop_iteration_limit() {
+                    Some(limit) => SliceSettings {
+                        slices_per_dispatch: slicing.slices_per_dispatch.min((limit / 2) as u32),
+                        ..*slicing
+                    },
+                    None => *slicing,
+                };
+                let slabs =
+                    plan_slices_for(resources, frame.camera, frame.settings, &settings, frame.width, frame.height)?;
+                Ok(FramePlan::Slices { variant, slabs, settings })
+            }
+        }
+    }
+
+    /// Renders a frame on the renderer's queue, waits for it and reads it back: the thin
+    /// layer over [`Renderer::record`]'s commands that the CLI, the study and the tests use.
+    pub fn render(
+        &mut self,
+        path: &RenderPath,
+        resources: &SceneResources,
+        camera: &Camera,
+        settings: &RenderSettings,
+        width: u32,
+        height: u32,
+    ) -> Result<RenderOutput> {
+        let start = Instant::now();
+        let frame = Frame { path, camera, settings, width, height };
+        let prepared = self.prepare(resources, &frame, ResultUse::Readback)?;
+        let ctx = self.ctx.clone();
+        ctx.submit_and_wait(|device, cmd| self.record_prepared(device, cmd, &prepared, &Output::Readback))?;
+        let gpu_ns = self.timestamps.as_ref().map(|ts| ts.elapsed_ns(0, 1, true)).transpose()?;
+        let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("render target".into()))?;
+        let (pixels, samples) = target.read()?;
+        let readback = match &target.result {
+            ResultImage::Readback(r) => r.path(),
+            ResultImage::Blit(_) => return Err(Error::Unsupported("render target".into())),
+        };
+        Ok(RenderOutput {
+            width,
+            height,
+            pixels,
+            samples,
+            gpu_ns,
+            wall: start.elapsed(),
+            readback,
+            plan: prepared.plan,
+        })
+    }
+
+    /// Records a frame into the host's command buffer, ending with a blit into `target`; does
+    /// not submit or wait.
+    ///
+    /// # Synchronization contract
+    ///
+    /// - Before: the frame's first command on `target` is a barrier from `target.before`'s
+    ///   stages and accesses (the host's last use of the image, or the stage its acquire
+    ///   semaphore waits in) to the blit's transfer write; the image's contents are
+    ///   discarded. The renderer's own resources need nothing from the host: the volume and
+    ///   tables were uploaded (and waited for) on the context's queue before this returns.
+    /// - After: the last command is a barrier from the blit's write (BLIT stage,
+    ///   TRANSFER_WRITE) to `target.after`'s stages and accesses, in `target.after.layout`.
+    /// - The command buffer must be submitted to the context's queue family. The renderer's
+    ///   per-frame state is single-buffered: wait for this frame to complete before recording
+    ///   the next one, changing the resources' transfer function, reading
+    ///   [`Renderer::frame_stats`], or dropping the renderer.
+    ///
+    /// Refused with [`Error::InvalidFrameTarget`]: a command buffer that is not recording, a
+    /// target image whose format, usage or size the blit cannot use.
+    pub fn record(
+        &mut self,
+        commands: &mut FrameCommands,
+        resources: &SceneResources,
+        frame: &Frame,
+        target: &TargetImage,
+    ) -> Result<FramePlan> {
+        commands.check_recording()?;
+        check_target(&self.ctx, target, frame.width, frame.height)?;
+        let prepared = self.prepare(resources, frame, ResultUse::Blit)?;
+        let ctx = self.ctx.clone();
+        self.record_prepared(&ctx.device, commands.handle(), &prepared, &Output::Blit(target))?;
+        Ok(prepared.plan)
+    }
+
+    /// GPU time and samples of the last frame recorded with [`Renderer::record`], once the
+    /// host has waited for it. A frame not yet complete is an error, not a wait.
+    pub fn frame_stats(&self) -> Result<FrameStats> {
+        let gpu_ns = self.timestamps.as_ref().map(|ts| ts.elapsed_ns(0, 1, false)).transpose()?;
+        let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("no frame was recorded".into()))?;
+        Ok(FrameStats { gpu_ns, samples: target.read_samples()? })
+    }
+
+    /// Everything on the host before recording: plan, pipeline, tables, occupancy, target,
+    /// uniform blocks and descriptors.
+    fn prepare(&mut self, resources: &SceneResources, frame: &Frame, usage: ResultUse) -> Result<Prepared> {
+        let (width, height) = (frame.width, frame.height);
+        let plan = self.plan(resources, frame)?;
+        let params = render_params(
+            &resources.volume,
+            &resources.transfer_function,
+            resources.lut_resolution,
+            frame.camera,
+            frame.settings,
+            width,
+            height,
+        )?;
+        let render_plan = *plan.render_plan();
+        let (key, table_binding, occupancy_binding, table_step) = match &plan {
+            FramePlan::RayCast(p) => {
+                raycast::check_loop_budget(&self.ctx, resources, frame.settings, p)?;
+                let (table, occupancy) = raycast::optional_bindings(p);
+                (PipelineKey::RayCast(*p), table, occupancy, frame.settings.world_step(&resources.volume))
+            }
+            FramePlan::Slices { variant, slabs, settings } => {
+                check_accumulator_support(&self.ctx, settings.accumulator)?;
+                (PipelineKey::Slices(*variant), variant.table_binding(), false, slabs.segment_length)
+            }
+        };
+        if !self.pipelines.contains_key(&key) {
+            let pipeline = match &key {
+                PipelineKey::RayCast(p) => ComputePipeline::new(
+                    &self.ctx,
+                    raycast::shader_for(p),
+                    &raycast::bindings(table_binding, occupancy_binding),
+                    &p.specialization(),
+                    0,
+                )?,
+                PipelineKey::Slices(v) => ComputePipeline::new(
+                    &self.ctx,
+                    v.shader(),
+                    &v.bindings(),
+                    &v.specialization(),
+                    std::mem::size_of::<SlicePushConstants>() as u32,
+                )?,
+            };
+            self.pipelines.insert(key, pipeline);
+        }
+        if occupancy_binding && self.occupancy.as_ref().is_none_or(|(id, _)| *id != resources.id) {
+            self.occupancy = None;
+            let grid = resources.brick_grid();
+            let (image, _) = crate::vk::transfer::create_sampled_image(
+                &self.ctx,
+                vk::ImageType::TYPE_3D,
+                vk::Format::R8_UINT,
+                vk::Extent3D { width: grid.dims[0], height: grid.dims[1], depth: grid.dims[2] },
+                vk::FormatFeatureFlags::empty(),
+                &grid.codes,
+                "brick distance map",
+            )?;
+            self.occupancy = Some((resources.id, image));
+        }
+        // The unspecialized pipeline always has the table binding; it gets a 2×2 table when
+        // the scene does not pre-integrate.
+        let table_view = if table_binding {
+            let key = TableKey {
+                resources_id: resources.id,
+                step: table_step,
+                resolution: render_plan.preintegration.unwrap_or(2),
+            };
+            Some(self.tables.table(&self.ctx, resources, key)?.image.view())
+        } else {
+            None
+        };
+        let target = RenderTarget::reuse_or_create(&self.ctx, &mut self.target, width, height, usage)?;
+        target.write_params(&params)?;
+        target.write_features(&render_plan.feature_params(
+            &resources.volume,
+            frame.settings,
+            resources.transfer_function.domain(),
+        ))?;
+        let target = &*target;
+
+        let (volume_view, volume_sampler) = resources.volume_binding(&self.ctx, &render_plan)?;
+        let tf_sampler = if render_plan.manual_tf_filter {
+            resources.nearest_sampler.handle()
+        } else {
+            resources.linear_sampler.handle()
+        };
+        let mut descriptors = vec![
+            Descriptor::Sampled { binding: binding::VOLUME, view: volume_view, sampler: volume_sampler },
+            Descriptor::Sampled {
+                binding: binding::TRANSFER_FUNCTION,
+                view: resources.transfer_function_image.view(),
+                sampler: tf_sampler,
+            },
+            Descriptor::StorageImage { binding: binding::RESULT, view: target.result.image().view() },
+            Descriptor::Uniform { binding: binding::PARAMS, buffer: target.params.handle() },
+            Descriptor::Storage { binding: binding::SAMPLE_COUNTS, buffer: target.sample_counts.buffer().handle() },
+            Descriptor::Uniform { binding: feature_binding::FEATURE_PARAMS, buffer: target.features.handle() },
+        ];
+        if let Some(view) = table_view {
+            descriptors.push(Descriptor::Sampled {
+                binding: feature_binding::PREINTEGRATION_TABLE,
+                view,
+                sampler: resources.linear_sampler.handle(),
+            });
+        }
+        if occupancy_binding {
+            let (_, grid) = self.occupancy.as_ref().ok_or_else(|| Error::Unsupported("occupancy grid".into()))?;
+            descriptors.push(Descriptor::Sampled {
+                binding: feature_binding::OCCUPANCY,
+                view: grid.view(),
+                sampler: resources.nearest_sampler.handle(),
+            });
+        }
+
+        let full_groups = [group_count(width, WORKGROUP_SIZE[0]), group_count(height, WORKGROUP_SIZE[1]), 1];
+        let (clear, dispatches, accumulators) = match &plan {
+            FramePlan::RayCast(_) => (None, vec![(full_groups, None)], Vec::new()),
+            FramePlan::Slices { variant, slabs, settings } => {
+                let compensated = variant.compensation_image();
+                if self.accumulators.as_ref().is_none_or(|a| !a.fits(width, height, settings.accumulator, compensated))
+                {
+                    self.accumulators = None;
+                    self.accumulators =
+                        Some(Accumulators::new(&self.ctx, width, height, settings.accumulator, compensated)?);
+                }
+                let acc = self.accumulators.as_ref().ok_or_else(|| Error::Unsupported("slice accumulators".into()))?;
+                descriptors.push(Descriptor::StorageImage { binding: binding::ACCUMULATOR, view: acc.color.view() });
+                // The images the dispatches read and write (an unbound compensation image left
+                // from an earlier render is not touched).
+                let mut images = vec![acc.color.handle()];
+                if compensated {
+                    let depth = acc.depth.as_ref().ok_or_else(|| Error::Unsupported("slice accumulators".into()))?;
+                    descriptors
+                        .push(Descriptor::StorageImage { binding: binding::ACCUMULATOR_DEPTH, view: depth.view() });
+                    images.push(depth.handle());
+                }
+                let rect = slabs.rect;
+                let full = rect == PixelRect { x0: 0, y0: 0, x1: width, y1: height };
+                // Pixels outside the rectangle are never dispatched: they get what a ray that
+                // misses gives (the background; alpha 1 in additive mode, as in
+                // raycast.comp), 0 samples.
+                let bg = frame.settings.background;
+                let miss_alpha = if variant.plan.mode == ModeKind::Additive { 1.0 } else { 0.0 };
+                let clear =
+                    (!full || slabs.dispatches == 0).then_some([bg[0] as f32, bg[1] as f32, bg[2] as f32, miss_alpha]);
+                let k = settings.slices_per_dispatch.min(slabs.slices.max(1));
+                let (o, n) = (slabs.plane_origin, slabs.plane_normal);
+                let groups =
+                    [group_count(rect.width(), WORKGROUP_SIZE[0]), group_count(rect.height(), WORKGROUP_SIZE[1]), 1];
+                let dispatches = (0..slabs.dispatches)
+                    .map(|d| {
+                        let first = d * k;
+                        let push = SlicePushConstants {
+                            plane_origin: [o.x as f32, o.y as f32, o.z as f32, slabs.thickness as f32],
+                            plane_normal: [n.x as f32, n.y as f32, n.z as f32, slabs.segment_length as f32],
+                            rect: [rect.x0, rect.y0, rect.x1, rect.y1],
+                            steps: [first, k.min(slabs.slices - first), slabs.slices, 0],
+                        };
+                        (groups, Some(push))
+                    })
+                    .collect();
+                (clear, dispatches, images)
+            }
+        };
+        let pipeline = self.pipelines.get(&key).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
+        pipeline.write_descriptors(&descriptors);
+        Ok(Prepared { plan, key, clear, dispatches, accumulators })
+    }
+
+    /// Records a prepared frame: result and accumulators made writable, timestamps, optional
+    /// clear, the dispatches with a barrier between consecutive ones, the output.
+    fn record_prepared(
+        &self,
+        device: &ash::Device,
+        cmd: vk::CommandBuffer,
+        prepared: &Prepared,
+        output: &Output,
+    ) -> Result<()> {
+        let missing = || Error::Unsupported("renderer resources".into());
+        let target = self.target.as_ref().ok_or_else(missing)?;
+        let pipeline = self.pipelines.get(&prepared.key).ok_or_else(missing)?;
+        let result = target.result.image().handle();
+        let counts = target.sample_counts.buffer().handle();
+        let first_access = if prepared.clear.is_some() { Access::CLEAR_WRITE } else { Access::COMPUTE_STORAGE_WRITE };
+        // The previous contents are discarded: every pixel is written (or cleared) again.
+        image_barrier(
+            device,
+            cmd,
+            result,
+            vk::ImageLayout::UNDEFINED,
+            vk::ImageLayout::GENERAL,
+            Access::NONE,
+            first_access,
+        );
+        for &image in &prepared.accumulators {
+            // The first dispatch that reaches a pixel starts its state without reading.
+            image_barrier(
+                device,
+                cmd,
+                image,
+                vk::ImageLayout::UNDEFINED,
+                vk::ImageLayout::GENERAL,
+                Access::NONE,
+                Access::COMPUTE_STORAGE_READ_WRITE,
+            );
+        }
+        let timestamps = self.timestamps.as_ref();
+        if let Some(ts) = timestamps {
+            ts.reset(device, cmd);
+            ts.write(device, cmd, vk::PipelineStageFlags2::NONE, 0);
+        }
+        let dispatched = !prepared.dispatches.is_empty();
+        if let Some(color) = prepared.clear {
+            clear_color_image(device, cmd, result, vk::ImageLayout::GENERAL, color);
+            fill_buffer(device, cmd, counts, 0);
+            if dispatched {
+                image_barrier(
+                    device,
+                    cmd,
+                    result,
+                    vk::ImageLayout::GENERAL,
+                    vk::ImageLayout::GENERAL,
+                    Access::CLEAR_WRITE,
+                    Access::COMPUTE_STORAGE_WRITE,
+                );
+                buffer_barrier(device, cmd, counts, Access::FILL_WRITE, Access::COMPUTE_STORAGE_READ_WRITE);
+            }
+        }
+        for (i, (groups, push)) in prepared.dispatches.iter().enumerate() {
+            if i > 0 {
+                // The next slab reads what this one wrote, and overwrites what it read.
+                storage_barrier(
+                    device,
+                    cmd,
+                    &prepared.accumulators,
+                    &[counts],
+                    Access::COMPUTE_STORAGE_READ_WRITE,
+                    Access::COMPUTE_STORAGE_READ_WRITE,
+                );
+            }
+            pipeline.dispatch(device, cmd, *groups, push.as_ref().map_or(&[][..], |p| p.as_bytes()));
+        }
+        if let Some(ts) = timestamps {
+            ts.write(device, cmd, vk::PipelineStageFlags2::COMPUTE_SHADER, 1);
+        }
+        let (image_written, counts_written) = if dispatched {
+            (Access::COMPUTE_STORAGE_WRITE, Access::COMPUTE_STORAGE_WRITE)
+        } else {
+            (Access::CLEAR_WRITE, Access::FILL_WRITE)
+        };
+        match (&target.result, output) {
+            (ResultImage::Readback(readback), Output::Readback) => readback.record_copy_out(device, cmd, image_written),
+            (ResultImage::Blit(image), Output::Blit(host)) => {
+                record_blit_to_target(device, cmd, image.handle(), (target.width, target.height), image_written, host)
+            }
+            _ => return Err(missing()),
+        }
+        target.sample_counts.record_copy_out(device, cmd, counts_written);
+        Ok(())
+    }
+}

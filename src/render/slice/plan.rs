@@ -1,0 +1,359 @@
+//! Where the slabs of a slice render lie and which pixels are dispatched: f64 geometry on the
+//! host (see the module docs of [`crate::render::slice`]).
+
+use glam::DVec3;
+
+use crate::error::{Error, Result};
+use crate::render::resources::SceneResources;
+use crate::render::slice::{PixelRect, SliceGeometry, SlicePlan, SliceSettings, MAX_SLICES};
+use crate::scene::{Camera, CompositingMode, Projection, RenderSettings, Volume};
+
+/// The slicing axis for a view direction: the largest `|forward|` component, ties (within a
+/// relative 1e-9) to the lowest index.
+pub fn slice_axis(forward: DVec3) -> usize {
+    let a = forward.abs();
+    let max = a.max_element();
+    (0..3).find(|&i| a[i] >= max * (1.0 - 1e-9)).unwrap_or(0)
+}
+
+/// Vertices of the part of the box in front of the near plane (`depth ≥ near` along forward):
+/// the corners there and the crossings of the box edges with the plane. Empty when none.
+fn visible_vertices(box_min: DVec3, box_max: DVec3, eye: DVec3, forward: DVec3, near: f64) -> Vec<DVec3> {
+    let corner = |i: usize| {
+        DVec3::new(
+            if i & 1 == 0 { box_min.x } else { box_max.x },
+            if i & 2 == 0 { box_min.y } else { box_max.y },
+            if i & 4 == 0 { box_min.z } else { box_max.z },
+        )
+    };
+    let signed = |p: DVec3| (p - eye).dot(forward) - near;
+    let mut out: Vec<DVec3> = (0..8).map(corner).filter(|&p| signed(p) >= 0.0).collect();
+    for i in 0..8 {
+        for bit in [1, 2, 4] {
+            let j = i | bit;
+            if j == i {
+                continue;
+            }
+            let (a, b) = (corner(i), corner(j));
+            let (da, db) = (signed(a), signed(b));
+            if (da < 0.0) != (db < 0.0) && da != db {
+                out.push(a + (b - a) * (da / (da - db)));
+            }
+        }
+    }
+    out
+}
+
+/// Rounds to the nearest integer when within 1e-6 of it (so a slab boundary computed on a box
+/// face does not add a sliver slab), else floors (`up = false`) or ceils.
+fn snap(x: f64, up: bool) -> f64 {
+    if (x - x.round()).abs() < 1e-6 {
+        x.round()
+    } else if up {
+        x.ceil()
+    } else {
+        x.floor()
+    }
+}
+
+/// The pixels whose rays may hit the convex hull of `vertices`, with a one-pixel margin for the
+/// shader's f32 rays. The whole image when a vertex is at (or behind) the eye of a perspective
+/// camera, which happens only when the camera is inside the box or the box spans the eye plane
+/// with `near = 0`.
+fn screen_rect(
+    vertices: &[DVec3],
+    camera: &Camera,
+    forward: DVec3,
+    right: DVec3,
+    up: DVec3,
+    w: u32,
+    h: u32,
+) -> PixelRect {
+    let full = PixelRect { x0: 0, y0: 0, x1: w, y1: h };
+    if vertices.is_empty() {
+        return PixelRect::default();
+    }
+    let (half_w, half_h) = camera.half_extents(w, h);
+    let scale = vertices.iter().map(|v| (*v - camera.eye).length()).fold(0.0, f64::max);
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &v in vertices {
+        let d = v - camera.eye;
+        let (nx, ny) = match camera.projection {
+            Projection::Perspective { .. } => {
+                let depth = d.dot(forward);
+                if depth <= 1e-9 * scale {
+                    return full;
+                }
+                (d.dot(right) / (depth * half_w), d.dot(up) / (depth * half_h))
+            }
+            Projection::Orthographic { .. } => (d.dot(right) / half_w, d.dot(up) / half_h),
+        };
+        let px = (nx + 1.0) * 0.5 * w as f64;
+        let py = (1.0 - ny) * 0.5 * h as f64;
+        if !(px.is_finite() && py.is_finite()) {
+            return full;
+        }
+        x_lo = x_lo.min(px);
+        x_hi = x_hi.max(px);
+        y_lo = y_lo.min(py);
+        y_hi = y_hi.max(py);
+    }
+    // Pixel x is covered when its centre x + 0.5 is in [x_lo, x_hi]; one more pixel each side.
+    let clamp = |v: f64, n: u32| v.clamp(0.0, n as f64) as u32;
+    let rect = PixelRect {
+        x0: clamp((x_lo - 0.5).ceil() - 1.0, w),
+        y0: clamp((y_lo - 0.5).ceil() - 1.0, h),
+        x1: clamp((x_hi - 0.5).floor() + 2.0, w),
+        y1: clamp((y_hi - 0.5).floor() + 2.0, h),
+    };
+    if rect.is_empty() {
+        PixelRect::default()
+    } else {
+        rect
+    }
+}
+
+/// Plans one render: slab planes, slab range, dispatches and screen rectangle.
+///
+/// `contributing`, where given, is a world box outside which nothing adds to the image (the
+/// occupied bricks of the empty-space grid): pixels whose rays miss it are not dispatched. The
+/// slabs stay those of the whole visible box: moving the planes' origin would move every
+/// sample by its f32 rounding (2e-4 in a pixel on the MRI head, view-aligned), so each pixel
+/// still steps through the empty slabs its ray crosses.
+pub fn plan_slices(
+    volume: &Volume,
+    camera: &Camera,
+    settings: &RenderSettings,
+    slicing: &SliceSettings,
+    width: u32,
+    height: u32,
+    contributing: Option<(DVec3, DVec3)>,
+) -> Result<SlicePlan> {
+    slicing.validate()?;
+    if width == 0 || height == 0 {
+        return Err(Error::InvalidSettings(format!("image size {width}x{height} has a zero side")));
+    }
+    let frame = camera.frame()?;
+    let (box_min, box_max) = volume.world_box();
+    // Only the part of the box inside the crop box can contribute (clip planes are left to the
+    // shader). Object-aligned planes stay anchored at the volume's own voxel layers.
+    let (visible_min, visible_max) = match &settings.crop_box {
+        Some(crop) => (box_min.max(crop.min), box_max.min(crop.max)),
+        None => (box_min, box_max),
+    };
+    let vertices_of = |lo: DVec3, hi: DVec3| {
+        if lo.cmplt(hi).all() {
+            visible_vertices(lo, hi, camera.eye, frame.forward, camera.near)
+        } else {
+            Vec::new()
+        }
+    };
+    let whole = vertices_of(visible_min, visible_max);
+    let vertices = match contributing {
+        Some((lo, hi)) => vertices_of(visible_min.max(lo), visible_max.min(hi)),
+        None => whole.clone(),
+    };
+    let diagonal = (box_max - box_min).length();
+    let (axis, normal, thickness, origin, slices) = match slicing.geometry {
+        SliceGeometry::ObjectAligned { slices_per_voxel } => {
+            let axis = slice_axis(frame.forward);
+            let layers = volume.dims()[axis] as u64 * slices_per_voxel as u64;
+            if layers > MAX_SLICES {
+                return Err(Error::InvalidSettings(format!(
+                    "{layers} object-aligned slices along axis {axis}; at most {MAX_SLICES} are supported"
+                )));
+            }
+            let h = volume.spacing()[axis] / slices_per_voxel as f64;
+            let u = |p: DVec3| (p[axis] - box_min[axis]) / h;
+            let u_lo = whole.iter().map(|&p| u(p)).fold(f64::INFINITY, f64::min);
+            let u_hi = whole.iter().map(|&p| u(p)).fold(f64::NEG_INFINITY, f64::max);
+            let (j_lo, j_hi) = if whole.is_empty() {
+                (0.0, 0.0)
+            } else {
+                (snap(u_lo, false).clamp(0.0, layers as f64), snap(u_hi, true).clamp(0.0, layers as f64))
+            };
+            let mut n = DVec3::ZERO;
+            n[axis] = 1.0;
+            let slices = (j_hi - j_lo).max(0.0) as u64;
+            (Some(axis), n, h, box_min + n * (j_lo * h), slices)
+        }
+        SliceGeometry::ViewAligned => {
+            let h = settings.world_step(volume);
+            if !(h.is_finite() && h > 0.0) {
+                return Err(Error::InvalidSettings(format!("slice spacing {h} must be positive")));
+            }
+            let depth = |p: DVec3| (p - camera.eye).dot(frame.forward);
+            let z_lo = whole.iter().map(|&p| depth(p)).fold(f64::INFINITY, f64::min);
+            let z_hi = whole.iter().map(|&p| depth(p)).fold(f64::NEG_INFINITY, f64::max);
+            let span = z_hi - z_lo;
+            let count = if whole.is_empty() || span <= 1e-12 * diagonal { 0.0 } else { snap(span / h, true).max(1.0) };
+            if count > MAX_SLICES as f64 {
+                return Err(Error::InvalidSettings(format!(
+                    "{count} view-aligned slices of {h}; at most {MAX_SLICES} are supported"
+                )));
+            }
+            let origin = camera.eye + frame.forward * if z_lo.is_finite() { z_lo } else { 0.0 };
+            (None, frame.forward, h, origin, count as u64)
+        }
+    };
+    let slices = slices as u32;
+    let rect = if slices == 0 || vertices.is_empty() {
+        PixelRect::default()
+    } else {
+        screen_rect(&vertices, camera, frame.forward, frame.right, frame.up, width, height)
+    };
+    let dispatches = if rect.is_empty() { 0 } else { slices.div_ceil(slicing.slices_per_dispatch) };
+    // |normal · forward| >= 1/√3: the object-aligned axis is forward's largest component.
+    let segment_length = thickness / normal.dot(frame.forward).abs();
+    Ok(SlicePlan {
+        axis,
+        plane_origin: origin,
+        plane_normal: normal,
+        thickness,
+        slices,
+        dispatches,
+        rect,
+        segment_length,
+    })
+}
+
+/// [`plan_slices`] for a render of `resources`: with empty-space skipping on, pixels whose rays
+/// miss the occupied bricks are left out (emission–absorption and additive, where empty space
+/// adds exactly nothing; not with pre-integration, whose segments may cross values their ends
+/// do not hold).
+pub fn plan_slices_for(
+    resources: &SceneResources,
+    camera: &Camera,
+    settings: &RenderSettings,
+    slicing: &SliceSettings,
+    width: u32,
+    height: u32,
+) -> Result<SlicePlan> {
+    let skipping = settings.empty_space_skipping
+        && matches!(settings.mode, CompositingMode::EmissionAbsorption | CompositingMode::Additive)
+        && settings.preintegration.is_none();
+    let contributing = skipping.then(|| resources.brick_grid().occupied_world_box(&resources.volume));
+    plan_slices(&resources.volume, camera, settings, slicing, width, height, contributing)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::builtin;
+
+    fn ortho(eye: DVec3) -> Camera {
+        let up = if eye.normalize().y.abs() > 0.99 { DVec3::Z } else { DVec3::Y };
+        Camera::look_at(eye, DVec3::ZERO, up, Projection::Orthographic { height: 3.0 })
+    }
+
+    #[test]
+    fn axis_ties_go_to_the_lowest_index() {
+        assert_eq!(slice_axis(DVec3::new(0.0, 0.0, -1.0)), 2);
+        assert_eq!(slice_axis(DVec3::new(-0.6, 0.8, 0.0)), 1);
+        assert_eq!(slice_axis(DVec3::new(1.0, 0.0, 1.0).normalize()), 0);
+        assert_eq!(slice_axis(DVec3::new(0.0, -1.0, 1.0 + 1e-12).normalize()), 1);
+        assert_eq!(slice_axis(DVec3::ONE.normalize()), 0);
+        assert_eq!(slice_axis(DVec3::new(0.5, 0.5 + 1e-6, 0.0)), 1);
+    }
+
+    #[test]
+    fn axis_aligned_plan_covers_every_layer_and_the_projected_face() {
+        let volume = builtin::constant([4, 6, 8], [0.25, 0.25, 0.25], 1.0).unwrap();
+        let camera = ortho(DVec3::new(0.0, 0.0, 5.0));
+        let settings = RenderSettings::default();
+        for r in [1, 3] {
+            let slicing = SliceSettings {
+                geometry: SliceGeometry::ObjectAligned { slices_per_voxel: r },
+                slices_per_dispatch: 5,
+                ..SliceSettings::default()
+            };
+            let plan = plan_slices(&volume, &camera, &settings, &slicing, 30, 30, None).unwrap();
+            assert_eq!(plan.axis, Some(2));
+            assert_eq!(plan.slices, 8 * r);
+            assert_eq!(plan.dispatches, (8 * r).div_ceil(5));
+            assert!((plan.thickness - 0.25 / r as f64).abs() < 1e-15);
+            assert!((plan.plane_origin.z + 1.0).abs() < 1e-15);
+            // The 1 × 1.5 face is 10 × 15 pixels of a 3-unit-high, 30-pixel image, centred.
+            assert_eq!(plan.rect, PixelRect { x0: 9, y0: 6, x1: 21, y1: 24 });
+        }
+    }
+
+    #[test]
+    fn view_aligned_plan_spans_the_depth_range() {
+        let volume = builtin::constant([4, 4, 4], [0.5, 0.5, 0.5], 1.0).unwrap();
+        let camera = ortho(DVec3::new(3.0, 0.0, 3.0));
+        let settings = RenderSettings { step: crate::scene::StepSize::World(0.1), ..RenderSettings::default() };
+        let slicing = SliceSettings { geometry: SliceGeometry::ViewAligned, ..SliceSettings::default() };
+        let plan = plan_slices(&volume, &camera, &settings, &slicing, 16, 16, None).unwrap();
+        // Depth range of a 2-unit cube seen along a face diagonal: 2√2.
+        assert_eq!(plan.slices, (2.0 * 2f64.sqrt() / 0.1).ceil() as u32);
+        assert_eq!(plan.axis, None);
+        let nearest = (plan.plane_origin - camera.eye).length();
+        assert!((nearest - (18f64.sqrt() - 2f64.sqrt())).abs() < 1e-12);
+    }
+
+    #[test]
+    fn camera_inside_and_behind_cases() {
+        let volume = builtin::constant([4, 4, 4], [0.5, 0.5, 0.5], 1.0).unwrap();
+        let settings = RenderSettings::default();
+        let slicing = SliceSettings::default();
+        let inside = Camera::look_at(
+            DVec3::new(0.1, 0.2, 0.3),
+            DVec3::new(0.1, 0.2, -1.0),
+            DVec3::Y,
+            Projection::Perspective { fov_y_degrees: 60.0 },
+        );
+        let plan = plan_slices(&volume, &inside, &settings, &slicing, 20, 10, None).unwrap();
+        assert_eq!(plan.rect, PixelRect { x0: 0, y0: 0, x1: 20, y1: 10 });
+        // Looking down z from z = 0.3, inside layer 2 of 4 ([0, 0.5]): layers 0, 1, 2 are visible.
+        assert_eq!(plan.slices, 3);
+        // With a near plane past the eye, the layers behind it are skipped.
+        let near = Camera { near: 0.35, ..inside };
+        let plan = plan_slices(&volume, &near, &settings, &slicing, 20, 10, None).unwrap();
+        assert_eq!(plan.slices, 2);
+        // Looking away from the box: nothing to dispatch.
+        let away = Camera::look_at(
+            DVec3::new(0.0, 0.0, 3.0),
+            DVec3::new(0.0, 0.0, 6.0),
+            DVec3::Y,
+            Projection::Perspective { fov_y_degrees: 60.0 },
+        );
+        let plan = plan_slices(&volume, &away, &settings, &slicing, 20, 10, None).unwrap();
+        assert_eq!((plan.slices, plan.dispatches), (0, 0));
+        assert!(plan.rect.is_empty());
+    }
+
+    #[test]
+    fn crop_box_narrows_the_slabs_and_segment_length_follows_the_angle() {
+        use crate::scene::CropBox;
+        let volume = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
+        let camera = ortho(DVec3::new(0.0, 0.0, 5.0));
+        let crop = |lo: f64, hi: f64| RenderSettings {
+            crop_box: Some(CropBox { min: DVec3::new(-2.0, -2.0, lo), max: DVec3::new(2.0, 2.0, hi) }),
+            ..RenderSettings::default()
+        };
+        let slicing = SliceSettings::default();
+        // z in [-0.45, 0.05] overlaps layers 2, 3, 4 of [-1, 1] in quarters; planes stay on them.
+        let plan = plan_slices(&volume, &camera, &crop(-0.45, 0.05), &slicing, 20, 20, None).unwrap();
+        assert_eq!(plan.slices, 3);
+        assert!((plan.plane_origin.z + 0.5).abs() < 1e-15);
+        assert!((plan.segment_length - 0.25).abs() < 1e-15);
+        // A crop box beside the volume leaves nothing to dispatch.
+        let plan = plan_slices(&volume, &camera, &crop(1.5, 2.0), &slicing, 20, 20, None).unwrap();
+        assert_eq!((plan.slices, plan.dispatches), (0, 0));
+        // Seen 30° off the z axis, a full object-aligned segment is h / cos 30°.
+        let tilted = ortho(DVec3::new(5.0 * 0.5, 0.0, 5.0 * 0.75f64.sqrt()));
+        let plan = plan_slices(&volume, &tilted, &RenderSettings::default(), &slicing, 20, 20, None).unwrap();
+        assert_eq!(plan.axis, Some(2));
+        assert!((plan.segment_length - 0.25 / 0.75f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn settings_are_checked() {
+        let bad = SliceSettings { slices_per_dispatch: 0, ..SliceSettings::default() };
+        assert!(bad.validate().is_err());
+        let bad = SliceSettings { geometry: SliceGeometry::ObjectAligned { slices_per_voxel: 0 }, ..bad };
+        assert!(bad.validate().is_err());
+        assert!(SliceSettings::default().validate().is_ok());
+    }
+}
