@@ -340,8 +340,10 @@ impl Renderer {
         Ok(prepared.plan)
     }
 
-    /// GPU time and samples of the last frame recorded with [`Renderer::record`], once the
-    /// host has waited for it. A frame not yet complete is an error, not a wait.
+    /// GPU time and samples of the last frame recorded with [`Renderer::record`]. Call it only
+    /// after the host has waited for that frame: the renderer cannot see the host's
+    /// submission (a frame whose timestamps are not yet written is an error rather than a
+    /// wait, but the sample counters of an unfinished frame would be read as they are).
     pub fn frame_stats(&self) -> Result<FrameStats> {
         let gpu_ns = self.timestamps.as_ref().map(|ts| ts.elapsed_ns(0, 1, false)).transpose()?;
         let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("no frame was recorded".into()))?;

@@ -772,6 +772,18 @@ impl GpuContext {
         &self.info
     }
 
+    /// The logical device (the host's, for an adopted context), for recording the host's own
+    /// commands around the renderer's. Do not destroy it or objects the renderer made.
+    pub fn device(&self) -> &ash::Device {
+        &self.device
+    }
+
+    /// The queue family the renderer submits to; command buffers that frames are recorded into
+    /// must come from a pool of this family.
+    pub fn queue_family_index(&self) -> u32 {
+        self.info.queue_family
+    }
+
     /// Validation messages counted so far (all zero when validation is off or the context is
     /// adopted).
     pub fn validation_report(&self) -> &ValidationReport {
