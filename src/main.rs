@@ -5,6 +5,8 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Instant;
 
+mod study_cli;
+
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
@@ -125,7 +127,7 @@ enum Command {
     /// Error against run time: sweep both paths (ray caster: step, filtering, table size, early
     /// termination, pre-integration; slices: slices per voxel, view-aligned spacing, K,
     /// accumulator) against the f64 reference; writes CSV, JSON, a Markdown summary and two plots.
-    Study(vkdvr::study::StudyArgs),
+    Study(study_cli::StudyArgs),
     /// Render a scene by ray casting and by slice compositing (its [slice] section) and print
     /// each path's GPU time, wall time and samples, and the difference between the two images.
     Compare {
@@ -861,7 +863,7 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Stress { output, reduced }) => stress(&cli.global, &output, reduced),
         Some(Command::Study(args)) => {
             let ctx = context(&cli.global)?;
-            vkdvr::study::cli::run(&ctx, &args).with_context(|| format!("study of {}", args.scene.display()))?;
+            study_cli::run(&ctx, &args).with_context(|| format!("study of {}", args.scene.display()))?;
             report_validation(&ctx);
             Ok(())
         }

@@ -51,7 +51,7 @@ fn quick_study_writes_sane_files() {
     let mut options = StudyOptions::quick();
     options.cache_dir = Some(temp_dir("cache"));
     let points = study::plan(&scene.settings, &options.sweep);
-    let report = study::run_study(&ctx, &scene, &points, &options, &indicatif::ProgressBar::hidden()).unwrap();
+    let report = study::run_study(&ctx, &scene, &points, &options, &mut |_: &study::StudyProgress| {}).unwrap();
     let dir = temp_dir("quick");
     let files = study::write_report(&report, &dir).unwrap();
     assert_eq!(files.len(), study::REPORT_FILES.len());
@@ -142,7 +142,7 @@ fn quick_study_writes_sane_files() {
         assert_eq!((img.width(), img.height()), study::plot::SIZE);
     }
     // A second run reads the reference from the cache.
-    let again = study::run_study(&ctx, &scene, &points[..1], &options, &indicatif::ProgressBar::hidden()).unwrap();
+    let again = study::run_study(&ctx, &scene, &points[..1], &options, &mut |_: &study::StudyProgress| {}).unwrap();
     assert!(again.reference.cached);
     assert_eq!(again.points[0].error.rmse, report.points[0].error.rmse);
     common::assert_no_validation_messages(&ctx);

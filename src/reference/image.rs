@@ -1,7 +1,6 @@
 //! Whole images of the ground truth, in parallel.
 
 use glam::DVec3;
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
@@ -11,7 +10,7 @@ use crate::scene::camera::{intersect_box, Camera, Ray};
 use crate::scene::transfer_function::TransferFunction;
 use crate::scene::volume::Volume;
 
-/// Images with more pixels than this show a progress bar on stderr.
+/// Images with more pixels than this show a progress bar on stderr (`cli` feature).
 pub const PROGRESS_BAR_PIXELS: usize = 1 << 16;
 
 /// Checks the image size and returns the pixel count.
@@ -24,17 +23,36 @@ pub(crate) fn check_size(width: u32, height: u32) -> Result<usize> {
         .ok_or_else(|| Error::InvalidSettings(format!("image size {width}x{height} is too large")))
 }
 
-/// A progress bar over `rows`, drawn only for images above [`PROGRESS_BAR_PIXELS`].
-pub(crate) fn progress(pixels: usize, rows: u32, message: &'static str) -> ProgressBar {
+/// A progress bar over `rows`, drawn only for images above [`PROGRESS_BAR_PIXELS`] and only
+/// with the `cli` feature (a library without it draws nothing on the terminal).
+#[cfg(feature = "cli")]
+pub(crate) fn progress(pixels: usize, rows: u32, message: &'static str) -> indicatif::ProgressBar {
     if pixels <= PROGRESS_BAR_PIXELS {
-        return ProgressBar::hidden();
+        return indicatif::ProgressBar::hidden();
     }
-    let bar = ProgressBar::new(rows as u64);
-    let style = ProgressStyle::with_template("{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} rows (eta {eta})")
-        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    let bar = indicatif::ProgressBar::new(rows as u64);
+    let style =
+        indicatif::ProgressStyle::with_template("{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} rows (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
     bar.set_style(style);
     bar.set_message(message);
     bar
+}
+
+/// Without the `cli` feature: no bar.
+#[cfg(not(feature = "cli"))]
+pub(crate) fn progress(_pixels: usize, _rows: u32, _message: &'static str) -> NoProgress {
+    NoProgress
+}
+
+/// The bar of a build without the `cli` feature.
+#[cfg(not(feature = "cli"))]
+pub(crate) struct NoProgress;
+
+#[cfg(not(feature = "cli"))]
+impl NoProgress {
+    pub(crate) fn inc(&self, _rows: u64) {}
+    pub(crate) fn finish_and_clear(&self) {}
 }
 
 /// Renders every pixel with `shade(ray, x, y)` → RGBA, rows in parallel; row 0 is the top.

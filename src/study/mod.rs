@@ -23,20 +23,19 @@
 //! Points are grouped into polylines by `method: setting`; both paths share the step axis (for
 //! slices, the slab thickness in voxels), so error against GPU time shows them side by side.
 
-pub mod cli;
 pub mod ground_truth;
 pub mod method;
 pub mod metrics;
 pub mod plan;
+#[cfg(feature = "plots")]
 pub mod plot;
 pub mod report;
 pub mod runner;
 pub mod transform;
 
-pub use cli::StudyArgs;
 pub use ground_truth::{ground_truth, GroundTruth};
 pub use method::{replay, Method, MethodParameters, PathParameters};
 pub use metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread, HALF_LEVEL};
 pub use plan::{plan, PlannedPoint, PreintegrationSweep, StudyOptions, SweepOptions};
 pub use report::{write_report, REPORT_FILES};
-pub use runner::{run_study, ReplaySplit, StudyPoint, StudyReport, Timing};
+pub use runner::{run_study, ReplaySplit, StudyPoint, StudyProgress, StudyReport, Timing};

@@ -145,6 +145,13 @@ fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     lo..hi
 }
 
+/// Encodes an RGB plot buffer as PNG.
+fn save_png(pixels: Vec<u8>, path: &Path) -> Result<()> {
+    let f = fail(path);
+    let image = image::RgbImage::from_raw(SIZE.0, SIZE.1, pixels).ok_or_else(|| f("plot buffer size".into()))?;
+    image.save(path).map_err(|e| f(e.to_string()))
+}
+
 fn fail(path: &Path) -> impl Fn(String) -> Error + '_ {
     move |problem| Error::ImageOutput { path: path.to_path_buf(), problem }
 }
@@ -175,93 +182,99 @@ pub fn plot_error_against_time(report: &StudyReport, path: &Path) -> Result<()> 
     let series = report.series();
     let x_range = log_range(report.points.iter().map(|p| p.timing.time_ms()));
     let y_range = log_range(report.points.iter().map(|p| floor(p.error.rmse)).chain([HALF_LEVEL, 1e-4]));
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| f(e.to_string()))?;
-    let (left, right) = root.split_horizontally(CHART_WIDTH);
-    let time_axis = if report.points.iter().all(|p| p.timing.gpu_ms.is_some()) {
-        "median GPU time per frame (ms, timestamps)"
-    } else {
-        "median wall time per frame (ms)"
-    };
-    let mut chart = ChartBuilder::on(&left)
-        .caption(
-            format!(
-                "{}: RMSE against time ({}x{}, {})",
-                report.scene.name, report.scene.width, report.scene.height, report.device.name
-            ),
-            (FAMILY, 22),
-        )
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x_range.clone().log_scale(), y_range.clone().log_scale())
-        .map_err(|e| f(e.to_string()))?;
-    chart
-        .configure_mesh()
-        .x_desc(time_axis)
-        .y_desc("RMSE against the f64 reference (linear RGB)")
-        .label_style((FAMILY, 15))
-        .axis_desc_style((FAMILY, 17))
-        .y_label_formatter(&|v| format!("{v:.0e}"))
-        .x_label_formatter(&|v| format!("{v}"))
-        .draw()
-        .map_err(|e| f(e.to_string()))?;
-    for (level, name) in [(HALF_LEVEL, "1/510 (half an 8-bit level)"), (1e-4, "1e-4")] {
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(x_range.start, level), (x_range.end, level)],
-                8,
-                6,
-                BLACK.mix(0.5).stroke_width(1),
-            ))
+    // Drawn into memory and encoded by `image` (plotters' own encoder would pull a second
+    // copy of the image crate into the build).
+    let mut pixels = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| f(e.to_string()))?;
+        let (left, right) = root.split_horizontally(CHART_WIDTH);
+        let time_axis = if report.points.iter().all(|p| p.timing.gpu_ms.is_some()) {
+            "median GPU time per frame (ms, timestamps)"
+        } else {
+            "median wall time per frame (ms)"
+        };
+        let mut chart = ChartBuilder::on(&left)
+            .caption(
+                format!(
+                    "{}: RMSE against time ({}x{}, {})",
+                    report.scene.name, report.scene.width, report.scene.height, report.device.name
+                ),
+                (FAMILY, 22),
+            )
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x_range.clone().log_scale(), y_range.clone().log_scale())
             .map_err(|e| f(e.to_string()))?;
         chart
-            .draw_series([Text::new(name.to_string(), (x_range.start * 1.05, level * 1.15), (FAMILY, 14))])
+            .configure_mesh()
+            .x_desc(time_axis)
+            .y_desc("RMSE against the f64 reference (linear RGB)")
+            .label_style((FAMILY, 15))
+            .axis_desc_style((FAMILY, 17))
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .x_label_formatter(&|v| format!("{v}"))
+            .draw()
             .map_err(|e| f(e.to_string()))?;
+        for (level, name) in [(HALF_LEVEL, "1/510 (half an 8-bit level)"), (1e-4, "1e-4")] {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(x_range.start, level), (x_range.end, level)],
+                    8,
+                    6,
+                    BLACK.mix(0.5).stroke_width(1),
+                ))
+                .map_err(|e| f(e.to_string()))?;
+            chart
+                .draw_series([Text::new(name.to_string(), (x_range.start * 1.05, level * 1.15), (FAMILY, 14))])
+                .map_err(|e| f(e.to_string()))?;
+        }
+        let mut legend = Vec::new();
+        for (i, s) in series.iter().enumerate() {
+            let pts: Vec<&StudyPoint> = report.series_points(s);
+            let c = colour(i);
+            let marker = marker_of(&pts);
+            let coords: Vec<(f64, f64)> = pts.iter().map(|p| (p.timing.time_ms(), floor(p.error.rmse))).collect();
+            chart.draw_series(LineSeries::new(coords.clone(), c.stroke_width(2))).map_err(|e| f(e.to_string()))?;
+            draw_markers!(chart, coords, marker, c, f)?;
+            chart
+                .draw_series(pts.iter().zip(&coords).map(|(p, &xy)| {
+                    EmptyElement::at(xy) + Text::new(p.label.clone(), (5, -16), (FAMILY, 12).into_font().color(&c))
+                }))
+                .map_err(|e| f(e.to_string()))?;
+            legend.push(LegendEntry {
+                text: s.clone(),
+                colour: c,
+                marker: Some(marker),
+                dashed: false,
+                open_circle: false,
+            });
+        }
+        if let Some(front) = report.fronts.iter().find(|fr| fr.metric == Metric::Rmse) {
+            let coords: Vec<(f64, f64)> = front
+                .points
+                .iter()
+                .map(|&i| (report.points[i].timing.time_ms(), floor(report.points[i].error.rmse)))
+                .collect();
+            chart
+                .draw_series(DashedLineSeries::new(coords.clone(), 5, 4, BLACK.stroke_width(1)))
+                .map_err(|e| f(e.to_string()))?;
+            chart
+                .draw_series(coords.iter().map(|&xy| Circle::new(xy, 9, BLACK.stroke_width(2))))
+                .map_err(|e| f(e.to_string()))?;
+            legend.push(LegendEntry {
+                text: "non-dominated front (RMSE, both paths)".into(),
+                colour: BLACK,
+                marker: None,
+                dashed: true,
+                open_circle: true,
+            });
+        }
+        draw_legend(&right, &legend, path)?;
+        root.present().map_err(|e| f(e.to_string()))?;
     }
-    let mut legend = Vec::new();
-    for (i, s) in series.iter().enumerate() {
-        let pts: Vec<&StudyPoint> = report.series_points(s);
-        let c = colour(i);
-        let marker = marker_of(&pts);
-        let coords: Vec<(f64, f64)> = pts.iter().map(|p| (p.timing.time_ms(), floor(p.error.rmse))).collect();
-        chart.draw_series(LineSeries::new(coords.clone(), c.stroke_width(2))).map_err(|e| f(e.to_string()))?;
-        draw_markers!(chart, coords, marker, c, f)?;
-        chart
-            .draw_series(pts.iter().zip(&coords).map(|(p, &xy)| {
-                EmptyElement::at(xy) + Text::new(p.label.clone(), (5, -16), (FAMILY, 12).into_font().color(&c))
-            }))
-            .map_err(|e| f(e.to_string()))?;
-        legend.push(LegendEntry {
-            text: s.clone(),
-            colour: c,
-            marker: Some(marker),
-            dashed: false,
-            open_circle: false,
-        });
-    }
-    if let Some(front) = report.fronts.iter().find(|fr| fr.metric == Metric::Rmse) {
-        let coords: Vec<(f64, f64)> = front
-            .points
-            .iter()
-            .map(|&i| (report.points[i].timing.time_ms(), floor(report.points[i].error.rmse)))
-            .collect();
-        chart
-            .draw_series(DashedLineSeries::new(coords.clone(), 5, 4, BLACK.stroke_width(1)))
-            .map_err(|e| f(e.to_string()))?;
-        chart
-            .draw_series(coords.iter().map(|&xy| Circle::new(xy, 9, BLACK.stroke_width(2))))
-            .map_err(|e| f(e.to_string()))?;
-        legend.push(LegendEntry {
-            text: "non-dominated front (RMSE, both paths)".into(),
-            colour: BLACK,
-            marker: None,
-            dashed: true,
-            open_circle: true,
-        });
-    }
-    draw_legend(&right, &legend, path)?;
-    root.present().map_err(|e| f(e.to_string()))
+    save_png(pixels, path)
 }
 
 /// Plot (b): RMSE against step in voxels (for slices the slab thickness), log-log; solid
@@ -278,98 +291,104 @@ pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> 
     let x_range = log_range(shown.iter().map(|p| p.step_voxels));
     let replay_errors = shown.iter().filter_map(|p| p.replay.as_ref().map(|r| floor(r.discretization.rmse)));
     let y_range = log_range(shown.iter().map(|p| floor(p.error.rmse)).chain(replay_errors));
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| f(e.to_string()))?;
-    let (left, right) = root.split_horizontally(CHART_WIDTH);
-    let mut chart = ChartBuilder::on(&left)
-        .caption(
-            format!("{}: RMSE against step ({}x{})", report.scene.name, report.scene.width, report.scene.height),
-            (FAMILY, 22),
-        )
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x_range.clone().log_scale(), y_range.clone().log_scale())
-        .map_err(|e| f(e.to_string()))?;
-    chart
-        .configure_mesh()
-        .x_desc("step Δ (voxels of the smallest spacing; slices: slab thickness)")
-        .y_desc("RMSE against the f64 reference (linear RGB)")
-        .label_style((FAMILY, 15))
-        .axis_desc_style((FAMILY, 17))
-        .y_label_formatter(&|v| format!("{v:.0e}"))
-        .x_label_formatter(&|v| step_label(*v))
-        .draw()
-        .map_err(|e| f(e.to_string()))?;
-    // Guides through the coarsest point of the first polyline.
-    if let Some(anchor) = series.first().and_then(|s| report.series_points(s).first().copied()) {
-        let (x0, y0) = (anchor.step_voxels, floor(anchor.error.rmse));
-        for (slope, name) in [(1.0, "slope 1"), (2.0, "slope 2")] {
-            let at = |x: f64| y0 * (x / x0).powf(slope);
-            let x_lo = x_range.start.max(x0 * (y_range.start / y0).powf(1.0 / slope));
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(x0 * 1.0, at(x0)), (x_lo, at(x_lo))],
-                    10,
-                    6,
-                    BLACK.mix(0.45).stroke_width(1),
-                ))
-                .map_err(|e| f(e.to_string()))?;
-            let xm = (x0 * x_lo).sqrt();
-            chart
-                .draw_series([Text::new(name.to_string(), (xm, at(xm) * 0.6), (FAMILY, 14))])
-                .map_err(|e| f(e.to_string()))?;
+    // Drawn into memory and encoded by `image` (plotters' own encoder would pull a second
+    // copy of the image crate into the build).
+    let mut pixels = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| f(e.to_string()))?;
+        let (left, right) = root.split_horizontally(CHART_WIDTH);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(
+                format!("{}: RMSE against step ({}x{})", report.scene.name, report.scene.width, report.scene.height),
+                (FAMILY, 22),
+            )
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x_range.clone().log_scale(), y_range.clone().log_scale())
+            .map_err(|e| f(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("step Δ (voxels of the smallest spacing; slices: slab thickness)")
+            .y_desc("RMSE against the f64 reference (linear RGB)")
+            .label_style((FAMILY, 15))
+            .axis_desc_style((FAMILY, 17))
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .x_label_formatter(&|v| step_label(*v))
+            .draw()
+            .map_err(|e| f(e.to_string()))?;
+        // Guides through the coarsest point of the first polyline.
+        if let Some(anchor) = series.first().and_then(|s| report.series_points(s).first().copied()) {
+            let (x0, y0) = (anchor.step_voxels, floor(anchor.error.rmse));
+            for (slope, name) in [(1.0, "slope 1"), (2.0, "slope 2")] {
+                let at = |x: f64| y0 * (x / x0).powf(slope);
+                let x_lo = x_range.start.max(x0 * (y_range.start / y0).powf(1.0 / slope));
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(x0 * 1.0, at(x0)), (x_lo, at(x_lo))],
+                        10,
+                        6,
+                        BLACK.mix(0.45).stroke_width(1),
+                    ))
+                    .map_err(|e| f(e.to_string()))?;
+                let xm = (x0 * x_lo).sqrt();
+                chart
+                    .draw_series([Text::new(name.to_string(), (xm, at(xm) * 0.6), (FAMILY, 14))])
+                    .map_err(|e| f(e.to_string()))?;
+            }
         }
-    }
-    let mut legend = Vec::new();
-    let mut any_replay = false;
-    let all_series = report.series();
-    for s in &series {
-        // The colour of a polyline is the same in both plots.
-        let i = all_series.iter().position(|x| x == s).unwrap_or(0);
-        let pts = report.series_points(s);
-        let c = colour(i);
-        let marker = marker_of(&pts);
-        let gpu: Vec<(f64, f64)> = pts.iter().map(|p| (p.step_voxels, floor(p.error.rmse))).collect();
-        chart.draw_series(LineSeries::new(gpu.clone(), c.stroke_width(2))).map_err(|e| f(e.to_string()))?;
-        draw_markers!(chart, gpu, marker, c, f)?;
-        legend.push(LegendEntry {
-            text: s.clone(),
-            colour: c,
-            marker: Some(marker),
-            dashed: false,
-            open_circle: false,
-        });
-        let replay: Vec<(f64, f64)> = pts
-            .iter()
-            .filter_map(|p| p.replay.as_ref().map(|r| (p.step_voxels, floor(r.discretization.rmse))))
-            .collect();
-        if replay.len() >= 2 {
-            any_replay = true;
-            chart
-                .draw_series(DashedLineSeries::new(replay.clone(), 6, 4, c.stroke_width(1)))
-                .map_err(|e| f(e.to_string()))?;
-            chart
-                .draw_series(replay.iter().map(|&xy| TriangleMarker::new(xy, 4, c.stroke_width(1))))
-                .map_err(|e| f(e.to_string()))?;
+        let mut legend = Vec::new();
+        let mut any_replay = false;
+        let all_series = report.series();
+        for s in &series {
+            // The colour of a polyline is the same in both plots.
+            let i = all_series.iter().position(|x| x == s).unwrap_or(0);
+            let pts = report.series_points(s);
+            let c = colour(i);
+            let marker = marker_of(&pts);
+            let gpu: Vec<(f64, f64)> = pts.iter().map(|p| (p.step_voxels, floor(p.error.rmse))).collect();
+            chart.draw_series(LineSeries::new(gpu.clone(), c.stroke_width(2))).map_err(|e| f(e.to_string()))?;
+            draw_markers!(chart, gpu, marker, c, f)?;
+            legend.push(LegendEntry {
+                text: s.clone(),
+                colour: c,
+                marker: Some(marker),
+                dashed: false,
+                open_circle: false,
+            });
+            let replay: Vec<(f64, f64)> = pts
+                .iter()
+                .filter_map(|p| p.replay.as_ref().map(|r| (p.step_voxels, floor(r.discretization.rmse))))
+                .collect();
+            if replay.len() >= 2 {
+                any_replay = true;
+                chart
+                    .draw_series(DashedLineSeries::new(replay.clone(), 6, 4, c.stroke_width(1)))
+                    .map_err(|e| f(e.to_string()))?;
+                chart
+                    .draw_series(replay.iter().map(|&xy| TriangleMarker::new(xy, 4, c.stroke_width(1))))
+                    .map_err(|e| f(e.to_string()))?;
+            }
         }
+        if any_replay {
+            legend.push(LegendEntry {
+                text: "dashed, triangles: f64 replay of the same scheme".into(),
+                colour: RGBColor(100, 100, 100),
+                marker: None,
+                dashed: true,
+                open_circle: false,
+            });
+            legend.push(LegendEntry {
+                text: "   (no f32, no sampler; ray caster only)".into(),
+                colour: WHITE,
+                marker: None,
+                dashed: false,
+                open_circle: false,
+            });
+        }
+        draw_legend(&right, &legend, path)?;
+        root.present().map_err(|e| f(e.to_string()))?;
     }
-    if any_replay {
-        legend.push(LegendEntry {
-            text: "dashed, triangles: f64 replay of the same scheme".into(),
-            colour: RGBColor(100, 100, 100),
-            marker: None,
-            dashed: true,
-            open_circle: false,
-        });
-        legend.push(LegendEntry {
-            text: "   (no f32, no sampler; ray caster only)".into(),
-            colour: WHITE,
-            marker: None,
-            dashed: false,
-            open_circle: false,
-        });
-    }
-    draw_legend(&right, &legend, path)?;
-    root.present().map_err(|e| f(e.to_string()))
+    save_png(pixels, path)
 }

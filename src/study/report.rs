@@ -8,6 +8,7 @@ use crate::error::{Error, Result};
 use crate::study::method::k_label;
 use crate::study::metrics::HALF_LEVEL;
 use crate::study::plan::step_label;
+#[cfg(feature = "plots")]
 use crate::study::plot::{plot_error_against_step, plot_error_against_time};
 use crate::study::runner::{StudyPoint, StudyReport};
 
@@ -19,7 +20,8 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
 }
 
-/// Writes every report file into `dir` (created if missing) and returns their paths.
+/// Writes the report files into `dir` (created if missing) and returns the paths written (the
+/// two plots only with the `plots` feature).
 pub fn write_report(report: &StudyReport, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let paths: Vec<PathBuf> = REPORT_FILES.iter().map(|f| dir.join(f)).collect();
@@ -27,10 +29,17 @@ pub fn write_report(report: &StudyReport, dir: &Path) -> Result<Vec<PathBuf>> {
     let json = serde_json::to_string_pretty(report).map_err(|e| io(&paths[1])(std::io::Error::other(e)))?;
     std::fs::write(&paths[1], json + "\n").map_err(io(&paths[1]))?;
     std::fs::write(&paths[2], summary(report)).map_err(io(&paths[2]))?;
-    plot_error_against_time(report, &paths[3])?;
-    plot_error_against_step(report, &paths[4])?;
+    let mut written = paths[..3].to_vec();
+    // The plots need plotters (the `plots` feature, on by default through `cli`).
+    #[cfg(feature = "plots")]
+    {
+        plot_error_against_time(report, &paths[3])?;
+        plot_error_against_step(report, &paths[4])?;
+        written.extend_from_slice(&paths[3..5]);
+    }
     write_reference_png(report, &paths[5])?;
-    Ok(paths)
+    written.push(paths[5].clone());
+    Ok(written)
 }
 
 /// The reference image as 8-bit RGB (clamped, no gamma, like `RenderOutput::save`).

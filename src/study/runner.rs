@@ -5,7 +5,6 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use indicatif::ProgressBar;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
@@ -239,17 +238,54 @@ fn scene_summary(scene: &Scene, options: &StudyOptions, reference: &GroundTruth)
     }
 }
 
+/// Where a study is: `done` of `total` steps (the reference, each point's warm-up, each timed
+/// render, each point's error evaluation), and what it is doing.
+#[derive(Debug, Clone)]
+pub struct StudyProgress {
+    /// Steps finished.
+    pub done: u64,
+    /// Steps in all.
+    pub total: u64,
+    /// What is running now.
+    pub stage: String,
+}
+
+/// Counts the steps and reports each change to the caller's callback.
+struct ProgressTracker<'a> {
+    done: u64,
+    total: u64,
+    stage: String,
+    report: &'a mut dyn FnMut(&StudyProgress),
+}
+
+impl ProgressTracker<'_> {
+    fn notify(&mut self) {
+        (self.report)(&StudyProgress { done: self.done, total: self.total, stage: self.stage.clone() });
+    }
+
+    fn set_message(&mut self, stage: String) {
+        self.stage = stage;
+        self.notify();
+    }
+
+    fn inc(&mut self, n: u64) {
+        self.done += n;
+        self.notify();
+    }
+}
+
 /// Runs `plan` on `scene` at the options' image size: the reference once (or from the cache);
 /// `warmup` untimed renders of every point; `runs` rounds of one timed render of every point
 /// (interleaved, so background load spreads evenly); then per point the errors of its last
-/// render against the reference and (if asked) the replays. `progress` advances once per
-/// reference, warm-up, timed render and error evaluation.
+/// render against the reference and (if asked)  the replays. `progress` is called whenever a step
+/// finishes or a stage begins ([`StudyProgress`]: the reference, each point's warm-up, each
+/// timed render and each error evaluation are steps).
 pub fn run_study(
     ctx: &Arc<GpuContext>,
     scene: &Scene,
     plan: &[PlannedPoint],
     options: &StudyOptions,
-    progress: &ProgressBar,
+    progress: &mut dyn FnMut(&StudyProgress),
 ) -> Result<StudyReport> {
     options.validate()?;
     if plan.is_empty() {
@@ -269,7 +305,12 @@ pub fn run_study(
         }
     }
     // Reference, warm-up per point, timed runs per point and round, errors and replays per point.
-    progress.set_length(1 + (plan.len() * (options.runs + 2)) as u64);
+    let mut progress = ProgressTracker {
+        done: 0,
+        total: 1 + (plan.len() * (options.runs + 2)) as u64,
+        stage: String::new(),
+        report: progress,
+    };
     progress.set_message(format!("{}: f64 reference {w}x{h}", scene.name));
     let reference =
         ground_truth(volume, tf, camera, w, h, background, options.tolerance, options.cache_dir.as_deref())?;
@@ -426,7 +467,6 @@ pub fn run_study(
     };
     report.observations = crate::study::report::observations(&report);
     report.seconds = start.elapsed().as_secs_f64();
-    progress.finish_and_clear();
     Ok(report)
 }
 

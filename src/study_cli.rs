@@ -1,4 +1,5 @@
-//! The `vkdvr study` subcommand: its arguments and what it runs.
+//! The `vkdvr study` subcommand: its arguments, its progress bar, and what it runs (the study
+//! itself is the library's [`vkdvr::study`]).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -6,13 +7,13 @@ use std::sync::Arc;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::error::Result;
-use crate::scene::Scene;
-use crate::study::plan::{doublings, halvings, plan, PreintegrationSweep, StudyOptions, SweepOptions};
-use crate::study::report::write_report;
-use crate::study::runner::{run_study, StudyReport};
-use crate::study::transform::quantize_u8;
-use crate::vk::GpuContext;
+use vkdvr::scene::Scene;
+use vkdvr::study::plan::{doublings, halvings, plan, PreintegrationSweep, StudyOptions, SweepOptions};
+use vkdvr::study::report::write_report;
+use vkdvr::study::runner::{run_study, StudyProgress, StudyReport};
+use vkdvr::study::transform::quantize_u8;
+use vkdvr::vk::GpuContext;
+use vkdvr::Result;
 
 /// Arguments of `vkdvr study SCENE.toml -o DIR`.
 #[derive(Debug, Clone, clap::Args)]
@@ -148,7 +149,12 @@ pub fn run(ctx: &Arc<GpuContext>, args: &StudyArgs) -> Result<StudyReport> {
     let options = args.options();
     let points = plan(&scene.settings, &options.sweep);
     let bar = progress_bar(args.quiet);
-    let report = run_study(ctx, &scene, &points, &options, &bar)?;
+    let report = run_study(ctx, &scene, &points, &options, &mut |p: &StudyProgress| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+        bar.set_message(p.stage.to_string());
+    })?;
+    bar.finish_and_clear();
     let files = write_report(&report, &args.output)?;
     println!(
         "study `{}`: {} points at {}x{} on {} in {:.0} s",
