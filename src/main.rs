@@ -42,6 +42,11 @@ struct GlobalArgs {
     /// Upload/readback path (also VKDVR_TRANSFER).
     #[arg(long, global = true, value_enum)]
     transfer: Option<TransferArg>,
+    /// Load compiled pipelines from FILE (when it was saved by this device and driver) and save
+    /// them there on exit, so the next run skips the shader compilation (also
+    /// VKDVR_PIPELINE_CACHE).
+    #[arg(long, global = true, value_name = "FILE")]
+    pipeline_cache: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -378,6 +383,9 @@ fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
             TransferArg::Staged => TransferMode::Staged,
             TransferArg::Direct => TransferMode::Direct,
         };
+    }
+    if let Some(path) = &global.pipeline_cache {
+        options.pipeline_cache = Some(path.clone());
     }
     Ok(GpuContext::new(&options)?)
 }

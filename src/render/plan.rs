@@ -133,7 +133,7 @@ pub fn leap_iterations(resources: &SceneResources, skipping: bool) -> u64 {
 const MAX_SKIPPING_BRICKS: u64 = 1 << 20;
 
 /// The skipping grid's brick size for a volume of `dims` voxels: the smallest of 2, 4, 8 and 16
-/// whose grid has at most [`MAX_SKIPPING_BRICKS`] bricks, else 16.
+/// whose grid has at most `MAX_SKIPPING_BRICKS` (2^20) bricks, else 16.
 /// Measured on lavapipe (docs/performance.md): finer bricks bound rays more tightly and their
 /// extra leaps cost little, until the grid grows past about a million bricks.
 pub fn brick_size_for(dims: [u32; 3]) -> u32 {

@@ -10,7 +10,7 @@ use serde::Serialize;
 /// negative slab transmittance.
 pub const EULER_STEPS: u32 = 7;
 
-/// One optical depth per step, both schemes, over a homogeneous slab of [`EULER_STEPS`] steps.
+/// One optical depth per step, both schemes, over a homogeneous slab of `EULER_STEPS` steps.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SchemeRow {
     /// `x = σΔ`, the optical depth of one step.

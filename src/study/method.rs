@@ -1,9 +1,9 @@
 //! The method axis of a study: which rendering path renders a point, with that path's own
 //! parameters, and the f64 replay of its discrete scheme where one exists.
 //!
-//! Two paths: [`RenderPath::RayCast`] (image order, [`RayCaster`]) and [`Method::Slice`] (object
-//! order, [`SliceCompositor`] with its [`SliceSettings`]: geometry, slices per dispatch K,
-//! accumulator format, order). Nothing else in the study (timing, metrics, fronts, reports,
+//! Two paths, the renderer's [`RenderPath`]: ray casting (image order) and slices (object order,
+//! with its [`SliceSettings`]: geometry, slices per dispatch K, accumulator format, order), both
+//! rendered by one [`crate::render::Renderer`]. Nothing else in the study (timing, metrics, fronts, reports,
 //! plots) knows about paths: points are grouped into polylines by `(method name, setting
 //! label)`.
 //!
@@ -42,7 +42,7 @@ pub struct PathParameters {
     pub accumulator: Option<String>,
     /// Compositing order ("front-to-back", "back-to-front").
     pub order: Option<String>,
-    /// Slabs the render traversed (from its [`SlicePlan`]).
+    /// Slabs the render traversed (from its [`crate::render::SlicePlan`]).
     pub slices: Option<u32>,
     /// Dispatches the render recorded (`ceil(slices / K)`).
     pub dispatches: Option<u32>,

@@ -10,7 +10,7 @@
 //! - time: median, min and max GPU time (timestamps) over `runs` warm runs after `warmup`
 //!   untimed ones, and the median wall time;
 //! - error of the GPU image against [`crate::reference::render_image`] (computed once per scene
-//!   and cached by a hash of the scene, [`ground_truth`]): RMSE, max, p99, PSNR, fraction of
+//!   and cached by a hash of the scene, [`ground_truth()`]): RMSE, max, p99, PSNR, fraction of
 //!   pixel-channels off by more than 1/510, relative error in transmittance ([`ErrorMetrics`]),
 //!   and the observed order `p = log2(e(Δ)/e(Δ/2))` along each step polyline;
 //! - the split of that error by the f64 replay of the same discrete scheme
@@ -18,7 +18,7 @@
 //!   error (step and table), GPU against replay what f32 and the sampler add ([`ReplaySplit`]);
 //!   only for the ray caster without pre-integration (the other schemes have no replay yet).
 //!
-//! [`plan`] lists the points, [`run_study`] measures them, [`write_report`] writes
+//! [`plan()`] lists the points, [`run_study`] measures them, [`write_report`] writes
 //! `results.csv`, `results.json`, `summary.md`, `error_vs_time.png` and `error_vs_step.png`.
 //! Points are grouped into polylines by `method: setting`; both paths share the step axis (for
 //! slices, the slab thickness in voxels), so error against GPU time shows them side by side.

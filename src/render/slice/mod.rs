@@ -16,7 +16,7 @@
 //!   centre plane is a voxel-centre plane for `r = 1` (and for every odd `r`), and intermediate
 //!   planes are reconstructed by trilinear filtering.
 //! - [`SliceGeometry::ViewAligned`]: the normal is the camera's forward axis (for perspective,
-//!   planes of constant depth along forward), the thickness is [`RenderSettings::step`], and the
+//!   planes of constant depth along forward), the thickness is [`crate::scene::RenderSettings::step`], and the
 //!   first plane passes through the nearest visible point of the box.
 //!
 //! # Segments and samples
@@ -49,10 +49,10 @@
 //!
 //! # Features
 //!
-//! The features of [`RenderSettings`] are chosen by the ray caster's [`RenderPlan`] (wrapped in a
+//! The features of [`crate::scene::RenderSettings`] are chosen by the ray caster's [`crate::render::RenderPlan`] (wrapped in a
 //! [`SliceVariant`] with the order and the accumulator format) and compiled in by the same
 //! specialization constants of `shaders/features.glsl`; the unspecialized pipeline
-//! ([`SliceCompositor::set_unspecialized`]) switches them at run time instead.
+//! ([`crate::render::Renderer::set_unspecialized`]) switches them at run time instead.
 //!
 //! - Compositing modes: emission–absorption, maximum, minimum, length-weighted average, additive
 //!   and the first-hit isosurface, each keeping its per-pixel state in the accumulator between
@@ -68,7 +68,7 @@
 //! - Pre-integration: a full segment (between two consecutive planes) is looked up in the table
 //!   with the scalars at its two plane crossings; partial segments (cut by the box, a clip plane
 //!   or the crop box) use the midpoint rule. The table is built by the ray caster's
-//!   [`PreintegrationBuilder`] for [`SlicePlan::segment_length`], the full-segment length of
+//!   [`crate::render::preintegration::PreintegrationBuilder`] for [`SlicePlan::segment_length`], the full-segment length of
 //!   the central ray (of every ray, for orthographic views), so it is rebuilt when that length
 //!   changes (object-aligned: with the view angle). Perspective rays have longer full segments
 //!   off-centre; their entries are rescaled (optical depth exactly, colour by the ratio of
@@ -101,7 +101,7 @@ pub enum SliceGeometry {
         /// Slices per voxel along the slicing axis, `1 ..=` [`MAX_SLICES_PER_VOXEL`].
         slices_per_voxel: u32,
     },
-    /// Planes perpendicular to the camera's forward axis, [`RenderSettings::step`] apart.
+    /// Planes perpendicular to the camera's forward axis, [`crate::scene::RenderSettings::step`] apart.
     ViewAligned,
 }
 
@@ -147,7 +147,7 @@ pub const MAX_SLICES_PER_VOXEL: u32 = 1024;
 /// being distinct).
 pub const MAX_SLICES: u64 = 1 << 24;
 
-/// Settings of the slice path, on top of [`RenderSettings`].
+/// Settings of the slice path, on top of [`crate::scene::RenderSettings`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct SliceSettings {
     /// Slice geometry.
