@@ -166,6 +166,7 @@ impl Host {
             queue: self.queue,
             api_version: vk::API_VERSION_1_3,
             synchronization2_enabled: true,
+            debug_utils_enabled: self.validated,
         }
     }
 

@@ -12,8 +12,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
 use vkdvr::render::{
-    image_difference, Frame, FramePlan, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry, SlicePlan,
-    SliceSettings,
+    image_difference, Frame, FramePlan, FrameTrace, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry,
+    SlicePlan, SliceSettings,
 };
 use vkdvr::scene::Scene;
 use vkdvr::study::method::{accumulator_name, geometry_name, k_label, order_name};
@@ -79,6 +79,8 @@ enum Command {
         /// both (OUT gets `-raycast` and `-slice` before its extension).
         #[arg(long, value_enum, default_value_t = PathArg::Raycast)]
         path: PathArg,
+        #[command(flatten)]
+        trace: TraceArgs,
     },
     /// Render the built-in demo scene (what `vkdvr` with no command does).
     Demo {
@@ -153,7 +155,47 @@ enum Command {
         /// Also write both images: OUT with `-raycast` and `-slice` before its extension.
         #[arg(short, long)]
         output: Option<PathBuf>,
+        /// Trace one more frame of each path after the timed runs.
+        #[command(flatten)]
+        trace: TraceArgs,
     },
+}
+
+/// `--trace` and `--trace-json` of `render` and `compare`.
+#[derive(clap::Args, Clone, Default)]
+struct TraceArgs {
+    /// Print every command the frame recorded (barriers with their stage and access masks and
+    /// layouts, pipelines with their specialization, descriptor sets, dispatches, copies,
+    /// timestamps) and the GPU time of each pass.
+    #[arg(long)]
+    trace: bool,
+    /// Write the same trace as JSON (an array, one frame per path).
+    #[arg(long, value_name = "FILE")]
+    trace_json: Option<PathBuf>,
+}
+
+impl TraceArgs {
+    fn wanted(&self) -> bool {
+        self.trace || self.trace_json.is_some()
+    }
+
+    /// Prints the traces (to stderr under `--json`) and writes the JSON file.
+    fn emit(&self, global: &GlobalArgs, traces: &[FrameTrace]) -> Result<()> {
+        if self.trace {
+            for t in traces {
+                if global.json {
+                    eprint!("{t}");
+                } else {
+                    print!("{t}");
+                }
+            }
+        }
+        if let Some(path) = &self.trace_json {
+            std::fs::write(path, serde_json::to_string_pretty(traces)? + "\n")
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(())
+    }
 }
 
 /// `--path` of `vkdvr render`.
@@ -399,7 +441,14 @@ fn paths_of(path: PathArg, scene: &Scene) -> Vec<RenderPath> {
     }
 }
 
-fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool, path: PathArg) -> Result<()> {
+fn render_scene(
+    global: &GlobalArgs,
+    scene: &Scene,
+    output: &Path,
+    explain: bool,
+    path: PathArg,
+    trace: &TraceArgs,
+) -> Result<()> {
     let paths = paths_of(path, scene);
 
     let ctx = context(global)?;
@@ -407,8 +456,10 @@ fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
     let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
     let mut renderer = Renderer::new(&ctx)?;
+    renderer.set_tracing(trace.wanted());
     let info = ctx.device_info();
     let mut summaries = Vec::new();
+    let mut traces = Vec::new();
     for p in &paths {
         if explain {
             let frame = Frame {
@@ -439,7 +490,8 @@ fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool
                 print!("{text}");
             }
         }
-        let (out, slice) = render_path(&mut renderer, p, &resources, scene)?;
+        let (mut out, slice) = render_path(&mut renderer, p, &resources, scene)?;
+        traces.extend(out.trace.take());
         let out_path = if paths.len() > 1 { with_suffix(output, p.name()) } else { output.to_path_buf() };
         out.save(&out_path)?;
         summaries.push(RenderSummary {
@@ -494,6 +546,7 @@ fn render_scene(global: &GlobalArgs, scene: &Scene, output: &Path, explain: bool
             }
         }
     }
+    trace.emit(global, &traces)?;
     report_validation(&ctx);
     Ok(())
 }
@@ -579,7 +632,14 @@ struct CompareSummary {
 }
 
 /// `vkdvr compare`: both paths on one scene, warm-up then interleaved timed runs.
-fn compare(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, output: Option<&Path>) -> Result<()> {
+fn compare(
+    global: &GlobalArgs,
+    scene: &Scene,
+    runs: usize,
+    warmup: usize,
+    output: Option<&Path>,
+    trace: &TraceArgs,
+) -> Result<()> {
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
@@ -606,6 +666,16 @@ fn compare(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, outpu
     let [Some((ray_out, _)), Some((slice_out, slice))] = last else {
         anyhow::bail!("no timed run");
     };
+    if trace.wanted() {
+        // One more frame per path, traced, so describing commands costs the timed runs nothing.
+        renderer.set_tracing(true);
+        let mut traces = Vec::new();
+        for p in &paths {
+            let (mut out, _) = render_path(&mut renderer, p, &resources, scene)?;
+            traces.extend(out.trace.take());
+        }
+        trace.emit(global, &traces)?;
+    }
     let mut outputs = [None, None];
     if let Some(o) = output {
         for (i, (p, out)) in paths.iter().zip([&ray_out, &slice_out]).enumerate() {
@@ -849,14 +919,23 @@ fn stress(global: &GlobalArgs, output: &Path, reduced: bool) -> Result<()> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        None => render_scene(&cli.global, &Scene::demo()?, Path::new("vkdvr-demo.png"), false, PathArg::Raycast),
-        Some(Command::Demo { output }) => render_scene(&cli.global, &Scene::demo()?, &output, false, PathArg::Raycast),
+        None => render_scene(
+            &cli.global,
+            &Scene::demo()?,
+            Path::new("vkdvr-demo.png"),
+            false,
+            PathArg::Raycast,
+            &TraceArgs::default(),
+        ),
+        Some(Command::Demo { output }) => {
+            render_scene(&cli.global, &Scene::demo()?, &output, false, PathArg::Raycast, &TraceArgs::default())
+        }
         Some(Command::PlanBench { scenes, runs, output, size }) => {
             plan_bench(&cli.global, &scenes, runs, &output, size)
         }
-        Some(Command::Render { scene, output, width, height, explain, path }) => {
+        Some(Command::Render { scene, output, width, height, explain, path, trace }) => {
             let scene = load_sized(&scene, width, height)?;
-            render_scene(&cli.global, &scene, &output, explain, path)
+            render_scene(&cli.global, &scene, &output, explain, path, &trace)
         }
         Some(Command::Devices) => devices(&cli.global),
         Some(Command::Info { file }) => {
@@ -875,9 +954,9 @@ fn run(cli: Cli) -> Result<()> {
             report_validation(&ctx);
             Ok(())
         }
-        Some(Command::Compare { scene, width, height, runs, warmup, output }) => {
+        Some(Command::Compare { scene, width, height, runs, warmup, output, trace }) => {
             let scene = load_sized(&scene, width, height)?;
-            compare(&cli.global, &scene, runs, warmup, output.as_deref())
+            compare(&cli.global, &scene, runs, warmup, output.as_deref(), &trace)
         }
     }
 }

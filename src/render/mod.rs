@@ -12,9 +12,11 @@ pub mod renderer;
 pub mod resources;
 pub mod slice;
 pub mod target;
+pub mod trace;
 
 pub use output::{image_difference, RenderOutput};
 pub use plan::RenderPlan;
 pub use renderer::{Frame, FramePlan, FrameStats, RenderPath, Renderer};
 pub use resources::SceneResources;
 pub use slice::{AccumulatorFormat, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant};
+pub use trace::{FrameTrace, PassTiming};

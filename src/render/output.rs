@@ -26,6 +26,11 @@ pub struct RenderOutput {
     pub readback: TransferPath,
     /// What the frame compiled in and dispatched (for slices, the slab plan).
     pub plan: crate::render::FramePlan,
+    /// GPU time per pass (clear, each dispatch, output), from timestamps.
+    pub passes: Vec<crate::render::trace::PassTiming>,
+    /// Every command the frame recorded, when the renderer was tracing
+    /// ([`crate::render::Renderer::set_tracing`]).
+    pub trace: Option<crate::render::trace::FrameTrace>,
 }
 
 impl RenderOutput {

@@ -24,12 +24,13 @@ use crate::render::slice::{
     check_accumulator_support, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants, SliceSettings, SliceVariant,
 };
 use crate::render::target::{RenderTarget, ResultImage, ResultUse};
+use crate::render::trace::{FrameTrace, PassTiming};
 use crate::scene::{Camera, RenderSettings};
 use crate::vk::frame::{check_target, record_blit_to_target};
 use crate::vk::raw as vk;
 use crate::vk::{
-    buffer_barrier, clear_color_image, fill_buffer, group_count, image_barrier, storage_barrier, Access,
-    ComputePipeline, Descriptor, FrameCommands, GpuContext, Image, TargetImage, TimestampQueries,
+    clear_color_image, fill_buffer, group_count, storage_barrier, Access, ComputePipeline, Descriptor, FrameCommands,
+    GpuContext, Image, Recorder, TargetImage, TimestampQueries,
 };
 
 /// The rendering path of a frame.
@@ -117,6 +118,15 @@ impl FramePlan {
         }
     }
 
+    /// Names of the features compiled out (the specialization leaves them out of the shader).
+    pub fn features_off(&self) -> Vec<&'static str> {
+        let all = match self {
+            FramePlan::RayCast(plan) => plan.features(),
+            FramePlan::Slices { variant, .. } => variant.features(),
+        };
+        all.into_iter().filter(|(_, on)| !on).map(|(name, _)| name).collect()
+    }
+
     /// Compute dispatches the frame records.
     pub fn dispatches(&self) -> u32 {
         match self {
@@ -136,12 +146,14 @@ impl FramePlan {
 }
 
 /// Measurements of a frame recorded with [`Renderer::record`], read after it completed.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct FrameStats {
     /// GPU time of the passes (timestamps), where the queue has timestamps.
     pub gpu_ns: Option<u64>,
     /// Samples taken, summed over all pixels.
     pub samples: u64,
+    /// GPU time per pass.
+    pub passes: Vec<PassTiming>,
 }
 
 /// Pipelines are cached by this: the path's plan.
@@ -161,6 +173,14 @@ struct Prepared {
     dispatches: Vec<([u32; 3], Option<SlicePushConstants>)>,
     /// Storage images the dispatches read and write between each other (slice accumulators).
     accumulators: Vec<vk::Image>,
+}
+
+impl Prepared {
+    /// Timestamps the frame writes: the start, after the clear, after each dispatch, after the
+    /// output.
+    fn timestamps(&self) -> u32 {
+        2 + self.clear.is_some() as u32 + self.dispatches.len() as u32
+    }
 }
 
 /// How the frame leaves the renderer.
@@ -188,6 +208,10 @@ pub struct Renderer {
     timestamps: Option<TimestampQueries>,
     transmittance: TransmittanceUpdate,
     unspecialized: bool,
+    tracing: bool,
+    /// Pass names of the last frame recorded with `record`, for `frame_stats`.
+    last_passes: Vec<String>,
+    last_trace: Option<FrameTrace>,
 }
 
 impl Renderer {
@@ -203,6 +227,9 @@ impl Renderer {
             timestamps: TimestampQueries::new(ctx, 2)?,
             transmittance: TransmittanceUpdate::Compensated,
             unspecialized: false,
+            tracing: false,
+            last_passes: Vec::new(),
+            last_trace: None,
         })
     }
 
@@ -285,9 +312,19 @@ impl Renderer {
         let start = Instant::now();
         let frame = Frame { path, camera, settings, width, height };
         let prepared = self.prepare(resources, &frame, ResultUse::Readback)?;
+        let setup = self.tables.take_last_build();
         let ctx = self.ctx.clone();
-        ctx.submit_and_wait(|device, cmd| self.record_prepared(device, cmd, &prepared, &Output::Readback))?;
-        let gpu_ns = self.timestamps.as_ref().map(|ts| ts.elapsed_ns(0, 1, true)).transpose()?;
+        let (names, commands) =
+            ctx.submit_and_wait_traced(self.tracing, |rec| self.record_prepared(rec, &prepared, &Output::Readback))?;
+        let (passes, gpu_ns) = self.read_timings(&names, true)?;
+        let trace = self.tracing.then(|| FrameTrace {
+            path: path.name(),
+            features: prepared.plan.features_on(),
+            left_out: prepared.plan.features_off(),
+            setup: setup.into_iter().collect(),
+            commands,
+            passes: passes.clone(),
+        });
         let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("render target".into()))?;
         let (pixels, samples) = target.read()?;
         let readback = match &target.result {
@@ -303,6 +340,8 @@ impl Renderer {
             wall: start.elapsed(),
             readback,
             plan: prepared.plan,
+            passes,
+            trace,
         })
     }
 
@@ -335,9 +374,32 @@ impl Renderer {
         commands.check_recording()?;
         check_target(&self.ctx, target, frame.width, frame.height)?;
         let prepared = self.prepare(resources, frame, ResultUse::Blit)?;
+        let setup = self.tables.take_last_build();
         let ctx = self.ctx.clone();
-        self.record_prepared(&ctx.device, commands.handle(), &prepared, &Output::Blit(target))?;
+        let mut rec = Recorder::new(&ctx, commands.handle(), self.tracing);
+        let names = self.record_prepared(&mut rec, &prepared, &Output::Blit(target))?;
+        self.last_trace = self.tracing.then(|| FrameTrace {
+            path: frame.path.name(),
+            features: prepared.plan.features_on(),
+            left_out: prepared.plan.features_off(),
+            setup: setup.into_iter().collect(),
+            commands: rec.take_trace(),
+            passes: Vec::new(),
+        });
+        self.last_passes = names;
         Ok(prepared.plan)
+    }
+
+    /// Describe every command of the following frames ([`RenderOutput::trace`], and
+    /// [`Renderer::last_trace`] for frames recorded with [`Renderer::record`]).
+    pub fn set_tracing(&mut self, tracing: bool) {
+        self.tracing = tracing;
+    }
+
+    /// The trace of the last frame recorded with [`Renderer::record`] while tracing (its
+    /// per-pass timings are in [`Renderer::frame_stats`]).
+    pub fn last_trace(&self) -> Option<&FrameTrace> {
+        self.last_trace.as_ref()
     }
 
     /// GPU time and samples of the last frame recorded with [`Renderer::record`]. Call it only
@@ -345,9 +407,9 @@ impl Renderer {
     /// submission (a frame whose timestamps are not yet written is an error rather than a
     /// wait, but the sample counters of an unfinished frame would be read as they are).
     pub fn frame_stats(&self) -> Result<FrameStats> {
-        let gpu_ns = self.timestamps.as_ref().map(|ts| ts.elapsed_ns(0, 1, false)).transpose()?;
+        let (passes, gpu_ns) = self.read_timings(&self.last_passes, false)?;
         let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("no frame was recorded".into()))?;
-        Ok(FrameStats { gpu_ns, samples: target.read_samples()? })
+        Ok(FrameStats { gpu_ns, samples: target.read_samples()?, passes })
     }
 
     /// Everything on the host before recording: plan, pipeline, tables, occupancy, target,
@@ -417,7 +479,7 @@ impl Renderer {
                 step: table_step,
                 resolution: render_plan.preintegration.unwrap_or(2),
             };
-            Some(self.tables.table(&self.ctx, resources, key)?.image.view())
+            Some(self.tables.table(&self.ctx, resources, key, self.tracing)?.image.view())
         } else {
             None
         };
@@ -516,98 +578,137 @@ impl Renderer {
         };
         let pipeline = self.pipelines.get(&key).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
         pipeline.write_descriptors(&descriptors);
-        Ok(Prepared { plan, key, clear, dispatches, accumulators })
+        let prepared = Prepared { plan, key, clear, dispatches, accumulators };
+        if self.timestamps.as_ref().is_some_and(|ts| ts.count() < prepared.timestamps()) {
+            self.timestamps = None;
+            self.timestamps = TimestampQueries::new(&self.ctx, prepared.timestamps().next_power_of_two())?;
+        }
+        Ok(prepared)
     }
 
     /// Records a prepared frame: result and accumulators made writable, timestamps, optional
-    /// clear, the dispatches with a barrier between consecutive ones, the output.
-    fn record_prepared(
-        &self,
-        device: &ash::Device,
-        cmd: vk::CommandBuffer,
-        prepared: &Prepared,
-        output: &Output,
-    ) -> Result<()> {
+    /// clear, the dispatches with a barrier between consecutive ones, the output. Returns the
+    /// names of the passes between consecutive timestamps (timestamp `i + 1` ends pass `i`).
+    fn record_prepared(&self, rec: &mut Recorder, prepared: &Prepared, output: &Output) -> Result<Vec<String>> {
         let missing = || Error::Unsupported("renderer resources".into());
         let target = self.target.as_ref().ok_or_else(missing)?;
         let pipeline = self.pipelines.get(&prepared.key).ok_or_else(missing)?;
         let result = target.result.image().handle();
         let counts = target.sample_counts.buffer().handle();
+        let timestamps = self.timestamps.as_ref().filter(|ts| ts.count() >= prepared.timestamps());
+        let mut passes = Vec::new();
+        let mut stamp = |rec: &mut Recorder, name: String, stage: vk::PipelineStageFlags2| {
+            if let Some(ts) = timestamps {
+                passes.push(name);
+                ts.write(rec, stage, passes.len() as u32);
+            }
+        };
+        rec.begin_pass(match prepared.plan {
+            FramePlan::RayCast(_) => "vkdvr frame (ray casting)",
+            FramePlan::Slices { .. } => "vkdvr frame (slice compositing)",
+        });
+        if let Some(ts) = timestamps {
+            ts.reset(rec);
+            ts.write(rec, vk::PipelineStageFlags2::NONE, 0);
+        }
         let first_access = if prepared.clear.is_some() { Access::CLEAR_WRITE } else { Access::COMPUTE_STORAGE_WRITE };
-        // The previous contents are discarded: every pixel is written (or cleared) again.
-        image_barrier(
-            device,
-            cmd,
-            result,
-            vk::ImageLayout::UNDEFINED,
-            vk::ImageLayout::GENERAL,
-            Access::NONE,
-            first_access,
-        );
-        for &image in &prepared.accumulators {
-            // The first dispatch that reaches a pixel starts its state without reading.
-            image_barrier(
-                device,
-                cmd,
+        // The previous contents are discarded: every pixel is written (or cleared) again, and
+        // the first dispatch that reaches a pixel starts its accumulator state without reading.
+        let mut images =
+            vec![(result, vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL, Access::NONE, first_access)];
+        images.extend(prepared.accumulators.iter().map(|&image| {
+            (
                 image,
                 vk::ImageLayout::UNDEFINED,
                 vk::ImageLayout::GENERAL,
                 Access::NONE,
                 Access::COMPUTE_STORAGE_READ_WRITE,
-            );
-        }
-        let timestamps = self.timestamps.as_ref();
-        if let Some(ts) = timestamps {
-            ts.reset(device, cmd);
-            ts.write(device, cmd, vk::PipelineStageFlags2::NONE, 0);
-        }
+            )
+        }));
+        rec.barrier("frame: discard the previous frame's images", &images, &[]);
         let dispatched = !prepared.dispatches.is_empty();
         if let Some(color) = prepared.clear {
-            clear_color_image(device, cmd, result, vk::ImageLayout::GENERAL, color);
-            fill_buffer(device, cmd, counts, 0);
+            rec.begin_pass("clear to the background");
+            clear_color_image(rec, result, vk::ImageLayout::GENERAL, color);
+            fill_buffer(rec, counts, target.sample_counts.buffer().size(), 0);
             if dispatched {
-                image_barrier(
-                    device,
-                    cmd,
-                    result,
-                    vk::ImageLayout::GENERAL,
-                    vk::ImageLayout::GENERAL,
-                    Access::CLEAR_WRITE,
-                    Access::COMPUTE_STORAGE_WRITE,
+                rec.barrier(
+                    "clear: cleared result and counters to compute writes",
+                    &[(
+                        result,
+                        vk::ImageLayout::GENERAL,
+                        vk::ImageLayout::GENERAL,
+                        Access::CLEAR_WRITE,
+                        Access::COMPUTE_STORAGE_WRITE,
+                    )],
+                    &[(counts, Access::FILL_WRITE, Access::COMPUTE_STORAGE_READ_WRITE)],
                 );
-                buffer_barrier(device, cmd, counts, Access::FILL_WRITE, Access::COMPUTE_STORAGE_READ_WRITE);
             }
+            rec.end_pass();
+            stamp(rec, "clear".into(), vk::PipelineStageFlags2::CLEAR);
         }
+        let local_size = [WORKGROUP_SIZE[0], WORKGROUP_SIZE[1], 1];
         for (i, (groups, push)) in prepared.dispatches.iter().enumerate() {
+            let name = match push {
+                Some(p) => format!("slabs {}..{}", p.steps[0], p.steps[0] + p.steps[1]),
+                None => "ray march".into(),
+            };
+            rec.begin_pass(&name);
             if i > 0 {
                 // The next slab reads what this one wrote, and overwrites what it read.
                 storage_barrier(
-                    device,
-                    cmd,
+                    rec,
+                    "slabs: accumulator and counters between dispatches",
                     &prepared.accumulators,
                     &[counts],
                     Access::COMPUTE_STORAGE_READ_WRITE,
                     Access::COMPUTE_STORAGE_READ_WRITE,
                 );
             }
-            pipeline.dispatch(device, cmd, *groups, push.as_ref().map_or(&[][..], |p| p.as_bytes()));
-        }
-        if let Some(ts) = timestamps {
-            ts.write(device, cmd, vk::PipelineStageFlags2::COMPUTE_SHADER, 1);
+            pipeline.dispatch(rec, i == 0, *groups, local_size, push.as_ref().map_or(&[][..], |p| p.as_bytes()));
+            rec.end_pass();
+            stamp(rec, name, vk::PipelineStageFlags2::COMPUTE_SHADER);
         }
         let (image_written, counts_written) = if dispatched {
             (Access::COMPUTE_STORAGE_WRITE, Access::COMPUTE_STORAGE_WRITE)
         } else {
             (Access::CLEAR_WRITE, Access::FILL_WRITE)
         };
-        match (&target.result, output) {
-            (ResultImage::Readback(readback), Output::Readback) => readback.record_copy_out(device, cmd, image_written),
+        rec.begin_pass("output");
+        let output_stage = match (&target.result, output) {
+            (ResultImage::Readback(readback), Output::Readback) => {
+                readback.record_copy_out(rec, image_written);
+                vk::PipelineStageFlags2::COPY
+            }
             (ResultImage::Blit(image), Output::Blit(host)) => {
-                record_blit_to_target(device, cmd, image.handle(), (target.width, target.height), image_written, host)
+                record_blit_to_target(rec, image.handle(), (target.width, target.height), image_written, host);
+                vk::PipelineStageFlags2::BLIT
             }
             _ => return Err(missing()),
+        };
+        target.sample_counts.record_copy_out(rec, counts_written);
+        rec.end_pass();
+        // One stage per timestamp: ALL_TRANSFER covers the copies and the blit.
+        let _ = output_stage;
+        stamp(rec, "output (readback or blit)".into(), vk::PipelineStageFlags2::ALL_TRANSFER);
+        rec.end_pass();
+        Ok(passes)
+    }
+
+    /// Per-pass timings of the last frame and its GPU time (start to the end of the last
+    /// dispatch, as before passes were timed), from its timestamps.
+    fn read_timings(&self, names: &[String], wait: bool) -> Result<(Vec<PassTiming>, Option<u64>)> {
+        let Some(ts) = self.timestamps.as_ref().filter(|_| !names.is_empty()) else { return Ok((Vec::new(), None)) };
+        let ends = ts.all_ns(names.len() as u32, wait)?;
+        let mut passes = Vec::with_capacity(names.len());
+        let mut previous = 0;
+        for (name, &end) in names.iter().zip(&ends) {
+            passes.push(PassTiming { name: name.clone(), gpu_ns: end.saturating_sub(previous) });
+            previous = end;
         }
-        target.sample_counts.record_copy_out(device, cmd, counts_written);
-        Ok(())
+        // The frame's GPU time ends with its last compute pass (or the clear when nothing was
+        // dispatched): the output copy is not rendering.
+        let last_render = names.len().saturating_sub(2);
+        Ok((passes, ends.get(last_render).copied()))
     }
 }

@@ -40,7 +40,10 @@ impl Buffer {
             Ok(allocation)
         });
         match bind {
-            Ok(allocation) => Ok(Self { ctx: ctx.clone(), buffer, size, allocation }),
+            Ok(allocation) => {
+                ctx.name_object(buffer, what);
+                Ok(Self { ctx: ctx.clone(), buffer, size, allocation })
+            }
             Err(e) => {
                 // SAFETY: the buffer is unused; destroy the half-built object.
                 unsafe { ctx.device.destroy_buffer(buffer, None) };
@@ -95,5 +98,6 @@ impl Drop for Buffer {
         // SAFETY: every submission using the buffer has been waited on; the memory is freed
         // after this, when `allocation` drops.
         unsafe { self.ctx.device.destroy_buffer(self.buffer, None) };
+        self.ctx.forget_object(vk::Handle::as_raw(self.buffer));
     }
 }

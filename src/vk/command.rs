@@ -7,6 +7,7 @@ use ash::vk;
 use crate::error::{Error, Result, VkContext};
 use crate::vk::context::GpuContext;
 use crate::vk::image::color_range;
+use crate::vk::record::{Recorder, TraceCommand};
 
 /// How long a submission may run before the wait gives up with an error rather than hang.
 /// Lavapipe renders big scenes slowly, so this is generous.
@@ -70,116 +71,58 @@ impl Access {
 
 /// Records a layout transition and/or memory dependency on a whole colour image.
 pub fn image_barrier(
-    device: &ash::Device,
-    cmd: vk::CommandBuffer,
+    rec: &mut Recorder,
+    purpose: &'static str,
     image: vk::Image,
     old_layout: vk::ImageLayout,
     new_layout: vk::ImageLayout,
     src: Access,
     dst: Access,
 ) {
-    let barrier = [vk::ImageMemoryBarrier2::default()
-        .src_stage_mask(src.stage)
-        .src_access_mask(src.access)
-        .dst_stage_mask(dst.stage)
-        .dst_access_mask(dst.access)
-        .old_layout(old_layout)
-        .new_layout(new_layout)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .image(image)
-        .subresource_range(color_range())];
-    let dependency = vk::DependencyInfo::default().image_memory_barriers(&barrier);
-    // SAFETY: cmd is recording; the image is valid.
-    unsafe { device.cmd_pipeline_barrier2(cmd, &dependency) };
+    rec.barrier(purpose, &[(image, old_layout, new_layout, src, dst)], &[]);
 }
 
 /// Records a memory dependency on a whole buffer.
-pub fn buffer_barrier(device: &ash::Device, cmd: vk::CommandBuffer, buffer: vk::Buffer, src: Access, dst: Access) {
-    let barrier = [vk::BufferMemoryBarrier2::default()
-        .src_stage_mask(src.stage)
-        .src_access_mask(src.access)
-        .dst_stage_mask(dst.stage)
-        .dst_access_mask(dst.access)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .buffer(buffer)
-        .offset(0)
-        .size(vk::WHOLE_SIZE)];
-    let dependency = vk::DependencyInfo::default().buffer_memory_barriers(&barrier);
-    // SAFETY: cmd is recording; the buffer is valid.
-    unsafe { device.cmd_pipeline_barrier2(cmd, &dependency) };
+pub fn buffer_barrier(rec: &mut Recorder, purpose: &'static str, buffer: vk::Buffer, src: Access, dst: Access) {
+    rec.barrier(purpose, &[], &[(buffer, src, dst)]);
 }
 
 /// Records one memory dependency covering several whole colour images (kept in GENERAL) and
 /// whole buffers, as a single `vkCmdPipelineBarrier2`: what a read-modify-write pass over
 /// storage resources needs between dispatches.
 pub fn storage_barrier(
-    device: &ash::Device,
-    cmd: vk::CommandBuffer,
+    rec: &mut Recorder,
+    purpose: &'static str,
     images: &[vk::Image],
     buffers: &[vk::Buffer],
     src: Access,
     dst: Access,
 ) {
-    let image_barriers: Vec<_> = images
-        .iter()
-        .map(|&image| {
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(src.stage)
-                .src_access_mask(src.access)
-                .dst_stage_mask(dst.stage)
-                .dst_access_mask(dst.access)
-                .old_layout(vk::ImageLayout::GENERAL)
-                .new_layout(vk::ImageLayout::GENERAL)
-                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .image(image)
-                .subresource_range(color_range())
-        })
-        .collect();
-    let buffer_barriers: Vec<_> = buffers
-        .iter()
-        .map(|&buffer| {
-            vk::BufferMemoryBarrier2::default()
-                .src_stage_mask(src.stage)
-                .src_access_mask(src.access)
-                .dst_stage_mask(dst.stage)
-                .dst_access_mask(dst.access)
-                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .buffer(buffer)
-                .offset(0)
-                .size(vk::WHOLE_SIZE)
-        })
-        .collect();
-    let dependency =
-        vk::DependencyInfo::default().image_memory_barriers(&image_barriers).buffer_memory_barriers(&buffer_barriers);
-    // SAFETY: cmd is recording; the images (in GENERAL) and buffers are valid.
-    unsafe { device.cmd_pipeline_barrier2(cmd, &dependency) };
+    let images: Vec<_> =
+        images.iter().map(|&i| (i, vk::ImageLayout::GENERAL, vk::ImageLayout::GENERAL, src, dst)).collect();
+    let buffers: Vec<_> = buffers.iter().map(|&b| (b, src, dst)).collect();
+    rec.barrier(purpose, &images, &buffers);
 }
 
 /// Records a clear of a whole colour image to `color` (float formats). The image must be in
 /// `layout` (GENERAL or TRANSFER_DST_OPTIMAL) and created with TRANSFER_DST usage; the clear is
 /// an [`Access::CLEAR_WRITE`].
-pub fn clear_color_image(
-    device: &ash::Device,
-    cmd: vk::CommandBuffer,
-    image: vk::Image,
-    layout: vk::ImageLayout,
-    color: [f32; 4],
-) {
+pub fn clear_color_image(rec: &mut Recorder, image: vk::Image, layout: vk::ImageLayout, color: [f32; 4]) {
     let value = vk::ClearColorValue { float32: color };
     // SAFETY: cmd is recording outside a render pass; the image is valid, in `layout`, with
     // TRANSFER_DST usage (the caller's contract).
-    unsafe { device.cmd_clear_color_image(cmd, image, layout, &value, &[color_range()]) };
+    unsafe { rec.device().cmd_clear_color_image(rec.command_buffer(), image, layout, &value, &[color_range()]) };
+    let name = rec.name_of(image);
+    rec.describe(|_| TraceCommand::ClearColorImage { image: name, color });
 }
 
-/// Records a fill of a whole buffer with the 32-bit word `value`. The buffer needs
-/// TRANSFER_DST usage; the fill is an [`Access::FILL_WRITE`].
-pub fn fill_buffer(device: &ash::Device, cmd: vk::CommandBuffer, buffer: vk::Buffer, value: u32) {
+/// Records a fill of a whole buffer of `bytes` bytes with the 32-bit word `value`. The buffer
+/// needs TRANSFER_DST usage; the fill is an [`Access::FILL_WRITE`].
+pub fn fill_buffer(rec: &mut Recorder, buffer: vk::Buffer, bytes: u64, value: u32) {
     // SAFETY: cmd is recording outside a render pass; WHOLE_SIZE rounds down to a multiple of 4.
-    unsafe { device.cmd_fill_buffer(cmd, buffer, 0, vk::WHOLE_SIZE, value) };
+    unsafe { rec.device().cmd_fill_buffer(rec.command_buffer(), buffer, 0, vk::WHOLE_SIZE, value) };
+    let name = rec.name_of(buffer);
+    rec.describe(|_| TraceCommand::FillBuffer { buffer: name, bytes, value });
 }
 
 /// Work groups needed to cover `n` items with groups of `group` (a ceiling divide; `n / group`
@@ -192,7 +135,17 @@ impl GpuContext {
     /// Records commands with `record`, submits them, and waits for the fence. Everything the
     /// renderer does is synchronous: after this returns, the GPU is done with the commands and
     /// the host may read what they wrote (after invalidating non-coherent memory).
-    pub fn submit_and_wait<T>(&self, record: impl FnOnce(&ash::Device, vk::CommandBuffer) -> Result<T>) -> Result<T> {
+    pub fn submit_and_wait<T>(&self, record: impl FnOnce(&mut Recorder) -> Result<T>) -> Result<T> {
+        self.submit_and_wait_traced(false, record).map(|(value, _)| value)
+    }
+
+    /// [`GpuContext::submit_and_wait`], also returning the description of every command
+    /// recorded when `trace`.
+    pub fn submit_and_wait_traced<T>(
+        &self,
+        trace: bool,
+        record: impl FnOnce(&mut Recorder) -> Result<T>,
+    ) -> Result<(T, Vec<TraceCommand>)> {
         let submission =
             self.submission.lock().map_err(|_| Error::Unsupported("a previous submission panicked".into()))?;
         let device = &self.device;
@@ -210,7 +163,9 @@ impl GpuContext {
             let begin = vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
             // SAFETY: freshly allocated command buffer.
             unsafe { device.begin_command_buffer(cmd, &begin) }.vk("vkBeginCommandBuffer")?;
-            let value = record(device, cmd)?;
+            let mut recorder = Recorder::new(self, cmd, trace);
+            let value = record(&mut recorder)?;
+            let commands = recorder.take_trace();
             // SAFETY: recording.
             unsafe { device.end_command_buffer(cmd) }.vk("vkEndCommandBuffer")?;
             // SAFETY: valid device.
@@ -231,7 +186,7 @@ impl GpuContext {
             }
             // SAFETY: the fence is signalled or the device idle.
             unsafe { device.destroy_fence(fence, None) };
-            outcome.map(|_| value)
+            outcome.map(|_| (value, commands))
         })();
         free();
         result

@@ -439,6 +439,8 @@ fn sync_validation_from_env() -> bool {
 struct InstanceGuard {
     entry: ash::Entry,
     instance: ash::Instance,
+    /// `VK_EXT_debug_utils` is enabled (with the layer, or on its own where the loader has it).
+    debug_utils_enabled: bool,
     debug: Option<(debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
     report: Box<ValidationReport>,
 }
@@ -485,12 +487,19 @@ impl InstanceGuard {
         // Synchronization validation on top of the core checks (the tests want both).
         let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
         let mut validation_features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
+        // Debug utils for object names and pass labels, even without the layer, where the loader
+        // offers it.
+        // SAFETY: entry is a loaded Vulkan loader.
+        let instance_extensions = unsafe { entry.enumerate_instance_extension_properties(None) }.unwrap_or_default();
+        let debug_utils_available =
+            instance_extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == debug_utils::NAME));
+        let debug_utils_enabled = use_layer || debug_utils_available;
         let mut create_info = vk::InstanceCreateInfo::default().application_info(&app_info);
+        if debug_utils_enabled {
+            create_info = create_info.enabled_extension_names(&extensions);
+        }
         if use_layer {
-            create_info = create_info
-                .enabled_layer_names(&layers)
-                .enabled_extension_names(&extensions)
-                .push_next(&mut messenger_info);
+            create_info = create_info.enabled_layer_names(&layers).push_next(&mut messenger_info);
             if sync_validation || sync_validation_from_env() {
                 create_info = create_info.push_next(&mut validation_features);
             }
@@ -501,7 +510,7 @@ impl InstanceGuard {
             vk::Result::ERROR_INCOMPATIBLE_DRIVER => Error::NoVulkanDriver,
             result => Error::Vulkan { call: "vkCreateInstance", result },
         })?;
-        let mut guard = Self { entry, instance, debug: None, report };
+        let mut guard = Self { entry, instance, debug_utils_enabled, debug: None, report };
         if use_layer {
             let loader = debug_utils::Instance::new(&guard.entry, &guard.instance);
             let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
@@ -573,6 +582,9 @@ pub struct HostVulkan {
     /// created the device: the renderer records only synchronization2 barriers. Vulkan cannot be
     /// asked which features a device was created with, so the host states it.
     pub synchronization2_enabled: bool,
+    /// Whether the instance was created with `VK_EXT_debug_utils`: the renderer then names its
+    /// objects and labels its passes for the host's validation messages and capture tools.
+    pub debug_utils_enabled: bool,
 }
 
 /// Who owns the instance and the device.
@@ -606,6 +618,11 @@ pub struct GpuContext {
     pub(crate) pipeline_cache: vk::PipelineCache,
     /// Where the pipeline cache is saved on drop, if anywhere.
     pipeline_cache_path: Option<std::path::PathBuf>,
+    /// Object names by raw handle, for traces; set as debug-utils names too when available.
+    names: Mutex<std::collections::HashMap<u64, String>>,
+    /// Debug-utils device functions (object names, command labels), when the instance has
+    /// `VK_EXT_debug_utils`.
+    debug_utils: Option<debug_utils::Device>,
     /// Instance, messenger and the validation report (owned), or the host's instance; dropped
     /// after the device.
     instance: Owner,
@@ -687,7 +704,8 @@ impl GpuContext {
             }
         };
         log::info!("using device [{}] {} ({}, {})", info.index, info.name, info.type_name(), info.driver);
-        Ok(std::sync::Arc::new(Self {
+        let debug_utils = instance.debug_utils_enabled.then(|| debug_utils::Device::new(&instance.instance, &device));
+        let ctx = std::sync::Arc::new(Self {
             device,
             submission: Mutex::new(Submission { queue, command_pool }),
             physical,
@@ -695,8 +713,12 @@ impl GpuContext {
             transfer: options.transfer,
             pipeline_cache,
             pipeline_cache_path: cache_path,
+            names: Mutex::new(std::collections::HashMap::new()),
+            debug_utils,
             instance: Owner::Renderer(instance),
-        }))
+        });
+        ctx.name_own_objects(queue, command_pool, pipeline_cache);
+        Ok(ctx)
     }
 
     /// Adopts a host application's instance, device and queue: checks that they can run the
@@ -725,7 +747,10 @@ impl GpuContext {
         let cache_path = options.pipeline_cache.clone();
         let (command_pool, pipeline_cache) = Self::create_parts(&host.device, &info, cache_path.as_deref())?;
         log::info!("adopted the host's device {} ({}, {})", info.name, info.type_name(), info.driver);
-        Ok(std::sync::Arc::new(Self {
+        let debug_utils = host.debug_utils_enabled.then(|| debug_utils::Device::new(&host.instance, &host.device));
+        let ctx = std::sync::Arc::new(Self {
+            names: Mutex::new(std::collections::HashMap::new()),
+            debug_utils,
             device: host.device,
             submission: Mutex::new(Submission { queue: host.queue, command_pool }),
             physical: host.physical_device,
@@ -734,7 +759,10 @@ impl GpuContext {
             pipeline_cache,
             pipeline_cache_path: cache_path,
             instance: Owner::Host(host.instance),
-        }))
+        });
+        // The host's queue keeps the host's name; the renderer names only its own objects.
+        ctx.name_own_objects(vk::Queue::null(), command_pool, pipeline_cache);
+        Ok(ctx)
     }
 
     /// The command pool for the queue's family and the pipeline cache (from the file, if any).
@@ -776,6 +804,47 @@ impl GpuContext {
     /// commands around the renderer's. Do not destroy it or objects the renderer made.
     pub fn device(&self) -> &ash::Device {
         &self.device
+    }
+
+    /// Names `handle` (for traces, and as its debug-utils object name when available).
+    pub(crate) fn name_object<H: vk::Handle + Copy>(&self, handle: H, name: &str) {
+        if let Some(debug) = &self.debug_utils {
+            if let Ok(c_name) = CString::new(name) {
+                let info = vk::DebugUtilsObjectNameInfoEXT::default().object_handle(handle).object_name(&c_name);
+                // SAFETY: the handle is a live object of this device; the name lives until the
+                // call returns. A failure only loses the name.
+                let _ = unsafe { debug.set_debug_utils_object_name(&info) };
+            }
+        }
+        if let Ok(mut names) = self.names.lock() {
+            names.insert(handle.as_raw(), name.to_string());
+        }
+    }
+
+    /// Debug names of the context's own objects (a null queue is left alone).
+    fn name_own_objects(&self, queue: vk::Queue, pool: vk::CommandPool, cache: vk::PipelineCache) {
+        if queue != vk::Queue::null() {
+            self.name_object(queue, "vkdvr compute queue");
+        }
+        self.name_object(pool, "vkdvr command pool");
+        self.name_object(cache, "vkdvr pipeline cache");
+    }
+
+    /// Forgets the name of a destroyed object.
+    pub(crate) fn forget_object(&self, raw: u64) {
+        if let Ok(mut names) = self.names.lock() {
+            names.remove(&raw);
+        }
+    }
+
+    /// The name an object was given, or its handle in hex.
+    pub fn object_name(&self, raw: u64) -> String {
+        self.names.lock().ok().and_then(|n| n.get(&raw).cloned()).unwrap_or_else(|| format!("0x{raw:x}"))
+    }
+
+    /// Debug-utils device functions, when the instance has the extension.
+    pub(crate) fn debug_utils(&self) -> Option<&debug_utils::Device> {
+        self.debug_utils.as_ref()
     }
 
     /// The queue family the renderer submits to; command buffers that frames are recorded into

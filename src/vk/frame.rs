@@ -12,7 +12,8 @@ use ash::vk;
 
 use crate::error::{Error, Result, VkContext};
 use crate::vk::context::GpuContext;
-use crate::vk::image::{color_range, format_features};
+use crate::vk::image::format_features;
+use crate::vk::record::{Recorder, TraceCommand};
 use crate::vk::Access;
 
 /// A command buffer a frame is recorded into, with whether it is recording: Vulkan cannot be
@@ -217,38 +218,27 @@ pub fn check_target(ctx: &GpuContext, target: &TargetImage, width: u32, height: 
 /// GENERAL, last written as `written`) blitted into the host's `target` between the host's
 /// barriers. `source` must have TRANSFER_SRC usage; it is left in TRANSFER_SRC_OPTIMAL.
 pub(crate) fn record_blit_to_target(
-    device: &ash::Device,
-    cmd: vk::CommandBuffer,
+    rec: &mut Recorder,
     source: vk::Image,
     (width, height): (u32, u32),
     written: Access,
     target: &TargetImage,
 ) {
-    let src_barrier = vk::ImageMemoryBarrier2::default()
-        .src_stage_mask(written.stage)
-        .src_access_mask(written.access)
-        .dst_stage_mask(vk::PipelineStageFlags2::BLIT)
-        .dst_access_mask(vk::AccessFlags2::TRANSFER_READ)
-        .old_layout(vk::ImageLayout::GENERAL)
-        .new_layout(vk::ImageLayout::TRANSFER_SRC_OPTIMAL)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .image(source)
-        .subresource_range(color_range());
-    // The host's last use (or its acquire semaphore's stage) before the blit's write; the
-    // contents are discarded (the blit covers the whole image).
-    let dst_barrier = vk::ImageMemoryBarrier2::default()
-        .src_stage_mask(target.before.stage)
-        .src_access_mask(target.before.access)
-        .dst_stage_mask(vk::PipelineStageFlags2::BLIT)
-        .dst_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
-        .old_layout(vk::ImageLayout::UNDEFINED)
-        .new_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .image(target.image)
-        .subresource_range(color_range());
-    let before = [src_barrier, dst_barrier];
+    let blit_read = Access { stage: vk::PipelineStageFlags2::BLIT, access: vk::AccessFlags2::TRANSFER_READ };
+    let blit_write = Access { stage: vk::PipelineStageFlags2::BLIT, access: vk::AccessFlags2::TRANSFER_WRITE };
+    let before = Access { stage: target.before.stage, access: target.before.access };
+    let after = Access { stage: target.after.stage, access: target.after.access };
+    // The result's writes before the blit reads them; the host's last use of its image (or its
+    // acquire semaphore's stage) before the blit writes it. The host image's contents are
+    // discarded (UNDEFINED): the blit covers all of it.
+    rec.barrier(
+        "output: result to blit source, host image to blit destination",
+        &[
+            (source, vk::ImageLayout::GENERAL, vk::ImageLayout::TRANSFER_SRC_OPTIMAL, written, blit_read),
+            (target.image, vk::ImageLayout::UNDEFINED, vk::ImageLayout::TRANSFER_DST_OPTIMAL, before, blit_write),
+        ],
+        &[],
+    );
     let layers = vk::ImageSubresourceLayers {
         aspect_mask: vk::ImageAspectFlags::COLOR,
         mip_level: 0,
@@ -273,22 +263,20 @@ pub(crate) fn record_blit_to_target(
         .dst_image_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
         .regions(&regions)
         .filter(filter);
-    let after = [vk::ImageMemoryBarrier2::default()
-        .src_stage_mask(vk::PipelineStageFlags2::BLIT)
-        .src_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
-        .dst_stage_mask(target.after.stage)
-        .dst_access_mask(target.after.access)
-        .old_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
-        .new_layout(target.after.layout)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .image(target.image)
-        .subresource_range(color_range())];
     // SAFETY: cmd is recording (checked by the caller through FrameCommands); both images are
     // valid on this device, the target was checked by `check_target` (usage, format, size).
-    unsafe {
-        device.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&before));
-        device.cmd_blit_image2(cmd, &blit);
-        device.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&after));
-    }
+    unsafe { rec.device().cmd_blit_image2(rec.command_buffer(), &blit) };
+    let (src_name, dst_name) = (rec.name_of(source), rec.name_of(target.image));
+    rec.describe(|_| TraceCommand::BlitImage2 {
+        src: src_name,
+        dst: dst_name,
+        src_extent: [width, height],
+        dst_extent: [target.extent.width, target.extent.height],
+        filter: format!("{filter:?}"),
+    });
+    rec.barrier(
+        "output: blit destination to the host's next use",
+        &[(target.image, vk::ImageLayout::TRANSFER_DST_OPTIMAL, target.after.layout, blit_write, after)],
+        &[],
+    );
 }

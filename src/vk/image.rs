@@ -150,6 +150,8 @@ impl Image {
                 return Err(Error::Vulkan { call: "vkCreateImageView", result });
             }
         };
+        ctx.name_object(image, what);
+        ctx.name_object(view, what);
         Ok(Self { ctx: ctx.clone(), image, view, desc, allocation })
     }
 
@@ -193,6 +195,8 @@ impl Drop for Image {
             self.ctx.device.destroy_image_view(self.view, None);
             self.ctx.device.destroy_image(self.image, None);
         }
+        self.ctx.forget_object(vk::Handle::as_raw(self.view));
+        self.ctx.forget_object(vk::Handle::as_raw(self.image));
     }
 }
 
@@ -227,6 +231,7 @@ impl Sampler {
             .max_lod(0.0);
         // SAFETY: valid device and create info.
         let sampler = unsafe { ctx.device.create_sampler(&info, None) }.vk("vkCreateSampler")?;
+        ctx.name_object(sampler, &format!("{filter:?} clamp-to-edge sampler").to_lowercase());
         Ok(Self { ctx: ctx.clone(), sampler })
     }
 
@@ -240,6 +245,7 @@ impl Drop for Sampler {
     fn drop(&mut self) {
         // SAFETY: no pending submission uses it.
         unsafe { self.ctx.device.destroy_sampler(self.sampler, None) };
+        self.ctx.forget_object(vk::Handle::as_raw(self.sampler));
     }
 }
 

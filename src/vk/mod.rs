@@ -12,6 +12,7 @@ pub mod image;
 pub mod memory;
 pub mod pipeline;
 pub mod query;
+pub mod record;
 pub mod transfer;
 
 pub use ash::vk as raw;
@@ -27,6 +28,7 @@ pub use image::{Image, ImageDesc, Sampler};
 pub use memory::MemoryLocation;
 pub use pipeline::{BindingKind, ComputePipeline, Descriptor};
 pub use query::TimestampQueries;
+pub use record::{Recorder, TraceCommand};
 
 /// The SPIR-V of every shader, embedded at build time.
 pub mod shaders {

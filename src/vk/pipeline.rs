@@ -8,6 +8,7 @@ use ash::vk;
 
 use crate::error::{Error, Result, VkContext};
 use crate::vk::context::GpuContext;
+use crate::vk::record::{BindingTrace, Recorder, TraceCommand};
 
 /// The kind of one descriptor binding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,6 +83,12 @@ pub struct ComputePipeline {
     pool: vk::DescriptorPool,
     set: vk::DescriptorSet,
     push_constant_bytes: u32,
+    /// The shader build, for traces and debug names.
+    name: &'static str,
+    /// Its specialization constants, for traces.
+    specialization: Vec<(u32, u32)>,
+    /// What the set's bindings point at (binding, type, handle), as last written.
+    bound: std::sync::Mutex<Vec<(u32, &'static str, u64)>>,
 }
 
 /// Handles created so far, destroyed in reverse if construction fails part-way.
@@ -196,6 +203,11 @@ impl ComputePipeline {
             Ok((set, pipeline)) => {
                 // SAFETY: the module is only needed while the pipeline is created.
                 unsafe { device.destroy_shader_module(parts.module, None) };
+                ctx.name_object(pipeline, shader.0);
+                ctx.name_object(parts.layout, shader.0);
+                ctx.name_object(set, &format!("descriptor set of {}", shader.0));
+                ctx.name_object(parts.pool, &format!("descriptor pool of {}", shader.0));
+                ctx.name_object(parts.set_layout, &format!("set layout of {}", shader.0));
                 Ok(Self {
                     ctx: ctx.clone(),
                     pipeline,
@@ -204,6 +216,9 @@ impl ComputePipeline {
                     pool: parts.pool,
                     set,
                     push_constant_bytes,
+                    name: shader.0,
+                    specialization: specialization.to_vec(),
+                    bound: std::sync::Mutex::new(Vec::new()),
                 })
             }
             Err(e) => {
@@ -264,25 +279,83 @@ impl ComputePipeline {
             .collect();
         // SAFETY: the set is not in use by a pending submission; infos outlive the call.
         unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
+        if let Ok(mut bound) = self.bound.lock() {
+            *bound = descriptors
+                .iter()
+                .map(|d| match *d {
+                    Descriptor::Sampled { binding, view, .. } => {
+                        (binding, "COMBINED_IMAGE_SAMPLER", vk::Handle::as_raw(view))
+                    }
+                    Descriptor::StorageImage { binding, view } => (binding, "STORAGE_IMAGE", vk::Handle::as_raw(view)),
+                    Descriptor::Uniform { binding, buffer } => (binding, "UNIFORM_BUFFER", vk::Handle::as_raw(buffer)),
+                    Descriptor::Storage { binding, buffer } => (binding, "STORAGE_BUFFER", vk::Handle::as_raw(buffer)),
+                })
+                .collect();
+            bound.sort_by_key(|b| b.0);
+        }
     }
 
-    /// Binds the pipeline and its set, pushes `push_constants` (if any), and dispatches.
-    pub fn dispatch(&self, device: &ash::Device, cmd: vk::CommandBuffer, groups: [u32; 3], push_constants: &[u8]) {
+    /// The shader build the pipeline was made from.
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+
+    /// Binds the pipeline and its set (`bind`: false when this pipeline and set are bound
+    /// already, as between the slab dispatches of one frame), pushes `push_constants` (if any),
+    /// and dispatches `groups` of `local_size` invocations.
+    pub fn dispatch(
+        &self,
+        rec: &mut Recorder,
+        bind: bool,
+        groups: [u32; 3],
+        local_size: [u32; 3],
+        push_constants: &[u8],
+    ) {
+        let (device, cmd) = (rec.device().clone(), rec.command_buffer());
         // SAFETY: cmd is recording; pipeline, layout and set are valid and compatible.
         unsafe {
-            device.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.pipeline);
-            device.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.layout, 0, &[self.set], &[]);
+            if bind {
+                device.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.pipeline);
+                device.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.layout, 0, &[self.set], &[]);
+            }
             if self.push_constant_bytes > 0 && !push_constants.is_empty() {
                 device.cmd_push_constants(cmd, self.layout, vk::ShaderStageFlags::COMPUTE, 0, push_constants);
             }
             device.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
         }
+        if bind {
+            rec.describe(|_| TraceCommand::BindPipeline {
+                pipeline: self.name.into(),
+                specialization: self.specialization.clone(),
+            });
+            let bound = self.bound.lock().map(|b| b.clone()).unwrap_or_default();
+            rec.describe(|ctx| TraceCommand::BindDescriptorSet {
+                bindings: bound
+                    .iter()
+                    .map(|&(binding, kind, raw)| BindingTrace { binding, kind, resource: ctx.object_name(raw) })
+                    .collect(),
+            });
+        }
+        if self.push_constant_bytes > 0 && !push_constants.is_empty() {
+            rec.describe(|_| TraceCommand::PushConstants { bytes: push_constants.len() });
+        }
+        let invocations = groups.iter().chain(&local_size).map(|&n| n as u64).product();
+        rec.describe(|_| TraceCommand::Dispatch { groups, invocations });
     }
 }
 
 impl Drop for ComputePipeline {
     fn drop(&mut self) {
         // SAFETY: no pending submission uses the pipeline; reverse creation order.
+        for raw in [
+            vk::Handle::as_raw(self.pipeline),
+            vk::Handle::as_raw(self.layout),
+            vk::Handle::as_raw(self.set),
+            vk::Handle::as_raw(self.pool),
+            vk::Handle::as_raw(self.set_layout),
+        ] {
+            self.ctx.forget_object(raw);
+        }
         unsafe {
             let d = &self.ctx.device;
             d.destroy_pipeline(self.pipeline, None);

@@ -14,6 +14,7 @@ use crate::vk::command::{buffer_barrier, image_barrier, Access};
 use crate::vk::context::{GpuContext, TransferMode};
 use crate::vk::image::{format_features, texel_size, Image, ImageDesc};
 use crate::vk::memory::MemoryLocation;
+use crate::vk::record::Recorder;
 
 /// Which path a transfer took.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -59,31 +60,9 @@ fn buffer_path(ctx: &GpuContext) -> TransferPath {
     }
 }
 
-/// The region of a whole colour image (mip 0, layer 0) for buffer copies.
-fn whole_image_region(extent: vk::Extent3D) -> vk::BufferImageCopy {
-    vk::BufferImageCopy::default()
-        .image_subresource(vk::ImageSubresourceLayers {
-            aspect_mask: vk::ImageAspectFlags::COLOR,
-            mip_level: 0,
-            base_array_layer: 0,
-            layer_count: 1,
-        })
-        .image_extent(extent)
-}
-
 /// Records a copy of a whole image in TRANSFER_SRC_OPTIMAL to the start of `buffer`.
-fn record_image_to_buffer(device: &ash::Device, cmd: vk::CommandBuffer, image: &Image, buffer: &Buffer) {
-    let region = whole_image_region(image.desc().extent);
-    // SAFETY: recording; the region fits the image, and callers size the buffer to hold it.
-    unsafe {
-        device.cmd_copy_image_to_buffer(
-            cmd,
-            image.handle(),
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            buffer.handle(),
-            &[region],
-        )
-    };
+fn record_image_to_buffer(rec: &mut Recorder, image: &Image, buffer: &Buffer) {
+    rec.copy_image_to_buffer(image.handle(), buffer.handle(), image.desc().extent, buffer.size());
 }
 
 /// Reads a host-visible linear image's texels, tightly packed, honouring its row and depth
@@ -154,11 +133,11 @@ pub fn create_sampled_image(
             let desc = ImageDesc { tiling: vk::ImageTiling::LINEAR, location: MemoryLocation::Host, ..base };
             let mut image = Image::new(ctx, desc, what)?;
             write_linear(&mut image, bytes)?;
-            ctx.submit_and_wait(|device, cmd| {
+            ctx.submit_and_wait(|rec| {
                 // PREINITIALIZED keeps the host-written texels through the transition.
                 image_barrier(
-                    device,
-                    cmd,
+                    rec,
+                    "upload: host-written linear image to sampled",
                     image.handle(),
                     vk::ImageLayout::PREINITIALIZED,
                     vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
@@ -186,30 +165,20 @@ pub fn create_sampled_image(
                 &format!("staging buffer for {what}"),
             )?;
             staging.write_bytes(bytes)?;
-            ctx.submit_and_wait(|device, cmd| {
+            ctx.submit_and_wait(|rec| {
                 image_barrier(
-                    device,
-                    cmd,
+                    rec,
+                    "upload: discard, then copy into",
                     image.handle(),
                     vk::ImageLayout::UNDEFINED,
                     vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                     Access::NONE,
                     Access::TRANSFER_WRITE,
                 );
-                let region = whole_image_region(extent);
-                // SAFETY: recording; buffer and image are valid, the region fits both.
-                unsafe {
-                    device.cmd_copy_buffer_to_image(
-                        cmd,
-                        staging.handle(),
-                        image.handle(),
-                        vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                        &[region],
-                    )
-                };
+                rec.copy_buffer_to_image(staging.handle(), image.handle(), extent, bytes.len() as u64);
                 image_barrier(
-                    device,
-                    cmd,
+                    rec,
+                    "upload: copied image to sampled",
                     image.handle(),
                     vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                     vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
@@ -290,26 +259,12 @@ impl ReadbackImage {
         self.path
     }
 
-    /// Records the transition to GENERAL for the shader's writes; the previous contents are
-    /// discarded. `dst` is how the first pass accesses the image.
-    pub fn record_prepare(&self, device: &ash::Device, cmd: vk::CommandBuffer, dst: Access) {
-        image_barrier(
-            device,
-            cmd,
-            self.image.handle(),
-            vk::ImageLayout::UNDEFINED,
-            vk::ImageLayout::GENERAL,
-            Access::NONE,
-            dst,
-        );
-    }
-
     /// Records what makes the shader's writes (made as `src`) readable by the host.
-    pub fn record_copy_out(&self, device: &ash::Device, cmd: vk::CommandBuffer, src: Access) {
+    pub fn record_copy_out(&self, rec: &mut Recorder, src: Access) {
         match &self.staging {
             None => image_barrier(
-                device,
-                cmd,
+                rec,
+                "readback: written linear image to host read",
                 self.image.handle(),
                 vk::ImageLayout::GENERAL,
                 vk::ImageLayout::GENERAL,
@@ -318,16 +273,22 @@ impl ReadbackImage {
             ),
             Some(staging) => {
                 image_barrier(
-                    device,
-                    cmd,
+                    rec,
+                    "readback: written image to copy source",
                     self.image.handle(),
                     vk::ImageLayout::GENERAL,
                     vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
                     src,
                     Access::TRANSFER_READ,
                 );
-                record_image_to_buffer(device, cmd, &self.image, staging);
-                buffer_barrier(device, cmd, staging.handle(), Access::TRANSFER_WRITE, Access::HOST_READ);
+                record_image_to_buffer(rec, &self.image, staging);
+                buffer_barrier(
+                    rec,
+                    "readback: copied buffer to host read",
+                    staging.handle(),
+                    Access::TRANSFER_WRITE,
+                    Access::HOST_READ,
+                );
             }
         }
     }
@@ -390,15 +351,31 @@ impl ReadbackBuffer {
     }
 
     /// Records what makes the shader's writes (made as `src`) readable by the host.
-    pub fn record_copy_out(&self, device: &ash::Device, cmd: vk::CommandBuffer, src: Access) {
+    pub fn record_copy_out(&self, rec: &mut Recorder, src: Access) {
         match &self.staging {
-            None => buffer_barrier(device, cmd, self.buffer.handle(), src, Access::HOST_READ),
+            None => buffer_barrier(
+                rec,
+                "readback: written buffer to host read",
+                self.buffer.handle(),
+                src,
+                Access::HOST_READ,
+            ),
             Some(staging) => {
-                buffer_barrier(device, cmd, self.buffer.handle(), src, Access::TRANSFER_READ);
-                let region = vk::BufferCopy { src_offset: 0, dst_offset: 0, size: self.buffer.size() };
-                // SAFETY: recording; both buffers hold `size` bytes.
-                unsafe { device.cmd_copy_buffer(cmd, self.buffer.handle(), staging.handle(), &[region]) };
-                buffer_barrier(device, cmd, staging.handle(), Access::TRANSFER_WRITE, Access::HOST_READ);
+                buffer_barrier(
+                    rec,
+                    "readback: written buffer to copy source",
+                    self.buffer.handle(),
+                    src,
+                    Access::TRANSFER_READ,
+                );
+                rec.copy_buffer(self.buffer.handle(), staging.handle(), self.buffer.size());
+                buffer_barrier(
+                    rec,
+                    "readback: copied buffer to host read",
+                    staging.handle(),
+                    Access::TRANSFER_WRITE,
+                    Access::HOST_READ,
+                );
             }
         }
     }
@@ -429,27 +406,33 @@ pub fn download_sampled_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Ve
         MemoryLocation::Host,
         "image download buffer",
     )?;
-    ctx.submit_and_wait(|device, cmd| {
+    ctx.submit_and_wait(|rec| {
         image_barrier(
-            device,
-            cmd,
+            rec,
+            "download: sampled image to copy source",
             image.handle(),
             vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
             vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
             Access::COMPUTE_SAMPLED_READ,
             Access::TRANSFER_READ,
         );
-        record_image_to_buffer(device, cmd, image, &staging);
+        record_image_to_buffer(rec, image, &staging);
         image_barrier(
-            device,
-            cmd,
+            rec,
+            "download: copy source back to sampled",
             image.handle(),
             vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
             vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
             Access::TRANSFER_READ,
             Access::COMPUTE_SAMPLED_READ,
         );
-        buffer_barrier(device, cmd, staging.handle(), Access::TRANSFER_WRITE, Access::HOST_READ);
+        buffer_barrier(
+            rec,
+            "readback: copied buffer to host read",
+            staging.handle(),
+            Access::TRANSFER_WRITE,
+            Access::HOST_READ,
+        );
         Ok(())
     })?;
     Ok(staging.read_bytes()?.to_vec())
