@@ -758,3 +758,30 @@ fn committed_fixtures_load() {
     assert_eq!(tf.interpolation(), Interpolation::Extinction);
     assert_eq!(tf.extinction_at(-500.0), 1.5);
 }
+
+#[test]
+fn paraview_preset_fixture_loads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/valid");
+    let tf = loaders::load_transfer_function(dir.join("tf_paraview.json")).unwrap();
+    assert_eq!(tf.interpolation(), Interpolation::Opacity { unit_distance: 1.0 });
+    assert_eq!(tf.knots().collect::<Vec<_>>(), [-1000.0, 150.0, 400.0, 1500.0]);
+    // Colour linear between RGBPoints: at 400, 250/1350 of the way from 150 to 1500.
+    let w = 250.0 / 1350.0;
+    let c = tf.color_at(400.0);
+    for (k, (a, b)) in [(0.9, 1.0), (0.6, 1.0), (0.4, 0.9)].into_iter().enumerate() {
+        assert!((c[k] - (a + (b - a) * w)).abs() < 1e-12, "{c:?}");
+    }
+    assert_eq!(tf.extinction_at(150.0), 0.0);
+    assert!((tf.extinction_at(400.0) + (0.7f64).ln()).abs() < 1e-12);
+    let p = dir.join("tf_paraview.json");
+    let text = std::fs::read_to_string(&p).unwrap().replace("\"RGB\"", "\"Diverging\"");
+    let tmp = TempDir::new("pv");
+    let bad = tmp.write("diverging.json", text.as_bytes());
+    match loaders::load_transfer_function(&bad) {
+        Err(Error::TransferFunctionFile { path, problem }) => {
+            assert_eq!(path, bad);
+            assert!(problem.contains("ColorSpace `Diverging` is not supported"), "{problem}");
+        }
+        other => panic!("{other:?}"),
+    }
+}

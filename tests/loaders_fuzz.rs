@@ -257,6 +257,9 @@ fn transfer_function_parser_never_panics() {
         br#"[[0, 0,0,0, 0], [25, 0,0,0, 0], [45, 0.85,0.55,0.45, 0.04], [255, 1,1,1, 1]]"#.to_vec(),
         br#"{"unit_distance": 2, "points": [[-1024, 0,0,0, 0], [3071, 1,1,1, 0.9]]}"#.to_vec(),
         br#"{"extinction": [[0, 1,0,0, 2], [1, 1,0,0, "inf"]]}"#.to_vec(),
+        br#"[{"Name": "p", "ColorSpace": "RGB", "RGBPoints": [-1000, 0,0,0, 0, 1,0.5,0, 1000, 1,1,1],
+             "Points": [-1000, 0, 0.5, 0, 200, 0.5, 0.5, 0, 1000, 1, 0.5, 0]}]"#
+            .to_vec(),
     ];
     for seed in &seeds {
         for _ in 0..3000 {

@@ -154,20 +154,34 @@ struct BlobSpec {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TransferFunctionSection {
-    /// `[value, r, g, b, opacity per unit_distance]` points, opacity linear between them.
-    opacity: Option<Vec<[f64; 5]>>,
+    /// `[value, r, g, b, opacity per unit_distance]` points, opacity linear between them; with
+    /// `color` (or a ParaView colour file), `[value, opacity per unit_distance]`.
+    opacity: Option<Vec<Vec<f64>>>,
+    /// `[value, r, g, b]` points: a separate colour function (VTK's convention).
+    color: Option<Vec<Vec<f64>>>,
     /// `[value, r, g, b, extinction per world unit]` points, extinction linear between them.
     extinction: Option<Vec<[f64; 5]>>,
-    #[serde(default = "one")]
-    unit_distance: f64,
-    /// A JSON control-point file like `shared/data/tf/*.json`.
+    /// The distance opacities refer to (default 1 world unit).
+    unit_distance: Option<f64>,
+    /// A JSON control-point file like `shared/data/tf/*.json`, or a ParaView colour-map preset.
     file: Option<PathBuf>,
     /// A named preset.
     preset: Option<String>,
 }
 
-fn one() -> f64 {
-    1.0
+/// Rows of exactly `n` numbers from the `key` list, with an error naming the key and the point.
+fn fixed_rows<const N: usize>(rows: &[Vec<f64>], key: &str, form: &str) -> Result<Vec<[f64; N]>> {
+    rows.iter()
+        .enumerate()
+        .map(|(i, row)| {
+            <[f64; N]>::try_from(row.as_slice()).map_err(|_| {
+                Error::InvalidTransferFunction(format!(
+                    "{key} point {i} has {} numbers; expected {N}: {form}",
+                    row.len()
+                ))
+            })
+        })
+        .collect()
 }
 
 #[derive(Debug, Deserialize)]
@@ -434,27 +448,76 @@ fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
 }
 
 fn build_transfer_function(t: &TransferFunctionSection, base: &Path, range: (f64, f64)) -> Result<TransferFunction> {
-    let given = [t.opacity.is_some(), t.extinction.is_some(), t.file.is_some(), t.preset.is_some()];
+    use crate::scene::loaders::TransferFunctionFile;
+    let invalid = |m: &str| Error::InvalidTransferFunction(m.to_string());
+    let unit_distance = t.unit_distance.unwrap_or(1.0);
+    // Separate opacity points `[value, opacity]`, used with `color` or a ParaView colour file.
+    let scalar_opacity = |what: &str| -> Result<Vec<(f64, f64)>> {
+        let rows = t.opacity.as_deref().ok_or_else(|| {
+            invalid(&format!("{what} needs `opacity = [[value, opacity], ...]` (opacity per unit_distance)"))
+        })?;
+        Ok(fixed_rows::<2>(rows, "opacity", &format!("[value, opacity] (with {what})"))?
+            .into_iter()
+            .map(|[v, a]| (v, a))
+            .collect())
+    };
+    if let Some(color) = &t.color {
+        if t.extinction.is_some() || t.file.is_some() || t.preset.is_some() {
+            return Err(invalid("`color` goes with `opacity` only, not with `extinction`, `file` or `preset`"));
+        }
+        let color: Vec<_> = fixed_rows::<4>(color, "color", "[value, r, g, b]")?
+            .into_iter()
+            .map(|[v, r, g, b]| (v, [r, g, b]))
+            .collect();
+        let opacity = scalar_opacity("`color`")?;
+        return TransferFunction::from_color_and_opacity(&color, &opacity, unit_distance);
+    }
+    if let Some(file) = &t.file {
+        if t.extinction.is_some() || t.preset.is_some() {
+            return Err(invalid("give exactly one of `opacity`, `extinction`, `file` or `preset`"));
+        }
+        let path = base.join(file);
+        let problem = |problem: String| Error::TransferFunctionFile { path: path.clone(), problem };
+        return match crate::scene::sources::read_transfer_function_file(&path)? {
+            TransferFunctionFile::Points(tf) => {
+                if t.opacity.is_some() || t.unit_distance.is_some() {
+                    return Err(invalid(&format!(
+                        "{} holds complete control points (colour and opacity): `opacity` and `unit_distance` \
+                         are only for ParaView colour presets",
+                        file.display()
+                    )));
+                }
+                Ok(tf)
+            }
+            TransferFunctionFile::ParaView(preset) => {
+                let opacity = match t.opacity {
+                    Some(_) => Some(scalar_opacity("a ParaView colour file")?),
+                    None => None,
+                };
+                preset.transfer_function(opacity.as_deref(), unit_distance).map_err(|e| problem(e.0))
+            }
+        };
+    }
+    let given = [t.opacity.is_some(), t.extinction.is_some(), t.preset.is_some()];
     if given.iter().filter(|&&g| g).count() != 1 {
-        return Err(Error::InvalidTransferFunction(
-            "give exactly one of `opacity`, `extinction`, `file` or `preset`".into(),
+        return Err(invalid(
+            "give exactly one of `opacity`, `extinction`, `file` or `preset` (or `color` with `opacity`)",
         ));
     }
     if let Some(points) = &t.opacity {
-        let pts: Vec<_> = points.iter().map(|p| (p[0], [p[1], p[2], p[3]], p[4])).collect();
-        return TransferFunction::from_opacity(&pts, t.unit_distance);
+        let rows =
+            fixed_rows::<5>(points, "opacity", "[value, r, g, b, opacity] (or give `color` for separate functions)")?;
+        let pts: Vec<_> = rows.iter().map(|p| (p[0], [p[1], p[2], p[3]], p[4])).collect();
+        return TransferFunction::from_opacity(&pts, unit_distance);
     }
     if let Some(points) = &t.extinction {
         let pts =
             points.iter().map(|p| ControlPoint { value: p[0], color: [p[1], p[2], p[3]], extinction: p[4] }).collect();
         return TransferFunction::from_extinction(pts);
     }
-    if let Some(file) = &t.file {
-        return crate::scene::sources::load_transfer_function(&base.join(file));
-    }
     match &t.preset {
         Some(name) => crate::scene::sources::preset(name, range),
-        None => Err(Error::InvalidTransferFunction("no transfer function given".into())),
+        None => Err(invalid("no transfer function given")),
     }
 }
 
@@ -714,5 +777,78 @@ mod tests {
             assert!(err.contains(needle), "expected `{needle}` in: {err}");
             assert!(err.contains("t.toml"), "error should name the file: {err}");
         }
+    }
+
+    #[test]
+    fn separate_color_and_opacity_functions() {
+        let tf = |section: &str| {
+            parse(&format!("[volume]\nbuiltin = \"constant\"\n[transfer_function]\n{section}\n"))
+                .map(|s| s.transfer_function)
+        };
+        let t = tf("color = [[0, 0,0,1], [1, 1,0,0]]\nopacity = [[0.5, 0], [1, 0.5]]\nunit_distance = 0.5").unwrap();
+        assert_eq!(t.knots().collect::<Vec<_>>(), [0.0, 0.5, 1.0]);
+        assert_eq!(t.color_at(0.25), [0.25, 0.0, 0.75]);
+        assert!((t.extinction_at(1.0) - 2.0 * std::f64::consts::LN_2).abs() < 1e-15);
+        assert_eq!(t.extinction_at(0.25), 0.0);
+        let bad = [
+            ("color = [[0, 0,0,1]]", "`color` needs `opacity"),
+            ("color = [[0, 0,0,1]]\nopacity = [[0, 1,1,1, 0.5]]", "opacity point 0 has 5 numbers; expected 2"),
+            ("color = [[0, 0,1]]\nopacity = [[0, 0.5]]", "color point 0 has 3 numbers; expected 4"),
+            (
+                "color = [[0, 0,0,1]]\nopacity = [[0.9, 0], [0.7, 0.5]]",
+                "opacity point 1: value 0.7 is below the previous 0.9",
+            ),
+            ("color = [[0, 0,0,1]]\nopacity = [[0, 0.5]]\npreset = \"grayscale\"", "`color` goes with `opacity` only"),
+            ("opacity = [[0, 0.5]]", "opacity point 0 has 2 numbers; expected 5"),
+        ];
+        for (section, needle) in bad {
+            let err = tf(section).unwrap_err().to_string();
+            assert!(err.contains(needle) && err.contains("t.toml"), "expected `{needle}` in: {err}");
+        }
+    }
+
+    #[test]
+    fn paraview_files_with_and_without_their_own_opacity() {
+        let dir = std::env::temp_dir().join(format!("vkdvr-scene-pv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("colours.json"),
+            r#"[{"Name": "c", "ColorSpace": "RGB", "RGBPoints": [0, 0,0,0, 1, 1,1,1]}]"#,
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("full.json"),
+            r#"[{"Name": "f", "RGBPoints": [0, 1,0,0, 1, 0,1,0], "Points": [0, 0, 0.5, 0, 1, 0.5, 0.5, 0]}]"#,
+        )
+        .unwrap();
+        std::fs::write(dir.join("points.json"), "[[0, 0,0,0, 0], [1, 1,1,1, 0.5]]").unwrap();
+        let scene = |section: &str| {
+            Scene::parse(
+                &format!("[volume]\nbuiltin = \"constant\"\n[transfer_function]\n{section}\n"),
+                "t",
+                &dir,
+                Path::new("t.toml"),
+            )
+            .map(|s| s.transfer_function)
+        };
+        let t = scene("file = \"full.json\"\nunit_distance = 2").unwrap();
+        assert_eq!(t.color_at(0.5), [0.5, 0.5, 0.0]);
+        assert!((t.extinction_at(1.0) - std::f64::consts::LN_2 / 2.0).abs() < 1e-15);
+        let t = scene("file = \"colours.json\"\nopacity = [[0, 0], [1, 0.5]]").unwrap();
+        assert!((t.extinction_at(1.0) - std::f64::consts::LN_2).abs() < 1e-15);
+        assert_eq!(t.color_at(0.25), [0.25; 3]);
+        let bad = [
+            ("file = \"colours.json\"", "no opacity `Points`"),
+            ("file = \"full.json\"\nopacity = [[0, 0.5]]", "keep one of them"),
+            ("file = \"points.json\"\nunit_distance = 2", "only for ParaView colour presets"),
+            ("file = \"colours.json\"\nopacity = [[0, 0, 0, 0, 0.5]]", "opacity point 0 has 5 numbers"),
+        ];
+        for (section, needle) in bad {
+            let err = scene(section).unwrap_err().to_string();
+            assert!(err.contains(needle), "expected `{needle}` in: {err}");
+        }
+        let err = scene("file = \"colours.json\"").unwrap_err().to_string();
+        assert!(err.contains("colours.json"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -35,6 +35,12 @@ pub fn load_transfer_function(path: &Path) -> Result<TransferFunction> {
     loaders::load_transfer_function(path)
 }
 
+/// Reads a transfer-function file that may be a ParaView preset needing an opacity from the
+/// scene.
+pub fn read_transfer_function_file(path: &Path) -> Result<loaders::TransferFunctionFile> {
+    loaders::read_transfer_function_file(path)
+}
+
 /// A named preset; presets relative to the value range are stretched onto `range`.
 pub fn preset(name: &str, range: (f64, f64)) -> Result<TransferFunction> {
     presets::preset_for_range(name, range)

@@ -102,6 +102,21 @@ impl TransferFunction {
         Self::new(points, Interpolation::Opacity { unit_distance })
     }
 
+    /// Separate colour and opacity functions, VTK's convention: `color` maps value → rgb,
+    /// `opacity` maps value → opacity per `unit_distance`, each linear between its points and
+    /// clamped outside them. They are merged into control points at the union of both lists'
+    /// values (opacity linear between them), which reproduces both functions exactly; a step in
+    /// either (two points at one value) becomes a step of the merged function.
+    ///
+    /// Errors name the list and the point ("opacity point 3: value 0.7 is below the previous 0.9").
+    pub fn from_color_and_opacity(
+        color: &[(f64, [f64; 3])],
+        opacity: &[(f64, f64)],
+        unit_distance: f64,
+    ) -> Result<Self> {
+        merge_color_and_opacity(color, opacity, unit_distance, "color", "opacity")
+    }
+
     /// A transfer function from points and an interpolation rule. Points must be in
     /// non-decreasing order of value; two points at the same value make a step.
     pub fn new(points: Vec<ControlPoint>, interpolation: Interpolation) -> Result<Self> {
@@ -259,6 +274,117 @@ impl TransferFunction {
     }
 }
 
+/// A piecewise-linear function of the value, clamped outside its points; two points at one
+/// value make a step (the left limit is the first of them, the right limit the last).
+struct Piecewise<'a, const N: usize> {
+    xs: Vec<f64>,
+    ys: &'a [[f64; N]],
+}
+
+impl<const N: usize> Piecewise<'_, N> {
+    fn lerp(&self, i: usize, x: f64) -> [f64; N] {
+        let (a, b) = (self.ys[i], self.ys[i + 1]);
+        let w = (x - self.xs[i]) / (self.xs[i + 1] - self.xs[i]);
+        std::array::from_fn(|k| a[k] + (b[k] - a[k]) * w)
+    }
+
+    /// The limit from the right (the value the function takes at `x`).
+    fn right(&self, x: f64) -> [f64; N] {
+        let n = self.xs.len();
+        if x < self.xs[0] {
+            return self.ys[0];
+        }
+        // The last point at or below x.
+        let i = self.xs.partition_point(|&p| p <= x) - 1;
+        if self.xs[i] == x || i == n - 1 {
+            self.ys[i]
+        } else {
+            self.lerp(i, x)
+        }
+    }
+
+    /// The limit from the left.
+    fn left(&self, x: f64) -> [f64; N] {
+        let n = self.xs.len();
+        if x > self.xs[n - 1] {
+            return self.ys[n - 1];
+        }
+        // The first point at or above x.
+        let i = self.xs.partition_point(|&p| p < x);
+        if self.xs[i] == x || i == 0 {
+            self.ys[i]
+        } else {
+            self.lerp(i - 1, x)
+        }
+    }
+}
+
+/// Checks that a list's values are finite and non-decreasing, naming `key` and the point.
+fn check_abscissas(xs: &[f64], key: &str) -> Result<()> {
+    if xs.is_empty() {
+        return Err(Error::InvalidTransferFunction(format!("`{key}` has no points")));
+    }
+    for (i, &x) in xs.iter().enumerate() {
+        if !x.is_finite() {
+            return Err(Error::InvalidTransferFunction(format!("{key} point {i}: value {x} is not finite")));
+        }
+        if i > 0 && x < xs[i - 1] {
+            return Err(Error::InvalidTransferFunction(format!(
+                "{key} point {i}: value {x} is below the previous {}",
+                xs[i - 1]
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// [`TransferFunction::from_color_and_opacity`] with the lists' names for the errors (a
+/// ParaView file calls them `RGBPoints` and `Points`).
+pub(crate) fn merge_color_and_opacity(
+    color: &[(f64, [f64; 3])],
+    opacity: &[(f64, f64)],
+    unit_distance: f64,
+    color_key: &str,
+    opacity_key: &str,
+) -> Result<TransferFunction> {
+    check_unit_distance(unit_distance)?;
+    let cx: Vec<f64> = color.iter().map(|p| p.0).collect();
+    let ox: Vec<f64> = opacity.iter().map(|p| p.0).collect();
+    check_abscissas(&cx, color_key)?;
+    check_abscissas(&ox, opacity_key)?;
+    for (i, (_, c)) in color.iter().enumerate() {
+        if c.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+            return Err(Error::InvalidTransferFunction(format!(
+                "{color_key} point {i}: colour {c:?} must be finite and non-negative"
+            )));
+        }
+    }
+    for (i, &(_, a)) in opacity.iter().enumerate() {
+        if !(0.0..=1.0).contains(&a) {
+            return Err(Error::InvalidTransferFunction(format!(
+                "{opacity_key} point {i}: opacity {a} is outside [0, 1]"
+            )));
+        }
+    }
+    let cy: Vec<[f64; 3]> = color.iter().map(|p| p.1).collect();
+    let oy: Vec<[f64; 1]> = opacity.iter().map(|p| [p.1]).collect();
+    let cf = Piecewise { xs: cx.clone(), ys: &cy };
+    let of = Piecewise { xs: ox.clone(), ys: &oy };
+    let mut knots: Vec<f64> = cx.into_iter().chain(ox).collect();
+    knots.sort_by(f64::total_cmp);
+    knots.dedup();
+    let mut points = Vec::with_capacity(knots.len());
+    for x in knots {
+        let (cl, cr) = (cf.left(x), cf.right(x));
+        let (ol, or) = (of.left(x)[0], of.right(x)[0]);
+        if cl != cr || ol != or {
+            points.push((x, cl, ol));
+        }
+        points.push((x, cr, or));
+    }
+    TransferFunction::from_opacity(&points, unit_distance)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -341,5 +467,58 @@ mod tests {
         assert_eq!(lut[2], [1.0, 1.0, 1.0, 2.0]);
         let constant = TransferFunction::constant([0.8; 3], 3.0).unwrap();
         assert_eq!(constant.lookup_table(2).unwrap()[1][3], 3.0);
+    }
+
+    #[test]
+    fn separate_color_and_opacity_merge_exactly() {
+        let color = [(0.0, [0.0, 0.0, 1.0]), (10.0, [1.0, 0.0, 0.0])];
+        let opacity = [(2.0, 0.0), (4.0, 0.5), (4.0, 0.8), (8.0, 0.2)];
+        let tf = TransferFunction::from_color_and_opacity(&color, &opacity, 2.0).unwrap();
+        let values: Vec<f64> = tf.knots().collect();
+        assert_eq!(values, [0.0, 2.0, 4.0, 4.0, 8.0, 10.0]);
+        assert_eq!(tf.interpolation(), Interpolation::Opacity { unit_distance: 2.0 });
+        // Both functions are reproduced everywhere, clamped outside their points.
+        let colour = |v: f64| {
+            let w = (v / 10.0).clamp(0.0, 1.0);
+            [w, 0.0, 1.0 - w]
+        };
+        let alpha = |v: f64| match v {
+            v if v < 2.0 => 0.0,
+            v if v < 4.0 => 0.25 * (v - 2.0),
+            v if v <= 8.0 => 0.8 - 0.15 * (v - 4.0),
+            _ => 0.2,
+        };
+        for i in -20..=140 {
+            let v = i as f64 / 10.0;
+            let (c, s) = tf.evaluate(v);
+            let want = colour(v);
+            assert!((0..3).all(|k| (c[k] - want[k]).abs() < 1e-12), "{v}: {c:?} vs {want:?}");
+            let a = extinction_to_opacity(s, 2.0);
+            assert!((a - alpha(v)).abs() < 1e-12, "{v}: {a} vs {}", alpha(v));
+        }
+        // The step at 4 takes the right-hand side, its left limit is 0.5.
+        assert!((extinction_to_opacity(tf.extinction_at(3.999_999), 2.0) - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn separate_functions_name_the_list_and_point() {
+        let color = [(0.0, [0.0; 3]), (1.0, [1.0; 3])];
+        type Case<'a> = (&'a [(f64, [f64; 3])], &'a [(f64, f64)], &'a str);
+        let cases: [Case; 6] = [
+            (
+                &color,
+                &[(0.0, 0.0), (0.9, 0.1), (0.95, 0.2), (0.7, 0.3)],
+                "opacity point 3: value 0.7 is below the previous 0.95",
+            ),
+            (&color, &[(0.0, 1.5)], "opacity point 0: opacity 1.5 is outside [0, 1]"),
+            (&[(1.0, [0.0; 3]), (0.5, [0.0; 3])], &[(0.0, 0.0)], "color point 1: value 0.5 is below the previous 1"),
+            (&[(0.0, [0.0, -1.0, 0.0])], &[(0.0, 0.0)], "color point 0: colour"),
+            (&[], &[(0.0, 0.0)], "`color` has no points"),
+            (&color, &[(f64::NAN, 0.0)], "opacity point 0: value NaN is not finite"),
+        ];
+        for (c, o, want) in cases {
+            let e = TransferFunction::from_color_and_opacity(c, o, 1.0).unwrap_err().to_string();
+            assert!(e.contains(want), "`{e}` does not mention `{want}`");
+        }
     }
 }

@@ -52,7 +52,10 @@ pub use metaimage::{parse_metaimage_header, MetaImageHeader};
 pub use nifti::{parse_nifti_header, NiftiHeader};
 pub use nrrd::{parse_nrrd_header, NrrdHeader};
 pub use raw::{load_raw, load_raw_with_info, RawLayout};
-pub use transfer_function::{load_transfer_function, parse_transfer_function};
+pub use transfer_function::{
+    load_transfer_function, parse_paraview_preset, parse_transfer_function, parse_transfer_function_file,
+    read_transfer_function_file, ParaViewPreset, TransferFunctionFile,
+};
 
 /// The container format a volume came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

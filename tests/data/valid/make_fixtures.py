@@ -75,4 +75,15 @@ write("tiny_u8_scaled.nii", nifti(2, 8, "<", slope=0.5, inter=-3.0) + pack("B", 
 
 write("tf_object.json", '{"name": "fixture", "unit_distance": 2.0,\n "points": [[0, 0,0,0, 0], [100, 1,0.5,0.25, 0.5], [240, 1,1,1, 1]]}\n')
 write("tf_extinction.json", '{"extinction": [[-1000, 0,0,0, 0], [0, 1,1,1, 3], [1300, 1,1,1, "inf"]]}\n')
+write("tf_paraview.json", '''[
+  {
+    "ColorSpace" : "RGB",
+    "Creator" : "vkdvr test fixture, in the form ParaView's Export Presets writes",
+    "Name" : "ct-bone-paraview",
+    "NanColor" : [ 1, 1, 0 ],
+    "RGBPoints" : [ -1000, 0, 0, 0, 150, 0.9, 0.6, 0.4, 1500, 1, 1, 0.9 ],
+    "Points" : [ -1000, 0, 0.5, 0, 150, 0, 0.5, 0, 400, 0.3, 0.5, 0, 1500, 0.9, 0.5, 0 ]
+  }
+]
+''')
 print("written")
