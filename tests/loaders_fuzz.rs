@@ -1,10 +1,11 @@
-//! A deterministic stand-in for the cargo-fuzz targets in fuzz/: each header parser, and each
-//! full loader through a file, runs on thousands of mutated inputs from a fixed-seed PRNG.
-//! Nothing may panic, and whatever loads must be a consistent volume.
+//! A deterministic stand-in for the cargo-fuzz targets in fuzz/: each header parser (DICOM's
+//! on pydicom's MR_small), and each full loader through a file, runs on thousands of mutated
+//! inputs from a fixed-seed PRNG. Nothing may panic, and whatever loads must be a consistent
+//! volume.
 
 use std::io::Write;
 
-use vkdvr::scene::loaders::{self, parse_metaimage_header, parse_nifti_header, parse_nrrd_header};
+use vkdvr::scene::loaders::{self, parse_dicom_header, parse_metaimage_header, parse_nifti_header, parse_nrrd_header};
 use vkdvr::scene::volume::MAX_VOXELS;
 
 /// xorshift64*: small, fast, and the same sequence everywhere.
@@ -176,22 +177,31 @@ fn nifti_seed(big: bool) -> Vec<u8> {
     h
 }
 
+/// A real DICOM file (pydicom's MR_small, tests/data/dicom) in one of its three encodings.
+fn dicom_seed(name: &str) -> Vec<u8> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dicom").join(name);
+    std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
 #[test]
 fn header_parsers_never_panic() {
     let mut rng = Rng(0x5eed_1234_abcd_0001);
-    let seeds: [(&str, Vec<u8>); 5] = [
+    let seeds: [(&str, Vec<u8>); 7] = [
         ("nrrd", nrrd_seed()),
         ("nrrd-gzip", nrrd_gzip_seed()),
         ("metaimage", metaimage_seed()),
         ("nifti-le", nifti_seed(false)),
         ("nifti-be", nifti_seed(true)),
+        ("dicom-implicit", dicom_seed("MR_small_implicit.dcm")),
+        ("dicom-be", dicom_seed("MR_small_bigendian.dcm")),
     ];
-    let mut accepted = [0usize; 5];
+    let mut accepted = [0usize; 7];
     for (k, (name, seed)) in seeds.iter().enumerate() {
         assert!(
             match *name {
                 "metaimage" => parse_metaimage_header(seed).is_ok(),
                 n if n.starts_with("nifti") => parse_nifti_header(seed).is_ok(),
+                n if n.starts_with("dicom") => matches!(parse_dicom_header(seed), Ok(Some(_))),
                 _ => parse_nrrd_header(seed).is_ok(),
             },
             "the {name} seed must parse"
@@ -209,6 +219,10 @@ fn header_parsers_never_panic() {
                 assert!(dims.iter().map(|&d| d as u64).product::<u64>() <= MAX_VOXELS);
                 accepted[k] += 1;
             }
+            if let Ok(Some(h)) = parse_dicom_header(&input) {
+                assert!(h.rows > 0 && h.columns > 0 && matches!(h.bits_allocated, 8 | 16));
+                accepted[k] += 1;
+            }
         }
     }
     // The mutations are mild enough that some inputs still parse (the search is not trivial).
@@ -220,12 +234,14 @@ fn loaders_never_panic_on_mutated_files() {
     let dir = std::env::temp_dir().join(format!("vkdvr-loaders-fuzz-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let mut rng = Rng(0x5eed_1234_abcd_0002);
-    let seeds: [(&str, Vec<u8>); 5] = [
+    let seeds: [(&str, Vec<u8>); 7] = [
         ("m.nrrd", nrrd_seed()),
         ("g.nrrd", nrrd_gzip_seed()),
         ("m.mha", metaimage_seed()),
         ("m.nii", nifti_seed(false)),
         ("b.nii", nifti_seed(true)),
+        ("e.dcm", dicom_seed("MR_small.dcm")),
+        ("b.dcm", dicom_seed("MR_small_bigendian.dcm")),
     ];
     let mut loaded = 0;
     for (name, seed) in &seeds {

@@ -125,6 +125,8 @@ struct VolumeSection {
     voxel_type: Option<String>,
     dims: Option<[u32; 3]>,
     endian: Option<String>,
+    /// DICOM folders: the SeriesInstanceUID to load (default: the largest series).
+    series: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -385,6 +387,12 @@ fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
         (None, None) => Err(invalid("the [volume] section needs `builtin` or `file`".into())),
         (None, Some(file)) => {
             let path = base.join(file);
+            if let Some(uid) = &v.series {
+                if v.voxel_type.is_some() || v.dims.is_some() {
+                    return Err(invalid("`series` is for DICOM folders, not with `type` and `dims`".into()));
+                }
+                return crate::scene::sources::load_dicom_series(&path, uid);
+            }
             match (&v.voxel_type, v.dims) {
                 (Some(t), Some(dims)) => {
                     crate::scene::sources::load_raw_described(&path, dims, t, v.spacing, v.endian.as_deref())

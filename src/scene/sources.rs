@@ -7,9 +7,20 @@ use crate::error::{Error, Result};
 use crate::scene::loaders::{self, Endian, ScalarType};
 use crate::scene::{presets, TransferFunction, Volume};
 
-/// Loads a volume file, format by extension (or by its first bytes).
+/// Loads a volume file, format by extension (or by its first bytes); a folder is a DICOM series.
 pub fn load_volume(path: &Path) -> Result<Volume> {
     loaders::load(path)
+}
+
+/// Loads the DICOM series with SeriesInstanceUID `series` from a folder of slices.
+pub fn load_dicom_series(dir: &Path, series: &str) -> Result<Volume> {
+    if !dir.is_dir() {
+        return Err(Error::VolumeFile {
+            path: dir.to_path_buf(),
+            problem: "`series` names a DICOM series in a folder, and this is not a folder".into(),
+        });
+    }
+    loaders::load_dicom_series(dir, series).map(|(volume, _)| volume)
 }
 
 /// Loads a headerless raw file described in a scene: dims, voxel type (`u8`, `i16`, `float`,

@@ -1,4 +1,4 @@
-//! Reading volumes from files: NRRD, MetaImage, NIfTI-1 and headerless raw data.
+//! Reading volumes from files: NRRD, MetaImage, NIfTI-1, DICOM series and headerless raw data.
 //!
 //! Every loader returns a [`Volume`] together with a [`VolumeInfo`] report (what the file held,
 //! what it became in memory, and what was lost or ignored on the way). [`load`] and
@@ -35,6 +35,7 @@
 //! [`parse_nifti_header`]) are public so fuzzers and tools can drive them without files.
 
 mod common;
+pub mod dicom;
 pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
@@ -48,6 +49,7 @@ use crate::error::{Error, Result};
 use crate::scene::volume::{Volume, VoxelType};
 
 pub use common::{Encoding, Endian, ParseError, ScalarType, MAX_HEADER_BYTES};
+pub use dicom::{parse_dicom_header, DicomHeader};
 pub use metaimage::{parse_metaimage_header, MetaImageHeader};
 pub use nifti::{parse_nifti_header, NiftiHeader};
 pub use nrrd::{parse_nrrd_header, NrrdHeader};
@@ -79,6 +81,11 @@ pub enum FileFormat {
     },
     /// Headerless voxels, described by the caller.
     Raw,
+    /// DICOM: a series of slice files in a folder, or one slice file.
+    Dicom {
+        /// How many slices (files) the volume was built from.
+        slices: u32,
+    },
 }
 
 impl fmt::Display for FileFormat {
@@ -96,6 +103,8 @@ impl fmt::Display for FileFormat {
                 Ok(())
             }
             FileFormat::Raw => write!(f, "raw (headerless)"),
+            FileFormat::Dicom { slices: 1 } => write!(f, "DICOM, one slice"),
+            FileFormat::Dicom { slices } => write!(f, "DICOM series, {slices} slices"),
         }
     }
 }
@@ -161,8 +170,13 @@ impl fmt::Display for VolumeInfo {
         let voxels = nx as u64 * ny as u64 * nz as u64;
         writeln!(f, "file:      {}", self.path.display())?;
         writeln!(f, "format:    {}", self.format)?;
-        for data in &self.data_files {
+        // A DICOM series has a file per slice: the first few stand for the rest.
+        let shown = if self.data_files.len() > 8 { 3 } else { self.data_files.len() };
+        for data in &self.data_files[..shown] {
             writeln!(f, "data file: {}", data.display())?;
+        }
+        if shown < self.data_files.len() {
+            writeln!(f, "data file: ... and {} more", self.data_files.len() - shown)?;
         }
         write!(f, "encoding:  {}", self.encoding)?;
         match self.endian {
@@ -208,6 +222,10 @@ enum Kind {
     Nrrd,
     MetaImage,
     Nifti,
+    /// A folder of slices.
+    DicomSeries,
+    /// One slice file.
+    DicomFile,
 }
 
 fn kind_from_name(path: &Path) -> Option<Kind> {
@@ -218,12 +236,17 @@ fn kind_from_name(path: &Path) -> Option<Kind> {
         Some(Kind::MetaImage)
     } else if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") {
         Some(Kind::Nifti)
+    } else if name.ends_with(".dcm") || name.ends_with(".dicom") {
+        Some(Kind::DicomFile)
     } else {
         None
     }
 }
 
 fn kind_from_bytes(head: &[u8]) -> Option<Kind> {
+    if dicom::has_dicom_magic(head) {
+        return Some(Kind::DicomFile);
+    }
     if head.starts_with(b"NRRD") {
         return Some(Kind::Nrrd);
     }
@@ -246,6 +269,9 @@ fn kind_from_bytes(head: &[u8]) -> Option<Kind> {
 }
 
 fn detect(path: &Path) -> Result<Kind> {
+    if path.is_dir() {
+        return Ok(Kind::DicomSeries);
+    }
     if let Some(kind) = kind_from_name(path) {
         return Ok(kind);
     }
@@ -265,21 +291,30 @@ fn detect(path: &Path) -> Result<Kind> {
         common::read_prefix(path, 512).map_err(|problem| Error::VolumeFile { path: path.to_path_buf(), problem })?;
     kind_from_bytes(&head).ok_or_else(|| Error::VolumeFile {
         path: path.to_path_buf(),
-        problem: "unrecognised volume format: expected NRRD (.nrrd, .nhdr), MetaImage (.mha, .mhd) or NIfTI-1 \
-                  (.nii, .nii.gz, .hdr), and the first bytes match none of them"
+        problem: "unrecognised volume format: expected NRRD (.nrrd, .nhdr), MetaImage (.mha, .mhd), NIfTI-1 \
+                  (.nii, .nii.gz, .hdr) or DICOM (.dcm, or a folder of slices), and the first bytes match none of \
+                  them"
             .into(),
     })
 }
 
 /// Loads a volume and its report, choosing the format from the file name (`.nrrd`, `.nhdr`,
-/// `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.hdr`) or, failing that, from the first bytes.
+/// `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.hdr`, `.dcm`) or, failing that, from the first bytes; a
+/// folder is a DICOM series (the largest, when it holds several: see [`dicom`]).
 pub fn load_with_info(path: impl AsRef<Path>) -> Result<(Volume, VolumeInfo)> {
     let path = path.as_ref();
     match detect(path)? {
         Kind::Nrrd => nrrd::load(path),
         Kind::MetaImage => metaimage::load(path),
         Kind::Nifti => nifti::load(path),
+        Kind::DicomSeries => dicom::load_series(path, None),
+        Kind::DicomFile => dicom::load_file(path),
     }
+}
+
+/// Loads the DICOM series with SeriesInstanceUID `series` from a folder.
+pub fn load_dicom_series(dir: impl AsRef<Path>, series: &str) -> Result<(Volume, VolumeInfo)> {
+    dicom::load_series(dir.as_ref(), Some(series))
 }
 
 /// Loads a volume (see [`load_with_info`]).

@@ -214,6 +214,138 @@ write("nii_pair_missing_img.hdr", nifti(magic=b"ni1\0", vox_offset=0.0), "nii_pa
 write("unknown_format.dat", noise(100), "unrecognised volume format")
 write("headerless.raw", bytes(64), "headerless file carries no dimensions")
 
+# ---------------------------------------------------------------- DICOM
+import shutil
+
+DICOM_LONG_VRS = {"OB", "OD", "OF", "OL", "OV", "OW", "SQ", "UC", "UN", "UR", "UT", "SV", "UV"}
+EXPLICIT_LE = "1.2.840.10008.1.2.1"
+
+
+def dcm_el(tag, vr, value, length=None):
+    """One explicit VR little endian element; `length` forges the length field."""
+    if isinstance(value, str):
+        value = value.encode()
+    if len(value) % 2:
+        value += b"\0" if vr in ("UI", "OB") else b" "
+    n = len(value) if length is None else length
+    group, elem = tag
+    if vr in DICOM_LONG_VRS:
+        return struct.pack("<HH2sHI", group, elem, vr.encode(), 0, n) + value
+    return struct.pack("<HH2sH", group, elem, vr.encode(), n) + value
+
+
+def dcm_file(elements, ts=EXPLICIT_LE):
+    """Preamble, DICM, a file meta group, then the data set elements (a dict tag -> bytes)."""
+    meta = (dcm_el((2, 1), "OB", b"\0\1") + dcm_el((2, 2), "UI", "1.2.840.10008.5.1.4.1.1.2")
+            + dcm_el((2, 3), "UI", "2.25.1") + dcm_el((2, 0x10), "UI", ts))
+    head = bytes(128) + b"DICM" + dcm_el((2, 0), "UL", struct.pack("<I", len(meta))) + meta
+    return head + b"".join(elements[t] for t in sorted(elements))
+
+
+def dcm_slice(series="1.2.826.0.1.3680043.2.1", z=0.0, rows=4, cols=4, position=None, orientation="1\\0\\0\\0\\1\\0",
+              pixels=None):
+    """A 16-bit CT slice, as a dict tag -> element bytes (edit it to break one thing)."""
+    e = {
+        (0x0008, 0x0016): dcm_el((0x0008, 0x0016), "UI", "1.2.840.10008.5.1.4.1.1.2"),
+        (0x0008, 0x0060): dcm_el((0x0008, 0x0060), "CS", "CT"),
+        (0x0020, 0x000E): dcm_el((0x0020, 0x000E), "UI", series),
+        (0x0020, 0x0032): dcm_el((0x0020, 0x0032), "DS", position or f"0\\0\\{z}"),
+        (0x0020, 0x0037): dcm_el((0x0020, 0x0037), "DS", orientation),
+        (0x0028, 0x0002): dcm_el((0x0028, 0x0002), "US", struct.pack("<H", 1)),
+        (0x0028, 0x0004): dcm_el((0x0028, 0x0004), "CS", "MONOCHROME2"),
+        (0x0028, 0x0010): dcm_el((0x0028, 0x0010), "US", struct.pack("<H", rows)),
+        (0x0028, 0x0011): dcm_el((0x0028, 0x0011), "US", struct.pack("<H", cols)),
+        (0x0028, 0x0030): dcm_el((0x0028, 0x0030), "DS", "0.5\\0.5"),
+        (0x0028, 0x0100): dcm_el((0x0028, 0x0100), "US", struct.pack("<H", 16)),
+        (0x0028, 0x0101): dcm_el((0x0028, 0x0101), "US", struct.pack("<H", 12)),
+        (0x0028, 0x0102): dcm_el((0x0028, 0x0102), "US", struct.pack("<H", 11)),
+        (0x0028, 0x0103): dcm_el((0x0028, 0x0103), "US", struct.pack("<H", 0)),
+        (0x0028, 0x1052): dcm_el((0x0028, 0x1052), "DS", "-1024"),
+        (0x0028, 0x1053): dcm_el((0x0028, 0x1053), "DS", "1"),
+        (0x7FE0, 0x0010): dcm_el((0x7FE0, 0x0010), "OW", pixels if pixels is not None else bytes(2 * rows * cols)),
+    }
+    return e
+
+
+def write_dir(name, files, *phrases):
+    """A folder case: the loader reads the whole folder as a DICOM series."""
+    path = os.path.join(HERE, name)
+    shutil.rmtree(path, ignore_errors=True)
+    os.makedirs(path)
+    for file, data in files.items():
+        with open(os.path.join(path, file), "wb") as f:
+            f.write(data if isinstance(data, bytes) else data.encode())
+    cases.append((name, list(phrases)))
+
+
+def us(tag, v):
+    return dcm_el(tag, "US", struct.pack("<H", v))
+
+
+def series_of(zs, **kw):
+    return {f"s{i}.dcm": dcm_file(dcm_slice(z=z, **kw)) for i, z in enumerate(zs)}
+
+
+write("dicom_garbage.dcm", noise(300), "not a DICOM file", "DICM")
+write("dicom_truncated_meta.dcm", bytes(128) + b"DICM" + dcm_el((2, 0x10), "UI", EXPLICIT_LE)[:7],
+      "the file meta group is truncated")
+forged = dcm_slice()
+forged[(0x7FE0, 0x0010)] = dcm_el((0x7FE0, 0x0010), "OW", bytes(32), length=0xFFF00000)
+write("dicom_forged_length.dcm", dcm_file(forged), "element (7FE0,0010)", "claims 4293918720 bytes but only 32 remain")
+nested = (struct.pack("<HH2sHI", 0x0008, 0x1115, b"SQ", 0, 0xFFFFFFFF) + struct.pack("<HHI", 0xFFFE, 0xE000, 0xFFFFFFFF)
+          + struct.pack("<HH2sHI", 0x0008, 0x1150, b"UT", 0, 1000000) + bytes(16))
+write("dicom_nested_forged_length.dcm", dcm_file({(0x0008, 0x1115): nested}), "(0008,1150)",
+      "claims 1000000 bytes but only 16 remain")
+write("dicom_rle.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.5"),
+      "transfer syntax 1.2.840.10008.1.2.5 (RLE lossless) is not supported", "decompress")
+write("dicom_jpeg_lossless.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.70"), "(JPEG lossless) is not supported")
+rgb = dcm_slice()
+rgb[(0x0028, 0x0002)] = us((0x0028, 0x0002), 3)
+rgb[(0x0028, 0x0004)] = dcm_el((0x0028, 0x0004), "CS", "RGB")
+write("dicom_rgb.dcm", dcm_file(rgb), "RGB with 3 sample(s) per pixel is not a scalar image")
+frames = dcm_slice(pixels=bytes(64))
+frames[(0x0028, 0x0008)] = dcm_el((0x0028, 0x0008), "IS", "2")
+write("dicom_multiframe.dcm", dcm_file(frames), "NumberOfFrames is 2: multi-frame images are not supported")
+bits = dcm_slice()
+bits[(0x0028, 0x0100)] = us((0x0028, 0x0100), 12)
+write("dicom_bits_allocated.dcm", dcm_file(bits), "BitsAllocated 12 is not supported")
+high = dcm_slice()
+high[(0x0028, 0x0102)] = us((0x0028, 0x0102), 15)
+write("dicom_high_bit.dcm", dcm_file(high), "HighBit 15", "HighBit must be BitsStored - 1")
+write("dicom_pixel_length.dcm", dcm_file(dcm_slice(pixels=bytes(20))), "PixelData holds 20 bytes",
+      "4 x 4 x 2 = 32")
+write("dicom_absurd_rows.dcm", dcm_file(dcm_slice(rows=60000, cols=60000, pixels=bytes(32))),
+      "fewer than the 7200000000 bytes")
+write("dicom_zero_rows.dcm", dcm_file(dcm_slice(rows=0, pixels=b"")), "Rows is 0")
+no_series = dcm_slice()
+del no_series[(0x0020, 0x000E)]
+write("dicom_no_series.dcm", dcm_file(no_series), "no SeriesInstanceUID")
+write("dicom_bad_position.dcm", dcm_file(dcm_slice(position="a\\b\\c")),
+      "ImagePositionPatient `a\\b\\c` is not a list of numbers")
+write("dicom_bad_orientation.dcm", dcm_file(dcm_slice(orientation="1\\0\\0\\0.5\\1\\0")),
+      "is not two orthogonal unit vectors")
+write("dicom_no_image.dcm", dcm_file({(0x0008, 0x0060): dcm_el((0x0008, 0x0060), "CS", "SR")}),
+      "a DICOM file without an image")
+write_dir("dicom_missing_slice", series_of([0, 2, 4, 8]), "uneven slice spacing", "gaps range from 2 to 4 mm",
+          "between s2.dcm and s3.dcm", "1 slice(s) missing")
+write_dir("dicom_uneven", series_of([0, 2.5, 4, 6]), "uneven slice spacing", "beyond the 1 % tolerance")
+write_dir("dicom_duplicate", series_of([0, 2, 2]), "s1.dcm and s2.dcm are at the same position 2")
+write_dir("dicom_mixed_sizes",
+          {"a.dcm": dcm_file(dcm_slice(z=0)), "b.dcm": dcm_file(dcm_slice(z=1, rows=2, cols=2))},
+          "mixed sizes in the series", "a.dcm has 4x4", "b.dcm has 2x2")
+write_dir("dicom_tilt", {f"s{i}.dcm": dcm_file(dcm_slice(position=f"0\\{i}\\{2 * i}")) for i in range(3)},
+          "off the line through s0.dcm", "26.57 degrees: gantry tilt?")
+write_dir("dicom_oblique", series_of([0, 1, 2], orientation="0.8\\0.6\\0\\-0.6\\0.8\\0"),
+          "oblique orientations are not supported")
+write_dir("dicom_tie",
+          series_of([0, 1]) | {f"t{i}.dcm": dcm_file(dcm_slice(series="1.2.3", z=i)) for i in range(2)},
+          "more than one has the most slices (2)", "1.2.3 (2 slices, 4x4, CT)")
+write_dir("dicom_no_images", {"notes.txt": "not a slice\n"}, "no DICOM image in the folder",
+          "1 without the DICM magic")
+write_dir("dicom_bad_slice",
+          series_of([0, 1]) | {"s2.dcm": dcm_file(dcm_slice(z=2, pixels=bytes(32)))[:-10]},
+          "s2.dcm: element (7FE0,0010)", "claims 32 bytes but only 22 remain")
+
 with open(os.path.join(HERE, "cases.tsv"), "w") as f:
     f.write("# file<TAB>phrases the load error must contain (tab separated); `(data)` marks a helper file\n")
     for name, phrases in cases:

@@ -1,0 +1,439 @@
+//! DICOM series written here with dicom-object into temporary folders and read back: ordering,
+//! spacing, rescale, several series, every refusal; and real files from pydicom's test data.
+
+use std::path::{Path, PathBuf};
+
+use dicom_core::value::PrimitiveValue;
+use dicom_core::{DataElement, VR};
+use dicom_dictionary_std::{tags, uids};
+use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
+use vkdvr::scene::loaders::{self, FileFormat, ScalarType};
+use vkdvr::scene::{Scene, VoxelData, VoxelType};
+use vkdvr::Error;
+
+/// A folder under the system's temporary directory, removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("vkdvr-dicom-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        TempDir(dir)
+    }
+
+    fn sub(&self, name: &str) -> PathBuf {
+        let p = self.0.join(name);
+        std::fs::create_dir_all(&p).expect("sub dir");
+        p
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// One slice to write.
+#[derive(Clone)]
+struct Slice {
+    series: String,
+    transfer_syntax: &'static str,
+    rows: u16,
+    columns: u16,
+    position: Option<[f64; 3]>,
+    orientation: [f64; 6],
+    pixel_spacing: [f64; 2],
+    slope: f64,
+    intercept: f64,
+    bits_stored: u16,
+    signed: bool,
+    /// Stored words (bit patterns), rows x columns, x fastest.
+    words: Vec<u16>,
+    instance: i32,
+    modality: &'static str,
+}
+
+impl Slice {
+    fn new(series: &str, z: f64, words: Vec<u16>) -> Self {
+        Slice {
+            series: series.into(),
+            transfer_syntax: uids::EXPLICIT_VR_LITTLE_ENDIAN,
+            rows: 3,
+            columns: 4,
+            position: Some([-10.0, 20.0, z]),
+            orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            pixel_spacing: [0.7, 0.5],
+            slope: 1.0,
+            intercept: -1024.0,
+            bits_stored: 12,
+            signed: false,
+            words,
+            instance: 1,
+            modality: "CT",
+        }
+    }
+}
+
+fn ds(values: &[f64]) -> PrimitiveValue {
+    PrimitiveValue::Strs(values.iter().map(|v| v.to_string()).collect())
+}
+
+/// Explicit VR big endian (retired, so dicom-dictionary-std marks its constant deprecated; files
+/// in it still exist and are read).
+const EXPLICIT_VR_BIG_ENDIAN: &str = "1.2.840.10008.1.2.2";
+
+static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+fn write(path: &Path, s: &Slice) {
+    let uid = format!("2.25.{}{}", std::process::id(), COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
+    let mut obj = InMemDicomObject::from_element_iter([
+        DataElement::new(tags::SOP_CLASS_UID, VR::UI, PrimitiveValue::from(uids::CT_IMAGE_STORAGE)),
+        DataElement::new(tags::SOP_INSTANCE_UID, VR::UI, PrimitiveValue::from(uid.as_str())),
+        DataElement::new(tags::MODALITY, VR::CS, PrimitiveValue::from(s.modality)),
+        DataElement::new(tags::SERIES_INSTANCE_UID, VR::UI, PrimitiveValue::from(s.series.as_str())),
+        DataElement::new(tags::INSTANCE_NUMBER, VR::IS, PrimitiveValue::from(s.instance.to_string())),
+        DataElement::new(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, ds(&s.orientation)),
+        DataElement::new(tags::SAMPLES_PER_PIXEL, VR::US, PrimitiveValue::from(1u16)),
+        DataElement::new(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, PrimitiveValue::from("MONOCHROME2")),
+        DataElement::new(tags::ROWS, VR::US, PrimitiveValue::from(s.rows)),
+        DataElement::new(tags::COLUMNS, VR::US, PrimitiveValue::from(s.columns)),
+        DataElement::new(tags::PIXEL_SPACING, VR::DS, ds(&s.pixel_spacing)),
+        DataElement::new(tags::BITS_ALLOCATED, VR::US, PrimitiveValue::from(16u16)),
+        DataElement::new(tags::BITS_STORED, VR::US, PrimitiveValue::from(s.bits_stored)),
+        DataElement::new(tags::HIGH_BIT, VR::US, PrimitiveValue::from(s.bits_stored - 1)),
+        DataElement::new(tags::PIXEL_REPRESENTATION, VR::US, PrimitiveValue::from(s.signed as u16)),
+        DataElement::new(tags::RESCALE_INTERCEPT, VR::DS, ds(&[s.intercept])),
+        DataElement::new(tags::RESCALE_SLOPE, VR::DS, ds(&[s.slope])),
+        DataElement::new(tags::PIXEL_DATA, VR::OW, PrimitiveValue::U16(s.words.iter().copied().collect())),
+    ]);
+    if let Some(p) = s.position {
+        obj.put(DataElement::new(tags::IMAGE_POSITION_PATIENT, VR::DS, ds(&p)));
+    }
+    let file = obj.with_meta(FileMetaTableBuilder::new().transfer_syntax(s.transfer_syntax)).expect("meta");
+    file.write_to_file(path).expect("write dicom");
+}
+
+/// Twelve words per slice: slice k holds 100 k + i (raw, before the rescale).
+fn words(k: u16) -> Vec<u16> {
+    (0..12).map(|i| 100 * k + i).collect()
+}
+
+fn volume_error(r: vkdvr::Result<(vkdvr::scene::Volume, loaders::VolumeInfo)>, dir: &Path) -> String {
+    match r {
+        Err(Error::VolumeFile { path, problem }) => {
+            assert_eq!(path, dir, "the error names {} for `{problem}`", path.display());
+            problem
+        }
+        Err(other) => panic!("not a VolumeFile error: {other}"),
+        Ok((v, _)) => panic!("loaded {:?} instead of failing", v.dims()),
+    }
+}
+
+#[test]
+fn shuffled_files_are_ordered_by_position() {
+    let tmp = TempDir::new("order");
+    let dir = tmp.sub("series");
+    // Positions 10, 12.5, ... written under names and instance numbers that disagree with them.
+    let order = [3u16, 0, 4, 1, 2];
+    for (n, &k) in order.iter().enumerate() {
+        let mut s = Slice::new("1.2.3.4", 10.0 + 2.5 * k as f64, words(k));
+        s.instance = 10 - n as i32;
+        write(&dir.join(format!("IM{n:04}")), &s);
+    }
+    std::fs::write(dir.join("README.txt"), "not a slice").unwrap();
+    let (v, info) = loaders::load_with_info(&dir).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(v.dims(), [4, 3, 5]);
+    // x: PixelSpacing's column spacing (second value), y: its row spacing.
+    assert_eq!(v.spacing(), [0.5, 0.7, 2.5]);
+    let want: Vec<i16> = (0..5).flat_map(|k| words(k).into_iter().map(|w| w as i16 - 1024)).collect();
+    assert_eq!(v.data(), &VoxelData::I16(want));
+    assert_eq!(info.format, FileFormat::Dicom { slices: 5 });
+    assert_eq!(info.original_type, ScalarType::UInt16);
+    assert_eq!(info.data_files.len(), 5);
+    let notes = info.notes.join("\n");
+    assert!(notes.contains("RescaleIntercept -1024 applied (Hounsfield units): integers, exact in i16"), "{notes}");
+    assert!(notes.contains("skipped 1 file(s) that are not DICOM"), "{notes}");
+    assert!(notes.contains("first voxel at (-10, 20, 10)"), "{notes}");
+    let text = info.to_string();
+    assert!(text.contains("DICOM series, 5 slices") && text.contains("4 x 3 x 5"), "{text}");
+
+    // The same series written descending along a flipped normal: rows along x, columns along -z
+    // (coronal), so the normal is +y and positions step along y.
+    let coronal = tmp.sub("coronal");
+    for k in 0..3u16 {
+        let mut s = Slice::new("1.2.3.5", 0.0, words(k));
+        s.orientation = [1.0, 0.0, 0.0, 0.0, 0.0, -1.0];
+        s.position = Some([0.0, 5.0 - 2.0 * k as f64, 0.0]);
+        write(&coronal.join(format!("c{k}.dcm")), &s);
+    }
+    let (v, info) = loaders::load_with_info(&coronal).unwrap();
+    assert_eq!(v.spacing(), [0.5, 0.7, 2.0]);
+    // Ascending along +y: the last-written slice (lowest y) comes first.
+    assert_eq!(v.data().get(0), (words(2)[0] as i16 - 1024) as f64);
+    let notes = info.notes.join("\n");
+    assert!(notes.contains("-z") && notes.contains("permuted"), "{notes}");
+}
+
+#[test]
+fn transfer_syntaxes_and_rescales() {
+    let tmp = TempDir::new("rescale");
+    let cases: [(&str, f64, f64, u16, bool, VoxelType); 5] = [
+        // Signed 12-bit stored in 16: 0xFFF is -1; the high bits are masked off.
+        ("signed", 1.0, 0.0, 12, true, VoxelType::I16),
+        ("fraction", 0.5, -10.25, 12, false, VoxelType::F32),
+        ("wide", 1.0, -1024.0, 16, false, VoxelType::F32),
+        ("unsigned", 1.0, 0.0, 16, false, VoxelType::U16),
+        ("scaled", 3.0, 100.0, 12, false, VoxelType::I16),
+    ];
+    for ts in [uids::EXPLICIT_VR_LITTLE_ENDIAN, uids::IMPLICIT_VR_LITTLE_ENDIAN, EXPLICIT_VR_BIG_ENDIAN] {
+        for (name, slope, intercept, bits, signed, ty) in cases {
+            let dir = tmp.sub(&format!("{name}-{ts}"));
+            let pattern: Vec<u16> = vec![0, 1, 0x0FFF, 0xF7FF, 0x0800, 0xFFFF, 2, 3, 4, 5, 6, 7];
+            let mask = if bits == 16 { 0xFFFF } else { (1u32 << bits) - 1 };
+            for k in 0..2 {
+                let mut s = Slice::new("9.9", k as f64, pattern.clone());
+                (s.slope, s.intercept, s.bits_stored, s.signed, s.transfer_syntax) =
+                    (slope, intercept, bits, signed, ts);
+                write(&dir.join(format!("s{k}")), &s);
+            }
+            let (v, info) = loaders::load_with_info(&dir).unwrap_or_else(|e| panic!("{name} {ts}: {e}"));
+            assert_eq!(v.voxel_type(), ty, "{name} {ts}");
+            for (i, &w) in pattern.iter().chain(&pattern).enumerate() {
+                let m = w as u32 & mask;
+                let stored = if signed && m & (1 << (bits - 1)) != 0 { m as i64 - (1 << bits) } else { m as i64 };
+                let want = stored as f64 * slope + intercept;
+                assert_eq!(v.data().get(i), want as f32 as f64, "{name} {ts} voxel {i}");
+            }
+            if ty == VoxelType::F32 && slope.fract() != 0.0 {
+                assert!(info.notes.iter().any(|n| n.contains("not integral")), "{:?}", info.notes);
+            }
+            if name == "wide" {
+                assert!(info.notes.iter().any(|n| n.contains("fit no 16-bit type")), "{:?}", info.notes);
+            }
+            let big = ts == EXPLICIT_VR_BIG_ENDIAN;
+            assert_eq!(info.endian, Some(if big { loaders::Endian::Big } else { loaders::Endian::Little }));
+        }
+    }
+}
+
+#[test]
+fn several_series_in_one_folder() {
+    let tmp = TempDir::new("series");
+    let dir = tmp.sub("mixed");
+    for k in 0..3u16 {
+        write(&dir.join(format!("a{k}")), &Slice::new("1.1", k as f64, words(k)));
+    }
+    for k in 0..2u16 {
+        let mut s = Slice::new("2.2", 3.0 * k as f64, words(k + 5));
+        s.intercept = 0.0;
+        write(&dir.join(format!("b{k}")), &s);
+    }
+    let (v, info) = loaders::load_with_info(&dir).unwrap();
+    assert_eq!(v.dims()[2], 3);
+    let notes = info.notes.join("\n");
+    assert!(notes.contains("holds 2 series; the largest was taken") && notes.contains("2.2 (2 slices"), "{notes}");
+    let (v, _) = loaders::load_dicom_series(&dir, "2.2").unwrap();
+    assert_eq!((v.dims()[2], v.spacing()[2]), (2, 3.0));
+    assert_eq!(v.data().get(0), 500.0);
+    let e = volume_error(loaders::load_dicom_series(&dir, "7.7"), &dir);
+    assert!(e.contains("no series with SeriesInstanceUID 7.7") && e.contains("1.1 (3 slices, 4x3, CT)"), "{e}");
+    // A tie is refused with the list.
+    write(&dir.join("b2"), &{
+        let mut s = Slice::new("2.2", 6.0, words(7));
+        s.intercept = 0.0;
+        s
+    });
+    let e = volume_error(loaders::load_with_info(&dir), &dir);
+    assert!(e.contains("more than one has the most slices (3)") && e.contains("series = \"UID\""), "{e}");
+
+    // The scene file names a series.
+    let scene = format!(
+        "[volume]\nfile = \"{}\"\nseries = \"2.2\"\n[transfer_function]\nopacity = [[0, 1,1,1, 0.5]]\n",
+        dir.display()
+    );
+    let s = Scene::parse(&scene, "t", Path::new("."), Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(s.volume.dims(), [4, 3, 3]);
+    let scene = scene.replace("2.2", "3.3");
+    let e = Scene::parse(&scene, "t", Path::new("."), Path::new("t.toml")).unwrap_err().to_string();
+    assert!(e.contains("no series with SeriesInstanceUID 3.3"), "{e}");
+}
+
+/// Writes a four-slice series after `edit` changes slice k, and returns the load error.
+fn refusal(tmp: &TempDir, name: &str, edit: impl Fn(usize, &mut Slice)) -> String {
+    let dir = tmp.sub(name);
+    for k in 0..4usize {
+        let mut s = Slice::new("5.5", 2.0 * k as f64, words(k as u16));
+        edit(k, &mut s);
+        write(&dir.join(format!("s{k}.dcm")), &s);
+    }
+    volume_error(loaders::load_with_info(&dir), &dir)
+}
+
+#[test]
+fn inconsistent_series_are_refused_with_the_numbers() {
+    let tmp = TempDir::new("refuse");
+    type Edit = Box<dyn Fn(usize, &mut Slice)>;
+    let cases: Vec<(&str, Edit, &[&str])> = vec![
+        (
+            "sizes",
+            Box::new(|k, s| {
+                if k == 2 {
+                    (s.rows, s.columns, s.words) = (2, 2, vec![0; 4]);
+                }
+            }),
+            &["mixed sizes in the series", "s0.dcm has 4x3", "s2.dcm has 2x2"],
+        ),
+        (
+            "missing",
+            Box::new(|k, s| {
+                if k == 3 {
+                    s.position = Some([-10.0, 20.0, 8.0]);
+                }
+            }),
+            &["uneven slice spacing: gaps range from 2 to 4 mm", "between s2.dcm and s3.dcm", "1 slice(s) missing"],
+        ),
+        (
+            "uneven",
+            Box::new(|k, s| {
+                if k == 1 {
+                    s.position = Some([-10.0, 20.0, 2.1]);
+                }
+            }),
+            &["uneven slice spacing", "gaps range from 1.9 to 2.1 mm (mean 2)", "5.0 % off the mean", "1 % tolerance"],
+        ),
+        (
+            "duplicate",
+            Box::new(|k, s| {
+                if k == 3 {
+                    s.position = Some([-10.0, 20.0, 4.0]);
+                }
+            }),
+            &["at the same position 4 along the slice normal"],
+        ),
+        (
+            "tilt",
+            Box::new(|k, s| s.position = Some([-10.0, 20.0 + 0.5 * k as f64, 2.0 * k as f64])),
+            &["mm off the line through s0.dcm", "14.04 degrees: gantry tilt?"],
+        ),
+        (
+            "oblique",
+            Box::new(|_, s| s.orientation = [0.8, 0.6, 0.0, -0.6, 0.8, 0.0]),
+            &["oblique orientations are not supported"],
+        ),
+        (
+            "no-position",
+            Box::new(|k, s| {
+                if k == 1 {
+                    s.position = None;
+                }
+            }),
+            &["s1.dcm has no ImagePositionPatient"],
+        ),
+        (
+            "orientation",
+            Box::new(|k, s| {
+                if k == 1 {
+                    s.orientation = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+                }
+            }),
+            &["mixed ImageOrientationPatient"],
+        ),
+        (
+            "pixel-format",
+            Box::new(|k, s| {
+                if k == 1 {
+                    s.signed = true;
+                }
+            }),
+            &["mixed pixel formats", "s1.dcm has 16 bits allocated, 12 stored, signed"],
+        ),
+        (
+            "spacing",
+            Box::new(|k, s| {
+                if k == 1 {
+                    s.pixel_spacing = [0.7, 0.6];
+                }
+            }),
+            &["mixed PixelSpacing"],
+        ),
+    ];
+    for (name, edit, phrases) in cases {
+        let e = refusal(&tmp, name, edit);
+        for p in phrases {
+            assert!(e.contains(p), "{name}: `{e}` does not mention `{p}`");
+        }
+    }
+}
+
+#[test]
+fn broken_files_are_refused_naming_the_slice() {
+    let tmp = TempDir::new("broken");
+    // A compressed transfer syntax: the UID patched in place (same length).
+    let dir = tmp.sub("rle");
+    write(&dir.join("s0"), &Slice::new("6.6", 0.0, words(0)));
+    let p = dir.join("s0");
+    let bytes = std::fs::read(&p).unwrap();
+    let at = bytes.windows(20).position(|w| w == b"1.2.840.10008.1.2.1\0").expect("transfer syntax");
+    let mut patched = bytes.clone();
+    patched[at..at + 20].copy_from_slice(b"1.2.840.10008.1.2.5\0");
+    std::fs::write(&p, &patched).unwrap();
+    let e = volume_error(loaders::load_with_info(&dir), &dir);
+    assert!(e.contains("s0: transfer syntax 1.2.840.10008.1.2.5 (RLE lossless) is not supported"), "{e}");
+
+    // Truncated: the pixel data's length claims more than the file holds.
+    let dir = tmp.sub("truncated");
+    write(&dir.join("t.dcm"), &Slice::new("6.7", 0.0, words(0)));
+    let p = dir.join("t.dcm");
+    std::fs::write(&p, &bytes[..bytes.len() - 10]).unwrap();
+    let e = volume_error(loaders::load_with_info(&dir), &dir);
+    assert!(e.contains("t.dcm: element (7FE0,0010)") && e.contains("claims 24 bytes but only 14 remain"), "{e}");
+    // The same file alone names itself.
+    let e = volume_error(loaders::load_with_info(&p), &p);
+    assert!(e.starts_with("element (7FE0,0010)"), "{e}");
+
+    // No DICOM at all.
+    let dir = tmp.sub("empty");
+    std::fs::write(dir.join("notes.txt"), "hello").unwrap();
+    let e = volume_error(loaders::load_with_info(&dir), &dir);
+    assert!(e.contains("no DICOM image in the folder (1 file(s): 1 without the DICM magic"), "{e}");
+
+    // `series` on something that is not a folder.
+    let scene = format!(
+        "[volume]\nfile = \"{}\"\nseries = \"1\"\n[transfer_function]\nopacity = [[0, 1,1,1, 0.5]]\n",
+        p.display()
+    );
+    let e = Scene::parse(&scene, "t", Path::new("."), Path::new("t.toml")).unwrap_err().to_string();
+    assert!(e.contains("this is not a folder"), "{e}");
+}
+
+/// Small files from pydicom's test data (tests/data/dicom/README.md), against values pydicom
+/// itself read from them (expected.json, written by make_expected.py).
+#[test]
+fn pydicom_test_files() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dicom");
+    let expected: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).expect("expected.json"))
+            .expect("json");
+    let object = expected.as_object().expect("object");
+    assert!(object.len() >= 4);
+    for (name, want) in object {
+        let (v, info) = loaders::load_with_info(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let dims: Vec<u64> = want["dims"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).collect();
+        assert_eq!(v.dims().map(|d| d as u64).to_vec(), dims, "{name}");
+        let spacing: Vec<f64> = want["spacing"].as_array().unwrap().iter().map(|d| d.as_f64().unwrap()).collect();
+        assert_eq!(v.spacing()[..2], spacing[..], "{name}");
+        assert_eq!(v.spacing()[2], want["depth"].as_f64().unwrap(), "{name}");
+        let values: Vec<f64> = want["values"].as_array().unwrap().iter().map(|d| d.as_f64().unwrap()).collect();
+        assert_eq!(values.len() as u64, v.voxel_count(), "{name}");
+        for (i, &w) in values.iter().enumerate() {
+            assert_eq!(v.data().get(i), w, "{name} voxel {i}");
+        }
+        assert_eq!(info.format, FileFormat::Dicom { slices: 1 });
+    }
+    // The RLE-compressed copy of MR_small is refused by name.
+    let rle = dir.join("refused/MR_small_RLE.dcm");
+    let e = volume_error(loaders::load_with_info(&rle), &rle);
+    assert!(e.contains("RLE lossless") && e.contains("is not supported"), "{e}");
+}
