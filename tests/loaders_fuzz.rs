@@ -1,11 +1,13 @@
 //! A deterministic stand-in for the cargo-fuzz targets in fuzz/: each header parser (DICOM's
-//! on pydicom's MR_small), and each full loader through a file, runs on thousands of mutated
+//! on pydicom's MR_small, VTI's on files VTK wrote), and each full loader through a file, runs on thousands of mutated
 //! inputs from a fixed-seed PRNG. Nothing may panic, and whatever loads must be a consistent
 //! volume.
 
 use std::io::Write;
 
-use vkdvr::scene::loaders::{self, parse_dicom_header, parse_metaimage_header, parse_nifti_header, parse_nrrd_header};
+use vkdvr::scene::loaders::{
+    self, parse_dicom_header, parse_metaimage_header, parse_nifti_header, parse_nrrd_header, parse_vti_header,
+};
 use vkdvr::scene::volume::MAX_VOXELS;
 
 /// xorshift64*: small, fast, and the same sequence everywhere.
@@ -177,6 +179,12 @@ fn nifti_seed(big: bool) -> Vec<u8> {
     h
 }
 
+/// A file VTK wrote (tests/data/vti).
+fn vti_seed(name: &str) -> Vec<u8> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/vti").join(name);
+    std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
 /// A real DICOM file (pydicom's MR_small, tests/data/dicom) in one of its three encodings.
 fn dicom_seed(name: &str) -> Vec<u8> {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dicom").join(name);
@@ -186,7 +194,7 @@ fn dicom_seed(name: &str) -> Vec<u8> {
 #[test]
 fn header_parsers_never_panic() {
     let mut rng = Rng(0x5eed_1234_abcd_0001);
-    let seeds: [(&str, Vec<u8>); 7] = [
+    let seeds: [(&str, Vec<u8>); 9] = [
         ("nrrd", nrrd_seed()),
         ("nrrd-gzip", nrrd_gzip_seed()),
         ("metaimage", metaimage_seed()),
@@ -194,14 +202,17 @@ fn header_parsers_never_panic() {
         ("nifti-be", nifti_seed(true)),
         ("dicom-implicit", dicom_seed("MR_small_implicit.dcm")),
         ("dicom-be", dicom_seed("MR_small_bigendian.dcm")),
+        ("vti-ascii", vti_seed("ascii_float32.vti")),
+        ("vti-zlib", vti_seed("appended_zlib_blocks_uint16.vti")),
     ];
-    let mut accepted = [0usize; 7];
+    let mut accepted = [0usize; 9];
     for (k, (name, seed)) in seeds.iter().enumerate() {
         assert!(
             match *name {
                 "metaimage" => parse_metaimage_header(seed).is_ok(),
                 n if n.starts_with("nifti") => parse_nifti_header(seed).is_ok(),
                 n if n.starts_with("dicom") => matches!(parse_dicom_header(seed), Ok(Some(_))),
+                n if n.starts_with("vti") => parse_vti_header(seed).is_ok(),
                 _ => parse_nrrd_header(seed).is_ok(),
             },
             "the {name} seed must parse"
@@ -219,6 +230,12 @@ fn header_parsers_never_panic() {
                 assert!(dims.iter().map(|&d| d as u64).product::<u64>() <= MAX_VOXELS);
                 accepted[k] += 1;
             }
+            if let Ok(h) = parse_vti_header(&input) {
+                assert!(h.dims.iter().all(|&d| d > 0));
+                assert!(h.dims.iter().map(|&d| d as u64).product::<u64>() <= MAX_VOXELS);
+                assert!(h.spacing.iter().all(|s| s.is_finite() && *s > 0.0));
+                accepted[k] += 1;
+            }
             if let Ok(Some(h)) = parse_dicom_header(&input) {
                 assert!(h.rows > 0 && h.columns > 0 && matches!(h.bits_allocated, 8 | 16));
                 accepted[k] += 1;
@@ -234,7 +251,7 @@ fn loaders_never_panic_on_mutated_files() {
     let dir = std::env::temp_dir().join(format!("vkdvr-loaders-fuzz-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let mut rng = Rng(0x5eed_1234_abcd_0002);
-    let seeds: [(&str, Vec<u8>); 7] = [
+    let seeds: [(&str, Vec<u8>); 11] = [
         ("m.nrrd", nrrd_seed()),
         ("g.nrrd", nrrd_gzip_seed()),
         ("m.mha", metaimage_seed()),
@@ -242,6 +259,10 @@ fn loaders_never_panic_on_mutated_files() {
         ("b.nii", nifti_seed(true)),
         ("e.dcm", dicom_seed("MR_small.dcm")),
         ("b.dcm", dicom_seed("MR_small_bigendian.dcm")),
+        ("a.vti", vti_seed("ascii_uint8.vti")),
+        ("i.vti", vti_seed("binary_zlib_float32.vti")),
+        ("r.vti", vti_seed("two_arrays_active_second.vti")),
+        ("z.vti", vti_seed("appended_base64_zlib_uint8.vti")),
     ];
     let mut loaded = 0;
     for (name, seed) in &seeds {

@@ -15,7 +15,7 @@ pub const MAX_HEADER_BYTES: usize = 1 << 20;
 
 /// Deflate cannot expand data by more than about 1032:1; a header promising more voxels than
 /// that from the compressed bytes at hand is refused before anything is decompressed.
-const MAX_DEFLATE_RATIO: u64 = 1032;
+pub(crate) const MAX_DEFLATE_RATIO: u64 = 1032;
 
 /// A header that could not be understood: the message says what and where.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -822,7 +822,7 @@ pub(crate) fn finish(path: &Path, dims: [u32; 3], spacing: [f64; 3], data: Voxel
         .map(|n| {
             let n = n.to_string_lossy();
             let lower = n.to_ascii_lowercase();
-            [".nii.gz", ".nrrd", ".nhdr", ".mha", ".mhd", ".nii", ".hdr", ".raw"]
+            [".nii.gz", ".nrrd", ".nhdr", ".mha", ".mhd", ".nii", ".hdr", ".raw", ".vti"]
                 .iter()
                 .find(|ext| lower.ends_with(*ext))
                 .map(|ext| n[..n.len() - ext.len()].to_string())

@@ -1,4 +1,5 @@
-//! Reading volumes from files: NRRD, MetaImage, NIfTI-1, DICOM series and headerless raw data.
+//! Reading volumes from files: NRRD, MetaImage, NIfTI-1, VTK XML image data, DICOM series and
+//! headerless raw data.
 //!
 //! Every loader returns a [`Volume`] together with a [`VolumeInfo`] report (what the file held,
 //! what it became in memory, and what was lost or ignored on the way). [`load`] and
@@ -41,6 +42,7 @@ pub mod nifti;
 pub mod nrrd;
 pub mod raw;
 pub mod transfer_function;
+pub mod vti;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -58,6 +60,7 @@ pub use transfer_function::{
     load_transfer_function, parse_paraview_preset, parse_transfer_function, parse_transfer_function_file,
     read_transfer_function_file, ParaViewPreset, TransferFunctionFile,
 };
+pub use vti::{parse_vti_header, VtiFormat, VtiHeader};
 
 /// The container format a volume came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -81,6 +84,11 @@ pub enum FileFormat {
     },
     /// Headerless voxels, described by the caller.
     Raw,
+    /// VTK XML image data (`.vti`).
+    VtkImageData {
+        /// How the array's values are stored.
+        format: VtiFormat,
+    },
     /// DICOM: a series of slice files in a folder, or one slice file.
     Dicom {
         /// How many slices (files) the volume was built from.
@@ -103,6 +111,7 @@ impl fmt::Display for FileFormat {
                 Ok(())
             }
             FileFormat::Raw => write!(f, "raw (headerless)"),
+            FileFormat::VtkImageData { format } => write!(f, "VTK XML image data (.vti), {format}"),
             FileFormat::Dicom { slices: 1 } => write!(f, "DICOM, one slice"),
             FileFormat::Dicom { slices } => write!(f, "DICOM series, {slices} slices"),
         }
@@ -226,6 +235,7 @@ enum Kind {
     DicomSeries,
     /// One slice file.
     DicomFile,
+    Vti,
 }
 
 fn kind_from_name(path: &Path) -> Option<Kind> {
@@ -236,6 +246,8 @@ fn kind_from_name(path: &Path) -> Option<Kind> {
         Some(Kind::MetaImage)
     } else if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") {
         Some(Kind::Nifti)
+    } else if name.ends_with(".vti") {
+        Some(Kind::Vti)
     } else if name.ends_with(".dcm") || name.ends_with(".dicom") {
         Some(Kind::DicomFile)
     } else {
@@ -262,6 +274,9 @@ fn kind_from_bytes(head: &[u8]) -> Option<Kind> {
     }
     let text = String::from_utf8_lossy(&head[..head.len().min(256)]).to_ascii_lowercase();
     let first = text.trim_start();
+    if (first.starts_with("<?xml") || first.starts_with("<vtkfile")) && text.contains("imagedata") {
+        return Some(Kind::Vti);
+    }
     if ["objecttype", "ndims", "dimsize", "comment"].iter().any(|k| first.starts_with(k)) {
         return Some(Kind::MetaImage);
     }
@@ -292,14 +307,14 @@ fn detect(path: &Path) -> Result<Kind> {
     kind_from_bytes(&head).ok_or_else(|| Error::VolumeFile {
         path: path.to_path_buf(),
         problem: "unrecognised volume format: expected NRRD (.nrrd, .nhdr), MetaImage (.mha, .mhd), NIfTI-1 \
-                  (.nii, .nii.gz, .hdr) or DICOM (.dcm, or a folder of slices), and the first bytes match none of \
+                  (.nii, .nii.gz, .hdr), VTK image data (.vti) or DICOM (.dcm, or a folder of slices), and the first bytes match none of \
                   them"
             .into(),
     })
 }
 
 /// Loads a volume and its report, choosing the format from the file name (`.nrrd`, `.nhdr`,
-/// `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.hdr`, `.dcm`) or, failing that, from the first bytes; a
+/// `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.hdr`, `.vti`, `.dcm`) or, failing that, from the first bytes; a
 /// folder is a DICOM series (the largest, when it holds several: see [`dicom`]).
 pub fn load_with_info(path: impl AsRef<Path>) -> Result<(Volume, VolumeInfo)> {
     let path = path.as_ref();
@@ -309,6 +324,7 @@ pub fn load_with_info(path: impl AsRef<Path>) -> Result<(Volume, VolumeInfo)> {
         Kind::Nifti => nifti::load(path),
         Kind::DicomSeries => dicom::load_series(path, None),
         Kind::DicomFile => dicom::load_file(path),
+        Kind::Vti => vti::load(path),
     }
 }
 

@@ -346,6 +346,83 @@ write_dir("dicom_bad_slice",
           series_of([0, 1]) | {"s2.dcm": dcm_file(dcm_slice(z=2, pixels=bytes(32)))[:-10]},
           "s2.dcm: element (7FE0,0010)", "claims 32 bytes but only 22 remain")
 
+# ---------------------------------------------------------------- VTK XML image data
+def vti(array, appended=None, extent="0 1 0 1 0 1", file_attrs='byte_order="LittleEndian" header_type="UInt32"',
+        image_attrs='Origin="0 0 0" Spacing="1 1 1"', piece=None, point_attrs="", cell=""):
+    piece = piece or f'<Piece Extent="{extent}">'
+    text = (f'<?xml version="1.0"?>\n<VTKFile type="ImageData" version="1.0" {file_attrs}>\n'
+            f'  <ImageData WholeExtent="{extent}" {image_attrs}>\n  {piece}\n    <PointData {point_attrs}>\n'
+            f'      {array}\n    </PointData>\n    <CellData>{cell}</CellData>\n  </Piece>\n  </ImageData>\n')
+    data = text.encode()
+    if appended is not None:
+        data += b'  <AppendedData encoding="raw">\n   _' + appended + b"\n  </AppendedData>\n"
+    return data + b"</VTKFile>\n"
+
+
+def ascii_array(values, kind="UInt8", extra=""):
+    return f'<DataArray type="{kind}" Name="v" format="ascii" {extra}>{values}</DataArray>'
+
+
+def b64(data):
+    import base64
+    return base64.b64encode(data).decode()
+
+
+EIGHT = "0 1 2 3 4 5 6 7"
+APPENDED = '<DataArray type="UInt8" Name="v" format="appended" offset="0"/>'
+ZLIB = 'byte_order="LittleEndian" header_type="UInt32" compressor="vtkZLibDataCompressor"'
+write("vti_lz4.vti", vti(APPENDED, struct.pack("<I", 8) + bytes(8),
+                         file_attrs='byte_order="LittleEndian" compressor="vtkLZ4DataCompressor"'),
+      "compressor `vtkLZ4DataCompressor` is not supported")
+write("vti_polydata.vti", vti(ascii_array(EIGHT)).replace(b'type="ImageData"', b'type="PolyData"'),
+      "VTKFile type `PolyData` is not ImageData")
+write("vti_components.vti", vti(ascii_array(EIGHT * 3, extra='NumberOfComponents="3"')), "NumberOfComponents 3",
+      "only scalars")
+write("vti_bad_type.vti", vti(ascii_array(EIGHT, kind="Bit")), "DataArray type `Bit` is not supported")
+write("vti_ascii_short.vti", vti(ascii_array("0 1 2 3 4 5 6")), "truncated: expected 8 values, found 7")
+write("vti_ascii_long.vti", vti(ascii_array(EIGHT + " 8")), "more than the 8 values")
+write("vti_ascii_nan.vti", vti(ascii_array("0 1 nan 3 4 5 6 7", kind="Float32")), "non-finite", "NaN")
+write("vti_header_mismatch.vti",
+      vti(f'<DataArray type="UInt8" Name="v" format="binary">{b64(struct.pack("<I", 100) + bytes(8))}</DataArray>'),
+      "the data header gives 100 bytes, the extent and type need 8")
+write("vti_base64_garbage.vti", vti('<DataArray type="UInt8" Name="v" format="binary">CAAA*AAA</DataArray>'),
+      "`*` at character 4 is not base64")
+bomb = zlib.compress(bytes(4096))
+write("vti_zlib_bomb.vti", vti(APPENDED, struct.pack("<4I", 1, 8, 8, len(bomb)) + bomb, file_attrs=ZLIB),
+      "block 0 inflates to more than 8 bytes")
+write("vti_zlib_ratio.vti",
+      vti(APPENDED, struct.pack("<4I", 1, 100000000, 100000000, 10) + bytes(10), extent="0 999 0 999 0 99",
+          file_attrs=ZLIB),
+      "block 0's 10 compressed bytes cannot expand to 100000000")
+write("vti_zlib_garbage.vti", vti(APPENDED, struct.pack("<4I", 1, 8, 8, 20) + noise(20), file_attrs=ZLIB),
+      "zlib data is corrupt")
+write("vti_zlib_blocks.vti", vti(APPENDED, struct.pack("<5I", 2, 8, 8, 5, 5) + bytes(10), file_attrs=ZLIB),
+      "2 blocks of 8 bytes (the last 8) are not the 8 bytes")
+write("vti_offset.vti", vti(APPENDED.replace('offset="0"', 'offset="9999"'), struct.pack("<I", 8) + bytes(8)),
+      "offset 9999 is beyond the")
+write("vti_no_appended.vti", vti(APPENDED), "is appended but the file has no <AppendedData>")
+write("vti_truncated_raw.vti", vti(APPENDED, struct.pack("<I", 8) + bytes(3)),
+      "truncated: expected 8 bytes of voxel data, found")
+write("vti_absurd_extent.vti", vti(APPENDED, b"", extent="0 99999 0 0 0 0"), "dimension 100000 exceeds the largest")
+write("vti_oblique.vti", vti(ascii_array(EIGHT), image_attrs='Direction="0.8 0.6 0 -0.6 0.8 0 0 0 1"'),
+      "oblique orientations are not supported")
+write("vti_zero_spacing.vti", vti(ascii_array(EIGHT), image_attrs='Spacing="1 0 1"'), "spacing along axis 1 is 0")
+write("vti_two_pieces.vti",
+      vti(ascii_array(EIGHT)).replace(b"</ImageData>", b'<Piece Extent="0 1 0 1 0 1"></Piece></ImageData>'),
+      "2 pieces")
+write("vti_partial_piece.vti", vti(ascii_array("0 1 2 3"), piece='<Piece Extent="0 1 0 1 0 0">'),
+      "partial pieces are not supported")
+write("vti_cell_data.vti",
+      vti("", cell='<DataArray type="UInt8" Name="c" format="ascii">1</DataArray>'), "only CellData arrays")
+write("vti_active_missing.vti", vti(ascii_array(EIGHT), point_attrs='Scalars="density"'),
+      "the active Scalars `density` is not among the PointData arrays (v)")
+write("vti_unclosed.vti", vti(ascii_array(EIGHT)).replace(b"</DataArray>", b"</DataArray"), "has more than a name")
+write("vti_mismatched.vti", vti(ascii_array(EIGHT)).replace(b"</PointData>", b"</CellData>"),
+      "</CellData> closes <PointData>")
+write("vti_big_endian_header.vti",
+      vti(APPENDED, struct.pack("<I", 8) + bytes(8), file_attrs='byte_order="BigEndian" header_type="UInt32"'),
+      "the data header gives 134217728 bytes")
+
 with open(os.path.join(HERE, "cases.tsv"), "w") as f:
     f.write("# file<TAB>phrases the load error must contain (tab separated); `(data)` marks a helper file\n")
     for name, phrases in cases:
