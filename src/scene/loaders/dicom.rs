@@ -79,10 +79,21 @@ const IMPLICIT_LE: &str = "1.2.840.10008.1.2";
 const EXPLICIT_LE: &str = "1.2.840.10008.1.2.1";
 const EXPLICIT_BE: &str = "1.2.840.10008.1.2.2";
 
+const DEFLATED_LE: &str = "1.2.840.10008.1.2.1.99";
+
+fn unsupported_syntax(uid: &str) -> String {
+    format!(
+        "transfer syntax {uid} ({}) is not supported: only native (uncompressed) pixel data is read (implicit VR \
+         little endian, explicit VR little or big endian); decompress the series first, e.g. with `gdcmconv --raw` \
+         or `dcmdjpeg`",
+        transfer_syntax_name(uid)
+    )
+}
+
 /// What a transfer syntax UID is, for the refusal of compressed ones.
 fn transfer_syntax_name(uid: &str) -> &'static str {
     match uid {
-        "1.2.840.10008.1.2.1.99" => "deflated explicit VR little endian",
+        DEFLATED_LE => "deflated explicit VR little endian",
         "1.2.840.10008.1.2.4.50" => "JPEG baseline",
         "1.2.840.10008.1.2.4.51" => "JPEG extended",
         "1.2.840.10008.1.2.4.57" | "1.2.840.10008.1.2.4.70" => "JPEG lossless",
@@ -198,7 +209,7 @@ fn check_lengths(bytes: &[u8]) -> std::result::Result<String, String> {
     }
     let implicit = transfer_syntax == IMPLICIT_LE;
     let big = transfer_syntax == EXPLICIT_BE;
-    if transfer_syntax == "1.2.840.10008.1.2.1.99" {
+    if transfer_syntax == DEFLATED_LE {
         // The data set is a deflate stream: nothing to walk (and it is refused later).
         return Ok(transfer_syntax);
     }
@@ -297,7 +308,11 @@ fn parse(bytes: &[u8], pixels: bool) -> std::result::Result<DefaultDicomObject, 
     if !has_dicom_magic(bytes) {
         return Err("not a DICOM file: no `DICM` after the 128-byte preamble".into());
     }
-    check_lengths(&bytes[128..])?;
+    let transfer_syntax = check_lengths(&bytes[128..])?;
+    if transfer_syntax == DEFLATED_LE {
+        // dicom-object is built without its inflater: refuse by name, as the other compressed ones.
+        return Err(unsupported_syntax(&transfer_syntax));
+    }
     let options = OpenFileOptions::new().read_preamble(ReadPreamble::Never);
     let options = if pixels { options } else { options.read_until(tags::PIXEL_DATA) };
     options.from_reader(&bytes[128..]).map_err(|e| format!("not a readable DICOM file: {e}"))
@@ -455,13 +470,7 @@ fn slice_of(obj: &DefaultDicomObject, path: &Path) -> std::result::Result<Option
 /// Checks what decoding supports, for one slice.
 fn check_format(s: &Slice) -> std::result::Result<(), String> {
     if ![IMPLICIT_LE, EXPLICIT_LE, EXPLICIT_BE].contains(&s.transfer_syntax.as_str()) {
-        return Err(format!(
-            "transfer syntax {} ({}) is not supported: only native (uncompressed) pixel data is read (implicit VR \
-             little endian, explicit VR little or big endian); decompress the series first, e.g. with \
-             `gdcmconv --raw` or `dcmdjpeg`",
-            s.transfer_syntax,
-            transfer_syntax_name(&s.transfer_syntax)
-        ));
+        return Err(unsupported_syntax(&s.transfer_syntax));
     }
     if s.samples != 1 || !matches!(s.photometric.as_str(), "MONOCHROME1" | "MONOCHROME2") {
         return Err(format!(

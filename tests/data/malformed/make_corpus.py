@@ -298,6 +298,8 @@ write("dicom_nested_forged_length.dcm", dcm_file({(0x0008, 0x1115): nested}), "(
       "claims 1000000 bytes but only 16 remain")
 write("dicom_rle.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.5"),
       "transfer syntax 1.2.840.10008.1.2.5 (RLE lossless) is not supported", "decompress")
+write("dicom_deflated.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.1.99"),
+      "transfer syntax 1.2.840.10008.1.2.1.99 (deflated explicit VR little endian) is not supported")
 write("dicom_jpeg_lossless.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.70"), "(JPEG lossless) is not supported")
 rgb = dcm_slice()
 rgb[(0x0028, 0x0002)] = us((0x0028, 0x0002), 3)
