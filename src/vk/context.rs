@@ -1,6 +1,6 @@
 //! Entry, instance, debug messenger, physical-device choice, logical device and queue.
 
-use std::ffi::{c_void, CStr, CString};
+use std::ffi::{c_char, c_void, CStr, CString};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
@@ -132,7 +132,8 @@ unsafe extern "system" fn debug_callback(
     user_data: *mut c_void,
 ) -> vk::Bool32 {
     // SAFETY: the layer passes valid callback data for the duration of the call; user_data is
-    // the Box<ValidationReport> owned by the GpuContext, which outlives the messenger.
+    // the Arc<ValidationReport> held by the instance guard (and a host), which outlives the
+    // messenger and the instance.
     let message = unsafe {
         if data.is_null() || (*data).p_message.is_null() {
             String::from("(no message)")
@@ -269,13 +270,13 @@ const REQUIRED_FORMATS: &[(vk::Format, vk::FormatFeatureFlags, &str)] = &[
     (vk::Format::R32G32B32A32_SFLOAT, vk::FormatFeatureFlags::STORAGE_IMAGE, "the result image"),
 ];
 
-struct Candidate {
-    physical: vk::PhysicalDevice,
-    info: DeviceInfo,
-    problems: Vec<String>,
+pub(crate) struct Candidate {
+    pub(crate) physical: vk::PhysicalDevice,
+    pub(crate) info: DeviceInfo,
+    pub(crate) problems: Vec<String>,
 }
 
-fn version_string(v: u32) -> String {
+pub(crate) fn version_string(v: u32) -> String {
     format!("{}.{}.{}", vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v))
 }
 
@@ -288,7 +289,7 @@ fn inspect_devices(instance: &ash::Instance) -> Result<Vec<Candidate>> {
 
 /// One physical device's properties and every reason it is unusable. `queue_family`: the
 /// family to use (a host's), or `None` to pick the first with compute.
-fn inspect_device(
+pub(crate) fn inspect_device(
     instance: &ash::Instance,
     index: usize,
     physical: vk::PhysicalDevice,
@@ -382,7 +383,7 @@ fn matches_selector(info: &DeviceInfo, selector: &str) -> bool {
 
 /// Picks a device: usable, matching the selector, best type first (discrete > integrated >
 /// virtual > CPU), then enumeration order.
-fn choose(candidates: &[Candidate], selector: Option<&str>) -> Result<usize> {
+pub(crate) fn choose(candidates: &[Candidate], selector: Option<&str>) -> Result<usize> {
     if candidates.is_empty() {
         return Err(Error::NoVulkanDriver);
     }
@@ -436,15 +437,18 @@ fn sync_validation_from_env() -> bool {
 
 /// An instance with its optional debug messenger; destroys both on drop. Used while a device
 /// is chosen and then owned by [`GpuContext`].
-struct InstanceGuard {
-    entry: ash::Entry,
-    instance: ash::Instance,
-    debug: Option<(debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
-    report: Box<ValidationReport>,
+pub(crate) struct InstanceGuard {
+    pub(crate) entry: ash::Entry,
+    pub(crate) instance: ash::Instance,
+    pub(crate) debug: Option<(debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    /// Shared, so a host can read it after the instance is gone (messages at destruction).
+    pub(crate) report: std::sync::Arc<ValidationReport>,
 }
 
 impl InstanceGuard {
-    fn new(validation: Validation, sync_validation: bool) -> Result<Self> {
+    /// `extensions`: instance extensions on top of debug utils (a presenting host's surface
+    /// extensions); the loader refuses the instance if one is missing.
+    pub(crate) fn new(validation: Validation, sync_validation: bool, extensions: &[*const c_char]) -> Result<Self> {
         let entry = load_entry()?;
         let use_layer = match validation {
             Validation::Off => false,
@@ -469,8 +473,11 @@ impl InstanceGuard {
             .engine_name(&app_name)
             .api_version(vk::API_VERSION_1_3);
         let layers = [VALIDATION_LAYER.as_ptr()];
-        let extensions = [debug_utils::NAME.as_ptr()];
-        let report = Box::<ValidationReport>::default();
+        let mut extensions = extensions.to_vec();
+        if use_layer {
+            extensions.push(debug_utils::NAME.as_ptr());
+        }
+        let report = std::sync::Arc::<ValidationReport>::default();
         let severity = vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
             | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
             | vk::DebugUtilsMessageSeverityFlagsEXT::INFO;
@@ -485,12 +492,10 @@ impl InstanceGuard {
         // Synchronization validation on top of the core checks (the tests want both).
         let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
         let mut validation_features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
-        let mut create_info = vk::InstanceCreateInfo::default().application_info(&app_info);
+        let mut create_info =
+            vk::InstanceCreateInfo::default().application_info(&app_info).enabled_extension_names(&extensions);
         if use_layer {
-            create_info = create_info
-                .enabled_layer_names(&layers)
-                .enabled_extension_names(&extensions)
-                .push_next(&mut messenger_info);
+            create_info = create_info.enabled_layer_names(&layers).push_next(&mut messenger_info);
             if sync_validation || sync_validation_from_env() {
                 create_info = create_info.push_next(&mut validation_features);
             }
@@ -509,7 +514,7 @@ impl InstanceGuard {
                 .message_type(message_types)
                 .pfn_user_callback(Some(debug_callback))
                 .user_data(&*guard.report as *const ValidationReport as *mut c_void);
-            // SAFETY: the report the callback writes to is boxed and outlives the messenger.
+            // SAFETY: the report the callback writes to is shared (Arc) and outlives the messenger.
             let messenger =
                 unsafe { loader.create_debug_utils_messenger(&info, None) }.vk("vkCreateDebugUtilsMessengerEXT")?;
             guard.debug = Some((loader, messenger));
@@ -533,7 +538,7 @@ impl Drop for InstanceGuard {
 
 /// Lists every device, why each is or is not usable, and which would be chosen.
 pub fn list_devices(options: &ContextOptions) -> Result<Vec<DeviceReport>> {
-    let guard = InstanceGuard::new(Validation::Off, false)?;
+    let guard = InstanceGuard::new(Validation::Off, false, &[])?;
     let candidates = inspect_devices(&guard.instance)?;
     let chosen = choose(&candidates, options.device_selector.as_deref()).ok();
     Ok(candidates
@@ -657,7 +662,7 @@ impl GpuContext {
     /// Creates the context: its own instance (with the validation layer as `options` say),
     /// the best usable device, one compute queue.
     pub fn new(options: &ContextOptions) -> Result<std::sync::Arc<Self>> {
-        let instance = InstanceGuard::new(options.validation, options.sync_validation)?;
+        let instance = InstanceGuard::new(options.validation, options.sync_validation, &[])?;
         let candidates = inspect_devices(&instance.instance)?;
         let chosen = choose(&candidates, options.device_selector.as_deref())?;
         let Candidate { physical, info, .. } = &candidates[chosen];

@@ -12,6 +12,10 @@ pub mod image;
 pub mod memory;
 pub mod pipeline;
 pub mod query;
+#[cfg(feature = "present")]
+pub mod surface;
+#[cfg(feature = "present")]
+pub mod swapchain;
 pub mod transfer;
 
 pub use ash::vk as raw;
