@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 mod study_cli;
+mod viewer;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -83,6 +84,36 @@ enum Command {
     },
     /// List Vulkan devices and why each is or is not usable.
     Devices,
+    /// Open a window on a scene: orbit (left drag), zoom (wheel), pan (right or middle drag);
+    /// keys in the README. With --frames: render N frames, save the last, exit.
+    View {
+        /// The scene (TOML).
+        scene: PathBuf,
+        /// Window width (default: the scene's image width).
+        #[arg(long)]
+        width: Option<u32>,
+        /// Window height (default: the scene's image height).
+        #[arg(long)]
+        height: Option<u32>,
+        /// Render this many frames, then exit (scripted; non-zero exit on any validation
+        /// message when validation is on).
+        #[arg(long)]
+        frames: Option<u32>,
+        /// Save the last presented frame of a --frames run here (PNG); also where `s` saves
+        /// its first screenshot.
+        #[arg(long)]
+        screenshot: Option<PathBuf>,
+        /// Turn the camera by this many degrees of azimuth per frame (with --frames).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        orbit: f64,
+        /// Before frame FRAME, resize the window to WxH and wait for it (with --frames).
+        #[arg(long, num_args = 2, value_names = ["FRAME", "WxH"])]
+        resize_at: Vec<String>,
+        /// Render every frame at 1/N of the window size per side, stretched (the interactive
+        /// resolution, for timing it).
+        #[arg(long)]
+        scale: Option<u32>,
+    },
     /// Print what a volume file holds: format, dims, type, spacing, value range, bytes.
     Info {
         /// NRRD (.nrrd/.nhdr), MetaImage (.mha/.mhd) or NIfTI-1 (.nii/.nii.gz).
@@ -365,6 +396,11 @@ fn render_path(
 }
 
 fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
+    Ok(GpuContext::new(&context_options(global))?)
+}
+
+/// The context options of the environment and the global flags.
+fn context_options(global: &GlobalArgs) -> ContextOptions {
     let mut options = ContextOptions::from_env();
     if global.validation {
         options.validation = Validation::IfAvailable;
@@ -379,7 +415,7 @@ fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
             TransferArg::Direct => TransferMode::Direct,
         };
     }
-    Ok(GpuContext::new(&options)?)
+    options
 }
 
 /// The paths `--path` asks for.
@@ -851,6 +887,18 @@ fn run(cli: Cli) -> Result<()> {
             render_scene(&cli.global, &scene, &output, explain, path)
         }
         Some(Command::Devices) => devices(&cli.global),
+        Some(Command::View { scene, width, height, frames, screenshot, orbit, resize_at, scale }) => {
+            let resize_at = match resize_at.as_slice() {
+                [] => None,
+                [frame, size] => Some((
+                    frame.parse().with_context(|| format!("--resize-at frame `{frame}`"))?,
+                    parse_size(size).with_context(|| format!("--resize-at size `{size}`"))?,
+                )),
+                _ => anyhow::bail!("--resize-at takes FRAME WxH"),
+            };
+            let args = viewer::ViewArgs { scene, width, height, frames, screenshot, orbit, resize_at, scale };
+            viewer::run(args, context_options(&cli.global))
+        }
         Some(Command::Info { file }) => {
             let info = vkdvr::scene::loaders::describe(&file)?;
             print!("{info}");
@@ -872,6 +920,14 @@ fn run(cli: Cli) -> Result<()> {
             compare(&cli.global, &scene, runs, warmup, output.as_deref())
         }
     }
+}
+
+/// `WxH`, both at least 1.
+fn parse_size(text: &str) -> Result<(u32, u32)> {
+    let (w, h) = text.split_once(['x', 'X']).context("expected WxH")?;
+    let (w, h): (u32, u32) = (w.trim().parse()?, h.trim().parse()?);
+    anyhow::ensure!(w > 0 && h > 0, "both sides must be at least 1");
+    Ok((w, h))
 }
 
 /// Loads a scene file and applies `--width` / `--height`.
