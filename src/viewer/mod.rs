@@ -72,8 +72,8 @@ pub fn run(args: ViewArgs, options: ContextOptions) -> Result<()> {
     if args.scale == Some(0) {
         bail!("--scale must be at least 1");
     }
-    let event_loop =
-        EventLoop::new().map_err(|e| anyhow!("cannot open the display {:?}: {e}", std::env::var_os("DISPLAY")))?;
+    let display = std::env::var_os("DISPLAY").unwrap_or_default().to_string_lossy().into_owned();
+    let event_loop = EventLoop::new().map_err(|e| anyhow!("cannot open the display `{display}`: {e}"))?;
     let mut app = App { args, options, scene: Some(scene), viewer: None, report: None, error: None, frames_done: 0 };
     event_loop.run_app(&mut app).map_err(|e| anyhow!("window event loop: {e}"))?;
     app.viewer = None;
@@ -191,10 +191,10 @@ impl ApplicationHandler for App {
                 viewer.input.refine_at = Some(Instant::now() + REFINE_AFTER);
                 viewer.window.request_redraw();
             }
-            WindowEvent::KeyboardInput { event, .. } if event.state == ElementState::Pressed => {
-                if viewer.key(&event.logical_key) {
-                    self.exit(event_loop, None);
-                }
+            WindowEvent::KeyboardInput { event, .. }
+                if event.state == ElementState::Pressed && viewer.key(&event.logical_key) =>
+            {
+                self.exit(event_loop, None)
             }
             _ => {}
         }
@@ -211,6 +211,26 @@ impl ApplicationHandler for App {
             event_loop.set_control_flow(ControlFlow::Poll);
             viewer.window.request_redraw();
             return;
+        }
+        // The last frame's time goes into the title as soon as it is done, not when the next
+        // frame starts (an idle viewer draws no next frame).
+        if viewer.pending.is_some() {
+            match viewer.gpu.sync.is_complete() {
+                Ok(true) => {
+                    if let Err(e) = viewer.finish_pending() {
+                        self.exit(event_loop, Some(e));
+                        return;
+                    }
+                }
+                Ok(false) => {
+                    event_loop.set_control_flow(ControlFlow::WaitUntil(Instant::now() + Duration::from_millis(4)));
+                    return;
+                }
+                Err(e) => {
+                    self.exit(event_loop, Some(e.into()));
+                    return;
+                }
+            }
         }
         match viewer.input.refine_at {
             Some(at) if Instant::now() >= at => {
@@ -288,6 +308,9 @@ struct Viewer {
     applied_window: (f64, f64),
     input: Input,
     swapchain_stale: bool,
+    /// The window size the swapchain was made for: a new size makes a new swapchain even if
+    /// no Resized event came (or the surface reported another extent).
+    swapchain_for: Option<(u32, u32)>,
     pending: Option<Pending>,
     /// GPU time of the last full-resolution frame: sets the interactive resolution.
     last_full_gpu: Option<Duration>,
@@ -341,6 +364,7 @@ impl Viewer {
             applied_window: (0.0, 1.0),
             input: Input::default(),
             swapchain_stale: true,
+            swapchain_for: None,
             pending: None,
             last_full_gpu: None,
             screenshot_asked: false,
@@ -477,12 +501,14 @@ impl Viewer {
             self.applied_window = (self.view.tf_shift, self.view.tf_width);
         }
         let gpu = &mut self.gpu;
-        if self.swapchain_stale || gpu.swapchain.as_ref().is_some_and(|s| s.extent() != window_size) {
+        if self.swapchain_stale || self.swapchain_for != Some(window_size) {
+            // Nothing may use the old swapchain's images or semaphores when it goes.
             gpu.present.wait_idle()?;
             let old = gpu.swapchain.take();
             gpu.swapchain = Swapchain::new(&gpu.present, window_size, old.as_ref())?;
             drop(old);
             self.swapchain_stale = false;
+            self.swapchain_for = Some(window_size);
         }
         let Some(swapchain) = gpu.swapchain.as_ref() else { return Ok(false) };
         let full = swapchain.extent();

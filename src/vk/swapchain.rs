@@ -434,6 +434,12 @@ impl FrameSync {
             .vk("vkWaitForFences")
     }
 
+    /// True when the last submitted frame has completed (does not wait).
+    pub fn is_complete(&self) -> Result<bool> {
+        // SAFETY: valid fence.
+        unsafe { self.device.get_fence_status(self.fence) }.vk("vkGetFenceStatus")
+    }
+
     /// Resets the command buffer and begins it for the next frame. Call after [`FrameSync::wait`].
     pub fn begin(&self, ctx: &Arc<GpuContext>) -> Result<FrameCommands> {
         // SAFETY: the buffer is not pending (its fence was waited on).
