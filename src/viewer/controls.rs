@@ -239,6 +239,22 @@ pub fn interactive_divisor(full_frame: Option<Duration>) -> u32 {
     (ratio.sqrt().ceil() as u32).clamp(1, 8)
 }
 
+/// The next interactive frame's divisor after one at `divisor` took `frame`: coarser while
+/// above the target, finer when well below it (the gap stops it alternating; a frame's time
+/// is not quite proportional to its pixels on lavapipe, which has a fixed cost per dispatch).
+pub fn adapt_divisor(divisor: u32, frame: Duration) -> u32 {
+    let target = INTERACTIVE_FRAME_TIME.as_secs_f64();
+    let t = frame.as_secs_f64();
+    if t > 1.1 * target {
+        (divisor + 1).min(8)
+    } else if t * ((divisor as f64) / (divisor as f64 - 1.0).max(1.0)).powi(2) < 0.8 * target {
+        // One step finer would still be within the target (pixels grow by (d / (d − 1))²).
+        divisor.saturating_sub(1).max(1)
+    } else {
+        divisor
+    }
+}
+
 /// `size` divided by `divisor`, at least one pixel.
 pub fn reduced(size: (u32, u32), divisor: u32) -> (u32, u32) {
     let d = divisor.max(1);
@@ -344,6 +360,12 @@ mod tests {
         assert_eq!(interactive_divisor(Some(Duration::from_millis(150))), 2);
         assert_eq!(interactive_divisor(Some(Duration::from_secs(100))), 8);
         assert_eq!(reduced((512, 300), 2), (256, 150));
+        // 80 ms at 1/2 is above the target: 1/3; 10 ms at 1/3 would be 22.5 ms at 1/2: finer.
+        assert_eq!(adapt_divisor(2, Duration::from_millis(80)), 3);
+        assert_eq!(adapt_divisor(3, Duration::from_millis(10)), 2);
+        assert_eq!(adapt_divisor(3, Duration::from_millis(45)), 3);
+        assert_eq!(adapt_divisor(8, Duration::from_secs(1)), 8);
+        assert_eq!(adapt_divisor(2, Duration::from_millis(1)), 1);
         assert_eq!(reduced((3, 1), 4), (1, 1));
     }
 }

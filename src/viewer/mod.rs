@@ -28,7 +28,7 @@ use vkdvr::vk::surface::PresentDevice;
 use vkdvr::vk::swapchain::{screenshot_buffer, Acquired, FrameSync, PixelLayout, Swapchain, READY_TO_PRESENT};
 use vkdvr::vk::{Buffer, ContextOptions, GpuContext, ImageFit, ImageState, Validation};
 
-use controls::{interactive_divisor, reduced, windowed, OrbitCamera, ViewSettings, REFINE_AFTER};
+use controls::{adapt_divisor, interactive_divisor, reduced, windowed, OrbitCamera, ViewSettings, REFINE_AFTER};
 
 /// What `vkdvr view` was asked.
 #[derive(Debug, Clone)]
@@ -314,6 +314,11 @@ struct Viewer {
     pending: Option<Pending>,
     /// GPU time of the last full-resolution frame: sets the interactive resolution.
     last_full_gpu: Option<Duration>,
+    /// The divisor of the current interaction, adapted frame by frame; `None` between
+    /// interactions (the next starts from the full frame's time).
+    divisor: Option<u32>,
+    /// When each scripted frame was presented, for the wall time per frame.
+    presented_at: Vec<Instant>,
     /// A screenshot was asked for (`s`, or the last scripted frame).
     screenshot_asked: bool,
     screenshots_saved: u32,
@@ -367,6 +372,8 @@ impl Viewer {
             swapchain_for: None,
             pending: None,
             last_full_gpu: None,
+            divisor: None,
+            presented_at: Vec::new(),
             screenshot_asked: false,
             screenshots_saved: 0,
             resize: None,
@@ -450,6 +457,8 @@ impl Viewer {
         let gpu = stats.gpu_ns.map(Duration::from_nanos);
         if pending.divisor == 1 {
             self.last_full_gpu = gpu;
+        } else if let (Some(g), Some(d)) = (gpu, self.divisor) {
+            self.divisor = Some(adapt_divisor(d, g));
         }
         let ms = gpu.map(|g| g.as_secs_f64() * 1e3);
         let rate = gpu.filter(|g| !g.is_zero()).map(|g| stats.samples as f64 / g.as_secs_f64());
@@ -515,8 +524,11 @@ impl Viewer {
         let interactive = self.input.dragging() || self.input.refine_at.is_some();
         let divisor = match self.scale_override {
             Some(d) => d,
-            None if interactive => interactive_divisor(self.last_full_gpu),
-            None => 1,
+            None if interactive => *self.divisor.get_or_insert_with(|| interactive_divisor(self.last_full_gpu)),
+            None => {
+                self.divisor = None;
+                1
+            }
         };
         let size = reduced(full, divisor);
         let camera = self.orbit.camera();
@@ -575,6 +587,9 @@ impl Viewer {
             self.swapchain_stale = true;
         }
         self.pending = Some(Pending { size, divisor, screenshot: shot });
+        if self.scripted {
+            self.presented_at.push(Instant::now());
+        }
         Ok(true)
     }
 
@@ -583,19 +598,24 @@ impl Viewer {
     fn after_scripted_frame(&mut self, args: &ViewArgs, done: u32, total: u32) -> Result<bool> {
         if done == total {
             self.finish_pending()?;
-            let ms = self.gpu_ms.clone();
-            if !ms.is_empty() {
-                let mut sorted = ms.clone();
-                sorted.sort_by(f64::total_cmp);
+            let median = |v: &[f64]| {
+                let mut v = v.to_vec();
+                v.sort_by(f64::total_cmp);
+                v.get(v.len() / 2).copied()
+            };
+            let gpu = &self.gpu_ms;
+            let intervals: Vec<f64> = self.presented_at.windows(2).map(|w| (w[1] - w[0]).as_secs_f64() * 1e3).collect();
+            if let Some(gpu_median) = median(gpu) {
                 let size = self.window.inner_size();
+                let min = gpu.iter().copied().fold(f64::INFINITY, f64::min);
+                let max = gpu.iter().copied().fold(0.0, f64::max);
+                let wall =
+                    median(&intervals).map_or(String::new(), |w| format!("; {w:.1} ms per frame (wall, median)"));
                 println!(
-                    "{total} frames at {}x{}{}: GPU ms median {:.2}, min {:.2}, max {:.2} (the first includes shader compilation)",
+                    "{total} frames at {}x{}{}: GPU ms median {gpu_median:.2}, min {min:.2}, max {max:.2}{wall}",
                     size.width,
                     size.height,
                     self.scale_override.map_or(String::new(), |d| format!(" rendered at 1/{d}")),
-                    sorted[sorted.len() / 2],
-                    sorted[0],
-                    sorted[sorted.len() - 1]
                 );
             }
             return Ok(true);
