@@ -280,7 +280,10 @@ impl Swapchain {
     /// `buffer` for the host, then its transition to PRESENT_SRC.
     pub fn record_screenshot(&self, commands: &FrameCommands, index: u32, buffer: &Buffer) -> Result<()> {
         commands.check_recording()?;
-        let image = self.images[index as usize];
+        let image = *self
+            .images
+            .get(index as usize)
+            .ok_or_else(|| Error::InvalidFrameTarget(format!("swapchain image {index} does not exist")))?;
         let bytes = self.extent.width as u64 * self.extent.height as u64 * 4;
         if buffer.size() < bytes {
             return Err(Error::InvalidFrameTarget(format!("screenshot buffer of {} bytes < {bytes}", buffer.size())));
@@ -341,7 +344,7 @@ impl Swapchain {
         let waits =
             [vk::SemaphoreSubmitInfo::default().semaphore(sync.acquired).stage_mask(vk::PipelineStageFlags2::BLIT)];
         let signals =
-            [vk::SemaphoreSubmitInfo::default().semaphore(self.rendered[index as usize]).stage_mask(SIGNAL_STAGES)];
+            [vk::SemaphoreSubmitInfo::default().semaphore(self.rendered_semaphore(index)?).stage_mask(SIGNAL_STAGES)];
         let cmds = [vk::CommandBufferSubmitInfo::default().command_buffer(sync.cmd)];
         let submit = [vk::SubmitInfo2::default()
             .wait_semaphore_infos(&waits)
@@ -355,10 +358,17 @@ impl Swapchain {
         }
     }
 
+    fn rendered_semaphore(&self, index: u32) -> Result<vk::Semaphore> {
+        self.rendered
+            .get(index as usize)
+            .copied()
+            .ok_or_else(|| Error::InvalidFrameTarget(format!("swapchain image {index} does not exist")))
+    }
+
     /// Presents image `index` after its frame. `false`: the swapchain is out of date or
     /// suboptimal and must be recreated.
     pub fn present(&self, present: &PresentDevice, index: u32) -> Result<bool> {
-        let waits = [self.rendered[index as usize]];
+        let waits = [self.rendered_semaphore(index)?];
         let swapchains = [self.handle];
         let indices = [index];
         let info =
