@@ -13,6 +13,10 @@ pub mod memory;
 pub mod pipeline;
 pub mod query;
 pub mod record;
+#[cfg(feature = "present")]
+pub mod surface;
+#[cfg(feature = "present")]
+pub mod swapchain;
 pub mod transfer;
 
 pub use ash::vk as raw;
