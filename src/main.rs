@@ -61,8 +61,12 @@ enum TransferArg {
 enum Command {
     /// Render a scene file to PNG (8-bit) or EXR (linear float RGBA).
     Render {
-        /// The scene (TOML).
+        /// The scene (TOML), or a volume file (NRRD, MetaImage, NIfTI, .vti, raw with its
+        /// .toml-less options) or DICOM folder, rendered with --preset or --tf and a camera that
+        /// frames the volume.
         scene: PathBuf,
+        #[command(flatten)]
+        volume: VolumeSceneArgs,
         /// Output image (.png or .exr).
         #[arg(short, long, default_value = "out.png")]
         output: PathBuf,
@@ -123,7 +127,8 @@ enum Command {
     },
     /// Print what a volume file holds: format, dims, type, spacing, value range, bytes.
     Info {
-        /// NRRD (.nrrd/.nhdr), MetaImage (.mha/.mhd) or NIfTI-1 (.nii/.nii.gz).
+        /// NRRD (.nrrd/.nhdr), MetaImage (.mha/.mhd), NIfTI-1 (.nii/.nii.gz), VTK image data
+        /// (.vti), or a folder of DICOM slices.
         file: PathBuf,
     },
     /// Time scenes rendered with their plan against the same scenes with every feature
@@ -190,6 +195,135 @@ enum Command {
         #[command(flatten)]
         trace: TraceArgs,
     },
+}
+
+/// `vkdvr info --json`: what the volume file holds, as the text report says it.
+#[derive(Serialize)]
+struct InfoSummary {
+    path: PathBuf,
+    format: String,
+    encoding: String,
+    data_files: Vec<PathBuf>,
+    original_type: String,
+    stored_type: &'static str,
+    endian: Option<String>,
+    dims: [u32; 3],
+    spacing: [f64; 3],
+    value_range: [f64; 2],
+    data_bytes: u64,
+    file_bytes: u64,
+    memory_bytes: u64,
+    lossy: bool,
+    notes: Vec<String>,
+}
+
+impl InfoSummary {
+    fn new(i: &vkdvr::scene::loaders::VolumeInfo) -> Self {
+        Self {
+            path: i.path.clone(),
+            format: i.format.to_string(),
+            encoding: i.encoding.to_string(),
+            data_files: i.data_files.clone(),
+            original_type: i.original_type.to_string(),
+            stored_type: i.stored_type.name(),
+            endian: i.endian.map(|e| e.to_string()),
+            dims: i.dims,
+            spacing: i.spacing,
+            value_range: [i.value_range.0, i.value_range.1],
+            data_bytes: i.data_bytes,
+            file_bytes: i.file_bytes,
+            memory_bytes: i.memory_bytes,
+            lossy: i.lossy(),
+            notes: i.notes.clone(),
+        }
+    }
+}
+
+/// How `vkdvr render VOLUME_FILE` builds its scene (ignored for scene files, which say it all).
+#[derive(clap::Args, Clone, Default)]
+struct VolumeSceneArgs {
+    /// Transfer-function preset for a volume file (ct-bone, ct-soft-tissue, mri-head,
+    /// grayscale, viridis).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Transfer-function file for a volume file (vkdvr JSON or a ParaView colour-map preset).
+    #[arg(long, value_name = "FILE")]
+    tf: Option<PathBuf>,
+    /// Camera azimuth in degrees, about the up axis (volume files; default 30).
+    #[arg(long, allow_hyphen_values = true)]
+    azimuth: Option<f64>,
+    /// Camera elevation in degrees (volume files; default 20).
+    #[arg(long, allow_hyphen_values = true)]
+    elevation: Option<f64>,
+    /// Square image size for a volume file (default 512; --width/--height override).
+    #[arg(long)]
+    size: Option<u32>,
+}
+
+impl VolumeSceneArgs {
+    fn any(&self) -> bool {
+        self.preset.is_some()
+            || self.tf.is_some()
+            || self.azimuth.is_some()
+            || self.elevation.is_some()
+            || self.size.is_some()
+    }
+}
+
+/// True for a scene file (`.toml`); anything else is a volume file or a DICOM folder.
+fn is_scene_file(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml"))
+}
+
+/// The scene of `vkdvr render VOLUME_FILE`: the volume, the transfer function asked for, an
+/// orbit camera whose distance fits the volume's bounding sphere in the field of view.
+fn volume_scene(path: &Path, args: &VolumeSceneArgs) -> Result<Scene> {
+    let mut volume = toml::Table::new();
+    volume.insert("file".into(), path.to_string_lossy().into_owned().into());
+    let mut tf = toml::Table::new();
+    match (&args.preset, &args.tf) {
+        (Some(_), Some(_)) => anyhow::bail!("give either --preset or --tf, not both"),
+        (Some(p), None) => {
+            tf.insert("preset".into(), p.clone().into());
+        }
+        (None, Some(f)) => {
+            tf.insert("file".into(), f.to_string_lossy().into_owned().into());
+        }
+        (None, None) => anyhow::bail!(
+            "a volume file needs a transfer function: --preset NAME ({}) or --tf FILE",
+            vkdvr::scene::presets::preset_names().join(", ")
+        ),
+    }
+    let mut orbit = toml::Table::new();
+    orbit.insert("azimuth".into(), args.azimuth.unwrap_or(30.0).into());
+    orbit.insert("elevation".into(), args.elevation.unwrap_or(20.0).into());
+    let mut camera = toml::Table::new();
+    camera.insert("orbit".into(), orbit.into());
+    let size = args.size.unwrap_or(512) as i64;
+    let mut image = toml::Table::new();
+    image.insert("width".into(), size.into());
+    image.insert("height".into(), size.into());
+    let mut scene = toml::Table::new();
+    scene.insert("volume".into(), volume.into());
+    scene.insert("transfer_function".into(), tf.into());
+    scene.insert("camera".into(), camera.into());
+    scene.insert("image".into(), image.into());
+    let text = toml::to_string(&scene)?;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "volume".into());
+    let cwd = std::env::current_dir()?;
+    let scene = Scene::parse(&text, &name, &cwd, path)?;
+    // A preset in Hounsfield units on 8-bit data (or the like) leaves everything transparent:
+    // say so rather than write a background-only image without a word.
+    let (lo, hi) = scene.volume.value_range();
+    let visible = (0..=256).any(|i| scene.transfer_function.extinction_at(lo + (hi - lo) * i as f64 / 256.0) > 0.0);
+    if !visible {
+        let (tlo, thi) = scene.transfer_function.domain();
+        eprintln!(
+            "warning: the transfer function is transparent over the whole data range [{lo}, {hi}] (its points span \
+             [{tlo}, {thi}]): the image will be the background only"
+        );
+    }
+    Ok(scene)
 }
 
 /// `--trace` and `--trace-json` of `render` and `compare`.
@@ -969,8 +1103,21 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::PlanBench { scenes, runs, output, size }) => {
             plan_bench(&cli.global, &scenes, runs, &output, size)
         }
-        Some(Command::Render { scene, output, width, height, explain, path, trace }) => {
-            let scene = load_sized(&scene, width, height)?;
+        Some(Command::Render { scene, volume, output, width, height, explain, path, trace }) => {
+            let scene = if is_scene_file(&scene) {
+                anyhow::ensure!(
+                    !volume.any(),
+                    "--preset, --tf, --azimuth, --elevation and --size are for volume files; {} is a scene \
+                     file, which names its own transfer function, camera and size",
+                    scene.display()
+                );
+                load_sized(&scene, width, height)?
+            } else {
+                let mut s = volume_scene(&scene, &volume).with_context(|| format!("rendering {}", scene.display()))?;
+                s.width = width.unwrap_or(s.width);
+                s.height = height.unwrap_or(s.height);
+                s
+            };
             render_scene(&cli.global, &scene, &output, explain, path, &trace)
         }
         Some(Command::Devices) => devices(&cli.global),
@@ -988,7 +1135,11 @@ fn run(cli: Cli) -> Result<()> {
         }
         Some(Command::Info { file }) => {
             let info = vkdvr::scene::loaders::describe(&file)?;
-            print!("{info}");
+            if cli.global.json {
+                println!("{}", serde_json::to_string_pretty(&InfoSummary::new(&info))?);
+            } else {
+                print!("{info}");
+            }
             Ok(())
         }
         Some(Command::Bench { scene, runs, warmup }) => {
@@ -998,7 +1149,8 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Stress { output, reduced }) => stress(&cli.global, &output, reduced),
         Some(Command::Study(args)) => {
             let ctx = context(&cli.global)?;
-            study_cli::run(&ctx, &args).with_context(|| format!("study of {}", args.scene.display()))?;
+            study_cli::run(&ctx, &args, cli.global.json)
+                .with_context(|| format!("study of {}", args.scene.display()))?;
             report_validation(&ctx);
             Ok(())
         }

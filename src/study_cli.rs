@@ -141,7 +141,7 @@ pub fn progress_bar(quiet: bool) -> ProgressBar {
 
 /// Runs `vkdvr study`: loads the scene, measures the plan, writes the report folder, and
 /// prints where the files are and the generated observations.
-pub fn run(ctx: &Arc<GpuContext>, args: &StudyArgs) -> Result<StudyReport> {
+pub fn run(ctx: &Arc<GpuContext>, args: &StudyArgs, json: bool) -> Result<StudyReport> {
     let mut scene = Scene::load(&args.scene)?;
     if args.quantize_u8 {
         scene = quantize_u8(&scene)?;
@@ -156,6 +156,20 @@ pub fn run(ctx: &Arc<GpuContext>, args: &StudyArgs) -> Result<StudyReport> {
     })?;
     bar.finish_and_clear();
     let files = write_report(&report, &args.output)?;
+    if json {
+        let summary = serde_json::json!({
+            "scene": report.scene.name,
+            "points": report.points.len(),
+            "width": options.width,
+            "height": options.height,
+            "device": report.device.name,
+            "seconds": report.seconds,
+            "files": files,
+            "observations": report.observations,
+        });
+        println!("{}", serde_json::to_string_pretty(&summary).map_err(|e| vkdvr::Error::Unsupported(e.to_string()))?);
+        return Ok(report);
+    }
     println!(
         "study `{}`: {} points at {}x{} on {} in {:.0} s",
         report.scene.name,

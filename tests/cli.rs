@@ -252,3 +252,77 @@ fn bad_slice_sections_are_clear_errors() {
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
 }
+
+/// `vkdvr render VOLUME_FILE`: a volume file with a preset or a transfer-function file, a
+/// camera framing it, a square size; a scene file refuses the volume options; a volume without
+/// a transfer function is a clear error.
+#[test]
+fn a_volume_file_renders_without_a_scene() {
+    let volume = "../shared/data/brainsmall_128x128x84_uint8.nhdr";
+    let png = temp_path("brainsmall.png");
+    let out = vkdvr(&[
+        "--json",
+        "render",
+        volume,
+        "--tf",
+        "../shared/data/tf/brainsmall.json",
+        "--size",
+        "40",
+        "--azimuth",
+        "-30",
+        "--elevation",
+        "15",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!((summary["width"].as_u64(), summary["height"].as_u64()), (Some(40), Some(40)));
+    assert_eq!(summary["voxels"], serde_json::json!([128, 128, 84]));
+    assert!(summary["samples"].as_u64().unwrap() > 0, "{summary}");
+    // The camera frames the volume: it covers the middle of the image, not its corners.
+    let img = image::open(&png).unwrap().to_rgb8();
+    let lum = |x: u32, y: u32| img.get_pixel(x, y).0.iter().map(|&c| c as u32).sum::<u32>();
+    assert!(lum(20, 20) > lum(0, 0) + 30, "centre {} corner {}", lum(20, 20), lum(0, 0));
+    // A preset too, at --width/--height.
+    let out = vkdvr(&[
+        "render",
+        volume,
+        "--preset",
+        "mri-head",
+        "--width",
+        "24",
+        "--height",
+        "16",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(image::open(&png).unwrap().to_rgb8().dimensions(), (24, 16));
+
+    let out = vkdvr(&["render", volume, "-o", png.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("needs a transfer function: --preset NAME"), "{stderr}");
+    let out = vkdvr(&["render", "scenes/demo.toml", "--preset", "ct-bone", "-o", png.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("are for volume files"), "{stderr}");
+    // A Hounsfield preset on the stent's 8-bit values (0..32) is transparent everywhere: said,
+    // not silent.
+    let stent = "../shared/data/stent_128x128x256_uint8.nhdr";
+    let out = vkdvr(&["render", stent, "--preset", "ct-bone", "--size", "8", "-o", png.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("transparent over the whole data range"), "{stderr}");
+}
+
+/// `vkdvr info --json` is the text report as JSON.
+#[test]
+fn info_prints_json() {
+    let out = vkdvr(&["--json", "info", "../shared/data/lung1_ct_512x512x48_int16.nhdr"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(info["dims"], serde_json::json!([512, 512, 48]));
+    assert_eq!(info["stored_type"], "i16");
+    assert_eq!(info["value_range"], serde_json::json!([-1024.0, 3071.0]));
+    assert_eq!(info["spacing"][2], 5.0);
+}

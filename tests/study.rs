@@ -169,6 +169,16 @@ fn study_command_line_quick() {
     for f in study::REPORT_FILES {
         assert!(dir.join("out").join(f).is_file(), "{f} missing; {stdout}");
     }
+    // --json: the same summary as JSON.
+    let json = std::process::Command::new(env!("CARGO_BIN_EXE_vkdvr"))
+        .args(["--json", "study", scene.to_str().unwrap(), "-o", dir.join("json").to_str().unwrap(), "--quick"])
+        .args(["--steps-only", "--path", "slice", "--no-replay"])
+        .output()
+        .unwrap();
+    assert!(json.status.success(), "{}", String::from_utf8_lossy(&json.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert_eq!(summary["points"], 2, "{summary}");
+    assert_eq!(summary["files"].as_array().unwrap().len(), study::REPORT_FILES.len());
     let bad = std::process::Command::new(env!("CARGO_BIN_EXE_vkdvr"))
         .args(["study", scene.to_str().unwrap(), "-o", dir.join("bad").to_str().unwrap(), "--quick", "--runs", "0"])
         .output()
