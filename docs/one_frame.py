@@ -187,6 +187,18 @@ def main():
           "table, occupancy grid) exist only in the shader builds that use them, so the descriptor set "
           "below has only what this plan binds.")
         w("")
+        if t.get("setup"):
+            w("Before the frame, the setup submissions its preparation made (first use of a resource):")
+            w("")
+            for setup in t["setup"]:
+                gpu = f"{setup['gpu_ns'] * 1e-6:.3f} ms GPU, " if setup.get("gpu_ns") is not None else ""
+                w(f"- **{setup['what']}** ({gpu}{setup['wall_ns'] * 1e-6:.3f} ms wall): "
+                  + "; ".join(describe(c).split("\n")[0] for c in setup["commands"]
+                              if c["command"] not in ("BeginPass", "EndPass", "ResetQueryPool", "WriteTimestamp2")))
+                for c in setup["commands"]:
+                    if c["command"] == "PipelineBarrier2" and c["purpose"] not in ANNOTATIONS:
+                        sys.exit(f"no annotation for the barrier purpose `{c['purpose']}`")
+            w("")
         dispatches = sum(1 for c in t["commands"] if c["command"] == "Dispatch")
         barriers = sum(1 for c in t["commands"] if c["command"] == "PipelineBarrier2")
         w(f"{len(t['commands'])} commands: {dispatches} dispatch(es), {barriers} barrier(s).")

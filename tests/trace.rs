@@ -96,7 +96,7 @@ fn the_trace_lists_exactly_what_the_frame_recorded() {
 }
 
 /// A frame that builds a pre-integration table lists the build as a setup submission, with its
-/// own dispatch and barriers, before the frame.
+/// own dispatch and barriers, before the frame, as it lists the uploads it triggers.
 #[test]
 fn a_table_build_is_traced_as_setup_work() {
     let ctx = common::context();
@@ -107,8 +107,13 @@ fn a_table_build_is_traced_as_setup_work() {
     let settings = RenderSettings { preintegration: Some(Preintegration { resolution: 16 }), ..Default::default() };
     let first = renderer.render(&RenderPath::RayCast, &resources, &camera, &settings, 8, 8).unwrap();
     let trace = first.trace.unwrap();
-    assert_eq!(trace.setup.len(), 1);
-    let build = &trace.setup[0];
+    // The first frame also uploads what it binds on first use (the packed volume, the
+    // occupancy grid), each a setup submission of its own.
+    let tables: Vec<_> = trace.setup.iter().filter(|s| s.what.starts_with("pre-integration table")).collect();
+    assert_eq!(tables.len(), 1, "{:?}", trace.setup.iter().map(|s| &s.what).collect::<Vec<_>>());
+    assert!(trace.setup.iter().any(|s| s.what.contains("upload of neighbour-packed volume")), "{:?}", trace.setup);
+    assert!(trace.setup.iter().all(|s| s.gpu_ns.is_some() && s.wall_ns > 0));
+    let build = tables[0];
     assert!(build.what.contains("16x16"), "{}", build.what);
     assert_eq!(build.commands.iter().filter(|c| command_name(c) == "Dispatch").count(), 1);
     assert!(trace.to_string().contains("setup submission: pre-integration table 16x16"));

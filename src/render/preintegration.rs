@@ -9,8 +9,7 @@ use crate::render::resources::SceneResources;
 use crate::vk::memory::MemoryLocation;
 use crate::vk::raw as vk;
 use crate::vk::{
-    group_count, image_barrier, shaders, Access, BindingKind, ComputePipeline, Descriptor, GpuContext, Image,
-    ImageDesc, TimestampQueries,
+    group_count, image_barrier, shaders, Access, BindingKind, ComputePipeline, Descriptor, GpuContext, Image, ImageDesc,
 };
 
 /// Sub-steps per table entry: midpoint rule with exponential opacity, exact for constant
@@ -77,19 +76,12 @@ impl TableCache {
         self.builder.as_ref().map_or(0, |b| b.builds)
     }
 
-    /// The setup work of the last build, once (for a frame's trace).
-    pub fn take_last_build(&mut self) -> Option<SetupWork> {
-        self.builder.as_mut().and_then(|b| b.last_build.take())
-    }
-
-    /// The table for `key`, built (and submitted, waiting for it) if not cached; `trace`
-    /// describes the build's commands.
+    /// The table for `key`, built (and submitted, waiting for it) if not cached.
     pub fn table(
         &mut self,
         ctx: &Arc<GpuContext>,
         resources: &SceneResources,
         key: TableKey,
-        trace: bool,
     ) -> Result<&PreintegrationTable> {
         match self.tables.iter().position(|t| t.key == key) {
             Some(i) => {
@@ -101,7 +93,7 @@ impl TableCache {
                     Some(b) => b,
                     slot => slot.insert(PreintegrationBuilder::new(ctx)?),
                 };
-                let table = builder.build(resources, key, trace)?;
+                let table = builder.build(resources, key)?;
                 if self.tables.len() >= CACHED_TABLES {
                     self.tables.remove(0);
                 }
@@ -122,22 +114,8 @@ impl Default for TableCache {
 pub struct PreintegrationBuilder {
     ctx: Arc<GpuContext>,
     pipeline: ComputePipeline,
-    timestamps: Option<TimestampQueries>,
     /// Tables built so far (for tests of the rebuild policy).
     pub builds: u64,
-    /// What the last build recorded and its GPU time, until a frame takes it for its trace.
-    pub last_build: Option<SetupWork>,
-}
-
-/// A submission made while preparing a frame (a table build), for the frame's trace.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct SetupWork {
-    /// What it made.
-    pub what: String,
-    /// Its commands (empty unless traced).
-    pub commands: Vec<crate::vk::TraceCommand>,
-    /// Its GPU time.
-    pub gpu_ns: Option<u64>,
 }
 
 impl PreintegrationBuilder {
@@ -150,10 +128,10 @@ impl PreintegrationBuilder {
             &[],
             std::mem::size_of::<PreintegrationPush>() as u32,
         )?;
-        Ok(Self { ctx: ctx.clone(), pipeline, timestamps: TimestampQueries::new(ctx, 2)?, builds: 0, last_build: None })
+        Ok(Self { ctx: ctx.clone(), pipeline, builds: 0 })
     }
 
-    fn build(&mut self, resources: &SceneResources, key: TableKey, trace: bool) -> Result<PreintegrationTable> {
+    fn build(&mut self, resources: &SceneResources, key: TableKey) -> Result<PreintegrationTable> {
         let n = key.resolution;
         let desc = ImageDesc {
             image_type: vk::ImageType::TYPE_2D,
@@ -188,41 +166,34 @@ impl PreintegrationBuilder {
             std::slice::from_raw_parts(&push as *const PreintegrationPush as *const u8, std::mem::size_of_val(&push))
         };
         let pipeline = &self.pipeline;
-        let timestamps = self.timestamps.as_ref();
-        let ((), commands) = self.ctx.submit_and_wait_traced(trace, |rec| {
-            rec.begin_pass("pre-integration table");
-            if let Some(ts) = timestamps {
-                ts.reset(rec);
-                ts.write(rec, vk::PipelineStageFlags2::NONE, 0);
-            }
-            image_barrier(
-                rec,
-                "table: discard, then compute writes",
-                image.handle(),
-                vk::ImageLayout::UNDEFINED,
-                vk::ImageLayout::GENERAL,
-                Access::NONE,
-                Access::COMPUTE_STORAGE_WRITE,
-            );
-            pipeline.dispatch(rec, true, [group_count(n, 8), group_count(n, 8), 1], [8, 8, 1], bytes);
-            image_barrier(
-                rec,
-                "table: compute writes to sampled reads",
-                image.handle(),
-                vk::ImageLayout::GENERAL,
-                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-                Access::COMPUTE_STORAGE_WRITE,
-                Access::COMPUTE_SAMPLED_READ,
-            );
-            if let Some(ts) = timestamps {
-                ts.write(rec, vk::PipelineStageFlags2::COMPUTE_SHADER, 1);
-            }
-            rec.end_pass();
-            Ok(())
-        })?;
-        let gpu_ns = timestamps.map(|ts| ts.elapsed_ns(0, 1, true)).transpose()?;
+        self.ctx.submit_setup(
+            || format!("pre-integration table {n}x{n}"),
+            |rec| {
+                rec.begin_pass("pre-integration table");
+                image_barrier(
+                    rec,
+                    "table: discard, then compute writes",
+                    image.handle(),
+                    vk::ImageLayout::UNDEFINED,
+                    vk::ImageLayout::GENERAL,
+                    Access::NONE,
+                    Access::COMPUTE_STORAGE_WRITE,
+                );
+                pipeline.dispatch(rec, true, [group_count(n, 8), group_count(n, 8), 1], [8, 8, 1], bytes);
+                image_barrier(
+                    rec,
+                    "table: compute writes to sampled reads",
+                    image.handle(),
+                    vk::ImageLayout::GENERAL,
+                    vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                    Access::COMPUTE_STORAGE_WRITE,
+                    Access::COMPUTE_SAMPLED_READ,
+                );
+                rec.end_pass();
+                Ok(())
+            },
+        )?;
         self.builds += 1;
-        self.last_build = Some(SetupWork { what: format!("pre-integration table {n}x{n}"), commands, gpu_ns });
         Ok(PreintegrationTable { image, key })
     }
 }

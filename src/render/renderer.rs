@@ -28,6 +28,7 @@ use crate::render::trace::{FrameTrace, PassTiming};
 use crate::scene::{Camera, RenderSettings};
 use crate::vk::frame::{check_target, record_blit_to_target};
 use crate::vk::raw as vk;
+use crate::vk::record::SetupWork;
 use crate::vk::{
     clear_color_image, fill_buffer, group_count, storage_barrier, Access, ComputePipeline, Descriptor, FrameCommands,
     GpuContext, Image, Recorder, TargetImage, TimestampQueries,
@@ -311,8 +312,7 @@ impl Renderer {
     ) -> Result<RenderOutput> {
         let start = Instant::now();
         let frame = Frame { path, camera, settings, width, height };
-        let prepared = self.prepare(resources, &frame, ResultUse::Readback)?;
-        let setup = self.tables.take_last_build();
+        let (prepared, setup) = self.prepare_traced(resources, &frame, ResultUse::Readback)?;
         let ctx = self.ctx.clone();
         let (names, commands) =
             ctx.submit_and_wait_traced(self.tracing, |rec| self.record_prepared(rec, &prepared, &Output::Readback))?;
@@ -321,7 +321,7 @@ impl Renderer {
             path: path.name(),
             features: prepared.plan.features_on(),
             left_out: prepared.plan.features_off(),
-            setup: setup.into_iter().collect(),
+            setup: setup.clone(),
             commands,
             passes: passes.clone(),
         });
@@ -373,8 +373,7 @@ impl Renderer {
     ) -> Result<FramePlan> {
         commands.check_recording()?;
         check_target(&self.ctx, target, frame.width, frame.height)?;
-        let prepared = self.prepare(resources, frame, ResultUse::Blit)?;
-        let setup = self.tables.take_last_build();
+        let (prepared, setup) = self.prepare_traced(resources, frame, ResultUse::Blit)?;
         let ctx = self.ctx.clone();
         let mut rec = Recorder::new(&ctx, commands.handle(), self.tracing);
         let names = self.record_prepared(&mut rec, &prepared, &Output::Blit(target))?;
@@ -382,7 +381,7 @@ impl Renderer {
             path: frame.path.name(),
             features: prepared.plan.features_on(),
             left_out: prepared.plan.features_off(),
-            setup: setup.into_iter().collect(),
+            setup,
             commands: rec.take_trace(),
             passes: Vec::new(),
         });
@@ -410,6 +409,23 @@ impl Renderer {
         let (passes, gpu_ns) = self.read_timings(&self.last_passes, false)?;
         let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("no frame was recorded".into()))?;
         Ok(FrameStats { gpu_ns, samples: target.read_samples()?, passes })
+    }
+
+    /// [`Renderer::prepare`], collecting the setup submissions it makes (uploads of the
+    /// occupancy grid or the packed volume, table builds) when tracing.
+    fn prepare_traced(
+        &mut self,
+        resources: &SceneResources,
+        frame: &Frame,
+        usage: ResultUse,
+    ) -> Result<(Prepared, Vec<SetupWork>)> {
+        if !self.tracing {
+            return Ok((self.prepare(resources, frame, usage)?, Vec::new()));
+        }
+        self.ctx.begin_setup_capture();
+        let prepared = self.prepare(resources, frame, usage);
+        let setup = self.ctx.end_setup_capture();
+        Ok((prepared?, setup))
     }
 
     /// Everything on the host before recording: plan, pipeline, tables, occupancy, target,
@@ -479,7 +495,7 @@ impl Renderer {
                 step: table_step,
                 resolution: render_plan.preintegration.unwrap_or(2),
             };
-            Some(self.tables.table(&self.ctx, resources, key, self.tracing)?.image.view())
+            Some(self.tables.table(&self.ctx, resources, key)?.image.view())
         } else {
             None
         };

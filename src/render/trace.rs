@@ -5,7 +5,7 @@ use std::fmt::{self, Write as _};
 
 use serde::Serialize;
 
-use crate::render::preintegration::SetupWork;
+use crate::vk::record::SetupWork;
 use crate::vk::TraceCommand;
 
 /// GPU time of one pass of a frame, from the timestamps around it.
@@ -26,7 +26,8 @@ pub struct FrameTrace {
     pub features: Vec<&'static str>,
     /// Features the specialization left out.
     pub left_out: Vec<&'static str>,
-    /// Submissions made while preparing the frame (pre-integration table builds), before it.
+    /// Submissions made while preparing the frame (uploads of the occupancy grid or the packed
+    /// volume on first use, pre-integration table builds), before it.
     pub setup: Vec<SetupWork>,
     /// The frame's commands, in order.
     pub commands: Vec<TraceCommand>,
@@ -148,7 +149,8 @@ impl fmt::Display for FrameTrace {
         writeln!(f, "frame trace ({}; features: {})", self.path, self.features.join(", "))?;
         writeln!(f, "  left out by specialization: {}", self.left_out.join(", "))?;
         for setup in &self.setup {
-            let time = setup.gpu_ns.map_or(String::new(), |ns| format!(", {:.3} ms GPU", ns as f64 * 1e-6));
+            let gpu = setup.gpu_ns.map_or(String::new(), |ns| format!(", {:.3} ms GPU", ns as f64 * 1e-6));
+            let time = format!("{gpu}, {:.3} ms wall", setup.wall_ns as f64 * 1e-6);
             writeln!(f, "  setup submission: {}{time}", setup.what)?;
             for c in &setup.commands {
                 writeln!(f, "{}", describe(c, "    "))?;

@@ -7,7 +7,7 @@ use ash::vk;
 use crate::error::{Error, Result, VkContext};
 use crate::vk::context::GpuContext;
 use crate::vk::image::color_range;
-use crate::vk::record::{Recorder, TraceCommand};
+use crate::vk::record::{Recorder, SetupWork, TraceCommand};
 
 /// How long a submission may run before the wait gives up with an error rather than hang.
 /// Lavapipe renders big scenes slowly, so this is generous.
@@ -137,6 +137,54 @@ impl GpuContext {
     /// the host may read what they wrote (after invalidating non-coherent memory).
     pub fn submit_and_wait<T>(&self, record: impl FnOnce(&mut Recorder) -> Result<T>) -> Result<T> {
         self.submit_and_wait_traced(false, record).map(|(value, _)| value)
+    }
+
+    /// Starts collecting the setup submissions ([`GpuContext::submit_setup`]) made from now on,
+    /// traced and timed, for a frame's trace.
+    pub fn begin_setup_capture(&self) {
+        if let Ok(mut c) = self.setup_capture.lock() {
+            *c = Some(Vec::new());
+        }
+    }
+
+    /// The setup submissions since [`GpuContext::begin_setup_capture`]; stops collecting.
+    pub fn end_setup_capture(&self) -> Vec<SetupWork> {
+        self.setup_capture.lock().ok().and_then(|mut c| c.take()).unwrap_or_default()
+    }
+
+    /// Submits setup work (`what`: an upload, a table build) and waits, like
+    /// [`GpuContext::submit_and_wait`]; while a frame captures setup work, also traced and timed
+    /// with timestamps around it.
+    pub fn submit_setup<T>(
+        self: &std::sync::Arc<Self>,
+        what: impl FnOnce() -> String,
+        record: impl FnOnce(&mut Recorder) -> Result<T>,
+    ) -> Result<T> {
+        let capturing = self.setup_capture.lock().is_ok_and(|c| c.is_some());
+        if !capturing {
+            return self.submit_and_wait(record);
+        }
+        let start = std::time::Instant::now();
+        let timestamps = crate::vk::TimestampQueries::new(self, 2)?;
+        let (value, commands) = self.submit_and_wait_traced(true, |rec| {
+            if let Some(ts) = &timestamps {
+                ts.reset(rec);
+                ts.write(rec, vk::PipelineStageFlags2::NONE, 0);
+            }
+            let value = record(rec)?;
+            if let Some(ts) = &timestamps {
+                ts.write(rec, vk::PipelineStageFlags2::ALL_COMMANDS, 1);
+            }
+            Ok(value)
+        })?;
+        let gpu_ns = timestamps.as_ref().map(|ts| ts.elapsed_ns(0, 1, true)).transpose()?;
+        let work = SetupWork { what: what(), commands, gpu_ns, wall_ns: start.elapsed().as_nanos() as u64 };
+        if let Ok(mut c) = self.setup_capture.lock() {
+            if let Some(list) = c.as_mut() {
+                list.push(work);
+            }
+        }
+        Ok(value)
     }
 
     /// [`GpuContext::submit_and_wait`], also returning the description of every command

@@ -631,6 +631,8 @@ pub struct GpuContext {
     /// Debug-utils device functions (object names, command labels), when the instance has
     /// `VK_EXT_debug_utils`.
     debug_utils: Option<debug_utils::Device>,
+    /// Setup submissions collected for a frame's trace, while a renderer asks.
+    pub(crate) setup_capture: Mutex<Option<Vec<crate::vk::record::SetupWork>>>,
     /// Instance, messenger and the validation report (owned), or the host's instance; dropped
     /// after the device.
     instance: Owner,
@@ -723,6 +725,7 @@ impl GpuContext {
             pipeline_cache_path: cache_path,
             names: Mutex::new(std::collections::HashMap::new()),
             debug_utils,
+            setup_capture: Mutex::new(None),
             instance: Owner::Renderer(instance),
         });
         ctx.name_own_objects(queue, command_pool, pipeline_cache);
@@ -759,6 +762,7 @@ impl GpuContext {
         let ctx = std::sync::Arc::new(Self {
             names: Mutex::new(std::collections::HashMap::new()),
             debug_utils,
+            setup_capture: Mutex::new(None),
             device: host.device,
             submission: Mutex::new(Submission { queue: host.queue, command_pool }),
             physical: host.physical_device,

@@ -200,6 +200,20 @@ pub enum TraceCommand {
     },
 }
 
+/// A submission made outside a frame's command buffer while preparing it (an upload, a table
+/// build), for the frame's trace.
+#[derive(Debug, Clone, Serialize)]
+pub struct SetupWork {
+    /// What it made.
+    pub what: String,
+    /// Its commands.
+    pub commands: Vec<TraceCommand>,
+    /// Its GPU time (timestamps around it).
+    pub gpu_ns: Option<u64>,
+    /// Host time from recording to the fence, including host-side copies into mapped memory.
+    pub wall_ns: u64,
+}
+
 /// Records commands into one command buffer and, when tracing, describes each.
 pub struct Recorder<'a> {
     ctx: &'a GpuContext,

@@ -133,19 +133,22 @@ pub fn create_sampled_image(
             let desc = ImageDesc { tiling: vk::ImageTiling::LINEAR, location: MemoryLocation::Host, ..base };
             let mut image = Image::new(ctx, desc, what)?;
             write_linear(&mut image, bytes)?;
-            ctx.submit_and_wait(|rec| {
-                // PREINITIALIZED keeps the host-written texels through the transition.
-                image_barrier(
-                    rec,
-                    "upload: host-written linear image to sampled",
-                    image.handle(),
-                    vk::ImageLayout::PREINITIALIZED,
-                    vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-                    Access::HOST_WRITE,
-                    Access::COMPUTE_SAMPLED_READ,
-                );
-                Ok(())
-            })?;
+            ctx.submit_setup(
+                || format!("upload of {what} (direct)"),
+                |rec| {
+                    // PREINITIALIZED keeps the host-written texels through the transition.
+                    image_barrier(
+                        rec,
+                        "upload: host-written linear image to sampled",
+                        image.handle(),
+                        vk::ImageLayout::PREINITIALIZED,
+                        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                        Access::HOST_WRITE,
+                        Access::COMPUTE_SAMPLED_READ,
+                    );
+                    Ok(())
+                },
+            )?;
             Ok((image, TransferPath::Direct))
         }
         TransferPath::Staged => {
@@ -165,28 +168,31 @@ pub fn create_sampled_image(
                 &format!("staging buffer for {what}"),
             )?;
             staging.write_bytes(bytes)?;
-            ctx.submit_and_wait(|rec| {
-                image_barrier(
-                    rec,
-                    "upload: discard, then copy into",
-                    image.handle(),
-                    vk::ImageLayout::UNDEFINED,
-                    vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                    Access::NONE,
-                    Access::TRANSFER_WRITE,
-                );
-                rec.copy_buffer_to_image(staging.handle(), image.handle(), extent, bytes.len() as u64);
-                image_barrier(
-                    rec,
-                    "upload: copied image to sampled",
-                    image.handle(),
-                    vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                    vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-                    Access::TRANSFER_WRITE,
-                    Access::COMPUTE_SAMPLED_READ,
-                );
-                Ok(())
-            })?;
+            ctx.submit_setup(
+                || format!("upload of {what} (staged)"),
+                |rec| {
+                    image_barrier(
+                        rec,
+                        "upload: discard, then copy into",
+                        image.handle(),
+                        vk::ImageLayout::UNDEFINED,
+                        vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                        Access::NONE,
+                        Access::TRANSFER_WRITE,
+                    );
+                    rec.copy_buffer_to_image(staging.handle(), image.handle(), extent, bytes.len() as u64);
+                    image_barrier(
+                        rec,
+                        "upload: copied image to sampled",
+                        image.handle(),
+                        vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                        Access::TRANSFER_WRITE,
+                        Access::COMPUTE_SAMPLED_READ,
+                    );
+                    Ok(())
+                },
+            )?;
             Ok((image, TransferPath::Staged))
         }
     }
