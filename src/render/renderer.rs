@@ -157,6 +157,9 @@ pub struct FrameStats {
     pub passes: Vec<PassTiming>,
 }
 
+/// Frame targets (and slice accumulators) a renderer keeps, by size.
+const CACHED_TARGETS: usize = 2;
+
 /// Pipelines are cached by this: the path's plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 enum PipelineKey {
@@ -204,8 +207,12 @@ pub struct Renderer {
     tables: TableCache,
     /// The occupancy grid on the GPU and the `SceneResources::id` it was made for.
     occupancy: Option<(u64, Image)>,
-    target: Option<RenderTarget>,
-    accumulators: Option<Accumulators>,
+    /// Frame targets by size and use, most recently used last: a viewer alternating a reduced
+    /// and the full resolution (or a study alternating sizes) reuses both instead of
+    /// re-creating one every frame.
+    targets: Vec<RenderTarget>,
+    /// Slice accumulators, kept alike.
+    accumulators: Vec<Accumulators>,
     timestamps: Option<TimestampQueries>,
     transmittance: TransmittanceUpdate,
     unspecialized: bool,
@@ -223,8 +230,8 @@ impl Renderer {
             pipelines: HashMap::new(),
             tables: TableCache::new(),
             occupancy: None,
-            target: None,
-            accumulators: None,
+            targets: Vec::new(),
+            accumulators: Vec::new(),
             timestamps: TimestampQueries::new(ctx, 2)?,
             transmittance: TransmittanceUpdate::Compensated,
             unspecialized: false,
@@ -325,7 +332,7 @@ impl Renderer {
             commands,
             passes: passes.clone(),
         });
-        let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("render target".into()))?;
+        let target = self.targets.last().ok_or_else(|| Error::Unsupported("render target".into()))?;
         let (pixels, samples) = target.read()?;
         let readback = match &target.result {
             ResultImage::Readback(r) => r.path(),
@@ -407,7 +414,7 @@ impl Renderer {
     /// wait, but the sample counters of an unfinished frame would be read as they are).
     pub fn frame_stats(&self) -> Result<FrameStats> {
         let (passes, gpu_ns) = self.read_timings(&self.last_passes, false)?;
-        let target = self.target.as_ref().ok_or_else(|| Error::Unsupported("no frame was recorded".into()))?;
+        let target = self.targets.last().ok_or_else(|| Error::Unsupported("no frame was recorded".into()))?;
         Ok(FrameStats { gpu_ns, samples: target.read_samples()?, passes })
     }
 
@@ -499,7 +506,19 @@ impl Renderer {
         } else {
             None
         };
-        let target = RenderTarget::reuse_or_create(&self.ctx, &mut self.target, width, height, usage)?;
+        match self.targets.iter().position(|t| t.width == width && t.height == height && t.result_use() == usage) {
+            Some(i) => {
+                let t = self.targets.remove(i);
+                self.targets.push(t);
+            }
+            None => {
+                if self.targets.len() >= CACHED_TARGETS {
+                    self.targets.remove(0);
+                }
+                self.targets.push(RenderTarget::new(&self.ctx, width, height, usage)?);
+            }
+        }
+        let target = self.targets.last_mut().ok_or_else(|| Error::Unsupported("render target".into()))?;
         target.write_params(&params)?;
         target.write_features(&render_plan.feature_params(
             &resources.volume,
@@ -547,13 +566,20 @@ impl Renderer {
             FramePlan::RayCast(_) => (None, vec![(full_groups, None)], Vec::new()),
             FramePlan::Slices { variant, slabs, settings } => {
                 let compensated = variant.compensation_image();
-                if self.accumulators.as_ref().is_none_or(|a| !a.fits(width, height, settings.accumulator, compensated))
-                {
-                    self.accumulators = None;
-                    self.accumulators =
-                        Some(Accumulators::new(&self.ctx, width, height, settings.accumulator, compensated)?);
+                match self.accumulators.iter().position(|a| a.fits(width, height, settings.accumulator, compensated)) {
+                    Some(i) => {
+                        let a = self.accumulators.remove(i);
+                        self.accumulators.push(a);
+                    }
+                    None => {
+                        if self.accumulators.len() >= CACHED_TARGETS {
+                            self.accumulators.remove(0);
+                        }
+                        let a = Accumulators::new(&self.ctx, width, height, settings.accumulator, compensated)?;
+                        self.accumulators.push(a);
+                    }
                 }
-                let acc = self.accumulators.as_ref().ok_or_else(|| Error::Unsupported("slice accumulators".into()))?;
+                let acc = self.accumulators.last().ok_or_else(|| Error::Unsupported("slice accumulators".into()))?;
                 descriptors.push(Descriptor::StorageImage { binding: binding::ACCUMULATOR, view: acc.color.view() });
                 // The images the dispatches read and write (an unbound compensation image left
                 // from an earlier render is not touched).
@@ -607,7 +633,7 @@ impl Renderer {
     /// names of the passes between consecutive timestamps (timestamp `i + 1` ends pass `i`).
     fn record_prepared(&self, rec: &mut Recorder, prepared: &Prepared, output: &Output) -> Result<Vec<String>> {
         let missing = || Error::Unsupported("renderer resources".into());
-        let target = self.target.as_ref().ok_or_else(missing)?;
+        let target = self.targets.last().ok_or_else(missing)?;
         let pipeline = self.pipelines.get(&prepared.key).ok_or_else(missing)?;
         let result = target.result.image().handle();
         let counts = target.sample_counts.buffer().handle();

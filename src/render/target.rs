@@ -120,21 +120,6 @@ impl RenderTarget {
         }
     }
 
-    /// Returns the cached target if it has this size and use, else replaces it.
-    pub fn reuse_or_create<'a>(
-        ctx: &Arc<GpuContext>,
-        slot: &'a mut Option<RenderTarget>,
-        width: u32,
-        height: u32,
-        usage: ResultUse,
-    ) -> Result<&'a mut RenderTarget> {
-        if slot.as_ref().is_none_or(|t| t.width != width || t.height != height || t.result_use() != usage) {
-            *slot = None;
-            *slot = Some(RenderTarget::new(ctx, width, height, usage)?);
-        }
-        slot.as_mut().ok_or_else(|| Error::Unsupported("render target".into()))
-    }
-
     /// Writes the uniform block (host-visible; visible to the next submission).
     pub fn write_params(&mut self, params: &RenderParams) -> Result<()> {
         self.params.write_bytes(params.as_bytes())
