@@ -408,20 +408,13 @@ fn bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize) -> Resu
     let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
     let mut renderer = Renderer::new(&ctx)?;
     for _ in 0..warmup {
-        renderer.render(&RenderPath::RayCast, &resources, &scene.camera, &scene.settings, scene.width, scene.height)?;
+        render_path(&mut renderer, &RenderPath::RayCast, &resources, scene)?;
     }
     let mut gpu = Vec::new();
     let mut wall = Vec::new();
     let mut samples = 0;
     for _ in 0..runs {
-        let out = renderer.render(
-            &RenderPath::RayCast,
-            &resources,
-            &scene.camera,
-            &scene.settings,
-            scene.width,
-            scene.height,
-        )?;
+        let (out, _) = render_path(&mut renderer, &RenderPath::RayCast, &resources, scene)?;
         if let Some(ns) = out.gpu_ns {
             gpu.push(ns as f64 * 1e-6);
         }
@@ -962,14 +955,7 @@ fn plan_bench(global: &GlobalArgs, scenes: &[PathBuf], runs: usize, output: &Pat
         for round in 0..=runs {
             for (k, unspecialized) in [false, true].into_iter().enumerate() {
                 renderer.set_unspecialized(unspecialized);
-                let out = renderer.render(
-                    &RenderPath::RayCast,
-                    &resources,
-                    &scene.camera,
-                    &scene.settings,
-                    scene.width,
-                    scene.height,
-                )?;
+                let (out, _) = render_path(&mut renderer, &RenderPath::RayCast, &resources, &scene)?;
                 if round > 0 {
                     times[k].push(out.gpu_ns.map_or(out.wall.as_secs_f64() * 1e3, |ns| ns as f64 * 1e-6));
                 }

@@ -27,6 +27,24 @@ pub mod binding {
     pub const ACCUMULATOR_DEPTH: u32 = 8;
 }
 
+/// The bindings both paths' shaders have (common.glsl), with the optional pre-integration
+/// table; each path adds its own (the occupancy grid; the accumulators).
+pub fn shared_bindings(preintegrated: bool) -> Vec<(u32, crate::vk::BindingKind)> {
+    use crate::vk::BindingKind;
+    let mut b = vec![
+        (binding::VOLUME, BindingKind::SampledImage),
+        (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
+        (binding::RESULT, BindingKind::StorageImage),
+        (binding::PARAMS, BindingKind::UniformBuffer),
+        (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
+        (feature_binding::FEATURE_PARAMS, BindingKind::UniformBuffer),
+    ];
+    if preintegrated {
+        b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
+    }
+    b
+}
+
 /// Specialization constant ids (common.glsl `SPEC_*`).
 pub mod spec {
     /// `PERSPECTIVE`.

@@ -6,7 +6,7 @@
 //! [`crate::render::Renderer`].
 
 use crate::error::{Error, Result};
-use crate::render::params::{binding, feature_binding};
+use crate::render::params::{feature_binding, shared_bindings};
 use crate::render::plan::{leap_iterations, max_ray_segments, RenderPlan, LOOP_ITERATION_BUDGET, MAX_RAY_UNROLL};
 use crate::render::resources::SceneResources;
 use crate::scene::RenderSettings;
@@ -31,17 +31,7 @@ pub(crate) fn optional_bindings(plan: &RenderPlan) -> (bool, bool) {
 
 /// Bindings of raycast.comp with the optional ones the build has.
 pub(crate) fn bindings(preintegrated: bool, skipping: bool) -> Vec<(u32, BindingKind)> {
-    let mut b = vec![
-        (binding::VOLUME, BindingKind::SampledImage),
-        (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
-        (binding::RESULT, BindingKind::StorageImage),
-        (binding::PARAMS, BindingKind::UniformBuffer),
-        (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
-        (feature_binding::FEATURE_PARAMS, BindingKind::UniformBuffer),
-    ];
-    if preintegrated {
-        b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
-    }
+    let mut b = shared_bindings(preintegrated);
     if skipping {
         b.push((feature_binding::OCCUPANCY, BindingKind::SampledImage));
     }

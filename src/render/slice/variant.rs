@@ -3,7 +3,7 @@
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::render::params::{binding, feature_binding, spec, TransmittanceUpdate};
+use crate::render::params::{binding, shared_bindings, spec, TransmittanceUpdate};
 use crate::render::plan::{ModeKind, RenderPlan};
 use crate::render::resources::SceneResources;
 use crate::render::slice::{AccumulatorFormat, SliceOrder, SliceSettings};
@@ -181,18 +181,8 @@ impl SliceVariant {
 
     /// The descriptor bindings of the variant's build.
     pub fn bindings(&self) -> Vec<(u32, BindingKind)> {
-        let mut b = vec![
-            (binding::VOLUME, BindingKind::SampledImage),
-            (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
-            (binding::RESULT, BindingKind::StorageImage),
-            (binding::PARAMS, BindingKind::UniformBuffer),
-            (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
-            (binding::ACCUMULATOR, BindingKind::StorageImage),
-            (feature_binding::FEATURE_PARAMS, BindingKind::UniformBuffer),
-        ];
-        if self.table_binding() {
-            b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
-        }
+        let mut b = shared_bindings(self.table_binding());
+        b.push((binding::ACCUMULATOR, BindingKind::StorageImage));
         if self.compensation_image() {
             b.push((binding::ACCUMULATOR_DEPTH, BindingKind::StorageImage));
         }
