@@ -471,6 +471,8 @@ struct RenderSummary {
     samples: u64,
     samples_per_second: Option<f64>,
     readback: vkdvr::vk::transfer::TransferPath,
+    /// The box the volume fills: "cells" or "voxel-centres".
+    box_convention: vkdvr::scene::BoxConvention,
     output: PathBuf,
     /// The slice path's settings and slab plan (slice renders only).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -674,6 +676,7 @@ fn render_scene(
             samples: out.samples,
             samples_per_second: out.samples_per_second(),
             readback: out.readback,
+            box_convention: scene.settings.box_convention,
             output: out_path,
             slice,
         });

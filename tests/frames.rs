@@ -151,3 +151,53 @@ fn the_pipeline_cache_is_saved_and_loaded() {
     drop(ctx);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The box convention: a constant 4 × 4 × 8 slab seen along −z is `8 · 0.25` deep in cells and
+/// `7 · 0.25` between the voxel centres; both paths give the closed form of each, and the
+/// voxel-centre render is the cell render cropped to the centre box, bit for bit.
+#[test]
+fn the_box_convention_sets_the_depth_integrated() {
+    use vkdvr::scene::{BoxConvention, CropBox};
+    let ctx = common::context();
+    let volume = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
+    let color = [0.8, 0.5, 0.1];
+    let sigma = 0.9;
+    let resources = SceneResources::new(&ctx, &volume, &TransferFunction::constant(color, sigma).unwrap(), 16).unwrap();
+    // The image covers only the centre box's face (0.75 of the 1-unit-wide slab), so every
+    // pixel's ray crosses the whole depth under both conventions.
+    let camera =
+        Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.6 });
+    let base = RenderSettings {
+        step: StepSize::World(0.01),
+        early_termination: None,
+        background: [0.2, 0.3, 0.4],
+        ..RenderSettings::default()
+    };
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    for path in [RenderPath::RayCast, RenderPath::slices()] {
+        for (convention, depth) in [(BoxConvention::Cells, 2.0), (BoxConvention::VoxelCentres, 1.75)] {
+            let settings = RenderSettings { box_convention: convention, ..base.clone() };
+            let out = renderer.render(&path, &resources, &camera, &settings, 8, 8).unwrap();
+            let t = (-sigma * depth).exp();
+            for p in &out.pixels {
+                for c in 0..3 {
+                    let exact = color[c] * (1.0 - t) + t * settings.background[c];
+                    assert!((p[c] as f64 - exact).abs() < 1e-5, "{} {convention:?}: {} vs {exact}", path.name(), p[c]);
+                }
+            }
+            if convention == BoxConvention::VoxelCentres {
+                assert!(out.plan.features_on().contains(&"crop-box"));
+                let cropped = RenderSettings {
+                    crop_box: Some(CropBox {
+                        min: DVec3::new(-0.375, -0.375, -0.875),
+                        max: DVec3::new(0.375, 0.375, 0.875),
+                    }),
+                    ..base.clone()
+                };
+                let same = renderer.render(&path, &resources, &camera, &cropped, 8, 8).unwrap();
+                assert_eq!(same.pixels, out.pixels, "{}", path.name());
+            }
+        }
+    }
+    common::assert_no_validation_messages(&ctx);
+}

@@ -173,7 +173,7 @@ impl RenderPlan {
             gradient_opacity: (ea || mode == ModeKind::Additive) && settings.gradient_opacity.is_some(),
             preintegration: if ea { settings.preintegration.map(|p| p.resolution) } else { None },
             clip_planes: settings.clip_planes.len() as u32,
-            crop: settings.crop_box.is_some(),
+            crop: settings.integration_crop(&resources.volume).is_some(),
             empty_space_skipping,
             brick_size: resources.brick_grid().brick_size,
             bounded_depth: bounded_optical_depth(settings.world_step(&resources.volume)),
@@ -304,7 +304,7 @@ impl RenderPlan {
         for (slot, plane) in p.clip_planes.iter_mut().zip(&settings.clip_planes) {
             *slot = [plane.normal.x as f32, plane.normal.y as f32, plane.normal.z as f32, plane.offset as f32];
         }
-        if let Some(b) = &settings.crop_box {
+        if let Some(b) = &settings.integration_crop(volume) {
             p.crop_min = [b.min.x as f32, b.min.y as f32, b.min.z as f32, 0.0];
             p.crop_max = [b.max.x as f32, b.max.y as f32, b.max.z as f32, 0.0];
         }

@@ -38,7 +38,8 @@ use crate::error::{Error, Result};
 use crate::render::{AccumulatorFormat, SliceGeometry, SliceOrder, SliceSettings};
 use crate::scene::builtin::{self, GaussianBlob};
 use crate::scene::settings::{
-    ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading, StepSize,
+    BoxConvention, ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading,
+    StepSize,
 };
 use crate::scene::transfer_function::{ControlPoint, TransferFunction};
 use crate::scene::{Camera, Projection, Volume};
@@ -290,6 +291,9 @@ struct RenderSection {
     crop_box: Option<CropSpec>,
     /// Skip bricks the transfer function leaves empty (default true).
     empty_space_skipping: Option<bool>,
+    /// `"cells"` (default) or `"voxel-centres"` (VTK's box).
+    #[serde(rename = "box")]
+    box_convention: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -627,6 +631,16 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
         .map(|p| ClipPlane { normal: DVec3::new(p[0], p[1], p[2]), offset: p[3] })
         .collect();
     s.crop_box = r.crop_box.as_ref().map(|c| CropBox { min: DVec3::from(c.min), max: DVec3::from(c.max) });
+    s.box_convention = match r.box_convention.as_deref() {
+        None | Some("cells") => BoxConvention::Cells,
+        Some("voxel-centres") | Some("voxel-centers") => BoxConvention::VoxelCentres,
+        Some(other) => {
+            return Err(format!(
+                "box = \"{other}\": expected \"cells\" (the voxels' cells, the default) or \"voxel-centres\" (the box \
+                 spanned by the voxel centres, as VTK)"
+            ))
+        }
+    };
     if let Some(skip) = r.empty_space_skipping {
         s.empty_space_skipping = skip;
     }
@@ -704,9 +718,11 @@ mod tests {
         let s = parse(
             "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\n\
              mode = \"isosurface\"\niso = 0.5\nshading = { light = [0, 1, 0], specular = 0 }\n\
-             clip_planes = [[1, 0, 0, 0.2]]\ncrop_box = { min = [-1, -1, -1], max = [1, 1, 0.5] }\n",
+             clip_planes = [[1, 0, 0, 0.2]]\ncrop_box = { min = [-1, -1, -1], max = [1, 1, 0.5] }\n\
+             box = \"voxel-centres\"\n",
         )
         .unwrap();
+        assert_eq!(s.settings.box_convention, BoxConvention::VoxelCentres);
         assert_eq!(s.settings.mode, CompositingMode::Isosurface { value: 0.5 });
         let sh = s.settings.shading.unwrap();
         assert_eq!(sh.specular, 0.0);
@@ -762,6 +778,10 @@ mod tests {
     fn bad_scenes_name_the_problem() {
         let cases = [
             ("[volume]\nbuiltin = \"nope\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "unknown built-in"),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nbox = \"cell\"\n",
+                "expected \"cells\"",
+            ),
             ("[volume]\nbuiltin = \"constant\"\n[transfer_function]\n", "exactly one"),
             ("[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,1.5]]\n", "outside [0, 1]"),
             ("[volume]\nbuiltin = \"constant\"\nsize = 0\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "zero"),

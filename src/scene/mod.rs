@@ -13,7 +13,8 @@ pub mod volume;
 pub use camera::{intersect_box, Camera, CameraFrame, Projection, Ray};
 pub use file::Scene;
 pub use settings::{
-    ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading, StepSize,
+    BoxConvention, ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading,
+    StepSize,
 };
 pub use transfer_function::{ControlPoint, Interpolation, TransferFunction};
 pub use volume::{Volume, VoxelData, VoxelType};

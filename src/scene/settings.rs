@@ -60,6 +60,24 @@ pub struct RenderSettings {
     /// Jump over bricks the transfer function makes fully transparent (emission–absorption
     /// and additive only; the image is unchanged). Used where some brick is empty.
     pub empty_space_skipping: bool,
+    /// Which box the volume fills: the voxels' cells (the default) or the box spanned by the
+    /// voxel centres (VTK's, ParaView's and 3D Slicer's).
+    pub box_convention: BoxConvention,
+}
+
+/// The box a volume of `n` voxels of spacing `s` fills along an axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BoxConvention {
+    /// `n · s`: each voxel's cell, the physical extent the spacing implies (a CT slab of 48
+    /// slices 5 mm apart covers 240 mm), the edge voxels contributing their whole cell with
+    /// clamped values. The default.
+    #[default]
+    Cells,
+    /// `(n − 1) · s`, from the first voxel centre to the last: what VTK, ParaView and Slicer
+    /// integrate over, half a voxel less on each face. Renders as a crop box of that box
+    /// (intersected with any crop box given).
+    VoxelCentres,
 }
 
 /// How samples along a ray are combined.
@@ -186,6 +204,7 @@ impl Default for RenderSettings {
             clip_planes: Vec::new(),
             crop_box: None,
             empty_space_skipping: true,
+            box_convention: BoxConvention::Cells,
         }
     }
 }
@@ -194,6 +213,24 @@ impl Default for RenderSettings {
 pub const MAX_LUT_RESOLUTION: u32 = 1 << 16;
 
 impl RenderSettings {
+    /// The box outside which nothing is integrated: the crop box, and under
+    /// [`BoxConvention::VoxelCentres`] the voxel-centre box (intersected with the crop box).
+    /// `None`: the volume's whole cell box.
+    pub fn integration_crop(&self, volume: &crate::scene::Volume) -> Option<CropBox> {
+        match self.box_convention {
+            BoxConvention::Cells => self.crop_box,
+            BoxConvention::VoxelCentres => {
+                let (lo, hi) = volume.world_box();
+                let half = glam::DVec3::from(volume.spacing()) * 0.5;
+                let centres = CropBox { min: lo + half, max: hi - half };
+                Some(match self.crop_box {
+                    Some(c) => CropBox { min: c.min.max(centres.min), max: c.max.min(centres.max) },
+                    None => centres,
+                })
+            }
+        }
+    }
+
     /// The step in world units for `volume`.
     pub fn world_step(&self, volume: &Volume) -> f64 {
         match self.step {

@@ -295,6 +295,11 @@ pub fn run_study(
     let (w, h) = (options.width, options.height);
     let (volume, tf, camera) = (&scene.volume, &scene.transfer_function, &scene.camera);
     let background = scene.settings.background;
+    if scene.settings.box_convention != crate::scene::BoxConvention::Cells {
+        return Err(Error::InvalidSettings(
+            "the study's f64 reference integrates over the voxels' cell box: render with box = \"cells\"".into(),
+        ));
+    }
     for p in plan {
         p.settings.validate(volume)?;
         if p.settings.background != background {

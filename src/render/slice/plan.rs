@@ -137,7 +137,7 @@ pub fn plan_slices(
     let (box_min, box_max) = volume.world_box();
     // Only the part of the box inside the crop box can contribute (clip planes are left to the
     // shader). Object-aligned planes stay anchored at the volume's own voxel layers.
-    let (visible_min, visible_max) = match &settings.crop_box {
+    let (visible_min, visible_max) = match &settings.integration_crop(volume) {
         Some(crop) => (box_min.max(crop.min), box_max.min(crop.max)),
         None => (box_min, box_max),
     };
