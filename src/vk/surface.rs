@@ -2,9 +2,9 @@
 //! window's surface, and a device with `VK_KHR_swapchain` whose queue family both computes and
 //! presents to that surface.
 //!
-//! [`GpuContext::new`] makes a headless instance and device; a viewer needs the surface before
+//! [`GpuContext::new`](crate::vk::GpuContext::new) makes a headless instance and device; a viewer needs the surface before
 //! it can choose a device (a device that cannot present to it is no use), so it creates its own
-//! here and hands it to [`GpuContext::adopt`] — the renderer then runs on it like on any host's.
+//! here and hands it to [`GpuContext::adopt`](crate::vk::GpuContext::adopt) — the renderer then runs on it like on any host's.
 
 use ash::{khr, vk};
 use raw_window_handle::{RawDisplayHandle, RawWindowHandle};
