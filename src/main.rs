@@ -209,12 +209,32 @@ struct InfoSummary {
     endian: Option<String>,
     dims: [u32; 3],
     spacing: [f64; 3],
+    placement: PlacementSummary,
     value_range: [f64; 2],
     data_bytes: u64,
     file_bytes: u64,
     memory_bytes: u64,
     lossy: bool,
     notes: Vec<String>,
+}
+
+/// Where the grid lies in the file's world, for `vkdvr info --json`.
+#[derive(Serialize)]
+struct PlacementSummary {
+    /// False when the file gives none (the box centred on the origin, index axes along x, y, z).
+    from_file: bool,
+    space: vkdvr::scene::Space,
+    /// Centre of voxel (0, 0, 0) in the world.
+    origin: [f64; 3],
+    /// Unit direction of index axes i, j, k in the world.
+    axes: [[f64; 3]; 3],
+    /// The anatomical direction each index axis points to (e.g. "LPS"); null in an unnamed space.
+    orientation: Option<String>,
+    /// The cells' box (its bounds when oblique), world coordinates.
+    world_box: [[f64; 3]; 2],
+    axis_aligned: bool,
+    oblique_degrees: f64,
+    right_handed: bool,
 }
 
 impl InfoSummary {
@@ -229,6 +249,21 @@ impl InfoSummary {
             endian: i.endian.map(|e| e.to_string()),
             dims: i.dims,
             spacing: i.spacing,
+            placement: {
+                let p = &i.placement;
+                let (lo, hi) = p.world_box(i.dims, i.spacing);
+                PlacementSummary {
+                    from_file: !p.is_identity(),
+                    space: p.space,
+                    origin: p.first_voxel(i.dims, i.spacing).to_array(),
+                    axes: [p.axes.col(0).to_array(), p.axes.col(1).to_array(), p.axes.col(2).to_array()],
+                    orientation: p.orientation_code(),
+                    world_box: [lo.to_array(), hi.to_array()],
+                    axis_aligned: p.is_axis_aligned(),
+                    oblique_degrees: p.obliquity_degrees(),
+                    right_handed: p.is_right_handed(),
+                }
+            },
             value_range: [i.value_range.0, i.value_range.1],
             data_bytes: i.data_bytes,
             file_bytes: i.file_bytes,
@@ -473,6 +508,13 @@ struct RenderSummary {
     readback: vkdvr::vk::transfer::TransferPath,
     /// The box the volume fills: "cells" or "voxel-centres".
     box_convention: vkdvr::scene::BoxConvention,
+    /// The frame of the scene's coordinates: "world" (the file's placement) or "index".
+    frame: vkdvr::scene::SceneFrame,
+    /// The world's axes: "lps", "ras" or "unnamed".
+    space: vkdvr::scene::Space,
+    /// The anatomical directions the index axes of the grid as rendered point to (e.g. "LPS"; a
+    /// left-handed file's grid is rendered with one axis reversed), where the world has them.
+    orientation: Option<String>,
     output: PathBuf,
     /// The slice path's settings and slab plan (slice renders only).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -677,6 +719,9 @@ fn render_scene(
             samples_per_second: out.samples_per_second(),
             readback: out.readback,
             box_convention: scene.settings.box_convention,
+            frame: scene.frame,
+            space: scene.volume.placement().space,
+            orientation: scene.volume.placement().orientation_code(),
             output: out_path,
             slice,
         });

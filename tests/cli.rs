@@ -326,3 +326,50 @@ fn info_prints_json() {
     assert_eq!(info["value_range"], serde_json::json!([-1024.0, 3071.0]));
     assert_eq!(info["spacing"][2], 5.0);
 }
+
+/// The issue's LPS export: `info` says where the grid lies (space, world box, first voxel, axes,
+/// orientation), as text and as JSON, and the scene-less render takes it.
+#[test]
+fn info_prints_the_placement() {
+    let path = temp_path("lps-ct.nrrd");
+    let mut bytes = b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 4 2\nencoding: raw\n\
+                      space: left-posterior-superior\nspace directions: (0.78,0,0) (0,-0.78,0) (0,0,6.5)\n\
+                      space origin: (-120,80.5,-300)\n\n"
+        .to_vec();
+    bytes.extend((0..32u8).map(|v| v * 8));
+    std::fs::write(&path, bytes).unwrap();
+    let out = vkdvr(&["info", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for want in [
+        "space:     LPS",
+        "origin:    (-120, 80.5, -300)",
+        "orientation LAS",
+        "left-handed",
+        "world box: (-120.39, 77.77, -303.25) .. (-117.27, 80.89, -290.25)",
+    ] {
+        assert!(text.contains(want), "`{want}` missing from:\n{text}");
+    }
+    let out = vkdvr(&["--json", "info", path.to_str().unwrap()]);
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p = &info["placement"];
+    assert_eq!((p["space"].as_str(), p["orientation"].as_str()), (Some("lps"), Some("LAS")));
+    assert_eq!(p["axes"][1], serde_json::json!([0.0, -1.0, 0.0]));
+    assert_eq!((p["right_handed"].as_bool(), p["axis_aligned"].as_bool()), (Some(false), Some(true)));
+    let png = temp_path("lps-ct.png");
+    let out = vkdvr(&[
+        "--json",
+        "render",
+        path.to_str().unwrap(),
+        "--preset",
+        "grayscale",
+        "--size",
+        "16",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // The grid as rendered: its left-handed y reversed, so it now runs posterior.
+    assert_eq!((summary["frame"].as_str(), summary["orientation"].as_str()), (Some("world"), Some("LPS")));
+}

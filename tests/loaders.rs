@@ -5,9 +5,10 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use vkdvr::glam::{DMat3, DVec3};
 use vkdvr::scene::loaders::{self, Encoding, Endian, FileFormat, RawLayout, ScalarType};
 use vkdvr::scene::presets;
-use vkdvr::scene::{Interpolation, VoxelData, VoxelType};
+use vkdvr::scene::{Interpolation, Space, VoxelData, VoxelType};
 use vkdvr::Error;
 
 const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data");
@@ -457,7 +458,7 @@ fn nrrd_features() {
     let (v, _) = load("p2.nhdr", format!("{two}data file: slice%03d.raw 3 1 -1 2\n").as_bytes());
     assert_eq!(v.data(), &VoxelData::U8(vec![5, 6, 3, 4, 1, 2]));
 
-    // Orientation: a flipped axis is noted, the spacing is |d|.
+    // Placement: a flipped axis keeps its direction and the origin, the spacing is |d|.
     let mut flipped = String::from(
         "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 1\nencoding: raw\nspace: left-posterior-superior\n\
          space directions: (-0.5,0,0) (0,0.75,0) (0,0,3)\nspace origin: (1,2,3)\nkinds: domain domain domain\n\n",
@@ -466,11 +467,45 @@ fn nrrd_features() {
     flipped.extend_from_slice(&[1, 2, 3, 4]);
     let (v, info) = load("f.nrrd", &flipped);
     assert_eq!(v.spacing(), [0.5, 0.75, 3.0]);
-    assert!(
-        info.notes.iter().any(|n| n.contains("axis 0 runs along -left") && n.contains("mirrored")),
-        "{:?}",
-        info.notes
-    );
+    let p = v.placement();
+    assert_eq!(p.axes, DMat3::from_diagonal(DVec3::new(-1.0, 1.0, 1.0)));
+    assert_eq!((p.origin, p.space), (Some(DVec3::new(1.0, 2.0, 3.0)), Space::Lps));
+    assert_eq!(p.orientation_code().as_deref(), Some("RPS"));
+    assert_eq!(&info.placement, p);
+    assert!(info.notes.iter().any(|n| n.contains("left-handed")), "{:?}", info.notes);
+    // Rendered in the world, the voxels are reversed along x and the axis turned: the same field.
+    let (r, axis) = v.clone().right_handed();
+    assert_eq!(axis, Some(0));
+    assert_eq!(r.data(), &VoxelData::U8(vec![2, 1, 4, 3]));
+    assert_eq!(r.placement().axes, DMat3::IDENTITY);
+    for (i, j, k) in [(0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (0.3, 0.6, 0.2)] {
+        // Index coordinates -> volume frame -> world, in both volumes.
+        let q = |vol: &vkdvr::scene::Volume, i: f64, j: f64, k: f64| {
+            let s = DVec3::from(vol.spacing());
+            vol.volume_to_world().transform_point3(DVec3::new(i, j, k) * s + s * 0.5 - vol.extent() * 0.5)
+        };
+        let world = q(&v, i, j, k);
+        let back = q(&r, 1.0 - i, j, k);
+        assert!((world - back).length() < 1e-12, "{world} {back}");
+    }
+    // LAS is left-handed: its x is negated into RAS.
+    let las = String::from_utf8(flipped.clone()).unwrap().replace("left-posterior-superior", "LAS");
+    let (v, info) = load("las.nrrd", las.as_bytes());
+    assert_eq!((v.placement().space, v.placement().axes), (Space::Ras, DMat3::IDENTITY));
+    assert_eq!(v.placement().origin, Some(DVec3::new(-1.0, 2.0, 3.0)));
+    assert!(info.notes.iter().any(|n| n.contains("left-handed")), "{:?}", info.notes);
+    // Oblique directions are a rotated placement; sheared ones are refused with the angle.
+    let (c, s30) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+    let oblique = String::from_utf8(flipped.clone())
+        .unwrap()
+        .replace("(-0.5,0,0) (0,0.75,0)", &format!("({},{},0) ({},{},0)", 0.5 * c, 0.5 * s30, -0.75 * s30, 0.75 * c));
+    let (v, info) = load("oblique.nrrd", oblique.as_bytes());
+    assert!((v.spacing()[0] - 0.5).abs() < 1e-12 && (v.spacing()[1] - 0.75).abs() < 1e-12);
+    assert!((v.placement().obliquity_degrees() - 30.0).abs() < 1e-6);
+    assert!(info.notes.iter().any(|n| n.contains("oblique")), "{:?}", info.notes);
+    let sheared = String::from_utf8(flipped.clone()).unwrap().replace("(0,0.75,0)", "(0.01,0.75,0)");
+    let err = loaders::load_with_info(dir.write("sheared.nrrd", sheared.as_bytes())).unwrap_err().to_string();
+    assert!(err.contains("sheared") && err.contains("sheared.nrrd"), "{err}");
 
     // 4-D with a leading axis of size 1; 2-D.
     let mut four = b"NRRD0004\ntype: float\ndimension: 4\nsizes: 1 2 1 1\nendian: little\nencoding: raw\n\
@@ -528,8 +563,22 @@ fn metaimage_features() {
     let mut t = format!("{base}TransformMatrix = 1 0 0 0 -1 0 0 0 1\nOffset = 0 0 0\nAnatomicalOrientation = RAI\nElementDataFile = LOCAL\n")
         .into_bytes();
     t.extend_from_slice(&le);
-    let (_, info) = load("flip.mha", &t);
-    assert!(info.notes.iter().any(|n| n.contains("axis 1 runs along -y")), "{:?}", info.notes);
+    let (v, _) = load("flip.mha", &t);
+    let p = v.placement();
+    assert_eq!(p.axes, DMat3::from_diagonal(DVec3::new(1.0, -1.0, 1.0)));
+    assert_eq!((p.origin, p.space), (Some(DVec3::ZERO), Space::Lps));
+    // Rows of TransformMatrix are the axes' directions; Offset is the first voxel's centre.
+    let mut t = format!(
+        "{base}TransformMatrix = 0 1 0 -1 0 0 0 0 1
+Offset = 5 6 7
+ElementDataFile = LOCAL
+"
+    )
+    .into_bytes();
+    t.extend_from_slice(&le);
+    let (v, _) = load("turn.mha", &t);
+    assert_eq!(v.placement().axes, DMat3::from_cols(DVec3::Y, DVec3::NEG_X, DVec3::Z));
+    assert_eq!(v.placement().origin, Some(DVec3::new(5.0, 6.0, 7.0)));
 
     // LIST of slices, 2-D.
     dir.write("s0.raw", &le[..4]);
@@ -588,18 +637,18 @@ fn nifti_features() {
     let mut q = Nifti::new(ScalarType::Int16, Endian::Little);
     q.qform = 1;
     q.quatern = [0.0, 0.0, 1.0];
-    let (v, info) = load("q.nii", &[q.bytes(), values.clone()].concat());
+    let (v, _) = load("q.nii", &[q.bytes(), values.clone()].concat());
     assert_eq!(v.spacing(), [0.5, 1.5, 2.0]);
-    assert!(
-        info.notes.iter().filter(|n| n.contains("qform") && n.contains("mirrored")).count() == 2,
-        "{:?}",
-        info.notes
-    );
+    let p = v.placement();
+    assert!((p.axes.col(0) - DVec3::NEG_X).length() < 1e-12 && (p.axes.col(1) - DVec3::NEG_Y).length() < 1e-12);
+    assert_eq!((p.space, p.orientation_code().as_deref()), (Space::Ras, Some("LPS")));
     let mut s = Nifti::new(ScalarType::Int16, Endian::Little);
     s.sform = 2;
-    s.srow = [0.0, 1.5, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0];
-    let (_, info) = load("s.nii", &[s.bytes(), values.clone()].concat());
-    assert!(info.notes.iter().any(|n| n.contains("sform") && n.contains("permuted")), "{:?}", info.notes);
+    s.srow = [0.0, 1.5, 0.0, 10.0, 0.5, 0.0, 0.0, 20.0, 0.0, 0.0, 2.0, 30.0];
+    let (v, _) = load("s.nii", &[s.bytes(), values.clone()].concat());
+    assert_eq!(v.placement().axes, DMat3::from_cols(DVec3::Y, DVec3::X, DVec3::Z));
+    assert_eq!(v.placement().origin, Some(DVec3::new(10.0, 20.0, 30.0)));
+    assert!(!v.placement().is_right_handed());
 
     // 2-D and 4-D with one volume.
     let mut flat = Nifti::new(ScalarType::Int16, Endian::Little);

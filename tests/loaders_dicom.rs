@@ -7,8 +7,9 @@ use dicom_core::value::PrimitiveValue;
 use dicom_core::{DataElement, VR};
 use dicom_dictionary_std::{tags, uids};
 use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
+use vkdvr::glam::{DMat3, DVec3};
 use vkdvr::scene::loaders::{self, FileFormat, ScalarType};
-use vkdvr::scene::{Scene, VoxelData, VoxelType};
+use vkdvr::scene::{Scene, Space, VoxelData, VoxelType};
 use vkdvr::Error;
 
 /// A folder under the system's temporary directory, removed on drop.
@@ -155,7 +156,10 @@ fn shuffled_files_are_ordered_by_position() {
     let notes = info.notes.join("\n");
     assert!(notes.contains("RescaleIntercept -1024 applied (Hounsfield units): integers, exact in i16"), "{notes}");
     assert!(notes.contains("skipped 1 file(s) that are not DICOM"), "{notes}");
-    assert!(notes.contains("first voxel at (-10, 20, 10)"), "{notes}");
+    // Placed in patient space: the first slice's position, rows along +x, columns along +y.
+    let p = v.placement();
+    assert_eq!((p.origin, p.space), (Some(DVec3::new(-10.0, 20.0, 10.0)), Space::Lps));
+    assert_eq!(p.axes, DMat3::IDENTITY);
     let text = info.to_string();
     assert!(text.contains("DICOM series, 5 slices") && text.contains("4 x 3 x 5"), "{text}");
 
@@ -168,12 +172,16 @@ fn shuffled_files_are_ordered_by_position() {
         s.position = Some([0.0, 5.0 - 2.0 * k as f64, 0.0]);
         write(&coronal.join(format!("c{k}.dcm")), &s);
     }
-    let (v, info) = loaders::load_with_info(&coronal).unwrap();
+    let (v, _) = loaders::load_with_info(&coronal).unwrap();
     assert_eq!(v.spacing(), [0.5, 0.7, 2.0]);
     // Ascending along +y: the last-written slice (lowest y) comes first.
     assert_eq!(v.data().get(0), (words(2)[0] as i16 - 1024) as f64);
-    let notes = info.notes.join("\n");
-    assert!(notes.contains("-z") && notes.contains("permuted"), "{notes}");
+    // Rows run left, columns inferior, slices posterior (LPS space): orientation LIP.
+    let p = v.placement();
+    assert_eq!(p.axes.col(1), DVec3::NEG_Z);
+    assert!((p.axes.col(2) - DVec3::Y).length() < 1e-12);
+    assert_eq!(p.orientation_code().as_deref(), Some("LIP"));
+    assert_eq!(p.origin, Some(DVec3::new(0.0, 1.0, 0.0)));
 }
 
 #[test]
@@ -318,9 +326,9 @@ fn inconsistent_series_are_refused_with_the_numbers() {
             &["mm off the line through s0.dcm", "14.04 degrees: gantry tilt?"],
         ),
         (
-            "oblique",
-            Box::new(|_, s| s.orientation = [0.8, 0.6, 0.0, -0.6, 0.8, 0.0]),
-            &["oblique orientations are not supported"],
+            "sheared",
+            Box::new(|_, s| s.orientation = [1.0, 0.0, 0.0, 0.1, 0.99498744, 0.0]),
+            &["is not two orthogonal unit vectors"],
         ),
         (
             "no-position",
@@ -436,4 +444,23 @@ fn pydicom_test_files() {
     let rle = dir.join("refused/MR_small_RLE.dcm");
     let e = volume_error(loaders::load_with_info(&rle), &rle);
     assert!(e.contains("RLE lossless") && e.contains("is not supported"), "{e}");
+}
+
+/// An oblique series (rows and columns turned 36.87° about the normal) is placed, not refused.
+#[test]
+fn an_oblique_series_is_placed() {
+    let tmp = TempDir::new("oblique");
+    let dir = tmp.sub("series");
+    for k in 0..3u16 {
+        let mut s = Slice::new("1.2.3.9", 4.0 * k as f64, words(k));
+        s.orientation = [0.8, 0.6, 0.0, -0.6, 0.8, 0.0];
+        write(&dir.join(format!("s{k}.dcm")), &s);
+    }
+    let (v, info) = loaders::load_with_info(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let p = v.placement();
+    assert!((p.axes.col(0) - DVec3::new(0.8, 0.6, 0.0)).length() < 1e-12, "{p:?}");
+    assert!((p.axes.col(1) - DVec3::new(-0.6, 0.8, 0.0)).length() < 1e-12, "{p:?}");
+    assert!((p.obliquity_degrees() - 36.8699).abs() < 1e-3);
+    assert_eq!(v.spacing()[2], 4.0);
+    assert!(info.notes.iter().any(|n| n.contains("oblique")), "{:?}", info.notes);
 }

@@ -37,12 +37,14 @@ fn files_vtk_wrote_load_as_written() {
             let want = w as f32 as f64;
             assert_eq!(v.data().get(i).to_bits(), want.to_bits(), "{name} voxel {i}: {} vs {want}", v.data().get(i));
         }
+        // Placed in VTK's world: point (i, j, k) of the extent at Origin + (i, j, k) · Spacing.
         let origin = nums("origin");
-        assert!(
-            info.notes.iter().any(|n| n.contains(&format!("Origin ({}, {}, {})", origin[0], origin[1], origin[2]))),
-            "{name}: {:?}",
-            info.notes
-        );
+        let spacing = nums("spacing");
+        let header = loaders::parse_vti_header(&std::fs::read(dir().join(name)).unwrap()).unwrap();
+        let first: Vec<f64> = (0..3).map(|a| origin[a] + header.extent_start[a] as f64 * spacing[a]).collect();
+        let p = v.placement();
+        assert_eq!(p.axes, vkdvr::glam::DMat3::IDENTITY, "{name}");
+        assert_eq!(p.origin, Some(vkdvr::glam::DVec3::new(first[0], first[1], first[2])), "{name}");
         let FileFormat::VtkImageData { format } = info.format else { panic!("{name}: {:?}", info.format) };
         formats.insert(format!("{format}"));
         let compressed = name.contains("zlib");
@@ -85,8 +87,8 @@ fn edited_files_are_refused_with_the_reason() {
         (edit(&ascii, "type=\"UInt8\"", "type=\"Bit\""), "DataArray type `Bit` is not supported"),
         (edit(&ascii, "Spacing=\"0.5 0.75 2\"", "Spacing=\"0.5 0 2\""), "spacing along axis 1 is 0"),
         (
-            edit(&ascii, "Direction=\"1 0 0 0 1 0 0 0 1\"", "Direction=\"0.8 0.6 0 -0.6 0.8 0 0 0 1\""),
-            "oblique orientations are not supported",
+            edit(&ascii, "Direction=\"1 0 0 0 1 0 0 0 1\"", "Direction=\"1 0.1 0 0 1 0 0 0 1\""),
+            "sheared grids are not supported",
         ),
         (edit(&ascii, "format=\"ascii\"", "format=\"ascii\" NumberOfComponents=\"3\""), "NumberOfComponents 3"),
         (edit(&ascii, "0 255 193", "0 255"), "truncated: expected 24 values, found 23"),

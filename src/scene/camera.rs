@@ -77,14 +77,41 @@ impl Camera {
         up: DVec3,
         projection: Projection,
     ) -> Self {
-        let (az, el) = (azimuth_degrees.to_radians(), elevation_degrees.to_radians());
         let up_n = up.normalize_or_zero();
         // A reference direction orthogonal to up for azimuth 0.
         let seed = if up_n.z.abs() < 0.9 { DVec3::Z } else { DVec3::X };
-        let front = (seed - up_n * seed.dot(up_n)).normalize_or_zero();
+        Self::orbit_from(target, distance, azimuth_degrees, elevation_degrees, up, seed, projection)
+    }
+
+    /// [`Camera::orbit`] with azimuth 0 on the side of `front` (its part orthogonal to up),
+    /// positive azimuth turning towards `up × front`: for anatomical data, `front` anterior and
+    /// up superior put azimuth 0 in front of the patient's face.
+    pub fn orbit_from(
+        target: DVec3,
+        distance: f64,
+        azimuth_degrees: f64,
+        elevation_degrees: f64,
+        up: DVec3,
+        front: DVec3,
+        projection: Projection,
+    ) -> Self {
+        let (az, el) = (azimuth_degrees.to_radians(), elevation_degrees.to_radians());
+        let up_n = up.normalize_or_zero();
+        let front = (front - up_n * front.dot(up_n)).normalize_or_zero();
         let side = up_n.cross(front);
         let dir = (front * az.cos() + side * az.sin()) * el.cos() + up_n * el.sin();
         Self::look_at(target + dir * distance, target, up, projection)
+    }
+
+    /// The same camera seen through a rigid map (a rotation and a translation): eye and target
+    /// as points, up as a direction. Carries a world-space camera into the volume frame.
+    pub fn transformed(&self, map: &glam::DAffine3) -> Self {
+        Self {
+            eye: map.transform_point3(self.eye),
+            target: map.transform_point3(self.target),
+            up: map.transform_vector3(self.up),
+            ..*self
+        }
     }
 
     /// The camera frame, or an error if the camera is degenerate.

@@ -31,7 +31,7 @@
 
 use std::path::{Path, PathBuf};
 
-use glam::DVec3;
+use glam::{DAffine3, DVec3};
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
@@ -63,6 +63,28 @@ pub struct Scene {
     pub settings: RenderSettings,
     /// Settings of the slice path (the `[slice]` section; defaults when absent).
     pub slice: SliceSettings,
+    /// The frame the scene file's coordinates were given in.
+    pub frame: SceneFrame,
+    /// The map from the volume frame, in which [`Scene::camera`] and [`Scene::settings`] are
+    /// held (what both paths render in), to the frame of the scene file: the volume's placement
+    /// under [`SceneFrame::World`], the identity under [`SceneFrame::Index`].
+    pub volume_to_scene: DAffine3,
+}
+
+/// The frame of a scene file's coordinates (camera, clip planes, crop box, light): `[volume]
+/// frame = "world"` (the default) or `"index"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SceneFrame {
+    /// The volume file's world: its placement (space directions and origin, affine,
+    /// orientation and position) applied, so flipped axes are not mirrored and oblique grids lie
+    /// as the file says. Files without a placement are centred on the origin, index axes along
+    /// the world axes.
+    #[default]
+    World,
+    /// The index frame: the cell box centred on the origin, index axes as coordinate axes, the
+    /// placement ignored (the image is mirrored along an axis that the file flips).
+    Index,
 }
 
 #[derive(Debug, Deserialize)]
@@ -128,6 +150,8 @@ struct VolumeSection {
     endian: Option<String>,
     /// DICOM folders: the SeriesInstanceUID to load (default: the largest series).
     series: Option<String>,
+    /// "world" (the default: the file's placement) or "index" (the index frame).
+    frame: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -197,10 +221,10 @@ struct CameraSection {
     /// Orthographic image height in world units (default: fits the volume).
     height: Option<f64>,
     eye: Option<[f64; 3]>,
-    #[serde(default)]
-    target: [f64; 3],
-    #[serde(default = "y_up")]
-    up: [f64; 3],
+    /// Default: the centre of the volume.
+    target: Option<[f64; 3]>,
+    /// Default: superior for anatomical data in the world frame, else +y.
+    up: Option<[f64; 3]>,
     orbit: Option<OrbitSpec>,
     #[serde(default)]
     near: f64,
@@ -213,8 +237,8 @@ impl Default for CameraSection {
             fov: default_fov(),
             height: None,
             eye: None,
-            target: [0.0; 3],
-            up: y_up(),
+            target: None,
+            up: None,
             orbit: None,
             near: 0.0,
         }
@@ -226,9 +250,6 @@ fn perspective() -> String {
 }
 fn default_fov() -> f64 {
     30.0
-}
-fn y_up() -> [f64; 3] {
-    [0.0, 1.0, 0.0]
 }
 
 #[derive(Debug, Deserialize)]
@@ -359,10 +380,44 @@ impl Scene {
             return Err(fail(format!("image {width}x{height}: each side must be in 1..={MAX_IMAGE_SIDE}")));
         }
         let slice = build_slice(&file.slice).map_err(|m| fail(format!("[slice]: {m}")))?;
-        let camera = build_camera(&file.camera, &volume).map_err(|e| wrap(e, origin))?;
+        let frame = match file.volume.frame.as_deref() {
+            None | Some("world") => SceneFrame::World,
+            Some("index") => SceneFrame::Index,
+            Some(other) => {
+                return Err(fail(format!(
+                    "[volume] frame = \"{other}\": expected \"world\" (the file's placement, the default) or \"index\""
+                )))
+            }
+        };
+        // The paths render in the volume frame: a world-frame scene is carried into it by the
+        // inverse of the (right-handed) placement.
+        let (volume, volume_to_scene, space) = match frame {
+            SceneFrame::World => {
+                let (volume, _) = volume.right_handed();
+                let map = volume.volume_to_world();
+                let space = volume.placement().space;
+                (volume, map, space)
+            }
+            SceneFrame::Index => (volume, DAffine3::IDENTITY, crate::scene::Space::Unnamed),
+        };
+        let camera = build_camera(&file.camera, &volume, &volume_to_scene, space).map_err(|e| wrap(e, origin))?;
         camera.frame().map_err(|e| wrap(e, origin))?;
+        let scene_to_volume = volume_to_scene.inverse();
+        let camera = camera.transformed(&scene_to_volume);
+        let settings = settings.in_volume_frame(&volume_to_scene).map_err(|e| wrap(e, origin))?;
         settings.validate(&volume).map_err(|e| wrap(e, origin))?;
-        Ok(Self { name: name.to_string(), volume, transfer_function, camera, width, height, settings, slice })
+        Ok(Self {
+            name: name.to_string(),
+            volume,
+            transfer_function,
+            camera,
+            width,
+            height,
+            settings,
+            slice,
+            frame,
+            volume_to_scene,
+        })
     }
 
     /// The built-in demo scene.
@@ -533,15 +588,23 @@ fn build_transfer_function(t: &TransferFunctionSection, base: &Path, range: (f64
     }
 }
 
-fn build_camera(c: &CameraSection, volume: &Volume) -> Result<Camera> {
+/// The camera in the scene file's frame: targets the volume's centre unless told otherwise; for
+/// anatomical data in the world frame, up is superior and orbit azimuth 0 faces the patient.
+fn build_camera(
+    c: &CameraSection,
+    volume: &Volume,
+    volume_to_scene: &DAffine3,
+    space: crate::scene::Space,
+) -> Result<Camera> {
     let diagonal = volume.extent().length();
     let projection = match c.projection.as_str() {
         "perspective" => Projection::Perspective { fov_y_degrees: c.fov },
         "orthographic" => Projection::Orthographic { height: c.height.unwrap_or(diagonal * 1.05) },
         other => return Err(Error::InvalidCamera(format!("projection `{other}`: use perspective or orthographic"))),
     };
-    let target = DVec3::from(c.target);
-    let up = DVec3::from(c.up);
+    let target = c.target.map_or_else(|| volume_to_scene.transform_point3(DVec3::ZERO), DVec3::from);
+    let anatomy = space.anterior_superior();
+    let up = c.up.map(DVec3::from).or(anatomy.map(|(_, superior)| superior)).unwrap_or(DVec3::Y);
     let mut camera = match (&c.eye, &c.orbit) {
         (Some(_), Some(_)) => return Err(Error::InvalidCamera("give either `eye` or `orbit`, not both".into())),
         (Some(eye), None) => Camera::look_at(DVec3::from(*eye), target, up, projection),
@@ -552,7 +615,10 @@ fn build_camera(c: &CameraSection, volume: &Volume) -> Result<Camera> {
                 Projection::Perspective { fov_y_degrees } => 0.5 * diagonal / (0.5 * fov_y_degrees.to_radians()).sin(),
                 Projection::Orthographic { .. } => 2.0 * diagonal,
             });
-            Camera::orbit(target, distance, az, el, up, projection)
+            match anatomy {
+                Some((anterior, _)) => Camera::orbit_from(target, distance, az, el, up, anterior, projection),
+                None => Camera::orbit(target, distance, az, el, up, projection),
+            }
         }
     };
     camera.near = c.near;

@@ -4,6 +4,7 @@ pub mod builtin;
 pub mod camera;
 pub mod file;
 pub mod loaders;
+pub mod placement;
 pub mod presets;
 pub mod settings;
 pub mod sources;
@@ -11,7 +12,8 @@ pub mod transfer_function;
 pub mod volume;
 
 pub use camera::{intersect_box, Camera, CameraFrame, Projection, Ray};
-pub use file::Scene;
+pub use file::{Scene, SceneFrame};
+pub use placement::{Placement, Space};
 pub use settings::{
     BoxConvention, ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading,
     StepSize,

@@ -213,6 +213,55 @@ impl Default for RenderSettings {
 pub const MAX_LUT_RESOLUTION: u32 = 1 << 16;
 
 impl RenderSettings {
+    /// The same settings with their world-space geometry (clip planes, crop box, directional
+    /// light) carried into the volume frame by the inverse of `volume_to_world` (a rigid map:
+    /// see [`crate::scene::placement`]). A crop box stays a box where the map is axis-aligned;
+    /// under an oblique placement it becomes six clip planes (refused when, with the scene's
+    /// own planes, that passes [`MAX_CLIP_PLANES`]).
+    pub fn in_volume_frame(&self, volume_to_world: &glam::DAffine3) -> Result<Self> {
+        let a = volume_to_world.matrix3;
+        let t = volume_to_world.translation;
+        let to_volume = volume_to_world.inverse();
+        let mut out = self.clone();
+        // n·p <= d with p = A q + t  <=>  (Aᵀ n)·q <= d - n·t.
+        let plane = |normal: glam::DVec3, offset: f64| ClipPlane {
+            normal: a.transpose() * normal,
+            offset: offset - normal.dot(t),
+        };
+        out.clip_planes = self.clip_planes.iter().map(|p| plane(p.normal, p.offset)).collect();
+        if let Some(b) = self.crop_box {
+            let aligned = (0..3).all(|c| (0..3).filter(|&r| a.col(c)[r] != 0.0).count() == 1);
+            if aligned {
+                let p = to_volume.transform_point3(b.min);
+                let q = to_volume.transform_point3(b.max);
+                out.crop_box = Some(CropBox { min: p.min(q), max: p.max(q) });
+            } else {
+                let total = self.clip_planes.len() + 6;
+                if total > MAX_CLIP_PLANES {
+                    return Err(Error::InvalidSettings(format!(
+                        "the crop box is axis-aligned in world coordinates and this volume's grid is oblique, so it \
+                         becomes six clip planes; with the scene's {} clip plane(s) that is {total}, more than the \
+                         {MAX_CLIP_PLANES} supported",
+                        self.clip_planes.len()
+                    )));
+                }
+                out.crop_box = None;
+                for axis in 0..3 {
+                    let mut n = glam::DVec3::ZERO;
+                    n[axis] = 1.0;
+                    out.clip_planes.push(plane(n, b.max[axis]));
+                    out.clip_planes.push(plane(-n, -b.min[axis]));
+                }
+            }
+        }
+        if let Some(shading) = &mut out.shading {
+            if let Light::Directional { towards } = shading.light {
+                shading.light = Light::Directional { towards: a.transpose() * towards };
+            }
+        }
+        Ok(out)
+    }
+
     /// The box outside which nothing is integrated: the crop box, and under
     /// [`BoxConvention::VoxelCentres`] the voxel-centre box (intersected with the crop box).
     /// `None`: the volume's whole cell box.

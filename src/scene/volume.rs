@@ -10,9 +10,10 @@
 //! integers. Outside the outermost centres the value is clamped (`CLAMP_TO_EDGE`), so the half
 //! voxel next to each face is constant along the face normal.
 
-use glam::DVec3;
+use glam::{DAffine3, DVec3};
 
 use crate::error::{Error, Result};
+use crate::scene::placement::Placement;
 
 /// Largest voxel count along one axis a [`Volume`] accepts before any device is asked.
 /// Devices refuse far smaller sizes (`maxImageDimension3D`); this only keeps absurd headers
@@ -71,6 +72,37 @@ pub enum VoxelData {
 }
 
 impl VoxelData {
+    /// Reverses the voxels of a `dims` grid along `axis` (x fastest).
+    fn reverse_along(&mut self, dims: [u32; 3], axis: usize) {
+        fn reverse<T: Copy>(v: &mut [T], dims: [u32; 3], axis: usize) {
+            let (nx, ny, nz) = (dims[0] as usize, dims[1] as usize, dims[2] as usize);
+            match axis {
+                0 => v.chunks_exact_mut(nx).for_each(|row| row.reverse()),
+                1 => {
+                    for slice in v.chunks_exact_mut(nx * ny) {
+                        for y in 0..ny / 2 {
+                            let (low, high) = slice.split_at_mut((ny - 1 - y) * nx);
+                            low[y * nx..(y + 1) * nx].swap_with_slice(&mut high[..nx]);
+                        }
+                    }
+                }
+                _ => {
+                    for z in 0..nz / 2 {
+                        let plane = nx * ny;
+                        let (low, high) = v.split_at_mut((nz - 1 - z) * plane);
+                        low[z * plane..(z + 1) * plane].swap_with_slice(&mut high[..plane]);
+                    }
+                }
+            }
+        }
+        match self {
+            VoxelData::U8(v) => reverse(v, dims, axis),
+            VoxelData::U16(v) => reverse(v, dims, axis),
+            VoxelData::I16(v) => reverse(v, dims, axis),
+            VoxelData::F32(v) => reverse(v, dims, axis),
+        }
+    }
+
     /// The voxel type.
     pub fn voxel_type(&self) -> VoxelType {
         match self {
@@ -139,6 +171,7 @@ pub struct Volume {
     data: VoxelData,
     range: (f64, f64),
     name: String,
+    placement: Placement,
 }
 
 impl Volume {
@@ -178,7 +211,69 @@ impl Volume {
             }
         }
         let range = value_range(&data);
-        Ok(Self { dims, spacing, data, range, name })
+        Ok(Self { dims, spacing, data, range, name, placement: Placement::default() })
+    }
+
+    /// The same volume placed in a file's world (see [`crate::scene::placement`]). The axes
+    /// must be orthonormal (within 1e-9) and the origin finite.
+    pub fn with_placement(mut self, placement: Placement) -> Result<Self> {
+        let a = placement.axes;
+        let gram = a.transpose() * a;
+        let off = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| {
+            let expected = if i == j { 1.0 } else { 0.0 };
+            (gram.col(i)[j] - expected).abs()
+        });
+        if !a.is_finite() || off.fold(0.0, f64::max) > 1e-9 {
+            return Err(Error::InvalidVolume(format!("placement axes {a} are not orthonormal")));
+        }
+        if let Some(o) = placement.origin {
+            if !o.is_finite() {
+                return Err(Error::InvalidVolume(format!("placement origin {o} is not finite")));
+            }
+        }
+        self.placement = placement;
+        Ok(self)
+    }
+
+    /// Where the grid lies in its file's world (the default: the volume frame itself).
+    pub fn placement(&self) -> &Placement {
+        &self.placement
+    }
+
+    /// The map from the volume frame (the cell box centred on the origin, index axes as
+    /// coordinate axes) into the world of the file.
+    pub fn volume_to_world(&self) -> DAffine3 {
+        self.placement.volume_to_world(self.dims, self.spacing)
+    }
+
+    /// The same field in the same place with right-handed axes: when the placement's axes are
+    /// a reflection (`det < 0`), the voxels are reversed along one axis and that axis's
+    /// direction negated (the axis whose direction points most against its world axis, so an
+    /// axis-aligned flip becomes the identity). Returns the axis reversed, if any.
+    pub fn right_handed(mut self) -> (Self, Option<usize>) {
+        if self.placement.is_right_handed() {
+            return (self, None);
+        }
+        let axes = self.placement.axes;
+        let dominant = |c: usize| {
+            let col = axes.col(c);
+            let r = (0..3).fold(0, |best, r| if col[r].abs() > col[best].abs() { r } else { best });
+            col[r]
+        };
+        let axis = (0..3).fold(0, |best, c| if dominant(c) < dominant(best) { c } else { best });
+        let map = self.volume_to_world();
+        let s = DVec3::from(self.spacing);
+        let first = -self.extent() * 0.5 + s * 0.5;
+        let mut last = first;
+        last[axis] = -first[axis];
+        // The new first voxel is the old last one along `axis`.
+        let origin = map.transform_point3(last);
+        let mut cols = [axes.col(0), axes.col(1), axes.col(2)];
+        cols[axis] = -cols[axis];
+        self.data.reverse_along(self.dims, axis);
+        self.placement.axes = glam::DMat3::from_cols(cols[0], cols[1], cols[2]);
+        self.placement.origin = Some(origin);
+        (self, Some(axis))
     }
 
     /// A short name for reports.

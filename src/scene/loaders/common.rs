@@ -7,7 +7,10 @@ use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
+use glam::DVec3;
+
 use crate::error::{Error, Result};
+use crate::scene::placement::{grid_axes, placement_notes, Placement, Space};
 use crate::scene::volume::{check_dims, Volume, VoxelData, VoxelType};
 
 /// The most header bytes read before giving up on finding the header's end (1 MiB).
@@ -816,7 +819,13 @@ pub(crate) fn decode_scaled(
 
 /// Builds the volume, turning the model's refusals (non-finite voxels, bad spacing) into an
 /// error that names the file.
-pub(crate) fn finish(path: &Path, dims: [u32; 3], spacing: [f64; 3], data: VoxelData) -> Result<Volume> {
+pub(crate) fn finish(
+    path: &Path,
+    dims: [u32; 3],
+    spacing: [f64; 3],
+    data: VoxelData,
+    placement: Placement,
+) -> Result<Volume> {
     let name = path
         .file_name()
         .map(|n| {
@@ -830,6 +839,7 @@ pub(crate) fn finish(path: &Path, dims: [u32; 3], spacing: [f64; 3], data: Voxel
         })
         .unwrap_or_default();
     Volume::new(name, dims, spacing, data)
+        .and_then(|v| v.with_placement(placement))
         .map_err(|e| Error::VolumeFile { path: path.to_path_buf(), problem: invalid_message(&e) })
 }
 
@@ -934,82 +944,25 @@ pub(crate) fn short(v: f64) -> String {
     }
 }
 
-/// Names the space axes for orientation notes.
-pub(crate) fn axis_name(names: &[String], axis: usize) -> String {
-    names.get(axis).cloned().unwrap_or_else(|| ["x", "y", "z"].get(axis).map_or("?", |s| s).to_string())
-}
-
-/// Checks that direction vectors (one per kept axis, in space coordinates) form a scaled
-/// signed permutation; returns their lengths and orientation notes. Off-axis components up to
-/// 1e-6 of the main component are taken as rounding noise (and said so).
-pub(crate) fn axis_aligned(
+/// A grid's placement from what its file says: index-axis vectors in world coordinates (each
+/// as long as its spacing; fewer than three for 2-D data), the position of voxel `(0, 0, 0)`'s
+/// centre, and the world. Returns the spacing, the placement and notes (oblique, left-handed,
+/// rounding noise). Sheared and degenerate grids are refused.
+pub(crate) fn place(
     directions: &[[f64; 3]],
+    origin: Option<[f64; 3]>,
+    space: Space,
     what: &str,
-    space_names: &[String],
-) -> std::result::Result<(Vec<f64>, Vec<String>), String> {
-    const TOLERANCE: f64 = 1e-6;
-    let mut lengths = Vec::with_capacity(directions.len());
-    let mut notes = Vec::new();
-    let mut used: [Option<usize>; 3] = [None; 3];
-    let mut noise = 0.0f64;
-    for (axis, d) in directions.iter().enumerate() {
-        if d.iter().any(|c| !c.is_finite()) {
-            return Err(format!("{what}: the direction of axis {axis} is {d:?}, which is not finite"));
-        }
-        let (main, m) =
-            d.iter()
-                .enumerate()
-                .map(|(i, c)| (i, c.abs()))
-                .fold((0, 0.0), |best, (i, c)| if c > best.1 { (i, c) } else { best });
-        if m == 0.0 {
-            return Err(format!("{what}: the direction of axis {axis} is zero"));
-        }
-        for (i, c) in d.iter().enumerate() {
-            if i != main && c.abs() > TOLERANCE * m {
-                return Err(format!(
-                    "{what}: the direction of axis {axis} is ({}, {}, {}), not along one axis of space; oblique \
-                     orientations are not supported (resample to an axis-aligned grid first)",
-                    short(d[0]),
-                    short(d[1]),
-                    short(d[2])
-                ));
-            }
-            if i != main {
-                noise = noise.max(c.abs() / m);
-            }
-        }
-        if let Some(other) = used[main] {
-            return Err(format!(
-                "{what}: axes {other} and {axis} both run along space axis {}: the directions are degenerate",
-                axis_name(space_names, main)
-            ));
-        }
-        used[main] = Some(axis);
-        // Scaled by the largest component so that neither 1e200 nor 1e-200 over/underflows.
-        let length = m * d.iter().map(|c| (c / m) * (c / m)).sum::<f64>().sqrt();
-        if !(length.is_finite() && length > 0.0) {
-            return Err(format!("{what}: axis {axis} has length {length}, which is not a usable spacing"));
-        }
-        lengths.push(length);
-        let name = axis_name(space_names, main);
-        if d[main] < 0.0 {
-            notes.push(format!(
-                "{what}: axis {axis} runs along -{name} (component {}); the spacing is its length and the voxels \
-                 are used in index order, so the image is mirrored along that axis relative to the file's space",
-                short(d[main])
-            ));
-        }
-        if main != axis {
-            notes.push(format!(
-                "{what}: axis {axis} runs along space axis {name}: the axes are permuted relative to the file's space \
-                 and used in index order"
-            ));
+) -> std::result::Result<([f64; 3], Placement, Vec<String>), String> {
+    let (lengths, axes, mut notes) = grid_axes(directions, what)?;
+    if let Some(o) = origin {
+        if o.iter().any(|c| !c.is_finite()) {
+            return Err(format!("{what}: the origin {o:?} is not finite"));
         }
     }
-    if noise > 0.0 {
-        notes.push(format!("{what}: off-axis components up to {noise:.1e} of the main ones were ignored"));
-    }
-    Ok((lengths, notes))
+    let placement = Placement { axes, origin: origin.map(DVec3::from), space };
+    notes.extend(placement_notes(&placement, what));
+    Ok(([lengths[0], lengths[1], lengths[2]], placement, notes))
 }
 
 #[cfg(test)]
@@ -1035,22 +988,6 @@ mod tests {
         assert!(expand_pattern("s%d.raw", 1, 300, 1, 10).unwrap_err().contains("at most 10"));
         assert!(expand_pattern("s%d.raw", 1, 3, 0, 10).is_err());
         assert!(expand_pattern("s%d.raw", 3, 1, 1, 10).is_err());
-    }
-
-    #[test]
-    fn orientation_checks() {
-        let names = Vec::new();
-        let (l, notes) = axis_aligned(&[[2.0, 0.0, 0.0], [0.0, -3.0, 0.0], [0.0, 0.0, 4.0]], "d", &names).unwrap();
-        assert_eq!(l, [2.0, 3.0, 4.0]);
-        assert_eq!(notes.len(), 1);
-        assert!(notes[0].contains("-y"), "{notes:?}");
-        let (_, notes) = axis_aligned(&[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], "d", &names).unwrap();
-        assert!(notes.iter().any(|n| n.contains("permuted")));
-        let err = axis_aligned(&[[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "d", &names).unwrap_err();
-        assert!(err.contains("oblique"), "{err}");
-        let err = axis_aligned(&[[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 1.0]], "d", &names).unwrap_err();
-        assert!(err.contains("degenerate"), "{err}");
-        assert!(axis_aligned(&[[0.0; 3]], "d", &names).unwrap_err().contains("zero"));
     }
 
     #[test]

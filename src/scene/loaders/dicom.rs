@@ -22,10 +22,10 @@
 //!   numbers;
 //! - the slice spacing is the mean gap; x spacing is PixelSpacing's column spacing, y its row
 //!   spacing;
-//! - the grid must be axis-aligned in patient coordinates (the renderer has no direction matrix):
-//!   oblique orientations are refused, flips and permutations are noted and the voxels used in
-//!   index order, as for the other formats. `Volume` has no origin or direction fields, so the
-//!   origin and the cosines are only recorded in the notes.
+//! - the volume is placed in patient coordinates (LPS): index x along the row cosine, y along
+//!   the column cosine, z along the normal, voxel (0, 0, 0) at the first slice's
+//!   ImagePositionPatient; oblique series render through that placement (see
+//!   [`crate::scene::placement`]).
 //!
 //! # Values
 //!
@@ -55,10 +55,11 @@ use dicom_object::file::ReadPreamble;
 use dicom_object::{DefaultDicomObject, OpenFileOptions};
 
 use super::common::{
-    axis_aligned, expected_bytes, file_error, invalid_message, short, Encoding, Endian, ParseError, ScalarType,
+    expected_bytes, file_error, invalid_message, place, short, Encoding, Endian, ParseError, ScalarType,
 };
 use super::{FileFormat, VolumeInfo};
 use crate::error::{Error, Result};
+use crate::scene::placement::Space;
 use crate::scene::volume::{Volume, VoxelData, MAX_DIMENSION};
 
 /// The largest slice file read (256 MiB: a 16-bit 8192² slice is 128 MiB).
@@ -889,19 +890,14 @@ fn build(
         slices = keyed.into_iter().map(|(_, _, s)| s).collect();
         mean
     };
-    // Axis-aligned in patient space (LPS); flips and permutations are noted.
+    // Placed in patient space (LPS): rows of the image run along the row cosine, columns along
+    // the column cosine, slices along the normal in the order they were sorted.
     let directions = [row.map(|c| c * sx), col.map(|c| c * sy), normal.map(|c| c * sz)];
-    let (_, orientation_notes) = axis_aligned(&directions, "ImageOrientationPatient", &[]).map_err(&err)?;
+    let (_, placement, orientation_notes) =
+        place(&directions, slices[0].position, Space::Lps, "ImageOrientationPatient").map_err(&err)?;
     notes.extend(orientation_notes);
-    if let Some(p) = slices[0].position {
-        notes.push(format!(
-            "patient coordinates (LPS, mm): first voxel at {}, rows along {}, columns along {}, slices along {} \
-             (recorded here only: volumes carry no origin or direction)",
-            fmt3(p),
-            fmt3(row),
-            fmt3(col),
-            fmt3(normal)
-        ));
+    if slices[0].position.is_none() {
+        notes.push("no ImagePositionPatient: the volume is centred on the origin of patient space".into());
     }
     if first.photometric == "MONOCHROME1" {
         notes.push("MONOCHROME1 (dark means high on display): the values are used as stored, not inverted".into());
@@ -936,6 +932,7 @@ fn build(
         .unwrap_or_default();
     let spacing = [sx, sy, sz];
     let volume = Volume::new(name, dims, spacing, data)
+        .and_then(|v| v.with_placement(placement))
         .map_err(|e| Error::VolumeFile { path: origin.to_path_buf(), problem: invalid_message(&e) })?;
     let file_bytes = super::common::files_len(&slices.iter().map(|s| s.path.as_path()).collect::<Vec<_>>());
     let info = VolumeInfo {
@@ -952,6 +949,7 @@ fn build(
         }),
         dims,
         spacing,
+        placement: *volume.placement(),
         value_range: volume.value_range(),
         data_bytes,
         file_bytes,

@@ -7,18 +7,21 @@
 //! `ElementByteOrderMSB`), `CompressedData` (zlib, or gzip detected by its magic) with an
 //! optional `CompressedDataSize`, `BinaryData = False` (text), `HeaderSize` (including `-1`),
 //! `ElementDataFile` as `LOCAL`, one file, `LIST [subdim]` or a `%d` pattern, and
-//! `TransformMatrix` (alias `Rotation`, `Orientation`) when axis-aligned. Other keys, standard
+//! `TransformMatrix` (alias `Rotation`, `Orientation`) and `Offset` (alias `Origin`,
+//! `Position`) as the volume's placement in ITK's LPS world (`AnatomicalOrientation` is ignored,
+//! as ITK ignores it). Other keys, standard
 //! or user-defined, are ignored as MetaIO does; a key given twice is an error.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::common::{
-    axis_aligned, check_spacing, decode, dim_u32, expand_pattern, expected_bytes, file_error, files_len, finish, open,
+    check_spacing, decode, dim_u32, expand_pattern, expected_bytes, file_error, files_len, finish, open, place,
     read_region, resolve, ByteSkip, Encoding, Endian, ParseError, Region, ScalarType, MAX_HEADER_BYTES,
 };
 use super::{FileFormat, VolumeInfo};
 use crate::error::Result;
+use crate::scene::placement::{Placement, Space};
 use crate::scene::volume::Volume;
 
 /// Where a MetaImage header says its data is.
@@ -55,6 +58,9 @@ pub struct MetaImageHeader {
     pub dims: [u32; 3],
     /// World units per voxel along x, y, z.
     pub spacing: [f64; 3],
+    /// Where the grid lies in ITK's LPS world (`TransformMatrix`, `Offset`); the default
+    /// placement when the header gives neither.
+    pub placement: Placement,
     /// Remarks on orientation and defaults.
     pub notes: Vec<String>,
 }
@@ -293,6 +299,7 @@ fn validate(
         }
         None => notes.push("the header gives no ElementSpacing; 1 per axis is assumed".into()),
     }
+    let mut directions_from: Option<(&str, Vec<[f64; 3]>)> = None;
     let transform =
         ["TransformMatrix", "Rotation", "Orientation"].iter().filter_map(|k| get(k).map(|v| (*k, v))).next();
     if let Some((key, v)) = transform {
@@ -310,9 +317,43 @@ fn validate(
                 d
             })
             .collect();
-        let (_, orientation) = axis_aligned(&directions, key, &[])?;
-        notes.extend(orientation);
+        directions_from = Some((key, directions));
     }
+    let origin_key = ["Offset", "Origin", "Position"].iter().filter_map(|k| get(k).map(|v| (*k, v))).next();
+    let origin = match origin_key {
+        None => None,
+        Some((key, v)) => {
+            let o = numbers(v, key)?;
+            if o.len() != ndims {
+                return Err(format!("{key} has {} entries but NDims is {ndims}", o.len()));
+            }
+            let mut padded = [0.0; 3];
+            for (slot, value) in padded.iter_mut().zip(&o) {
+                *slot = *value;
+            }
+            Some(padded)
+        }
+    };
+    let placement = if directions_from.is_some() || origin.is_some() {
+        let (key, rows) = directions_from.unwrap_or_else(|| {
+            ("TransformMatrix", (0..kept).map(|a| std::array::from_fn(|c| if c == a { 1.0 } else { 0.0 })).collect())
+        });
+        // MetaIO's rows are unit directions: scale each by its spacing (after normalizing).
+        let scaled: Vec<[f64; 3]> = rows
+            .iter()
+            .enumerate()
+            .map(|(axis, r)| {
+                let n = r.iter().map(|c| c * c).sum::<f64>().sqrt();
+                let k = if n > 0.0 && n.is_finite() { spacing[axis] / n } else { 1.0 };
+                r.map(|c| c * k)
+            })
+            .collect();
+        let (_, placement, orientation) = place(&scaled, origin, Space::Lps, key)?;
+        notes.extend(orientation);
+        placement
+    } else {
+        Placement::default()
+    };
 
     let data_value = required("ElementDataFile")?;
     let first = data_value.split_whitespace().next().unwrap_or("");
@@ -363,6 +404,7 @@ fn validate(
         data_offset,
         dims,
         spacing,
+        placement,
         notes,
     })
 }
@@ -416,7 +458,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
         }
     }
     let (data, mut notes) = decode(bytes, header.element_type, endian, header.dims).map_err(&err)?;
-    let volume = finish(path, header.dims, header.spacing, data)?;
+    let volume = finish(path, header.dims, header.spacing, data, header.placement)?;
     notes.extend(header.notes.iter().cloned());
     let mut all_files: Vec<&Path> = vec![path];
     if detached {
@@ -433,6 +475,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
             .filter(|_| header.element_type.size_bytes() > 1 && header.encoding != Encoding::Ascii),
         dims: header.dims,
         spacing: header.spacing,
+        placement: *volume.placement(),
         value_range: volume.value_range(),
         data_bytes: voxels * header.element_type.size_bytes() as u64,
         file_bytes: files_len(&all_files),
@@ -470,12 +513,24 @@ mod tests {
     }
 
     #[test]
-    fn transform_must_be_axis_aligned() {
+    fn transform_and_offset_place_the_grid() {
         let h = parse(&format!("{BASE}TransformMatrix = -1 0 0 0 1 0 0 0 1\nElementDataFile = LOCAL\n")).unwrap();
-        assert!(h.notes.iter().any(|n| n.contains("-x")), "{:?}", h.notes);
-        let e = parse(&format!("{BASE}TransformMatrix = 0.8 0.6 0 -0.6 0.8 0 0 0 1\nElementDataFile = LOCAL\n"))
+        assert_eq!(h.placement.axes.col(0), glam::DVec3::NEG_X);
+        assert_eq!((h.placement.origin, h.placement.space), (None, Space::Lps));
+        assert!(h.notes.iter().any(|n| n.contains("left-handed")), "{:?}", h.notes);
+        // A rotation about z is an oblique placement; a shear is refused.
+        let h = parse(&format!(
+            "{BASE}TransformMatrix = 0.8 0.6 0 -0.6 0.8 0 0 0 1\nOffset = 1 2 3\nElementDataFile = LOCAL\n"
+        ))
+        .unwrap();
+        assert_eq!(h.placement.axes.col(0), glam::DVec3::new(0.8, 0.6, 0.0));
+        assert_eq!(h.placement.origin, Some(glam::DVec3::new(1.0, 2.0, 3.0)));
+        assert!(h.notes.iter().any(|n| n.contains("oblique")), "{:?}", h.notes);
+        let e = parse(&format!("{BASE}TransformMatrix = 0.8 0.6 0 -0.5 0.8 0 0 0 1\nElementDataFile = LOCAL\n"))
             .unwrap_err();
-        assert!(e.contains("oblique"), "{e}");
+        assert!(e.contains("sheared"), "{e}");
+        let e = parse(&format!("{BASE}Offset = 1 2\nElementDataFile = LOCAL\n")).unwrap_err();
+        assert!(e.contains("Offset has 2 entries"), "{e}");
     }
 
     #[test]

@@ -27,10 +27,13 @@
 //! plausibility check of that size against the compressed length (deflate expands at most about
 //! 1032:1).
 //!
-//! Orientation: only axis-aligned grids are accepted (diagonal or signed-permutation direction
-//! matrices). The spacing along each axis is the length of its direction vector; flips and
-//! permutations are reported in [`VolumeInfo::notes`], and the voxels are used in index order.
-//! Oblique orientations are refused with an error, never resampled silently.
+//! Placement: NRRD `space directions`/`space origin`, MetaImage `TransformMatrix`/`Offset`,
+//! NIfTI's sform or qform, VTK's `Direction`/`Origin` and DICOM's ImageOrientationPatient /
+//! ImagePositionPatient give each volume its [`Placement`] (index-axis directions, the first
+//! voxel's position, the world: LPS, RAS or unnamed); the spacing along each axis is the length
+//! of its direction vector. Flipped, permuted and oblique grids are accepted (scenes render in
+//! the file's world: [`crate::scene::SceneFrame`]); sheared grids (axes not orthogonal) are
+//! refused with the angle, never resampled silently. The voxels stay in the file's index order.
 //!
 //! Header parsers that take bytes ([`parse_nrrd_header`], [`parse_metaimage_header`],
 //! [`parse_nifti_header`]) are public so fuzzers and tools can drive them without files.
@@ -48,6 +51,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::scene::placement::Placement;
 use crate::scene::volume::{Volume, VoxelType};
 
 pub use common::{Encoding, Endian, ParseError, ScalarType, MAX_HEADER_BYTES};
@@ -139,6 +143,8 @@ pub struct VolumeInfo {
     pub dims: [u32; 3],
     /// World units per voxel along x, y, z.
     pub spacing: [f64; 3],
+    /// Where the grid lies in the file's world (the default placement when the file gives none).
+    pub placement: Placement,
     /// Smallest and largest voxel value in memory, in data units.
     pub value_range: (f64, f64),
     /// Bytes of voxel data in the file's own type, uncompressed.
@@ -200,6 +206,7 @@ impl fmt::Display for VolumeInfo {
             ny as f64 * sy,
             nz as f64 * sz
         )?;
+        write_placement(f, &self.placement, self.dims, self.spacing)?;
         writeln!(
             f,
             "type:      {} in the file, {} in memory ({})",
@@ -223,6 +230,53 @@ impl fmt::Display for VolumeInfo {
         }
         Ok(())
     }
+}
+
+fn write_placement(f: &mut fmt::Formatter<'_>, p: &Placement, dims: [u32; 3], spacing: [f64; 3]) -> fmt::Result {
+    let v = |v: glam::DVec3| format!("({}, {}, {})", round(v.x), round(v.y), round(v.z));
+    if p.is_identity() {
+        return writeln!(
+            f,
+            "placement: none in the file: the cell box is centred on the origin, index axes along x, y, z"
+        );
+    }
+    writeln!(f, "space:     {}", p.space)?;
+    let (lo, hi) = p.world_box(dims, spacing);
+    writeln!(
+        f,
+        "world box: {} .. {} (the cells' box{})",
+        v(lo),
+        v(hi),
+        if p.is_axis_aligned() { "" } else { "'s bounds" }
+    )?;
+    let origin = p.first_voxel(dims, spacing);
+    writeln!(
+        f,
+        "origin:    {} (voxel (0, 0, 0)'s centre{})",
+        v(origin),
+        if p.origin.is_none() { ", centred: the file gives no origin" } else { "" }
+    )?;
+    write!(f, "axes:      i {}, j {}, k {}", v(p.axes.col(0)), v(p.axes.col(1)), v(p.axes.col(2)))?;
+    if let Some(code) = p.orientation_code() {
+        write!(f, "; orientation {code} (the directions i, j, k point to)")?;
+    }
+    if !p.is_axis_aligned() {
+        write!(f, "; oblique, {:.2}° from the nearest axes", p.obliquity_degrees())?;
+    }
+    if !p.is_right_handed() {
+        write!(f, "; left-handed (rendered with one axis reversed)")?;
+    }
+    writeln!(f)
+}
+
+/// A coordinate for printing: twelve significant digits, so 0.1 + 0.2 prints as 0.3.
+fn round(x: f64) -> f64 {
+    if x == 0.0 || !x.is_finite() {
+        return x + 0.0;
+    }
+    let digits = 12 - x.abs().log10().ceil() as i32;
+    let scale = 10f64.powi(digits.clamp(-300, 300));
+    (x * scale).round() / scale + 0.0
 }
 
 /// Which loader a path goes to.

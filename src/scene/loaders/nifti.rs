@@ -4,20 +4,22 @@
 //! The byte order is detected from `sizeof_hdr` (348). Supported datatypes: uint8, int8, int16,
 //! uint16, int32, uint32, int64, uint64, float32, float64. Spacing comes from `pixdim[1..3]`;
 //! data starts at `vox_offset`; `scl_slope`/`scl_inter` are applied (a slope of 0 means no
-//! scaling, as the standard says; anything but the identity gives f32 voxels). The qform and
-//! sform, when their codes are non-zero, must be axis-aligned: flips and permutations are
-//! noted, oblique orientations refused. 4-D and higher data is accepted only when the extra
+//! scaling, as the standard says; anything but the identity gives f32 voxels). The sform (when
+//! its code is non-zero, else the qform) places the volume in the RAS world, flipped, permuted
+//! or oblique (sheared affines are refused); with neither the voxels keep the default placement.
+//! 4-D and higher data is accepted only when the extra
 //! dimensions have size 1.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::common::{
-    axis_aligned, check_spacing, decode, decode_scaled, expected_bytes, file_error, files_len, finish, open,
-    read_region, ByteSkip, Encoding, Endian, ParseError, Region, ScalarType,
+    check_spacing, decode, decode_scaled, expected_bytes, file_error, files_len, finish, open, place, read_region,
+    ByteSkip, Encoding, Endian, ParseError, Region, ScalarType,
 };
 use super::{FileFormat, VolumeInfo};
 use crate::error::Result;
+use crate::scene::placement::{Placement, Space};
 use crate::scene::volume::Volume;
 
 /// Size of a NIfTI-1 header.
@@ -50,6 +52,8 @@ pub struct NiftiHeader {
     pub dims: [u32; 3],
     /// World units per voxel along x, y, z.
     pub spacing: [f64; 3],
+    /// Where the grid lies in the RAS world (the sform, else the qform, else the default).
+    pub placement: Placement,
     /// Remarks on orientation, units, scaling and defaults.
     pub notes: Vec<String>,
 }
@@ -265,18 +269,10 @@ fn parse(bytes: &[u8]) -> std::result::Result<NiftiHeader, String> {
         Some((scl_slope, scl_inter))
     };
 
+    // The affine as nibabel and ITK choose it: the sform when its code is set, else the qform;
+    // neither leaves the default placement (index order, centred).
     let qfac = if pixdim[0] < 0.0 { -1.0 } else { 1.0 };
-    if qform_code > 0 {
-        let b = r.f32(256) as f64;
-        let c = r.f32(260) as f64;
-        let d = r.f32(264) as f64;
-        if ![b, c, d].iter().all(|v| v.is_finite()) {
-            return Err("qform: the quaternion is not finite".into());
-        }
-        let directions = qform_directions(b, c, d, [spacing[0], spacing[1], spacing[2]], qfac);
-        let (_, orientation) = axis_aligned(&directions[..ndim.min(3)], "qform", &[])?;
-        notes.extend(orientation);
-    }
+    let mut placement = Placement::default();
     if sform_code > 0 {
         let mut rows = [[0f64; 4]; 3];
         for (i, row) in rows.iter_mut().enumerate() {
@@ -285,19 +281,36 @@ fn parse(bytes: &[u8]) -> std::result::Result<NiftiHeader, String> {
             }
         }
         let directions: Vec<[f64; 3]> = (0..ndim.min(3)).map(|j| [rows[0][j], rows[1][j], rows[2][j]]).collect();
-        let (lengths, orientation) = axis_aligned(&directions, "sform", &[])?;
-        for (axis, len) in lengths.iter().enumerate() {
+        let origin = [rows[0][3], rows[1][3], rows[2][3]];
+        let (lengths, placed, orientation) = place(&directions, Some(origin), Space::Ras, "sform")?;
+        for (axis, len) in lengths.iter().enumerate().take(ndim.min(3)) {
             if (len - spacing[axis]).abs() > 1e-4 * spacing[axis].max(*len) {
                 notes.push(format!(
-                    "sform: axis {axis} has length {len} but pixdim gives {}; the pixdim spacing is used",
+                    "sform: axis {axis} has length {len} but pixdim gives {}; the sform's spacing is used",
                     spacing[axis]
                 ));
             }
+            spacing[axis] = *len;
         }
+        if qform_code > 0 {
+            notes.push("both sform and qform are set: the sform places the volume (as nibabel and ITK)".into());
+        }
+        placement = placed;
         notes.extend(orientation);
-    }
-    if qform_code <= 0 && sform_code <= 0 {
-        notes.push("no orientation (qform_code and sform_code are 0): voxels used in index order".into());
+    } else if qform_code > 0 {
+        let b = r.f32(256) as f64;
+        let c = r.f32(260) as f64;
+        let d = r.f32(264) as f64;
+        let origin = [r.f32(268) as f64, r.f32(272) as f64, r.f32(276) as f64];
+        if ![b, c, d].iter().all(|v| v.is_finite()) {
+            return Err("qform: the quaternion is not finite".into());
+        }
+        let directions = qform_directions(b, c, d, [spacing[0], spacing[1], spacing[2]], qfac);
+        let (_, placed, orientation) = place(&directions[..ndim.min(3)], Some(origin), Space::Ras, "qform")?;
+        placement = placed;
+        notes.extend(orientation);
+    } else {
+        notes.push("no orientation (qform_code and sform_code are 0): voxels used in index order, centred".into());
     }
 
     Ok(NiftiHeader {
@@ -313,6 +326,7 @@ fn parse(bytes: &[u8]) -> std::result::Result<NiftiHeader, String> {
         description,
         dims,
         spacing,
+        placement,
         notes,
     })
 }
@@ -410,7 +424,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
         None => decode(bytes, header.scalar_type, header.endian, header.dims),
     }
     .map_err(&err)?;
-    let volume = finish(path, header.dims, header.spacing, data)?;
+    let volume = finish(path, header.dims, header.spacing, data, header.placement)?;
     notes.extend(header.notes.iter().cloned());
     if !header.description.is_empty() {
         notes.push(format!("description: {}", header.description));
@@ -429,6 +443,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
         endian: Some(header.endian).filter(|_| header.scalar_type.size_bytes() > 1),
         dims: header.dims,
         spacing: header.spacing,
+        placement: *volume.placement(),
         value_range: volume.value_range(),
         data_bytes: header.data_bytes(),
         file_bytes: files_len(&all_files),
@@ -481,14 +496,20 @@ mod tests {
         // Identity, a 180° turn about z (flips x and y), and 90° about z (a permutation).
         let d = qform_directions(0.0, 0.0, 0.0, [1.0, 2.0, 3.0], 1.0);
         assert_eq!(d, [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]]);
+        // 180° about z with qfac -1: x and y reversed, z too: left-handed.
         let d = qform_directions(0.0, 0.0, 1.0, [1.0, 1.0, 1.0], -1.0);
-        let (_, notes) = axis_aligned(&d, "qform", &[]).unwrap();
-        assert_eq!(notes.len(), 3, "{notes:?}");
+        assert_eq!(d, [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]);
+        let (_, p, notes) = place(&d, None, Space::Ras, "qform").unwrap();
+        assert!(!p.is_right_handed() && p.is_axis_aligned(), "{p:?}");
+        assert!(notes.iter().any(|n| n.contains("left-handed")), "{notes:?}");
+        // 90° about z: a permutation; 23° about z: an oblique placement, no longer refused.
         let s = std::f64::consts::FRAC_1_SQRT_2;
         let d = qform_directions(0.0, 0.0, s, [1.0, 1.0, 1.0], 1.0);
-        assert!(axis_aligned(&d, "qform", &[]).unwrap().1.iter().any(|n| n.contains("permuted")));
+        let (_, p, _) = place(&d, None, Space::Ras, "qform").unwrap();
+        assert_eq!(p.orientation_code().as_deref(), Some("ALS"));
         let d = qform_directions(0.0, 0.0, 0.2, [1.0, 1.0, 1.0], 1.0);
-        assert!(axis_aligned(&d, "qform", &[]).unwrap_err().contains("oblique"));
+        let (_, p, _) = place(&d, None, Space::Ras, "qform").unwrap();
+        assert!((p.obliquity_degrees() - 2.0 * 0.2f64.asin().to_degrees()).abs() < 1e-9, "{p:?}");
     }
 
     #[test]

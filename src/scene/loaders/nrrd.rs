@@ -3,12 +3,13 @@
 //! Supported: attached (`.nrrd`) and detached (`.nhdr`) headers, `data file:` with a single
 //! name (relative to the header), `LIST [subdim]` or a printf-style pattern
 //! (`slice%03d.raw 1 48 1 [subdim]`); encodings `raw`, `gzip`/`gz`, `ascii`/`text`/`txt` and
-//! `hex`; both byte orders; every scalar type and its NRRD spellings; `spacings` or axis-aligned
-//! `space directions`; `byte skip` (including `-1` for raw data) and `line skip`; dimension 2
+//! `hex`; both byte orders; every scalar type and its NRRD spellings; `spacings`, or `space
+//! directions` (any orthogonal grid: flipped, permuted or oblique) with `space origin` and `space`
+//! giving the volume's placement ([`crate::scene::placement`]); `byte skip` (including `-1` for raw data) and `line skip`; dimension 2
 //! (one slice), 3, or 4 when the first or last axis has size 1.
 //!
 //! Every field of the NRRD0005 specification is recognised; fields this loader does not use
-//! (`kinds`, `space origin`, `labels`, …) are checked for their axis count where they have one,
+//! (`kinds`, `labels`, `units`, …) are checked for their axis count where they have one,
 //! then ignored. An unknown field is an error (a misspelt `endain:` must not be ignored
 //! silently); `key:=value` pairs are kept in [`NrrdHeader::key_values`].
 
@@ -16,11 +17,12 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::common::{
-    axis_aligned, check_spacing, decode, dim_u32, expand_pattern, expected_bytes, file_error, files_len, finish, open,
+    check_spacing, decode, dim_u32, expand_pattern, expected_bytes, file_error, files_len, finish, open, place,
     read_region, resolve, ByteSkip, Encoding, Endian, ParseError, Region, ScalarType, MAX_HEADER_BYTES,
 };
 use super::{FileFormat, VolumeInfo};
 use crate::error::Result;
+use crate::scene::placement::{Placement, Space};
 use crate::scene::volume::Volume;
 
 /// Where a NRRD header says its data is.
@@ -69,6 +71,9 @@ pub struct NrrdHeader {
     pub dims: [u32; 3],
     /// World units per voxel along x, y, z.
     pub spacing: [f64; 3],
+    /// Where the grid lies in the header's space (`space directions`, `space origin`); the
+    /// default placement with `spacings` or no spacing at all.
+    pub placement: Placement,
     /// Remarks on orientation, defaults and dropped axes.
     pub notes: Vec<String>,
 }
@@ -167,13 +172,22 @@ fn parse_vectors(value: &str, field: &str) -> std::result::Result<Vec<Option<Vec
     Ok(out)
 }
 
-fn space_axis_names(space: &str) -> std::result::Result<(Vec<String>, usize), String> {
-    let names = |a: &str, b: &str, c: &str| vec![a.to_string(), b.to_string(), c.to_string()];
+/// A NRRD space: its world, the world axis to negate for a left-handed space (LAS becomes RAS,
+/// `3D-left-handed` a right-handed set), and its dimension.
+struct NrrdSpace {
+    world: Space,
+    negate: Option<usize>,
+    dimension: usize,
+}
+
+fn nrrd_space(space: &str) -> std::result::Result<NrrdSpace, String> {
+    let named = |world, negate| NrrdSpace { world, negate, dimension: 3 };
     Ok(match space.to_ascii_lowercase().as_str() {
-        "right-anterior-superior" | "ras" => (names("right", "anterior", "superior"), 3),
-        "left-anterior-superior" | "las" => (names("left", "anterior", "superior"), 3),
-        "left-posterior-superior" | "lps" => (names("left", "posterior", "superior"), 3),
-        "scanner-xyz" | "3d-right-handed" | "3d-left-handed" => (Vec::new(), 3),
+        "right-anterior-superior" | "ras" => named(Space::Ras, None),
+        "left-anterior-superior" | "las" => named(Space::Ras, Some(0)),
+        "left-posterior-superior" | "lps" => named(Space::Lps, None),
+        "scanner-xyz" | "3d-right-handed" => named(Space::Unnamed, None),
+        "3d-left-handed" => named(Space::Unnamed, Some(2)),
         "right-anterior-superior-time"
         | "rast"
         | "left-anterior-superior-time"
@@ -411,12 +425,12 @@ fn validate(
     expected_bytes(dims, scalar_type)?;
 
     // Spacing and orientation.
-    let space_names = match fields.get("space") {
+    let space = match fields.get("space") {
         Some(s) => {
             if fields.get("space dimension").is_some() {
                 return Err("both `space` and `space dimension` are given; NRRD allows only one".into());
             }
-            Some(space_axis_names(s)?)
+            Some(nrrd_space(s)?)
         }
         None => match fields.get("space dimension") {
             Some(v) => {
@@ -424,12 +438,34 @@ fn validate(
                 if !(1..=3).contains(&n) {
                     return Err(format!("space dimension {n} is not supported (1 to 3)"));
                 }
-                Some((Vec::new(), n))
+                Some(NrrdSpace { world: Space::Unnamed, negate: None, dimension: n })
             }
             None => None,
         },
     };
+    let origin = match fields.get("space origin") {
+        None => None,
+        Some(v) => {
+            let space = space.as_ref().ok_or("`space origin` needs a `space` or `space dimension` field")?;
+            let vectors = parse_vectors(v, "space origin")?;
+            match vectors.as_slice() {
+                [Some(o)] if o.len() == space.dimension => {
+                    let mut padded = [0.0; 3];
+                    padded[..o.len()].copy_from_slice(o);
+                    Some(padded)
+                }
+                _ => {
+                    return Err(format!(
+                        "space origin: expected one vector of {} components, got `{}`",
+                        space.dimension,
+                        excerpt(v)
+                    ))
+                }
+            }
+        }
+    };
     let mut spacing = [1.0f64; 3];
+    let mut placement = Placement::default();
     match (fields.get("spacings"), fields.get("space directions")) {
         (Some(_), Some(_)) => {
             return Err("both `spacings` and `space directions` are given; NRRD allows only one".into());
@@ -445,8 +481,8 @@ fn validate(
             }
         }
         (None, Some(v)) => {
-            let (names, space_dim) =
-                space_names.clone().ok_or("`space directions` needs a `space` or `space dimension` field")?;
+            let space = space.as_ref().ok_or("`space directions` needs a `space` or `space dimension` field")?;
+            let space_dim = space.dimension;
             let vectors = parse_vectors(v, "space directions")?;
             per_axis("space directions", vectors.len())?;
             let mut directions = Vec::new();
@@ -464,13 +500,29 @@ fn validate(
                 padded[..d.len()].copy_from_slice(d);
                 directions.push(padded);
             }
-            let (lengths, orientation) = axis_aligned(&directions, "space directions", &names)?;
-            for (k, len) in lengths.into_iter().enumerate() {
-                spacing[k] = len;
+            let mut origin = origin;
+            if let Some(axis) = space.negate {
+                // A left-handed space: its mirror image along one axis is right-handed.
+                for d in &mut directions {
+                    d[axis] = -d[axis];
+                }
+                if let Some(o) = &mut origin {
+                    o[axis] = -o[axis];
+                }
+                notes.push(format!(
+                    "the space is left-handed: its axis {axis} is negated (LAS becomes RAS), so that the grid keeps its place \
+                     (LAS becomes RAS)"
+                ));
             }
+            let (lengths, placed, orientation) = place(&directions, origin, space.world, "space directions")?;
+            spacing = lengths;
+            placement = placed;
             notes.extend(orientation);
         }
         (None, None) => notes.push("the header gives no spacing; 1 per axis is assumed".into()),
+    }
+    if placement.origin.is_none() && origin.is_some() {
+        notes.push("`space origin` without `space directions` is ignored: the box is centred on the origin".into());
     }
 
     let data_file = match fields.get("data file") {
@@ -537,6 +589,7 @@ fn validate(
         key_values,
         dims,
         spacing,
+        placement,
         notes,
     })
 }
@@ -590,7 +643,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
         }
     }
     let (data, mut notes) = decode(bytes, header.scalar_type, endian_out, header.dims).map_err(&err)?;
-    let volume = finish(path, header.dims, header.spacing, data)?;
+    let volume = finish(path, header.dims, header.spacing, data, header.placement)?;
     notes.extend(header.notes.iter().cloned());
     let mut all_files: Vec<&Path> = vec![path];
     if detached {
@@ -606,6 +659,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
         endian: header.endian.filter(|_| header.scalar_type.size_bytes() > 1 && header.encoding != Encoding::Ascii),
         dims: header.dims,
         spacing: header.spacing,
+        placement: *volume.placement(),
         value_range: volume.value_range(),
         data_bytes: header.data_bytes(),
         file_bytes: files_len(&all_files),
@@ -642,9 +696,20 @@ mod tests {
             parse(&format!("{BASE}space: left-posterior-superior\nspace directions: (0.5,0,0) (0,-0.5,0) (0,0,3)\n"))
                 .unwrap();
         assert_eq!(h.spacing, [0.5, 0.5, 3.0]);
-        assert!(h.notes.iter().any(|n| n.contains("-posterior")), "{:?}", h.notes);
+        assert_eq!(h.placement.axes, glam::DMat3::from_diagonal(glam::DVec3::new(1.0, -1.0, 1.0)));
+        assert_eq!((h.placement.origin, h.placement.space), (None, Space::Lps));
+        assert!(h.notes.iter().any(|n| n.contains("left-handed")), "{:?}", h.notes);
         let e = parse(&format!("{BASE}space: RAS\nspace directions: (0.5,0.1,0) (0,0.5,0) (0,0,3)\n")).unwrap_err();
-        assert!(e.contains("oblique orientations are not supported"), "{e}");
+        assert!(e.contains("sheared grids are not supported"), "{e}");
+        let h = parse(&format!(
+            "{BASE}space: RAS\nspace directions: (0.3,0.4,0) (-0.4,0.3,0) (0,0,3)\nspace origin: (1,2,3)\n"
+        ))
+        .unwrap();
+        assert_eq!(h.spacing, [0.5, 0.5, 3.0]);
+        assert_eq!(h.placement.origin, Some(glam::DVec3::new(1.0, 2.0, 3.0)));
+        assert!(h.notes.iter().any(|n| n.contains("oblique")), "{:?}", h.notes);
+        let e = parse(&format!("{BASE}space: RAS\nspace origin: (1,2)\n")).unwrap_err();
+        assert!(e.contains("space origin: expected one vector of 3"), "{e}");
     }
 
     #[test]

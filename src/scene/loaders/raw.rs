@@ -58,7 +58,7 @@ pub fn load_raw_with_info(path: impl AsRef<Path>, layout: &RawLayout) -> Result<
     let voxels = layout.dims.iter().map(|&d| d as u64).product::<u64>();
     let (bytes, endian) = read_region(&region, voxels, layout.scalar_type, layout.endian).map_err(&err)?;
     let (data, notes) = decode(bytes, layout.scalar_type, endian, layout.dims).map_err(&err)?;
-    let volume = finish(path, layout.dims, layout.spacing, data)?;
+    let volume = finish(path, layout.dims, layout.spacing, data, Default::default())?;
     let info = VolumeInfo {
         path: path.to_path_buf(),
         format: FileFormat::Raw,
@@ -69,6 +69,7 @@ pub fn load_raw_with_info(path: impl AsRef<Path>, layout: &RawLayout) -> Result<
         endian: Some(layout.endian).filter(|_| layout.scalar_type.size_bytes() > 1),
         dims: layout.dims,
         spacing: layout.spacing,
+        placement: *volume.placement(),
         value_range: volume.value_range(),
         data_bytes,
         file_bytes: files_len(&[path]),

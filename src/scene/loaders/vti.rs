@@ -5,9 +5,9 @@
 //!   files, or `UInt64`) and `compressor` (none, or `vtkZLibDataCompressor`; LZ4 and LZMA are
 //!   refused);
 //! - `<ImageData WholeExtent Origin Spacing Direction>` with one `<Piece>` covering the whole
-//!   extent; the dimensions are the extent's, the spacing `Spacing`; `Direction` must be
-//!   axis-aligned (flips and permutations noted, oblique refused, as for the other formats);
-//!   `Origin` is only noted (volumes are centred on the world origin);
+//!   extent; the dimensions are the extent's, the spacing `Spacing`; `Direction`, `Origin` and
+//!   the extent's start place the volume in VTK's (unnamed) world, flipped, permuted or oblique
+//!   (sheared directions refused, as for the other formats);
 //! - the `<PointData>` array named by its `Scalars` attribute, or else the first; one
 //!   component. Formats `ascii`, `binary` (base64 of the header and the data) and `appended`
 //!   (`<AppendedData encoding="raw">` or `"base64"`, at the array's `offset`), each optionally
@@ -24,11 +24,12 @@ use std::io::Read;
 use std::path::Path;
 
 use super::common::{
-    axis_aligned, decode, expected_bytes, file_error, files_len, finish, short, Encoding, Endian, ParseError,
-    ScalarType, MAX_DEFLATE_RATIO,
+    decode, expected_bytes, file_error, files_len, finish, place, Encoding, Endian, ParseError, ScalarType,
+    MAX_DEFLATE_RATIO,
 };
 use super::{FileFormat, VolumeInfo};
 use crate::error::Result;
+use crate::scene::placement::{Placement, Space};
 use crate::scene::volume::Volume;
 
 /// How a `.vti` array's values are stored.
@@ -182,6 +183,8 @@ pub struct VtiHeader {
     pub origin: [f64; 3],
     /// Spacing along each axis (the length of each direction times `Spacing`).
     pub spacing: [f64; 3],
+    /// Where the grid lies in VTK's world (`Direction`, `Origin`, the extent's start).
+    pub placement: Placement,
     /// The chosen array's name.
     pub array: String,
     /// The chosen array's type.
@@ -395,8 +398,10 @@ fn header(bytes: &[u8]) -> std::result::Result<VtiHeader, String> {
     // Direction is row-major; axis i runs along its column i.
     let directions: Vec<[f64; 3]> =
         (0..3).map(|i| [m[i] * spacing[i], m[3 + i] * spacing[i], m[6 + i] * spacing[i]]).collect();
-    let (lengths, mut notes) = axis_aligned(&directions, "Direction", &[])?;
-    let spacing = [lengths[0], lengths[1], lengths[2]];
+    // The first point (the extent's start) lies at Origin + Direction · (start · Spacing).
+    let start = [whole[0] as f64, whole[2] as f64, whole[4] as f64];
+    let first: [f64; 3] = std::array::from_fn(|c| origin[c] + (0..3).map(|a| directions[a][c] * start[a]).sum::<f64>());
+    let (spacing, placement, mut notes) = place(&directions, Some(first), Space::Unnamed, "Direction")?;
     if arrays.is_empty() {
         return Err(if cell_arrays > 0 {
             "only CellData arrays: vkdvr reads point data (values at the grid points)".into()
@@ -457,19 +462,12 @@ fn header(bytes: &[u8]) -> std::result::Result<VtiHeader, String> {
         }
         other => return Err(format!("{what}: format `{other}` (expected ascii, binary or appended)")),
     };
-    if origin != [0.0; 3] {
-        notes.push(format!(
-            "Origin ({}, {}, {}) is not kept: volumes are centred on the world origin",
-            short(origin[0]),
-            short(origin[1]),
-            short(origin[2])
-        ));
-    }
     Ok(VtiHeader {
         dims,
         extent_start: [whole[0], whole[2], whole[4]],
         origin,
         spacing,
+        placement,
         array: names[chosen].clone(),
         scalar_type,
         endian,
@@ -695,7 +693,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
     let (data, notes) = decode(raw, ty, endian, h.dims).map_err(&err)?;
     let mut all = h.notes.clone();
     all.extend(notes);
-    let volume = finish(path, h.dims, h.spacing, data)?;
+    let volume = finish(path, h.dims, h.spacing, data, h.placement)?;
     let info = VolumeInfo {
         path: path.to_path_buf(),
         format: FileFormat::VtkImageData { format: h.format },
@@ -712,6 +710,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
         endian: (h.format != VtiFormat::Ascii && ty.size_bytes() > 1).then_some(h.endian),
         dims: h.dims,
         spacing: h.spacing,
+        placement: *volume.placement(),
         value_range: volume.value_range(),
         data_bytes,
         file_bytes: files_len(&[path]),

@@ -72,11 +72,11 @@ write("nrrd_non_utf8.nrrd", nrrd(U8).encode() + b"content: caf\xe9\n\n" + bytes(
 write("nrrd_duplicate_field.nrrd", nrrd(U8 + [("sizes", "4 4 4")]) + "\n", "duplicate field", "`sizes`")
 write("nrrd_missing_sizes.nrrd", nrrd(with_(U8, sizes=None)) + "\n", "missing required field `sizes`")
 write("nrrd_missing_endian.nrrd", nrrd(with_(U8, type="short")) + "\n", "missing required field `endian`")
-write("nrrd_oblique.nhdr",
+write("nrrd_sheared.nhdr",
       nrrd(U8 + [("space", "left-posterior-superior"),
-                 ("space directions", "(0.7071,0.7071,0) (-0.7071,0.7071,0) (0,0,1)"),
+                 ("space directions", "(1,0,0) (0.1,1,0) (0,0,1)"),
                  ("data file", "x.raw")]),
-      "oblique orientations are not supported")
+      "sheared grids are not supported", "84.2894°")
 write("nrrd_degenerate_directions.nhdr",
       nrrd(U8 + [("space dimension", "3"), ("space directions", "(1,0,0) (2,0,0) (0,0,1)"), ("data file", "x.raw")]),
       "degenerate")
@@ -145,8 +145,8 @@ write("mha_non_utf8.mha", b"ObjectType = Image\nComment = \xff\xfe\n" + mha(M8[1
 write("mha_duplicate.mha", mha(M8 + [("DimSize", "4 4 4")], bytes(64)), "duplicate key", "`DimSize`")
 write("mha_missing_dimsize.mha", mha(with_(M8, DimSize=None), bytes(64)), "missing required key `DimSize`")
 write("mha_no_datafile.mha", "".join(f"{k} = {v}\n" for k, v in M8), "missing required key `ElementDataFile`")
-write("mha_oblique.mha", mha(M8 + [("TransformMatrix", "0.8 0.6 0 -0.6 0.8 0 0 0 1")], bytes(64)),
-      "oblique orientations are not supported")
+write("mha_sheared.mha", mha(M8 + [("TransformMatrix", "1 0 0 0.1 1 0 0 0 1")], bytes(64)),
+      "sheared grids are not supported")
 write("mha_zlib_garbage.mha", mha(M8 + [("CompressedData", "True")], noise(100)), "zlib data is corrupt")
 write("mha_zlib_bomb.mha", mha(M8 + [("CompressedData", "True")], zlib.compress(bytes(1 << 20))),
       "holds more than the 64 bytes")
@@ -191,11 +191,9 @@ write("nii_zero_spacing.nii", nifti(pixdim=(1.0, 1.0, 0.0, 1.0)) + bytes(64), "s
 write("nii_nan_spacing.nii", nifti(pixdim=(1.0, 1.0, 1.0, float("nan"))) + bytes(64), "spacing along axis 2 is NaN")
 write("nii_4d.nii", nifti(dims=(4, 4, 4, 4, 5)) + bytes(320), "dim[4] = 5", "not supported")
 write("nii_negative_dim.nii", nifti(dims=(3, 4, -4, 4)) + bytes(64), "dim[2] is -4")
-write("nii_oblique_qform.nii", nifti(qform=1, quatern=(0.0, 0.0, 0.2)) + bytes(64),
-      "qform", "oblique orientations are not supported")
-write("nii_oblique_sform.nii",
-      nifti(sform=1, srow=(0.8, -0.6, 0, 0, 0.6, 0.8, 0, 0, 0, 0, 1, 0)) + bytes(64),
-      "sform", "oblique orientations are not supported")
+write("nii_sheared_sform.nii",
+      nifti(sform=1, srow=(1, 0.1, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0)) + bytes(64),
+      "sform", "sheared grids are not supported")
 write("nii_vox_offset.nii", nifti(vox_offset=100.0) + bytes(64), "inside the 348-byte header")
 write("nii_vox_offset_fraction.nii", nifti(vox_offset=352.5) + bytes(64), "vox_offset 352.5")
 write("nii_gz_truncated.nii.gz", gzip.compress(nifti() + bytes(64), mtime=0)[:-30], "truncated")
@@ -337,8 +335,6 @@ write_dir("dicom_mixed_sizes",
           "mixed sizes in the series", "a.dcm has 4x4", "b.dcm has 2x2")
 write_dir("dicom_tilt", {f"s{i}.dcm": dcm_file(dcm_slice(position=f"0\\{i}\\{2 * i}")) for i in range(3)},
           "off the line through s0.dcm", "26.57 degrees: gantry tilt?")
-write_dir("dicom_oblique", series_of([0, 1, 2], orientation="0.8\\0.6\\0\\-0.6\\0.8\\0"),
-          "oblique orientations are not supported")
 write_dir("dicom_tie",
           series_of([0, 1]) | {f"t{i}.dcm": dcm_file(dcm_slice(series="1.2.3", z=i)) for i in range(2)},
           "more than one has the most slices (2)", "1.2.3 (2 slices, 4x4, CT)")
@@ -406,8 +402,8 @@ write("vti_no_appended.vti", vti(APPENDED), "is appended but the file has no <Ap
 write("vti_truncated_raw.vti", vti(APPENDED, struct.pack("<I", 8) + bytes(3)),
       "truncated: expected 8 bytes of voxel data, found")
 write("vti_absurd_extent.vti", vti(APPENDED, b"", extent="0 99999 0 0 0 0"), "dimension 100000 exceeds the largest")
-write("vti_oblique.vti", vti(ascii_array(EIGHT), image_attrs='Direction="0.8 0.6 0 -0.6 0.8 0 0 0 1"'),
-      "oblique orientations are not supported")
+write("vti_sheared.vti", vti(ascii_array(EIGHT), image_attrs='Direction="1 0.1 0 0 1 0 0 0 1"'),
+      "sheared grids are not supported")
 write("vti_zero_spacing.vti", vti(ascii_array(EIGHT), image_attrs='Spacing="1 0 1"'), "spacing along axis 1 is 0")
 write("vti_two_pieces.vti",
       vti(ascii_array(EIGHT)).replace(b"</ImageData>", b'<Piece Extent="0 1 0 1 0 1"></Piece></ImageData>'),
