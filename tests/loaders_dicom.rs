@@ -7,7 +7,7 @@ use dicom_core::value::PrimitiveValue;
 use dicom_core::{DataElement, VR};
 use dicom_dictionary_std::{tags, uids};
 use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
-use vkdvr::scene::loaders::{self, FileFormat, ScalarType};
+use vkdvr::scene::loaders::{self, Encoding, FileFormat, ScalarType};
 use vkdvr::scene::{Scene, VoxelData, VoxelType};
 use vkdvr::Error;
 
@@ -370,7 +370,7 @@ fn inconsistent_series_are_refused_with_the_numbers() {
 #[test]
 fn broken_files_are_refused_naming_the_slice() {
     let tmp = TempDir::new("broken");
-    // A compressed transfer syntax: the UID patched in place (same length).
+    // A compressed transfer syntax over native pixel data: the UID patched in place (same length).
     let dir = tmp.sub("rle");
     write(&dir.join("s0"), &Slice::new("6.6", 0.0, words(0)));
     let p = dir.join("s0");
@@ -380,7 +380,16 @@ fn broken_files_are_refused_naming_the_slice() {
     patched[at..at + 20].copy_from_slice(b"1.2.840.10008.1.2.5\0");
     std::fs::write(&p, &patched).unwrap();
     let e = volume_error(loaders::load_with_info(&dir), &dir);
-    assert!(e.contains("s0: transfer syntax 1.2.840.10008.1.2.5 (RLE lossless) is not supported"), "{e}");
+    assert!(
+        e.contains("s0: PixelData is not encapsulated (no fragments) under the compressed transfer syntax 1.2.840.10008.1.2.5 (RLE lossless)"),
+        "{e}"
+    );
+    // An unknown syntax is refused by name, with what is read.
+    let unknown = patch(&bytes, b"1.2.840.10008.1.2.1\0", b"1.2.840.10008.1.2.9\0");
+    std::fs::write(&p, &unknown).unwrap();
+    let e = volume_error(loaders::load_with_info(&dir), &dir);
+    assert!(e.contains("s0: transfer syntax 1.2.840.10008.1.2.9 (unknown) is not supported"), "{e}");
+    assert!(e.contains("RLE lossless, JPEG lossless (process 14) and 8-bit JPEG baseline or extended"), "{e}");
 
     // Truncated: the pixel data's length claims more than the file holds.
     let dir = tmp.sub("truncated");
@@ -408,16 +417,26 @@ fn broken_files_are_refused_naming_the_slice() {
     assert!(e.contains("this is not a folder"), "{e}");
 }
 
-/// Small files from pydicom's test data (tests/data/dicom/README.md), against values pydicom
-/// itself read from them (expected.json, written by make_expected.py).
+/// Small files from pydicom's test data and compressed copies of them (tests/data/dicom/README.md),
+/// against values pydicom itself decoded from each (expected.json, written by make_expected.py):
+/// exact for the native and lossless syntaxes, within the stated tolerance for lossy JPEG.
 #[test]
 fn pydicom_test_files() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dicom");
+    let dir = data_dir();
     let expected: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).expect("expected.json"))
             .expect("json");
     let object = expected.as_object().expect("object");
-    assert!(object.len() >= 4);
+    assert!(object.len() >= 12);
+    let values_of = |name: &str| -> Vec<f64> {
+        let want = &object[name];
+        let values = match want.get("values_of") {
+            Some(other) => &object[other.as_str().unwrap()]["values"],
+            None => &want["values"],
+        };
+        values.as_array().unwrap().iter().map(|d| d.as_f64().unwrap()).collect()
+    };
+    let mut syntaxes = std::collections::BTreeSet::new();
     for (name, want) in object {
         let (v, info) = loaders::load_with_info(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         let dims: Vec<u64> = want["dims"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).collect();
@@ -425,15 +444,211 @@ fn pydicom_test_files() {
         let spacing: Vec<f64> = want["spacing"].as_array().unwrap().iter().map(|d| d.as_f64().unwrap()).collect();
         assert_eq!(v.spacing()[..2], spacing[..], "{name}");
         assert_eq!(v.spacing()[2], want["depth"].as_f64().unwrap(), "{name}");
-        let values: Vec<f64> = want["values"].as_array().unwrap().iter().map(|d| d.as_f64().unwrap()).collect();
+        let values = values_of(name);
         assert_eq!(values.len() as u64, v.voxel_count(), "{name}");
+        let tolerance = want.get("tolerance").map_or(0.0, |t| t.as_f64().unwrap());
+        let mut exact = 0usize;
         for (i, &w) in values.iter().enumerate() {
-            assert_eq!(v.data().get(i), w, "{name} voxel {i}");
+            let got = v.data().get(i);
+            assert!((got - w).abs() <= tolerance, "{name} voxel {i}: {got}, pydicom {w} (tolerance {tolerance})");
+            exact += (got == w) as usize;
+        }
+        if tolerance > 0.0 {
+            // Decoders differ by a rounding step now and then, not everywhere.
+            assert!(exact * 10 > values.len() * 9, "{name}: only {exact} of {} voxels exact", values.len());
         }
         assert_eq!(info.format, FileFormat::Dicom { slices: 1 });
+        let uid = want["transfer_syntax"].as_str().unwrap();
+        syntaxes.insert(uid.to_string());
+        let notes = info.notes.join("\n");
+        assert!(notes.contains("transfer syntax: ") && notes.contains(&format!("({uid})")), "{name}: {notes}");
+        let encoding = match uid {
+            "1.2.840.10008.1.2.1.99" => Encoding::Deflate,
+            "1.2.840.10008.1.2.5" => Encoding::Rle,
+            "1.2.840.10008.1.2.4.70" => Encoding::JpegLossless,
+            "1.2.840.10008.1.2.4.50" => Encoding::Jpeg,
+            _ => Encoding::Raw,
+        };
+        assert_eq!(info.encoding, encoding, "{name}");
+        assert_eq!(notes.contains("lossy JPEG"), encoding == Encoding::Jpeg, "{name}: {notes}");
+        // Native and deflated values have a byte order; RLE and JPEG fix their own.
+        let native = matches!(encoding, Encoding::Raw | Encoding::Deflate);
+        assert_eq!(info.endian.is_some(), native && v.voxel_type() != VoxelType::U8, "{name}");
     }
-    // The RLE-compressed copy of MR_small is refused by name.
-    let rle = dir.join("refused/MR_small_RLE.dcm");
-    let e = volume_error(loaders::load_with_info(&rle), &rle);
-    assert!(e.contains("RLE lossless") && e.contains("is not supported"), "{e}");
+    for uid in ["1.2.840.10008.1.2.1.99", "1.2.840.10008.1.2.5", "1.2.840.10008.1.2.4.70", "1.2.840.10008.1.2.4.50"] {
+        assert!(syntaxes.contains(uid), "no test file in {uid}");
+    }
+    // Compressed syntaxes without a pure-Rust decoder here are refused by name, as is 12-bit
+    // DCT JPEG (jpeg-decoder reads 8-bit DCT only).
+    for (file, phrase) in [
+        ("MR_small_jp2klossless.dcm", "(JPEG 2000 lossless) is not supported"),
+        ("MR_small_jpeg_ls_lossless.dcm", "(JPEG-LS lossless) is not supported"),
+        ("JPGExtended.dcm", "JPEG extended with 12 bits stored is not supported"),
+    ] {
+        let p = dir.join("refused").join(file);
+        let e = volume_error(loaders::load_with_info(&p), &p);
+        assert!(e.contains(phrase), "{file}: {e}");
+        let bytes = std::fs::read(&p).unwrap();
+        let e = loaders::parse_dicom_header(&bytes).unwrap_err().to_string();
+        assert!(e.contains(phrase), "{file}: {e}");
+    }
+}
+
+fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dicom")
+}
+
+fn read_data(name: &str) -> Vec<u8> {
+    std::fs::read(data_dir().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// Replaces the one occurrence of `from` in `bytes` by `to`.
+fn patch(bytes: &[u8], from: &[u8], to: &[u8]) -> Vec<u8> {
+    let at: Vec<usize> = bytes.windows(from.len()).enumerate().filter(|(_, w)| *w == from).map(|(i, _)| i).collect();
+    assert_eq!(at.len(), 1, "{from:02x?} occurs {} times", at.len());
+    let mut out = bytes[..at[0]].to_vec();
+    out.extend_from_slice(to);
+    out.extend_from_slice(&bytes[at[0] + from.len()..]);
+    out
+}
+
+/// The (0028,0010) Rows element of an explicit VR little endian file, with its value.
+fn rows_element(rows: u16) -> Vec<u8> {
+    let mut e = vec![0x28, 0x00, 0x10, 0x00, b'U', b'S', 2, 0];
+    e.extend_from_slice(&rows.to_le_bytes());
+    e
+}
+
+/// A folder series mixing transfer syntaxes: each file decoded by its own.
+#[test]
+fn a_series_may_mix_transfer_syntaxes() {
+    let tmp = TempDir::new("mixed-syntax");
+    let dir = tmp.sub("series");
+    // Three copies of MR_small's slice, moved along z by its 0.8 mm thickness.
+    for (file, z) in
+        [("MR_small.dcm", "6.6406"), ("MR_small_RLE.dcm", "7.4406"), ("MR_small_jpeg_lossless.dcm", "8.2406")]
+    {
+        let bytes = patch(&read_data(file), b"\\6.6406", format!("\\{z}").as_bytes());
+        std::fs::write(dir.join(file), bytes).unwrap();
+    }
+    let (v, info) = loaders::load_with_info(&dir).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(v.dims(), [64, 64, 3]);
+    let (one, _) = loaders::load_with_info(data_dir().join("MR_small.dcm")).unwrap();
+    for k in 0..3 {
+        for i in 0..64 * 64 {
+            assert_eq!(v.data().get(k * 64 * 64 + i), one.data().get(i), "slice {k} voxel {i}");
+        }
+    }
+    assert_eq!(info.encoding, Encoding::Mixed);
+    assert_eq!(info.endian, None);
+    let notes = info.notes.join("\n");
+    assert!(
+        notes.contains(
+            "transfer syntaxes (each slice decoded by its own): 1 slice(s) explicit VR little endian \
+             (1.2.840.10008.1.2.1), 1 slice(s) JPEG lossless, selection value 1 (1.2.840.10008.1.2.4.70), 1 slice(s) \
+             RLE lossless (1.2.840.10008.1.2.5)"
+        ),
+        "{notes}"
+    );
+}
+
+/// Compressed files broken in the ways a hostile or damaged file can be: each refused with the
+/// file and the problem named, never a panic or an allocation the file cannot back.
+#[test]
+fn broken_compressed_files_are_refused() {
+    let tmp = TempDir::new("broken-compressed");
+    let rle = read_data("MR_small_RLE.dcm");
+    let jpeg = read_data("MR_small_jpeg_lossless.dcm");
+    let deflate = read_data("MR_small_deflate.dcm");
+    // MR_small_RLE's RLE header: 2 segments, the first at byte 64; its offset table is [0].
+    let header = [2u8, 0, 0, 0, 64, 0, 0, 0];
+    let second = |at: u32| {
+        let mut h = header.to_vec();
+        h.extend_from_slice(&at.to_le_bytes());
+        h
+    };
+    let second_at =
+        u32::from_le_bytes(rle[rle.windows(8).position(|w| w == header).unwrap() + 8..][..4].try_into().unwrap());
+    let table = [0xFE, 0xFF, 0x00, 0xE0, 4, 0, 0, 0, 0, 0, 0, 0];
+    let jpeg_table = [0xFE, 0xFF, 0x00, 0xE0, 0, 0, 0, 0];
+    // The JPEG file's one fragment item, whole.
+    let fragment = {
+        let at = jpeg.windows(8).position(|w| w == jpeg_table).unwrap() + 8;
+        let len = u32::from_le_bytes(jpeg[at + 4..at + 8].try_into().unwrap()) as usize;
+        jpeg[at..at + 8 + len].to_vec()
+    };
+    let mut two_images = jpeg_table.to_vec();
+    two_images.extend_from_slice(&fragment);
+    let mut huge = rows_element(8192);
+    huge.extend_from_slice(&[0x28, 0x00, 0x11, 0x00, b'U', b'S', 2, 0, 0x00, 0x20]);
+    let cases: Vec<(&str, Vec<u8>, Vec<&str>)> = vec![
+        (
+            "rle-segments.dcm",
+            patch(&rle, &header, &[3, 0, 0, 0, 64, 0, 0, 0]),
+            vec!["the RLE header lists 3 segment(s); one sample of 16 bits allocated needs 2"],
+        ),
+        (
+            "rle-missing-segment.dcm",
+            patch(&rle, &second(second_at), &second(0x00FF_FFF0)),
+            vec!["RLE segment 2 starts at byte 16777200, beyond the frame", "claims more segments than"],
+        ),
+        ("rle-truncated.dcm", patch(&rle, &second(second_at), &second(100)), vec!["RLE segment 1: truncated"]),
+        (
+            "rle-rows.dcm",
+            patch(&rle, &rows_element(64), &rows_element(32)),
+            vec!["RLE segment 1: it holds", "more bytes after the Rows x Columns = 2048 bytes"],
+        ),
+        (
+            "rle-more-rows.dcm",
+            patch(&rle, &rows_element(64), &rows_element(65)),
+            vec!["RLE segment 1: truncated", "of the Rows x Columns = 4160 bytes"],
+        ),
+        (
+            "rle-table.dcm",
+            patch(&rle, &table, &[0xFE, 0xFF, 0x00, 0xE0, 4, 0, 0, 0, 12, 0, 0, 0]),
+            vec!["the basic offset table puts the only frame at byte 12"],
+        ),
+        (
+            "rle-frames.dcm",
+            patch(&rle, &table, &[0xFE, 0xFF, 0x00, 0xE0, 8, 0, 0, 0, 0, 0, 0, 0, 0xDC, 0x17, 0, 0]),
+            vec!["the basic offset table lists 2 frames"],
+        ),
+        (
+            "rle-huge.dcm",
+            patch(
+                &patch(&rle, &rows_element(64), &huge[..10]),
+                &[0x28, 0x00, 0x11, 0x00, b'U', b'S', 2, 0, 64, 0],
+                &huge[10..],
+            ),
+            vec!["fewer than the 2097152 bytes that 8192x8192x1", "need even at the largest compression ratio"],
+        ),
+        (
+            "jpeg-rows.dcm",
+            patch(&jpeg, &rows_element(64), &rows_element(32)),
+            vec!["the JPEG image is 64x64 but Columns x Rows say 64x32"],
+        ),
+        (
+            "jpeg-two-images.dcm",
+            patch(&jpeg, &jpeg_table, &two_images),
+            vec!["fragment 2 of 2 starts a JPEG image of its own"],
+        ),
+        (
+            "deflate-truncated.dcm",
+            deflate[..deflate.len() - 2000].to_vec(),
+            vec!["the deflated data set is corrupt or truncated"],
+        ),
+    ];
+    for (file, bytes, phrases) in cases {
+        let dir = tmp.sub(file.trim_end_matches(".dcm"));
+        let p = dir.join(file);
+        std::fs::write(&p, &bytes).unwrap();
+        let e = volume_error(loaders::load_with_info(&dir), &dir);
+        // The size check is on the series' files together, the rest on one file.
+        if file != "rle-huge.dcm" {
+            assert!(e.starts_with(&format!("{file}: ")), "{file}: `{e}` does not name the file");
+        }
+        for phrase in phrases {
+            assert!(e.contains(phrase), "{file}: `{e}` does not mention `{phrase}`");
+        }
+    }
 }

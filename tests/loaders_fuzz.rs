@@ -1,5 +1,5 @@
 //! A deterministic stand-in for the cargo-fuzz targets in fuzz/: each header parser (DICOM's
-//! on pydicom's MR_small, VTI's on files VTK wrote), and each full loader through a file, runs on thousands of mutated
+//! on pydicom's MR_small, native and deflated, VTI's on files VTK wrote), and each full loader through a file, runs on thousands of mutated
 //! inputs from a fixed-seed PRNG. Nothing may panic, and whatever loads must be a consistent
 //! volume.
 
@@ -185,7 +185,8 @@ fn vti_seed(name: &str) -> Vec<u8> {
     std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
-/// A real DICOM file (pydicom's MR_small, tests/data/dicom) in one of its three encodings.
+/// A real DICOM file (pydicom's MR_small, tests/data/dicom) in one of its encodings: native,
+/// deflated, RLE or JPEG.
 fn dicom_seed(name: &str) -> Vec<u8> {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dicom").join(name);
     std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
@@ -194,7 +195,7 @@ fn dicom_seed(name: &str) -> Vec<u8> {
 #[test]
 fn header_parsers_never_panic() {
     let mut rng = Rng(0x5eed_1234_abcd_0001);
-    let seeds: [(&str, Vec<u8>); 9] = [
+    let seeds: [(&str, Vec<u8>); 10] = [
         ("nrrd", nrrd_seed()),
         ("nrrd-gzip", nrrd_gzip_seed()),
         ("metaimage", metaimage_seed()),
@@ -202,10 +203,11 @@ fn header_parsers_never_panic() {
         ("nifti-be", nifti_seed(true)),
         ("dicom-implicit", dicom_seed("MR_small_implicit.dcm")),
         ("dicom-be", dicom_seed("MR_small_bigendian.dcm")),
+        ("dicom-deflate", dicom_seed("MR_small_deflate.dcm")),
         ("vti-ascii", vti_seed("ascii_float32.vti")),
         ("vti-zlib", vti_seed("appended_zlib_blocks_uint16.vti")),
     ];
-    let mut accepted = [0usize; 9];
+    let mut accepted = [0usize; 10];
     for (k, (name, seed)) in seeds.iter().enumerate() {
         assert!(
             match *name {
@@ -251,7 +253,7 @@ fn loaders_never_panic_on_mutated_files() {
     let dir = std::env::temp_dir().join(format!("vkdvr-loaders-fuzz-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let mut rng = Rng(0x5eed_1234_abcd_0002);
-    let seeds: [(&str, Vec<u8>); 11] = [
+    let seeds: [(&str, Vec<u8>); 15] = [
         ("m.nrrd", nrrd_seed()),
         ("g.nrrd", nrrd_gzip_seed()),
         ("m.mha", metaimage_seed()),
@@ -259,6 +261,10 @@ fn loaders_never_panic_on_mutated_files() {
         ("b.nii", nifti_seed(true)),
         ("e.dcm", dicom_seed("MR_small.dcm")),
         ("b.dcm", dicom_seed("MR_small_bigendian.dcm")),
+        ("d.dcm", dicom_seed("MR_small_deflate.dcm")),
+        ("r.dcm", dicom_seed("CT_small_RLE.dcm")),
+        ("j.dcm", dicom_seed("MR_small_jpeg_lossless.dcm")),
+        ("p.dcm", dicom_seed("MR_small_8bit_jpeg_baseline.dcm")),
         ("a.vti", vti_seed("ascii_uint8.vti")),
         ("i.vti", vti_seed("binary_zlib_float32.vti")),
         ("r.vti", vti_seed("two_arrays_active_second.vti")),

@@ -223,6 +223,16 @@ pub enum Encoding {
     Ascii,
     /// Two hexadecimal digits per byte, whitespace ignored.
     Hex,
+    /// A raw deflate stream (RFC 1951): DICOM's deflated explicit VR little endian.
+    Deflate,
+    /// DICOM's RLE lossless (PackBits segments, one per byte of a value).
+    Rle,
+    /// Lossless JPEG (ITU T.81 process 14), as DICOM encapsulates it.
+    JpegLossless,
+    /// DCT-based (lossy) JPEG, as DICOM encapsulates it.
+    Jpeg,
+    /// Several of the above across a DICOM series' files (the notes list them).
+    Mixed,
 }
 
 impl fmt::Display for Encoding {
@@ -233,6 +243,11 @@ impl fmt::Display for Encoding {
             Encoding::Zlib => "zlib",
             Encoding::Ascii => "ascii",
             Encoding::Hex => "hex",
+            Encoding::Deflate => "deflate",
+            Encoding::Rle => "rle",
+            Encoding::JpegLossless => "jpeg-lossless",
+            Encoding::Jpeg => "jpeg",
+            Encoding::Mixed => "mixed",
         })
     }
 }
@@ -462,6 +477,9 @@ pub(crate) fn read_region(
             }
             buf.drain(..skip as usize);
             Ok((buf, endian))
+        }
+        Encoding::Deflate | Encoding::Rle | Encoding::JpegLossless | Encoding::Jpeg | Encoding::Mixed => {
+            Err(format!("{role}: {} is only decoded by the DICOM loader, not as a data region", region.encoding))
         }
         Encoding::Ascii | Encoding::Hex => {
             let skip = match region.byte_skip {

@@ -1,9 +1,21 @@
 //! DICOM: a series of single-frame slices in one folder, or one slice file.
 //!
-//! Parsing is dicom-rs's (`dicom-object`); pixel data is decoded here, by hand, for the native
-//! (uncompressed) transfer syntaxes only: implicit VR little endian, explicit VR little endian
-//! and explicit VR big endian. Compressed syntaxes (JPEG, JPEG-LS, JPEG 2000, RLE, deflate, …)
-//! are refused with their name; decompress the series first (e.g. `gdcmconv --raw`, `dcmdjpeg`).
+//! Parsing is dicom-rs's (`dicom-object`); pixel data is decoded here. The transfer syntaxes read:
+//!
+//! - native: implicit VR little endian, explicit VR little endian, explicit VR big endian;
+//! - deflated explicit VR little endian: the data set is inflated here (flate2), capped at
+//!   [`MAX_FILE_BYTES`], its lengths checked, and parsed as explicit VR little endian;
+//! - RLE lossless, decoded by hand (PS3.5 annex G): the segment table must list one segment per
+//!   byte of a value, every segment decodes into exactly Rows × Columns bytes;
+//! - JPEG lossless (process 14, `.4.57`, and its selection value 1, `.4.70`) and 8-bit JPEG
+//!   baseline / extended (`.4.50`, `.4.51`), with `jpeg-decoder` (pure Rust): one component of
+//!   Columns × Rows, checked from the frame header before decoding. Lossy JPEG is noted as such.
+//!
+//! Encapsulated pixel data must hold one frame: an offset table, if any, of one entry at 0, and
+//! no later fragment starting a JPEG image of its own. JPEG-LS, JPEG 2000, HTJ2K, 12-bit DCT JPEG
+//! (jpeg-decoder reads 8-bit DCT only), MPEG and unknown syntaxes are refused with their name;
+//! decompress the series first (e.g. `gdcmconv --raw`, `dcmdjpls`). A folder may mix syntaxes:
+//! each file is decoded by its own, and the notes name them.
 //!
 //! # A folder
 //!
@@ -41,9 +53,12 @@
 //! Each file is at most [`MAX_FILE_BYTES`]; before the parser sees a file, every element
 //! length in it is checked against the bytes that remain (the parser would otherwise allocate
 //! what a forged length claims); image sizes go through the usual dimension checks before any
-//! voxel is allocated, and the pixel data's length must match Rows × Columns × BitsAllocated.
+//! voxel is allocated, and the files must hold the voxels at their syntax's largest compression
+//! ratio (1 for native data). Native pixel data's length must match Rows × Columns ×
+//! BitsAllocated; compressed frames decode into exactly that many values or are refused.
 
 use std::collections::BTreeMap;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry};
@@ -52,7 +67,8 @@ use dicom_core::value::{DicomValueType, PrimitiveValue, Value};
 use dicom_core::{Tag, VR};
 use dicom_dictionary_std::{tags, StandardDataDictionary};
 use dicom_object::file::ReadPreamble;
-use dicom_object::{DefaultDicomObject, OpenFileOptions};
+use dicom_object::{DefaultDicomObject, FileMetaTable, InMemDicomObject, OpenFileOptions};
+use dicom_transfer_syntax_registry::{TransferSyntaxIndex, TransferSyntaxRegistry};
 
 use super::common::{
     axis_aligned, expected_bytes, file_error, invalid_message, short, Encoding, Endian, ParseError, ScalarType,
@@ -80,29 +96,91 @@ const EXPLICIT_LE: &str = "1.2.840.10008.1.2.1";
 const EXPLICIT_BE: &str = "1.2.840.10008.1.2.2";
 
 const DEFLATED_LE: &str = "1.2.840.10008.1.2.1.99";
+const RLE_LOSSLESS: &str = "1.2.840.10008.1.2.5";
+const JPEG_BASELINE: &str = "1.2.840.10008.1.2.4.50";
+const JPEG_EXTENDED: &str = "1.2.840.10008.1.2.4.51";
+const JPEG_LOSSLESS: &str = "1.2.840.10008.1.2.4.57";
+const JPEG_LOSSLESS_SV1: &str = "1.2.840.10008.1.2.4.70";
+
+/// How a transfer syntax stores the pixel data, for those this loader decodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Syntax {
+    /// Native values: implicit or explicit VR little endian, explicit VR big endian.
+    Native { big: bool },
+    /// Native values in explicit VR little endian, the whole data set one deflate stream.
+    Deflated,
+    /// Encapsulated, one RLE lossless frame (PS3.5 annex G), decoded here.
+    Rle,
+    /// Encapsulated JPEG (jpeg-decoder): lossless process 14, or 8-bit DCT (baseline, extended).
+    Jpeg { lossless: bool },
+}
+
+impl Syntax {
+    fn of(uid: &str) -> Option<Syntax> {
+        Some(match uid {
+            IMPLICIT_LE | EXPLICIT_LE => Syntax::Native { big: false },
+            EXPLICIT_BE => Syntax::Native { big: true },
+            DEFLATED_LE => Syntax::Deflated,
+            RLE_LOSSLESS => Syntax::Rle,
+            JPEG_BASELINE | JPEG_EXTENDED => Syntax::Jpeg { lossless: false },
+            JPEG_LOSSLESS | JPEG_LOSSLESS_SV1 => Syntax::Jpeg { lossless: true },
+            _ => return None,
+        })
+    }
+
+    fn encoding(self) -> Encoding {
+        match self {
+            Syntax::Native { .. } => Encoding::Raw,
+            Syntax::Deflated => Encoding::Deflate,
+            Syntax::Rle => Encoding::Rle,
+            Syntax::Jpeg { lossless: true } => Encoding::JpegLossless,
+            Syntax::Jpeg { lossless: false } => Encoding::Jpeg,
+        }
+    }
+
+    /// The largest ratio of decoded pixel bytes to file bytes that the coding allows, so that a
+    /// small file cannot make the loader reserve room for a huge image: deflate at most 1032:1
+    /// (a 258-byte match in 2 bits); RLE 64:1 (a 2-byte run of 128); lossless JPEG codes each
+    /// sample in at least 1 bit; DCT JPEG each 8x8 block in at least 2 bits (DC and end of block).
+    fn max_ratio(self, bits_allocated: u16) -> u64 {
+        match self {
+            Syntax::Native { .. } => 1,
+            Syntax::Deflated => 1032,
+            Syntax::Rle => 64,
+            Syntax::Jpeg { lossless: true } => bits_allocated as u64,
+            Syntax::Jpeg { lossless: false } => 32 * bits_allocated as u64,
+        }
+    }
+}
+
+const SUPPORTED: &str = "implicit VR little endian, explicit VR little or big endian, deflated explicit VR little \
+                         endian, RLE lossless, JPEG lossless (process 14) and 8-bit JPEG baseline or extended";
 
 fn unsupported_syntax(uid: &str) -> String {
     format!(
-        "transfer syntax {uid} ({}) is not supported: only native (uncompressed) pixel data is read (implicit VR \
-         little endian, explicit VR little or big endian); decompress the series first, e.g. with `gdcmconv --raw` \
-         or `dcmdjpeg`",
+        "transfer syntax {uid} ({}) is not supported: the pixel data read is {SUPPORTED}; decompress the series \
+         first, e.g. with `gdcmconv --raw` or `dcmdjpls`",
         transfer_syntax_name(uid)
     )
 }
 
-/// What a transfer syntax UID is, for the refusal of compressed ones.
+/// What a transfer syntax UID is, for refusals and notes.
 fn transfer_syntax_name(uid: &str) -> &'static str {
     match uid {
+        IMPLICIT_LE => "implicit VR little endian",
+        EXPLICIT_LE => "explicit VR little endian",
+        EXPLICIT_BE => "explicit VR big endian",
         DEFLATED_LE => "deflated explicit VR little endian",
-        "1.2.840.10008.1.2.4.50" => "JPEG baseline",
-        "1.2.840.10008.1.2.4.51" => "JPEG extended",
-        "1.2.840.10008.1.2.4.57" | "1.2.840.10008.1.2.4.70" => "JPEG lossless",
+        JPEG_BASELINE => "JPEG baseline",
+        JPEG_EXTENDED => "JPEG extended",
+        JPEG_LOSSLESS => "JPEG lossless",
+        JPEG_LOSSLESS_SV1 => "JPEG lossless, selection value 1",
         "1.2.840.10008.1.2.4.80" => "JPEG-LS lossless",
         "1.2.840.10008.1.2.4.81" => "JPEG-LS near-lossless",
         "1.2.840.10008.1.2.4.90" => "JPEG 2000 lossless",
         "1.2.840.10008.1.2.4.91" => "JPEG 2000",
         "1.2.840.10008.1.2.4.201" | "1.2.840.10008.1.2.4.202" | "1.2.840.10008.1.2.4.203" => "HTJ2K",
-        "1.2.840.10008.1.2.5" => "RLE lossless",
+        RLE_LOSSLESS => "RLE lossless",
         "1.2.840.10008.1.2.4.100" | "1.2.840.10008.1.2.4.101" | "1.2.840.10008.1.2.4.102" => "MPEG",
         _ => "unknown",
     }
@@ -179,8 +257,20 @@ enum Nest {
 
 /// Walks every element header of a file (from `DICM` on) and checks that no defined length
 /// exceeds the bytes that remain, so that the parser never allocates what a forged length
-/// claims. Returns the transfer syntax UID of the meta group.
+/// claims. Returns the transfer syntax UID of the meta group. A deflated data set is walked
+/// by [`parse`] once inflated. ([`parse`] calls the two halves itself; this is the tests'.)
+#[cfg(test)]
 fn check_lengths(bytes: &[u8]) -> std::result::Result<String, String> {
+    let (transfer_syntax, pos) = check_meta(bytes)?;
+    if transfer_syntax != DEFLATED_LE {
+        check_dataset(bytes, pos, false, transfer_syntax == IMPLICIT_LE, transfer_syntax == EXPLICIT_BE)?;
+    }
+    Ok(transfer_syntax)
+}
+
+/// Checks the file meta group's lengths (`bytes` from `DICM` on); returns the transfer syntax
+/// UID and where the data set begins.
+fn check_meta(bytes: &[u8]) -> std::result::Result<(String, usize), String> {
     let end = bytes.len();
     let mut pos = 4; // after "DICM"
     let mut transfer_syntax = String::new();
@@ -207,16 +297,23 @@ fn check_lengths(bytes: &[u8]) -> std::result::Result<String, String> {
         }
         pos = start + len as usize;
     }
-    let implicit = transfer_syntax == IMPLICIT_LE;
-    let big = transfer_syntax == EXPLICIT_BE;
-    if transfer_syntax == DEFLATED_LE {
-        // The data set is a deflate stream: nothing to walk (and it is refused later).
-        return Ok(transfer_syntax);
-    }
+    Ok((transfer_syntax, pos))
+}
+
+/// Checks the data set's element lengths from `pos` on, in `bytes` from `DICM` on or, when
+/// `inflated`, in a data set inflated from a deflate stream (positions are then its own).
+fn check_dataset(
+    bytes: &[u8],
+    mut pos: usize,
+    inflated: bool,
+    implicit: bool,
+    big: bool,
+) -> std::result::Result<(), String> {
+    let end = bytes.len();
     let dictionary = StandardDataDictionary;
     let mut stack: Vec<Nest> = Vec::new();
     while pos < end {
-        let at = pos + 128;
+        let at = if inflated { format!("{pos} of the inflated data set") } else { (pos + 128).to_string() };
         let truncated = || format!("the data set is truncated at byte {at}");
         let top = stack.last().copied();
         let here_implicit = match top {
@@ -290,7 +387,7 @@ fn check_lengths(bytes: &[u8]) -> std::result::Result<String, String> {
         // A defined-length sequence's items follow in place; anything else is skipped.
         pos = if is_sequence { start } else { start + len as usize };
     }
-    Ok(transfer_syntax)
+    Ok(())
 }
 
 /// Reads one file (size-checked) and parses it, up to the pixel data unless `pixels`.
@@ -303,19 +400,50 @@ fn open(path: &Path, pixels: bool) -> std::result::Result<DefaultDicomObject, St
     parse(&bytes, pixels)
 }
 
-/// Parses a whole file's bytes (preamble included), every element length checked first.
+/// Parses a whole file's bytes (preamble included), every element length checked first. A
+/// deflated data set is inflated here (at most [`MAX_FILE_BYTES`]), its lengths checked, and
+/// read as explicit VR little endian; the meta group keeps the deflated syntax's UID.
 fn parse(bytes: &[u8], pixels: bool) -> std::result::Result<DefaultDicomObject, String> {
     if !has_dicom_magic(bytes) {
         return Err("not a DICOM file: no `DICM` after the 128-byte preamble".into());
     }
-    let transfer_syntax = check_lengths(&bytes[128..])?;
+    let file = &bytes[128..];
+    let (transfer_syntax, data_set) = check_meta(file)?;
     if transfer_syntax == DEFLATED_LE {
-        // dicom-object is built without its inflater: refuse by name, as the other compressed ones.
+        let inflated = inflate(&file[data_set..])?;
+        check_dataset(&inflated, 0, true, false, false)?;
+        let meta = FileMetaTable::from_reader(&file[..data_set])
+            .map_err(|e| format!("not a readable DICOM file meta group: {e}"))?;
+        let explicit = TransferSyntaxRegistry
+            .get(EXPLICIT_LE)
+            .ok_or("explicit VR little endian is missing from the transfer syntax registry")?;
+        let obj = InMemDicomObject::read_dataset_with_ts(inflated.as_slice(), explicit)
+            .map_err(|e| format!("not a readable DICOM data set once inflated: {e}"))?;
+        return Ok(obj.with_exact_meta(meta));
+    }
+    check_dataset(file, data_set, false, transfer_syntax == IMPLICIT_LE, transfer_syntax == EXPLICIT_BE)?;
+    if TransferSyntaxRegistry.get(&transfer_syntax).is_none() {
+        // The parser cannot even read the header of a syntax it does not know.
         return Err(unsupported_syntax(&transfer_syntax));
     }
     let options = OpenFileOptions::new().read_preamble(ReadPreamble::Never);
     let options = if pixels { options } else { options.read_until(tags::PIXEL_DATA) };
-    options.from_reader(&bytes[128..]).map_err(|e| format!("not a readable DICOM file: {e}"))
+    options.from_reader(file).map_err(|e| format!("not a readable DICOM file: {e}"))
+}
+
+/// Inflates a deflated data set (raw deflate, RFC 1951), capped at [`MAX_FILE_BYTES`].
+fn inflate(stream: &[u8]) -> std::result::Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    flate2::read::DeflateDecoder::new(stream).take(MAX_FILE_BYTES + 1).read_to_end(&mut out).map_err(|e| {
+        format!("the deflated data set is corrupt or truncated ({e}) after {} bytes inflated", out.len())
+    })?;
+    if out.len() as u64 > MAX_FILE_BYTES {
+        return Err(format!("the deflated data set inflates to more than the {MAX_FILE_BYTES} bytes accepted"));
+    }
+    if out.is_empty() {
+        return Err("the deflated data set is empty".into());
+    }
+    Ok(out)
 }
 
 /// What [`parse_dicom_header`] found in one slice file.
@@ -323,7 +451,7 @@ fn parse(bytes: &[u8], pixels: bool) -> std::result::Result<DefaultDicomObject, 
 pub struct DicomHeader {
     /// SeriesInstanceUID.
     pub series: String,
-    /// The transfer syntax UID (only native ones are accepted).
+    /// The transfer syntax UID (native, deflated, RLE lossless or JPEG; see the module docs).
     pub transfer_syntax: String,
     /// Columns (x) and Rows (y).
     pub columns: u32,
@@ -469,8 +597,14 @@ fn slice_of(obj: &DefaultDicomObject, path: &Path) -> std::result::Result<Option
 
 /// Checks what decoding supports, for one slice.
 fn check_format(s: &Slice) -> std::result::Result<(), String> {
-    if ![IMPLICIT_LE, EXPLICIT_LE, EXPLICIT_BE].contains(&s.transfer_syntax.as_str()) {
-        return Err(unsupported_syntax(&s.transfer_syntax));
+    let Some(syntax) = Syntax::of(&s.transfer_syntax) else { return Err(unsupported_syntax(&s.transfer_syntax)) };
+    if syntax == (Syntax::Jpeg { lossless: false }) && s.bits_stored > 8 {
+        return Err(format!(
+            "{} with {} bits stored is not supported: the JPEG decoder (jpeg-decoder) reads 8-bit DCT JPEG only; \
+             decompress the series first, e.g. with `gdcmconv --raw` or `dcmdjpeg`",
+            transfer_syntax_name(&s.transfer_syntax),
+            s.bits_stored
+        ));
     }
     if s.samples != 1 || !matches!(s.photometric.as_str(), "MONOCHROME1" | "MONOCHROME2") {
         return Err(format!(
@@ -503,16 +637,9 @@ fn check_format(s: &Slice) -> std::result::Result<(), String> {
 
 /// Decodes one slice's stored values (masked and sign-extended as BitsStored says).
 fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), String> {
+    let syntax = Syntax::of(&s.transfer_syntax).ok_or_else(|| unsupported_syntax(&s.transfer_syntax))?;
     let obj = open(&s.path, true)?;
     let count = s.rows as usize * s.columns as usize;
-    let element = obj.get(tags::PIXEL_DATA).ok_or("no PixelData")?;
-    let primitive = match element.value() {
-        Value::Primitive(p) => p,
-        Value::PixelSequence(_) => {
-            return Err("PixelData is encapsulated (compressed fragments) under a native transfer syntax".into())
-        }
-        Value::Sequence(_) => return Err("PixelData is a sequence".into()),
-    };
     let bits = s.bits_stored as u32;
     let mask: u32 = if bits >= 32 { u32::MAX } else { (1u32 << bits) - 1 };
     let finish = |raw: u32| -> i32 {
@@ -523,8 +650,33 @@ fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), Strin
             v as i32
         }
     };
-    let big = s.transfer_syntax == EXPLICIT_BE;
     let bytes_per = s.bits_allocated as usize / 8;
+    out.try_reserve(count).map_err(|_| format!("cannot allocate {count} voxels"))?;
+    let element = obj.get(tags::PIXEL_DATA).ok_or("no PixelData")?;
+    let primitive = match (element.value(), syntax) {
+        (Value::Primitive(p), Syntax::Native { .. } | Syntax::Deflated) => p,
+        (Value::PixelSequence(_), Syntax::Native { .. } | Syntax::Deflated) => {
+            return Err("PixelData is encapsulated (compressed fragments) under a native transfer syntax".into())
+        }
+        (Value::PixelSequence(seq), Syntax::Rle | Syntax::Jpeg { .. }) => {
+            let frame = single_frame(seq.offset_table(), seq.fragments(), syntax)?;
+            let words = match syntax {
+                Syntax::Rle => decode_rle(&frame, count, bytes_per)?,
+                _ => decode_jpeg(&frame, s, syntax == Syntax::Jpeg { lossless: true })?,
+            };
+            out.extend(words.iter().map(|&w| finish(w as u32)));
+            return Ok(());
+        }
+        (Value::Primitive(_), _) => {
+            return Err(format!(
+                "PixelData is not encapsulated (no fragments) under the compressed transfer syntax {} ({})",
+                s.transfer_syntax,
+                transfer_syntax_name(&s.transfer_syntax)
+            ))
+        }
+        (Value::Sequence(_), _) => return Err("PixelData is a sequence".into()),
+    };
+    let big = syntax == Syntax::Native { big: true };
     let wrong = |found: usize| {
         format!(
             "PixelData holds {found} bytes; Rows x Columns x BitsAllocated/8 = {} x {} x {bytes_per} = {}",
@@ -533,7 +685,6 @@ fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), Strin
             count * bytes_per
         )
     };
-    out.try_reserve(count).map_err(|_| format!("cannot allocate {count} voxels"))?;
     match primitive {
         PrimitiveValue::U8(b) => {
             let need = count * bytes_per;
@@ -550,6 +701,14 @@ fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), Strin
                 }));
             }
         }
+        // 8-bit values in an OW element (as pydicom writes them): the words' bytes in file order.
+        PrimitiveValue::U16(w) if bytes_per == 1 => {
+            if !(w.len() * 2 == count || w.len() * 2 == count + 1) {
+                return Err(wrong(w.len() * 2));
+            }
+            let bytes = w.iter().flat_map(|&v| if big { v.to_be_bytes() } else { v.to_le_bytes() });
+            out.extend(bytes.take(count).map(|v| finish(v as u32)));
+        }
         PrimitiveValue::U16(w) => {
             if w.len() != count || bytes_per != 2 {
                 return Err(wrong(w.len() * 2));
@@ -565,6 +724,197 @@ fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), Strin
         other => return Err(format!("PixelData has an unexpected value type ({:?})", other.value_type())),
     }
     Ok(())
+}
+
+/// The one frame of encapsulated pixel data: its fragments joined (a frame may span several),
+/// after checking that the basic offset table, if any, describes one frame at offset 0 and,
+/// for JPEG, that no later fragment starts an image of its own.
+fn single_frame(offsets: &[u32], fragments: &[Vec<u8>], syntax: Syntax) -> std::result::Result<Vec<u8>, String> {
+    if fragments.is_empty() {
+        return Err("the encapsulated PixelData holds no fragment".into());
+    }
+    match offsets {
+        [] | [0] => {}
+        [at] => {
+            return Err(format!(
+                "the basic offset table puts the only frame at byte {at} of the fragments, not at 0 (it does not add \
+                 up for one frame per file)"
+            ))
+        }
+        more => {
+            return Err(format!(
+                "the basic offset table lists {} frames: multi-frame images are not supported (one slice per file)",
+                more.len()
+            ))
+        }
+    }
+    if let Syntax::Jpeg { .. } = syntax {
+        if let Some(k) = fragments.iter().skip(1).position(|f| f.starts_with(&[0xFF, 0xD8])) {
+            return Err(format!(
+                "fragment {} of {} starts a JPEG image of its own: more than one frame in the PixelData (one slice \
+                 per file)",
+                k + 2,
+                fragments.len()
+            ));
+        }
+    }
+    let total = fragments.iter().map(Vec::len).sum::<usize>();
+    let mut frame = Vec::new();
+    frame.try_reserve_exact(total).map_err(|_| format!("cannot allocate the {total} bytes of the fragments"))?;
+    for f in fragments {
+        frame.extend_from_slice(f);
+    }
+    Ok(frame)
+}
+
+/// Decodes one RLE lossless frame (DICOM PS3.5 annex G) of one sample per pixel into
+/// `count` values of `bytes_per` bytes: a 64-byte header (the segment count, then 15 offsets),
+/// one PackBits segment per byte of the value, most significant first. Every segment must
+/// decode to exactly `count` bytes; nothing beyond that is ever written.
+fn decode_rle(frame: &[u8], count: usize, bytes_per: usize) -> std::result::Result<Vec<u16>, String> {
+    if frame.len() < 64 {
+        return Err(format!("the RLE frame holds {} bytes, fewer than its 64-byte header", frame.len()));
+    }
+    let header = |i: usize| read_u32(frame, 4 * i, false).map_or(0, |v| v as usize);
+    let segments = header(0);
+    if segments != bytes_per {
+        return Err(format!(
+            "the RLE header lists {segments} segment(s); one sample of {} bits allocated needs {bytes_per}",
+            8 * bytes_per
+        ));
+    }
+    let mut offsets = Vec::with_capacity(segments + 1);
+    for i in 0..segments {
+        offsets.push(header(i + 1));
+    }
+    offsets.push(frame.len());
+    if offsets[0] != 64 {
+        return Err(format!("the first RLE segment starts at byte {}, not 64 (after the header)", offsets[0]));
+    }
+    for i in 0..segments {
+        if offsets[i + 1] <= offsets[i] || offsets[i] >= frame.len() {
+            return Err(format!(
+                "RLE segment {} starts at byte {}, {}: the header claims more segments than the {} bytes of the \
+                 frame hold",
+                i + 1,
+                offsets[i],
+                if offsets[i] >= frame.len() { "beyond the frame" } else { "after the next one starts" },
+                frame.len()
+            ));
+        }
+    }
+    let mut planes = vec![0u8; count * segments];
+    for (i, plane) in planes.chunks_exact_mut(count).enumerate() {
+        unpack_bits(&frame[offsets[i]..offsets[i + 1]], plane).map_err(|e| format!("RLE segment {}: {e}", i + 1))?;
+    }
+    Ok(if segments == 1 {
+        planes.iter().map(|&b| b as u16).collect()
+    } else {
+        let (high, low) = planes.split_at(count);
+        high.iter().zip(low).map(|(&h, &l)| u16::from_be_bytes([h, l])).collect()
+    })
+}
+
+/// PackBits into `out`, which must come out exactly full; bytes after that (a segment's even
+/// padding) are ignored if they are at most one byte or no-op headers (128).
+fn unpack_bits(segment: &[u8], out: &mut [u8]) -> std::result::Result<(), String> {
+    let size = out.len();
+    let (mut i, mut o) = (0usize, 0usize);
+    while o < out.len() {
+        let Some(&n) = segment.get(i) else {
+            return Err(format!("truncated: it decodes to {o} of the Rows x Columns = {size} bytes"));
+        };
+        i += 1;
+        match n {
+            0..=127 => {
+                let run = n as usize + 1;
+                let Some(src) = segment.get(i..i + run) else {
+                    return Err(format!(
+                        "truncated: a literal run of {run} bytes at byte {} has only {} left, after {o} of the Rows x \
+                         Columns = {size} bytes",
+                        i - 1,
+                        segment.len() - i
+                    ));
+                };
+                let dst = out.get_mut(o..o + run).ok_or_else(|| {
+                    format!("it decodes to more than Rows x Columns = {} bytes (a literal run at byte {})", size, i - 1)
+                })?;
+                dst.copy_from_slice(src);
+                (i, o) = (i + run, o + run);
+            }
+            128 => {}
+            _ => {
+                let run = 257 - n as usize;
+                let Some(&v) = segment.get(i) else {
+                    return Err(format!(
+                        "truncated: a repeat run at byte {} has no value, after {o} of the Rows x Columns = {size} bytes",
+                        i - 1
+                    ));
+                };
+                let dst = out.get_mut(o..o + run).ok_or_else(|| {
+                    format!("it decodes to more than Rows x Columns = {} bytes (a repeat run at byte {})", size, i - 1)
+                })?;
+                dst.fill(v);
+                (i, o) = (i + 1, o + run);
+            }
+        }
+    }
+    let rest = &segment[i..];
+    if rest.len() > 1 && rest.iter().any(|&b| b != 128) {
+        return Err(format!(
+            "it holds {} more bytes after the Rows x Columns = {} bytes it decodes to",
+            rest.len(),
+            out.len()
+        ));
+    }
+    Ok(())
+}
+
+/// Decodes one JPEG frame with jpeg-decoder: one component of the slice's Columns x Rows,
+/// checked from the frame header before anything is decoded; `lossless` (the transfer syntax
+/// says so) refuses a DCT stream, whose values would not be exact.
+fn decode_jpeg(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<Vec<u16>, String> {
+    use jpeg_decoder::{CodingProcess, Decoder, PixelFormat};
+    let mut decoder = Decoder::new(frame);
+    decoder.read_info().map_err(|e| format!("the JPEG stream cannot be read: {e}"))?;
+    let info = decoder.info().ok_or("the JPEG stream has no frame header")?;
+    if (info.width as u32, info.height as u32) != (s.columns, s.rows) {
+        return Err(format!(
+            "the JPEG image is {}x{} but Columns x Rows say {}x{}",
+            info.width, info.height, s.columns, s.rows
+        ));
+    }
+    let bytes_per = match info.pixel_format {
+        PixelFormat::L8 => 1,
+        PixelFormat::L16 if s.bits_allocated == 16 => 2,
+        PixelFormat::L16 => {
+            return Err(format!("the JPEG samples have more than 8 bits but BitsAllocated is {}", s.bits_allocated))
+        }
+        PixelFormat::RGB24 => return Err("the JPEG image has 3 components, not the 1 of a scalar image".into()),
+        PixelFormat::CMYK32 => return Err("the JPEG image has 4 components, not the 1 of a scalar image".into()),
+    };
+    if lossless && info.coding_process != CodingProcess::Lossless {
+        return Err(format!(
+            "the transfer syntax says JPEG lossless but the stream is {:?} (lossy)",
+            info.coding_process
+        ));
+    }
+    let count = s.rows as usize * s.columns as usize;
+    decoder.set_max_decoding_buffer_size(count);
+    let data = decoder.decode().map_err(|e| format!("the JPEG stream cannot be decoded: {e}"))?;
+    if data.len() != count * bytes_per {
+        return Err(format!(
+            "the JPEG stream decodes to {} bytes, not Rows x Columns x {bytes_per} = {}",
+            data.len(),
+            count * bytes_per
+        ));
+    }
+    Ok(if bytes_per == 1 {
+        data.iter().map(|&b| b as u16).collect()
+    } else {
+        // jpeg-decoder writes 16-bit samples in native byte order.
+        data.chunks_exact(2).map(|w| u16::from_ne_bytes([w[0], w[1]])).collect()
+    })
 }
 
 fn name_of(p: &Path) -> String {
@@ -910,13 +1260,25 @@ fn build(
     let original = first.scalar_type();
     expected_bytes(dims, ScalarType::Float32).map_err(&err)?;
     let data_bytes = expected_bytes(dims, original).map_err(&err)?;
-    // The slices' files must at least hold the voxels before room is made for them.
+    // The slices' files must at least hold the voxels (compressed as far as their transfer
+    // syntax can) before room is made for them.
     let on_disk = super::common::files_len(&slices.iter().map(|s| s.path.as_path()).collect::<Vec<_>>());
-    if on_disk < data_bytes {
-        return Err(err(format!(
-            "the slice file(s) hold {on_disk} bytes, fewer than the {data_bytes} bytes of {}x{}x{} {original} voxels",
-            dims[0], dims[1], dims[2]
-        )));
+    let slice_bytes = data_bytes / dims[2] as u64;
+    let syntaxes: Vec<Syntax> = slices
+        .iter()
+        .map(|s| Syntax::of(&s.transfer_syntax).ok_or_else(|| err(unsupported_syntax(&s.transfer_syntax))))
+        .collect::<Result<_>>()?;
+    let least: u64 = syntaxes.iter().map(|x| slice_bytes.div_ceil(x.max_ratio(first.bits_allocated))).sum();
+    if on_disk < least {
+        let voxels = format!("{}x{}x{} {original} voxels", dims[0], dims[1], dims[2]);
+        return Err(err(if least < data_bytes {
+            format!(
+                "the slice file(s) hold {on_disk} bytes, fewer than the {least} bytes that {voxels} need even at the \
+                 largest compression ratio of their transfer syntax"
+            )
+        } else {
+            format!("the slice file(s) hold {on_disk} bytes, fewer than the {data_bytes} bytes of {voxels}")
+        }));
     }
     let mut raw = Vec::new();
     let voxels = dims.iter().map(|&d| d as usize).product::<usize>();
@@ -924,6 +1286,8 @@ fn build(
     for s in &slices {
         decode_pixels(s, &mut raw).map_err(|e| err(format!("{}{e}", prefix(s))))?;
     }
+    let (encoding, syntax_note) = syntax_notes(&slices, &syntaxes);
+    notes.push(syntax_note);
     let per_slice = first.rows as usize * first.columns as usize;
     let (data, value_notes) = rescale(&raw, &slices, per_slice, original);
     notes.extend(value_notes);
@@ -941,15 +1305,14 @@ fn build(
     let info = VolumeInfo {
         path: origin.to_path_buf(),
         format: FileFormat::Dicom { slices: dims[2] },
-        encoding: Encoding::Raw,
+        encoding,
         data_files,
         original_type: original,
         stored_type: volume.voxel_type(),
-        endian: (first.bits_allocated > 8).then_some(if first.transfer_syntax == EXPLICIT_BE {
-            Endian::Big
-        } else {
-            Endian::Little
-        }),
+        // The byte order of native values; RLE and JPEG fix their own.
+        endian: (first.bits_allocated > 8
+            && syntaxes.iter().all(|x| matches!(x, Syntax::Native { .. } | Syntax::Deflated)))
+        .then_some(if syntaxes[0] == (Syntax::Native { big: true }) { Endian::Big } else { Endian::Little }),
         dims,
         spacing,
         value_range: volume.value_range(),
@@ -959,6 +1322,31 @@ fn build(
         notes,
     };
     Ok((volume, info))
+}
+
+/// The series' encoding (one, or [`Encoding::Mixed`]) and a note naming its transfer
+/// syntax(es), with how many slices each when they differ.
+fn syntax_notes(slices: &[Slice], syntaxes: &[Syntax]) -> (Encoding, String) {
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in slices {
+        *counts.entry(s.transfer_syntax.as_str()).or_default() += 1;
+    }
+    let name = |uid: &str| format!("{} ({uid})", transfer_syntax_name(uid));
+    let encoding = syntaxes[0].encoding();
+    let encoding = if syntaxes.iter().all(|x| x.encoding() == encoding) { encoding } else { Encoding::Mixed };
+    let mut note = if counts.len() == 1 {
+        format!("transfer syntax: {}", name(&slices[0].transfer_syntax))
+    } else {
+        let list: Vec<String> = counts.iter().map(|(uid, n)| format!("{n} slice(s) {}", name(uid))).collect();
+        format!("transfer syntaxes (each slice decoded by its own): {}", list.join(", "))
+    };
+    if syntaxes.contains(&Syntax::Jpeg { lossless: false }) {
+        note.push_str(
+            "; lossy JPEG: the values are this decoder's reconstruction, which conforming decoders may differ \
+             from by 1",
+        );
+    }
+    (encoding, note)
 }
 
 /// Applies each slice's RescaleSlope/Intercept and picks the voxel type: integers in range
@@ -1059,6 +1447,71 @@ mod tests {
         nested.extend_from_slice(&1_000_000u32.to_le_bytes());
         let e = check_lengths(&nested).unwrap_err();
         assert!(e.contains("(0008,1150)") && e.contains("claims 1000000"), "{e}");
+    }
+
+    /// An RLE frame: the 64-byte header for `segments`, then the segments.
+    fn rle_frame(segments: &[&[u8]]) -> Vec<u8> {
+        let mut f = (segments.len() as u32).to_le_bytes().to_vec();
+        let mut at = 64u32;
+        for seg in segments {
+            f.extend_from_slice(&at.to_le_bytes());
+            at += seg.len() as u32;
+        }
+        f.resize(64, 0);
+        for seg in segments {
+            f.extend_from_slice(seg);
+        }
+        f
+    }
+
+    #[test]
+    fn rle_segments_decode_exactly() {
+        // 8-bit: a repeat run of 3 (257 - 254), a no-op, a literal run of 2, one pad byte.
+        let f = rle_frame(&[&[254, 7, 128, 1, 8, 9, 0]]);
+        assert_eq!(decode_rle(&f, 5, 1).unwrap(), vec![7, 7, 7, 8, 9]);
+        // 16-bit: the high bytes' segment first.
+        let f = rle_frame(&[&[1, 0x12, 0xFF], &[1, 0x34, 0x01]]);
+        assert_eq!(decode_rle(&f, 2, 2).unwrap(), vec![0x1234, 0xFF01]);
+        // Each way of not adding up to Rows x Columns.
+        let e = decode_rle(&rle_frame(&[&[254, 7]]), 4, 1).unwrap_err();
+        assert!(e.contains("segment 1: truncated: it decodes to 3 of the Rows x Columns = 4 bytes"), "{e}");
+        let e = decode_rle(&rle_frame(&[&[254, 7]]), 2, 1).unwrap_err();
+        assert!(e.contains("decodes to more than Rows x Columns = 2 bytes"), "{e}");
+        let e = decode_rle(&rle_frame(&[&[1, 5, 6, 0, 9, 9]]), 2, 1).unwrap_err();
+        assert!(e.contains("holds 3 more bytes after"), "{e}");
+        let e = decode_rle(&rle_frame(&[&[3, 1, 2]]), 4, 1).unwrap_err();
+        assert!(e.contains("a literal run of 4 bytes at byte 0 has only 2 left"), "{e}");
+        let e = decode_rle(&rle_frame(&[&[254, 7]]), 3, 2).unwrap_err();
+        assert!(e.contains("lists 1 segment(s); one sample of 16 bits allocated needs 2"), "{e}");
+        let mut f = rle_frame(&[&[254, 7], &[254, 8]]);
+        f[8..12].copy_from_slice(&1000u32.to_le_bytes());
+        let e = decode_rle(&f, 3, 2).unwrap_err();
+        assert!(e.contains("RLE segment 2 starts at byte 1000, beyond the frame"), "{e}");
+        assert!(decode_rle(&[2, 0, 0, 0], 3, 2).unwrap_err().contains("fewer than its 64-byte header"));
+    }
+
+    #[test]
+    fn one_frame_of_fragments() {
+        let rle = Syntax::Rle;
+        assert_eq!(single_frame(&[], &[vec![1, 2], vec![3]], rle).unwrap(), vec![1, 2, 3]);
+        assert_eq!(single_frame(&[0], &[vec![1]], rle).unwrap(), vec![1]);
+        assert!(single_frame(&[], &[], rle).unwrap_err().contains("no fragment"));
+        assert!(single_frame(&[8], &[vec![1]], rle).unwrap_err().contains("at byte 8"));
+        assert!(single_frame(&[0, 8], &[vec![1], vec![2]], rle).unwrap_err().contains("lists 2 frames"));
+        let jpeg = Syntax::Jpeg { lossless: true };
+        let two = [vec![0xFF, 0xD8, 1], vec![0xFF, 0xD8, 2]];
+        assert!(single_frame(&[], &two, jpeg).unwrap_err().contains("fragment 2 of 2 starts a JPEG image"));
+        assert_eq!(single_frame(&[], &two, rle).unwrap().len(), 6);
+    }
+
+    #[test]
+    fn corrupt_deflate_is_refused() {
+        assert!(inflate(&[0xFF; 16]).unwrap_err().contains("corrupt or truncated"));
+        let mut z = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::default());
+        std::io::Write::write_all(&mut z, &[5u8; 1000]).unwrap();
+        let stream = z.finish().unwrap();
+        assert_eq!(inflate(&stream).unwrap(), vec![5u8; 1000]);
+        assert!(inflate(&stream[..stream.len() / 2]).unwrap_err().contains("corrupt or truncated"));
     }
 
     #[test]

@@ -1,32 +1,71 @@
 #!/usr/bin/env python3
-"""Writes expected.json: for each pydicom test file here, the dimensions, in-plane spacing and
-every voxel value as pydicom reads it (pixel_array, then RescaleSlope/Intercept), x fastest.
-tests/loaders_dicom.rs compares vkdvr's DICOM loader with these numbers.
+"""Writes expected.json: for each DICOM test file here, the transfer syntax, dimensions,
+in-plane spacing and every voxel value as pydicom reads it (pixel_array, then
+RescaleSlope/Intercept), x fastest. tests/loaders_dicom.rs compares vkdvr's DICOM loader with
+these numbers.
 
-Run with pydicom and numpy installed (e.g. in the VTK venv of tests/data/vti/make_vti.py):
-    python3 tests/data/dicom/make_expected.py"""
+A compressed file whose decoded values equal an earlier file's (all the lossless ones) says
+`"values_of": "that file"` instead of repeating them; the equality is checked here, on
+pydicom's decoding of the compressed file. A lossy file gives `"tolerance"`: how far a
+conforming decoder may differ (JPEG baseline: 1, see README.md).
+
+Run with pydicom, numpy and decoders for the compressed files installed (pylibjpeg with
+pylibjpeg-libjpeg for JPEG lossless, pillow for JPEG baseline):
+    python3 -m venv /tmp/dcm && /tmp/dcm/bin/pip install pydicom numpy pylibjpeg pylibjpeg-libjpeg pillow
+    /tmp/dcm/bin/python tests/data/dicom/make_expected.py"""
 
 import json
 import os
 
+import numpy as np
 import pydicom
-from pydicom.pixels import apply_modality_lut
+from pydicom.pixels import apply_modality_lut, pixel_array
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+# (file, decoding plugin or None for pydicom's choice, tolerance for lossy files)
+FILES = [
+    ("CT_small.dcm", None, 0),
+    ("MR_small.dcm", None, 0),
+    ("MR_small_implicit.dcm", None, 0),
+    ("MR_small_bigendian.dcm", None, 0),
+    ("MR_small_8bit.dcm", None, 0),
+    ("MR_small_deflate.dcm", None, 0),
+    ("MR_small_RLE.dcm", "pydicom", 0),
+    ("CT_small_RLE.dcm", "pydicom", 0),
+    ("MR_small_8bit_RLE.dcm", "pydicom", 0),
+    ("MR_small_jpeg_lossless.dcm", "pylibjpeg", 0),
+    ("CT_small_jpeg_lossless.dcm", "pylibjpeg", 0),
+    # libjpeg-turbo's decoder (Pillow); GDCM's libjpeg decodes the same values here.
+    ("MR_small_8bit_jpeg_baseline.dcm", "pillow", 1),
+]
+
 out = {}
-for name in ["CT_small.dcm", "MR_small.dcm", "MR_small_implicit.dcm", "MR_small_bigendian.dcm"]:
+decoded = {}
+for name, plugin, tolerance in FILES:
     ds = pydicom.dcmread(os.path.join(HERE, name))
-    values = apply_modality_lut(ds.pixel_array, ds).astype(float)
+    array = pixel_array(ds, decoding_plugin=plugin) if plugin else ds.pixel_array
+    values = apply_modality_lut(array, ds).astype(float)
     rows, cols = values.shape
-    out[name] = {
+    entry = {
+        "transfer_syntax": str(ds.file_meta.TransferSyntaxUID),
         "dims": [cols, rows, 1],
         # vkdvr's x spacing is PixelSpacing's column spacing (its second value).
         "spacing": [float(ds.PixelSpacing[1]), float(ds.PixelSpacing[0])],
-        # One slice: its depth is SliceThickness.
-        "depth": float(ds.SliceThickness),
-        "values": [v if v != int(v) else int(v) for v in values.reshape(-1).tolist()],
+        # One slice: its depth is SpacingBetweenSlices, else SliceThickness (GDCM's JPEG copies
+        # carry a SpacingBetweenSlices of 1 that GDCM adds).
+        "depth": float(ds.get("SpacingBetweenSlices") or ds.SliceThickness),
     }
+    same = next((k for k, v in decoded.items() if v.shape == values.shape and np.array_equal(v, values)), None)
+    if same is not None and tolerance == 0:
+        entry["values_of"] = same
+    else:
+        entry["values"] = [v if v != int(v) else int(v) for v in values.reshape(-1).tolist()]
+        decoded[name] = values
+    if tolerance:
+        entry["tolerance"] = tolerance
+    out[name] = entry
 with open(os.path.join(HERE, "expected.json"), "w") as f:
     json.dump(out, f, separators=(",", ":"))
     f.write("\n")
-print({k: (v["dims"], v["spacing"], min(v["values"]), max(v["values"])) for k, v in out.items()})
+for k, v in out.items():
+    print(k, v["transfer_syntax"], v["dims"], v.get("values_of", ""), v.get("tolerance", ""))
