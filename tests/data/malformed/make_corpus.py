@@ -294,11 +294,14 @@ nested = (struct.pack("<HH2sHI", 0x0008, 0x1115, b"SQ", 0, 0xFFFFFFFF) + struct.
           + struct.pack("<HH2sHI", 0x0008, 0x1150, b"UT", 0, 1000000) + bytes(16))
 write("dicom_nested_forged_length.dcm", dcm_file({(0x0008, 0x1115): nested}), "(0008,1150)",
       "claims 1000000 bytes but only 16 remain")
+# Native pixel data under compressed syntaxes' UIDs, and a "deflated" data set that is not.
 write("dicom_rle.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.5"),
-      "transfer syntax 1.2.840.10008.1.2.5 (RLE lossless) is not supported", "decompress")
+      "PixelData is not encapsulated (no fragments)", "1.2.840.10008.1.2.5 (RLE lossless)")
 write("dicom_deflated.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.1.99"),
-      "transfer syntax 1.2.840.10008.1.2.1.99 (deflated explicit VR little endian) is not supported")
-write("dicom_jpeg_lossless.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.70"), "(JPEG lossless) is not supported")
+      "the deflated data set is corrupt or truncated")
+write("dicom_jpeg_lossless.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.70"),
+      "PixelData is not encapsulated (no fragments)", "JPEG lossless")
+write("dicom_jpeg2000.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.90"), "(JPEG 2000", "is not supported")
 rgb = dcm_slice()
 rgb[(0x0028, 0x0002)] = us((0x0028, 0x0002), 3)
 rgb[(0x0028, 0x0004)] = dcm_el((0x0028, 0x0004), "CS", "RGB")
