@@ -2,9 +2,12 @@
 //! here to a temporary folder and read back; the shared real datasets; the transfer-function
 //! files.
 
+mod common;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use common::TempDir;
 use vkdvr::glam::{DMat3, DVec3};
 use vkdvr::scene::loaders::{self, Encoding, Endian, FileFormat, RawLayout, ScalarType};
 use vkdvr::scene::presets;
@@ -12,30 +15,6 @@ use vkdvr::scene::{Interpolation, Space, VoxelData, VoxelType};
 use vkdvr::Error;
 
 const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data");
-
-/// A folder under the system's temporary directory, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("vkdvr-loaders-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("temp dir");
-        TempDir(dir)
-    }
-
-    fn write(&self, name: &str, bytes: &[u8]) -> PathBuf {
-        let p = self.0.join(name);
-        std::fs::write(&p, bytes).expect("write");
-        p
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 const DIMS: [u32; 3] = [3, 2, 2];
 

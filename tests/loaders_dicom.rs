@@ -1,8 +1,11 @@
 //! DICOM series written here with dicom-object into temporary folders and read back: ordering,
 //! spacing, rescale, several series, every refusal; and real files from pydicom's test data.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
+use common::TempDir;
 use dicom_core::value::PrimitiveValue;
 use dicom_core::{DataElement, VR};
 use dicom_dictionary_std::{tags, uids};
@@ -11,30 +14,6 @@ use vkdvr::glam::{DMat3, DVec3};
 use vkdvr::scene::loaders::{self, Encoding, FileFormat, ScalarType};
 use vkdvr::scene::{Scene, Space, VoxelData, VoxelType};
 use vkdvr::Error;
-
-/// A folder under the system's temporary directory, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("vkdvr-dicom-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("temp dir");
-        TempDir(dir)
-    }
-
-    fn sub(&self, name: &str) -> PathBuf {
-        let p = self.0.join(name);
-        std::fs::create_dir_all(&p).expect("sub dir");
-        p
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// One slice to write.
 #[derive(Clone)]

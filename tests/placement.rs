@@ -5,34 +5,10 @@
 
 mod common;
 
-use std::path::PathBuf;
-
+use common::TempDir;
 use vkdvr::glam::{DMat3, DVec3};
 use vkdvr::render::{RenderPath, Renderer, SceneResources};
 use vkdvr::scene::Scene;
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("vkdvr-placement-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("temp dir");
-        TempDir(dir)
-    }
-
-    fn write(&self, name: &str, bytes: &[u8]) -> PathBuf {
-        let p = self.0.join(name);
-        std::fs::write(&p, bytes).expect("write");
-        p
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// A NRRD file of f32 voxels placed by `space directions` (columns of `axes` times `spacing`)
 /// and `space origin` (voxel (0, 0, 0)'s centre).

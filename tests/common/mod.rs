@@ -87,3 +87,36 @@ pub fn brainsmall(ctx: &Arc<GpuContext>) -> (vkdvr::render::SceneResources, vkdv
     );
     (resources, camera)
 }
+
+/// A folder under the system's temporary directory (named for the test binary's process and a
+/// tag), removed on drop.
+pub struct TempDir(pub std::path::PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("vkdvr-test-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        TempDir(dir)
+    }
+
+    /// Writes a file in the folder and returns its path.
+    pub fn write(&self, name: &str, bytes: &[u8]) -> std::path::PathBuf {
+        let p = self.0.join(name);
+        std::fs::write(&p, bytes).expect("write");
+        p
+    }
+
+    /// Makes a subfolder and returns its path.
+    pub fn sub(&self, name: &str) -> std::path::PathBuf {
+        let p = self.0.join(name);
+        std::fs::create_dir_all(&p).expect("sub dir");
+        p
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
