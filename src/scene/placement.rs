@@ -81,6 +81,14 @@ pub const ORTHOGONALITY_TOLERANCE: f64 = 1e-4;
 /// axis-aligned.
 pub const AXIS_ALIGNED_TOLERANCE: f64 = 1e-6;
 
+/// Whether every column of `m` has exactly one non-zero entry: a map that keeps boxes boxes.
+pub(crate) fn is_signed_permutation(m: &DMat3) -> bool {
+    (0..3).all(|c| {
+        let col = m.col(c);
+        (0..3).filter(|&r| col[r] != 0.0).count() == 1
+    })
+}
+
 /// A grid's placement in its file's world.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Placement {
@@ -108,10 +116,7 @@ impl Placement {
 
     /// Whether every index axis runs along a world axis (a signed permutation).
     pub fn is_axis_aligned(&self) -> bool {
-        (0..3).all(|c| {
-            let col = self.axes.col(c);
-            (0..3).filter(|&r| col[r] != 0.0).count() == 1
-        })
+        is_signed_permutation(&self.axes)
     }
 
     /// Whether the axes form a right-handed set (a rotation, not a reflection).

@@ -230,8 +230,7 @@ impl RenderSettings {
         };
         out.clip_planes = self.clip_planes.iter().map(|p| plane(p.normal, p.offset)).collect();
         if let Some(b) = self.crop_box {
-            let aligned = (0..3).all(|c| (0..3).filter(|&r| a.col(c)[r] != 0.0).count() == 1);
-            if aligned {
+            if crate::scene::placement::is_signed_permutation(&a) {
                 let p = to_volume.transform_point3(b.min);
                 let q = to_volume.transform_point3(b.max);
                 out.crop_box = Some(CropBox { min: p.min(q), max: p.max(q) });
