@@ -22,6 +22,8 @@
 #define BINDING_ACCUMULATOR 5
 // 6 and 7: features.glsl.
 #define BINDING_ACCUMULATOR_DEPTH 8
+// 9: features.glsl.
+#define BINDING_PAGE_TABLE 10
 
 // Specialization constant ids (src/render/params.rs: `SpecId`).
 #define SPEC_PERSPECTIVE 0
@@ -36,6 +38,7 @@
 #define SPEC_BRICK_SIZE 14
 #define SPEC_PACKED_VOLUME 15
 #define SPEC_BOUNDED_DEPTH 16
+#define SPEC_VOLUME_BRICK 17
 
 // How transmittance is updated per segment (src/render/params.rs: TransmittanceUpdate).
 #define TRANSMITTANCE_COMPENSATED 0
@@ -70,6 +73,19 @@ layout(std140, set = 0, binding = BINDING_PARAMS) uniform ParamsBlock {
 
 layout(set = 0, binding = BINDING_VOLUME) uniform sampler3D volume_texture;
 layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_function;
+
+#ifdef BRICKED_VOLUME
+// A bricked volume (src/render/bricks.rs): volume_texture is the atlas, and the page table holds
+// per brick of VOLUME_BRICK^3 voxels the offset from its voxels to their atlas texels. Each slot
+// has a one-voxel apron on the high side, so a sample's eight voxels are all in the slot of the
+// brick that owns the first.
+layout(set = 0, binding = BINDING_PAGE_TABLE) uniform isampler3D page_table;
+layout(constant_id = SPEC_VOLUME_BRICK) const int VOLUME_BRICK = 64;
+
+ivec3 atlas_offset(ivec3 voxel) {
+    return texelFetch(page_table, voxel / VOLUME_BRICK, 0).xyz;
+}
+#endif
 
 // ---- Rays -------------------------------------------------------------------------------
 
@@ -141,8 +157,15 @@ float sample_volume(vec3 p) {
         vec3 f = floor(g);
         vec3 w = g - f;
         ivec3 i0 = ivec3(f);
+        ivec3 i1 = ivec3(i0.xy, min(i0.z + 1, dims.z - 1));
+#ifdef BRICKED_VOLUME
+        // The same voxels, from the atlas slot of i0's brick.
+        ivec3 offset = atlas_offset(i0);
+        i0 += offset;
+        i1 += offset;
+#endif
         vec4 front = texelFetch(volume_texture, i0, 0);
-        vec4 back = texelFetch(volume_texture, ivec3(i0.xy, min(i0.z + 1, dims.z - 1)), 0);
+        vec4 back = texelFetch(volume_texture, i1, 0);
         vec4 c = mix(front, back, w.z);       // (x0 y0, x1 y0, x0 y1, x1 y1) at z
         vec2 row = mix(c.xz, c.yw, w.x);      // (y0, y1) at x
         texel = mix(row.x, row.y, w.y);
@@ -153,6 +176,11 @@ float sample_volume(vec3 p) {
         vec3 w = g - f;
         ivec3 i0 = clamp(ivec3(f), ivec3(0), dims - 1);
         ivec3 i1 = clamp(ivec3(f) + 1, ivec3(0), dims - 1);
+#ifdef BRICKED_VOLUME
+        ivec3 offset = atlas_offset(i0);
+        i0 += offset;
+        i1 += offset;
+#endif
         float c000 = texelFetch(volume_texture, ivec3(i0.x, i0.y, i0.z), 0).r;
         float c100 = texelFetch(volume_texture, ivec3(i1.x, i0.y, i0.z), 0).r;
         float c010 = texelFetch(volume_texture, ivec3(i0.x, i1.y, i0.z), 0).r;
@@ -167,7 +195,12 @@ float sample_volume(vec3 p) {
         float c11 = mix(c011, c111, w.x);
         texel = mix(mix(c00, c10, w.y), mix(c01, c11, w.y), w.z);
     } else {
+#ifdef BRICKED_VOLUME
+        // Bricked plans always weight in f32 (render/plan.rs): the filter would blend slots.
+        texel = 0.0;
+#else
         texel = textureLod(volume_texture, u, 0.0).r;
+#endif
     }
     return texel * params.value_map.x + params.value_map.y;
 }

@@ -3,6 +3,7 @@
 // vkdvr-variant: preintegrated PREINTEGRATED
 // vkdvr-variant: skipping EMPTY_SPACE_SKIPPING
 // vkdvr-variant: preintegrated_skipping PREINTEGRATED,EMPTY_SPACE_SKIPPING
+// vkdvr-variant-axis: bricked BRICKED_VOLUME
 //
 // The shape of the loop is the performance (docs/performance.md). Invocations run in lock-step
 // SIMD lanes: 8 per 256-bit vector on lavapipe, 32 per warp on NVIDIA. A lane group runs as

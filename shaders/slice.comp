@@ -6,6 +6,7 @@
 // whole state in the RGBA32F image, so their build has no compensation image.
 // vkdvr-variant: preintegrated PREINTEGRATED
 // vkdvr-variant: uncompensated UNCOMPENSATED
+// vkdvr-variant-axis: bricked BRICKED_VOLUME
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba32f
 #ifndef UNCOMPENSATED

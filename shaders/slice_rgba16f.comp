@@ -2,6 +2,7 @@
 // Slice compositing with an RGBA16F accumulator (colour, transmittance), rounded to half
 // precision after every slab write: the precision study's FP16 column. See slice.glsl.
 // vkdvr-variant: preintegrated PREINTEGRATED
+// vkdvr-variant-axis: bricked BRICKED_VOLUME
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba16f
 #include "slice.glsl"

@@ -2,6 +2,7 @@
 // Slice compositing with an RGBA8 (UNORM) accumulator (colour, transmittance), rounded to 8
 // bits after every slab write: the precision study's UNORM8 column. See slice.glsl.
 // vkdvr-variant: preintegrated PREINTEGRATED
+// vkdvr-variant-axis: bricked BRICKED_VOLUME
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba8
 #include "slice.glsl"

@@ -48,6 +48,53 @@ struct GlobalArgs {
     /// VKDVR_PIPELINE_CACHE).
     #[arg(long, global = true, value_name = "FILE")]
     pipeline_cache: Option<PathBuf>,
+    /// Bytes the volume's device images may take, like [render] memory_budget (suffixes K, M,
+    /// G: powers of 1024); a volume beyond it is bricked. Default: 3/4 of the largest
+    /// device-local heap.
+    #[arg(long, global = true, value_name = "BYTES", value_parser = parse_bytes)]
+    memory_budget: Option<u64>,
+    /// Brick the volume with bricks of N voxels per side, like [render] brick_size.
+    #[arg(long, global = true, value_name = "N")]
+    brick_size: Option<u32>,
+}
+
+/// `--memory-budget`: bytes, with an optional K, M or G (powers of 1024; `KiB` etc. too).
+fn parse_bytes(text: &str) -> std::result::Result<u64, String> {
+    let t = text.trim();
+    let digits = t.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(t.len());
+    let (number, unit) = t.split_at(digits);
+    let scale: u64 = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1,
+        "k" | "kib" | "kb" => 1 << 10,
+        "m" | "mib" | "mb" => 1 << 20,
+        "g" | "gib" | "gb" => 1 << 30,
+        other => return Err(format!("unknown unit `{other}` (use K, M or G)")),
+    };
+    let value: f64 = number.parse().map_err(|_| format!("`{text}` is not a number of bytes"))?;
+    let bytes = value * scale as f64;
+    if !bytes.is_finite() || bytes < 1.0 || bytes > u64::MAX as f64 {
+        return Err(format!("`{text}`: a budget is at least 1 byte"));
+    }
+    Ok(bytes as u64)
+}
+
+/// The scene's volume and transfer function on the device, stored as the scene and the
+/// command line (--memory-budget, --brick-size) ask.
+fn scene_resources(global: &GlobalArgs, ctx: &Arc<GpuContext>, scene: &Scene) -> Result<SceneResources> {
+    let mut storage = scene.settings.storage();
+    storage.memory_budget = global.memory_budget.or(storage.memory_budget);
+    storage.brick_size = global.brick_size.or(storage.brick_size);
+    if let Some(b) = storage.brick_size {
+        let min = vkdvr::render::bricks::MIN_BRICK_SIZE;
+        anyhow::ensure!(b >= min, "--brick-size {b}: at least {min} voxels per side");
+    }
+    Ok(SceneResources::with_storage(
+        ctx,
+        &scene.volume,
+        &scene.transfer_function,
+        scene.settings.lut_resolution,
+        &storage,
+    )?)
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -440,7 +487,7 @@ fn median(values: &[f64]) -> f64 {
 fn bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize) -> Result<()> {
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
-    let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+    let resources = scene_resources(global, &ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
     for _ in 0..warmup {
         render_path(&mut renderer, &RenderPath::RayCast, &resources, scene)?;
@@ -519,6 +566,43 @@ struct RenderSummary {
     /// The slice path's settings and slab plan (slice renders only).
     #[serde(skip_serializing_if = "Option::is_none")]
     slice: Option<SliceSummary>,
+    /// Bytes of the volume's device images (image or brick atlas, page table, packed copy).
+    volume_bytes_resident: u64,
+    /// The memory budget they were fitted to.
+    memory_budget: u64,
+    /// How the volume is bricked; null for one image.
+    bricks: Option<BricksSummary>,
+}
+
+/// A bricked volume in the JSON summary.
+#[derive(Serialize, Clone)]
+struct BricksSummary {
+    /// Bricks in the grid, and the grid.
+    count: u64,
+    grid: [u32; 3],
+    /// Voxels per brick side (slots have one more: the apron).
+    brick_size: u32,
+    /// Bricks holding one value, sharing a slot per value.
+    constant: u64,
+    /// Atlas slots in use and the atlas's texels per axis.
+    slots: u32,
+    atlas: [u32; 3],
+    /// Why the volume is bricked.
+    reason: String,
+}
+
+impl BricksSummary {
+    fn new(b: &vkdvr::render::bricks::BrickLayout) -> Self {
+        Self {
+            count: b.bricks(),
+            grid: b.grid,
+            brick_size: b.brick_size,
+            constant: b.constant_bricks,
+            slots: b.slots,
+            atlas: b.atlas_dims(),
+            reason: b.reason.to_string(),
+        }
+    }
 }
 
 /// The slice settings of a render and what its plan made of them.
@@ -660,7 +744,7 @@ fn render_scene(
 
     let ctx = context(global)?;
     let upload_start = Instant::now();
-    let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+    let resources = scene_resources(global, &ctx, scene)?;
     let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
     let mut renderer = Renderer::new(&ctx)?;
     renderer.set_tracing(trace.wanted());
@@ -724,6 +808,9 @@ fn render_scene(
             orientation: scene.volume.placement().orientation_code(),
             output: out_path,
             slice,
+            volume_bytes_resident: resources.resident_volume_bytes(),
+            memory_budget: resources.memory_budget(),
+            bricks: resources.bricks().map(BricksSummary::new),
         });
     }
     if global.json {
@@ -853,7 +940,7 @@ fn compare(
 ) -> Result<()> {
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
-    let resources = SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+    let resources = scene_resources(global, &ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
     let paths = [scene_path(scene, false), scene_path(scene, true)];
     for _ in 0..warmup {
@@ -987,8 +1074,7 @@ fn plan_bench(global: &GlobalArgs, scenes: &[PathBuf], runs: usize, output: &Pat
             scene.width = s;
             scene.height = s;
         }
-        let resources =
-            SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+        let resources = scene_resources(global, &ctx, &scene)?;
         let mut renderer = Renderer::new(&ctx)?;
         let frame = Frame {
             path: &RenderPath::RayCast,

@@ -373,3 +373,43 @@ fn info_prints_the_placement() {
     // The grid as rendered: its left-handed y reversed, so it now runs posterior.
     assert_eq!((summary["frame"].as_str(), summary["orientation"].as_str()), (Some("world"), Some("LPS")));
 }
+
+#[test]
+fn brick_size_and_memory_budget_brick_the_volume_and_the_summary_says_how() {
+    let single = temp_path("stent-single.exr");
+    let bricked = temp_path("stent-bricked.exr");
+    let common = ["render", "scenes/data/stent.toml", "--width", "48", "--height", "48", "--json"];
+    let out = vkdvr(&[&common[..], &["-o", single.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(summary["bricks"].is_null(), "{summary}");
+    let args = ["--brick-size", "24", "--memory-budget", "64M", "--explain", "-o", bricked.to_str().unwrap()];
+    let out = vkdvr(&[&common[..], &args[..]].concat());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // The stent is 128 x 128 x 256 voxels: 6 x 6 x 11 bricks of 24.
+    let bricks = &summary["bricks"];
+    assert_eq!(bricks["count"], 396, "{summary}");
+    assert_eq!(bricks["grid"], serde_json::json!([6, 6, 11]));
+    assert_eq!(bricks["brick_size"], 24);
+    assert_eq!(summary["memory_budget"], 64 << 20);
+    assert!(summary["volume_bytes_resident"].as_u64().unwrap() <= 64 << 20);
+    // --explain (on stderr under --json) names the atlas, the page table and the bricks.
+    assert!(
+        stderr.contains("brick atlas") && stderr.contains("page table 6x6x11") && stderr.contains("bricks: 396"),
+        "{stderr}"
+    );
+    // The same image, to the bit.
+    let a = image::open(&single).unwrap().to_rgba32f();
+    let b = image::open(&bricked).unwrap().to_rgba32f();
+    assert_eq!(a.as_raw(), b.as_raw());
+
+    let out = vkdvr(&[&common[..], &["--brick-size", "8", "--memory-budget", "1K"]].concat());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("memory budget of 1024 bytes"), "{stderr}");
+    let out = vkdvr(&[&common[..], &["--memory-budget", "lots"]].concat());
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("lots"));
+    let out = vkdvr(&[&common[..], &["--brick-size", "1"]].concat());
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("at least 2"));
+}

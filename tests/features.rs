@@ -813,8 +813,8 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
         renderer.plan(&resources, &Frame { path, camera: &camera, settings, width: 8, height: 8 })
     };
     let resources_of = |plan: &FramePlan| match plan {
-        FramePlan::RayCast(p) => p.resources(&volume, 16, 8, 8),
-        FramePlan::Slices { variant, .. } => variant.resources(&volume, 16, 8, 8),
+        FramePlan::RayCast(p) => p.resources(&resources, 8, 8),
+        FramePlan::Slices { variant, .. } => variant.resources(&resources, 8, 8),
     };
     let names = |plan: &FramePlan| resources_of(plan).into_iter().map(|(n, _)| n).collect::<Vec<_>>();
 

@@ -283,8 +283,11 @@ fn too_large_and_bad_inputs_are_clear_errors() {
     let max = ctx.device_info().limits.max_image_dimension3_d;
     let long = Volume::new("long", [max + 1, 1, 1], [1.0; 3], VoxelData::U8(vec![0; max as usize + 1])).unwrap();
     let tf = TransferFunction::constant([1.0; 3], 1.0).unwrap();
-    let err = SceneResources::new(&ctx, &long, &tf, 16).err().expect("must be refused").to_string();
-    assert!(err.contains("maxImageDimension3D") && err.contains(&format!("{}x1x1", max + 1)), "{err}");
+    // Beyond maxImageDimension3D a volume is bricked (tests/bricks.rs); with no room for its
+    // bricks it is refused, naming the budget.
+    let storage = vkdvr::render::bricks::VolumeStorage { memory_budget: Some(64), brick_size: None };
+    let err = SceneResources::with_storage(&ctx, &long, &tf, 16, &storage).err().expect("must be refused").to_string();
+    assert!(err.contains("memory budget of 64 bytes") && err.contains("`long`"), "{err}");
     let small = vkdvr::scene::builtin::constant([2, 2, 2], [1.0; 3], 0.0).unwrap();
     let resources = SceneResources::new(&ctx, &small, &tf, 16).unwrap();
     let mut caster = Renderer::new(&ctx).unwrap();

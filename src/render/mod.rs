@@ -2,6 +2,7 @@
 //! barriers, and share the uploaded volume and transfer function ([`SceneResources`]). One
 //! [`Renderer`] runs both, with the path ([`RenderPath`]) as a value.
 
+pub mod bricks;
 pub mod empty_space;
 pub mod output;
 pub mod params;

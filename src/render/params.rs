@@ -25,11 +25,13 @@ pub mod binding {
     pub const ACCUMULATOR: u32 = 5;
     /// The slice path's Kahan compensation of the optical depth (RGBA32F accumulator only).
     pub const ACCUMULATOR_DEPTH: u32 = 8;
+    /// `isampler3D page_table` of a bricked volume (render/bricks.rs).
+    pub const PAGE_TABLE: u32 = 10;
 }
 
 /// The bindings both paths' shaders have (common.glsl), with the optional pre-integration
-/// table; each path adds its own (the occupancy grid; the accumulators).
-pub fn shared_bindings(preintegrated: bool) -> Vec<(u32, crate::vk::BindingKind)> {
+/// table and page table; each path adds its own (the occupancy grid; the accumulators).
+pub fn shared_bindings(preintegrated: bool, bricked: bool) -> Vec<(u32, crate::vk::BindingKind)> {
     use crate::vk::BindingKind;
     let mut b = vec![
         (binding::VOLUME, BindingKind::SampledImage),
@@ -41,6 +43,9 @@ pub fn shared_bindings(preintegrated: bool) -> Vec<(u32, crate::vk::BindingKind)
     ];
     if preintegrated {
         b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
+    }
+    if bricked {
+        b.push((binding::PAGE_TABLE, BindingKind::SampledImage));
     }
     b
 }
@@ -67,6 +72,8 @@ pub mod spec {
     pub const BOUNDED_DEPTH: u32 = 16;
     /// `BRICK_SIZE` (raycast.comp): voxels per side of a skipping brick.
     pub const BRICK_SIZE: u32 = 14;
+    /// `VOLUME_BRICK` (common.glsl): voxels per side of a bricked volume's bricks.
+    pub const VOLUME_BRICK: u32 = 17;
     /// `BACK_TO_FRONT` (slice path).
     pub const BACK_TO_FRONT: u32 = 12;
 }

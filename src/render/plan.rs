@@ -78,6 +78,8 @@ pub struct RenderPlan {
     /// Segments per iteration of the ray loop ([`ray_unroll`]): 1 unless a ray may have more
     /// segments than [`LOOP_ITERATION_BUDGET`].
     pub unroll: u32,
+    /// Voxels per side of the volume's bricks ([`crate::render::bricks`]); 0 for one image.
+    pub volume_brick: u32,
 }
 
 /// Loop iterations a ray may use in one shader invocation. Lavapipe (llvmpipe) ends every loop
@@ -153,6 +155,7 @@ impl RenderPlan {
         let ea = mode == ModeKind::EmissionAbsorption;
         let uses_transfer_colour = !matches!(mode, ModeKind::Maximum | ModeKind::Minimum | ModeKind::Average);
         let packed_volume = settings.filtering == Filtering::Packed && resources.packed_volume_fits();
+        let volume_brick = resources.bricks().map_or(0, |b| b.brick_size);
         // Skipping costs two leaps from each end of a ray and pays wherever a brick is empty.
         let empty_space_skipping = matches!(mode, ModeKind::EmissionAbsorption | ModeKind::Additive)
             && settings.empty_space_skipping
@@ -163,7 +166,8 @@ impl RenderPlan {
             manual_trilinear: match settings.filtering {
                 Filtering::Manual => true,
                 Filtering::Packed => !packed_volume,
-                Filtering::Hardware => !resources.volume_linear_filter,
+                // The sampler's filter would blend neighbouring slots of a brick atlas.
+                Filtering::Hardware => !resources.volume_linear_filter || volume_brick > 0,
             },
             packed_volume,
             manual_tf_filter: !resources.transfer_function_linear_filter,
@@ -183,7 +187,13 @@ impl RenderPlan {
                 max_ray_segments(&resources.volume, settings),
                 leap_iterations(resources, empty_space_skipping),
             ),
+            volume_brick,
         }
+    }
+
+    /// True when the volume is bricked (an atlas and a page table instead of one image).
+    pub fn bricked(&self) -> bool {
+        self.volume_brick > 0
     }
 
     /// The same render with every feature compiled in but unused (run-time switches instead
@@ -213,6 +223,7 @@ impl RenderPlan {
             ("exponentials", self.mode == ModeKind::EmissionAbsorption),
             ("manual-trilinear", self.manual_trilinear),
             ("packed-volume", self.packed_volume),
+            ("bricked-volume", self.bricked()),
             ("perspective", self.perspective),
         ]
     }
@@ -228,17 +239,30 @@ impl RenderPlan {
     }
 
     /// The resources this plan needs and their bytes, for `--explain`.
-    pub fn resources(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> Vec<(String, u64)> {
+    pub fn resources(&self, scene: &SceneResources, width: u32, height: u32) -> Vec<(String, u64)> {
+        let (volume, lut_resolution) = (&scene.volume, scene.lut_resolution);
         let d = volume.dims();
-        let mut list = vec![(
-            format!("volume image {}x{}x{} {}", d[0], d[1], d[2], volume.voxel_type().name()),
-            volume.size_bytes(),
-        )];
+        let voxel = volume.voxel_type().name();
+        let mut list = match scene.bricks() {
+            None => vec![(format!("volume image {}x{}x{} {voxel}", d[0], d[1], d[2]), volume.size_bytes())],
+            Some(b) => {
+                let [ax, ay, az] = b.atlas_dims();
+                let [gx, gy, gz] = b.grid;
+                vec![
+                    (
+                        format!("brick atlas {ax}x{ay}x{az} {voxel} ({} slots of {}^3)", b.slots, b.slot_side()),
+                        b.atlas_bytes(),
+                    ),
+                    (format!("page table {gx}x{gy}x{gz} RGBA32I"), b.page_table_bytes()),
+                ]
+            }
+        };
         if self.packed_volume {
-            list.push((
-                format!("neighbour-packed volume {}x{}x{} {} x4", d[0], d[1], d[2], volume.voxel_type().name()),
-                volume.size_bytes() * 4,
-            ));
+            let (what, [x, y, z], bytes) = match scene.bricks() {
+                None => ("volume", d, volume.size_bytes()),
+                Some(b) => ("brick atlas", b.atlas_dims(), b.atlas_bytes()),
+            };
+            list.push((format!("neighbour-packed {what} {x}x{y}x{z} {voxel} x4"), bytes * 4));
         }
         list.extend([
             (format!("transfer-function table {lut_resolution} x RGBA32F"), lut_resolution as u64 * 16),
@@ -263,14 +287,15 @@ impl RenderPlan {
 
     /// A human-readable account of the plan (the ray caster's; the slice path has
     /// [`crate::render::SliceVariant::explain`]).
-    pub fn explain(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> String {
+    pub fn explain(&self, scene: &SceneResources, width: u32, height: u32) -> String {
         let shader = crate::render::raycast::shader_for(self).0;
         format_explanation(
             "plan:",
             &self.features(),
             shader,
             &self.specialization(),
-            &self.resources(volume, lut_resolution, width, height),
+            &self.resources(scene, width, height),
+            scene.bricks(),
         )
     }
 
@@ -295,6 +320,7 @@ impl RenderPlan {
             (s::RAY_UNROLL, self.unroll),
             (s::BRICK_SIZE, self.brick_size),
             (s::BOUNDED_DEPTH, self.bounded_depth as u32),
+            (s::VOLUME_BRICK, self.volume_brick.max(1)),
         ]
     }
 
@@ -353,6 +379,7 @@ pub(crate) fn format_explanation(
     shader: &str,
     specialization: &[(u32, u32)],
     resources: &[(String, u64)],
+    bricks: Option<&crate::render::bricks::BrickLayout>,
 ) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "{title}");
@@ -367,5 +394,8 @@ pub(crate) fn format_explanation(
         let _ = writeln!(s, "  {name:<44} {bytes:>12} bytes");
     }
     let _ = writeln!(s, "  {:<44} {total:>12} bytes", "total");
+    if let Some(b) = bricks {
+        let _ = writeln!(s, "bricks: {}", b.describe());
+    }
     s
 }

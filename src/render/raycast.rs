@@ -16,12 +16,14 @@ use crate::vk::{shaders, BindingKind, GpuContext};
 /// so they are build-time variants (the unspecialized pipeline has them all).
 pub fn shader_for(plan: &RenderPlan) -> (&'static str, &'static [u8]) {
     let (table, skipping) = optional_bindings(plan);
-    match (table, skipping) {
-        (false, false) => shaders::RAYCAST_COMP,
-        (true, false) => shaders::RAYCAST_PREINTEGRATED_COMP,
-        (false, true) => shaders::RAYCAST_SKIPPING_COMP,
-        (true, true) => shaders::RAYCAST_PREINTEGRATED_SKIPPING_COMP,
-    }
+    let name = format!(
+        "raycast{}{}{}.comp",
+        if table { "_preintegrated" } else { "" },
+        if skipping { "_skipping" } else { "" },
+        if plan.bricked() { "_bricked" } else { "" }
+    );
+    // build.rs builds every combination (raycast.comp's variant lines; a unit test checks).
+    shaders::by_name(&name).unwrap_or(shaders::RAYCAST_COMP)
 }
 
 /// Whether the pipeline binds the pre-integration table and the occupancy grid.
@@ -30,8 +32,8 @@ pub(crate) fn optional_bindings(plan: &RenderPlan) -> (bool, bool) {
 }
 
 /// Bindings of raycast.comp with the optional ones the build has.
-pub(crate) fn bindings(preintegrated: bool, skipping: bool) -> Vec<(u32, BindingKind)> {
-    let mut b = shared_bindings(preintegrated);
+pub(crate) fn bindings(preintegrated: bool, skipping: bool, bricked: bool) -> Vec<(u32, BindingKind)> {
+    let mut b = shared_bindings(preintegrated, bricked);
     if skipping {
         b.push((feature_binding::OCCUPANCY, BindingKind::SampledImage));
     }
@@ -63,4 +65,34 @@ pub(crate) fn check_loop_budget(
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::vk::shaders;
+
+    #[test]
+    fn every_interface_combination_of_the_compute_shaders_is_built() {
+        // The names shader_for and SliceVariant::shader ask for.
+        for table in ["", "_preintegrated"] {
+            for skipping in ["", "_skipping"] {
+                for bricked in ["", "_bricked"] {
+                    let name = format!("raycast{table}{skipping}{bricked}.comp");
+                    assert!(shaders::by_name(&name).is_some(), "{name} is not built");
+                }
+            }
+        }
+        for (stem, interfaces) in [
+            ("slice", &["", "_preintegrated", "_uncompensated"][..]),
+            ("slice_rgba16f", &["", "_preintegrated"][..]),
+            ("slice_rgba8", &["", "_preintegrated"][..]),
+        ] {
+            for interface in interfaces {
+                for bricked in ["", "_bricked"] {
+                    let name = format!("{stem}{interface}{bricked}.comp");
+                    assert!(shaders::by_name(&name).is_some(), "{name} is not built");
+                }
+            }
+        }
+    }
 }

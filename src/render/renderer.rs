@@ -138,10 +138,9 @@ impl FramePlan {
 
     /// A human-readable account: features, build, specialization, resources and bytes.
     pub fn explain(&self, resources: &SceneResources, width: u32, height: u32) -> String {
-        let (volume, lut) = (&resources.volume, resources.lut_resolution);
         match self {
-            FramePlan::RayCast(plan) => plan.explain(volume, lut, width, height),
-            FramePlan::Slices { variant, .. } => variant.explain(volume, lut, width, height),
+            FramePlan::RayCast(plan) => plan.explain(resources, width, height),
+            FramePlan::Slices { variant, .. } => variant.explain(resources, width, height),
         }
     }
 }
@@ -466,7 +465,7 @@ impl Renderer {
                 PipelineKey::RayCast(p) => ComputePipeline::new(
                     &self.ctx,
                     raycast::shader_for(p),
-                    &raycast::bindings(table_binding, occupancy_binding),
+                    &raycast::bindings(table_binding, occupancy_binding, p.bricked()),
                     &p.specialization(),
                     0,
                 )?,
@@ -545,6 +544,14 @@ impl Renderer {
             Descriptor::Storage { binding: binding::SAMPLE_COUNTS, buffer: target.sample_counts.buffer().handle() },
             Descriptor::Uniform { binding: feature_binding::FEATURE_PARAMS, buffer: target.features.handle() },
         ];
+        if render_plan.bricked() {
+            let page_table = resources.page_table().ok_or_else(|| Error::Unsupported("brick page table".into()))?;
+            descriptors.push(Descriptor::Sampled {
+                binding: binding::PAGE_TABLE,
+                view: page_table.view(),
+                sampler: resources.nearest_sampler.handle(),
+            });
+        }
         if let Some(view) = table_view {
             descriptors.push(Descriptor::Sampled {
                 binding: feature_binding::PREINTEGRATION_TABLE,

@@ -3,6 +3,9 @@
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
+use crate::render::bricks::{
+    brick_texels, BrickLayout, BrickReason, BrickedTexels, VolumeStorage, DEFAULT_BRICK_SIZE, DEFAULT_BUDGET_FRACTION,
+};
 use crate::scene::{TransferFunction, Volume, VoxelData, VoxelType};
 use crate::vk::raw as vk;
 use crate::vk::transfer::{create_sampled_image, TransferPath};
@@ -31,8 +34,14 @@ pub fn packed_volume_format(t: VoxelType) -> vk::Format {
 /// (x, y + 1), (x + 1, y + 1) of slice z, clamped to the volume (the sampler's CLAMP_TO_EDGE),
 /// each in [`volume_bytes`]' encoding.
 pub fn packed_volume_bytes(volume: &Volume) -> Vec<u8> {
-    let single = volume_bytes(volume.data());
-    let [nx, ny, nz] = volume.dims().map(|d| d as usize);
+    packed_texels(&volume_bytes(volume.data()), volume.dims())
+}
+
+/// The neighbour-packed texels of single-channel texels `single` of `dims` (see
+/// [`packed_volume_bytes`]); also of a brick atlas, whose slots' aprons make the pairs that
+/// reach into the next slot unused.
+pub fn packed_texels(single: &[u8], dims: [u32; 3]) -> Vec<u8> {
+    let [nx, ny, nz] = dims.map(|d| d as usize);
     let size = single.len() / (nx * ny * nz).max(1);
     let mut packed = Vec::with_capacity(single.len() * 4);
     for z in 0..nz {
@@ -60,8 +69,9 @@ pub fn volume_bytes(data: &VoxelData) -> Vec<u8> {
     }
 }
 
-/// Checks a volume fits the device before anything is allocated: `maxImageDimension3D`, and
-/// the bytes against the largest device-local heap.
+/// Checks a volume fits the device as one image before anything is allocated:
+/// `maxImageDimension3D`, and the bytes against the largest device-local heap. (Volumes that do
+/// not are bricked by [`SceneResources::with_storage`].)
 pub fn check_volume_fits(ctx: &GpuContext, volume: &Volume) -> Result<()> {
     let limits = &ctx.device_info().limits;
     let dims = volume.dims();
@@ -115,13 +125,48 @@ pub struct SceneResources {
     packed_volume: std::sync::OnceLock<Image>,
     /// Whether the packed copy fits (see [`SceneResources::packed_volume_fits`]).
     packed_fits: bool,
+    /// The bricks, when the volume is bricked (`volume_image` is then their atlas).
+    bricks: Option<BrickLayout>,
+    /// The bricks' page table (RGBA32I per brick).
+    page_table: Option<Image>,
+    /// The memory budget the volume's images were fitted to, in bytes.
+    memory_budget: u64,
 }
 
-fn packed_fits(ctx: &GpuContext, volume: &Volume) -> bool {
+/// Whether the neighbour-packed copy of an image of `single_bytes` can be made: its format is
+/// sampled, it takes at most a quarter of the largest device-local heap, and with the
+/// single-channel image beside it (`resident_bytes`, page table included) it fits the budget.
+fn packed_fits(ctx: &GpuContext, volume: &Volume, single_bytes: u64, resident_bytes: u64, budget: u64) -> bool {
     let format = packed_volume_format(volume.voxel_type());
     let sampled = crate::vk::image::format_features(ctx, format, vk::ImageTiling::OPTIMAL)
         .contains(vk::FormatFeatureFlags::SAMPLED_IMAGE);
-    sampled && volume.size_bytes().saturating_mul(4) <= ctx.device_info().device_local_heap_size() / 4
+    let packed = single_bytes.saturating_mul(4);
+    sampled
+        && packed <= ctx.device_info().device_local_heap_size() / 4
+        && resident_bytes.saturating_add(packed) <= budget
+}
+
+/// The memory budget of `storage` on this device: the one asked for (at most the largest
+/// device-local heap), else [`DEFAULT_BUDGET_FRACTION`] of that heap.
+pub fn memory_budget(ctx: &GpuContext, storage: &VolumeStorage) -> u64 {
+    let heap = ctx.device_info().device_local_heap_size();
+    let (num, den) = DEFAULT_BUDGET_FRACTION;
+    storage.memory_budget.map_or(heap / den * num, |b| b.min(heap))
+}
+
+/// Whether a volume is bricked under `storage` on this device, with the brick size and why.
+pub fn bricking_for(ctx: &GpuContext, volume: &Volume, storage: &VolumeStorage) -> Option<(u32, BrickReason)> {
+    let max_dimension = ctx.device_info().limits.max_image_dimension3_d;
+    let budget = memory_budget(ctx, storage);
+    if let Some(b) = storage.brick_size {
+        Some((b, BrickReason::Requested))
+    } else if volume.dims().iter().any(|&d| d > max_dimension) {
+        Some((DEFAULT_BRICK_SIZE, BrickReason::ImageLimit { max_dimension }))
+    } else if volume.size_bytes() > budget {
+        Some((DEFAULT_BRICK_SIZE, BrickReason::Budget { budget }))
+    } else {
+        None
+    }
 }
 
 /// The transfer function's `resolution`-entry table (RGBA32F: colour, extinction) as a 1D image.
@@ -152,9 +197,26 @@ fn filter_supported(ctx: &GpuContext, format: vk::Format) -> bool {
 }
 
 impl SceneResources {
-    /// Uploads `volume` and a `lut_resolution`-entry table of `tf`.
+    /// Uploads `volume` and a `lut_resolution`-entry table of `tf`, with the default storage:
+    /// one image where it fits the device and the default budget, else bricks.
     pub fn new(ctx: &Arc<GpuContext>, volume: &Volume, tf: &TransferFunction, lut_resolution: u32) -> Result<Self> {
-        check_volume_fits(ctx, volume)?;
+        Self::with_storage(ctx, volume, tf, lut_resolution, &VolumeStorage::default())
+    }
+
+    /// Uploads `volume` as `storage` asks (the budget, bricks or not: [`bricking_for`]) and a
+    /// `lut_resolution`-entry table of `tf`.
+    pub fn with_storage(
+        ctx: &Arc<GpuContext>,
+        volume: &Volume,
+        tf: &TransferFunction,
+        lut_resolution: u32,
+        storage: &VolumeStorage,
+    ) -> Result<Self> {
+        let budget = memory_budget(ctx, storage);
+        let bricking = bricking_for(ctx, volume, storage);
+        if bricking.is_none() {
+            check_volume_fits(ctx, volume)?;
+        }
         let max_1d = ctx.device_info().limits.max_image_dimension1_d;
         if lut_resolution > max_1d || lut_resolution < 2 {
             return Err(Error::TooLarge {
@@ -174,15 +236,46 @@ impl SceneResources {
             }
         };
         let dims = volume.dims();
-        let (volume_image, volume_path) = create_sampled_image(
-            ctx,
-            vk::ImageType::TYPE_3D,
-            format,
-            vk::Extent3D { width: dims[0], height: dims[1], depth: dims[2] },
-            filter_feature(volume_linear_filter),
-            &volume_bytes(volume.data()),
-            &format!("volume `{}`", volume.name()),
-        )?;
+        let (volume_image, volume_path, bricks, page_table, single_bytes, resident_bytes) = match bricking {
+            None => {
+                let (image, path) = create_sampled_image(
+                    ctx,
+                    vk::ImageType::TYPE_3D,
+                    format,
+                    vk::Extent3D { width: dims[0], height: dims[1], depth: dims[2] },
+                    filter_feature(volume_linear_filter),
+                    &volume_bytes(volume.data()),
+                    &format!("volume `{}`", volume.name()),
+                )?;
+                (image, path, None, None, volume.size_bytes(), volume.size_bytes())
+            }
+            Some((brick_size, reason)) => {
+                let bricked = brick_volume(ctx, volume, brick_size, budget, reason)?;
+                let layout = bricked.layout.clone();
+                let [ax, ay, az] = layout.atlas_dims();
+                let (atlas, path) = create_sampled_image(
+                    ctx,
+                    vk::ImageType::TYPE_3D,
+                    format,
+                    vk::Extent3D { width: ax, height: ay, depth: az },
+                    vk::FormatFeatureFlags::empty(),
+                    &bricked.atlas,
+                    &format!("brick atlas of `{}`", volume.name()),
+                )?;
+                let [gx, gy, gz] = layout.grid;
+                let (pages, _) = create_sampled_image(
+                    ctx,
+                    vk::ImageType::TYPE_3D,
+                    vk::Format::R32G32B32A32_SINT,
+                    vk::Extent3D { width: gx, height: gy, depth: gz },
+                    vk::FormatFeatureFlags::empty(),
+                    &bricked.page_table,
+                    &format!("brick page table of `{}`", volume.name()),
+                )?;
+                let resident = layout.atlas_bytes() + layout.page_table_bytes();
+                (atlas, path, Some(layout.clone()), Some(pages), layout.atlas_bytes(), resident)
+            }
+        };
         let transfer_function_image = upload_table(ctx, tf, lut_resolution, transfer_function_linear_filter)?;
         Ok(Self {
             volume_image,
@@ -198,8 +291,36 @@ impl SceneResources {
             id: NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             brick_grid: std::sync::OnceLock::new(),
             packed_volume: std::sync::OnceLock::new(),
-            packed_fits: packed_fits(ctx, volume),
+            packed_fits: packed_fits(ctx, volume, single_bytes, resident_bytes, budget),
+            bricks,
+            page_table,
+            memory_budget: budget,
         })
+    }
+
+    /// The bricks, when the volume is bricked; `volume_image` is then their atlas.
+    pub fn bricks(&self) -> Option<&BrickLayout> {
+        self.bricks.as_ref()
+    }
+
+    /// The page table of a bricked volume.
+    pub fn page_table(&self) -> Option<&Image> {
+        self.page_table.as_ref()
+    }
+
+    /// The memory budget the volume's images were fitted to, in bytes.
+    pub fn memory_budget(&self) -> u64 {
+        self.memory_budget
+    }
+
+    /// Bytes of the volume's images on the device now: the image or the atlas and page table,
+    /// and the neighbour-packed copy once made.
+    pub fn resident_volume_bytes(&self) -> u64 {
+        let (single, pages) = match &self.bricks {
+            None => (self.volume.size_bytes(), 0),
+            Some(b) => (b.atlas_bytes(), b.page_table_bytes()),
+        };
+        single + pages + if self.packed_volume.get().is_some() { 4 * single } else { 0 }
     }
 
     /// Replaces the transfer function: only its table is uploaded (the volume stays), at the
@@ -242,15 +363,22 @@ impl SceneResources {
         if let Some(image) = self.packed_volume.get() {
             return Ok(image);
         }
-        let dims = self.volume.dims();
+        let (dims, texels, what) = match &self.bricks {
+            None => (self.volume.dims(), packed_volume_bytes(&self.volume), "volume"),
+            Some(b) => {
+                // The atlas again (the host keeps the volume, not its atlas).
+                let bricked = brick_volume(ctx, &self.volume, b.brick_size, u64::MAX, b.reason.clone())?;
+                (b.atlas_dims(), packed_texels(&bricked.atlas, b.atlas_dims()), "brick atlas")
+            }
+        };
         let (image, _) = create_sampled_image(
             ctx,
             vk::ImageType::TYPE_3D,
             packed_volume_format(self.volume.voxel_type()),
             vk::Extent3D { width: dims[0], height: dims[1], depth: dims[2] },
             vk::FormatFeatureFlags::empty(),
-            &packed_volume_bytes(&self.volume),
-            &format!("neighbour-packed volume `{}`", self.volume.name()),
+            &texels,
+            &format!("neighbour-packed {what} `{}`", self.volume.name()),
         )?;
         Ok(self.packed_volume.get_or_init(|| image))
     }
@@ -267,6 +395,25 @@ impl SceneResources {
             )
         })
     }
+}
+
+/// The bricks of `volume` for this device: [`brick_texels`] on its upload encoding.
+fn brick_volume(
+    ctx: &GpuContext,
+    volume: &Volume,
+    brick_size: u32,
+    budget: u64,
+    reason: BrickReason,
+) -> Result<BrickedTexels> {
+    let texels = volume_bytes(volume.data());
+    let texel_bytes = texels.len() / volume.voxel_count().max(1) as usize;
+    let max_dimension = ctx.device_info().limits.max_image_dimension3_d;
+    brick_texels(&texels, volume.dims(), texel_bytes, brick_size, max_dimension, budget, reason).map_err(|e| match e {
+        Error::TooLarge { what, asked, limit } => {
+            Error::TooLarge { what: format!("{what} of `{}`", volume.name()), asked, limit }
+        }
+        other => other,
+    })
 }
 
 #[cfg(test)]

@@ -315,6 +315,10 @@ struct RenderSection {
     /// `"cells"` (default) or `"voxel-centres"` (VTK's box).
     #[serde(rename = "box")]
     box_convention: Option<String>,
+    /// Bytes the volume's device images may take; beyond, the volume is bricked.
+    memory_budget: Option<u64>,
+    /// Brick the volume with bricks of this many voxels per side.
+    brick_size: Option<u32>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -710,6 +714,8 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
     if let Some(skip) = r.empty_space_skipping {
         s.empty_space_skipping = skip;
     }
+    s.memory_budget = r.memory_budget.or(s.memory_budget);
+    s.brick_size = r.brick_size.or(s.brick_size);
     Ok(s)
 }
 
@@ -785,10 +791,11 @@ mod tests {
             "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\n\
              mode = \"isosurface\"\niso = 0.5\nshading = { light = [0, 1, 0], specular = 0 }\n\
              clip_planes = [[1, 0, 0, 0.2]]\ncrop_box = { min = [-1, -1, -1], max = [1, 1, 0.5] }\n\
-             box = \"voxel-centres\"\n",
+             box = \"voxel-centres\"\nmemory_budget = 1048576\nbrick_size = 48\n",
         )
         .unwrap();
         assert_eq!(s.settings.box_convention, BoxConvention::VoxelCentres);
+        assert_eq!((s.settings.memory_budget, s.settings.brick_size), (Some(1 << 20), Some(48)));
         assert_eq!(s.settings.mode, CompositingMode::Isosurface { value: 0.5 });
         let sh = s.settings.shading.unwrap();
         assert_eq!(sh.specular, 0.0);

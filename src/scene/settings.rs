@@ -63,6 +63,12 @@ pub struct RenderSettings {
     /// Which box the volume fills: the voxels' cells (the default) or the box spanned by the
     /// voxel centres (VTK's, ParaView's and 3D Slicer's).
     pub box_convention: BoxConvention,
+    /// Bytes the volume's device images may take (`None`: 3/4 of the largest device-local
+    /// heap); a volume beyond it is bricked ([`crate::render::bricks`]).
+    pub memory_budget: Option<u64>,
+    /// Brick the volume, with bricks of this many voxels per side (`None`: only where one
+    /// image exceeds the device's limits or the budget).
+    pub brick_size: Option<u32>,
 }
 
 /// The box a volume of `n` voxels of spacing `s` fills along an axis.
@@ -205,6 +211,8 @@ impl Default for RenderSettings {
             crop_box: None,
             empty_space_skipping: true,
             box_convention: BoxConvention::Cells,
+            memory_budget: None,
+            brick_size: None,
         }
     }
 }
@@ -213,6 +221,11 @@ impl Default for RenderSettings {
 pub const MAX_LUT_RESOLUTION: u32 = 1 << 16;
 
 impl RenderSettings {
+    /// How the volume is kept on the device: the budget and the brick size.
+    pub fn storage(&self) -> crate::render::bricks::VolumeStorage {
+        crate::render::bricks::VolumeStorage { memory_budget: self.memory_budget, brick_size: self.brick_size }
+    }
+
     /// The same settings with their world-space geometry (clip planes, crop box, directional
     /// light) carried into the volume frame by the inverse of `volume_to_world` (a rigid map:
     /// see [`crate::scene::placement`]). A crop box stays a box where the map is axis-aligned;
@@ -370,6 +383,15 @@ impl RenderSettings {
                     "pre-integration applies to emission-absorption only, not {}",
                     self.mode.name()
                 )));
+            }
+        }
+        if self.memory_budget == Some(0) {
+            return Err(Error::InvalidSettings("memory budget 0 bytes: the volume needs some memory".into()));
+        }
+        if let Some(b) = self.brick_size {
+            let min = crate::render::bricks::MIN_BRICK_SIZE;
+            if b < min {
+                return Err(Error::InvalidSettings(format!("brick size {b}: at least {min} voxels per side")));
             }
         }
         if !(2..=MAX_LUT_RESOLUTION).contains(&self.lut_resolution) {

@@ -327,7 +327,7 @@ pub fn run_study(
     let mut resources: HashMap<u32, SceneResources> = HashMap::new();
     for p in plan {
         if let std::collections::hash_map::Entry::Vacant(e) = resources.entry(p.settings.lut_resolution) {
-            e.insert(SceneResources::new(ctx, volume, tf, p.settings.lut_resolution)?);
+            e.insert(SceneResources::with_storage(ctx, volume, tf, p.settings.lut_resolution, &p.settings.storage())?);
         }
     }
     let resources_of = |p: &PlannedPoint| {

@@ -350,8 +350,13 @@ impl Viewer {
             bail!("validation was required but the layer is not loaded");
         }
         let ctx = GpuContext::adopt(present.handover(), options)?;
-        let resources =
-            SceneResources::new(&ctx, &scene.volume, &scene.transfer_function, scene.settings.lut_resolution)?;
+        let resources = SceneResources::with_storage(
+            &ctx,
+            &scene.volume,
+            &scene.transfer_function,
+            scene.settings.lut_resolution,
+            &scene.settings.storage(),
+        )?;
         let renderer = Renderer::new(&ctx)?;
         let sync = FrameSync::new(&ctx)?;
         let info = present.device_info();

@@ -257,7 +257,7 @@ pub fn texel_size(format: vk::Format) -> Result<usize> {
         vk::Format::R32_SFLOAT => 4,
         vk::Format::R8G8B8A8_UNORM => 4,
         vk::Format::R16G16B16A16_SFLOAT | vk::Format::R16G16B16A16_UNORM => 8,
-        vk::Format::R32G32B32A32_SFLOAT => 16,
+        vk::Format::R32G32B32A32_SFLOAT | vk::Format::R32G32B32A32_SINT => 16,
         other => return Err(Error::Unsupported(format!("texel size of {other:?}"))),
     })
 }

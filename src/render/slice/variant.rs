@@ -7,7 +7,7 @@ use crate::render::params::{binding, shared_bindings, spec, TransmittanceUpdate}
 use crate::render::plan::{ModeKind, RenderPlan};
 use crate::render::resources::SceneResources;
 use crate::render::slice::{AccumulatorFormat, SliceOrder, SliceSettings};
-use crate::scene::{Camera, RenderSettings, Volume};
+use crate::scene::{Camera, RenderSettings};
 use crate::vk::image::format_features;
 use crate::vk::raw as vk;
 use crate::vk::{shaders, BindingKind, GpuContext, Image, ImageDesc, MemoryLocation};
@@ -120,15 +120,20 @@ impl SliceVariant {
     /// The entry point and build variant: the format qualifier of the accumulator, the table
     /// binding, the compensation image (all resource-interface changes).
     pub fn shader(&self) -> (&'static str, &'static [u8]) {
-        match (self.accumulator, self.table_binding(), self.compensation_image()) {
-            (AccumulatorFormat::Rgba32F, true, _) => shaders::SLICE_PREINTEGRATED_COMP,
-            (AccumulatorFormat::Rgba32F, false, true) => shaders::SLICE_COMP,
-            (AccumulatorFormat::Rgba32F, false, false) => shaders::SLICE_UNCOMPENSATED_COMP,
-            (AccumulatorFormat::Rgba16F, true, _) => shaders::SLICE_RGBA16F_PREINTEGRATED_COMP,
-            (AccumulatorFormat::Rgba16F, false, _) => shaders::SLICE_RGBA16F_COMP,
-            (AccumulatorFormat::Rgba8, true, _) => shaders::SLICE_RGBA8_PREINTEGRATED_COMP,
-            (AccumulatorFormat::Rgba8, false, _) => shaders::SLICE_RGBA8_COMP,
-        }
+        let stem = match self.accumulator {
+            AccumulatorFormat::Rgba32F => "slice",
+            AccumulatorFormat::Rgba16F => "slice_rgba16f",
+            AccumulatorFormat::Rgba8 => "slice_rgba8",
+        };
+        let interface = match (self.accumulator, self.table_binding(), self.compensation_image()) {
+            (_, true, _) => "_preintegrated",
+            (AccumulatorFormat::Rgba32F, false, false) => "_uncompensated",
+            _ => "",
+        };
+        let name = format!("{stem}{interface}{}.comp", if self.plan.bricked() { "_bricked" } else { "" });
+        // build.rs builds every combination (the variant lines of the slice shaders; a unit test
+        // checks).
+        shaders::by_name(&name).unwrap_or(shaders::SLICE_COMP)
     }
 
     /// `(constant id, value)` pairs: the ray caster's (the same features.glsl constants) and the
@@ -153,9 +158,9 @@ impl SliceVariant {
 
     /// The resources this variant needs and their bytes: the render plan's, the accumulator and,
     /// where used, the compensation image.
-    pub fn resources(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> Vec<(String, u64)> {
+    pub fn resources(&self, scene: &SceneResources, width: u32, height: u32) -> Vec<(String, u64)> {
         let pixels = width as u64 * height as u64;
-        let mut list = self.plan.resources(volume, lut_resolution, width, height);
+        let mut list = self.plan.resources(scene, width, height);
         let (name, bytes) = match self.accumulator {
             AccumulatorFormat::Rgba32F => ("RGBA32F", 16),
             AccumulatorFormat::Rgba16F => ("RGBA16F", 8),
@@ -169,19 +174,20 @@ impl SliceVariant {
     }
 
     /// A human-readable account of the variant, like [`RenderPlan::explain`] for the ray caster.
-    pub fn explain(&self, volume: &Volume, lut_resolution: u32, width: u32, height: u32) -> String {
+    pub fn explain(&self, scene: &SceneResources, width: u32, height: u32) -> String {
         crate::render::plan::format_explanation(
             "plan (slice compositing):",
             &self.features(),
             self.shader().0,
             &self.specialization(),
-            &self.resources(volume, lut_resolution, width, height),
+            &self.resources(scene, width, height),
+            scene.bricks(),
         )
     }
 
     /// The descriptor bindings of the variant's build.
     pub fn bindings(&self) -> Vec<(u32, BindingKind)> {
-        let mut b = shared_bindings(self.table_binding());
+        let mut b = shared_bindings(self.table_binding(), self.plan.bricked());
         b.push((binding::ACCUMULATOR, BindingKind::StorageImage));
         if self.compensation_image() {
             b.push((binding::ACCUMULATOR_DEPTH, BindingKind::StorageImage));

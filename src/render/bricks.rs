@@ -1,0 +1,412 @@
+//! Bricked volumes: a volume beyond one 3D image (`maxImageDimension3D`) or beyond the memory
+//! budget is stored as bricks packed in one atlas image, found through a page table.
+//!
+//! Each brick owns `B³` voxels of the volume (the last ones along an axis fewer) and is stored
+//! in a slot of `(B + 1)³` texels: its voxels plus a one-voxel apron on the high side, with the
+//! volume's edge repeated beyond it (the sampler's CLAMP_TO_EDGE). A sample's trilinear
+//! neighbourhood starts at its clamped base voxel `i0` and reaches at most `i0 + 1`, so the brick
+//! that owns `i0` holds all eight voxels: the field is continuous across bricks, and the shader
+//! (common.glsl `sample_volume`) computes the weights in the volume's coordinates exactly as
+//! unbricked, reading the same texel values from another place. Images are therefore bit-identical
+//! to the single-image render with f32-weighted filtering (manual or packed), in both paths and
+//! every mode: gradients and the isosurface refinement sample through the same function.
+//!
+//! Bricks whose slot would hold one value everywhere (background air, zero padding) share one
+//! slot per value, so they cost no memory beyond it.
+//!
+//! One atlas and one page-table fetch per sample, in one pass, with no visibility sort: rays and
+//! slabs keep their order. Streaming bricks that do not fit (sorted front to back, composited
+//! across passes) is the next step and is not built: a volume whose atlas exceeds the budget is
+//! refused, naming the budget and what it would need.
+
+use std::collections::HashMap;
+
+use crate::error::{Error, Result};
+
+/// Voxels per brick side when bricking is needed and the settings do not choose
+/// (docs/performance.md, "Bricked volumes": per-sample cost does not depend on the size; the
+/// apron's overhead, 3 (B+1)²/B³ of the volume, is 4.7 % at 64 and 9.7 % at 32).
+pub const DEFAULT_BRICK_SIZE: u32 = 64;
+
+/// The default memory budget for a volume's resident images: this fraction (numerator,
+/// denominator) of the largest device-local heap, leaving the rest for render targets, tables
+/// and the rest of the application.
+pub const DEFAULT_BUDGET_FRACTION: (u64, u64) = (3, 4);
+
+/// Smallest brick side accepted: a brick of 1 voxel would need a slot of 8 texels per voxel.
+pub const MIN_BRICK_SIZE: u32 = 2;
+
+/// How a volume is kept on the device: the budget it must fit and whether it is bricked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct VolumeStorage {
+    /// Bytes the volume's resident images may take; `None`: [`DEFAULT_BUDGET_FRACTION`] of the
+    /// largest device-local heap.
+    pub memory_budget: Option<u64>,
+    /// Bricks of this many voxels per side, always; `None`: one image where it fits the device
+    /// and the budget, else bricks of [`DEFAULT_BRICK_SIZE`].
+    pub brick_size: Option<u32>,
+}
+
+/// Why a volume was bricked.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BrickReason {
+    /// The settings ask for bricks.
+    Requested,
+    /// A side exceeds `maxImageDimension3D`.
+    ImageLimit {
+        /// The device's limit.
+        max_dimension: u32,
+    },
+    /// One image exceeds the memory budget.
+    Budget {
+        /// The budget in bytes.
+        budget: u64,
+    },
+}
+
+impl std::fmt::Display for BrickReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BrickReason::Requested => write!(f, "brick size set"),
+            BrickReason::ImageLimit { max_dimension } => {
+                write!(f, "a side exceeds maxImageDimension3D = {max_dimension}")
+            }
+            BrickReason::Budget { budget } => write!(f, "one image exceeds the memory budget of {budget} bytes"),
+        }
+    }
+}
+
+/// The bricks of a volume and where they live.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BrickLayout {
+    /// Voxels each brick owns per side.
+    pub brick_size: u32,
+    /// Bricks per axis: `ceil(dims / brick_size)`.
+    pub grid: [u32; 3],
+    /// Slots per axis of the atlas.
+    pub atlas_slots: [u32; 3],
+    /// Slots in use: one per brick with varying values, one per distinct constant value.
+    pub slots: u32,
+    /// Bricks holding one value, sharing a slot per value.
+    pub constant_bricks: u64,
+    /// Bytes per texel.
+    pub texel_bytes: u64,
+    /// Why the volume is bricked.
+    pub reason: BrickReason,
+}
+
+impl BrickLayout {
+    /// Texels per side of a slot: the brick and its one-voxel apron.
+    pub fn slot_side(&self) -> u32 {
+        self.brick_size + 1
+    }
+
+    /// Bricks in the grid.
+    pub fn bricks(&self) -> u64 {
+        self.grid.iter().map(|&g| g as u64).product()
+    }
+
+    /// Texels per axis of the atlas image.
+    pub fn atlas_dims(&self) -> [u32; 3] {
+        self.atlas_slots.map(|s| s * self.slot_side())
+    }
+
+    /// Bytes of the atlas image.
+    pub fn atlas_bytes(&self) -> u64 {
+        self.atlas_dims().iter().map(|&d| d as u64).product::<u64>() * self.texel_bytes
+    }
+
+    /// Bytes of the page table (RGBA32I per brick).
+    pub fn page_table_bytes(&self) -> u64 {
+        self.bricks() * 16
+    }
+
+    /// One line for `--explain` and logs.
+    pub fn describe(&self) -> String {
+        let [gx, gy, gz] = self.grid;
+        let [ax, ay, az] = self.atlas_dims();
+        format!(
+            "{} bricks ({gx}x{gy}x{gz}) of {b}^3 voxels in {s}^3-texel slots, {} constant in {} shared slot(s); \
+             atlas {ax}x{ay}x{az} ({} slots used); {} bytes resident; bricked because {}",
+            self.bricks(),
+            self.constant_bricks,
+            self.slots as u64 - (self.bricks() - self.constant_bricks),
+            self.slots,
+            self.atlas_bytes() + self.page_table_bytes(),
+            self.reason,
+            b = self.brick_size,
+            s = self.slot_side(),
+        )
+    }
+}
+
+/// A bricked volume ready for upload: the layout, the atlas texels and the page table.
+#[derive(Debug, Clone)]
+pub struct BrickedTexels {
+    /// Where everything is.
+    pub layout: BrickLayout,
+    /// The atlas texels, x fastest, in the volume's texel encoding.
+    pub atlas: Vec<u8>,
+    /// Per brick (x fastest), RGBA32I: xyz = the atlas texel of the brick's voxel 0 minus the
+    /// brick's first voxel (so atlas texel = volume voxel + offset), w = the slot.
+    pub page_table: Vec<u8>,
+}
+
+/// Slots per axis for `slots` slots when at most `per_axis` fit along each: close to a cube,
+/// so the atlas wastes few texels. `None` when they do not fit.
+fn atlas_arrangement(slots: u32, per_axis: u32) -> Option<[u32; 3]> {
+    if per_axis == 0 {
+        return None;
+    }
+    let n = slots.max(1) as u64;
+    let p = per_axis as u64;
+    let mut ax = 1u64;
+    while ax * ax * ax < n {
+        ax += 1;
+    }
+    let ax = ax.min(p);
+    let rest = n.div_ceil(ax);
+    let mut ay = 1u64;
+    while ay * ay < rest {
+        ay += 1;
+    }
+    let ay = ay.min(p);
+    let az = n.div_ceil(ax * ay);
+    (az <= p).then_some([ax as u32, ay as u32, az as u32])
+}
+
+/// Splits a volume's texels (`dims`, `texel_bytes` each, x fastest) into bricks of `brick_size`
+/// voxels: classifies each brick, arranges the atlas within `max_dimension` texels per side,
+/// checks it against `budget` bytes (the page table included), then copies the texels.
+pub fn brick_texels(
+    texels: &[u8],
+    dims: [u32; 3],
+    texel_bytes: usize,
+    brick_size: u32,
+    max_dimension: u32,
+    budget: u64,
+    reason: BrickReason,
+) -> Result<BrickedTexels> {
+    let expected = dims.iter().map(|&d| d as usize).product::<usize>() * texel_bytes;
+    if texels.len() != expected || dims.contains(&0) || texel_bytes == 0 {
+        return Err(Error::InvalidSettings(format!(
+            "bricking: {} texel bytes for {}x{}x{} voxels of {texel_bytes} bytes",
+            texels.len(),
+            dims[0],
+            dims[1],
+            dims[2]
+        )));
+    }
+    if brick_size < MIN_BRICK_SIZE {
+        return Err(Error::InvalidSettings(format!(
+            "brick size {brick_size}: at least {MIN_BRICK_SIZE} voxels per side"
+        )));
+    }
+    let side = brick_size as usize + 1;
+    if side as u32 > max_dimension {
+        return Err(Error::TooLarge {
+            what: "volume brick".into(),
+            asked: format!("{side}^3 texels ({brick_size}^3 voxels and the apron)"),
+            limit: format!("maxImageDimension3D = {max_dimension}"),
+        });
+    }
+    let grid = dims.map(|d| d.div_ceil(brick_size));
+    let [nx, ny, nz] = dims.map(|d| d as usize);
+    let [gx, gy, gz] = grid.map(|g| g as usize);
+    let b = brick_size as usize;
+    // The texels of row (y, z) of a slot whose voxel 0 is `origin`: x from origin.x, clamped.
+    let texel_at =
+        |x: usize, y: usize, z: usize| (x.min(nx - 1) + nx * (y.min(ny - 1) + ny * z.min(nz - 1))) * texel_bytes;
+
+    // Pass 1: which bricks hold one value everywhere in their slot.
+    let mut slot_of_brick = vec![0u32; gx * gy * gz];
+    let mut constant_slots: HashMap<&[u8], u32> = HashMap::new();
+    let mut varying = 0u32;
+    let mut constant_bricks = 0u64;
+    let mut slots = 0u32;
+    // Each brick's slot is assigned in brick order; constant ones by value.
+    for bz in 0..gz {
+        for by in 0..gy {
+            for bx in 0..gx {
+                let (x0, y0, z0) = (bx * b, by * b, bz * b);
+                let first = &texels[texel_at(x0, y0, z0)..][..texel_bytes];
+                let mut constant = true;
+                'scan: for z in z0..(z0 + side).min(nz) {
+                    for y in y0..(y0 + side).min(ny) {
+                        let row = &texels[texel_at(x0, y, z)..texel_at((x0 + side).min(nx) - 1, y, z) + texel_bytes];
+                        if row.chunks_exact(texel_bytes).any(|t| t != first) {
+                            constant = false;
+                            break 'scan;
+                        }
+                    }
+                }
+                let slot = if constant {
+                    constant_bricks += 1;
+                    *constant_slots.entry(first).or_insert_with(|| {
+                        slots += 1;
+                        slots - 1
+                    })
+                } else {
+                    varying += 1;
+                    slots += 1;
+                    slots - 1
+                };
+                slot_of_brick[bx + gx * (by + gy * bz)] = slot;
+            }
+        }
+    }
+    debug_assert_eq!(varying as u64 + constant_slots.len() as u64, slots as u64);
+
+    let per_axis = max_dimension / side as u32;
+    let atlas_slots = atlas_arrangement(slots, per_axis).ok_or_else(|| Error::TooLarge {
+        what: "brick atlas".into(),
+        asked: format!("{slots} slots of {side}^3 texels"),
+        limit: format!(
+            "{} slots: maxImageDimension3D = {max_dimension} holds {per_axis} per side",
+            (per_axis as u64).pow(3)
+        ),
+    })?;
+    let layout =
+        BrickLayout { brick_size, grid, atlas_slots, slots, constant_bricks, texel_bytes: texel_bytes as u64, reason };
+    let resident = layout.atlas_bytes() + layout.page_table_bytes();
+    if resident > budget {
+        return Err(Error::TooLarge {
+            what: "bricked volume".into(),
+            asked: format!("{resident} bytes resident ({})", layout.describe()),
+            limit: format!(
+                "the memory budget of {budget} bytes (--memory-budget, [render] memory_budget); streaming bricks from \
+                 host memory is not built"
+            ),
+        });
+    }
+
+    // Pass 2: copy each slot once, and write the page table.
+    let [ax, ay, _] = layout.atlas_dims().map(|d| d as usize);
+    let [sx, sy, _] = atlas_slots.map(|s| s as usize);
+    let mut atlas = vec![0u8; resident as usize - layout.page_table_bytes() as usize];
+    let mut written = vec![false; slots as usize];
+    let mut page_table = Vec::with_capacity(layout.page_table_bytes() as usize);
+    for bz in 0..gz {
+        for by in 0..gy {
+            for bx in 0..gx {
+                let slot = slot_of_brick[bx + gx * (by + gy * bz)] as usize;
+                let (cx, cy, cz) = (slot % sx, (slot / sx) % sy, slot / (sx * sy));
+                let (ox, oy, oz) = (cx * side, cy * side, cz * side);
+                let (x0, y0, z0) = (bx * b, by * b, bz * b);
+                for (v, o) in [(x0, ox), (y0, oy), (z0, oz)] {
+                    page_table.extend_from_slice(&(o as i32 - v as i32).to_ne_bytes());
+                }
+                page_table.extend_from_slice(&(slot as i32).to_ne_bytes());
+                if std::mem::replace(&mut written[slot], true) {
+                    continue;
+                }
+                for z in 0..side {
+                    for y in 0..side {
+                        let dst = (ox + ax * (oy + y + ay * (oz + z))) * texel_bytes;
+                        let inside = (nx - x0.min(nx)).min(side);
+                        let src = texel_at(x0, y0 + y, z0 + z);
+                        atlas[dst..dst + inside * texel_bytes]
+                            .copy_from_slice(&texels[src..src + inside * texel_bytes]);
+                        // Beyond the volume's last column the edge repeats.
+                        let edge = texel_at(nx - 1, y0 + y, z0 + z);
+                        for x in inside..side {
+                            let at = dst + x * texel_bytes;
+                            atlas[at..at + texel_bytes].copy_from_slice(&texels[edge..edge + texel_bytes]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(BrickedTexels { layout, atlas, page_table })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Voxel `voxel` read back through the page table as the shader does: atlas texel = volume
+    /// voxel + the offset of the brick that owns it.
+    fn through_page_table(t: &BrickedTexels, voxel: [usize; 3]) -> u8 {
+        let l = &t.layout;
+        let b = l.brick_size as usize;
+        let brick = voxel.map(|v| v / b);
+        let g = l.grid.map(|g| g as usize);
+        let entry = &t.page_table[16 * (brick[0] + g[0] * (brick[1] + g[1] * brick[2]))..][..16];
+        let offset: Vec<i32> = entry.chunks(4).map(|c| i32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect();
+        let [ax, ay, _] = l.atlas_dims().map(|d| d as usize);
+        let at = |i: usize| (voxel[i] as i32 + offset[i]) as usize;
+        t.atlas[at(0) + ax * (at(1) + ay * at(2))]
+    }
+
+    #[test]
+    fn every_voxel_and_its_high_neighbours_are_in_the_brick_that_owns_it() {
+        // 7 x 5 x 6 voxels (bricks of 3 do not divide 7 or 5), value = a hash of the position.
+        let dims = [7usize, 5, 6];
+        let value = |x: usize, y: usize, z: usize| ((x * 31 + y * 17 + z * 7) % 251) as u8;
+        let texels: Vec<u8> = (0..dims[2])
+            .flat_map(|z| (0..dims[1]).flat_map(move |y| (0..dims[0]).map(move |x| value(x, y, z))))
+            .collect();
+        let t = brick_texels(&texels, [7, 5, 6], 1, 3, 4096, u64::MAX, BrickReason::Requested).unwrap();
+        assert_eq!(t.layout.grid, [3, 2, 2]);
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let b = [x / 3, y / 3, z / 3];
+                    // i0 and its clamped neighbour i0 + 1, read through i0's brick.
+                    for (dx, dy, dz) in [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)] {
+                        let n = [(x + dx).min(6), (y + dy).min(4), (z + dz).min(5)];
+                        let g = [t.layout.grid[0] as usize, t.layout.grid[1] as usize];
+                        let entry = &t.page_table[16 * (b[0] + g[0] * (b[1] + g[1] * b[2]))..][..16];
+                        let off: Vec<i32> =
+                            entry.chunks(4).map(|c| i32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect();
+                        let [ax, ay, _] = t.layout.atlas_dims().map(|d| d as usize);
+                        let at = |i: usize| (n[i] as i32 + off[i]) as usize;
+                        // Within the owning brick's slot.
+                        for i in 0..3 {
+                            let local = n[i] - b[i] * 3;
+                            assert!(local <= 3, "voxel {n:?} is outside brick {b:?}'s slot");
+                        }
+                        assert_eq!(t.atlas[at(0) + ax * (at(1) + ay * at(2))], value(n[0], n[1], n[2]));
+                    }
+                    assert_eq!(through_page_table(&t, [x, y, z]), value(x, y, z));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn constant_bricks_share_one_slot_per_value_and_the_budget_is_enforced() {
+        // 8 x 4 x 4 of zeros with one bright voxel in the last brick: bricks of 2.
+        let mut texels = vec![0u8; 8 * 4 * 4];
+        texels[7 + 8 * (3 + 4 * 3)] = 200;
+        let t = brick_texels(&texels, [8, 4, 4], 1, 2, 4096, u64::MAX, BrickReason::Requested).unwrap();
+        assert_eq!(t.layout.bricks(), 4 * 2 * 2);
+        // The bright voxel (7, 3, 3) is only in the slot of brick (3, 1, 1), which owns it: the
+        // apron of brick (2, 1, 1) ends at x = 6.
+        assert_eq!(t.layout.constant_bricks, 15);
+        assert_eq!(t.layout.slots, 2);
+        let resident = t.layout.atlas_bytes() + t.layout.page_table_bytes();
+        let err = brick_texels(&texels, [8, 4, 4], 1, 2, 4096, resident - 1, BrickReason::Requested).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("memory budget") && text.contains(&resident.to_string()), "{text}");
+        // A slot larger than the device's images.
+        let err = brick_texels(&texels, [8, 4, 4], 1, 4, 4, u64::MAX, BrickReason::Requested).unwrap_err();
+        assert!(err.to_string().contains("maxImageDimension3D"), "{err}");
+    }
+
+    #[test]
+    fn atlases_are_close_to_cubes_and_refused_when_the_device_cannot_hold_them() {
+        assert_eq!(atlas_arrangement(1, 10), Some([1, 1, 1]));
+        assert_eq!(atlas_arrangement(27, 10), Some([3, 3, 3]));
+        assert_eq!(atlas_arrangement(28, 10), Some([4, 3, 3]));
+        assert_eq!(atlas_arrangement(1000, 10), Some([10, 10, 10]));
+        assert_eq!(atlas_arrangement(1001, 10), None);
+        assert_eq!(atlas_arrangement(50, 2), None);
+        assert_eq!(atlas_arrangement(5, 0), None);
+        for n in 1..300 {
+            let [x, y, z] = atlas_arrangement(n, 8).unwrap_or([8, 8, 8]);
+            assert!(x * y * z >= n.min(512));
+        }
+    }
+}

@@ -1,0 +1,284 @@
+//! Bricked volumes (src/render/bricks.rs) against the same volume in one image: both paths,
+//! every mode and feature, both f32-weighted filterings, bricks that do not divide the volume,
+//! the camera inside a brick; then bricking chosen by itself (beyond maxImageDimension3D,
+//! beyond the memory budget) and the refusals. Lavapipe, validation required and silent.
+
+mod common;
+
+use glam::DVec3;
+use vkdvr::render::bricks::{BrickReason, VolumeStorage};
+use vkdvr::render::{
+    Frame, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry, SliceOrder, SliceSettings,
+};
+use vkdvr::scene::{
+    builtin, Camera, ClipPlane, CompositingMode, ControlPoint, CropBox, Filtering, Preintegration, Projection,
+    RenderSettings, Shading, TransferFunction, Volume, VoxelData,
+};
+
+/// 23 x 17 x 29 u8 voxels (bricks of 5 or 8 divide none of the sides): the Marschner–Lobb
+/// signal for x < 0.35, zero beyond it, so some bricks are constant and share a slot.
+fn field() -> Volume {
+    let ml =
+        builtin::sample_field("ml", [23, 17, 29], |p| if p.x < 0.35 { builtin::marschner_lobb_value(p) } else { 0.0 })
+            .unwrap();
+    let VoxelData::F32(values) = ml.data() else { unreachable!("sample_field gives f32") };
+    let bytes = values.iter().map(|&v| (v * 255.0).round() as u8).collect();
+    Volume::new("ml-u8", ml.dims(), ml.spacing(), VoxelData::U8(bytes)).unwrap()
+}
+
+fn tf() -> TransferFunction {
+    TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [0.1, 0.2, 0.9], extinction: 0.0 },
+        ControlPoint { value: 60.0, color: [0.1, 0.2, 0.9], extinction: 0.0 },
+        ControlPoint { value: 128.0, color: [0.9, 0.5, 0.1], extinction: 2.0 },
+        ControlPoint { value: 255.0, color: [1.0, 1.0, 1.0], extinction: 5.0 },
+    ])
+    .unwrap()
+}
+
+fn orbit(azimuth: f64, elevation: f64) -> Camera {
+    Camera::orbit(DVec3::ZERO, 4.0, azimuth, elevation, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 })
+}
+
+/// The settings cases: every mode, and emission–absorption with each feature.
+fn cases() -> Vec<(&'static str, RenderSettings)> {
+    let base = RenderSettings { lut_resolution: 256, ..RenderSettings::default() };
+    let clip = vec![ClipPlane { normal: DVec3::new(1.0, 1.0, 0.0), offset: 0.3 }];
+    let crop = Some(CropBox { min: DVec3::new(-0.9, -0.7, -0.8), max: DVec3::new(0.6, 0.8, 0.5) });
+    vec![
+        ("emission-absorption", base.clone()),
+        (
+            "no skipping, no termination",
+            RenderSettings { empty_space_skipping: false, early_termination: None, ..base.clone() },
+        ),
+        ("shading", RenderSettings { shading: Some(Shading::default()), ..base.clone() }),
+        ("gradient opacity", RenderSettings { gradient_opacity: Some(200.0), ..base.clone() }),
+        ("pre-integration", RenderSettings { preintegration: Some(Preintegration { resolution: 64 }), ..base.clone() }),
+        ("clip plane and crop box", RenderSettings { clip_planes: clip, crop_box: crop, ..base.clone() }),
+        ("maximum", RenderSettings { mode: CompositingMode::Maximum, ..base.clone() }),
+        ("minimum", RenderSettings { mode: CompositingMode::Minimum, ..base.clone() }),
+        ("average", RenderSettings { mode: CompositingMode::Average, ..base.clone() }),
+        ("additive", RenderSettings { mode: CompositingMode::Additive, ..base.clone() }),
+        (
+            "shaded isosurface",
+            RenderSettings {
+                mode: CompositingMode::Isosurface { value: 120.0 },
+                shading: Some(Shading::default()),
+                ..base
+            },
+        ),
+    ]
+}
+
+fn paths(settings: &RenderSettings) -> Vec<RenderPath> {
+    let slices = |geometry, order| {
+        RenderPath::Slices(SliceSettings { geometry, order, slices_per_dispatch: 7, ..SliceSettings::default() })
+    };
+    let mut list = vec![
+        RenderPath::RayCast,
+        slices(SliceGeometry::ObjectAligned { slices_per_voxel: 2 }, SliceOrder::FrontToBack),
+    ];
+    if !matches!(settings.mode, CompositingMode::Isosurface { .. }) {
+        list.push(slices(SliceGeometry::ViewAligned, SliceOrder::BackToFront));
+    }
+    list
+}
+
+fn render(
+    renderer: &mut Renderer,
+    path: &RenderPath,
+    resources: &SceneResources,
+    camera: &Camera,
+    settings: &RenderSettings,
+) -> RenderOutput {
+    renderer.render(path, resources, camera, settings, 40, 32).unwrap()
+}
+
+/// Largest difference in any channel, alpha included (alpha holds 1 − T or the projected value).
+fn max_difference(a: &RenderOutput, b: &RenderOutput) -> f64 {
+    a.pixels
+        .iter()
+        .zip(&b.pixels)
+        .flat_map(|(p, q)| (0..4).map(move |c| (p[c] as f64 - q[c] as f64).abs()))
+        .fold(0.0, f64::max)
+}
+
+fn bricked(
+    ctx: &std::sync::Arc<vkdvr::vk::GpuContext>,
+    volume: &Volume,
+    tf: &TransferFunction,
+    lut: u32,
+    brick: u32,
+) -> SceneResources {
+    let storage = VolumeStorage { brick_size: Some(brick), ..VolumeStorage::default() };
+    SceneResources::with_storage(ctx, volume, tf, lut, &storage).unwrap()
+}
+
+#[test]
+fn bricked_renders_equal_the_single_image_in_both_paths_every_mode_and_feature() {
+    let ctx = common::context();
+    let (volume, tf) = (field(), tf());
+    let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    assert!(single.bricks().is_none());
+    let five = bricked(&ctx, &volume, &tf, 256, 5);
+    let layout = five.bricks().expect("bricked").clone();
+    assert_eq!(layout.grid, [5, 4, 6]);
+    assert_eq!(layout.reason, BrickReason::Requested);
+    assert!(layout.constant_bricks > 0 && layout.slots < 5 * 4 * 6, "{}", layout.describe());
+    let eight = bricked(&ctx, &volume, &tf, 256, 8);
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let camera = orbit(35.0, 20.0);
+    let mut worst = 0.0f64;
+    let mut compared = 0;
+    // Every case on every path with bricks of 5 (packed filtering, the default); bricks of 8 and
+    // the manual filter on the ray caster, and the manual filter on the slices for a few cases.
+    for (name, settings) in cases() {
+        let manual = RenderSettings { filtering: Filtering::Manual, ..settings.clone() };
+        let few = matches!(name, "emission-absorption" | "shading" | "shaded isosurface");
+        for path in paths(&settings) {
+            let ray = path == RenderPath::RayCast;
+            let mut runs = vec![(&settings, &five)];
+            if ray {
+                runs.extend([(&settings, &eight), (&manual, &five)]);
+            } else if few {
+                runs.push((&manual, &eight));
+            }
+            let mut references: Vec<(Filtering, RenderOutput)> = Vec::new();
+            for (settings, resources) in runs {
+                let reference = match references.iter().position(|(f, _)| *f == settings.filtering) {
+                    Some(i) => &references[i].1,
+                    None => {
+                        let out = render(&mut renderer, &path, &single, &camera, settings);
+                        assert!(out.pixels.iter().any(|p| p[0] > 0.01), "{name}: the reference image is empty");
+                        references.push((settings.filtering, out));
+                        &references[references.len() - 1].1
+                    }
+                };
+                let frame = Frame { path: &path, camera: &camera, settings, width: 40, height: 32 };
+                let plan = renderer.plan(resources, &frame).unwrap();
+                assert!(plan.features_on().contains(&"bricked-volume"), "{name}: {:?}", plan.features_on());
+                let out = render(&mut renderer, &path, resources, &camera, settings);
+                let d = max_difference(reference, &out);
+                let (brick, filtering) = (resources.bricks().map_or(0, |b| b.brick_size), settings.filtering);
+                assert!(d <= 1e-6, "{name}, {filtering:?}, {path:?}, bricks of {brick}: differs by {d}");
+                assert_eq!(out.samples, reference.samples, "{name}, {path:?}: samples differ");
+                worst = worst.max(d);
+                compared += 1;
+            }
+        }
+    }
+    eprintln!("{compared} bricked renders, largest difference from the single image {worst:e}");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn the_hardware_filter_is_replaced_by_f32_weights_when_bricked_and_the_camera_may_sit_inside_a_brick() {
+    let ctx = common::context();
+    let (volume, tf) = (field(), tf());
+    let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let five = bricked(&ctx, &volume, &tf, 256, 5);
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    // The sampler's filter would blend neighbouring slots: bricked plans weight in f32, which is
+    // the manual filter's image.
+    let hardware = RenderSettings { filtering: Filtering::Hardware, lut_resolution: 256, ..RenderSettings::default() };
+    let manual = RenderSettings { filtering: Filtering::Manual, ..hardware.clone() };
+    let camera = orbit(-20.0, 10.0);
+    let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &hardware, width: 40, height: 32 };
+    assert!(renderer.plan(&five, &frame).unwrap().features_on().contains(&"manual-trilinear"));
+    let reference = render(&mut renderer, &RenderPath::RayCast, &single, &camera, &manual);
+    let out = render(&mut renderer, &RenderPath::RayCast, &five, &camera, &hardware);
+    assert!(max_difference(&reference, &out) <= 1e-6);
+
+    // The eye inside the volume, in brick (2, 1, 3) of the 5-voxel bricks, looking across
+    // brick boundaries in every direction.
+    let eye = DVec3::new(-0.05, -0.1, 0.1);
+    for target in [DVec3::new(-1.0, 0.0, 0.0), DVec3::new(0.3, 0.8, -1.0)] {
+        let inside = Camera::look_at(eye, target, DVec3::Y, Projection::Perspective { fov_y_degrees: 70.0 });
+        for path in paths(&manual) {
+            let reference = render(&mut renderer, &path, &single, &inside, &manual);
+            assert!(reference.pixels.iter().any(|p| p[0] > 0.01), "{path:?}: nothing seen from inside");
+            let out = render(&mut renderer, &path, &five, &inside, &manual);
+            let d = max_difference(&reference, &out);
+            assert!(d <= 1e-6, "{path:?} from inside a brick, towards {target}: differs by {d}");
+        }
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_volume_beyond_max_image_dimension_3d_is_bricked_and_renders_the_exact_slab() {
+    let ctx = common::context();
+    let max = ctx.device_info().limits.max_image_dimension3_d;
+    let n = max + 3;
+    // Varying values (so few bricks are constant) under a constant transfer function: a ray
+    // along x through the whole length L = 2 has T = exp(-sigma L) exactly.
+    let data: Vec<u8> = (0..4 * n).map(|i| (i % 251) as u8).collect();
+    let long = Volume::new("long", [n, 2, 2], [2.0 / n as f64, 1.0, 1.0], VoxelData::U8(data)).unwrap();
+    let (color, sigma) = ([0.8, 0.6, 0.4], 0.7);
+    let tf = TransferFunction::constant(color, sigma).unwrap();
+    let resources = SceneResources::new(&ctx, &long, &tf, 16).unwrap();
+    let layout = resources.bricks().expect("a volume beyond maxImageDimension3D is bricked");
+    assert_eq!(layout.reason, BrickReason::ImageLimit { max_dimension: max });
+    assert!(layout.atlas_dims().iter().all(|&d| d <= max), "{}", layout.describe());
+    let camera =
+        Camera::look_at(DVec3::new(-3.0, 0.0, 0.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.0 });
+    let settings = RenderSettings { early_termination: None, ..RenderSettings::default() };
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    for path in [RenderPath::RayCast, RenderPath::Slices(SliceSettings::default())] {
+        let out = renderer.render(&path, &resources, &camera, &settings, 4, 4).unwrap();
+        let t = (-sigma * 2.0f64).exp();
+        for p in &out.pixels {
+            for c in 0..3 {
+                let expected = color[c] * (1.0 - t);
+                assert!((p[c] as f64 - expected).abs() < 1e-4, "{path:?}: {} against {expected}", p[c]);
+            }
+        }
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_volume_beyond_the_budget_is_bricked_and_a_budget_below_one_brick_is_a_clear_error() {
+    let ctx = common::context();
+    // 150^3 u8 of zeros (3.4 MB) with a ball in one corner: bricks of 64 leave 26 of 27
+    // constant, so the atlas (two slots) fits a 1 MB budget the single image does not.
+    let n = 150u32;
+    let mut data = vec![0u8; (n * n * n) as usize];
+    for z in 0..40usize {
+        for y in 0..40usize {
+            for x in 0..40usize {
+                let r2 = (x as f64 - 20.0).powi(2) + (y as f64 - 20.0).powi(2) + (z as f64 - 20.0).powi(2);
+                data[x + 150 * (y + 150 * z)] = (255.0 * (1.0 - r2 / 400.0).max(0.0)) as u8;
+            }
+        }
+    }
+    let volume = Volume::new("corner-ball", [n; 3], [2.0 / n as f64; 3], VoxelData::U8(data)).unwrap();
+    let tf = tf();
+    let budget = VolumeStorage { memory_budget: Some(1 << 20), brick_size: None };
+    let resources = SceneResources::with_storage(&ctx, &volume, &tf, 256, &budget).unwrap();
+    let layout = resources.bricks().expect("over budget: bricked");
+    assert_eq!(layout.reason, BrickReason::Budget { budget: 1 << 20 });
+    assert_eq!((layout.bricks(), layout.constant_bricks, layout.slots), (27, 26, 2));
+    assert!(resources.resident_volume_bytes() <= 1 << 20);
+    let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let camera = orbit(200.0, -30.0);
+    // The budget leaves no room for the packed copy: the manual filter's image (the same one).
+    let settings = RenderSettings { lut_resolution: 256, ..RenderSettings::default() };
+    let manual = RenderSettings { filtering: Filtering::Manual, ..settings.clone() };
+    let reference = render(&mut renderer, &RenderPath::RayCast, &single, &camera, &manual);
+    assert!(reference.pixels.iter().any(|p| p[0] > 0.01));
+    let out = render(&mut renderer, &RenderPath::RayCast, &resources, &camera, &settings);
+    assert!(max_difference(&reference, &out) <= 1e-6);
+
+    // A budget smaller than one brick's slot.
+    let tiny = VolumeStorage { memory_budget: Some(500), brick_size: Some(8) };
+    let err = SceneResources::with_storage(&ctx, &field(), &tf, 256, &tiny).err().expect("refused").to_string();
+    assert!(err.contains("memory budget of 500 bytes") && err.contains("ml-u8"), "{err}");
+    // Bricks larger than the device's images.
+    let max = ctx.device_info().limits.max_image_dimension3_d;
+    let huge = VolumeStorage { memory_budget: None, brick_size: Some(max) };
+    let err = SceneResources::with_storage(&ctx, &field(), &tf, 256, &huge).err().expect("refused").to_string();
+    assert!(err.contains("maxImageDimension3D"), "{err}");
+    common::assert_no_validation_messages(&ctx);
+}
