@@ -341,13 +341,7 @@ pub fn orbit_cameras(scene: &Scene) -> Vec<Camera> {
 /// `out_dir` when given.
 pub fn run(host: &Host, scene: &Scene, size: u32, out_dir: Option<&Path>) -> Result<Vec<EmbeddedFrame>> {
     let ctx: Arc<GpuContext> = GpuContext::adopt(host.handover(), &ContextOptions::default())?;
-    let mut resources = SceneResources::with_storage(
-        &ctx,
-        &scene.volume,
-        &scene.transfer_function,
-        scene.settings.lut_resolution,
-        &scene.settings.storage(),
-    )?;
+    let mut resources = SceneResources::for_scene(&ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
     let image = HostImage::new(host, size, size)?;
     let settings = RenderSettings { ..scene.settings.clone() };

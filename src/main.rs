@@ -203,6 +203,11 @@ enum Command {
         /// Untimed warm-up runs (the first dispatch includes lavapipe's shader JIT).
         #[arg(long, default_value_t = 2)]
         warmup: usize,
+        /// Instead: time the scene in one image against bricks of each of these sizes (comma
+        /// separated), both paths, interleaved in one process, and print a Markdown table of
+        /// the per-pair ratios.
+        #[arg(long, value_delimiter = ',', value_name = "N,N,...")]
+        bricks: Vec<u32>,
     },
     /// Run the numerical-stability matrix (stiff and extreme cases, every path) and write
     /// DIR/stability.md, DIR/stability.csv and DIR/stability.json.
@@ -482,6 +487,74 @@ fn median(values: &[f64]) -> f64 {
     } else {
         0.5 * (v[n / 2 - 1] + v[n / 2])
     }
+}
+
+/// `vkdvr bench --bricks`: the scene in one image against bricks of each size, both paths,
+/// runs interleaved (one of each configuration per round), as Markdown rows: GPU medians, the
+/// per-round ratio bricked / one image (median, min–max), and what the bricks hold.
+fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, sizes: &[u32]) -> Result<()> {
+    anyhow::ensure!(runs > 0, "--runs must be at least 1");
+    let ctx = context(global)?;
+    let storage = |brick_size| vkdvr::render::bricks::VolumeStorage { brick_size, ..scene.settings.storage() };
+    let mut configs = Vec::new();
+    for brick in std::iter::once(None).chain(sizes.iter().map(|&b| Some(b))) {
+        let start = Instant::now();
+        let r = SceneResources::with_storage(
+            &ctx,
+            &scene.volume,
+            &scene.transfer_function,
+            scene.settings.lut_resolution,
+            &storage(brick),
+        )?;
+        configs.push((r, start.elapsed().as_secs_f64() * 1e3));
+    }
+    let mut renderer = Renderer::new(&ctx)?;
+    println!(
+        "| scene | path | bricks | slots (constant bricks) | resident MiB | setup ms | GPU ms median | bricked / one image (median, min-max) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for path in [scene_path(scene, false), scene_path(scene, true)] {
+        for _ in 0..warmup {
+            for (r, _) in &configs {
+                render_path(&mut renderer, &path, r, scene)?;
+            }
+        }
+        let mut gpu: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
+        let mut images = Vec::new();
+        for round in 0..runs {
+            for (i, (r, _)) in configs.iter().enumerate() {
+                let (out, _) = render_path(&mut renderer, &path, r, scene)?;
+                gpu[i].push(out.gpu_ns.context("bench --bricks needs GPU timestamps")? as f64 * 1e-6);
+                if round == 0 {
+                    images.push(out.pixels);
+                }
+            }
+        }
+        let name = if matches!(path, RenderPath::RayCast) { "ray casting" } else { "slices" };
+        for (i, (r, setup_ms)) in configs.iter().enumerate() {
+            let (bricks, slots) = match r.bricks() {
+                None => ("one image".to_string(), "-".to_string()),
+                Some(b) => {
+                    (format!("{} of {}^3", b.bricks(), b.brick_size), format!("{} ({})", b.slots, b.constant_bricks))
+                }
+            };
+            let ratio = if i == 0 {
+                "-".to_string()
+            } else {
+                let p = PairRatio::new(&gpu[i], &gpu[0]).context("timings")?;
+                let same = images[i] == images[0];
+                format!("{:.3} ({:.3}-{:.3}){}", p.median, p.min, p.max, if same { "" } else { "; image differs" })
+            };
+            println!(
+                "| {} | {name} | {bricks} | {slots} | {:.1} | {setup_ms:.0} | {:.1} | {ratio} |",
+                scene.name,
+                r.resident_volume_bytes() as f64 / (1 << 20) as f64,
+                median(&gpu[i]),
+            );
+        }
+    }
+    report_validation(&ctx);
+    Ok(())
 }
 
 fn bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize) -> Result<()> {
@@ -842,6 +915,16 @@ fn render_scene(
                 Some(sps) => println!("  samples   {} ({:.1} M samples/s)", summary.samples, sps * 1e-6),
                 None => println!("  samples   {}", summary.samples),
             }
+            let storage = match &summary.bricks {
+                None => "one image".to_string(),
+                Some(b) => {
+                    format!("{} bricks of {}^3 in {} atlas slots ({})", b.count, b.brick_size, b.slots, b.reason)
+                }
+            };
+            println!(
+                "  volume    {storage}, {} bytes resident of a {}-byte budget",
+                summary.volume_bytes_resident, summary.memory_budget
+            );
         }
     }
     trace.emit(global, &traces)?;
@@ -1262,9 +1345,13 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Some(Command::Bench { scene, runs, warmup }) => {
+        Some(Command::Bench { scene, runs, warmup, bricks }) => {
             let scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
-            bench(&cli.global, &scene, runs, warmup)
+            if bricks.is_empty() {
+                bench(&cli.global, &scene, runs, warmup)
+            } else {
+                brick_bench(&cli.global, &scene, runs, warmup, &bricks)
+            }
         }
         Some(Command::Stress { output, reduced }) => stress(&cli.global, &output, reduced),
         Some(Command::Study(args)) => {

@@ -240,8 +240,9 @@ fn a_volume_beyond_max_image_dimension_3d_is_bricked_and_renders_the_exact_slab(
 #[test]
 fn a_volume_beyond_the_budget_is_bricked_and_a_budget_below_one_brick_is_a_clear_error() {
     let ctx = common::context();
-    // 150^3 u8 of zeros (3.4 MB) with a ball in one corner: bricks of 64 leave 26 of 27
-    // constant, so the atlas (two slots) fits a 1 MB budget the single image does not.
+    // 150^3 u8 of zeros (3.4 MB) with a ball in one corner: the default bricks (32: their atlas
+    // is the smallest for 150 voxels a side) leave 118 of 125 constant, so the atlas (eight slots)
+    // fits a 1 MiB budget the single image does not.
     let n = 150u32;
     let mut data = vec![0u8; (n * n * n) as usize];
     for z in 0..40usize {
@@ -258,7 +259,7 @@ fn a_volume_beyond_the_budget_is_bricked_and_a_budget_below_one_brick_is_a_clear
     let resources = SceneResources::with_storage(&ctx, &volume, &tf, 256, &budget).unwrap();
     let layout = resources.bricks().expect("over budget: bricked");
     assert_eq!(layout.reason, BrickReason::Budget { budget: 1 << 20 });
-    assert_eq!((layout.bricks(), layout.constant_bricks, layout.slots), (27, 26, 2));
+    assert_eq!((layout.brick_size, layout.bricks(), layout.constant_bricks, layout.slots), (32, 125, 118, 8));
     assert!(resources.resident_volume_bytes() <= 1 << 20);
     let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
     let mut renderer = Renderer::new(&ctx).unwrap();

@@ -23,10 +23,28 @@ use std::collections::HashMap;
 
 use crate::error::{Error, Result};
 
-/// Voxels per brick side when bricking is needed and the settings do not choose
-/// (docs/performance.md, "Bricked volumes": per-sample cost does not depend on the size; the
-/// apron's overhead, 3 (B+1)²/B³ of the volume, is 4.7 % at 64 and 9.7 % at 32).
-pub const DEFAULT_BRICK_SIZE: u32 = 64;
+/// Brick sizes [`default_brick_size`] chooses from, preferred in this order on ties.
+pub const BRICK_SIZE_CANDIDATES: [u32; 3] = [64, 32, 16];
+
+/// Voxels per brick side when bricking is needed and the settings do not choose: of
+/// [`BRICK_SIZE_CANDIDATES`], the one whose atlas takes the fewest bytes for `dims` (every brick
+/// resident). Measured on lavapipe (docs/performance.md, "Bricked volumes"), the time per frame
+/// does not depend on the size within the noise, so memory decides: the apron costs
+/// (1 + 1/B)³ − 1 (4.7 % at 64, 20 % at 16), but a large brick wastes most of its slot where a
+/// side is short (lung1_ct's 48 slices in 65-texel slots).
+pub fn default_brick_size(dims: [u32; 3], max_dimension: u32) -> u32 {
+    let atlas_texels = |b: u32| {
+        let slots: u64 = dims.iter().map(|&d| d.div_ceil(b) as u64).product();
+        let side = b + 1;
+        let arrangement = u32::try_from(slots).ok().and_then(|n| atlas_arrangement(n, max_dimension / side))?;
+        Some(arrangement.iter().map(|&s| (s * side) as u64).product::<u64>())
+    };
+    BRICK_SIZE_CANDIDATES
+        .into_iter()
+        .filter_map(|b| atlas_texels(b).map(|t| (t, b)))
+        .min_by_key(|&(t, b)| (t, std::cmp::Reverse(b)))
+        .map_or(BRICK_SIZE_CANDIDATES[0], |(_, b)| b)
+}
 
 /// The default memory budget for a volume's resident images: this fraction (numerator,
 /// denominator) of the largest device-local heap, leaving the rest for render targets, tables
@@ -43,7 +61,7 @@ pub struct VolumeStorage {
     /// largest device-local heap.
     pub memory_budget: Option<u64>,
     /// Bricks of this many voxels per side, always; `None`: one image where it fits the device
-    /// and the budget, else bricks of [`DEFAULT_BRICK_SIZE`].
+    /// and the budget, else bricks of [`default_brick_size`].
     pub brick_size: Option<u32>,
 }
 
@@ -127,7 +145,7 @@ impl BrickLayout {
         let [ax, ay, az] = self.atlas_dims();
         format!(
             "{} bricks ({gx}x{gy}x{gz}) of {b}^3 voxels in {s}^3-texel slots, {} constant in {} shared slot(s); \
-             atlas {ax}x{ay}x{az} ({} slots used); {} bytes resident; bricked because {}",
+             atlas {ax}x{ay}x{az} ({} slots used); atlas and page table {} bytes; bricked because {}",
             self.bricks(),
             self.constant_bricks,
             self.slots as u64 - (self.bricks() - self.constant_bricks),
@@ -152,27 +170,30 @@ pub struct BrickedTexels {
     pub page_table: Vec<u8>,
 }
 
-/// Slots per axis for `slots` slots when at most `per_axis` fit along each: close to a cube,
-/// so the atlas wastes few texels. `None` when they do not fit.
+/// Slots per axis for `slots` slots when at most `per_axis` fit along each: the fewest slots in
+/// all (so the atlas wastes few texels), then the most even sides. `None` when they do not fit.
 fn atlas_arrangement(slots: u32, per_axis: u32) -> Option<[u32; 3]> {
-    if per_axis == 0 {
-        return None;
-    }
     let n = slots.max(1) as u64;
     let p = per_axis as u64;
-    let mut ax = 1u64;
-    while ax * ax * ax < n {
-        ax += 1;
+    if p == 0 || p * p * p < n {
+        return None;
     }
-    let ax = ax.min(p);
-    let rest = n.div_ceil(ax);
-    let mut ay = 1u64;
-    while ay * ay < rest {
-        ay += 1;
+    let mut best: Option<(u64, u64, [u64; 3])> = None;
+    for ax in 1..=p.min(n) {
+        let rest = n.div_ceil(ax);
+        // ay from the smallest that leaves az within the limit.
+        for ay in rest.div_ceil(p).max(1)..=p.min(rest) {
+            let az = rest.div_ceil(ay).max(n.div_ceil(ax * ay));
+            if az > p {
+                continue;
+            }
+            let key = (ax * ay * az, ax.max(ay).max(az));
+            if best.is_none_or(|(total, side, _)| key < (total, side)) {
+                best = Some((key.0, key.1, [ax, ay, az]));
+            }
+        }
     }
-    let ay = ay.min(p);
-    let az = n.div_ceil(ax * ay);
-    (az <= p).then_some([ax as u32, ay as u32, az as u32])
+    best.map(|(_, _, a)| a.map(|s| s as u32))
 }
 
 /// Splits a volume's texels (`dims`, `texel_bytes` each, x fastest) into bricks of `brick_size`
@@ -396,10 +417,27 @@ mod tests {
     }
 
     #[test]
+    fn the_default_brick_size_takes_the_least_atlas_memory() {
+        // Sides that 64 divides: the thinnest apron wins.
+        assert_eq!(default_brick_size([512, 512, 2048], 4096), 64);
+        // 48 slices: 16-voxel bricks fill 3 x 17 texels, 64-voxel ones waste 17 of 65.
+        assert_eq!(default_brick_size([512, 512, 48], 4096), 16);
+        // Slots of 65 or 33 texels do not fit a device limit of 64 texels in the numbers needed.
+        assert_eq!(default_brick_size([40, 40, 40], 64), 16);
+    }
+
+    #[test]
     fn atlases_are_close_to_cubes_and_refused_when_the_device_cannot_hold_them() {
         assert_eq!(atlas_arrangement(1, 10), Some([1, 1, 1]));
         assert_eq!(atlas_arrangement(27, 10), Some([3, 3, 3]));
-        assert_eq!(atlas_arrangement(28, 10), Some([4, 3, 3]));
+        // No slot wasted where the count factors within the limit, sides as even as it allows.
+        for (n, p, side) in [(28, 10, 7), (2048, 64, 16), (64, 4, 4), (30, 30, 5)] {
+            let a = atlas_arrangement(n, p).unwrap();
+            assert_eq!((a.iter().product::<u32>(), *a.iter().max().unwrap()), (n, side), "{n} slots: {a:?}");
+        }
+        // A prime count beyond the limit wastes a few.
+        let a = atlas_arrangement(1009, 64).unwrap();
+        assert!((1009..=1024).contains(&a.iter().product::<u32>()), "{a:?}");
         assert_eq!(atlas_arrangement(1000, 10), Some([10, 10, 10]));
         assert_eq!(atlas_arrangement(1001, 10), None);
         assert_eq!(atlas_arrangement(50, 2), None);

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::render::bricks::{
-    brick_texels, BrickLayout, BrickReason, BrickedTexels, VolumeStorage, DEFAULT_BRICK_SIZE, DEFAULT_BUDGET_FRACTION,
+    brick_texels, default_brick_size, BrickLayout, BrickReason, BrickedTexels, VolumeStorage, DEFAULT_BUDGET_FRACTION,
 };
 use crate::scene::{TransferFunction, Volume, VoxelData, VoxelType};
 use crate::vk::raw as vk;
@@ -161,9 +161,9 @@ pub fn bricking_for(ctx: &GpuContext, volume: &Volume, storage: &VolumeStorage) 
     if let Some(b) = storage.brick_size {
         Some((b, BrickReason::Requested))
     } else if volume.dims().iter().any(|&d| d > max_dimension) {
-        Some((DEFAULT_BRICK_SIZE, BrickReason::ImageLimit { max_dimension }))
+        Some((default_brick_size(volume.dims(), max_dimension), BrickReason::ImageLimit { max_dimension }))
     } else if volume.size_bytes() > budget {
-        Some((DEFAULT_BRICK_SIZE, BrickReason::Budget { budget }))
+        Some((default_brick_size(volume.dims(), max_dimension), BrickReason::Budget { budget }))
     } else {
         None
     }
@@ -201,6 +201,13 @@ impl SceneResources {
     /// one image where it fits the device and the default budget, else bricks.
     pub fn new(ctx: &Arc<GpuContext>, volume: &Volume, tf: &TransferFunction, lut_resolution: u32) -> Result<Self> {
         Self::with_storage(ctx, volume, tf, lut_resolution, &VolumeStorage::default())
+    }
+
+    /// Uploads a scene's volume and transfer function as its settings ask (table resolution,
+    /// memory budget, brick size).
+    pub fn for_scene(ctx: &Arc<GpuContext>, scene: &crate::scene::Scene) -> Result<Self> {
+        let s = &scene.settings;
+        Self::with_storage(ctx, &scene.volume, &scene.transfer_function, s.lut_resolution, &s.storage())
     }
 
     /// Uploads `volume` as `storage` asks (the budget, bricks or not: [`bricking_for`]) and a

@@ -350,13 +350,7 @@ impl Viewer {
             bail!("validation was required but the layer is not loaded");
         }
         let ctx = GpuContext::adopt(present.handover(), options)?;
-        let resources = SceneResources::with_storage(
-            &ctx,
-            &scene.volume,
-            &scene.transfer_function,
-            scene.settings.lut_resolution,
-            &scene.settings.storage(),
-        )?;
+        let resources = SceneResources::for_scene(&ctx, &scene)?;
         let renderer = Renderer::new(&ctx)?;
         let sync = FrameSync::new(&ctx)?;
         let info = present.device_info();
