@@ -82,8 +82,15 @@ layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_
 layout(set = 0, binding = BINDING_PAGE_TABLE) uniform isampler3D page_table;
 layout(constant_id = SPEC_VOLUME_BRICK) const int VOLUME_BRICK = 64;
 
+// The brick of a voxel, voxel / VOLUME_BRICK: in f32, since SIMD units have no integer division
+// (llvmpipe divides lane by lane). (v + 0.5) / B is at least 0.5 / B from an integer and its f32
+// error is below v * 2^-23 / B, so the floor is exact for v < 2^22.
+ivec3 brick_of(ivec3 voxel) {
+    return ivec3((vec3(voxel) + 0.5) * (1.0 / float(VOLUME_BRICK)));
+}
+
 ivec3 atlas_offset(ivec3 voxel) {
-    return texelFetch(page_table, voxel / VOLUME_BRICK, 0).xyz;
+    return texelFetch(page_table, brick_of(voxel), 0).xyz;
 }
 #endif
 

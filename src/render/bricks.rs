@@ -417,6 +417,20 @@ mod tests {
     }
 
     #[test]
+    fn the_shaders_f32_brick_division_is_exact() {
+        // common.glsl brick_of: (v + 0.5) * (1 / B) in f32, where GLSL lets the reciprocal be
+        // off by 2.5 ulp; try it 3 ulp off both ways, every voxel index a device allows.
+        for b in (MIN_BRICK_SIZE..=130).chain([255, 256, 1000, 4095]) {
+            let inv = 1.0f32 / b as f32;
+            for inv in [f32::from_bits(inv.to_bits() - 3), inv, f32::from_bits(inv.to_bits() + 3)] {
+                for v in (0..20_000u32).chain((1 << 16) - 300..(1 << 16) + 300) {
+                    assert_eq!(((v as f32 + 0.5) * inv) as u32, v / b, "voxel {v}, bricks of {b}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn the_default_brick_size_takes_the_least_atlas_memory() {
         // Sides that 64 divides: the thinnest apron wins.
         assert_eq!(default_brick_size([512, 512, 2048], 4096), 64);
