@@ -89,8 +89,12 @@ ivec3 brick_of(ivec3 voxel) {
     return ivec3((vec3(voxel) + 0.5) * (1.0 / float(VOLUME_BRICK)));
 }
 
+// A streamed volume's page table holds one version per residency of the frame, stacked along z
+// (src/render/stream.rs); slice.glsl sets the first layer of its dispatch's version.
+int page_table_layer = 0;
+
 ivec3 atlas_offset(ivec3 voxel) {
-    return texelFetch(page_table, brick_of(voxel), 0).xyz;
+    return texelFetch(page_table, brick_of(voxel) + ivec3(0, 0, page_table_layer), 0).xyz;
 }
 #endif
 

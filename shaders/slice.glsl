@@ -69,7 +69,8 @@ layout(push_constant) uniform SlicePushConstants {
     vec4 plane_origin; // xyz: a point on slab boundary 0; w: slab thickness h along the normal
     vec4 plane_normal; // xyz: unit normal of the planes; w: segment length of the pre-integration table
     uvec4 rect;        // xy: first pixel of the dispatched rectangle; zw: one past its last pixel
-    uvec4 steps;       // x: first step of this dispatch; y: steps in it; z: steps in all (N)
+    uvec4 steps;       // x: first step of this dispatch; y: steps in it; z: steps in all (N);
+                       // w: a streamed volume's page-table layer (common.glsl)
 } pc;
 
 // Isosurface progress in the accumulator's alpha.
@@ -117,6 +118,9 @@ void accumulate_precomputed_behind(inout Accumulation acc, vec3 emitted, float x
 }
 
 void main() {
+#ifdef BRICKED_VOLUME
+    page_table_layer = int(pc.steps.w);
+#endif
     uvec2 pixel = pc.rect.xy + gl_GlobalInvocationID.xy;
     if (pixel.x >= pc.rect.z || pixel.y >= pc.rect.w) return;
     uint total = pc.steps.z;

@@ -495,7 +495,12 @@ fn median(values: &[f64]) -> f64 {
 fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, sizes: &[u32]) -> Result<()> {
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
-    let storage = |brick_size| vkdvr::render::bricks::VolumeStorage { brick_size, ..scene.settings.storage() };
+    // The bricked configurations get --memory-budget (a small one streams them); the single
+    // image keeps the default budget.
+    let storage = |brick_size: Option<u32>| vkdvr::render::bricks::VolumeStorage {
+        brick_size,
+        memory_budget: if brick_size.is_some() { global.memory_budget } else { None },
+    };
     let mut configs = Vec::new();
     for brick in std::iter::once(None).chain(sizes.iter().map(|&b| Some(b))) {
         let start = Instant::now();
@@ -514,19 +519,21 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
     );
     println!("|---|---|---|---|---|---|---|---|");
     for path in [scene_path(scene, false), scene_path(scene, true)] {
+        // Streamed volumes render only through object-aligned slices.
+        let runs_on = |r: &SceneResources| !(r.streamed() && matches!(path, RenderPath::RayCast));
         for _ in 0..warmup {
-            for (r, _) in &configs {
+            for (r, _) in configs.iter().filter(|(r, _)| runs_on(r)) {
                 render_path(&mut renderer, &path, r, scene)?;
             }
         }
         let mut gpu: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
-        let mut images = Vec::new();
+        let mut images = vec![Vec::new(); configs.len()];
         for round in 0..runs {
-            for (i, (r, _)) in configs.iter().enumerate() {
+            for (i, (r, _)) in configs.iter().enumerate().filter(|(_, (r, _))| runs_on(r)) {
                 let (out, _) = render_path(&mut renderer, &path, r, scene)?;
                 gpu[i].push(out.gpu_ns.context("bench --bricks needs GPU timestamps")? as f64 * 1e-6);
                 if round == 0 {
-                    images.push(out.pixels);
+                    images[i] = out.pixels;
                 }
             }
         }
@@ -534,10 +541,18 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
         for (i, (r, setup_ms)) in configs.iter().enumerate() {
             let (bricks, slots) = match r.bricks() {
                 None => ("one image".to_string(), "-".to_string()),
-                Some(b) => {
-                    (format!("{} of {}^3", b.bricks(), b.brick_size), format!("{} ({})", b.slots, b.constant_bricks))
-                }
+                Some(b) => (
+                    format!("{} of {}^3{}", b.bricks(), b.brick_size, if b.streamed { ", streamed" } else { "" }),
+                    format!("{} ({})", b.slots, b.constant_bricks),
+                ),
             };
+            if gpu[i].is_empty() {
+                println!(
+                    "| {} | {name} | {bricks} | {slots} | - | {setup_ms:.0} | refused: streamed | - |",
+                    scene.name
+                );
+                continue;
+            }
             let ratio = if i == 0 {
                 "-".to_string()
             } else {
@@ -662,6 +677,8 @@ struct BricksSummary {
     atlas: [u32; 3],
     /// Why the volume is bricked.
     reason: String,
+    /// True when not every brick fits the budget: the atlas is refilled by each frame.
+    streamed: bool,
 }
 
 impl BricksSummary {
@@ -674,6 +691,7 @@ impl BricksSummary {
             slots: b.slots,
             atlas: b.atlas_dims(),
             reason: b.reason.to_string(),
+            streamed: b.streamed,
         }
     }
 }
@@ -917,9 +935,14 @@ fn render_scene(
             }
             let storage = match &summary.bricks {
                 None => "one image".to_string(),
-                Some(b) => {
-                    format!("{} bricks of {}^3 in {} atlas slots ({})", b.count, b.brick_size, b.slots, b.reason)
-                }
+                Some(b) => format!(
+                    "{} bricks of {}^3 in {} atlas slots{} ({})",
+                    b.count,
+                    b.brick_size,
+                    b.slots,
+                    if b.streamed { ", streamed each frame" } else { "" },
+                    b.reason
+                ),
             };
             println!(
                 "  volume    {storage}, {} bytes resident of a {}-byte budget",

@@ -283,3 +283,102 @@ fn a_volume_beyond_the_budget_is_bricked_and_a_budget_below_one_brick_is_a_clear
     assert!(err.contains("maxImageDimension3D"), "{err}");
     common::assert_no_validation_messages(&ctx);
 }
+
+/// Object-aligned slices in the given order, K slabs per dispatch.
+fn object_slices(order: SliceOrder, k: u32) -> RenderPath {
+    RenderPath::Slices(SliceSettings {
+        geometry: SliceGeometry::ObjectAligned { slices_per_voxel: 1 },
+        order,
+        slices_per_dispatch: k,
+        ..SliceSettings::default()
+    })
+}
+
+#[test]
+fn a_volume_beyond_the_budget_streams_its_bricks_through_object_aligned_slices_to_the_same_image() {
+    let ctx = common::context();
+    let (volume, tf) = (field(), tf());
+    // Bricks of 5 (5 x 4 x 6, a layer holds at most 30) in an atlas of about 80 slots.
+    let slot = 6u64 * 6 * 6;
+    let storage = VolumeStorage { memory_budget: Some(80 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let streamed = SceneResources::with_storage(&ctx, &volume, &tf, 256, &storage).unwrap();
+    let layout = streamed.bricks().expect("bricked").clone();
+    assert!(layout.streamed && streamed.streamed(), "{}", layout.describe());
+    assert!(layout.slots < 5 * 4 * 6, "{}", layout.describe());
+    let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    // Streamed atlases are not neighbour-packed: the manual filter's image is the reference.
+    let base = RenderSettings { filtering: Filtering::Manual, lut_resolution: 256, ..RenderSettings::default() };
+    let cases = [
+        ("emission-absorption", base.clone()),
+        ("shading", RenderSettings { shading: Some(Shading::default()), ..base.clone() }),
+        ("pre-integration", RenderSettings { preintegration: Some(Preintegration { resolution: 64 }), ..base.clone() }),
+        (
+            "clip plane and crop box",
+            RenderSettings {
+                clip_planes: vec![ClipPlane { normal: DVec3::new(1.0, 1.0, 0.0), offset: 0.3 }],
+                crop_box: Some(CropBox { min: DVec3::new(-0.9, -0.7, -0.8), max: DVec3::new(0.6, 0.8, 0.5) }),
+                ..base.clone()
+            },
+        ),
+        ("maximum", RenderSettings { mode: CompositingMode::Maximum, ..base.clone() }),
+        ("average", RenderSettings { mode: CompositingMode::Average, ..base.clone() }),
+        ("additive", RenderSettings { mode: CompositingMode::Additive, ..base.clone() }),
+        ("isosurface", RenderSettings { mode: CompositingMode::Isosurface { value: 120.0 }, ..base.clone() }),
+    ];
+    // Views whose slicing axis is x, y and z, each way, and one from inside the volume.
+    let cameras = [
+        orbit(80.0, 10.0),
+        orbit(-100.0, -15.0),
+        orbit(20.0, 75.0),
+        orbit(200.0, -70.0),
+        orbit(10.0, 5.0),
+        orbit(170.0, 20.0),
+        Camera::look_at(
+            DVec3::new(-0.05, -0.1, 0.1),
+            DVec3::new(0.3, 0.8, -1.0),
+            DVec3::Y,
+            Projection::Perspective { fov_y_degrees: 70.0 },
+        ),
+    ];
+    let mut compared = 0;
+    for (name, settings) in &cases {
+        for (c, camera) in cameras.iter().enumerate() {
+            if c > 1 && *name != "emission-absorption" && *name != "isosurface" {
+                continue;
+            }
+            for order in [SliceOrder::FrontToBack, SliceOrder::BackToFront] {
+                if order == SliceOrder::BackToFront && name.starts_with("isosurface") {
+                    continue;
+                }
+                let path = object_slices(order, 64);
+                let reference = render(&mut renderer, &path, &single, camera, settings);
+                let out = render(&mut renderer, &path, &streamed, camera, settings);
+                let d = max_difference(&reference, &out);
+                assert!(d <= 1e-6, "{name}, camera {c}, {order:?}: streamed differs by {d}");
+                assert_eq!(out.samples, reference.samples, "{name}, camera {c}, {order:?}");
+                if let vkdvr::render::FramePlan::Slices { slabs, .. } = &out.plan {
+                    // K was lowered so that one dispatch's layers fit the atlas.
+                    assert!(slabs.dispatches > 1, "{name}, camera {c}: {} dispatch(es)", slabs.dispatches);
+                }
+                compared += 1;
+            }
+        }
+    }
+    eprintln!("{compared} streamed renders equal to the single image");
+
+    // What cannot stream says so, and what to do instead.
+    let camera = orbit(35.0, 20.0);
+    let err = renderer.render(&RenderPath::RayCast, &streamed, &camera, &base, 8, 8).unwrap_err().to_string();
+    assert!(err.contains("is streamed") && err.contains("--path slice"), "{err}");
+    let view = RenderPath::Slices(SliceSettings { geometry: SliceGeometry::ViewAligned, ..SliceSettings::default() });
+    let err = renderer.render(&view, &streamed, &camera, &base, 8, 8).unwrap_err().to_string();
+    assert!(err.contains("view-aligned"), "{err}");
+    // An atlas too small for the layers of one slab.
+    let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
+    let err = renderer.render(&object_slices(SliceOrder::FrontToBack, 64), &small, &camera, &base, 8, 8);
+    let err = err.unwrap_err().to_string();
+    assert!(err.contains("one slab's layers") && err.contains("--memory-budget"), "{err}");
+    common::assert_no_validation_messages(&ctx);
+}

@@ -103,7 +103,8 @@ pub struct BrickLayout {
     pub grid: [u32; 3],
     /// Slots per axis of the atlas.
     pub atlas_slots: [u32; 3],
-    /// Slots in use: one per brick with varying values, one per distinct constant value.
+    /// Slots in use: one per brick with varying values, one per distinct constant value (when
+    /// streamed: the slots the atlas has).
     pub slots: u32,
     /// Bricks holding one value, sharing a slot per value.
     pub constant_bricks: u64,
@@ -111,6 +112,11 @@ pub struct BrickLayout {
     pub texel_bytes: u64,
     /// Why the volume is bricked.
     pub reason: BrickReason,
+    /// Slots holding the constant bricks' values (the first ones of the atlas).
+    pub constant_slots: u32,
+    /// True when not every brick fits the budget: `slots` is then the atlas's capacity, the
+    /// constant slots stay and the others are streamed in each frame (object-aligned slices).
+    pub streamed: bool,
 }
 
 impl BrickLayout {
@@ -143,13 +149,17 @@ impl BrickLayout {
     pub fn describe(&self) -> String {
         let [gx, gy, gz] = self.grid;
         let [ax, ay, az] = self.atlas_dims();
+        let residency = if self.streamed {
+            format!("{} slots, streamed each frame", self.slots)
+        } else {
+            format!("{} slots used", self.slots)
+        };
         format!(
             "{} bricks ({gx}x{gy}x{gz}) of {b}^3 voxels in {s}^3-texel slots, {} constant in {} shared slot(s); \
-             atlas {ax}x{ay}x{az} ({} slots used); atlas and page table {} bytes; bricked because {}",
+             atlas {ax}x{ay}x{az} ({residency}); atlas and page table {} bytes; bricked because {}",
             self.bricks(),
             self.constant_bricks,
-            self.slots as u64 - (self.bricks() - self.constant_bricks),
-            self.slots,
+            self.constant_slots,
             self.atlas_bytes() + self.page_table_bytes(),
             self.reason,
             b = self.brick_size,
@@ -166,8 +176,62 @@ pub struct BrickedTexels {
     /// The atlas texels, x fastest, in the volume's texel encoding.
     pub atlas: Vec<u8>,
     /// Per brick (x fastest), RGBA32I: xyz = the atlas texel of the brick's voxel 0 minus the
-    /// brick's first voxel (so atlas texel = volume voxel + offset), w = the slot.
+    /// brick's first voxel (so atlas texel = volume voxel + offset), w = the slot (−1: a
+    /// streamed brick, not resident).
     pub page_table: Vec<u8>,
+    /// Per brick, the slot of its constant value; −1 for bricks with varying values.
+    pub constant_slot: Vec<i32>,
+}
+
+/// The page-table entry (RGBA32I bytes) of brick `brick` (grid coordinates) in slot `slot` of
+/// an atlas of `atlas_slots` slots per axis.
+pub fn page_entry(brick: [u32; 3], slot: u32, layout: &BrickLayout) -> [u8; 16] {
+    let [sx, sy, _] = layout.atlas_slots;
+    let side = layout.slot_side() as i64;
+    let cell = [slot % sx, (slot / sx) % sy, slot / (sx * sy)];
+    let mut entry = [0u8; 16];
+    for i in 0..3 {
+        let offset = cell[i] as i64 * side - brick[i] as i64 * layout.brick_size as i64;
+        entry[4 * i..4 * i + 4].copy_from_slice(&(offset as i32).to_ne_bytes());
+    }
+    entry[12..].copy_from_slice(&(slot as i32).to_ne_bytes());
+    entry
+}
+
+/// Writes the slot texels of brick `brick` (its voxels and the apron, the volume's edge repeated
+/// past its end) from `texels` (`dims`, `texel_bytes` each) into `dst`, whose texel (x, y, z) of
+/// the slot is at `origin + x + row * y + slice * z` texels.
+#[allow(clippy::too_many_arguments)]
+pub fn write_slot(
+    texels: &[u8],
+    dims: [u32; 3],
+    texel_bytes: usize,
+    brick_size: u32,
+    brick: [u32; 3],
+    dst: &mut [u8],
+    origin: usize,
+    (row, slice): (usize, usize),
+) {
+    let [nx, ny, nz] = dims.map(|d| d as usize);
+    let b = brick_size as usize;
+    let side = b + 1;
+    let [x0, y0, z0] = brick.map(|c| c as usize * b);
+    let texel_at =
+        |x: usize, y: usize, z: usize| (x.min(nx - 1) + nx * (y.min(ny - 1) + ny * z.min(nz - 1))) * texel_bytes;
+    let inside = (nx - x0.min(nx)).min(side);
+    for z in 0..side {
+        for y in 0..side {
+            let at = (origin + row * y + slice * z) * texel_bytes;
+            let src = texel_at(x0, y0 + y, z0 + z);
+            dst[at..at + inside * texel_bytes].copy_from_slice(&texels[src..src + inside * texel_bytes]);
+            // Beyond the volume's last column the edge repeats.
+            let edge = texel_at(nx - 1, y0 + y, z0 + z);
+            for x in inside..side {
+                let t = at + x * texel_bytes;
+                dst[t..t + texel_bytes].copy_from_slice(&texels[edge..edge + texel_bytes]);
+            }
+        }
+    }
 }
 
 /// Slots per axis for `slots` slots when at most `per_axis` fit along each: the fewest slots in
@@ -240,12 +304,7 @@ pub fn brick_texels(
         |x: usize, y: usize, z: usize| (x.min(nx - 1) + nx * (y.min(ny - 1) + ny * z.min(nz - 1))) * texel_bytes;
 
     // Pass 1: which bricks hold one value everywhere in their slot.
-    let mut slot_of_brick = vec![0u32; gx * gy * gz];
-    let mut constant_slots: HashMap<&[u8], u32> = HashMap::new();
-    let mut varying = 0u32;
-    let mut constant_bricks = 0u64;
-    let mut slots = 0u32;
-    // Each brick's slot is assigned in brick order; constant ones by value.
+    let mut constant_value: Vec<Option<&[u8]>> = Vec::with_capacity(gx * gy * gz);
     for bz in 0..gz {
         for by in 0..gy {
             for bx in 0..gx {
@@ -261,85 +320,109 @@ pub fn brick_texels(
                         }
                     }
                 }
-                let slot = if constant {
-                    constant_bricks += 1;
-                    *constant_slots.entry(first).or_insert_with(|| {
-                        slots += 1;
-                        slots - 1
-                    })
-                } else {
-                    varying += 1;
-                    slots += 1;
-                    slots - 1
-                };
-                slot_of_brick[bx + gx * (by + gy * bz)] = slot;
+                constant_value.push(constant.then_some(first));
             }
         }
     }
-    debug_assert_eq!(varying as u64 + constant_slots.len() as u64, slots as u64);
+    // The constant slots first, one per value; then one per varying brick.
+    let mut constant_slots: HashMap<&[u8], u32> = HashMap::new();
+    let mut constant_slot = vec![-1i32; constant_value.len()];
+    for (brick, value) in constant_value.iter().enumerate() {
+        if let Some(v) = value {
+            let next = constant_slots.len() as u32;
+            constant_slot[brick] = *constant_slots.entry(v).or_insert(next) as i32;
+        }
+    }
+    let n_constant = constant_slots.len() as u32;
+    let constant_bricks = constant_value.iter().filter(|v| v.is_some()).count() as u64;
+    let varying = (constant_value.len() as u64 - constant_bricks) as u32;
+    let slots = n_constant + varying;
 
     let per_axis = max_dimension / side as u32;
-    let atlas_slots = atlas_arrangement(slots, per_axis).ok_or_else(|| Error::TooLarge {
-        what: "brick atlas".into(),
-        asked: format!("{slots} slots of {side}^3 texels"),
-        limit: format!(
-            "{} slots: maxImageDimension3D = {max_dimension} holds {per_axis} per side",
-            (per_axis as u64).pow(3)
-        ),
-    })?;
-    let layout =
-        BrickLayout { brick_size, grid, atlas_slots, slots, constant_bricks, texel_bytes: texel_bytes as u64, reason };
-    let resident = layout.atlas_bytes() + layout.page_table_bytes();
-    if resident > budget {
-        return Err(Error::TooLarge {
-            what: "bricked volume".into(),
-            asked: format!("{resident} bytes resident ({})", layout.describe()),
-            limit: format!(
-                "the memory budget of {budget} bytes (--memory-budget, [render] memory_budget); streaming bricks from \
-                 host memory is not built"
-            ),
-        });
-    }
-
-    // Pass 2: copy each slot once, and write the page table.
-    let [ax, ay, _] = layout.atlas_dims().map(|d| d as usize);
-    let [sx, sy, _] = atlas_slots.map(|s| s as usize);
-    let mut atlas = vec![0u8; resident as usize - layout.page_table_bytes() as usize];
-    let mut written = vec![false; slots as usize];
-    let mut page_table = Vec::with_capacity(layout.page_table_bytes() as usize);
-    for bz in 0..gz {
-        for by in 0..gy {
-            for bx in 0..gx {
-                let slot = slot_of_brick[bx + gx * (by + gy * bz)] as usize;
-                let (cx, cy, cz) = (slot % sx, (slot / sx) % sy, slot / (sx * sy));
-                let (ox, oy, oz) = (cx * side, cy * side, cz * side);
-                let (x0, y0, z0) = (bx * b, by * b, bz * b);
-                for (v, o) in [(x0, ox), (y0, oy), (z0, oz)] {
-                    page_table.extend_from_slice(&(o as i32 - v as i32).to_ne_bytes());
+    let slot_bytes = (side * side * side * texel_bytes) as u64;
+    let page_table_bytes = constant_value.len() as u64 * 16;
+    let layout_for = |slots: u32, atlas_slots: [u32; 3], streamed: bool| BrickLayout {
+        brick_size,
+        grid,
+        atlas_slots,
+        slots,
+        constant_bricks,
+        texel_bytes: texel_bytes as u64,
+        reason: reason.clone(),
+        constant_slots: n_constant,
+        streamed,
+    };
+    let refuse = |what: String| Error::TooLarge {
+        what: "bricked volume".into(),
+        asked: what,
+        limit: format!("the memory budget of {budget} bytes (--memory-budget, [render] memory_budget)"),
+    };
+    let whole = atlas_arrangement(slots, per_axis).map(|a| layout_for(slots, a, false));
+    let layout = match whole {
+        Some(l) if l.atlas_bytes() + l.page_table_bytes() <= budget => l,
+        _ => {
+            // Not every brick fits: an atlas of as many slots as the budget holds, streamed.
+            let room = budget.saturating_sub(page_table_bytes) / slot_bytes;
+            let mut capacity = room.min(slots as u64).min((per_axis as u64).pow(3)) as u32;
+            let streamed = loop {
+                if capacity <= n_constant {
+                    let needed = whole.as_ref().map_or(0, |l| l.atlas_bytes() + l.page_table_bytes());
+                    return Err(refuse(format!(
+                        "{} bricks of {brick_size}^3 ({needed} bytes all resident; streamed, at least the {n_constant} \
+                         constant slot(s) and one more of {slot_bytes} bytes, with the page table's {page_table_bytes})",
+                        constant_value.len()
+                    )));
                 }
-                page_table.extend_from_slice(&(slot as i32).to_ne_bytes());
-                if std::mem::replace(&mut written[slot], true) {
-                    continue;
-                }
-                for z in 0..side {
-                    for y in 0..side {
-                        let dst = (ox + ax * (oy + y + ay * (oz + z))) * texel_bytes;
-                        let inside = (nx - x0.min(nx)).min(side);
-                        let src = texel_at(x0, y0 + y, z0 + z);
-                        atlas[dst..dst + inside * texel_bytes]
-                            .copy_from_slice(&texels[src..src + inside * texel_bytes]);
-                        // Beyond the volume's last column the edge repeats.
-                        let edge = texel_at(nx - 1, y0 + y, z0 + z);
-                        for x in inside..side {
-                            let at = dst + x * texel_bytes;
-                            atlas[at..at + texel_bytes].copy_from_slice(&texels[edge..edge + texel_bytes]);
-                        }
+                if let Some(a) = atlas_arrangement(capacity, per_axis) {
+                    let l = layout_for(capacity, a, true);
+                    if l.atlas_bytes() + l.page_table_bytes() <= budget {
+                        break l;
                     }
                 }
+                capacity -= 1;
+            };
+            streamed
+        }
+    };
+
+    // Pass 2: copy each resident slot once (the constant ones when streamed), and write the
+    // page table.
+    let [ax, ay, _] = layout.atlas_dims().map(|d| d as usize);
+    let [sx, sy, _] = layout.atlas_slots.map(|s| s as usize);
+    let mut atlas = vec![0u8; layout.atlas_bytes() as usize];
+    let mut written = vec![false; slots as usize];
+    let mut page_table = Vec::with_capacity(layout.page_table_bytes() as usize);
+    let mut next_varying = n_constant;
+    let mut brick = 0usize;
+    for bz in 0..grid[2] {
+        for by in 0..grid[1] {
+            for bx in 0..grid[0] {
+                let slot = match constant_slot[brick] {
+                    -1 if layout.streamed => None,
+                    -1 => {
+                        next_varying += 1;
+                        Some(next_varying - 1)
+                    }
+                    c => Some(c as u32),
+                };
+                brick += 1;
+                let Some(slot) = slot else {
+                    let mut entry = page_entry([bx, by, bz], 0, &layout);
+                    entry[12..].copy_from_slice(&(-1i32).to_ne_bytes());
+                    page_table.extend_from_slice(&entry);
+                    continue;
+                };
+                page_table.extend_from_slice(&page_entry([bx, by, bz], slot, &layout));
+                if std::mem::replace(&mut written[slot as usize], true) {
+                    continue;
+                }
+                let s = slot as usize;
+                let origin = (s % sx) * side + ax * ((s / sx) % sy * side + ay * (s / (sx * sy) * side));
+                write_slot(texels, dims, texel_bytes, brick_size, [bx, by, bz], &mut atlas, origin, (ax, ax * ay));
             }
         }
     }
-    Ok(BrickedTexels { layout, atlas, page_table })
+    Ok(BrickedTexels { layout, atlas, page_table, constant_slot })
 }
 
 #[cfg(test)]

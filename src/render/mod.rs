@@ -12,6 +12,7 @@ pub mod raycast;
 pub mod renderer;
 pub mod resources;
 pub mod slice;
+pub(crate) mod stream;
 pub mod target;
 pub mod trace;
 

@@ -23,6 +23,7 @@ use crate::render::slice::variant::Accumulators;
 use crate::render::slice::{
     check_accumulator_support, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants, SliceSettings, SliceVariant,
 };
+use crate::render::stream::{plan_stream, streaming_refusal, SlotUpload};
 use crate::render::target::{RenderTarget, ResultImage, ResultUse};
 use crate::render::trace::{FrameTrace, PassTiming};
 use crate::scene::{Camera, RenderSettings};
@@ -30,8 +31,8 @@ use crate::vk::frame::{check_target, record_blit_to_target};
 use crate::vk::raw as vk;
 use crate::vk::record::SetupWork;
 use crate::vk::{
-    clear_color_image, fill_buffer, group_count, storage_barrier, Access, ComputePipeline, Descriptor, FrameCommands,
-    GpuContext, Image, Recorder, TargetImage, TimestampQueries,
+    clear_color_image, fill_buffer, group_count, storage_barrier, Access, Buffer, ComputePipeline, Descriptor,
+    FrameCommands, GpuContext, Image, MemoryLocation, Recorder, TargetImage, TimestampQueries,
 };
 
 /// The rendering path of a frame.
@@ -176,6 +177,10 @@ struct Prepared {
     dispatches: Vec<([u32; 3], Option<SlicePushConstants>)>,
     /// Storage images the dispatches read and write between each other (slice accumulators).
     accumulators: Vec<vk::Image>,
+    /// A streamed volume's bricks uploaded before each dispatch (empty lists otherwise).
+    uploads: Vec<Vec<SlotUpload>>,
+    /// A streamed volume's atlas, the texels per side of its slots and the bytes per texel.
+    stream_atlas: Option<(vk::Image, u32, u64)>,
 }
 
 impl Prepared {
@@ -219,6 +224,10 @@ pub struct Renderer {
     /// Pass names of the last frame recorded with `record`, for `frame_stats`.
     last_passes: Vec<String>,
     last_trace: Option<FrameTrace>,
+    /// A streamed volume's frame: its page-table versions and the staging buffer of its bricks
+    /// (render/stream.rs), replaced by the next streamed frame.
+    stream_pages: Option<Image>,
+    stream_staging: Option<Buffer>,
 }
 
 impl Renderer {
@@ -237,6 +246,8 @@ impl Renderer {
             tracing: false,
             last_passes: Vec::new(),
             last_trace: None,
+            stream_pages: None,
+            stream_staging: None,
         })
     }
 
@@ -379,6 +390,11 @@ impl Renderer {
     ) -> Result<FramePlan> {
         commands.check_recording()?;
         check_target(&self.ctx, target, frame.width, frame.height)?;
+        if resources.streamed() {
+            // Its staging and page tables are rewritten every frame, which the host's frames
+            // in flight could still be reading.
+            return Err(streaming_refusal(resources, "frames recorded into a host's command buffer"));
+        }
         let (prepared, setup) = self.prepare_traced(resources, frame, ResultUse::Blit)?;
         let ctx = self.ctx.clone();
         let mut rec = Recorder::new(&ctx, commands.handle(), self.tracing);
@@ -438,7 +454,23 @@ impl Renderer {
     /// uniform blocks and descriptors.
     fn prepare(&mut self, resources: &SceneResources, frame: &Frame, usage: ResultUse) -> Result<Prepared> {
         let (width, height) = (frame.width, frame.height);
-        let plan = self.plan(resources, frame)?;
+        let mut plan = self.plan(resources, frame)?;
+        // A streamed volume: which bricks each dispatch uploads (render/stream.rs).
+        let stream = match &mut plan {
+            FramePlan::RayCast(_) if resources.streamed() => {
+                return Err(streaming_refusal(resources, "the ray caster's rays"));
+            }
+            FramePlan::Slices { slabs, settings, .. } if resources.streamed() => {
+                let k = settings.slices_per_dispatch.min(slabs.slices.max(1));
+                let max = self.ctx.device_info().limits.max_image_dimension3_d;
+                let s = plan_stream(resources, slabs, frame.camera, settings.order, k, (width, height), max)?;
+                if slabs.dispatches > 0 {
+                    slabs.dispatches = slabs.slices.div_ceil(s.slices_per_dispatch);
+                }
+                Some(s)
+            }
+            _ => None,
+        };
         let params = render_params(
             &resources.volume,
             &resources.transfer_function,
@@ -544,8 +576,41 @@ impl Renderer {
             Descriptor::Storage { binding: binding::SAMPLE_COUNTS, buffer: target.sample_counts.buffer().handle() },
             Descriptor::Uniform { binding: feature_binding::FEATURE_PARAMS, buffer: target.features.handle() },
         ];
+        if let Some(s) = &stream {
+            // This frame's page-table versions, and its bricks' texels for the uploads.
+            self.stream_pages = None;
+            let [gx, gy, gz] = resources.bricks().map_or([1; 3], |b| b.grid);
+            let (pages, _) = crate::vk::transfer::create_sampled_image(
+                &self.ctx,
+                vk::ImageType::TYPE_3D,
+                vk::Format::R32G32B32A32_SINT,
+                vk::Extent3D { width: gx, height: gy, depth: gz * s.versions },
+                vk::FormatFeatureFlags::empty(),
+                &s.page_versions,
+                "streamed page-table versions",
+            )?;
+            self.stream_pages = Some(pages);
+            if !s.staging.is_empty() {
+                if self.stream_staging.as_ref().is_none_or(|b| b.size() < s.staging.len() as u64) {
+                    self.stream_staging = None;
+                    self.stream_staging = Some(Buffer::new(
+                        &self.ctx,
+                        s.staging.len() as u64,
+                        vk::BufferUsageFlags::TRANSFER_SRC,
+                        MemoryLocation::Host,
+                        "streamed bricks (staging)",
+                    )?);
+                }
+                let staging = self.stream_staging.as_mut().ok_or_else(|| Error::Unsupported("staging".into()))?;
+                staging.write_bytes(&s.staging)?;
+            }
+        }
         if render_plan.bricked() {
-            let page_table = resources.page_table().ok_or_else(|| Error::Unsupported("brick page table".into()))?;
+            let page_table = match &stream {
+                Some(_) => self.stream_pages.as_ref(),
+                None => resources.page_table(),
+            };
+            let page_table = page_table.ok_or_else(|| Error::Unsupported("brick page table".into()))?;
             descriptors.push(Descriptor::Sampled {
                 binding: binding::PAGE_TABLE,
                 view: page_table.view(),
@@ -606,7 +671,11 @@ impl Renderer {
                 let miss_alpha = if variant.plan.mode == ModeKind::Additive { 1.0 } else { 0.0 };
                 let clear =
                     (!full || slabs.dispatches == 0).then_some([bg[0] as f32, bg[1] as f32, bg[2] as f32, miss_alpha]);
-                let k = settings.slices_per_dispatch.min(slabs.slices.max(1));
+                let k = match &stream {
+                    Some(s) => s.slices_per_dispatch,
+                    None => settings.slices_per_dispatch.min(slabs.slices.max(1)),
+                };
+                let page_layer = |d: u32| stream.as_ref().and_then(|s| s.dispatches.get(d as usize)).map_or(0, |p| p.0);
                 let (o, n) = (slabs.plane_origin, slabs.plane_normal);
                 let groups =
                     [group_count(rect.width(), WORKGROUP_SIZE[0]), group_count(rect.height(), WORKGROUP_SIZE[1]), 1];
@@ -617,7 +686,7 @@ impl Renderer {
                             plane_origin: [o.x as f32, o.y as f32, o.z as f32, slabs.thickness as f32],
                             plane_normal: [n.x as f32, n.y as f32, n.z as f32, slabs.segment_length as f32],
                             rect: [rect.x0, rect.y0, rect.x1, rect.y1],
-                            steps: [first, k.min(slabs.slices - first), slabs.slices, 0],
+                            steps: [first, k.min(slabs.slices - first), slabs.slices, page_layer(d)],
                         };
                         (groups, Some(push))
                     })
@@ -627,7 +696,12 @@ impl Renderer {
         };
         let pipeline = self.pipelines.get(&key).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
         pipeline.write_descriptors(&descriptors);
-        let prepared = Prepared { plan, key, clear, dispatches, accumulators };
+        let uploads = stream.map(|s| s.dispatches.into_iter().map(|(_, u)| u).collect()).unwrap_or_default();
+        let stream_atlas = resources
+            .streamed()
+            .then(|| resources.bricks().map(|b| (resources.volume_image.handle(), b.slot_side(), b.texel_bytes)))
+            .flatten();
+        let prepared = Prepared { plan, key, clear, dispatches, accumulators, uploads, stream_atlas };
         if self.timestamps.as_ref().is_some_and(|ts| ts.count() < prepared.timestamps()) {
             self.timestamps = None;
             self.timestamps = TimestampQueries::new(&self.ctx, prepared.timestamps().next_power_of_two())?;
@@ -714,6 +788,9 @@ impl Renderer {
                     Access::COMPUTE_STORAGE_READ_WRITE,
                 );
             }
+            if let Some(uploads) = prepared.uploads.get(i).filter(|u| !u.is_empty()) {
+                self.record_uploads(rec, prepared.stream_atlas.ok_or_else(missing)?, uploads)?;
+            }
             pipeline.dispatch(rec, i == 0, *groups, local_size, push.as_ref().map_or(&[][..], |p| p.as_bytes()));
             rec.end_pass();
             stamp(rec, name, vk::PipelineStageFlags2::COMPUTE_SHADER);
@@ -742,6 +819,52 @@ impl Renderer {
         stamp(rec, "output (readback or blit)".into(), vk::PipelineStageFlags2::ALL_TRANSFER);
         rec.end_pass();
         Ok(passes)
+    }
+
+    /// A streamed volume's uploads before a dispatch: the previous dispatches' samples of the
+    /// atlas before its slots are overwritten, the copies from the staging buffer (written by
+    /// the host before submission), then the copies before the next samples.
+    fn record_uploads(
+        &self,
+        rec: &mut Recorder,
+        (atlas, side, texel_bytes): (vk::Image, u32, u64),
+        uploads: &[SlotUpload],
+    ) -> Result<()> {
+        let staging = self.stream_staging.as_ref().ok_or_else(|| Error::Unsupported("stream staging".into()))?;
+        let sampled = vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL;
+        let copy = vk::ImageLayout::TRANSFER_DST_OPTIMAL;
+        rec.barrier(
+            "stream: samples of the atlas before brick uploads overwrite slots",
+            &[(atlas, sampled, copy, Access::COMPUTE_SAMPLED_READ, Access::TRANSFER_WRITE)],
+            &[],
+        );
+        let extent = vk::Extent3D { width: side, height: side, depth: side };
+        let regions: Vec<vk::BufferImageCopy> = uploads
+            .iter()
+            .map(|u| {
+                let [x, y, z] = u.atlas_texel.map(|c| c as i32);
+                vk::BufferImageCopy::default()
+                    .buffer_offset(u.staging_offset)
+                    .buffer_row_length(side)
+                    .buffer_image_height(side)
+                    .image_subresource(vk::ImageSubresourceLayers {
+                        aspect_mask: vk::ImageAspectFlags::COLOR,
+                        mip_level: 0,
+                        base_array_layer: 0,
+                        layer_count: 1,
+                    })
+                    .image_offset(vk::Offset3D { x, y, z })
+                    .image_extent(extent)
+            })
+            .collect();
+        let bytes: u64 = uploads.len() as u64 * (side as u64).pow(3) * texel_bytes;
+        rec.copy_buffer_to_image_regions(staging.handle(), atlas, &regions, bytes);
+        rec.barrier(
+            "stream: uploaded bricks before the dispatch samples them",
+            &[(atlas, copy, sampled, Access::TRANSFER_WRITE, Access::COMPUTE_SAMPLED_READ)],
+            &[],
+        );
+        Ok(())
     }
 
     /// Per-pass timings of the last frame and its GPU time (start to the end of the last

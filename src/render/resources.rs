@@ -8,7 +8,7 @@ use crate::render::bricks::{
 };
 use crate::scene::{TransferFunction, Volume, VoxelData, VoxelType};
 use crate::vk::raw as vk;
-use crate::vk::transfer::{create_sampled_image, TransferPath};
+use crate::vk::transfer::{create_copy_target_image, create_sampled_image, TransferPath};
 use crate::vk::{GpuContext, Image, Sampler};
 
 /// The Vulkan format a voxel type is stored in (each keeps its full precision).
@@ -131,6 +131,17 @@ pub struct SceneResources {
     page_table: Option<Image>,
     /// The memory budget the volume's images were fitted to, in bytes.
     memory_budget: u64,
+    /// A streamed volume's source on the host.
+    stream: Option<StreamSource>,
+}
+
+/// The host side of a streamed volume: its texels in upload encoding and, per brick, the slot
+/// of its constant value (−1 for bricks streamed in).
+pub(crate) struct StreamSource {
+    /// [`volume_bytes`] of the volume.
+    pub(crate) texels: Vec<u8>,
+    /// Per brick (x fastest), its constant slot or −1.
+    pub(crate) constant_slot: Vec<i32>,
 }
 
 /// Whether the neighbour-packed copy of an image of `single_bytes` can be made: its format is
@@ -243,6 +254,7 @@ impl SceneResources {
             }
         };
         let dims = volume.dims();
+        let mut stream = None;
         let (volume_image, volume_path, bricks, page_table, single_bytes, resident_bytes) = match bricking {
             None => {
                 let (image, path) = create_sampled_image(
@@ -260,27 +272,41 @@ impl SceneResources {
                 let bricked = brick_volume(ctx, volume, brick_size, budget, reason)?;
                 let layout = bricked.layout.clone();
                 let [ax, ay, az] = layout.atlas_dims();
-                let (atlas, path) = create_sampled_image(
-                    ctx,
-                    vk::ImageType::TYPE_3D,
-                    format,
-                    vk::Extent3D { width: ax, height: ay, depth: az },
-                    vk::FormatFeatureFlags::empty(),
-                    &bricked.atlas,
-                    &format!("brick atlas of `{}`", volume.name()),
-                )?;
+                let extent = vk::Extent3D { width: ax, height: ay, depth: az };
+                let name = format!("brick atlas of `{}`", volume.name());
+                let (atlas, path) = if layout.streamed {
+                    // Frames copy bricks into it: optimal tiling, a copy target.
+                    let image =
+                        create_copy_target_image(ctx, vk::ImageType::TYPE_3D, format, extent, &bricked.atlas, &name)?;
+                    (image, TransferPath::Staged)
+                } else {
+                    let empty = vk::FormatFeatureFlags::empty();
+                    create_sampled_image(ctx, vk::ImageType::TYPE_3D, format, extent, empty, &bricked.atlas, &name)?
+                };
                 let [gx, gy, gz] = layout.grid;
-                let (pages, _) = create_sampled_image(
-                    ctx,
-                    vk::ImageType::TYPE_3D,
-                    vk::Format::R32G32B32A32_SINT,
-                    vk::Extent3D { width: gx, height: gy, depth: gz },
-                    vk::FormatFeatureFlags::empty(),
-                    &bricked.page_table,
-                    &format!("brick page table of `{}`", volume.name()),
-                )?;
+                // A streamed volume's page table changes within each frame: the renderer writes it.
+                let pages = if layout.streamed {
+                    stream = Some(StreamSource {
+                        texels: volume_bytes(volume.data()),
+                        constant_slot: bricked.constant_slot.clone(),
+                    });
+                    None
+                } else {
+                    let (pages, _) = create_sampled_image(
+                        ctx,
+                        vk::ImageType::TYPE_3D,
+                        vk::Format::R32G32B32A32_SINT,
+                        vk::Extent3D { width: gx, height: gy, depth: gz },
+                        vk::FormatFeatureFlags::empty(),
+                        &bricked.page_table,
+                        &format!("brick page table of `{}`", volume.name()),
+                    )?;
+                    Some(pages)
+                };
                 let resident = layout.atlas_bytes() + layout.page_table_bytes();
-                (atlas, path, Some(layout.clone()), Some(pages), layout.atlas_bytes(), resident)
+                // No neighbour-packed copy of a streamed atlas (its slots change every frame).
+                let single = if layout.streamed { budget } else { layout.atlas_bytes() };
+                (atlas, path, Some(layout.clone()), pages, single, resident)
             }
         };
         let transfer_function_image = upload_table(ctx, tf, lut_resolution, transfer_function_linear_filter)?;
@@ -302,7 +328,18 @@ impl SceneResources {
             bricks,
             page_table,
             memory_budget: budget,
+            stream,
         })
+    }
+
+    /// What a streamed volume's frames upload from: its texels and which bricks are constant.
+    pub(crate) fn stream_source(&self) -> Option<&StreamSource> {
+        self.stream.as_ref()
+    }
+
+    /// True when the volume's bricks are streamed into the atlas each frame.
+    pub fn streamed(&self) -> bool {
+        self.stream.is_some()
     }
 
     /// The bricks, when the volume is bricked; `volume_image` is then their atlas.

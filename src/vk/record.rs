@@ -358,15 +358,26 @@ impl<'a> Recorder<'a> {
     /// `vkCmdCopyBufferToImage` of a whole colour image (in TRANSFER_DST_OPTIMAL) from the start
     /// of `buffer`.
     pub fn copy_buffer_to_image(&mut self, buffer: vk::Buffer, image: vk::Image, extent: vk::Extent3D, bytes: u64) {
-        let region = whole_image_region(extent);
-        // SAFETY: cmd is recording; the region fits both (the caller sized the buffer).
+        self.copy_buffer_to_image_regions(buffer, image, &[whole_image_region(extent)], bytes);
+    }
+
+    /// `vkCmdCopyBufferToImage` of `regions` (mip 0, layer 0 of a colour image in
+    /// TRANSFER_DST_OPTIMAL), `bytes` in all: a streamed volume's bricks into their atlas slots.
+    pub fn copy_buffer_to_image_regions(
+        &mut self,
+        buffer: vk::Buffer,
+        image: vk::Image,
+        regions: &[vk::BufferImageCopy],
+        bytes: u64,
+    ) {
+        // SAFETY: cmd is recording; the caller sized the buffer and the regions to both.
         unsafe {
             self.ctx.device.cmd_copy_buffer_to_image(
                 self.cmd,
                 buffer,
                 image,
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                &[region],
+                regions,
             )
         };
         self.describe(|ctx| TraceCommand::CopyBufferToImage {

@@ -116,6 +116,33 @@ pub fn create_sampled_image(
     bytes: &[u8],
     what: &str,
 ) -> Result<(Image, TransferPath)> {
+    create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, None)
+}
+
+/// [`create_sampled_image`] on the staged path whatever the context prefers: an optimal-tiling
+/// image that copies can write later (a streamed volume's brick atlas).
+pub fn create_copy_target_image(
+    ctx: &Arc<GpuContext>,
+    image_type: vk::ImageType,
+    format: vk::Format,
+    extent: vk::Extent3D,
+    bytes: &[u8],
+    what: &str,
+) -> Result<Image> {
+    let features = vk::FormatFeatureFlags::TRANSFER_DST;
+    create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, Some(TransferPath::Staged))
+        .map(|(image, _)| image)
+}
+
+/// The two above: `path` forces a transfer path, else the context's choice for the format.
+fn create_sampled_image_on(
+    ctx: &Arc<GpuContext>,
+    (image_type, format, extent): (vk::ImageType, vk::Format, vk::Extent3D),
+    features: vk::FormatFeatureFlags,
+    bytes: &[u8],
+    what: &str,
+    path: Option<TransferPath>,
+) -> Result<(Image, TransferPath)> {
     let expected = extent.width as usize * extent.height as usize * extent.depth as usize * texel_size(format)?;
     if bytes.len() != expected {
         return Err(Error::InvalidVolume(format!("{what}: {} bytes given, {expected} expected", bytes.len())));
@@ -128,7 +155,18 @@ pub fn create_sampled_image(
         tiling: vk::ImageTiling::OPTIMAL,
         location: MemoryLocation::Device,
     };
-    match image_path(ctx, &base, features | vk::FormatFeatureFlags::SAMPLED_IMAGE, what)? {
+    let path = match path {
+        Some(p) => {
+            let optimal = crate::vk::image::format_features(ctx, format, vk::ImageTiling::OPTIMAL);
+            let needed = features | vk::FormatFeatureFlags::SAMPLED_IMAGE;
+            if !optimal.contains(needed) {
+                return Err(Error::Unsupported(format!("{what}: {format:?} with optimal tiling lacks {needed:?}")));
+            }
+            p
+        }
+        None => image_path(ctx, &base, features | vk::FormatFeatureFlags::SAMPLED_IMAGE, what)?,
+    };
+    match path {
         TransferPath::Direct => {
             let desc = ImageDesc { tiling: vk::ImageTiling::LINEAR, location: MemoryLocation::Host, ..base };
             let mut image = Image::new(ctx, desc, what)?;

@@ -23,7 +23,8 @@ pub struct SlicePushConstants {
     pub plane_normal: [f32; 4],
     /// First pixel (xy) and one past the last (zw) of the dispatched rectangle.
     pub rect: [u32; 4],
-    /// x: first step of the dispatch; y: steps in it; z: steps in the traversal.
+    /// x: first step of the dispatch; y: steps in it; z: steps in the traversal; w: the first
+    /// page-table layer of a streamed volume's version for this dispatch.
     pub steps: [u32; 4],
 }
 
