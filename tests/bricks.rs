@@ -382,3 +382,59 @@ fn a_volume_beyond_the_budget_streams_its_bricks_through_object_aligned_slices_t
     assert!(err.contains("one slab's layers") && err.contains("--memory-budget"), "{err}");
     common::assert_no_validation_messages(&ctx);
 }
+
+#[test]
+fn streamed_frames_leave_out_bricks_the_transfer_function_leaves_empty_where_they_add_nothing() {
+    let ctx = common::context();
+    // 40^3 u8 of faint noise (0..50: the transfer function is empty below 60) with a bright
+    // ball: most bricks vary, are empty, and have only empty neighbours.
+    let n = 40usize;
+    let mut data = Vec::with_capacity(n * n * n);
+    for z in 0..n {
+        for y in 0..n {
+            for x in 0..n {
+                let r2 = (x as f64 - 12.0).powi(2) + (y as f64 - 14.0).powi(2) + (z as f64 - 11.0).powi(2);
+                let noise = ((x * 7 + y * 13 + z * 29) % 51) as f64;
+                data.push(if r2 < 64.0 { 255.0 * (1.0 - r2 / 128.0) } else { noise } as u8);
+            }
+        }
+    }
+    let volume = Volume::new("noisy-ball", [n as u32; 3], [0.05; 3], VoxelData::U8(data)).unwrap();
+    let tf = tf();
+    let slot = 6u64 * 6 * 6;
+    let storage = VolumeStorage { memory_budget: Some(250 * slot + 512 * 16), brick_size: Some(5) };
+    let streamed = SceneResources::with_storage(&ctx, &volume, &tf, 256, &storage).unwrap();
+    assert!(streamed.streamed(), "{}", streamed.bricks().unwrap().describe());
+    let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    renderer.set_tracing(true);
+    let uploaded = |out: &RenderOutput| -> u64 {
+        let trace = out.trace.as_ref().expect("traced");
+        trace
+            .commands
+            .iter()
+            .map(|c| match c {
+                vkdvr::vk::record::TraceCommand::CopyBufferToImage { bytes, .. } => *bytes,
+                _ => 0,
+            })
+            .sum()
+    };
+    let base = RenderSettings { filtering: Filtering::Manual, lut_resolution: 256, ..RenderSettings::default() };
+    let shaded = RenderSettings { shading: Some(Shading::default()), ..base.clone() };
+    let maximum = RenderSettings { mode: CompositingMode::Maximum, ..base.clone() };
+    let path = object_slices(SliceOrder::FrontToBack, 64);
+    let camera = orbit(30.0, 25.0);
+    let mut bytes = Vec::new();
+    for settings in [&base, &shaded, &maximum] {
+        let reference = render(&mut renderer, &path, &single, &camera, settings);
+        let out = render(&mut renderer, &path, &streamed, &camera, settings);
+        let d = max_difference(&reference, &out);
+        assert!(d <= 1e-6, "{:?}: streamed differs by {d}", settings.mode);
+        bytes.push(uploaded(&out));
+    }
+    // Emission-absorption (shaded or not) uploads less than the maximum projection, which needs
+    // every brick.
+    assert!(bytes[0] < bytes[2] && bytes[1] < bytes[2], "uploaded bytes {bytes:?}");
+    eprintln!("uploaded bytes: emission-absorption {}, shaded {}, maximum {}", bytes[0], bytes[1], bytes[2]);
+    common::assert_no_validation_messages(&ctx);
+}

@@ -460,10 +460,16 @@ impl Renderer {
             FramePlan::RayCast(_) if resources.streamed() => {
                 return Err(streaming_refusal(resources, "the ray caster's rays"));
             }
-            FramePlan::Slices { slabs, settings, .. } if resources.streamed() => {
+            FramePlan::Slices { slabs, settings, variant } if resources.streamed() => {
                 let k = settings.slices_per_dispatch.min(slabs.slices.max(1));
                 let max = self.ctx.device_info().limits.max_image_dimension3_d;
-                let s = plan_stream(resources, slabs, frame.camera, settings.order, k, (width, height), max)?;
+                // Where empty space adds exactly nothing, empty bricks need not be uploaded.
+                let p = &variant.plan;
+                let empty_adds_nothing =
+                    matches!(p.mode, ModeKind::EmissionAbsorption | ModeKind::Additive) && p.preintegration.is_none();
+                let size = (width, height);
+                let s =
+                    plan_stream(resources, slabs, frame.camera, (settings.order, k), size, max, empty_adds_nothing)?;
                 if slabs.dispatches > 0 {
                     slabs.dispatches = slabs.slices.div_ceil(s.slices_per_dispatch);
                 }

@@ -121,6 +121,8 @@ pub struct SceneResources {
     pub id: u64,
     /// Per-brick occupancy for empty-space skipping, computed on first use.
     brick_grid: std::sync::OnceLock<crate::render::empty_space::BrickGrid>,
+    /// A streamed volume's occupancy per brick of its own bricks, computed on first use.
+    stream_occupancy: std::sync::OnceLock<crate::render::empty_space::BrickGrid>,
     /// The neighbour-packed copy of the volume, uploaded when a plan first uses it.
     packed_volume: std::sync::OnceLock<Image>,
     /// Whether the packed copy fits (see [`SceneResources::packed_volume_fits`]).
@@ -323,6 +325,7 @@ impl SceneResources {
             transfer_function: tf.clone(),
             id: NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             brick_grid: std::sync::OnceLock::new(),
+            stream_occupancy: std::sync::OnceLock::new(),
             packed_volume: std::sync::OnceLock::new(),
             packed_fits: packed_fits(ctx, volume, single_bytes, resident_bytes, budget),
             bricks,
@@ -378,6 +381,7 @@ impl SceneResources {
         self.transfer_function = tf.clone();
         self.id = NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.brick_grid = std::sync::OnceLock::new();
+        self.stream_occupancy = std::sync::OnceLock::new();
         Ok(())
     }
 
@@ -425,6 +429,15 @@ impl SceneResources {
             &format!("neighbour-packed {what} `{}`", self.volume.name()),
         )?;
         Ok(self.packed_volume.get_or_init(|| image))
+    }
+
+    /// A bricked volume's occupancy per brick of its own bricks under this transfer function:
+    /// which bricks a streamed frame need not upload (computed once, on the host).
+    pub(crate) fn stream_occupancy(&self) -> Option<&crate::render::empty_space::BrickGrid> {
+        let b = self.bricks.as_ref()?.brick_size;
+        Some(self.stream_occupancy.get_or_init(|| {
+            crate::render::empty_space::BrickGrid::new(&self.volume, &self.transfer_function, self.lut_resolution, b)
+        }))
     }
 
     /// The brick occupancy of this volume under this transfer function (computed once, on the

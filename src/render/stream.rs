@@ -81,20 +81,42 @@ fn ray_directions(camera: &Camera, normal: glam::DVec3, width: u32, height: u32)
     Ok(directions)
 }
 
-/// Plans the uploads of one frame of `slabs` (object-aligned, `k` slabs per dispatch) for a
-/// streamed volume, halving K until every dispatch's bricks fit the atlas.
+/// Plans the uploads of one frame of `slabs` (object-aligned, in `order`, `k` slabs per
+/// dispatch) for a streamed volume, halving K until every dispatch's bricks fit the atlas;
+/// `leave_out_empty` where empty space adds exactly nothing to the frame.
 pub(crate) fn plan_stream(
     resources: &SceneResources,
     slabs: &SlicePlan,
     camera: &Camera,
-    order: SliceOrder,
-    k: u32,
+    (order, k): (SliceOrder, u32),
     (width, height): (u32, u32),
     max_dimension: u32,
+    leave_out_empty: bool,
 ) -> Result<StreamFrame> {
     let (Some(layout), Some(source)) = (resources.bricks(), resources.stream_source()) else {
         return Err(Error::Unsupported("streaming a volume that is not streamed".into()));
     };
+    // Where empty space adds exactly nothing (emission-absorption and additive without
+    // pre-integration), bricks that the transfer function leaves empty and whose 26 neighbours
+    // are empty too are not uploaded: they read one "void" slot holding a value of their own
+    // range, whose extinction is zero. Samples there add zero either way, and no sample of a
+    // brick that may absorb reaches them (its gradient taps stay within its neighbours).
+    let mut constant_slot = source.constant_slot.clone();
+    let mut void: Option<(u32, [u32; 3])> = None;
+    if leave_out_empty && layout.slots > layout.constant_slots + 1 {
+        if let Some(grid) = resources.stream_occupancy() {
+            let void_slot = layout.slots - 1;
+            let [gx, gy, _] = layout.grid;
+            for (i, &code) in grid.codes.iter().enumerate() {
+                if (2..crate::render::empty_space::OCCUPIED_BIT).contains(&code) && constant_slot[i] < 0 {
+                    constant_slot[i] = void_slot as i32;
+                    let i = i as u32;
+                    void.get_or_insert((void_slot, [i % gx, (i / gx) % gy, i / (gx * gy)]));
+                }
+            }
+        }
+    }
+    let reserved = void.is_some() as u32;
     let Some(axis) = slabs.axis else {
         return Err(streaming_refusal(resources, "view-aligned slices"));
     };
@@ -116,10 +138,19 @@ pub(crate) fn plan_stream(
     };
     let mut k = k.max(1);
     loop {
-        match simulate(layout, &source.constant_slot, slabs, order, k, &directions, axis, &layers_of, max_dimension) {
-            Some(plan) => return fill(plan, layout, &source.texels, volume.dims()),
-            None if k > 1 => k /= 2,
-            None => {
+        let simulated =
+            simulate(layout, &constant_slot, reserved, slabs, order, k, &directions, axis, &layers_of, max_dimension);
+        match simulated {
+            Ok(plan) => return fill(plan, void, layout, &source.texels, volume.dims()),
+            Err(Failure::Versions(n)) => {
+                return Err(Error::TooLarge {
+                    what: format!("streamed volume `{}`", volume.name()),
+                    asked: format!("{n} page-table versions of {} bricks deep", layout.grid[2]),
+                    limit: format!("maxImageDimension3D = {max_dimension}; raise --memory-budget or use larger bricks"),
+                })
+            }
+            Err(Failure::Capacity) if k > 1 => k /= 2,
+            Err(Failure::Capacity) => {
                 return Err(Error::TooLarge {
                     what: format!("streamed volume `{}`", volume.name()),
                     asked: "the bricks of one slab's layers".into(),
@@ -150,6 +181,14 @@ pub(crate) fn streaming_refusal(resources: &SceneResources, what: &str) -> Error
 /// Bricks uploaded before a dispatch: (brick, slot).
 type Uploads = Vec<([u32; 3], u32)>;
 
+/// Why a frame's residency could not be planned.
+enum Failure {
+    /// One dispatch's layers need more slots than the atlas has.
+    Capacity,
+    /// The page-table versions (this many) would stack beyond `maxImageDimension3D`.
+    Versions(usize),
+}
+
 /// A frame's residency, before the texels are copied.
 struct Simulated {
     k: u32,
@@ -163,6 +202,7 @@ struct Simulated {
 fn simulate(
     layout: &BrickLayout,
     constant_slot: &[i32],
+    reserved: u32,
     slabs: &SlicePlan,
     order: SliceOrder,
     k: u32,
@@ -170,7 +210,7 @@ fn simulate(
     axis: usize,
     layers_of: &dyn Fn(u32, u32) -> (u32, u32),
     max_dimension: u32,
-) -> Option<Simulated> {
+) -> std::result::Result<Simulated, Failure> {
     let [gx, gy, gz] = layout.grid;
     let back_to_front = order == SliceOrder::BackToFront;
     let brick_index = |b: [u32; 3]| (b[0] + gx * (b[1] + gy * b[2])) as usize;
@@ -189,7 +229,7 @@ fn simulate(
         }
         out
     };
-    let mut free: Vec<u32> = (layout.constant_slots..layout.slots).rev().collect();
+    let mut free: Vec<u32> = (layout.constant_slots..layout.slots - reserved).rev().collect();
     let mut resident: BTreeMap<u32, Vec<([u32; 3], u32)>> = BTreeMap::new();
     let mut slot_of: Vec<i32> = constant_slot.to_vec();
     let mut versions: Vec<Vec<i32>> = Vec::new();
@@ -220,7 +260,7 @@ fn simulate(
             }
             let mut here = Vec::new();
             for b in layer_bricks(l) {
-                let slot = free.pop()?;
+                let slot = free.pop().ok_or(Failure::Capacity)?;
                 slot_of[brick_index(b)] = slot as i32;
                 here.push((b, slot));
                 uploads.push((b, slot));
@@ -234,23 +274,44 @@ fn simulate(
         dispatches.push(((versions.len() - 1) as u32, uploads));
     }
     if versions.len() as u64 * gz as u64 > max_dimension as u64 {
-        return None;
+        return Err(Failure::Versions(versions.len()));
     }
-    Some(Simulated { k, dispatches, versions })
+    Ok(Simulated { k, dispatches, versions })
 }
 
-/// Copies the texels of every upload and writes the page-table versions.
-fn fill(plan: Simulated, layout: &BrickLayout, texels: &[u8], dims: [u32; 3]) -> Result<StreamFrame> {
+/// Copies the texels of every upload and writes the page-table versions. `void` (a slot and a
+/// brick of the values it holds) is filled before the first dispatch with that brick's first
+/// value.
+fn fill(
+    plan: Simulated,
+    void: Option<(u32, [u32; 3])>,
+    layout: &BrickLayout,
+    texels: &[u8],
+    dims: [u32; 3],
+) -> Result<StreamFrame> {
     let side = layout.slot_side() as usize;
     let texel_bytes = layout.texel_bytes as usize;
     let slot_bytes = (side * side * side * texel_bytes) as u64;
-    let uploads: usize = plan.dispatches.iter().map(|(_, u)| u.len()).sum();
+    let uploads: usize = plan.dispatches.iter().map(|(_, u)| u.len()).sum::<usize>() + void.is_some() as usize;
     let mut staging = vec![0u8; uploads * slot_bytes as usize];
+    // The void slot first: every texel the first voxel of an empty brick.
+    let mut void_upload = None;
+    if let Some((slot, brick)) = void {
+        let [x, y, z] = brick.map(|c| (c * layout.brick_size) as usize);
+        let [nx, ny, _] = dims.map(|d| d as usize);
+        let at = (x + nx * (y + ny * z)) * texel_bytes;
+        for t in staging[..slot_bytes as usize].chunks_exact_mut(texel_bytes) {
+            t.copy_from_slice(&texels[at..at + texel_bytes]);
+        }
+        let [sx, sy, _] = layout.atlas_slots;
+        let cell = [slot % sx, (slot / sx) % sy, slot / (sx * sy)];
+        void_upload = Some(SlotUpload { staging_offset: 0, atlas_texel: cell.map(|c| c * side as u32) });
+    }
     let [sx, sy, _] = layout.atlas_slots;
-    let mut offset = 0u64;
+    let mut offset = if void.is_some() { slot_bytes } else { 0 };
     let mut dispatches = Vec::with_capacity(plan.dispatches.len());
     for (version, list) in &plan.dispatches {
-        let mut copies = Vec::with_capacity(list.len());
+        let mut copies: Vec<SlotUpload> = void_upload.take().into_iter().collect();
         for &(brick, slot) in list {
             let dst = &mut staging[offset as usize..(offset + slot_bytes) as usize];
             write_slot(texels, dims, texel_bytes, layout.brick_size, brick, dst, 0, (side, side * side));
