@@ -306,9 +306,7 @@ impl SceneResources {
                     Some(pages)
                 };
                 let resident = layout.atlas_bytes() + layout.page_table_bytes();
-                // No neighbour-packed copy of a streamed atlas (its slots change every frame).
-                let single = if layout.streamed { budget } else { layout.atlas_bytes() };
-                (atlas, path, Some(layout.clone()), pages, single, resident)
+                (atlas, path, Some(layout.clone()), pages, layout.atlas_bytes(), resident)
             }
         };
         let transfer_function_image = upload_table(ctx, tf, lut_resolution, transfer_function_linear_filter)?;
@@ -327,7 +325,8 @@ impl SceneResources {
             brick_grid: std::sync::OnceLock::new(),
             stream_occupancy: std::sync::OnceLock::new(),
             packed_volume: std::sync::OnceLock::new(),
-            packed_fits: packed_fits(ctx, volume, single_bytes, resident_bytes, budget),
+            // No neighbour-packed copy of a streamed atlas: its slots change every frame.
+            packed_fits: stream.is_none() && packed_fits(ctx, volume, single_bytes, resident_bytes, budget),
             bricks,
             page_table,
             memory_budget: budget,
