@@ -16,6 +16,7 @@ use vkdvr::render::{
     image_difference, Frame, FramePlan, FrameTrace, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry,
     SlicePlan, SliceSettings,
 };
+use vkdvr::scene::loaders::OutOfCore;
 use vkdvr::scene::Scene;
 use vkdvr::study::method::{accumulator_name, geometry_name, k_label, order_name};
 use vkdvr::vk::{ContextOptions, GpuContext, TransferMode, Validation};
@@ -56,6 +57,15 @@ struct GlobalArgs {
     /// Brick the volume with bricks of N voxels per side, like [render] brick_size.
     #[arg(long, global = true, value_name = "N")]
     brick_size: Option<u32>,
+    /// Leave the voxels of raw and raw-encoded NRRD files in the file and read them brick by
+    /// brick (auto: when they would take more than half the available host memory), like
+    /// [volume] out_of_core.
+    #[arg(long, global = true, value_name = "WHEN", value_parser = parse_out_of_core)]
+    out_of_core: Option<vkdvr::scene::loaders::OutOfCore>,
+}
+
+fn parse_out_of_core(text: &str) -> std::result::Result<vkdvr::scene::loaders::OutOfCore, String> {
+    text.parse()
 }
 
 /// `--memory-budget`: bytes, with an optional K, M or G (powers of 1024; `KiB` etc. too).
@@ -364,9 +374,17 @@ fn is_scene_file(path: &Path) -> bool {
 
 /// The scene of `vkdvr render VOLUME_FILE`: the volume, the transfer function asked for, an
 /// orbit camera whose distance fits the volume's bounding sphere in the field of view.
-fn volume_scene(path: &Path, args: &VolumeSceneArgs) -> Result<Scene> {
+fn volume_scene(path: &Path, args: &VolumeSceneArgs, out_of_core: Option<OutOfCore>) -> Result<Scene> {
     let mut volume = toml::Table::new();
     volume.insert("file".into(), path.to_string_lossy().into_owned().into());
+    if let Some(o) = out_of_core {
+        let name = match o {
+            OutOfCore::Auto => "auto",
+            OutOfCore::Always => "always",
+            OutOfCore::Never => "never",
+        };
+        volume.insert("out_of_core".into(), name.into());
+    }
     let mut tf = toml::Table::new();
     match (&args.preset, &args.tf) {
         (Some(_), Some(_)) => anyhow::bail!("give either --preset or --tf, not both"),
@@ -660,6 +678,17 @@ struct RenderSummary {
     memory_budget: u64,
     /// How the volume is bricked; null for one image.
     bricks: Option<BricksSummary>,
+    /// True when the voxels stay in their file and are read brick by brick (out of core).
+    out_of_core: bool,
+    /// The process's peak resident host memory so far (`VmHWM`), where the system says.
+    host_peak_bytes: Option<u64>,
+}
+
+/// The peak resident memory of this process (`VmHWM` of `/proc/self/status`).
+fn host_peak_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse::<u64>().ok()?.checked_mul(1024)
 }
 
 /// A bricked volume in the JSON summary.
@@ -902,6 +931,8 @@ fn render_scene(
             volume_bytes_resident: resources.resident_volume_bytes(),
             memory_budget: resources.memory_budget(),
             bricks: resources.bricks().map(BricksSummary::new),
+            out_of_core: scene.volume.is_out_of_core(),
+            host_peak_bytes: host_peak_bytes(),
         });
     }
     if global.json {
@@ -948,6 +979,12 @@ fn render_scene(
                 "  volume    {storage}, {} bytes resident of a {}-byte budget",
                 summary.volume_bytes_resident, summary.memory_budget
             );
+            if summary.out_of_core {
+                let peak = summary
+                    .host_peak_bytes
+                    .map_or("unknown".into(), |b| format!("{:.1} MiB", b as f64 / (1 << 20) as f64));
+                println!("  host      voxels read from the file brick by brick (out of core), peak resident {peak}");
+            }
         }
     }
     trace.emit(global, &traces)?;
@@ -1337,9 +1374,10 @@ fn run(cli: Cli) -> Result<()> {
                      file, which names its own transfer function, camera and size",
                     scene.display()
                 );
-                load_sized(&scene, width, height)?
+                load_sized(&cli.global, &scene, width, height)?
             } else {
-                let mut s = volume_scene(&scene, &volume).with_context(|| format!("rendering {}", scene.display()))?;
+                let mut s = volume_scene(&scene, &volume, cli.global.out_of_core)
+                    .with_context(|| format!("rendering {}", scene.display()))?;
                 s.width = width.unwrap_or(s.width);
                 s.height = height.unwrap_or(s.height);
                 s
@@ -1360,7 +1398,8 @@ fn run(cli: Cli) -> Result<()> {
             viewer::run(args, context_options(&cli.global))
         }
         Some(Command::Info { file }) => {
-            let info = vkdvr::scene::loaders::describe(&file)?;
+            let out_of_core = cli.global.out_of_core.unwrap_or_default();
+            let (_, info) = vkdvr::scene::loaders::load_with_options(&file, out_of_core)?;
             if cli.global.json {
                 println!("{}", serde_json::to_string_pretty(&InfoSummary::new(&info))?);
             } else {
@@ -1369,7 +1408,8 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Some(Command::Bench { scene, runs, warmup, bricks }) => {
-            let scene = Scene::load(&scene).with_context(|| format!("loading {}", scene.display()))?;
+            let scene = Scene::load_with(&scene, cli.global.out_of_core)
+                .with_context(|| format!("loading {}", scene.display()))?;
             if bricks.is_empty() {
                 bench(&cli.global, &scene, runs, warmup)
             } else {
@@ -1385,7 +1425,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Some(Command::Compare { scene, width, height, runs, warmup, output, trace }) => {
-            let scene = load_sized(&scene, width, height)?;
+            let scene = load_sized(&cli.global, &scene, width, height)?;
             compare(&cli.global, &scene, runs, warmup, output.as_deref(), &trace)
         }
     }
@@ -1400,8 +1440,9 @@ fn parse_size(text: &str) -> Result<(u32, u32)> {
 }
 
 /// Loads a scene file and applies `--width` / `--height`.
-fn load_sized(path: &Path, width: Option<u32>, height: Option<u32>) -> Result<Scene> {
-    let mut scene = Scene::load(path).with_context(|| format!("loading {}", path.display()))?;
+fn load_sized(global: &GlobalArgs, path: &Path, width: Option<u32>, height: Option<u32>) -> Result<Scene> {
+    let mut scene =
+        Scene::load_with(path, global.out_of_core).with_context(|| format!("loading {}", path.display()))?;
     if let Some(w) = width {
         scene.width = w;
     }

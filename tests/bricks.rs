@@ -21,7 +21,7 @@ fn field() -> Volume {
     let ml =
         builtin::sample_field("ml", [23, 17, 29], |p| if p.x < 0.35 { builtin::marschner_lobb_value(p) } else { 0.0 })
             .unwrap();
-    let VoxelData::F32(values) = ml.data() else { unreachable!("sample_field gives f32") };
+    let VoxelData::F32(values) = ml.data().unwrap() else { unreachable!("sample_field gives f32") };
     let bytes = values.iter().map(|&v| (v * 255.0).round() as u8).collect();
     Volume::new("ml-u8", ml.dims(), ml.spacing(), VoxelData::U8(bytes)).unwrap()
 }

@@ -1013,7 +1013,7 @@ fn packed_filtering_equals_manual_filtering() {
     use vkdvr::scene::{VoxelData, VoxelType};
     let ctx = common::context();
     let noise = builtin::value_noise(24, 3, 11).unwrap();
-    let VoxelData::U8(bytes) = noise.data() else { panic!("value noise is u8") };
+    let VoxelData::U8(bytes) = noise.data().unwrap() else { panic!("value noise is u8") };
     let as_type = |t: VoxelType| {
         let data = match t {
             VoxelType::U8 => VoxelData::U8(bytes.clone()),

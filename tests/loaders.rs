@@ -229,7 +229,7 @@ impl Nifti {
 
 fn check(what: &str, path: &Path, ty: ScalarType, expected: &VoxelData, spacing: [f64; 3]) -> loaders::VolumeInfo {
     let (volume, info) = loaders::load_with_info(path).unwrap_or_else(|e| panic!("{what}: {e}"));
-    assert_eq!(volume.data(), expected, "{what}");
+    assert_eq!(volume.data().unwrap(), expected, "{what}");
     assert_eq!(volume.dims(), DIMS, "{what}");
     assert_eq!(volume.spacing(), spacing, "{what}");
     assert_eq!(info.original_type, ty, "{what}");
@@ -319,7 +319,7 @@ fn every_type_round_trips_in_every_format() {
             // Raw.
             let p = dir.write(&format!("{tag}.bin"), &payload);
             let volume = loaders::load_raw(&p, DIMS, ty, [0.5, 1.5, 2.0], endian).expect("raw");
-            assert_eq!(volume.data(), &expected, "raw {tag}");
+            assert_eq!(volume.data().unwrap(), &expected, "raw {tag}");
             files += 1;
         }
     }
@@ -353,7 +353,7 @@ fn precision_notes_say_what_was_lost() {
     assert!(info.notes.join(" ").contains("2 of 4 voxels were rounded"), "{:?}", info.notes);
     let p = dir.write("i8.raw", &[0x80, 0xff, 0, 0x7f]);
     let (v, info) = loaders::load_raw_with_info(&p, &RawLayout { scalar_type: ScalarType::Int8, ..layout }).unwrap();
-    assert_eq!(v.data(), &VoxelData::I16(vec![-128, -1, 0, 127]));
+    assert_eq!(v.data().unwrap(), &VoxelData::I16(vec![-128, -1, 0, 127]));
     assert!(!info.lossy() && info.notes[0].contains("widened to i16"));
 }
 
@@ -399,11 +399,11 @@ fn nrrd_features() {
 
     // CRLF, key/value pairs, ascii and hex.
     let (v, info) = load("a.nrrd", format!("{base}encoding: ascii\r\nunit:=HU\r\n\r\n-3 0\n7 300\n").as_bytes());
-    assert_eq!(v.data(), &want);
+    assert_eq!(v.data().unwrap(), &want);
     assert_eq!(info.encoding, Encoding::Ascii);
     let hex: String = be.iter().map(|b| format!("{b:02X}")).collect::<Vec<_>>().join(" ");
     let (v, _) = load("h.nrrd", format!("{base}encoding: hex\r\n\r\n{hex}\n").as_bytes());
-    assert_eq!(v.data(), &want);
+    assert_eq!(v.data().unwrap(), &want);
 
     // Byte skip, line skip, byte skip -1, gzip with byte skip (counted after decompression).
     let mut data = b"junk line\nmore\n1234".to_vec();
@@ -413,14 +413,14 @@ fn nrrd_features() {
         "s.nhdr",
         format!("{base}encoding: raw\r\nline skip: 2\r\nbyte skip: 4\r\ndata file: skip.data\r\n").as_bytes(),
     );
-    assert_eq!(v.data(), &want);
+    assert_eq!(v.data().unwrap(), &want);
     let (v, _) = load("e.nhdr", format!("{base}encoding: raw\r\nbyte skip: -1\r\ndata file: skip.data\r\n").as_bytes());
-    assert_eq!(v.data(), &want);
+    assert_eq!(v.data().unwrap(), &want);
     let mut skipped = vec![9u8; 5];
     skipped.extend_from_slice(&be);
     dir.write("skip.gz", &gzip(&skipped));
     let (v, _) = load("g.nhdr", format!("{base}encoding: gzip\r\nbyte skip: 5\r\ndata file: skip.gz\r\n").as_bytes());
-    assert_eq!(v.data(), &want);
+    assert_eq!(v.data().unwrap(), &want);
 
     // LIST and pattern forms: one file per slice.
     let two = "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 1 3\nencoding: raw\n";
@@ -430,12 +430,12 @@ fn nrrd_features() {
     let want3 = VoxelData::U8(vec![1, 2, 3, 4, 5, 6]);
     let (v, info) =
         load("l.nhdr", format!("{two}data file: LIST\nslice001.raw\nslice002.raw\nslice003.raw\n").as_bytes());
-    assert_eq!(v.data(), &want3);
+    assert_eq!(v.data().unwrap(), &want3);
     assert_eq!(info.data_files.len(), 3);
     let (v, _) = load("p.nhdr", format!("{two}data file: slice%03d.raw 1 3 1\n").as_bytes());
-    assert_eq!(v.data(), &want3);
+    assert_eq!(v.data().unwrap(), &want3);
     let (v, _) = load("p2.nhdr", format!("{two}data file: slice%03d.raw 3 1 -1 2\n").as_bytes());
-    assert_eq!(v.data(), &VoxelData::U8(vec![5, 6, 3, 4, 1, 2]));
+    assert_eq!(v.data().unwrap(), &VoxelData::U8(vec![5, 6, 3, 4, 1, 2]));
 
     // Placement: a flipped axis keeps its direction and the origin, the spacing is |d|.
     let mut flipped = String::from(
@@ -455,7 +455,7 @@ fn nrrd_features() {
     // Rendered in the world, the voxels are reversed along x and the axis turned: the same field.
     let (r, axis) = v.clone().right_handed();
     assert_eq!(axis, Some(0));
-    assert_eq!(r.data(), &VoxelData::U8(vec![2, 1, 4, 3]));
+    assert_eq!(r.data().unwrap(), &VoxelData::U8(vec![2, 1, 4, 3]));
     assert_eq!(r.placement().axes, DMat3::IDENTITY);
     for (i, j, k) in [(0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (0.3, 0.6, 0.2)] {
         // Index coordinates -> volume frame -> world, in both volumes.
@@ -493,7 +493,7 @@ fn nrrd_features() {
     four.extend_from_slice(&[1.5f32.to_le_bytes(), 2.5f32.to_le_bytes()].concat());
     let (v, info) = load("4d.nrrd", &four);
     assert_eq!((v.dims(), v.spacing()), ([2, 1, 1], [2.0, 3.0, 4.0]));
-    assert_eq!(v.data(), &VoxelData::F32(vec![1.5, 2.5]));
+    assert_eq!(v.data().unwrap(), &VoxelData::F32(vec![1.5, 2.5]));
     assert!(info.notes.iter().any(|n| n.contains("dropped")));
     let mut flat = b"NRRD0004\ntype: uint8\ndimension: 2\nsizes: 2 2\nencoding: raw\n\n".to_vec();
     flat.extend_from_slice(&[1, 2, 3, 4]);
@@ -528,17 +528,17 @@ fn metaimage_features() {
     padded.extend_from_slice(&le);
     dir.write("pad.raw", &padded);
     let (v, _) = load("hs.mhd", format!("{base}HeaderSize = 7\nElementDataFile = pad.raw\n").as_bytes());
-    assert_eq!((v.data(), v.spacing()), (&want, [2.0, 2.0, 5.0]));
+    assert_eq!((v.data().unwrap(), v.spacing()), (&want, [2.0, 2.0, 5.0]));
     let (v, _) = load("end.mhd", format!("{base}HeaderSize = -1\nElementDataFile = pad.raw\n").as_bytes());
-    assert_eq!(v.data(), &want);
+    assert_eq!(v.data().unwrap(), &want);
 
     // gzip instead of zlib is detected; text data; a flipped TransformMatrix is noted.
     let mut gz = format!("{base}CompressedData = True\nElementDataFile = LOCAL\n").into_bytes();
     gz.extend_from_slice(&gzip(&le));
-    assert_eq!(load("gz.mha", &gz).0.data(), &want);
+    assert_eq!(load("gz.mha", &gz).0.data().unwrap(), &want);
     let (v, info) =
         load("t.mha", format!("{base}BinaryData = False\nElementDataFile = LOCAL\n1 2\n65535 4\n").as_bytes());
-    assert_eq!((v.data(), info.encoding), (&want, Encoding::Ascii));
+    assert_eq!((v.data().unwrap(), info.encoding), (&want, Encoding::Ascii));
     let mut t = format!("{base}TransformMatrix = 1 0 0 0 -1 0 0 0 1\nOffset = 0 0 0\nAnatomicalOrientation = RAI\nElementDataFile = LOCAL\n")
         .into_bytes();
     t.extend_from_slice(&le);
@@ -566,7 +566,7 @@ ElementDataFile = LOCAL
         "list.mhd",
         "NDims = 3\nDimSize = 2 1 2\nElementType = MET_USHORT\nElementDataFile = LIST\ns0.raw\ns1.raw\n".as_bytes(),
     );
-    assert_eq!(v.data(), &want);
+    assert_eq!(v.data().unwrap(), &want);
     let mut flat =
         b"NDims = 2\nDimSize = 2 2\nElementSpacing = 0.5 0.25\nElementType = MET_USHORT\nElementDataFile = LOCAL\n"
             .to_vec();
@@ -602,15 +602,15 @@ fn nifti_features() {
     let be: Vec<u8> = (0..12i16).flat_map(|v| v.to_be_bytes()).collect();
     dir.write("pair.img", &be);
     let (v, info) = load("pair.hdr", &pair.bytes()[..348]);
-    assert_eq!(v.data(), &VoxelData::I16((0..12).collect()));
+    assert_eq!(v.data().unwrap(), &VoxelData::I16((0..12).collect()));
     assert_eq!(info.format, FileFormat::Nifti { pair: true, gzipped: false });
     let mut ext = Nifti::new(ScalarType::Int16, Endian::Little);
     ext.vox_offset = 400.0;
     let mut bytes = ext.bytes();
     bytes.resize(400, 7);
     bytes.extend_from_slice(&values);
-    assert_eq!(load("ext.nii", &bytes).0.data(), &VoxelData::I16((0..12).collect()));
-    assert_eq!(load("ext.nii.gz", &gzip(&bytes)).0.data(), &VoxelData::I16((0..12).collect()));
+    assert_eq!(load("ext.nii", &bytes).0.data().unwrap(), &VoxelData::I16((0..12).collect()));
+    assert_eq!(load("ext.nii.gz", &gzip(&bytes)).0.data().unwrap(), &VoxelData::I16((0..12).collect()));
 
     // qform: a 180° turn about z flips x and y; sform: a permutation; both noted, spacing from pixdim.
     let mut q = Nifti::new(ScalarType::Int16, Endian::Little);
@@ -775,7 +775,7 @@ fn committed_fixtures_load() {
         ("tiny_u8_scaled.nii", &scaled),
     ] {
         let (v, info) = loaders::load_with_info(dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(v.data(), want, "{name}");
+        assert_eq!(v.data().unwrap(), want, "{name}");
         assert_eq!((v.dims(), v.spacing()), ([4, 3, 2], [0.5, 1.0, 2.0]), "{name}");
         assert!(!info.to_string().is_empty());
     }

@@ -128,7 +128,7 @@ fn shuffled_files_are_ordered_by_position() {
     // x: PixelSpacing's column spacing (second value), y: its row spacing.
     assert_eq!(v.spacing(), [0.5, 0.7, 2.5]);
     let want: Vec<i16> = (0..5).flat_map(|k| words(k).into_iter().map(|w| w as i16 - 1024)).collect();
-    assert_eq!(v.data(), &VoxelData::I16(want));
+    assert_eq!(v.data().unwrap(), &VoxelData::I16(want));
     assert_eq!(info.format, FileFormat::Dicom { slices: 5 });
     assert_eq!(info.original_type, ScalarType::UInt16);
     assert_eq!(info.data_files.len(), 5);
@@ -154,7 +154,7 @@ fn shuffled_files_are_ordered_by_position() {
     let (v, _) = loaders::load_with_info(&coronal).unwrap();
     assert_eq!(v.spacing(), [0.5, 0.7, 2.0]);
     // Ascending along +y: the last-written slice (lowest y) comes first.
-    assert_eq!(v.data().get(0), (words(2)[0] as i16 - 1024) as f64);
+    assert_eq!(v.data().unwrap().get(0), (words(2)[0] as i16 - 1024) as f64);
     // Rows run left, columns inferior, slices posterior (LPS space): orientation LIP.
     let p = v.placement();
     assert_eq!(p.axes.col(1), DVec3::NEG_Z);
@@ -191,7 +191,7 @@ fn transfer_syntaxes_and_rescales() {
                 let m = w as u32 & mask;
                 let stored = if signed && m & (1 << (bits - 1)) != 0 { m as i64 - (1 << bits) } else { m as i64 };
                 let want = stored as f64 * slope + intercept;
-                assert_eq!(v.data().get(i), want as f32 as f64, "{name} {ts} voxel {i}");
+                assert_eq!(v.data().unwrap().get(i), want as f32 as f64, "{name} {ts} voxel {i}");
             }
             if ty == VoxelType::F32 && slope.fract() != 0.0 {
                 assert!(info.notes.iter().any(|n| n.contains("not integral")), "{:?}", info.notes);
@@ -223,7 +223,7 @@ fn several_series_in_one_folder() {
     assert!(notes.contains("holds 2 series; the largest was taken") && notes.contains("2.2 (2 slices"), "{notes}");
     let (v, _) = loaders::load_dicom_series(&dir, "2.2").unwrap();
     assert_eq!((v.dims()[2], v.spacing()[2]), (2, 3.0));
-    assert_eq!(v.data().get(0), 500.0);
+    assert_eq!(v.data().unwrap().get(0), 500.0);
     let e = volume_error(loaders::load_dicom_series(&dir, "7.7"), &dir);
     assert!(e.contains("no series with SeriesInstanceUID 7.7") && e.contains("1.1 (3 slices, 4x3, CT)"), "{e}");
     // A tie is refused with the list.
@@ -436,7 +436,7 @@ fn pydicom_test_files() {
         let tolerance = want.get("tolerance").map_or(0.0, |t| t.as_f64().unwrap());
         let mut exact = 0usize;
         for (i, &w) in values.iter().enumerate() {
-            let got = v.data().get(i);
+            let got = v.data().unwrap().get(i);
             assert!((got - w).abs() <= tolerance, "{name} voxel {i}: {got}, pydicom {w} (tolerance {tolerance})");
             exact += (got == w) as usize;
         }
@@ -523,7 +523,7 @@ fn a_series_may_mix_transfer_syntaxes() {
     let (one, _) = loaders::load_with_info(data_dir().join("MR_small.dcm")).unwrap();
     for k in 0..3 {
         for i in 0..64 * 64 {
-            assert_eq!(v.data().get(k * 64 * 64 + i), one.data().get(i), "slice {k} voxel {i}");
+            assert_eq!(v.data().unwrap().get(k * 64 * 64 + i), one.data().unwrap().get(i), "slice {k} voxel {i}");
         }
     }
     assert_eq!(info.encoding, Encoding::Mixed);

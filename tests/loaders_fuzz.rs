@@ -283,7 +283,7 @@ fn loaders_never_panic_on_mutated_files() {
             let result = loaders::load(&path);
             let _ = std::fs::remove_file(&path);
             if let Ok(v) = result {
-                assert_eq!(v.data().len() as u64, v.voxel_count());
+                assert_eq!(v.data().unwrap().len() as u64, v.voxel_count());
                 assert!(v.spacing().iter().all(|s| s.is_finite() && *s > 0.0));
                 loaded += 1;
             }

@@ -35,7 +35,12 @@ fn files_vtk_wrote_load_as_written() {
             // in memory is an f32 or narrower, so the reference is rounded to f32 too (which also
             // absorbs serde_json's last-digit rounding of the f64 text).
             let want = w as f32 as f64;
-            assert_eq!(v.data().get(i).to_bits(), want.to_bits(), "{name} voxel {i}: {} vs {want}", v.data().get(i));
+            assert_eq!(
+                v.data().unwrap().get(i).to_bits(),
+                want.to_bits(),
+                "{name} voxel {i}: {} vs {want}",
+                v.data().unwrap().get(i)
+            );
         }
         // Placed in VTK's world: point (i, j, k) of the extent at Origin + (i, j, k) · Spacing.
         let origin = nums("origin");

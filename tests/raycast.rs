@@ -81,7 +81,12 @@ fn upload_round_trips_every_voxel_type_staged_and_direct() {
             };
             assert_eq!(resources.volume_path, expected_path);
             let back = download_sampled_image(&ctx, &resources.volume_image).unwrap();
-            assert_eq!(back, vkdvr::render::resources::volume_bytes(volume.data()), "{} {transfer:?}", volume.name());
+            assert_eq!(
+                back,
+                vkdvr::render::resources::volume_bytes(volume.data().unwrap()),
+                "{} {transfer:?}",
+                volume.name()
+            );
             let table = download_sampled_image(&ctx, &resources.transfer_function_image).unwrap();
             let expected: Vec<u8> =
                 tf.lookup_table(8).unwrap().iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();

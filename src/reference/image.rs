@@ -94,8 +94,10 @@ pub fn render_image(
     background: [f64; 3],
     tolerance: f64,
 ) -> Result<Vec<[f64; 4]>> {
+    // The walk reads voxels one by one: an out-of-core volume is read into memory first.
+    let volume = volume.in_memory()?;
     let (box_min, box_max) = volume.world_box();
-    render_field(volume, box_min, box_max, tf, camera, width, height, background, tolerance)
+    render_field(&*volume, box_min, box_max, tf, camera, width, height, background, tolerance)
 }
 
 /// [`render_image`] for any [`ScalarField`] inside the box `[box_min, box_max]` (for example an

@@ -15,9 +15,9 @@
 //! slot per value, so they cost no memory beyond it.
 //!
 //! One atlas and one page-table fetch per sample, in one pass, with no visibility sort: rays and
-//! slabs keep their order. Streaming bricks that do not fit (sorted front to back, composited
-//! across passes) is the next step and is not built: a volume whose atlas exceeds the budget is
-//! refused, naming the budget and what it would need.
+//! slabs keep their order. An atlas beyond the budget gets as many slots as the budget holds and
+//! is streamed ([`crate::render::stream`]). The volume is read through a [`TexelSource`], one row
+//! of bricks at a time, so a volume read from its file (out of core) is never whole in memory.
 
 use std::collections::HashMap;
 
@@ -80,6 +80,9 @@ pub enum BrickReason {
         /// The budget in bytes.
         budget: u64,
     },
+    /// The volume is read from its file as needed (out of core): bricks are what the host
+    /// reads and holds at a time.
+    OutOfCore,
 }
 
 impl std::fmt::Display for BrickReason {
@@ -90,6 +93,7 @@ impl std::fmt::Display for BrickReason {
                 write!(f, "a side exceeds maxImageDimension3D = {max_dimension}")
             }
             BrickReason::Budget { budget } => write!(f, "one image exceeds the memory budget of {budget} bytes"),
+            BrickReason::OutOfCore => write!(f, "the volume is read from its file out of core"),
         }
     }
 }
@@ -198,37 +202,134 @@ pub fn page_entry(brick: [u32; 3], slot: u32, layout: &BrickLayout) -> [u8; 16] 
     entry
 }
 
-/// Writes the slot texels of brick `brick` (its voxels and the apron, the volume's edge repeated
-/// past its end) from `texels` (`dims`, `texel_bytes` each) into `dst`, whose texel (x, y, z) of
-/// the slot is at `origin + x + row * y + slice * z` texels.
-#[allow(clippy::too_many_arguments)]
-pub fn write_slot(
-    texels: &[u8],
-    dims: [u32; 3],
+/// Where bricking reads the volume from: boxes of its texels in upload encoding, from memory or
+/// from the volume's file.
+pub trait TexelSource {
+    /// Voxels along x, y, z.
+    fn dims(&self) -> [u32; 3];
+    /// Bytes per texel.
+    fn texel_bytes(&self) -> usize;
+    /// The texels of the box of `size` from `origin` (inside the grid), x fastest.
+    fn texel_box(&self, origin: [u32; 3], size: [u32; 3]) -> Result<Vec<u8>>;
+}
+
+/// Texels in memory: all of a volume's, x fastest.
+pub struct SliceTexels<'a> {
+    /// The texels.
+    pub texels: &'a [u8],
+    /// Voxels along x, y, z.
+    pub dims: [u32; 3],
+    /// Bytes per texel.
+    pub texel_bytes: usize,
+}
+
+impl TexelSource for SliceTexels<'_> {
+    fn dims(&self) -> [u32; 3] {
+        self.dims
+    }
+    fn texel_bytes(&self) -> usize {
+        self.texel_bytes
+    }
+    fn texel_box(&self, origin: [u32; 3], size: [u32; 3]) -> Result<Vec<u8>> {
+        let [nx, ny, _] = self.dims.map(|d| d as usize);
+        let [x0, y0, z0] = origin.map(|c| c as usize);
+        let [sx, sy, sz] = size.map(|c| c as usize);
+        let t = self.texel_bytes;
+        let mut out = Vec::with_capacity(sx * sy * sz * t);
+        for z in z0..z0 + sz {
+            for y in y0..y0 + sy {
+                let at = (x0 + nx * (y + ny * z)) * t;
+                out.extend_from_slice(&self.texels[at..at + sx * t]);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// A box of a volume's texels in memory, read so that every voxel a slot needs (clamped to
+/// the volume) lies in it.
+pub struct TexelBox {
+    texels: Vec<u8>,
+    origin: [usize; 3],
+    size: [usize; 3],
+    dims: [usize; 3],
     texel_bytes: usize,
+}
+
+impl TexelBox {
+    /// The box from `origin` reaching `extent` voxels along each axis, cut at the volume's end.
+    pub fn read(source: &dyn TexelSource, origin: [u32; 3], extent: [u32; 3]) -> Result<Self> {
+        let dims = source.dims();
+        let size: [u32; 3] = std::array::from_fn(|a| extent[a].min(dims[a] - origin[a]));
+        let texels = source.texel_box(origin, size)?;
+        Ok(Self {
+            texels,
+            origin: origin.map(|c| c as usize),
+            size: size.map(|c| c as usize),
+            dims: dims.map(|d| d as usize),
+            texel_bytes: source.texel_bytes(),
+        })
+    }
+
+    /// The texel of voxel (x, y, z), clamped to the volume (CLAMP_TO_EDGE), which must then
+    /// lie in the box.
+    fn texel(&self, x: usize, y: usize, z: usize) -> &[u8] {
+        let c = [x, y, z];
+        let [lx, ly, lz]: [usize; 3] = std::array::from_fn(|a| c[a].min(self.dims[a] - 1) - self.origin[a]);
+        let at = (lx + self.size[0] * (ly + self.size[1] * lz)) * self.texel_bytes;
+        &self.texels[at..at + self.texel_bytes]
+    }
+
+    /// The texels of voxels x0..x1 of row (y, z) (x1 within the volume; y, z clamped).
+    fn row(&self, x0: usize, x1: usize, y: usize, z: usize) -> &[u8] {
+        let start = self.texel(x0, y, z).as_ptr() as usize - self.texels.as_ptr() as usize;
+        &self.texels[start..start + (x1 - x0) * self.texel_bytes]
+    }
+}
+
+/// Writes the slot texels of brick `brick` (its voxels and the apron, the volume's edge repeated
+/// past its end) from `source`, which holds them, into `dst`, whose texel (x, y, z) of the slot
+/// is at `origin + x + row * y + slice * z` texels.
+pub fn write_slot(
+    source: &TexelBox,
     brick_size: u32,
     brick: [u32; 3],
     dst: &mut [u8],
     origin: usize,
     (row, slice): (usize, usize),
 ) {
-    let [nx, ny, nz] = dims.map(|d| d as usize);
+    let [nx, _, _] = source.dims;
+    let texel_bytes = source.texel_bytes;
     let b = brick_size as usize;
     let side = b + 1;
     let [x0, y0, z0] = brick.map(|c| c as usize * b);
-    let texel_at =
-        |x: usize, y: usize, z: usize| (x.min(nx - 1) + nx * (y.min(ny - 1) + ny * z.min(nz - 1))) * texel_bytes;
     let inside = (nx - x0.min(nx)).min(side);
     for z in 0..side {
         for y in 0..side {
             let at = (origin + row * y + slice * z) * texel_bytes;
-            let src = texel_at(x0, y0 + y, z0 + z);
-            dst[at..at + inside * texel_bytes].copy_from_slice(&texels[src..src + inside * texel_bytes]);
+            dst[at..at + inside * texel_bytes].copy_from_slice(source.row(x0, x0 + inside, y0 + y, z0 + z));
+            if inside == side {
+                continue;
+            }
             // Beyond the volume's last column the edge repeats.
-            let edge = texel_at(nx - 1, y0 + y, z0 + z);
+            let edge = source.texel(nx - 1, y0 + y, z0 + z);
             for x in inside..side {
                 let t = at + x * texel_bytes;
-                dst[t..t + texel_bytes].copy_from_slice(&texels[edge..edge + texel_bytes]);
+                dst[t..t + texel_bytes].copy_from_slice(edge);
+            }
+        }
+    }
+}
+
+/// Fills the slot at texel `origin` of an atlas (rows of `row`, planes of `slice` texels) with
+/// one texel value.
+fn fill_slot(dst: &mut [u8], origin: usize, (row, slice): (usize, usize), side: usize, value: &[u8]) {
+    let t = value.len();
+    for z in 0..side {
+        for y in 0..side {
+            let at = (origin + row * y + slice * z) * t;
+            for texel in dst[at..at + side * t].chunks_exact_mut(t) {
+                texel.copy_from_slice(value);
             }
         }
     }
@@ -261,8 +362,7 @@ fn atlas_arrangement(slots: u32, per_axis: u32) -> Option<[u32; 3]> {
 }
 
 /// Splits a volume's texels (`dims`, `texel_bytes` each, x fastest) into bricks of `brick_size`
-/// voxels: classifies each brick, arranges the atlas within `max_dimension` texels per side,
-/// checks it against `budget` bytes (the page table included), then copies the texels.
+/// voxels (see [`brick_source`]).
 pub fn brick_texels(
     texels: &[u8],
     dims: [u32; 3],
@@ -282,6 +382,23 @@ pub fn brick_texels(
             dims[2]
         )));
     }
+    brick_source(&SliceTexels { texels, dims, texel_bytes }, brick_size, max_dimension, budget, reason)
+}
+
+/// Splits the volume `source` reads into bricks of `brick_size` voxels: classifies each brick,
+/// arranges the atlas within `max_dimension` texels per side, checks it against `budget` bytes
+/// (the page table included), then copies the resident slots' texels. The source is read one
+/// row of bricks at a time (twice when every brick is resident), so the host holds the atlas
+/// and one row, never the whole volume.
+pub fn brick_source(
+    source: &dyn TexelSource,
+    brick_size: u32,
+    max_dimension: u32,
+    budget: u64,
+    reason: BrickReason,
+) -> Result<BrickedTexels> {
+    let dims = source.dims();
+    let texel_bytes = source.texel_bytes();
     if brick_size < MIN_BRICK_SIZE {
         return Err(Error::InvalidSettings(format!(
             "brick size {brick_size}: at least {MIN_BRICK_SIZE} voxels per side"
@@ -296,31 +413,33 @@ pub fn brick_texels(
         });
     }
     let grid = dims.map(|d| d.div_ceil(brick_size));
-    let [nx, ny, nz] = dims.map(|d| d as usize);
+    let [nx, _, _] = dims.map(|d| d as usize);
     let [gx, gy, gz] = grid.map(|g| g as usize);
     let b = brick_size as usize;
-    // The texels of row (y, z) of a slot whose voxel 0 is `origin`: x from origin.x, clamped.
-    let texel_at =
-        |x: usize, y: usize, z: usize| (x.min(nx - 1) + nx * (y.min(ny - 1) + ny * z.min(nz - 1))) * texel_bytes;
+    // The box of brick row (by, bz): every column, and the rows and planes its slots reach.
+    let row_box = |by: usize, bz: usize| {
+        TexelBox::read(source, [0, (by * b) as u32, (bz * b) as u32], [dims[0], side as u32, side as u32])
+    };
 
     // Pass 1: which bricks hold one value everywhere in their slot.
-    let mut constant_value: Vec<Option<&[u8]>> = Vec::with_capacity(gx * gy * gz);
+    let mut constant_value: Vec<Option<Vec<u8>>> = Vec::with_capacity(gx * gy * gz);
     for bz in 0..gz {
         for by in 0..gy {
+            let texels = row_box(by, bz)?;
+            let [_, sy, sz] = texels.size;
             for bx in 0..gx {
                 let (x0, y0, z0) = (bx * b, by * b, bz * b);
-                let first = &texels[texel_at(x0, y0, z0)..][..texel_bytes];
-                let mut constant = true;
-                'scan: for z in z0..(z0 + side).min(nz) {
-                    for y in y0..(y0 + side).min(ny) {
-                        let row = &texels[texel_at(x0, y, z)..texel_at((x0 + side).min(nx) - 1, y, z) + texel_bytes];
-                        if row.chunks_exact(texel_bytes).any(|t| t != first) {
-                            constant = false;
-                            break 'scan;
-                        }
-                    }
-                }
-                constant_value.push(constant.then_some(first));
+                let first = texels.texel(x0, y0, z0);
+                let x1 = (x0 + side).min(nx);
+                // A row is constant when it starts with `first` and equals itself shifted by
+                // one texel: two comparisons of whole slices.
+                let constant = (z0..z0 + sz).all(|z| {
+                    (y0..y0 + sy).all(|y| {
+                        let row = texels.row(x0, x1, y, z);
+                        row[..texel_bytes] == *first && row[texel_bytes..] == row[..row.len() - texel_bytes]
+                    })
+                });
+                constant_value.push(constant.then(|| first.to_vec()));
             }
         }
     }
@@ -330,7 +449,7 @@ pub fn brick_texels(
     for (brick, value) in constant_value.iter().enumerate() {
         if let Some(v) = value {
             let next = constant_slots.len() as u32;
-            constant_slot[brick] = *constant_slots.entry(v).or_insert(next) as i32;
+            constant_slot[brick] = *constant_slots.entry(v.as_slice()).or_insert(next) as i32;
         }
     }
     let n_constant = constant_slots.len() as u32;
@@ -385,10 +504,11 @@ pub fn brick_texels(
         }
     };
 
-    // Pass 2: copy each resident slot once (the constant ones when streamed), and write the
-    // page table.
+    // Pass 2: copy each resident slot once (only the constant ones when streamed), and write
+    // the page table.
     let [ax, ay, _] = layout.atlas_dims().map(|d| d as usize);
     let [sx, sy, _] = layout.atlas_slots.map(|s| s as usize);
+    let slot_origin = |s: usize| (s % sx) * side + ax * ((s / sx) % sy * side + ay * (s / (sx * sy) * side));
     let mut atlas = vec![0u8; layout.atlas_bytes() as usize];
     let mut written = vec![false; slots as usize];
     let mut page_table = Vec::with_capacity(layout.page_table_bytes() as usize);
@@ -396,6 +516,8 @@ pub fn brick_texels(
     let mut brick = 0usize;
     for bz in 0..grid[2] {
         for by in 0..grid[1] {
+            // Read when the row has a varying brick to copy.
+            let mut texels: Option<TexelBox> = None;
             for bx in 0..grid[0] {
                 let slot = match constant_slot[brick] {
                     -1 if layout.streamed => None,
@@ -405,6 +527,7 @@ pub fn brick_texels(
                     }
                     c => Some(c as u32),
                 };
+                let value = constant_value[brick].as_deref();
                 brick += 1;
                 let Some(slot) = slot else {
                     let mut entry = page_entry([bx, by, bz], 0, &layout);
@@ -416,9 +539,17 @@ pub fn brick_texels(
                 if std::mem::replace(&mut written[slot as usize], true) {
                     continue;
                 }
-                let s = slot as usize;
-                let origin = (s % sx) * side + ax * ((s / sx) % sy * side + ay * (s / (sx * sy) * side));
-                write_slot(texels, dims, texel_bytes, brick_size, [bx, by, bz], &mut atlas, origin, (ax, ax * ay));
+                let origin = slot_origin(slot as usize);
+                if let Some(v) = value {
+                    fill_slot(&mut atlas, origin, (ax, ax * ay), side, v);
+                    continue;
+                }
+                if texels.is_none() {
+                    texels = Some(row_box(by as usize, bz as usize)?);
+                }
+                if let Some(t) = &texels {
+                    write_slot(t, brick_size, [bx, by, bz], &mut atlas, origin, (ax, ax * ay));
+                }
             }
         }
     }

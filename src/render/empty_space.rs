@@ -10,7 +10,8 @@
 //! around it, all empty. raycast.comp leaps so from both ends of each ray to its first and last
 //! occupied brick.
 
-use crate::scene::{TransferFunction, Volume};
+use crate::error::Result;
+use crate::scene::{TransferFunction, Volume, VoxelData};
 
 /// Per-brick value ranges and the occupancy the transfer function gives them.
 #[derive(Debug, Clone)]
@@ -29,31 +30,96 @@ pub struct BrickGrid {
     pub empty_fraction: f64,
 }
 
+/// Per-brick value ranges of a volume (they do not depend on the transfer function): for brick
+/// `b` of `B` voxels, voxels `b·B − 1 ..= (b + 1)·B` clamped to the volume, because a sample whose
+/// unnormalized coordinate `u·dims` lies in brick `b` interpolates those (the sampler's clamp
+/// included).
+#[derive(Debug, Clone)]
+pub struct BrickRanges {
+    /// Voxels per brick side.
+    pub brick_size: u32,
+    /// Bricks per axis.
+    pub grid: [u32; 3],
+    /// Smallest and largest value per brick, x fastest.
+    pub min: Vec<f64>,
+    /// Largest value per brick.
+    pub max: Vec<f64>,
+}
+
+impl BrickRanges {
+    /// Reads the volume once, plane by plane (an out-of-core volume from its file: a failed
+    /// read is the error).
+    pub fn new(volume: &Volume, brick_size: u32) -> Result<Self> {
+        let (min, max) = brick_value_ranges(volume, brick_size)?;
+        Ok(Self { brick_size, grid: volume.dims().map(|n| n.div_ceil(brick_size)), min, max })
+    }
+
+    /// The ranges of bricks `factor` times larger, without reading the volume: brick `K`'s
+    /// voxels `K·fB − 1 ..= (K + 1)·fB` are exactly the union of its fine bricks' ranges, since
+    /// the aprons line up.
+    pub fn coarsened(&self, factor: u32) -> Self {
+        let f = factor.max(1) as usize;
+        let [gx, gy, gz] = self.grid.map(|g| g as usize);
+        let coarse = [gx, gy, gz].map(|g| g.div_ceil(f));
+        let mut min = vec![f64::INFINITY; coarse.iter().product()];
+        let mut max = vec![f64::NEG_INFINITY; min.len()];
+        for z in 0..gz {
+            for y in 0..gy {
+                for x in 0..gx {
+                    let fine = x + gx * (y + gy * z);
+                    let c = x / f + coarse[0] * (y / f + coarse[1] * (z / f));
+                    min[c] = min[c].min(self.min[fine]);
+                    max[c] = max[c].max(self.max[fine]);
+                }
+            }
+        }
+        Self { brick_size: self.brick_size * factor, grid: coarse.map(|g| g as u32), min, max }
+    }
+}
+
 impl BrickGrid {
-    /// Builds the grid. A sample whose unnormalized coordinate `u·dims` lies in brick `b`
-    /// interpolates voxels `b·B − 1 ..= (b + 1)·B` (the sampler's clamp included), so each
-    /// brick's range includes a one-voxel apron on both sides.
-    pub fn new(volume: &Volume, tf: &TransferFunction, lut_resolution: u32, brick_size: u32) -> Self {
-        let d = volume.dims();
-        let g = d.map(|n| n.div_ceil(brick_size));
+    /// Builds the grid (see [`BrickRanges`]). An out-of-core volume is read from its file
+    /// here, plane by plane; that read's failure is the error.
+    pub fn new(volume: &Volume, tf: &TransferFunction, lut_resolution: u32, brick_size: u32) -> Result<Self> {
+        Ok(Self::from_ranges(&BrickRanges::new(volume, brick_size)?, tf, lut_resolution))
+    }
+
+    /// The grid of `ranges` under `tf`.
+    pub fn from_ranges(ranges: &BrickRanges, tf: &TransferFunction, lut_resolution: u32) -> Self {
         let lut = tf.lookup_table(lut_resolution).unwrap_or_default();
         let (lo, hi) = tf.domain();
-        let (vmin, vmax) = brick_value_ranges(volume, brick_size);
-        let occupancy: Vec<u8> =
-            vmin.iter().zip(&vmax).map(|(&lo_v, &hi_v)| may_absorb(tf, &lut, (lo, hi), lo_v, hi_v) as u8).collect();
+        let occupancy: Vec<u8> = ranges
+            .min
+            .iter()
+            .zip(&ranges.max)
+            .map(|(&lo_v, &hi_v)| may_absorb(tf, &lut, (lo, hi), lo_v, hi_v) as u8)
+            .collect();
         let empty = occupancy.iter().filter(|&&o| o == 0).count();
         let total = occupancy.len().max(1);
-        let to_occupied = chebyshev_distance(g, &occupancy, 1);
+        let to_occupied = chebyshev_distance(ranges.grid, &occupancy, 1);
         let codes = occupancy
             .iter()
             .zip(&to_occupied)
             .map(|(&o, &distance)| if o == 1 { OCCUPIED_BIT | 1 } else { distance })
             .collect();
-        Self { brick_size, dims: g, occupancy, codes, empty_fraction: empty as f64 / total as f64 }
+        Self {
+            brick_size: ranges.brick_size,
+            dims: ranges.grid,
+            occupancy,
+            codes,
+            empty_fraction: empty as f64 / total as f64,
+        }
     }
 }
 
 impl BrickGrid {
+    /// Every brick occupied: nothing skipped (the image is the same, only slower).
+    pub fn all_occupied(volume_dims: [u32; 3], brick_size: u32) -> Self {
+        let dims = volume_dims.map(|n| n.div_ceil(brick_size));
+        let n = dims.iter().map(|&d| d as usize).product();
+        Self { brick_size, dims, occupancy: vec![1; n], codes: vec![OCCUPIED_BIT | 1; n], empty_fraction: 0.0 }
+    }
+
     /// The world box of the occupied bricks (where a sample may absorb); an empty box
     /// (min > max) when every brick is empty.
     pub fn occupied_world_box(&self, volume: &Volume) -> (glam::DVec3, glam::DVec3) {
@@ -85,8 +151,9 @@ impl BrickGrid {
 
 /// Minimum and maximum value over each brick's voxels `b·B − 1 ..= (b + 1)·B` (clamped to the
 /// volume), x fastest. Separable: each z plane is reduced along x, then y, and folded into the
-/// (at most two) brick layers whose range holds it, so every voxel is read once.
-fn brick_value_ranges(volume: &Volume, brick_size: u32) -> (Vec<f64>, Vec<f64>) {
+/// (at most two) brick layers whose range holds it, so every voxel is read once, and only one
+/// plane is in memory at a time beyond the volume's own storage.
+fn brick_value_ranges(volume: &Volume, brick_size: u32) -> Result<(Vec<f64>, Vec<f64>)> {
     let [nx, ny, nz] = volume.dims().map(|n| n as usize);
     let b = brick_size as usize;
     let [gx, gy, gz] = [nx, ny, nz].map(|n| n.div_ceil(b));
@@ -105,15 +172,18 @@ fn brick_value_ranges(volume: &Volume, brick_size: u32) -> (Vec<f64>, Vec<f64>) 
     for z in 0..nz {
         row_min.fill(f64::INFINITY);
         row_max.fill(f64::NEG_INFINITY);
-        for y in 0..ny {
-            for x in 0..nx {
-                let v = volume.voxel(x as i64, y as i64, z as i64);
-                for bx in bricks_holding(x, nx) {
-                    let r = y * gx + bx;
-                    row_min[r] = row_min[r].min(v);
-                    row_max[r] = row_max[r].max(v);
-                }
-            }
+        let plane = volume.read_box([0, 0, z as u32], [nx as u32, ny as u32, 1])?;
+        let ranges = |row: usize, bx: usize| {
+            let lo = (bx * b).saturating_sub(1);
+            let hi = ((bx + 1) * b).min(nx - 1);
+            (row * nx + lo, row * nx + hi + 1)
+        };
+        // Per row and brick column, in the voxels' own type (one conversion per brick).
+        match &plane {
+            VoxelData::U8(v) => fold_rows(v, ny, gx, &ranges, &mut row_min, &mut row_max),
+            VoxelData::U16(v) => fold_rows(v, ny, gx, &ranges, &mut row_min, &mut row_max),
+            VoxelData::I16(v) => fold_rows(v, ny, gx, &ranges, &mut row_min, &mut row_max),
+            VoxelData::F32(v) => fold_rows(v, ny, gx, &ranges, &mut row_min, &mut row_max),
         }
         plane_min.fill(f64::INFINITY);
         plane_max.fill(f64::NEG_INFINITY);
@@ -134,7 +204,36 @@ fn brick_value_ranges(volume: &Volume, brick_size: u32) -> (Vec<f64>, Vec<f64>) 
             }
         }
     }
-    (vmin, vmax)
+    Ok((vmin, vmax))
+}
+
+/// Minimum and maximum of `values` over each row's brick columns (`ranges(row, bx)`: the voxel
+/// index range), into `row_min`/`row_max` at `row * gx + bx`.
+fn fold_rows<T: Copy + PartialOrd + Into<f64>>(
+    values: &[T],
+    ny: usize,
+    gx: usize,
+    ranges: &dyn Fn(usize, usize) -> (usize, usize),
+    row_min: &mut [f64],
+    row_max: &mut [f64],
+) {
+    for y in 0..ny {
+        for bx in 0..gx {
+            let (start, end) = ranges(y, bx);
+            let run = &values[start..end];
+            let (mut lo, mut hi) = (run[0], run[0]);
+            for &v in &run[1..] {
+                if v < lo {
+                    lo = v;
+                }
+                if v > hi {
+                    hi = v;
+                }
+            }
+            row_min[y * gx + bx] = lo.into();
+            row_max[y * gx + bx] = hi.into();
+        }
+    }
 }
 
 /// Bit 7 of a brick's code: the brick may absorb.
@@ -228,14 +327,14 @@ mod tests {
             ControlPoint { value: 1.0, color: [1.0; 3], extinction: 5.0 },
         ])
         .unwrap();
-        let grid = BrickGrid::new(&volume, &tf, 1024, 8);
+        let grid = BrickGrid::new(&volume, &tf, 1024, 8).unwrap();
         assert_eq!(grid.dims, [4, 1, 1]);
         // Bricks 0 and 1 hold values below 0.55; brick 2 (voxels 15..=24, up to 0.77) touches
         // the ramp above 0.75 through its apron; brick 3 is occupied.
         assert_eq!(grid.occupancy, vec![0, 0, 1, 1]);
         assert_eq!(grid.empty_fraction, 0.5);
         let everywhere = TransferFunction::constant([1.0; 3], 1.0).unwrap();
-        assert!(BrickGrid::new(&volume, &everywhere, 16, 8).occupancy.iter().all(|&o| o == 1));
+        assert!(BrickGrid::new(&volume, &everywhere, 16, 8).unwrap().occupancy.iter().all(|&o| o == 1));
     }
 
     #[test]
@@ -244,7 +343,7 @@ mod tests {
         let volume = builtin::value_noise(13, 3, 5).unwrap();
         let d = volume.dims();
         for b in [1u32, 2, 3, 4, 8, 16] {
-            let (vmin, vmax) = brick_value_ranges(&volume, b);
+            let (vmin, vmax) = brick_value_ranges(&volume, b).unwrap();
             let g = d.map(|n| n.div_ceil(b));
             let mut k = 0;
             for bz in 0..g[2] {
@@ -266,6 +365,18 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn coarsened_ranges_equal_the_ranges_of_the_larger_bricks() {
+        let volume = builtin::value_noise(37, 3, 7).unwrap();
+        for (b, f) in [(2u32, 2u32), (2, 8), (4, 4), (8, 2), (4, 16)] {
+            let fine = BrickRanges::new(&volume, b).unwrap();
+            let coarse = BrickRanges::new(&volume, b * f).unwrap();
+            let derived = fine.coarsened(f);
+            assert_eq!((derived.grid, derived.brick_size), (coarse.grid, coarse.brick_size), "{b} x {f}");
+            assert_eq!((derived.min, derived.max), (coarse.min, coarse.max), "{b} x {f}");
         }
     }
 

@@ -4,8 +4,9 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::render::bricks::{
-    brick_texels, default_brick_size, BrickLayout, BrickReason, BrickedTexels, VolumeStorage, DEFAULT_BUDGET_FRACTION,
+    brick_source, default_brick_size, BrickLayout, BrickReason, BrickedTexels, VolumeStorage, DEFAULT_BUDGET_FRACTION,
 };
+use crate::render::empty_space::{BrickGrid, BrickRanges};
 use crate::scene::{TransferFunction, Volume, VoxelData, VoxelType};
 use crate::vk::raw as vk;
 use crate::vk::transfer::{create_copy_target_image, create_sampled_image, TransferPath};
@@ -33,8 +34,8 @@ pub fn packed_volume_format(t: VoxelType) -> vk::Format {
 /// Texels of the neighbour-packed copy: texel (x, y, z) holds voxels (x, y), (x + 1, y),
 /// (x, y + 1), (x + 1, y + 1) of slice z, clamped to the volume (the sampler's CLAMP_TO_EDGE),
 /// each in [`volume_bytes`]' encoding.
-pub fn packed_volume_bytes(volume: &Volume) -> Vec<u8> {
-    packed_texels(&volume_bytes(volume.data()), volume.dims())
+pub fn packed_volume_bytes(volume: &Volume) -> Result<Vec<u8>> {
+    Ok(packed_texels(&volume_bytes(volume.data()?), volume.dims()))
 }
 
 /// The neighbour-packed texels of single-channel texels `single` of `dims` (see
@@ -119,10 +120,13 @@ pub struct SceneResources {
     /// Unique per upload of the volume or the transfer function, so caches keyed on it
     /// (pre-integration tables, occupancy grids) never go stale.
     pub id: u64,
+    /// Per-brick value ranges at the skipping grid's brick size, read from the volume once (they
+    /// do not depend on the transfer function).
+    brick_ranges: std::sync::OnceLock<crate::render::empty_space::BrickRanges>,
     /// Per-brick occupancy for empty-space skipping, computed on first use.
-    brick_grid: std::sync::OnceLock<crate::render::empty_space::BrickGrid>,
+    brick_grid: std::sync::OnceLock<BrickGrid>,
     /// A streamed volume's occupancy per brick of its own bricks, computed on first use.
-    stream_occupancy: std::sync::OnceLock<crate::render::empty_space::BrickGrid>,
+    stream_occupancy: std::sync::OnceLock<BrickGrid>,
     /// The neighbour-packed copy of the volume, uploaded when a plan first uses it.
     packed_volume: std::sync::OnceLock<Image>,
     /// Whether the packed copy fits (see [`SceneResources::packed_volume_fits`]).
@@ -137,13 +141,27 @@ pub struct SceneResources {
     stream: Option<StreamSource>,
 }
 
-/// The host side of a streamed volume: its texels in upload encoding and, per brick, the slot
-/// of its constant value (−1 for bricks streamed in).
+/// The host side of a streamed volume: per brick, the slot of its constant value (−1 for
+/// bricks streamed in). Frames read the others from [`SceneResources::volume`] (memory or file).
 pub(crate) struct StreamSource {
-    /// [`volume_bytes`] of the volume.
-    pub(crate) texels: Vec<u8>,
     /// Per brick (x fastest), its constant slot or −1.
     pub(crate) constant_slot: Vec<i32>,
+}
+
+/// A volume's texels in upload encoding ([`volume_bytes`]), read box by box from memory or from
+/// its file.
+pub(crate) struct VolumeTexels<'a>(pub(crate) &'a Volume);
+
+impl crate::render::bricks::TexelSource for VolumeTexels<'_> {
+    fn dims(&self) -> [u32; 3] {
+        self.0.dims()
+    }
+    fn texel_bytes(&self) -> usize {
+        self.0.voxel_type().size_bytes()
+    }
+    fn texel_box(&self, origin: [u32; 3], size: [u32; 3]) -> Result<Vec<u8>> {
+        Ok(volume_bytes(&self.0.read_box(origin, size)?))
+    }
 }
 
 /// Whether the neighbour-packed copy of an image of `single_bytes` can be made: its format is
@@ -177,6 +195,8 @@ pub fn bricking_for(ctx: &GpuContext, volume: &Volume, storage: &VolumeStorage) 
         Some((default_brick_size(volume.dims(), max_dimension), BrickReason::ImageLimit { max_dimension }))
     } else if volume.size_bytes() > budget {
         Some((default_brick_size(volume.dims(), max_dimension), BrickReason::Budget { budget }))
+    } else if volume.is_out_of_core() {
+        Some((default_brick_size(volume.dims(), max_dimension), BrickReason::OutOfCore))
     } else {
         None
     }
@@ -265,7 +285,7 @@ impl SceneResources {
                     format,
                     vk::Extent3D { width: dims[0], height: dims[1], depth: dims[2] },
                     filter_feature(volume_linear_filter),
-                    &volume_bytes(volume.data()),
+                    &volume_bytes(volume.data()?),
                     &format!("volume `{}`", volume.name()),
                 )?;
                 (image, path, None, None, volume.size_bytes(), volume.size_bytes())
@@ -288,10 +308,7 @@ impl SceneResources {
                 let [gx, gy, gz] = layout.grid;
                 // A streamed volume's page table changes within each frame: the renderer writes it.
                 let pages = if layout.streamed {
-                    stream = Some(StreamSource {
-                        texels: volume_bytes(volume.data()),
-                        constant_slot: bricked.constant_slot.clone(),
-                    });
+                    stream = Some(StreamSource { constant_slot: bricked.constant_slot.clone() });
                     None
                 } else {
                     let (pages, _) = create_sampled_image(
@@ -322,6 +339,7 @@ impl SceneResources {
             volume: volume.clone(),
             transfer_function: tf.clone(),
             id: NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+            brick_ranges: std::sync::OnceLock::new(),
             brick_grid: std::sync::OnceLock::new(),
             stream_occupancy: std::sync::OnceLock::new(),
             packed_volume: std::sync::OnceLock::new(),
@@ -411,7 +429,7 @@ impl SceneResources {
             return Ok(image);
         }
         let (dims, texels, what) = match &self.bricks {
-            None => (self.volume.dims(), packed_volume_bytes(&self.volume), "volume"),
+            None => (self.volume.dims(), packed_volume_bytes(&self.volume)?, "volume"),
             Some(b) => {
                 // The atlas again (the host keeps the volume, not its atlas).
                 let bricked = brick_volume(ctx, &self.volume, b.brick_size, u64::MAX, b.reason.clone())?;
@@ -431,25 +449,53 @@ impl SceneResources {
     }
 
     /// A bricked volume's occupancy per brick of its own bricks under this transfer function:
-    /// which bricks a streamed frame need not upload (computed once, on the host).
-    pub(crate) fn stream_occupancy(&self) -> Option<&crate::render::empty_space::BrickGrid> {
+    /// which bricks a streamed frame need not upload (computed once, on the host, from the
+    /// skipping grid's ranges where its bricks divide these).
+    pub(crate) fn stream_occupancy(&self) -> Option<&BrickGrid> {
         let b = self.bricks.as_ref()?.brick_size;
         Some(self.stream_occupancy.get_or_init(|| {
-            crate::render::empty_space::BrickGrid::new(&self.volume, &self.transfer_function, self.lut_resolution, b)
+            let ranges = match self.brick_ranges() {
+                Some(fine) if b % fine.brick_size == 0 => Some(fine.coarsened(b / fine.brick_size)),
+                _ => BrickRanges::new(&self.volume, b).map_err(|e| self.warn_unread(&e)).ok(),
+            };
+            match ranges {
+                Some(r) => BrickGrid::from_ranges(&r, &self.transfer_function, self.lut_resolution),
+                None => BrickGrid::all_occupied(self.volume.dims(), b),
+            }
         }))
     }
 
     /// The brick occupancy of this volume under this transfer function (computed once, on the
-    /// host, when a plan first asks).
-    pub fn brick_grid(&self) -> &crate::render::empty_space::BrickGrid {
-        self.brick_grid.get_or_init(|| {
-            crate::render::empty_space::BrickGrid::new(
-                &self.volume,
-                &self.transfer_function,
-                self.lut_resolution,
-                crate::render::plan::brick_size_for(self.volume.dims()),
-            )
+    /// host, when a plan first asks). Where the volume cannot be read (an out-of-core file), no
+    /// brick is empty: skipping is an optimisation, and the frames that read the same file
+    /// report the failure themselves.
+    pub fn brick_grid(&self) -> &BrickGrid {
+        self.brick_grid.get_or_init(|| match self.brick_ranges() {
+            Some(r) => BrickGrid::from_ranges(r, &self.transfer_function, self.lut_resolution),
+            None => {
+                BrickGrid::all_occupied(self.volume.dims(), crate::render::plan::brick_size_for(self.volume.dims()))
+            }
         })
+    }
+
+    /// The value ranges of the skipping grid's bricks, read once; `None` (with a warning) where
+    /// the volume cannot be read.
+    fn brick_ranges(&self) -> Option<&BrickRanges> {
+        if let Some(r) = self.brick_ranges.get() {
+            return Some(r);
+        }
+        let b = crate::render::plan::brick_size_for(self.volume.dims());
+        match BrickRanges::new(&self.volume, b) {
+            Ok(r) => Some(self.brick_ranges.get_or_init(|| r)),
+            Err(e) => {
+                self.warn_unread(&e);
+                None
+            }
+        }
+    }
+
+    fn warn_unread(&self, e: &Error) {
+        log::warn!("the brick value ranges of `{}` were not read, nothing is skipped: {e}", self.volume.name());
     }
 }
 
@@ -461,10 +507,8 @@ fn brick_volume(
     budget: u64,
     reason: BrickReason,
 ) -> Result<BrickedTexels> {
-    let texels = volume_bytes(volume.data());
-    let texel_bytes = texels.len() / volume.voxel_count().max(1) as usize;
     let max_dimension = ctx.device_info().limits.max_image_dimension3_d;
-    brick_texels(&texels, volume.dims(), texel_bytes, brick_size, max_dimension, budget, reason).map_err(|e| match e {
+    brick_source(&VolumeTexels(volume), brick_size, max_dimension, budget, reason).map_err(|e| match e {
         Error::TooLarge { what, asked, limit } => {
             Error::TooLarge { what: format!("{what} of `{}`", volume.name()), asked, limit }
         }
@@ -482,7 +526,7 @@ mod tests {
         let data: Vec<u8> =
             (0..2).flat_map(|z| (0..2).flat_map(move |y| (0..3).map(move |x| x + 10 * y + 100 * z))).collect();
         let volume = Volume::new("grid", [3, 2, 2], [1.0; 3], VoxelData::U8(data)).unwrap();
-        let packed = packed_volume_bytes(&volume);
+        let packed = packed_volume_bytes(&volume).unwrap();
         assert_eq!(packed.len(), 3 * 2 * 2 * 4);
         let texel = |x: usize, y: usize, z: usize| &packed[4 * (x + 3 * (y + 2 * z))..][..4];
         assert_eq!(texel(0, 0, 0), [0, 1, 10, 11]);
@@ -492,7 +536,7 @@ mod tests {
         assert_eq!(texel(2, 1, 1), [112, 112, 112, 112]);
         // Wider voxels keep their encoding: i16 as offset binary, two bytes each.
         let wide = Volume::new("i16", [2, 1, 1], [1.0; 3], VoxelData::I16(vec![-32768, 5])).unwrap();
-        let bytes = packed_volume_bytes(&wide);
+        let bytes = packed_volume_bytes(&wide).unwrap();
         let values: Vec<u16> = bytes.chunks(2).map(|c| u16::from_ne_bytes([c[0], c[1]])).collect();
         assert_eq!(values, [0, 32773, 0, 32773, 32773, 32773, 32773, 32773]);
     }

@@ -18,7 +18,7 @@
 use std::collections::BTreeMap;
 
 use crate::error::{Error, Result};
-use crate::render::bricks::{page_entry, write_slot, BrickLayout};
+use crate::render::bricks::{page_entry, write_slot, BrickLayout, TexelBox, TexelSource};
 use crate::render::resources::SceneResources;
 use crate::render::slice::{SliceOrder, SlicePlan};
 use crate::scene::Camera;
@@ -141,7 +141,7 @@ pub(crate) fn plan_stream(
         let simulated =
             simulate(layout, &constant_slot, reserved, slabs, order, k, &directions, axis, &layers_of, max_dimension);
         match simulated {
-            Ok(plan) => return fill(plan, void, layout, &source.texels, volume.dims()),
+            Ok(plan) => return fill(plan, void, layout, &crate::render::resources::VolumeTexels(volume)),
             Err(Failure::Versions(n)) => {
                 return Err(Error::TooLarge {
                     what: format!("streamed volume `{}`", volume.name()),
@@ -286,8 +286,7 @@ fn fill(
     plan: Simulated,
     void: Option<(u32, [u32; 3])>,
     layout: &BrickLayout,
-    texels: &[u8],
-    dims: [u32; 3],
+    source: &dyn TexelSource,
 ) -> Result<StreamFrame> {
     let side = layout.slot_side() as usize;
     let texel_bytes = layout.texel_bytes as usize;
@@ -297,11 +296,9 @@ fn fill(
     // The void slot first: every texel the first voxel of an empty brick.
     let mut void_upload = None;
     if let Some((slot, brick)) = void {
-        let [x, y, z] = brick.map(|c| (c * layout.brick_size) as usize);
-        let [nx, ny, _] = dims.map(|d| d as usize);
-        let at = (x + nx * (y + ny * z)) * texel_bytes;
+        let value = source.texel_box(brick.map(|c| c * layout.brick_size), [1; 3])?;
         for t in staging[..slot_bytes as usize].chunks_exact_mut(texel_bytes) {
-            t.copy_from_slice(&texels[at..at + texel_bytes]);
+            t.copy_from_slice(&value);
         }
         let [sx, sy, _] = layout.atlas_slots;
         let cell = [slot % sx, (slot / sx) % sy, slot / (sx * sy)];
@@ -314,7 +311,8 @@ fn fill(
         let mut copies: Vec<SlotUpload> = void_upload.take().into_iter().collect();
         for &(brick, slot) in list {
             let dst = &mut staging[offset as usize..(offset + slot_bytes) as usize];
-            write_slot(texels, dims, texel_bytes, layout.brick_size, brick, dst, 0, (side, side * side));
+            let texels = TexelBox::read(source, brick.map(|c| c * layout.brick_size), [side as u32; 3])?;
+            write_slot(&texels, layout.brick_size, brick, dst, 0, (side, side * side));
             let cell = [slot % sx, (slot / sx) % sy, slot / (sx * sy)];
             copies.push(SlotUpload { staging_offset: offset, atlas_texel: cell.map(|c| c * side as u32) });
             offset += slot_bytes;

@@ -37,6 +37,7 @@ use serde::Deserialize;
 use crate::error::{Error, Result};
 use crate::render::{AccumulatorFormat, SliceGeometry, SliceOrder, SliceSettings};
 use crate::scene::builtin::{self, GaussianBlob};
+use crate::scene::loaders::OutOfCore;
 use crate::scene::settings::{
     BoxConvention, ClipPlane, CompositingMode, CropBox, Filtering, Light, Preintegration, RenderSettings, Shading,
     StepSize,
@@ -152,6 +153,9 @@ struct VolumeSection {
     series: Option<String>,
     /// "world" (the default: the file's placement) or "index" (the index frame).
     frame: Option<String>,
+    /// "auto" (the default), "always" or "never": whether the voxels stay in the file and are
+    /// read brick by brick (raw files and raw-encoded NRRD).
+    out_of_core: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -366,16 +370,31 @@ pub const MAX_IMAGE_SIDE: u32 = 16384;
 impl Scene {
     /// Reads and parses a scene file; relative paths in it are relative to its folder.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, None)
+    }
+
+    /// [`Scene::load`], with `out_of_core` in place of the file's `[volume] out_of_core` where
+    /// given (the command line's `--out-of-core`).
+    pub fn load_with(path: &Path, out_of_core: Option<OutOfCore>) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("scene").to_string();
-        Self::parse(&text, &name, path.parent().unwrap_or(Path::new(".")), path)
+        Self::parse_with(&text, &name, path.parent().unwrap_or(Path::new(".")), path, out_of_core)
     }
 
     /// Parses scene text. `base` resolves relative paths; `origin` names the file in errors.
     pub fn parse(text: &str, name: &str, base: &Path, origin: &Path) -> Result<Self> {
+        Self::parse_with(text, name, base, origin, None)
+    }
+
+    fn parse_with(text: &str, name: &str, base: &Path, origin: &Path, out_of_core: Option<OutOfCore>) -> Result<Self> {
         let fail = |problem: String| Error::SceneFile { path: origin.to_path_buf(), problem };
         let file: SceneFile = toml::from_str(text).map_err(|e| fail(e.to_string()))?;
-        let volume = build_volume(&file.volume, base).map_err(|e| wrap(e, origin))?;
+        let out_of_core = match (out_of_core, file.volume.out_of_core.as_deref()) {
+            (Some(o), _) => o,
+            (None, None) => OutOfCore::Auto,
+            (None, Some(text)) => text.parse().map_err(|e: String| fail(format!("[volume] {e}")))?,
+        };
+        let volume = build_volume(&file.volume, base, out_of_core).map_err(|e| wrap(e, origin))?;
         let transfer_function = build_transfer_function(&file.transfer_function, base, volume.value_range())
             .map_err(|e| wrap(e, origin))?;
         let settings = build_settings(&file.render).map_err(&fail)?;
@@ -443,8 +462,11 @@ fn wrap(e: Error, origin: &Path) -> Error {
     }
 }
 
-fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
+fn build_volume(v: &VolumeSection, base: &Path, out_of_core: OutOfCore) -> Result<Volume> {
     let invalid = |m: String| Error::InvalidVolume(m);
+    if v.builtin.is_some() && v.out_of_core.is_some() {
+        return Err(invalid("`out_of_core` is for volume files, not built-ins (they are made in memory)".into()));
+    }
     match (&v.builtin, &v.file) {
         (Some(_), Some(_)) => Err(invalid("give either `builtin` or `file`, not both".into())),
         (None, None) => Err(invalid("the [volume] section needs `builtin` or `file`".into())),
@@ -454,13 +476,21 @@ fn build_volume(v: &VolumeSection, base: &Path) -> Result<Volume> {
                 if v.voxel_type.is_some() || v.dims.is_some() {
                     return Err(invalid("`series` is for DICOM folders, not with `type` and `dims`".into()));
                 }
+                if out_of_core == OutOfCore::Always {
+                    return Err(invalid("out of core reads raw files and raw-encoded NRRD, not DICOM series".into()));
+                }
                 return crate::scene::sources::load_dicom_series(&path, uid);
             }
             match (&v.voxel_type, v.dims) {
-                (Some(t), Some(dims)) => {
-                    crate::scene::sources::load_raw_described(&path, dims, t, v.spacing, v.endian.as_deref())
-                }
-                (None, None) => crate::scene::sources::load_volume(&path),
+                (Some(t), Some(dims)) => crate::scene::sources::load_raw_described(
+                    &path,
+                    dims,
+                    t,
+                    v.spacing,
+                    v.endian.as_deref(),
+                    out_of_core,
+                ),
+                (None, None) => crate::scene::loaders::load_with_options(&path, out_of_core).map(|(v, _)| v),
                 _ => Err(invalid("a raw file needs both `type` and `dims`".into())),
             }
         }

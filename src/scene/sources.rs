@@ -24,13 +24,15 @@ pub fn load_dicom_series(dir: &Path, series: &str) -> Result<Volume> {
 }
 
 /// Loads a headerless raw file described in a scene: dims, voxel type (`u8`, `i16`, `float`,
-/// … any NRRD spelling), spacing (default 1) and endianness (default little).
+/// … any NRRD spelling), spacing (default 1) and endianness (default little), in memory or
+/// left in the file as `out_of_core` says.
 pub fn load_raw_described(
     path: &Path,
     dims: [u32; 3],
     voxel_type: &str,
     spacing: Option<[f64; 3]>,
     endian: Option<&str>,
+    out_of_core: loaders::OutOfCore,
 ) -> Result<Volume> {
     let bad = |problem: String| Error::VolumeFile { path: path.to_path_buf(), problem };
     let scalar: ScalarType = voxel_type.parse().map_err(|e: loaders::ParseError| bad(e.message().to_string()))?;
@@ -38,7 +40,9 @@ pub fn load_raw_described(
         None => Endian::Little,
         Some(e) => e.parse().map_err(|e: loaders::ParseError| bad(e.message().to_string()))?,
     };
-    loaders::load_raw(path, dims, scalar, spacing.unwrap_or([1.0; 3]), endian)
+    let layout =
+        loaders::RawLayout { dims, scalar_type: scalar, spacing: spacing.unwrap_or([1.0; 3]), endian, header_bytes: 0 };
+    loaders::load_raw_with_options(path, &layout, out_of_core).map(|(volume, _)| volume)
 }
 
 /// Loads a transfer-function file (the JSON control-point lists of `shared/data/tf`).

@@ -10,9 +10,13 @@
 //! integers. Outside the outermost centres the value is clamped (`CLAMP_TO_EDGE`), so the half
 //! voxel next to each face is constant along the face normal.
 
+use std::borrow::Cow;
+use std::sync::Arc;
+
 use glam::{DAffine3, DVec3};
 
 use crate::error::{Error, Result};
+use crate::scene::loaders::VoxelFile;
 use crate::scene::placement::Placement;
 
 /// Largest voxel count along one axis a [`Volume`] accepts before any device is asked.
@@ -163,12 +167,20 @@ impl VoxelType {
     }
 }
 
+/// Where a volume's voxels are: in memory (shared, so clones are cheap), or in their file.
+#[derive(Debug, Clone)]
+enum Storage {
+    Memory(Arc<VoxelData>),
+    File(VoxelFile),
+}
+
 /// A scalar volume: dimensions, spacing, voxels and their value range.
 #[derive(Debug, Clone)]
 pub struct Volume {
     dims: [u32; 3],
     spacing: [f64; 3],
-    data: VoxelData,
+    data: Storage,
+    voxel_type: VoxelType,
     range: (f64, f64),
     name: String,
     placement: Placement,
@@ -182,14 +194,7 @@ impl Volume {
     /// reference can give a meaningful pixel for them.
     pub fn new(name: impl Into<String>, dims: [u32; 3], spacing: [f64; 3], data: VoxelData) -> Result<Self> {
         let name = name.into();
-        check_dims(dims)?;
-        for (axis, s) in spacing.iter().enumerate() {
-            if !(s.is_finite() && *s > 0.0) {
-                return Err(Error::InvalidVolume(format!(
-                    "spacing along axis {axis} is {s}; it must be finite and positive"
-                )));
-            }
-        }
+        check_shape(dims, spacing)?;
         let expected = dims.iter().map(|&d| d as u64).product::<u64>();
         if data.len() as u64 != expected {
             return Err(Error::InvalidVolume(format!(
@@ -200,18 +205,35 @@ impl Volume {
                 data.len()
             )));
         }
-        if let VoxelData::F32(values) = &data {
-            let mut bad = values.iter().enumerate().filter(|(_, v)| !v.is_finite());
-            if let Some((first, value)) = bad.next() {
-                let count = 1 + bad.count();
-                let (x, y, z) = unflatten(first, dims);
-                return Err(Error::InvalidVolume(format!(
-                    "{count} non-finite voxel(s) (NaN or infinity); the first is {value} at ({x}, {y}, {z})"
-                )));
-            }
-        }
+        check_finite(&data, dims, 0)?;
         let range = value_range(&data);
-        Ok(Self { dims, spacing, data, range, name, placement: Placement::default() })
+        let voxel_type = data.voxel_type();
+        Ok(Self {
+            dims,
+            spacing,
+            data: Storage::Memory(Arc::new(data)),
+            voxel_type,
+            range,
+            name,
+            placement: Placement::default(),
+        })
+    }
+
+    /// A volume whose voxels stay in `file` and are read when needed (out of core). The file is
+    /// read through once here, plane run by plane run, for the value range and the finiteness
+    /// check of [`Volume::new`].
+    pub fn from_file(name: impl Into<String>, dims: [u32; 3], spacing: [f64; 3], file: VoxelFile) -> Result<Self> {
+        let name = name.into();
+        check_shape(dims, spacing)?;
+        let mut range = (f64::INFINITY, f64::NEG_INFINITY);
+        file.scan_planes(|z, planes| {
+            check_finite(planes, dims, z)?;
+            let (lo, hi) = value_range(planes);
+            range = (range.0.min(lo), range.1.max(hi));
+            Ok(())
+        })?;
+        let voxel_type = file.scalar_type().stored_type();
+        Ok(Self { dims, spacing, data: Storage::File(file), voxel_type, range, name, placement: Placement::default() })
     }
 
     /// The same volume placed in a file's world (see [`crate::scene::placement`]). The axes
@@ -270,7 +292,10 @@ impl Volume {
         let origin = map.transform_point3(last);
         let mut cols = [axes.col(0), axes.col(1), axes.col(2)];
         cols[axis] = -cols[axis];
-        self.data.reverse_along(self.dims, axis);
+        match &mut self.data {
+            Storage::Memory(data) => Arc::make_mut(data).reverse_along(self.dims, axis),
+            Storage::File(file) => file.reverse(axis),
+        }
         self.placement.axes = glam::DMat3::from_cols(cols[0], cols[1], cols[2]);
         self.placement.origin = Some(origin);
         (self, Some(axis))
@@ -291,14 +316,77 @@ impl Volume {
         self.spacing
     }
 
-    /// The voxels.
-    pub fn data(&self) -> &VoxelData {
-        &self.data
+    /// The voxels, for a volume in memory; an out-of-core volume ([`Volume::from_file`]) gives
+    /// an error saying so (see [`Volume::in_memory`]).
+    pub fn data(&self) -> Result<&VoxelData> {
+        match &self.data {
+            Storage::Memory(data) => Ok(data),
+            Storage::File(file) => Err(Error::Unsupported(format!(
+                "volume `{}` is read from {} as frames need it (out of core); this needs its voxels in memory \
+                 (--out-of-core never, [volume] out_of_core = \"never\")",
+                self.name,
+                file.path().display()
+            ))),
+        }
+    }
+
+    /// True when the voxels stay in their file and are read as needed.
+    pub fn is_out_of_core(&self) -> bool {
+        matches!(self.data, Storage::File(_))
+    }
+
+    /// This volume with its voxels in memory: itself, or for an out-of-core volume a copy read
+    /// from its file (an error where the host cannot hold it).
+    pub fn in_memory(&self) -> Result<Cow<'_, Volume>> {
+        match &self.data {
+            Storage::Memory(_) => Ok(Cow::Borrowed(self)),
+            Storage::File(_) => {
+                let data = self.read_box([0; 3], self.dims)?;
+                let mut copy = Volume::new(self.name.clone(), self.dims, self.spacing, data)?;
+                copy.placement = self.placement;
+                Ok(Cow::Owned(copy))
+            }
+        }
+    }
+
+    /// The voxels of the box of `size` voxels from `origin` (x fastest), copied from memory or
+    /// read from the file. The box must lie inside the grid.
+    pub fn read_box(&self, origin: [u32; 3], size: [u32; 3]) -> Result<VoxelData> {
+        if (0..3).any(|a| origin[a] as u64 + size[a] as u64 > self.dims[a] as u64) || size.contains(&0) {
+            return Err(Error::InvalidSettings(format!(
+                "voxels {origin:?} + {size:?} lie outside the {:?} grid of `{}`",
+                self.dims, self.name
+            )));
+        }
+        let data = match &self.data {
+            Storage::File(file) => return file.read_box(origin, size),
+            Storage::Memory(data) => data,
+        };
+        fn copy<T: Copy>(v: &[T], dims: [u32; 3], origin: [u32; 3], size: [u32; 3]) -> Vec<T> {
+            let [nx, ny, _] = dims.map(|d| d as usize);
+            let [x0, y0, z0] = origin.map(|c| c as usize);
+            let [sx, sy, sz] = size.map(|c| c as usize);
+            let mut out = Vec::with_capacity(sx * sy * sz);
+            for z in z0..z0 + sz {
+                for y in y0..y0 + sy {
+                    let at = x0 + nx * (y + ny * z);
+                    out.extend_from_slice(&v[at..at + sx]);
+                }
+            }
+            out
+        }
+        let (d, o) = (self.dims, origin);
+        Ok(match data.as_ref() {
+            VoxelData::U8(v) => VoxelData::U8(copy(v, d, o, size)),
+            VoxelData::U16(v) => VoxelData::U16(copy(v, d, o, size)),
+            VoxelData::I16(v) => VoxelData::I16(copy(v, d, o, size)),
+            VoxelData::F32(v) => VoxelData::F32(copy(v, d, o, size)),
+        })
     }
 
     /// The voxel type.
     pub fn voxel_type(&self) -> VoxelType {
-        self.data.voxel_type()
+        self.voxel_type
     }
 
     /// Smallest and largest voxel value, in data units.
@@ -337,6 +425,10 @@ impl Volume {
     }
 
     /// Voxel value at integer coordinates (clamped to the grid), in data units.
+    ///
+    /// Meant for volumes in memory. An out-of-core volume reads the voxel from its file on each
+    /// call, and gives NaN where that read fails: the reference renderer and the study take
+    /// [`Volume::in_memory`] first, and the renderer reads such volumes box by box.
     #[inline]
     pub fn voxel(&self, x: i64, y: i64, z: i64) -> f64 {
         let cx = x.clamp(0, self.dims[0] as i64 - 1) as usize;
@@ -344,7 +436,10 @@ impl Volume {
         let cz = z.clamp(0, self.dims[2] as i64 - 1) as usize;
         let nx = self.dims[0] as usize;
         let ny = self.dims[1] as usize;
-        self.data.get(cx + nx * (cy + ny * cz))
+        match &self.data {
+            Storage::Memory(data) => data.get(cx + nx * (cy + ny * cz)),
+            Storage::File(file) => file.read_box([cx, cy, cz].map(|c| c as u32), [1; 3]).map_or(f64::NAN, |v| v.get(0)),
+        }
     }
 
     /// Continuous grid coordinates of world point `p`: voxel centres at integers.
@@ -378,6 +473,41 @@ impl Volume {
         let c1 = c01 + (c11 - c01) * w.y;
         c0 + (c1 - c0) * w.z
     }
+}
+
+/// Checks dimensions and spacing.
+fn check_shape(dims: [u32; 3], spacing: [f64; 3]) -> Result<()> {
+    check_dims(dims)?;
+    for (axis, s) in spacing.iter().enumerate() {
+        if !(s.is_finite() && *s > 0.0) {
+            return Err(Error::InvalidVolume(format!(
+                "spacing along axis {axis} is {s}; it must be finite and positive"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses float voxels that are NaN or infinite, naming the count and the first one; `data`
+/// holds whole planes of `dims` from plane `first_plane`.
+fn check_finite(data: &VoxelData, dims: [u32; 3], first_plane: u32) -> Result<()> {
+    if let VoxelData::F32(values) = data {
+        let mut bad = values.iter().enumerate().filter(|(_, v)| !v.is_finite());
+        if let Some((first, value)) = bad.next() {
+            let count = 1 + bad.count();
+            let (x, y, z) = unflatten(first, dims);
+            let z = z + first_plane as usize;
+            let whole = if first_plane == 0 && values.len() as u64 == dims.iter().map(|&d| d as u64).product::<u64>() {
+                ""
+            } else {
+                " (counted in the planes read with it)"
+            };
+            return Err(Error::InvalidVolume(format!(
+                "{count} non-finite voxel(s) (NaN or infinity){whole}; the first is {value} at ({x}, {y}, {z})"
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Checks that dimensions are positive and not absurd, before anything is allocated.

@@ -75,7 +75,12 @@ pub fn reference_key(
     }
     volume.spacing().iter().for_each(|&s| h.f64(s));
     h.write(volume.voxel_type().name().as_bytes());
-    h.write(&volume_bytes(volume.data()));
+    match volume.data() {
+        Ok(data) => h.write(&volume_bytes(data)),
+        // Only volumes in memory reach here (see `ground_truth`); any other gets a key of its
+        // own that matches no cache entry.
+        Err(_) => h.write(&NEXT_UNCACHED.fetch_add(1, std::sync::atomic::Ordering::Relaxed).to_le_bytes()),
+    }
     for p in tf.points() {
         h.f64(p.value);
         p.color.iter().for_each(|&c| h.f64(c));
@@ -154,6 +159,9 @@ fn write_cache(path: &Path, width: u32, height: u32, pixels: &[[f64; 4]]) -> Res
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
+/// Keys of out-of-core volumes, unique per call so that none is ever found in the cache.
+static NEXT_UNCACHED: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
 /// The reference image of a scene at `width × height`: from `cache_dir` if it holds one for
 /// exactly these inputs, else computed with [`render_image`] (and stored there).
 #[allow(clippy::too_many_arguments)]
@@ -168,6 +176,9 @@ pub fn ground_truth(
     cache_dir: Option<&Path>,
 ) -> Result<GroundTruth> {
     let start = Instant::now();
+    // The key hashes the voxels and the reference walks them: an out-of-core volume is read
+    // into memory once for both.
+    let volume = &*volume.in_memory()?;
     let key = reference_key(volume, tf, camera, width, height, background, tolerance);
     let path = cache_dir.map(|d| cache_path(d, key));
     if let Some(pixels) = path.as_deref().and_then(|p| read_cache(p, width, height)) {

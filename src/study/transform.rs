@@ -20,7 +20,8 @@ pub fn quantize_u8(scene: &Scene) -> Result<Scene> {
     }
     let to_u8 = |v: f64| ((v - lo) / (hi - lo) * 255.0).round().clamp(0.0, 255.0) as u8;
     let n = volume.voxel_count() as usize;
-    let data: Vec<u8> = (0..n).map(|i| to_u8(volume.data().get(i))).collect();
+    let voxels = volume.data()?;
+    let data: Vec<u8> = (0..n).map(|i| to_u8(voxels.get(i))).collect();
     let quantized = Volume::new(format!("{}-u8", volume.name()), volume.dims(), volume.spacing(), VoxelData::U8(data))?;
     let points: Vec<ControlPoint> = scene
         .transfer_function
@@ -46,9 +47,9 @@ mod tests {
         assert_eq!(q.volume.value_range(), (0.0, 255.0));
         let (lo, hi) = scene.volume.value_range();
         for i in 0..scene.volume.voxel_count() as usize {
-            let v = scene.volume.data().get(i);
+            let v = scene.volume.data().unwrap().get(i);
             let (_, s0) = scene.transfer_function.evaluate(v);
-            let (_, s1) = q.transfer_function.evaluate(q.volume.data().get(i));
+            let (_, s1) = q.transfer_function.evaluate(q.volume.data().unwrap().get(i));
             // Half a level of rounding moves σ by at most its slope (8 per unit) × (hi − lo)/510.
             assert!((s0 - s1).abs() <= 8.0 * (hi - lo) / 510.0 + 1e-12, "{s0} vs {s1}");
         }

@@ -359,15 +359,54 @@ fn skip_lines(reader: &mut impl BufRead, lines: u64, role: &str) -> std::result:
     Ok(consumed)
 }
 
-/// Reads one region holding exactly `count` values of `ty`, returning their bytes in the
-/// returned byte order. Every size is checked against the file before anything is allocated,
-/// and compressed streams are never decompressed past the expected size.
-pub(crate) fn read_region(
+/// Where the raw voxels of a region begin (after its line skip, at `pos` with `remaining` bytes
+/// left): its byte skip applied, and exactly `expected` bytes ( `count` values of `ty`) after.
+fn raw_start(
+    region: &Region<'_>,
+    pos: u64,
+    remaining: u64,
+    expected: u64,
+    count: u64,
+    ty: ScalarType,
+) -> std::result::Result<u64, String> {
+    let role = region.role.as_str();
+    let skip = match region.byte_skip {
+        ByteSkip::Bytes(n) => n,
+        ByteSkip::FromEnd => remaining.checked_sub(expected).ok_or_else(|| {
+            format!("truncated: expected {expected} bytes of voxel data ({count} {ty}) at the end of {role}, found {remaining}")
+        })?,
+    };
+    let available = remaining.saturating_sub(skip);
+    if skip > remaining || available < expected {
+        return Err(format!(
+            "truncated: expected {expected} bytes of voxel data ({count} {ty}) after byte {}, found {available} in {role}",
+            pos + skip
+        ));
+    }
+    if available > expected {
+        return Err(format!(
+            "header/size mismatch: expected {expected} bytes of voxel data ({count} {ty}) after byte {}, found \
+             {available} in {role}",
+            pos + skip
+        ));
+    }
+    Ok(pos + skip)
+}
+
+/// The first byte of a raw region's `count` values of `ty`, checked as [`read_region`] checks
+/// it, without reading the values (for out-of-core volumes).
+pub(crate) fn raw_region_start(region: &Region<'_>, count: u64, ty: ScalarType) -> std::result::Result<u64, String> {
+    let (_, expected, pos, file_len) = open_region(region, count, ty)?;
+    raw_start(region, pos, file_len - pos, expected, count, ty)
+}
+
+/// Opens a region's file positioned after its line skip: the reader, the bytes of `count`
+/// values of `ty`, the position and the file's length.
+fn open_region(
     region: &Region<'_>,
     count: u64,
     ty: ScalarType,
-    endian: Endian,
-) -> std::result::Result<(Vec<u8>, Endian), String> {
+) -> std::result::Result<(BufReader<File>, u64, u64, u64), String> {
     let role = region.role.as_str();
     let expected = count
         .checked_mul(ty.size_bytes() as u64)
@@ -381,35 +420,25 @@ pub(crate) fn read_region(
     }
     let mut reader = BufReader::new(file);
     reader.seek(SeekFrom::Start(region.start)).map_err(|e| format!("{role}: seek failed: {e}"))?;
-    let mut pos = region.start + skip_lines(&mut reader, region.line_skip, role)?;
+    let pos = region.start + skip_lines(&mut reader, region.line_skip, role)?;
+    Ok((reader, expected, pos, file_len))
+}
+
+/// Reads one region holding exactly `count` values of `ty`, returning their bytes in the
+/// returned byte order. Every size is checked against the file before anything is allocated,
+/// and compressed streams are never decompressed past the expected size.
+pub(crate) fn read_region(
+    region: &Region<'_>,
+    count: u64,
+    ty: ScalarType,
+    endian: Endian,
+) -> std::result::Result<(Vec<u8>, Endian), String> {
+    let role = region.role.as_str();
+    let (mut reader, expected, pos, file_len) = open_region(region, count, ty)?;
     let remaining = file_len - pos;
     match region.encoding {
         Encoding::Raw => {
-            let skip = match region.byte_skip {
-                ByteSkip::Bytes(n) => n,
-                ByteSkip::FromEnd => remaining.checked_sub(expected).ok_or_else(|| {
-                    format!(
-                        "truncated: expected {expected} bytes of voxel data ({count} {ty}) at the end of {role}, \
-                         found {remaining}"
-                    )
-                })?,
-            };
-            let available = remaining.saturating_sub(skip);
-            if skip > remaining || available < expected {
-                return Err(format!(
-                    "truncated: expected {expected} bytes of voxel data ({count} {ty}) after byte {}, found {available} \
-                     in {role}",
-                    pos + skip
-                ));
-            }
-            if available > expected {
-                return Err(format!(
-                    "header/size mismatch: expected {expected} bytes of voxel data ({count} {ty}) after byte {}, \
-                     found {available} in {role}",
-                    pos + skip
-                ));
-            }
-            pos += skip;
+            let pos = raw_start(region, pos, remaining, expected, count, ty)?;
             reader.seek(SeekFrom::Start(pos)).map_err(|e| format!("{role}: seek failed: {e}"))?;
             let len = usize::try_from(expected).map_err(|_| format!("{expected} bytes do not fit in memory"))?;
             let mut buf = alloc(len)?;
@@ -844,8 +873,37 @@ pub(crate) fn finish(
     data: VoxelData,
     placement: Placement,
 ) -> Result<Volume> {
-    let name = path
-        .file_name()
+    Volume::new(volume_name(path), dims, spacing, data)
+        .and_then(|v| v.with_placement(placement))
+        .map_err(|e| Error::VolumeFile { path: path.to_path_buf(), problem: invalid_message(&e) })
+}
+
+/// [`finish`] for voxels left in their file (out of core), with the note that says so.
+pub(crate) fn finish_out_of_core(
+    path: &Path,
+    dims: [u32; 3],
+    spacing: [f64; 3],
+    file: super::out_of_core::VoxelFile,
+    placement: Placement,
+) -> Result<(Volume, Vec<String>)> {
+    let scalar = file.scalar_type();
+    let volume = Volume::from_file(volume_name(path), dims, spacing, file)
+        .and_then(|v| v.with_placement(placement))
+        .map_err(|e| match e {
+            e @ Error::VolumeFile { .. } => e,
+            e => Error::VolumeFile { path: path.to_path_buf(), problem: invalid_message(&e) },
+        })?;
+    let mut notes =
+        vec!["out of core: the voxels stay in the file and are read brick by brick as frames need them".to_string()];
+    if scalar.stored_type().size_bytes() != scalar.size_bytes() || !scalar.is_exact_in_memory() {
+        notes.push(format!("{scalar} voxels are converted to {} as they are read", scalar.stored_type().name()));
+    }
+    Ok((volume, notes))
+}
+
+/// A volume's name from its file: the file name without the volume extension.
+fn volume_name(path: &Path) -> String {
+    path.file_name()
         .map(|n| {
             let n = n.to_string_lossy();
             let lower = n.to_ascii_lowercase();
@@ -855,10 +913,7 @@ pub(crate) fn finish(
                 .map(|ext| n[..n.len() - ext.len()].to_string())
                 .unwrap_or_else(|| n.to_string())
         })
-        .unwrap_or_default();
-    Volume::new(name, dims, spacing, data)
-        .and_then(|v| v.with_placement(placement))
-        .map_err(|e| Error::VolumeFile { path: path.to_path_buf(), problem: invalid_message(&e) })
+        .unwrap_or_default()
 }
 
 /// Wraps a problem into the crate's error for `path`.

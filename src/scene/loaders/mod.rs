@@ -43,6 +43,7 @@ pub mod dicom;
 pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
+pub mod out_of_core;
 pub mod raw;
 pub mod transfer_function;
 pub mod vti;
@@ -59,7 +60,8 @@ pub use dicom::{parse_dicom_header, DicomHeader};
 pub use metaimage::{parse_metaimage_header, MetaImageHeader};
 pub use nifti::{parse_nifti_header, NiftiHeader};
 pub use nrrd::{parse_nrrd_header, NrrdHeader};
-pub use raw::{load_raw, load_raw_with_info, RawLayout};
+pub use out_of_core::{OutOfCore, VoxelFile};
+pub use raw::{load_raw, load_raw_with_info, load_raw_with_options, RawLayout};
 pub use transfer_function::{
     load_transfer_function, parse_paraview_preset, parse_transfer_function, parse_transfer_function_file,
     read_transfer_function_file, ParaViewPreset, TransferFunctionFile,
@@ -371,9 +373,25 @@ fn detect(path: &Path) -> Result<Kind> {
 /// `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.hdr`, `.vti`, `.dcm`) or, failing that, from the first bytes; a
 /// folder is a DICOM series (the largest, when it holds several: see [`dicom`]).
 pub fn load_with_info(path: impl AsRef<Path>) -> Result<(Volume, VolumeInfo)> {
+    load_with_options(path, OutOfCore::Auto)
+}
+
+/// [`load_with_info`] with the voxels left in their file as `out_of_core` says: raw-encoded
+/// NRRD reads out of core; the other formats are read into memory, and refused with
+/// [`OutOfCore::Always`].
+pub fn load_with_options(path: impl AsRef<Path>, out_of_core: OutOfCore) -> Result<(Volume, VolumeInfo)> {
     let path = path.as_ref();
-    match detect(path)? {
-        Kind::Nrrd => nrrd::load(path),
+    let kind = detect(path)?;
+    if out_of_core == OutOfCore::Always && kind != Kind::Nrrd {
+        return Err(Error::VolumeFile {
+            path: path.to_path_buf(),
+            problem: "out of core reads raw files and raw-encoded NRRD; this format is read into memory \
+                      (--out-of-core auto or never)"
+                .into(),
+        });
+    }
+    match kind {
+        Kind::Nrrd => nrrd::load_with_options(path, out_of_core),
         Kind::MetaImage => metaimage::load(path),
         Kind::Nifti => nifti::load(path),
         Kind::DicomSeries => dicom::load_series(path, None),

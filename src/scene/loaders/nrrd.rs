@@ -17,9 +17,11 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::common::{
-    check_spacing, decode, dim_u32, expand_pattern, expected_bytes, file_error, files_len, finish, open, place,
-    read_region, resolve, ByteSkip, Encoding, Endian, ParseError, Region, ScalarType, MAX_HEADER_BYTES,
+    check_spacing, decode, dim_u32, expand_pattern, expected_bytes, file_error, files_len, finish, finish_out_of_core,
+    open, place, raw_region_start, read_region, resolve, ByteSkip, Encoding, Endian, ParseError, Region, ScalarType,
+    MAX_HEADER_BYTES,
 };
+use super::out_of_core::{OutOfCore, VoxelFile};
 use super::{FileFormat, VolumeInfo};
 use crate::error::Result;
 use crate::scene::placement::{Placement, Space};
@@ -594,8 +596,15 @@ fn validate(
     })
 }
 
-/// Loads a NRRD file (`.nrrd` or `.nhdr`) and reports what it held.
+/// Loads a NRRD file (`.nrrd` or `.nhdr`) and reports what it held; out of core where the host
+/// could not hold it ([`OutOfCore::Auto`]).
 pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
+    load_with_options(path, OutOfCore::Auto)
+}
+
+/// [`load`] with raw-encoded voxels left in their file(s) as `out_of_core` says; other
+/// encodings cannot be read box by box and are refused with [`OutOfCore::Always`].
+pub fn load_with_options(path: &Path, out_of_core: OutOfCore) -> Result<(Volume, VolumeInfo)> {
     let err = file_error(path);
     let (file, file_len) = open(path, "the file").map_err(&err)?;
     let mut prefix = Vec::new();
@@ -621,29 +630,65 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
     let per_file = voxels / files.len() as u64;
     let endian = header.endian.unwrap_or(Endian::Little);
     let byte_skip = if header.byte_skip == -1 { ByteSkip::FromEnd } else { ByteSkip::Bytes(header.byte_skip as u64) };
-    let mut bytes = Vec::new();
-    let mut endian_out = endian;
-    for (data_path, start) in &files {
-        let role = if detached { format!("data file {}", data_path.display()) } else { "the file".to_string() };
-        let region = Region {
+    fn region_of<'a>(
+        data_path: &'a Path,
+        start: u64,
+        detached: bool,
+        header: &NrrdHeader,
+        byte_skip: ByteSkip,
+    ) -> Region<'a> {
+        Region {
             path: data_path,
-            role,
-            start: *start,
+            role: if detached { format!("data file {}", data_path.display()) } else { "the file".to_string() },
+            start,
             line_skip: header.line_skip,
             byte_skip,
             encoding: header.encoding,
             compressed_len: None,
-        };
-        let (chunk, e) = read_region(&region, per_file, header.scalar_type, endian).map_err(&err)?;
-        endian_out = e;
-        if bytes.is_empty() {
-            bytes = chunk;
-        } else {
-            bytes.extend_from_slice(&chunk);
         }
     }
-    let (data, mut notes) = decode(bytes, header.scalar_type, endian_out, header.dims).map_err(&err)?;
-    let volume = finish(path, header.dims, header.spacing, data, header.placement)?;
+    let memory_bytes = voxels * header.scalar_type.stored_type().size_bytes() as u64;
+    let from_file = out_of_core.reads_from_file(memory_bytes);
+    if from_file && header.encoding != Encoding::Raw && out_of_core == OutOfCore::Always {
+        return Err(err(format!(
+            "{} data cannot be read brick by brick (out of core needs raw encoding); use --out-of-core auto or never",
+            header.encoding
+        )));
+    }
+    let (volume, mut notes) = if from_file && header.encoding == Encoding::Raw {
+        let mut starts = Vec::with_capacity(files.len());
+        for (data_path, start) in &files {
+            let first = raw_region_start(
+                &region_of(data_path, *start, detached, &header, byte_skip),
+                per_file,
+                header.scalar_type,
+            )
+            .map_err(&err)?;
+            starts.push((data_path.clone(), first));
+        }
+        let file = VoxelFile::open(&starts, header.dims, header.scalar_type, endian).map_err(&err)?;
+        finish_out_of_core(path, header.dims, header.spacing, file, header.placement)?
+    } else {
+        let mut bytes = Vec::new();
+        let mut endian_out = endian;
+        for (data_path, start) in &files {
+            let (chunk, e) = read_region(
+                &region_of(data_path, *start, detached, &header, byte_skip),
+                per_file,
+                header.scalar_type,
+                endian,
+            )
+            .map_err(&err)?;
+            endian_out = e;
+            if bytes.is_empty() {
+                bytes = chunk;
+            } else {
+                bytes.extend_from_slice(&chunk);
+            }
+        }
+        let (data, notes) = decode(bytes, header.scalar_type, endian_out, header.dims).map_err(&err)?;
+        (finish(path, header.dims, header.spacing, data, header.placement)?, notes)
+    };
     notes.extend(header.notes.iter().cloned());
     let mut all_files: Vec<&Path> = vec![path];
     if detached {
@@ -663,7 +708,7 @@ pub fn load(path: &Path) -> Result<(Volume, VolumeInfo)> {
         value_range: volume.value_range(),
         data_bytes: header.data_bytes(),
         file_bytes: files_len(&all_files),
-        memory_bytes: volume.size_bytes(),
+        memory_bytes: if volume.is_out_of_core() { 0 } else { volume.size_bytes() },
         notes,
     };
     Ok((volume, info))

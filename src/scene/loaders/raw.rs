@@ -3,9 +3,10 @@
 use std::path::Path;
 
 use super::common::{
-    check_spacing, decode, expected_bytes, file_error, files_len, finish, read_region, ByteSkip, Encoding, Endian,
-    Region, ScalarType,
+    check_spacing, decode, expected_bytes, file_error, files_len, finish, finish_out_of_core, raw_region_start,
+    read_region, ByteSkip, Encoding, Endian, Region, ScalarType,
 };
+use super::out_of_core::{OutOfCore, VoxelFile};
 use super::{FileFormat, VolumeInfo};
 use crate::error::Result;
 use crate::scene::volume::Volume;
@@ -38,8 +39,18 @@ pub fn load_raw(
     load_raw_with_info(path, &layout).map(|(volume, _)| volume)
 }
 
-/// Loads a headerless file described by `layout`, and reports what it held.
+/// Loads a headerless file described by `layout`, and reports what it held; out of core where
+/// the host could not hold it ([`OutOfCore::Auto`]).
 pub fn load_raw_with_info(path: impl AsRef<Path>, layout: &RawLayout) -> Result<(Volume, VolumeInfo)> {
+    load_raw_with_options(path, layout, OutOfCore::Auto)
+}
+
+/// [`load_raw_with_info`] with the voxels left in the file as `out_of_core` says.
+pub fn load_raw_with_options(
+    path: impl AsRef<Path>,
+    layout: &RawLayout,
+    out_of_core: OutOfCore,
+) -> Result<(Volume, VolumeInfo)> {
     let path = path.as_ref();
     let err = file_error(path);
     let data_bytes = expected_bytes(layout.dims, layout.scalar_type).map_err(&err)?;
@@ -56,9 +67,17 @@ pub fn load_raw_with_info(path: impl AsRef<Path>, layout: &RawLayout) -> Result<
         compressed_len: None,
     };
     let voxels = layout.dims.iter().map(|&d| d as u64).product::<u64>();
-    let (bytes, endian) = read_region(&region, voxels, layout.scalar_type, layout.endian).map_err(&err)?;
-    let (data, notes) = decode(bytes, layout.scalar_type, endian, layout.dims).map_err(&err)?;
-    let volume = finish(path, layout.dims, layout.spacing, data, Default::default())?;
+    let memory_bytes = voxels * layout.scalar_type.stored_type().size_bytes() as u64;
+    let (volume, notes) = if out_of_core.reads_from_file(memory_bytes) {
+        let start = raw_region_start(&region, voxels, layout.scalar_type).map_err(&err)?;
+        let file = VoxelFile::open(&[(path.to_path_buf(), start)], layout.dims, layout.scalar_type, layout.endian)
+            .map_err(&err)?;
+        finish_out_of_core(path, layout.dims, layout.spacing, file, Default::default())?
+    } else {
+        let (bytes, endian) = read_region(&region, voxels, layout.scalar_type, layout.endian).map_err(&err)?;
+        let (data, notes) = decode(bytes, layout.scalar_type, endian, layout.dims).map_err(&err)?;
+        (finish(path, layout.dims, layout.spacing, data, Default::default())?, notes)
+    };
     let info = VolumeInfo {
         path: path.to_path_buf(),
         format: FileFormat::Raw,
@@ -73,7 +92,7 @@ pub fn load_raw_with_info(path: impl AsRef<Path>, layout: &RawLayout) -> Result<
         value_range: volume.value_range(),
         data_bytes,
         file_bytes: files_len(&[path]),
-        memory_bytes: volume.size_bytes(),
+        memory_bytes: if volume.is_out_of_core() { 0 } else { volume.size_bytes() },
         notes,
     };
     Ok((volume, info))
