@@ -98,7 +98,9 @@ fn out_of_core_volumes_render_the_images_of_the_same_volume_in_memory() {
 
     let mut renderer = Renderer::new(&ctx).unwrap();
     let camera = Camera::orbit(DVec3::ZERO, 5.0, 30.0, 25.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 35.0 });
-    let base = RenderSettings { lut_resolution: 256, ..RenderSettings::default() };
+    // Streamed atlases and out-of-core volumes have no neighbour-packed copy: every image here
+    // weights in f32 (the manual filter), the in-memory references too.
+    let base = RenderSettings { lut_resolution: 256, filtering: Filtering::Manual, ..RenderSettings::default() };
     let cases = [
         ("emission-absorption", base.clone()),
         ("shading", RenderSettings { shading: Some(Shading::default()), ..base.clone() }),
@@ -117,15 +119,7 @@ fn out_of_core_volumes_render_the_images_of_the_same_volume_in_memory() {
                 let a = renderer.render(&path, &streamed_memory, &camera, settings, 40, 32).unwrap();
                 let b = renderer.render(&path, &streamed_file, &camera, settings, 40, 32).unwrap();
                 assert_eq!(max_difference(&a, &b), 0.0, "{name}, {path:?}: streamed from the file differs");
-                // A streamed atlas has no neighbour-packed copy: its frames weight in f32 as
-                // the manual filter does.
-                let manual = RenderSettings { filtering: Filtering::Manual, ..settings.clone() };
-                let resident_manual = renderer.render(&path, &memory_bricked, &camera, &manual, 40, 32).unwrap();
-                assert_eq!(
-                    max_difference(&resident_manual, &b),
-                    0.0,
-                    "{name}, {path:?}: streamed differs from resident"
-                );
+                assert_eq!(max_difference(&reference, &b), 0.0, "{name}, {path:?}: streamed differs from resident");
                 compared += 2;
             }
             compared += 1;
@@ -169,7 +163,7 @@ fn a_flipped_nrrd_is_read_reversed_from_its_file_as_it_is_reversed_in_memory() {
     let mut renderer = Renderer::new(&ctx).unwrap();
     let camera =
         Camera::orbit(DVec3::ZERO, 6.0, -40.0, 15.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 35.0 });
-    let settings = RenderSettings { lut_resolution: 256, ..RenderSettings::default() };
+    let settings = RenderSettings { lut_resolution: 256, filtering: Filtering::Manual, ..RenderSettings::default() };
     let reference = renderer.render(&RenderPath::RayCast, &a, &camera, &settings, 32, 32).unwrap();
     let out = renderer.render(&RenderPath::RayCast, &b, &camera, &settings, 32, 32).unwrap();
     assert!(reference.pixels.iter().any(|p| p[0] > 0.01));

@@ -385,11 +385,7 @@ pub fn brick_texels(
     brick_source(&SliceTexels { texels, dims, texel_bytes }, brick_size, max_dimension, budget, reason)
 }
 
-/// Splits the volume `source` reads into bricks of `brick_size` voxels: classifies each brick,
-/// arranges the atlas within `max_dimension` texels per side, checks it against `budget` bytes
-/// (the page table included), then copies the resident slots' texels. The source is read one
-/// row of bricks at a time (twice when every brick is resident), so the host holds the atlas
-/// and one row, never the whole volume.
+/// [`brick_plan`], then the atlas in memory ([`write_atlas`]).
 pub fn brick_source(
     source: &dyn TexelSource,
     brick_size: u32,
@@ -397,6 +393,63 @@ pub fn brick_source(
     budget: u64,
     reason: BrickReason,
 ) -> Result<BrickedTexels> {
+    let plan = brick_plan(source, brick_size, max_dimension, budget, reason)?;
+    let [ax, ay, _] = plan.layout.atlas_dims().map(|d| d as usize);
+    let texel_bytes = plan.layout.texel_bytes as usize;
+    let mut atlas = vec![0u8; plan.layout.atlas_bytes() as usize];
+    write_atlas(source, &plan, &mut |origin, size, texels| {
+        copy_rows_into(&mut atlas, (ax, ay, texel_bytes), origin, size, texels);
+        Ok(())
+    })?;
+    Ok(BrickedTexels { layout: plan.layout, atlas, page_table: plan.page_table, constant_slot: plan.constant_slot })
+}
+
+/// Copies a region of whole atlas rows (first texel `origin`, extent `size`, x spanning the
+/// atlas's `ax` texels) into the atlas bytes of `ax` x `ay` texels of `texel_bytes`: each plane
+/// of the region is one contiguous run.
+pub fn copy_rows_into(
+    atlas: &mut [u8],
+    (ax, ay, texel_bytes): (usize, usize, usize),
+    origin: [u32; 3],
+    size: [u32; 3],
+    texels: &[u8],
+) {
+    let [_, y0, z0] = origin.map(|c| c as usize);
+    let [_, sy, sz] = size.map(|c| c as usize);
+    let run = ax * sy * texel_bytes;
+    for z in 0..sz {
+        let at = (ax * (y0 + ay * (z0 + z))) * texel_bytes;
+        atlas[at..at + run].copy_from_slice(&texels[z * run..(z + 1) * run]);
+    }
+}
+
+/// A bricked volume before its atlas is written: the layout, the page table, each brick's slot
+/// and each constant slot's value.
+#[derive(Debug, Clone)]
+pub struct BrickPlan {
+    /// Where everything is.
+    pub layout: BrickLayout,
+    /// Per brick (x fastest), RGBA32I (see [`BrickedTexels::page_table`]).
+    pub page_table: Vec<u8>,
+    /// Per brick, the slot of its constant value; −1 for bricks with varying values.
+    pub constant_slot: Vec<i32>,
+    /// Per brick, its slot in the atlas; −1 where it is streamed in.
+    slot_of: Vec<i32>,
+    /// Per constant slot, its texel value.
+    constant_values: Vec<Vec<u8>>,
+}
+
+/// Splits the volume `source` reads into bricks of `brick_size` voxels: classifies each brick
+/// (reading the source one row of bricks at a time), arranges the atlas within `max_dimension`
+/// texels per side, checks it against `budget` bytes (the page table included) and assigns
+/// the slots; [`write_atlas`] then writes the texels.
+pub fn brick_plan(
+    source: &dyn TexelSource,
+    brick_size: u32,
+    max_dimension: u32,
+    budget: u64,
+    reason: BrickReason,
+) -> Result<BrickPlan> {
     let dims = source.dims();
     let texel_bytes = source.texel_bytes();
     if brick_size < MIN_BRICK_SIZE {
@@ -504,20 +557,18 @@ pub fn brick_source(
         }
     };
 
-    // Pass 2: copy each resident slot once (only the constant ones when streamed), and write
-    // the page table.
-    let [ax, ay, _] = layout.atlas_dims().map(|d| d as usize);
-    let [sx, sy, _] = layout.atlas_slots.map(|s| s as usize);
-    let slot_origin = |s: usize| (s % sx) * side + ax * ((s / sx) % sy * side + ay * (s / (sx * sy) * side));
-    let mut atlas = vec![0u8; layout.atlas_bytes() as usize];
-    let mut written = vec![false; slots as usize];
+    // The slots: the constant ones first, one per value; then one per varying brick, in brick
+    // order (none when streamed: frames upload those).
+    let mut constant_values = vec![Vec::new(); n_constant as usize];
+    for (value, &slot) in &constant_slots {
+        constant_values[slot as usize] = value.to_vec();
+    }
+    let mut slot_of = Vec::with_capacity(constant_slot.len());
     let mut page_table = Vec::with_capacity(layout.page_table_bytes() as usize);
     let mut next_varying = n_constant;
     let mut brick = 0usize;
     for bz in 0..grid[2] {
         for by in 0..grid[1] {
-            // Read when the row has a varying brick to copy.
-            let mut texels: Option<TexelBox> = None;
             for bx in 0..grid[0] {
                 let slot = match constant_slot[brick] {
                     -1 if layout.streamed => None,
@@ -527,33 +578,79 @@ pub fn brick_source(
                     }
                     c => Some(c as u32),
                 };
-                let value = constant_value[brick].as_deref();
                 brick += 1;
-                let Some(slot) = slot else {
-                    let mut entry = page_entry([bx, by, bz], 0, &layout);
+                slot_of.push(slot.map_or(-1, |s| s as i32));
+                let mut entry = page_entry([bx, by, bz], slot.unwrap_or(0), &layout);
+                if slot.is_none() {
                     entry[12..].copy_from_slice(&(-1i32).to_ne_bytes());
-                    page_table.extend_from_slice(&entry);
-                    continue;
-                };
-                page_table.extend_from_slice(&page_entry([bx, by, bz], slot, &layout));
-                if std::mem::replace(&mut written[slot as usize], true) {
-                    continue;
                 }
-                let origin = slot_origin(slot as usize);
-                if let Some(v) = value {
-                    fill_slot(&mut atlas, origin, (ax, ax * ay), side, v);
-                    continue;
-                }
-                if texels.is_none() {
-                    texels = Some(row_box(by as usize, bz as usize)?);
-                }
-                if let Some(t) = &texels {
-                    write_slot(t, brick_size, [bx, by, bz], &mut atlas, origin, (ax, ax * ay));
-                }
+                page_table.extend_from_slice(&entry);
             }
         }
     }
-    Ok(BrickedTexels { layout, atlas, page_table, constant_slot })
+    Ok(BrickPlan { layout, page_table, constant_slot, slot_of, constant_values })
+}
+
+/// The sink [`write_atlas`] writes to: a box of the atlas (first texel, extent) and its texels,
+/// x fastest.
+pub type AtlasSink<'a> = dyn FnMut([u32; 3], [u32; 3], &[u8]) -> Result<()> + 'a;
+
+/// Writes the resident slots of `plan` one row of slots at a time (the whole atlas width, one
+/// slot high and deep), reading `source` one row of bricks at a time: the host holds one row of
+/// each, never the atlas or the volume. Rows without a resident slot are not written (a streamed
+/// atlas's texels there are written by the frames before they are sampled).
+pub fn write_atlas(source: &dyn TexelSource, plan: &BrickPlan, sink: &mut AtlasSink<'_>) -> Result<()> {
+    let layout = &plan.layout;
+    let side = layout.slot_side() as usize;
+    let b = layout.brick_size as usize;
+    let texel_bytes = layout.texel_bytes as usize;
+    let [sx, sy, sz] = layout.atlas_slots.map(|s| s as usize);
+    let [ax, _, _] = layout.atlas_dims().map(|d| d as usize);
+    let [gx, gy, _] = layout.grid.map(|g| g as usize);
+    let n_constant = layout.constant_slots as usize;
+    // The brick in each varying slot.
+    let mut brick_in = vec![usize::MAX; layout.slots as usize];
+    for (brick, &slot) in plan.slot_of.iter().enumerate() {
+        if slot >= n_constant as i32 {
+            brick_in[slot as usize] = brick;
+        }
+    }
+    let mut row_of_bricks: Option<((usize, usize), TexelBox)> = None;
+    let mut texels = vec![0u8; ax * side * side * texel_bytes];
+    for kz in 0..sz {
+        for ky in 0..sy {
+            let first = (ky + sy * kz) * sx;
+            let slots = first..(first + sx).min(layout.slots as usize);
+            if slots.clone().all(|s| s >= n_constant && brick_in[s] == usize::MAX) {
+                continue;
+            }
+            texels.fill(0);
+            for s in slots {
+                let origin = (s - first) * side;
+                if s < n_constant {
+                    fill_slot(&mut texels, origin, (ax, ax * side), side, &plan.constant_values[s]);
+                    continue;
+                }
+                let brick = brick_in[s];
+                if brick == usize::MAX {
+                    continue;
+                }
+                let at = [brick % gx, (brick / gx) % gy, brick / (gx * gy)];
+                let key = (at[1], at[2]);
+                if row_of_bricks.as_ref().is_none_or(|(k, _)| *k != key) {
+                    let origin = [0, (at[1] * b) as u32, (at[2] * b) as u32];
+                    let extent = [source.dims()[0], side as u32, side as u32];
+                    row_of_bricks = Some((key, TexelBox::read(source, origin, extent)?));
+                }
+                if let Some((_, row)) = &row_of_bricks {
+                    write_slot(row, layout.brick_size, at.map(|c| c as u32), &mut texels, origin, (ax, ax * side));
+                }
+            }
+            let (y, z) = ((ky * side) as u32, (kz * side) as u32);
+            sink([0, y, z], [ax as u32, side as u32, side as u32], &texels)?;
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -224,9 +224,10 @@ pub struct Renderer {
     /// Pass names of the last frame recorded with `record`, for `frame_stats`.
     last_passes: Vec<String>,
     last_trace: Option<FrameTrace>,
-    /// A streamed volume's frame: its page-table versions and the staging buffer of its bricks
-    /// (render/stream.rs), replaced by the next streamed frame.
-    stream_pages: Option<Image>,
+    /// A streamed volume's frame: its page-table versions (with their texels, so that a frame
+    /// with the same residency reuses the image instead of uploading it again) and the staging
+    /// buffer of its bricks (render/stream.rs), replaced by the next streamed frame.
+    stream_pages: Option<(Vec<u8>, vk::Extent3D, Image)>,
     stream_staging: Option<Buffer>,
 }
 
@@ -583,19 +584,25 @@ impl Renderer {
             Descriptor::Uniform { binding: feature_binding::FEATURE_PARAMS, buffer: target.features.handle() },
         ];
         if let Some(s) = &stream {
-            // This frame's page-table versions, and its bricks' texels for the uploads.
-            self.stream_pages = None;
+            // This frame's page-table versions (the last frame's image where they are the same:
+            // a still camera), and its bricks' texels for the uploads.
             let [gx, gy, gz] = resources.bricks().map_or([1; 3], |b| b.grid);
-            let (pages, _) = crate::vk::transfer::create_sampled_image(
-                &self.ctx,
-                vk::ImageType::TYPE_3D,
-                vk::Format::R32G32B32A32_SINT,
-                vk::Extent3D { width: gx, height: gy, depth: gz * s.versions },
-                vk::FormatFeatureFlags::empty(),
-                &s.page_versions,
-                "streamed page-table versions",
-            )?;
-            self.stream_pages = Some(pages);
+            let extent = vk::Extent3D { width: gx, height: gy, depth: gz * s.versions };
+            let same =
+                self.stream_pages.as_ref().is_some_and(|(bytes, e, _)| *e == extent && *bytes == s.page_versions);
+            if !same {
+                self.stream_pages = None;
+                let (pages, _) = crate::vk::transfer::create_sampled_image(
+                    &self.ctx,
+                    vk::ImageType::TYPE_3D,
+                    vk::Format::R32G32B32A32_SINT,
+                    extent,
+                    vk::FormatFeatureFlags::empty(),
+                    &s.page_versions,
+                    "streamed page-table versions",
+                )?;
+                self.stream_pages = Some((s.page_versions.clone(), extent, pages));
+            }
             if !s.staging.is_empty() {
                 if self.stream_staging.as_ref().is_none_or(|b| b.size() < s.staging.len() as u64) {
                     self.stream_staging = None;
@@ -613,7 +620,7 @@ impl Renderer {
         }
         if render_plan.bricked() {
             let page_table = match &stream {
-                Some(_) => self.stream_pages.as_ref(),
+                Some(_) => self.stream_pages.as_ref().map(|(_, _, image)| image),
                 None => resources.page_table(),
             };
             let page_table = page_table.ok_or_else(|| Error::Unsupported("brick page table".into()))?;
@@ -844,25 +851,8 @@ impl Renderer {
             &[(atlas, sampled, copy, Access::COMPUTE_SAMPLED_READ, Access::TRANSFER_WRITE)],
             &[],
         );
-        let extent = vk::Extent3D { width: side, height: side, depth: side };
-        let regions: Vec<vk::BufferImageCopy> = uploads
-            .iter()
-            .map(|u| {
-                let [x, y, z] = u.atlas_texel.map(|c| c as i32);
-                vk::BufferImageCopy::default()
-                    .buffer_offset(u.staging_offset)
-                    .buffer_row_length(side)
-                    .buffer_image_height(side)
-                    .image_subresource(vk::ImageSubresourceLayers {
-                        aspect_mask: vk::ImageAspectFlags::COLOR,
-                        mip_level: 0,
-                        base_array_layer: 0,
-                        layer_count: 1,
-                    })
-                    .image_offset(vk::Offset3D { x, y, z })
-                    .image_extent(extent)
-            })
-            .collect();
+        let regions: Vec<vk::BufferImageCopy> =
+            uploads.iter().map(|u| crate::vk::transfer::box_copy(u.staging_offset, u.atlas_texel, [side; 3])).collect();
         let bytes: u64 = uploads.len() as u64 * (side as u64).pow(3) * texel_bytes;
         rec.copy_buffer_to_image_regions(staging.handle(), atlas, &regions, bytes);
         rec.barrier(

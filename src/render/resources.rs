@@ -4,12 +4,13 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::render::bricks::{
-    brick_source, default_brick_size, BrickLayout, BrickReason, BrickedTexels, VolumeStorage, DEFAULT_BUDGET_FRACTION,
+    brick_plan, brick_source, default_brick_size, write_atlas, BrickLayout, BrickReason, BrickedTexels, VolumeStorage,
+    DEFAULT_BUDGET_FRACTION,
 };
 use crate::render::empty_space::{BrickGrid, BrickRanges};
 use crate::scene::{TransferFunction, Volume, VoxelData, VoxelType};
 use crate::vk::raw as vk;
-use crate::vk::transfer::{create_copy_target_image, create_sampled_image, TransferPath};
+use crate::vk::transfer::{create_image_by_regions, create_sampled_image, TransferPath};
 use crate::vk::{GpuContext, Image, Sampler};
 
 /// The Vulkan format a voxel type is stored in (each keeps its full precision).
@@ -291,19 +292,27 @@ impl SceneResources {
                 (image, path, None, None, volume.size_bytes(), volume.size_bytes())
             }
             Some((brick_size, reason)) => {
-                let bricked = brick_volume(ctx, volume, brick_size, budget, reason)?;
+                let max_dimension = ctx.device_info().limits.max_image_dimension3_d;
+                let source = VolumeTexels(volume);
+                let bricked =
+                    brick_plan(&source, brick_size, max_dimension, budget, reason).map_err(|e| named(e, volume))?;
                 let layout = bricked.layout.clone();
                 let [ax, ay, az] = layout.atlas_dims();
                 let extent = vk::Extent3D { width: ax, height: ay, depth: az };
                 let name = format!("brick atlas of `{}`", volume.name());
-                let (atlas, path) = if layout.streamed {
-                    // Frames copy bricks into it: optimal tiling, a copy target.
+                let (atlas, path) = if layout.streamed || volume.is_out_of_core() {
+                    // Written slot row by slot row through bounded staging: the host never holds
+                    // the atlas (nor, out of core, the volume). Optimal tiling, a copy target for
+                    // the bricks frames stream in.
                     let image =
-                        create_copy_target_image(ctx, vk::ImageType::TYPE_3D, format, extent, &bricked.atlas, &name)?;
+                        create_image_by_regions(ctx, (vk::ImageType::TYPE_3D, format, extent), &name, |sink| {
+                            write_atlas(&source, &bricked, sink)
+                        })?;
                     (image, TransferPath::Staged)
                 } else {
+                    let atlas = atlas_texels(&source, &bricked)?;
                     let empty = vk::FormatFeatureFlags::empty();
-                    create_sampled_image(ctx, vk::ImageType::TYPE_3D, format, extent, empty, &bricked.atlas, &name)?
+                    create_sampled_image(ctx, vk::ImageType::TYPE_3D, format, extent, empty, &atlas, &name)?
                 };
                 let [gx, gy, gz] = layout.grid;
                 // A streamed volume's page table changes within each frame: the renderer writes it.
@@ -343,8 +352,11 @@ impl SceneResources {
             brick_grid: std::sync::OnceLock::new(),
             stream_occupancy: std::sync::OnceLock::new(),
             packed_volume: std::sync::OnceLock::new(),
-            // No neighbour-packed copy of a streamed atlas: its slots change every frame.
-            packed_fits: stream.is_none() && packed_fits(ctx, volume, single_bytes, resident_bytes, budget),
+            // No neighbour-packed copy of a streamed atlas (its slots change every frame), nor of
+            // an out-of-core volume's (it would be built whole on the host, four times the atlas).
+            packed_fits: stream.is_none()
+                && !volume.is_out_of_core()
+                && packed_fits(ctx, volume, single_bytes, resident_bytes, budget),
             bricks,
             page_table,
             memory_budget: budget,
@@ -508,12 +520,29 @@ fn brick_volume(
     reason: BrickReason,
 ) -> Result<BrickedTexels> {
     let max_dimension = ctx.device_info().limits.max_image_dimension3_d;
-    brick_source(&VolumeTexels(volume), brick_size, max_dimension, budget, reason).map_err(|e| match e {
+    brick_source(&VolumeTexels(volume), brick_size, max_dimension, budget, reason).map_err(|e| named(e, volume))
+}
+
+/// The atlas of `plan` in memory.
+fn atlas_texels(source: &VolumeTexels<'_>, plan: &crate::render::bricks::BrickPlan) -> Result<Vec<u8>> {
+    let [ax, ay, _] = plan.layout.atlas_dims().map(|d| d as usize);
+    let texel_bytes = plan.layout.texel_bytes as usize;
+    let mut atlas = vec![0u8; plan.layout.atlas_bytes() as usize];
+    write_atlas(source, plan, &mut |origin, size, texels| {
+        crate::render::bricks::copy_rows_into(&mut atlas, (ax, ay, texel_bytes), origin, size, texels);
+        Ok(())
+    })?;
+    Ok(atlas)
+}
+
+/// A bricking error naming the volume.
+fn named(e: Error, volume: &Volume) -> Error {
+    match e {
         Error::TooLarge { what, asked, limit } => {
             Error::TooLarge { what: format!("{what} of `{}`", volume.name()), asked, limit }
         }
         other => other,
-    })
+    }
 }
 
 #[cfg(test)]

@@ -119,22 +119,7 @@ pub fn create_sampled_image(
     create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, None)
 }
 
-/// [`create_sampled_image`] on the staged path whatever the context prefers: an optimal-tiling
-/// image that copies can write later (a streamed volume's brick atlas).
-pub fn create_copy_target_image(
-    ctx: &Arc<GpuContext>,
-    image_type: vk::ImageType,
-    format: vk::Format,
-    extent: vk::Extent3D,
-    bytes: &[u8],
-    what: &str,
-) -> Result<Image> {
-    let features = vk::FormatFeatureFlags::TRANSFER_DST;
-    create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, Some(TransferPath::Staged))
-        .map(|(image, _)| image)
-}
-
-/// The two above: `path` forces a transfer path, else the context's choice for the format.
+/// [`create_sampled_image`]: `path` forces a transfer path, else the context's choice for the format.
 fn create_sampled_image_on(
     ctx: &Arc<GpuContext>,
     (image_type, format, extent): (vk::ImageType, vk::Format, vk::Extent3D),
@@ -233,6 +218,153 @@ fn create_sampled_image_on(
             )?;
             Ok((image, TransferPath::Staged))
         }
+    }
+}
+
+/// Staging bytes an upload by regions gathers before it submits their copies.
+const REGION_STAGING_BYTES: usize = 32 << 20;
+
+/// An optimal-tiling sampled image (a copy target for later copies too) filled region by
+/// region: `fill` hands its sink each region's first texel, extent and texels (x fastest), and
+/// the copies go out through a staging buffer of about [`REGION_STAGING_BYTES`], so the host
+/// never holds the whole image. Texels no region covers are undefined. Ends in
+/// SHADER_READ_ONLY_OPTIMAL.
+pub fn create_image_by_regions(
+    ctx: &Arc<GpuContext>,
+    (image_type, format, extent): (vk::ImageType, vk::Format, vk::Extent3D),
+    what: &str,
+    fill: impl FnOnce(&mut dyn FnMut([u32; 3], [u32; 3], &[u8]) -> Result<()>) -> Result<()>,
+) -> Result<Image> {
+    let needed = vk::FormatFeatureFlags::SAMPLED_IMAGE | vk::FormatFeatureFlags::TRANSFER_DST;
+    if !crate::vk::image::format_features(ctx, format, vk::ImageTiling::OPTIMAL).contains(needed) {
+        return Err(Error::Unsupported(format!("{what}: {format:?} with optimal tiling lacks {needed:?}")));
+    }
+    let texel = texel_size(format)?;
+    let desc = ImageDesc {
+        image_type,
+        format,
+        extent,
+        usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST | vk::ImageUsageFlags::TRANSFER_SRC,
+        tiling: vk::ImageTiling::OPTIMAL,
+        location: MemoryLocation::Device,
+    };
+    let image = Image::new(ctx, desc, what)?;
+    ctx.submit_setup(
+        || format!("upload of {what} by regions: layout"),
+        |rec| {
+            image_barrier(
+                rec,
+                "upload by regions: discard, then copy into",
+                image.handle(),
+                vk::ImageLayout::UNDEFINED,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                Access::NONE,
+                Access::TRANSFER_WRITE,
+            );
+            Ok(())
+        },
+    )?;
+    let mut uploader =
+        RegionUploader { ctx, image: image.handle(), what, staging: None, bytes: Vec::new(), regions: Vec::new() };
+    fill(&mut |origin, size, texels| {
+        let count = size.iter().map(|&s| s as usize).product::<usize>() * texel;
+        let inside = (0..3).all(|a| {
+            let limit = [extent.width, extent.height, extent.depth][a] as u64;
+            origin[a] as u64 + size[a] as u64 <= limit
+        });
+        if texels.len() != count || !inside {
+            return Err(Error::InvalidSettings(format!(
+                "{what}: region {origin:?} + {size:?} with {} bytes does not fit the image",
+                texels.len()
+            )));
+        }
+        uploader.add(origin, size, texels)
+    })?;
+    uploader.flush()?;
+    ctx.submit_setup(
+        || format!("upload of {what} by regions: to sampled"),
+        |rec| {
+            // Every copy before it on the queue is in this barrier's first scope.
+            image_barrier(
+                rec,
+                "upload by regions: copied image to sampled",
+                image.handle(),
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                Access::TRANSFER_WRITE,
+                Access::COMPUTE_SAMPLED_READ,
+            );
+            Ok(())
+        },
+    )?;
+    Ok(image)
+}
+
+/// The copy of a box of `size` texels at `origin` of a colour image from tightly packed texels
+/// (x fastest) at `buffer_offset`.
+pub fn box_copy(buffer_offset: u64, origin: [u32; 3], size: [u32; 3]) -> vk::BufferImageCopy {
+    let [x, y, z] = origin.map(|c| c as i32);
+    vk::BufferImageCopy::default()
+        .buffer_offset(buffer_offset)
+        .buffer_row_length(size[0])
+        .buffer_image_height(size[1])
+        .image_subresource(vk::ImageSubresourceLayers {
+            aspect_mask: vk::ImageAspectFlags::COLOR,
+            mip_level: 0,
+            base_array_layer: 0,
+            layer_count: 1,
+        })
+        .image_offset(vk::Offset3D { x, y, z })
+        .image_extent(vk::Extent3D { width: size[0], height: size[1], depth: size[2] })
+}
+
+/// The regions of [`create_image_by_regions`] gathered until their bytes reach the staging size.
+struct RegionUploader<'a> {
+    ctx: &'a Arc<GpuContext>,
+    image: vk::Image,
+    what: &'a str,
+    staging: Option<Buffer>,
+    bytes: Vec<u8>,
+    regions: Vec<vk::BufferImageCopy>,
+}
+
+impl RegionUploader<'_> {
+    fn add(&mut self, origin: [u32; 3], size: [u32; 3], texels: &[u8]) -> Result<()> {
+        // Copy offsets a multiple of 4 (and so of every texel size used) on any queue.
+        self.bytes.resize(self.bytes.len().next_multiple_of(4), 0);
+        self.regions.push(box_copy(self.bytes.len() as u64, origin, size));
+        self.bytes.extend_from_slice(texels);
+        if self.bytes.len() >= REGION_STAGING_BYTES {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Copies the gathered regions and waits for them, reusing the staging buffer.
+    fn flush(&mut self) -> Result<()> {
+        if self.regions.is_empty() {
+            return Ok(());
+        }
+        let len = self.bytes.len() as u64;
+        if self.staging.as_ref().is_none_or(|b| b.size() < len) {
+            self.staging = None;
+            let name = format!("staging buffer for {}", self.what);
+            self.staging =
+                Some(Buffer::new(self.ctx, len, vk::BufferUsageFlags::TRANSFER_SRC, MemoryLocation::Host, &name)?);
+        }
+        let staging = self.staging.as_mut().ok_or_else(|| Error::Unsupported("region staging".into()))?;
+        staging.write_bytes(&self.bytes)?;
+        let (buffer, image, regions) = (staging.handle(), self.image, &self.regions);
+        self.ctx.submit_setup(
+            || format!("upload of {} by regions: {} copies", self.what, regions.len()),
+            |rec| {
+                rec.copy_buffer_to_image_regions(buffer, image, regions, len);
+                Ok(())
+            },
+        )?;
+        self.bytes.clear();
+        self.regions.clear();
+        Ok(())
     }
 }
 
