@@ -1394,7 +1394,9 @@ fn run(cli: Cli) -> Result<()> {
                 )),
                 _ => anyhow::bail!("--resize-at takes FRAME WxH"),
             };
-            let args = viewer::ViewArgs { scene, width, height, frames, screenshot, orbit, resize_at, scale };
+            let g = &cli.global;
+            let storage = (g.out_of_core, g.memory_budget, g.brick_size);
+            let args = viewer::ViewArgs { scene, width, height, frames, screenshot, orbit, resize_at, scale, storage };
             viewer::run(args, context_options(&cli.global))
         }
         Some(Command::Info { file }) => {

@@ -50,6 +50,9 @@ pub struct ViewArgs {
     /// Render every frame at 1/N of the window's size per side, stretched (to measure the
     /// interactive resolution).
     pub scale: Option<u32>,
+    /// The command line's `--out-of-core`, `--memory-budget` and `--brick-size`, over the
+    /// scene's.
+    pub storage: (Option<vkdvr::scene::loaders::OutOfCore>, Option<u64>, Option<u32>),
 }
 
 /// Opens the window and runs until it is closed, or until the scripted frames are done.
@@ -62,7 +65,11 @@ pub fn run(args: ViewArgs, options: ContextOptions) -> Result<()> {
         }
         bail!("no display: neither DISPLAY nor WAYLAND_DISPLAY is set; the viewer needs a window (run it under `xvfb-run` for a virtual X server)");
     }
-    let mut scene = Scene::load(&args.scene).with_context(|| format!("loading {}", args.scene.display()))?;
+    let (out_of_core, memory_budget, brick_size) = args.storage;
+    let mut scene =
+        Scene::load_with(&args.scene, out_of_core).with_context(|| format!("loading {}", args.scene.display()))?;
+    scene.settings.memory_budget = memory_budget.or(scene.settings.memory_budget);
+    scene.settings.brick_size = brick_size.or(scene.settings.brick_size);
     if let Some(w) = args.width {
         scene.width = w;
     }
