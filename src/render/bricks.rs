@@ -271,18 +271,23 @@ impl TexelBox {
         })
     }
 
-    /// The texel of voxel (x, y, z), clamped to the volume (CLAMP_TO_EDGE), which must then
-    /// lie in the box.
-    fn texel(&self, x: usize, y: usize, z: usize) -> &[u8] {
+    /// The byte offset of voxel (x, y, z), clamped to the volume (CLAMP_TO_EDGE), which must
+    /// then lie in the box.
+    fn offset(&self, x: usize, y: usize, z: usize) -> usize {
         let c = [x, y, z];
         let [lx, ly, lz]: [usize; 3] = std::array::from_fn(|a| c[a].min(self.dims[a] - 1) - self.origin[a]);
-        let at = (lx + self.size[0] * (ly + self.size[1] * lz)) * self.texel_bytes;
+        (lx + self.size[0] * (ly + self.size[1] * lz)) * self.texel_bytes
+    }
+
+    /// The texel of voxel (x, y, z), clamped as [`TexelBox::offset`] says.
+    fn texel(&self, x: usize, y: usize, z: usize) -> &[u8] {
+        let at = self.offset(x, y, z);
         &self.texels[at..at + self.texel_bytes]
     }
 
     /// The texels of voxels x0..x1 of row (y, z) (x1 within the volume; y, z clamped).
     fn row(&self, x0: usize, x1: usize, y: usize, z: usize) -> &[u8] {
-        let start = self.texel(x0, y, z).as_ptr() as usize - self.texels.as_ptr() as usize;
+        let start = self.offset(x0, y, z);
         &self.texels[start..start + (x1 - x0) * self.texel_bytes]
     }
 }
