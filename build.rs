@@ -64,14 +64,19 @@ fn main() {
                 }
             }
         }
-        // `// vkdvr-variant-axis: SUFFIX DEFINE` doubles them: each build also with DEFINE, its
-        // name suffixed (for an interface change independent of the others, like bricking).
+        // `// vkdvr-variant-axis: SUFFIX DEFINE [REQUIRED]` doubles them: each build also with
+        // DEFINE, its name suffixed (for an interface change independent of the others, like
+        // bricking); with REQUIRED, only the builds that already define REQUIRED.
         for line in text.lines() {
             if let Some(rest) = line.trim().strip_prefix("// vkdvr-variant-axis:") {
                 let mut words = rest.split_whitespace();
                 if let (Some(suffix), Some(define)) = (words.next(), words.next()) {
+                    let required = words.next();
                     let doubled: Vec<(String, Option<String>)> = variants
                         .iter()
+                        .filter(|(_, d)| {
+                            required.is_none_or(|r| d.as_deref().is_some_and(|d| d.split(',').any(|x| x == r)))
+                        })
                         .map(|(s, d)| {
                             let defines = match d {
                                 Some(d) => format!("{d},{define}"),

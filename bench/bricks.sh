@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # What bricking costs: each scene in one image against bricks of each size (`vkdvr bench
 # --bricks`: both paths, one process, configurations interleaved in rounds, GPU timestamps).
-# Prints one Markdown table: GPU medians, the per-round ratio bricked / one image (median and
-# min-max), slots and constant bricks, resident bytes, and the host time to brick and upload.
+# Prints one Markdown table: GPU and wall medians, the per-round ratio bricked / one image (median
+# and min-max), slots and constant bricks, resident bytes, and the host time to brick and upload.
 #
 # BUDGET (bytes, or with K/M/G) gives the bricked configurations a memory budget: below their
-# atlas they stream (object-aligned slices only; the ray caster's rows say "refused").
+# atlas they stream (both paths; view-aligned slices' rows say "refused").
 #
 # Usage: bash bench/bricks.sh [SCENE...]   (RUNS, WARMUP, SIZES, BUDGET; default: the peer scenes)
 set -euo pipefail

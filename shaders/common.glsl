@@ -24,6 +24,7 @@
 #define BINDING_ACCUMULATOR_DEPTH 8
 // 9: features.glsl.
 #define BINDING_PAGE_TABLE 10
+#define BINDING_RAY_STATE 11
 
 // Specialization constant ids (src/render/params.rs: `SpecId`).
 #define SPEC_PERSPECTIVE 0
@@ -90,7 +91,8 @@ ivec3 brick_of(ivec3 voxel) {
 }
 
 // A streamed volume's page table holds one version per residency of the frame, stacked along z
-// (src/render/stream.rs); slice.glsl sets the first layer of its dispatch's version.
+// (src/render/stream.rs); slice.glsl and raycast.comp set the first layer of their dispatch's
+// version.
 int page_table_layer = 0;
 
 ivec3 atlas_offset(ivec3 voxel) {

@@ -4,6 +4,7 @@
 // vkdvr-variant: skipping EMPTY_SPACE_SKIPPING
 // vkdvr-variant: preintegrated_skipping PREINTEGRATED,EMPTY_SPACE_SKIPPING
 // vkdvr-variant-axis: bricked BRICKED_VOLUME
+// vkdvr-variant-axis: streamed RAY_STREAMED BRICKED_VOLUME
 //
 // The shape of the loop is the performance (docs/performance.md). Invocations run in lock-step
 // SIMD lanes: 8 per 256-bit vector on lavapipe, 32 per warp on NVIDIA. A lane group runs as
@@ -32,6 +33,35 @@ layout(set = 0, binding = BINDING_RESULT, rgba32f) uniform writeonly image2D res
 layout(std430, set = 0, binding = BINDING_SAMPLE_COUNTS) writeonly buffer SampleCounts {
     uint sample_counts[];
 };
+
+#ifdef RAY_STREAMED
+// A streamed volume (src/render/stream.rs): the frame is one dispatch per chunk of brick layers
+// along one axis, with only that chunk's bricks (and a margin) resident in the atlas. Each
+// dispatch marches the segments of its rays whose midpoints lie between the chunk's two planes;
+// a ray's state waits in `ray_states` for the next chunk along it. The segments, their order and
+// every operation on them are those of one dispatch over the whole volume, so the image is the
+// same to the bit. Mirrored by `RayChunkPushConstants` in src/render/raycast.rs.
+layout(push_constant) uniform RayChunkPushConstants {
+    vec4 planes;  // x, y: the chunk's low and high planes along the axis (world units)
+    uvec4 chunk;  // x: the axis; y: CHUNK_* flags; z: the page-table layer of its residency
+} pc;
+#define CHUNK_LOW_OPEN 1u   // the low plane is the volume's end: no segment lies before it
+#define CHUNK_HIGH_OPEN 2u  // the high plane is the volume's other end
+#define CHUNK_FIRST 4u      // the frame's first dispatch: every ray starts here
+#define CHUNK_LAST 8u       // the frame's last dispatch: every ray that is not done ends here
+
+// RayState between dispatches, in f32 and u32: stored and loaded exactly.
+struct StoredRay {
+    vec4 color_transmittance;
+    vec4 color_compensation_tau;
+    vec4 tau_compensation_projected_covered_previous_value;
+    vec4 previous_t_crossing_t_front_value;
+    uvec4 samples_done;
+};
+layout(std430, set = 0, binding = BINDING_RAY_STATE) buffer RayStates {
+    StoredRay ray_states[];
+};
+#endif
 
 // The pixel of an invocation: the 64 invocations of a workgroup cover an 8x8 tile in Morton
 // order, so any 8 consecutive ones form a 4x2 block and any 32 an 8x4 block.
@@ -108,6 +138,49 @@ struct RayState {
     bool done;              // isosurface crossing found, or early termination
 };
 
+RayState ray_start(int mode) {
+    RayState ray;
+    ray.acc = accumulation_start();
+    ray.samples = 0u;
+    ray.projected = mode == MODE_MINIMUM ? 3.0e38 : (mode == MODE_MAXIMUM ? -3.0e38 : 0.0);
+    ray.covered = 0.0;
+    ray.crossing_t = 0.0;
+    ray.previous_value = 0.0;
+    ray.previous_t = 0.0;
+    ray.front_value = 0.0;
+    ray.done = false;
+    return ray;
+}
+
+#ifdef RAY_STREAMED
+void store_ray(uint index, RayState ray) {
+    ray_states[index] = StoredRay(vec4(ray.acc.color, ray.acc.transmittance),
+                                  vec4(ray.acc.color_compensation, ray.acc.tau),
+                                  vec4(ray.acc.tau_compensation, ray.projected, ray.covered, ray.previous_value),
+                                  vec4(ray.previous_t, ray.crossing_t, ray.front_value, 0.0),
+                                  uvec4(ray.samples, ray.done ? 1u : 0u, 0u, 0u));
+}
+
+RayState load_ray(uint index) {
+    StoredRay s = ray_states[index];
+    RayState ray;
+    ray.acc.color = s.color_transmittance.rgb;
+    ray.acc.transmittance = s.color_transmittance.a;
+    ray.acc.color_compensation = s.color_compensation_tau.rgb;
+    ray.acc.tau = s.color_compensation_tau.a;
+    ray.acc.tau_compensation = s.tau_compensation_projected_covered_previous_value.x;
+    ray.projected = s.tau_compensation_projected_covered_previous_value.y;
+    ray.covered = s.tau_compensation_projected_covered_previous_value.z;
+    ray.previous_value = s.tau_compensation_projected_covered_previous_value.w;
+    ray.previous_t = s.previous_t_crossing_t_front_value.x;
+    ray.crossing_t = s.previous_t_crossing_t_front_value.y;
+    ray.front_value = s.previous_t_crossing_t_front_value.z;
+    ray.samples = s.samples_done.x;
+    ray.done = s.samples_done.y != 0u;
+    return ray;
+}
+#endif
+
 // Composites segment i. No branch depends on the lane's data except through selects, so the
 // loop around it stays in step across lanes.
 void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 origin, vec3 direction,
@@ -171,12 +244,47 @@ void march_run(inout RayState ray, int mode, inout uint i, uint end, uint segmen
                float t_enter, float t_exit, float step, float jitter) {
     for (; i < end && !ray.done; i += RAY_UNROLL) {
         [[unroll]] for (uint k = 0u; k < RAY_UNROLL; ++k) {
-            if (k == 0u || !ray.done) {
+#ifdef RAY_STREAMED
+            // A chunk's run ends exactly at its last segment: the next chunk marches the rest.
+            bool inside = i + k < end;
+#else
+            bool inside = true;
+#endif
+            if (k == 0u || (inside && !ray.done)) {
                 march_segment(ray, mode, i + k, segments, origin, direction, t_enter, t_exit, step, jitter);
             }
         }
     }
 }
+
+#ifdef RAY_STREAMED
+// How many of the ray's segments come before the plane `plane` along the chunk axis, in ray
+// order: a binary search over the midpoints march_segment uses (they do not decrease with the
+// index), so two chunks that share a plane split the segments exactly, each segment in one.
+// `open_end`: the plane is the volume's end on its side (`low_plane`: the low end).
+uint segments_before(float plane, bool open_end, bool low_plane, float o, float d, uint segments, float t_enter,
+                     float t_exit, float step, float jitter) {
+    // A ray parallel to the planes lies on one side of each: all its segments or none.
+    bool parallel = abs(d) < 1.0e-30;
+    bool forward = d >= 0.0 || parallel;
+    if (open_end) return low_plane == forward ? 0u : segments;
+    if (parallel) return o < plane ? segments : 0u;
+    float t_plane = (plane - o) / d;
+    uint lo = 0u;
+    uint hi = segments;
+    while (lo < hi) {
+        uint m = (lo + hi) >> 1u;
+        float a, b;
+        segment_bounds(m, segments, t_enter, t_exit, step, jitter, a, b);
+        if (0.5 * (a + b) < t_plane) {
+            lo = m + 1u;
+        } else {
+            hi = m;
+        }
+    }
+    return lo;
+}
+#endif
 
 void main() {
     uvec2 pixel = tile_pixel();
@@ -188,16 +296,18 @@ void main() {
     float t_min, t_enter, t_exit;
     camera_ray(pixel, origin, direction, t_min);
 
-    RayState ray;
-    ray.acc = accumulation_start();
-    ray.samples = 0u;
-    ray.projected = mode == MODE_MINIMUM ? 3.0e38 : (mode == MODE_MAXIMUM ? -3.0e38 : 0.0);
-    ray.covered = 0.0;
-    ray.crossing_t = 0.0;
-    ray.previous_value = 0.0;
-    ray.previous_t = 0.0;
-    ray.front_value = 0.0;
-    ray.done = false;
+#ifdef RAY_STREAMED
+    page_table_layer = int(pc.chunk.z);
+    uint ray_index = pixel.y * params.image.x + pixel.x;
+    bool first_chunk = (pc.chunk.y & CHUNK_FIRST) != 0u;
+    bool last_chunk = (pc.chunk.y & CHUNK_LAST) != 0u;
+    RayState ray = first_chunk ? ray_start(mode) : load_ray(ray_index);
+    // A ray done in an earlier chunk wrote its pixel there.
+    if (ray.done) return;
+#else
+    bool first_chunk = true;
+    RayState ray = ray_start(mode);
+#endif
     bool hit = intersect_volume_box(origin, direction, t_min, t_enter, t_exit);
     if (hit && (clip_plane_count() > 0 || crop_on())) {
         clip_interval(origin, direction, t_enter, t_exit);
@@ -207,8 +317,10 @@ void main() {
         float step = params.box_min.w;
         float jitter = jitter_on() ? jitter_offset(pixel, params.image.z) : 0.0;
         uint segments = uint(ceil((t_exit - t_enter) / step + jitter));
-        ray.previous_t = t_enter;
-        uint i = 0u;
+        if (first_chunk) ray.previous_t = t_enter;
+        // The segments to sample: [first, last).
+        uint first = 0u;
+        uint last = segments;
 #ifdef EMPTY_SPACE_SKIPPING
         if (skipping_on()) {
             // The ray in voxel units, for the walk over the brick grid.
@@ -221,9 +333,9 @@ void main() {
                                                      lessThan(abs(voxel_direction), vec3(1.0e-30)));
             // Tight entry: leap from the front over cubes of empty bricks to the first segment
             // whose midpoint may be occupied.
-            while (i < segments) {
+            while (first < segments) {
                 float a, b;
-                segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
+                segment_bounds(first, segments, t_enter, t_exit, step, jitter, a, b);
                 float cube_entry, cube_exit;
                 bool occupied = classify_bricks(voxel_origin + (0.5 * (a + b)) * voxel_direction, voxel_origin,
                                                 inverse_voxel_direction, cube_entry, cube_exit);
@@ -231,11 +343,10 @@ void main() {
                 // Every segment whose midpoint lies in the cube adds exactly nothing. Resume one
                 // segment before the first beyond it (f32 rounding), never before the next one.
                 float beyond = clamp(ceil((cube_exit - t_enter) / step + jitter - 0.5), 0.0, float(segments));
-                i = max(uint(max(beyond - 1.0, 0.0)), i + 1u);
+                first = max(uint(max(beyond - 1.0, 0.0)), first + 1u);
             }
             // Tight exit: the same from the back; `last` is one past the last segment to sample.
-            uint last = segments;
-            while (last > i) {
+            while (last > first) {
                 float a, b;
                 segment_bounds(last - 1u, segments, t_enter, t_exit, step, jitter, a, b);
                 float cube_entry, cube_exit;
@@ -250,24 +361,43 @@ void main() {
             // well (per lane, or when the whole group is empty) took up to 30 % fewer samples on
             // the shared volumes but ran 1.3-3.5x slower on lavapipe: lanes leaping at different
             // times wait for each other (docs/performance.md).
-#ifdef PREINTEGRATED
-            if (preintegration_on() && i < last) {
-                float a, b;
-                segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
-                ray.front_value = sample_volume(origin + a * direction);
-            }
-#endif
-            march_run(ray, mode, i, last, segments, origin, direction, t_enter, t_exit, step, jitter);
-        } else
-#endif
-        {
-#ifdef PREINTEGRATED
-            if (preintegration_on()) ray.front_value = sample_volume(origin + t_enter * direction);
-#endif
-            march_run(ray, mode, i, segments, segments, origin, direction, t_enter, t_exit, step, jitter);
         }
+#endif
+        // This dispatch's part of them: all, or those of its chunk.
+        uint start = first;
+        uint end = last;
+#ifdef RAY_STREAMED
+        {
+            uint axis = pc.chunk.x;
+            bool low_open = (pc.chunk.y & CHUNK_LOW_OPEN) != 0u;
+            bool high_open = (pc.chunk.y & CHUNK_HIGH_OPEN) != 0u;
+            float o = origin[axis];
+            float d = direction[axis];
+            uint below_low = segments_before(pc.planes.x, low_open, true, o, d, segments, t_enter, t_exit, step, jitter);
+            uint below_high =
+                segments_before(pc.planes.y, high_open, false, o, d, segments, t_enter, t_exit, step, jitter);
+            start = max(first, min(below_low, below_high));
+            end = min(last, max(below_low, below_high));
+        }
+#endif
+#ifdef PREINTEGRATED
+        // The front value of the ray's first segment; later chunks carry it in the state.
+        if (preintegration_on() && start == first && start < end) {
+            float a, b;
+            segment_bounds(first, segments, t_enter, t_exit, step, jitter, a, b);
+            ray.front_value = sample_volume(origin + a * direction);
+        }
+#endif
+        march_run(ray, mode, start, end, segments, origin, direction, t_enter, t_exit, step, jitter);
     }
 
+#ifdef RAY_STREAMED
+    if (!last_chunk) {
+        store_ray(ray_index, ray);
+        // A ray that goes on writes its pixel in a later chunk.
+        if (!ray.done) return;
+    }
+#endif
     vec4 result;
     if (mode == MODE_EMISSION_ABSORPTION) {
         result = composite_over_background(ray.acc);

@@ -508,8 +508,8 @@ fn median(values: &[f64]) -> f64 {
 }
 
 /// `vkdvr bench --bricks`: the scene in one image against bricks of each size, both paths,
-/// runs interleaved (one of each configuration per round), as Markdown rows: GPU medians, the
-/// per-round ratio bricked / one image (median, min–max), and what the bricks hold.
+/// runs interleaved (one of each configuration per round), as Markdown rows: GPU and wall
+/// medians, the per-round ratio bricked / one image (median, min–max), and what the bricks hold.
 fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, sizes: &[u32]) -> Result<()> {
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
@@ -533,23 +533,27 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
     }
     let mut renderer = Renderer::new(&ctx)?;
     println!(
-        "| scene | path | bricks | slots (constant bricks) | resident MiB | setup ms | GPU ms median | bricked / one image (median, min-max) |"
+        "| scene | path | bricks | slots (constant bricks) | resident MiB | setup ms | GPU ms median | wall ms median | bricked / one image, GPU (median, min-max) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for path in [scene_path(scene, false), scene_path(scene, true)] {
-        // Streamed volumes render only through object-aligned slices.
-        let runs_on = |r: &SceneResources| !(r.streamed() && matches!(path, RenderPath::RayCast));
+        // Streamed volumes do not render through view-aligned slices.
+        let view_aligned =
+            matches!(&path, RenderPath::Slices(s) if matches!(s.geometry, vkdvr::render::SliceGeometry::ViewAligned));
+        let runs_on = |r: &SceneResources| !(r.streamed() && view_aligned);
         for _ in 0..warmup {
             for (r, _) in configs.iter().filter(|(r, _)| runs_on(r)) {
                 render_path(&mut renderer, &path, r, scene)?;
             }
         }
         let mut gpu: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
+        let mut wall: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
         let mut images = vec![Vec::new(); configs.len()];
         for round in 0..runs {
             for (i, (r, _)) in configs.iter().enumerate().filter(|(_, (r, _))| runs_on(r)) {
                 let (out, _) = render_path(&mut renderer, &path, r, scene)?;
                 gpu[i].push(out.gpu_ns.context("bench --bricks needs GPU timestamps")? as f64 * 1e-6);
+                wall[i].push(out.wall.as_secs_f64() * 1e3);
                 if round == 0 {
                     images[i] = out.pixels;
                 }
@@ -566,7 +570,7 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
             };
             if gpu[i].is_empty() {
                 println!(
-                    "| {} | {name} | {bricks} | {slots} | - | {setup_ms:.0} | refused: streamed | - |",
+                    "| {} | {name} | {bricks} | {slots} | - | {setup_ms:.0} | refused: streamed | - | - |",
                     scene.name
                 );
                 continue;
@@ -579,10 +583,11 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
                 format!("{:.3} ({:.3}-{:.3}){}", p.median, p.min, p.max, if same { "" } else { "; image differs" })
             };
             println!(
-                "| {} | {name} | {bricks} | {slots} | {:.1} | {setup_ms:.0} | {:.1} | {ratio} |",
+                "| {} | {name} | {bricks} | {slots} | {:.1} | {setup_ms:.0} | {:.1} | {:.1} | {ratio} |",
                 scene.name,
                 r.resident_volume_bytes() as f64 / (1 << 20) as f64,
                 median(&gpu[i]),
+                median(&wall[i]),
             );
         }
     }

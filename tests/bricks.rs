@@ -369,17 +369,99 @@ fn a_volume_beyond_the_budget_streams_its_bricks_through_object_aligned_slices_t
 
     // What cannot stream says so, and what to do instead.
     let camera = orbit(35.0, 20.0);
-    let err = renderer.render(&RenderPath::RayCast, &streamed, &camera, &base, 8, 8).unwrap_err().to_string();
-    assert!(err.contains("is streamed") && err.contains("--path slice"), "{err}");
     let view = RenderPath::Slices(SliceSettings { geometry: SliceGeometry::ViewAligned, ..SliceSettings::default() });
     let err = renderer.render(&view, &streamed, &camera, &base, 8, 8).unwrap_err().to_string();
-    assert!(err.contains("view-aligned"), "{err}");
+    assert!(err.contains("view-aligned") && err.contains("--path ray"), "{err}");
     // An atlas too small for the layers of one slab.
     let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
     let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
     let err = renderer.render(&object_slices(SliceOrder::FrontToBack, 64), &small, &camera, &base, 8, 8);
     let err = err.unwrap_err().to_string();
     assert!(err.contains("one slab's layers") && err.contains("--memory-budget"), "{err}");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_streamed_volume_renders_through_the_ray_caster_chunk_by_chunk_to_the_same_image() {
+    let ctx = common::context();
+    let (volume, tf) = (field(), tf());
+    // Bricks of 5 (5 x 4 x 6) in an atlas of about 80 slots: a few layers at a time.
+    let slot = 6u64 * 6 * 6;
+    let storage = VolumeStorage { memory_budget: Some(80 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let streamed = SceneResources::with_storage(&ctx, &volume, &tf, 256, &storage).unwrap();
+    assert!(streamed.streamed(), "{}", streamed.bricks().unwrap().describe());
+    let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    // Streamed atlases are not neighbour-packed: the manual filter's image is the reference.
+    let mut cases: Vec<(&str, RenderSettings)> = cases()
+        .into_iter()
+        .map(|(name, settings)| (name, RenderSettings { filtering: Filtering::Manual, ..settings }))
+        .collect();
+    let base = cases[0].1.clone();
+    cases.push(("jitter", RenderSettings { jitter_seed: Some(7), ..base.clone() }));
+    // A step longer than a brick: the chunks' margins follow the step.
+    cases.push(("long step", RenderSettings { step: vkdvr::scene::StepSize::Voxels(3.0), ..base.clone() }));
+    // Views along x, y and z each way, one from inside the volume, one orthographic.
+    let cameras = [
+        orbit(80.0, 10.0),
+        orbit(-100.0, -15.0),
+        orbit(20.0, 75.0),
+        orbit(200.0, -70.0),
+        orbit(10.0, 5.0),
+        orbit(170.0, 20.0),
+        Camera::look_at(
+            DVec3::new(-0.05, -0.1, 0.1),
+            DVec3::new(0.3, 0.8, -1.0),
+            DVec3::Y,
+            Projection::Perspective { fov_y_degrees: 70.0 },
+        ),
+        Camera { projection: Projection::Orthographic { height: 2.5 }, ..orbit(-30.0, 25.0) },
+    ];
+    let (mut compared, mut worst, mut most_chunks) = (0, 0.0f64, 0);
+    for (name, settings) in &cases {
+        for (c, camera) in cameras.iter().enumerate() {
+            if c > 1 && c < 6 && !matches!(*name, "emission-absorption" | "shaded isosurface" | "jitter") {
+                continue;
+            }
+            let reference = render(&mut renderer, &RenderPath::RayCast, &single, camera, settings);
+            let out = render(&mut renderer, &RenderPath::RayCast, &streamed, camera, settings);
+            let d = max_difference(&reference, &out);
+            assert!(d <= 1e-6, "{name}, camera {c}: the streamed ray caster differs by {d}");
+            assert_eq!(out.samples, reference.samples, "{name}, camera {c}: samples differ");
+            assert!(out.plan.features_on().contains(&"streamed-volume"), "{name}");
+            let chunks = out.passes.iter().filter(|p| p.name.starts_with("ray march")).count();
+            assert!(chunks > 1, "{name}, camera {c}: {chunks} dispatch(es)");
+            worst = worst.max(d);
+            most_chunks = most_chunks.max(chunks);
+            compared += 1;
+        }
+    }
+    eprintln!("{compared} streamed ray-cast renders, largest difference {worst:e}, up to {most_chunks} chunks");
+
+    // A tighter atlas: chunks of one layer, on whichever axis their layers fit.
+    let narrow = VolumeStorage { memory_budget: Some(62 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let narrow = SceneResources::with_storage(&ctx, &volume, &tf, 256, &narrow).unwrap();
+    let mut fewest = usize::MAX;
+    for (name, settings) in
+        cases.iter().filter(|(n, _)| matches!(*n, "pre-integration" | "shaded isosurface" | "jitter"))
+    {
+        for (c, camera) in cameras.iter().enumerate() {
+            let reference = render(&mut renderer, &RenderPath::RayCast, &single, camera, settings);
+            let out = render(&mut renderer, &RenderPath::RayCast, &narrow, camera, settings);
+            let d = max_difference(&reference, &out);
+            assert!(d <= 1e-6, "{name}, camera {c}, narrow atlas: differs by {d}");
+            assert_eq!(out.samples, reference.samples, "{name}, camera {c}, narrow atlas");
+            fewest = fewest.min(out.passes.iter().filter(|p| p.name.starts_with("ray march")).count());
+        }
+    }
+    assert!(fewest >= 4, "the narrow atlas streamed in {fewest} chunks");
+
+    // An atlas too small for one chunk's layers says so.
+    let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
+    let camera = orbit(35.0, 20.0);
+    let err = renderer.render(&RenderPath::RayCast, &small, &camera, &base, 8, 8).unwrap_err().to_string();
+    assert!(err.contains("one chunk of brick layers") && err.contains("--memory-budget"), "{err}");
     common::assert_no_validation_messages(&ctx);
 }
 

@@ -115,14 +115,11 @@ fn out_of_core_volumes_render_the_images_of_the_same_volume_in_memory() {
             assert!(reference.pixels.iter().any(|p| p[0] > 0.01), "{name}: the reference image is empty");
             let out = renderer.render(&path, &resident, &camera, settings, 40, 32).unwrap();
             assert_eq!(max_difference(&reference, &out), 0.0, "{name}, {path:?}: resident out-of-core bricks differ");
-            if path != RenderPath::RayCast {
-                let a = renderer.render(&path, &streamed_memory, &camera, settings, 40, 32).unwrap();
-                let b = renderer.render(&path, &streamed_file, &camera, settings, 40, 32).unwrap();
-                assert_eq!(max_difference(&a, &b), 0.0, "{name}, {path:?}: streamed from the file differs");
-                assert_eq!(max_difference(&reference, &b), 0.0, "{name}, {path:?}: streamed differs from resident");
-                compared += 2;
-            }
-            compared += 1;
+            let a = renderer.render(&path, &streamed_memory, &camera, settings, 40, 32).unwrap();
+            let b = renderer.render(&path, &streamed_file, &camera, settings, 40, 32).unwrap();
+            assert_eq!(max_difference(&a, &b), 0.0, "{name}, {path:?}: streamed from the file differs");
+            assert_eq!(max_difference(&reference, &b), 0.0, "{name}, {path:?}: streamed differs from resident");
+            compared += 3;
         }
     }
     eprintln!("{compared} out-of-core renders equal to the volume in memory");

@@ -27,6 +27,8 @@ pub mod binding {
     pub const ACCUMULATOR_DEPTH: u32 = 8;
     /// `isampler3D page_table` of a bricked volume (render/bricks.rs).
     pub const PAGE_TABLE: u32 = 10;
+    /// `buffer RayStates`: a streamed ray caster's rays between its dispatches (raycast.comp).
+    pub const RAY_STATE: u32 = 11;
 }
 
 /// The bindings both paths' shaders have (common.glsl), with the optional pre-integration

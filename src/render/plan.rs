@@ -80,6 +80,9 @@ pub struct RenderPlan {
     pub unroll: u32,
     /// Voxels per side of the volume's bricks ([`crate::render::bricks`]); 0 for one image.
     pub volume_brick: u32,
+    /// The bricks are streamed into the atlas during the frame ([`crate::render::stream`]): the
+    /// ray caster marches one chunk of brick layers per dispatch, its rays' state kept between.
+    pub streamed: bool,
 }
 
 /// Loop iterations a ray may use in one shader invocation. Lavapipe (llvmpipe) ends every loop
@@ -188,6 +191,7 @@ impl RenderPlan {
                 leap_iterations(resources, empty_space_skipping),
             ),
             volume_brick,
+            streamed: resources.streamed(),
         }
     }
 
@@ -224,6 +228,7 @@ impl RenderPlan {
             ("manual-trilinear", self.manual_trilinear),
             ("packed-volume", self.packed_volume),
             ("bricked-volume", self.bricked()),
+            ("streamed-volume", self.streamed),
             ("perspective", self.perspective),
         ]
     }

@@ -6,7 +6,7 @@
 //! [`crate::render::Renderer`].
 
 use crate::error::{Error, Result};
-use crate::render::params::{feature_binding, shared_bindings};
+use crate::render::params::{binding, feature_binding, shared_bindings};
 use crate::render::plan::{leap_iterations, max_ray_segments, RenderPlan, LOOP_ITERATION_BUDGET, MAX_RAY_UNROLL};
 use crate::render::resources::SceneResources;
 use crate::scene::RenderSettings;
@@ -17,10 +17,11 @@ use crate::vk::{shaders, BindingKind, GpuContext};
 pub fn shader_for(plan: &RenderPlan) -> (&'static str, &'static [u8]) {
     let (table, skipping) = optional_bindings(plan);
     let name = format!(
-        "raycast{}{}{}.comp",
+        "raycast{}{}{}{}.comp",
         if table { "_preintegrated" } else { "" },
         if skipping { "_skipping" } else { "" },
-        if plan.bricked() { "_bricked" } else { "" }
+        if plan.bricked() { "_bricked" } else { "" },
+        if plan.bricked() && plan.streamed { "_streamed" } else { "" }
     );
     // build.rs builds every combination (raycast.comp's variant lines; a unit test checks).
     shaders::by_name(&name).unwrap_or(shaders::RAYCAST_COMP)
@@ -32,13 +33,55 @@ pub(crate) fn optional_bindings(plan: &RenderPlan) -> (bool, bool) {
 }
 
 /// Bindings of raycast.comp with the optional ones the build has.
-pub(crate) fn bindings(preintegrated: bool, skipping: bool, bricked: bool) -> Vec<(u32, BindingKind)> {
+pub(crate) fn bindings(preintegrated: bool, skipping: bool, bricked: bool, streamed: bool) -> Vec<(u32, BindingKind)> {
     let mut b = shared_bindings(preintegrated, bricked);
     if skipping {
         b.push((feature_binding::OCCUPANCY, BindingKind::SampledImage));
     }
+    if bricked && streamed {
+        b.push((binding::RAY_STATE, BindingKind::StorageBuffer));
+    }
     b
 }
+
+/// Push constants of one dispatch of a streamed ray caster: one chunk of brick layers
+/// (render/stream.rs). Mirrored by `RayChunkPushConstants` in raycast.comp; change both together.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayChunkPushConstants {
+    /// x, y: the chunk's low and high planes along its axis (world units).
+    pub planes: [f32; 4],
+    /// x: the axis; y: [`chunk_flags`]; z: the page-table layer of the chunk's residency.
+    pub chunk: [u32; 4],
+}
+
+const _: () = assert!(std::mem::size_of::<RayChunkPushConstants>() == 32);
+const _: () = assert!(std::mem::align_of::<RayChunkPushConstants>() == 4);
+
+/// `RayChunkPushConstants::chunk[1]` (raycast.comp `CHUNK_*`).
+pub mod chunk_flags {
+    /// The low plane is the volume's end: no segment lies before it.
+    pub const LOW_OPEN: u32 = 1;
+    /// The high plane is the volume's other end.
+    pub const HIGH_OPEN: u32 = 2;
+    /// The frame's first dispatch: every ray starts here.
+    pub const FIRST: u32 = 4;
+    /// The frame's last dispatch: every ray that is not done ends here.
+    pub const LAST: u32 = 8;
+}
+
+impl RayChunkPushConstants {
+    /// The bytes of the block.
+    pub fn as_bytes(&self) -> &[u8] {
+        // SAFETY: repr(C), only 4-byte scalars and no padding (the size assert above), so every
+        // byte is initialised.
+        unsafe { std::slice::from_raw_parts(self as *const Self as *const u8, std::mem::size_of::<Self>()) }
+    }
+}
+
+/// Bytes per pixel of a streamed ray caster's state between dispatches (raycast.comp
+/// `StoredRay`: four vec4 and a uvec4).
+pub(crate) const STORED_RAY_BYTES: u64 = 80;
 
 /// Refuses rays the device would cut short: on a driver with a loop-iteration limit
 /// (lavapipe), a ray of more than `unroll ·` [`LOOP_ITERATION_BUDGET`] segments would stop
@@ -76,10 +119,12 @@ mod tests {
         // The names shader_for and SliceVariant::shader ask for.
         for table in ["", "_preintegrated"] {
             for skipping in ["", "_skipping"] {
-                for bricked in ["", "_bricked"] {
+                for bricked in ["", "_bricked", "_bricked_streamed"] {
                     let name = format!("raycast{table}{skipping}{bricked}.comp");
                     assert!(shaders::by_name(&name).is_some(), "{name} is not built");
                 }
+                // Streaming is an axis of the bricked builds only.
+                assert!(shaders::by_name(&format!("raycast{table}{skipping}_streamed.comp")).is_none());
             }
         }
         for (stem, interfaces) in [

@@ -17,19 +17,19 @@ use crate::render::output::RenderOutput;
 use crate::render::params::{binding, feature_binding, render_params, TransmittanceUpdate, WORKGROUP_SIZE};
 use crate::render::plan::{ModeKind, RenderPlan};
 use crate::render::preintegration::{TableCache, TableKey};
-use crate::render::raycast;
+use crate::render::raycast::{self, chunk_flags, RayChunkPushConstants, STORED_RAY_BYTES};
 use crate::render::resources::SceneResources;
 use crate::render::slice::variant::Accumulators;
 use crate::render::slice::{
     check_accumulator_support, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants, SliceSettings, SliceVariant,
 };
-use crate::render::stream::{plan_stream, streaming_refusal, SlotUpload};
+use crate::render::stream::{plan_ray_stream, plan_stream, streaming_refusal, SlotUpload, StreamFrame};
 use crate::render::target::{RenderTarget, ResultImage, ResultUse};
 use crate::render::trace::{FrameTrace, PassTiming};
 use crate::scene::{Camera, RenderSettings};
 use crate::vk::frame::{check_target, record_blit_to_target};
 use crate::vk::raw as vk;
-use crate::vk::record::SetupWork;
+use crate::vk::record::{SetupWork, TraceCommand};
 use crate::vk::{
     clear_color_image, fill_buffer, group_count, storage_barrier, Access, Buffer, ComputePipeline, Descriptor,
     FrameCommands, GpuContext, Image, MemoryLocation, Recorder, TargetImage, TimestampQueries,
@@ -157,6 +157,10 @@ pub struct FrameStats {
     pub passes: Vec<PassTiming>,
 }
 
+/// Staging buffers a streamed frame cycles through: the host fills the next dispatch's bricks
+/// while the GPU runs the previous one.
+const STAGING_RING: usize = 2;
+
 /// Frame targets (and slice accumulators) a renderer keeps, by size.
 const CACHED_TARGETS: usize = 2;
 
@@ -173,12 +177,12 @@ struct Prepared {
     key: PipelineKey,
     /// The image is cleared to this first (pixels no dispatch reaches get the background).
     clear: Option<[f32; 4]>,
-    /// Group counts and push constants of each dispatch, in order.
-    dispatches: Vec<([u32; 3], Option<SlicePushConstants>)>,
+    /// The dispatches, in order.
+    dispatches: Vec<Dispatch>,
     /// Storage images the dispatches read and write between each other (slice accumulators).
     accumulators: Vec<vk::Image>,
-    /// A streamed volume's bricks uploaded before each dispatch (empty lists otherwise).
-    uploads: Vec<Vec<SlotUpload>>,
+    /// A streamed volume's frame: the bricks uploaded before each dispatch.
+    stream: Option<StreamFrame>,
     /// A streamed volume's atlas, the texels per side of its slots and the bytes per texel.
     stream_atlas: Option<(vk::Image, u32, u64)>,
 }
@@ -188,6 +192,39 @@ impl Prepared {
     /// output.
     fn timestamps(&self) -> u32 {
         2 + self.clear.is_some() as u32 + self.dispatches.len() as u32
+    }
+}
+
+/// One dispatch of a frame.
+struct Dispatch {
+    /// Its pass name (traces and timings).
+    name: String,
+    groups: [u32; 3],
+    /// Its push constants (none for an unstreamed ray caster).
+    push: Vec<u8>,
+}
+
+/// The timestamps of a frame being recorded, and the names of the passes they end.
+struct FrameStamps<'a> {
+    timestamps: Option<&'a TimestampQueries>,
+    passes: Vec<String>,
+}
+
+impl FrameStamps<'_> {
+    /// Ends pass `name` with a timestamp after `stage`.
+    fn stamp(&mut self, rec: &mut Recorder, name: String, stage: vk::PipelineStageFlags2) {
+        if let Some(ts) = self.timestamps {
+            self.passes.push(name);
+            ts.write(rec, stage, self.passes.len() as u32);
+        }
+    }
+}
+
+/// The debug label around a frame's commands.
+fn frame_label(prepared: &Prepared) -> &'static str {
+    match prepared.plan {
+        FramePlan::RayCast(_) => "vkdvr frame (ray casting)",
+        FramePlan::Slices { .. } => "vkdvr frame (slice compositing)",
     }
 }
 
@@ -228,7 +265,9 @@ pub struct Renderer {
     /// with the same residency reuses the image instead of uploading it again) and the staging
     /// buffer of its bricks (render/stream.rs), replaced by the next streamed frame.
     stream_pages: Option<(Vec<u8>, vk::Extent3D, Image)>,
-    stream_staging: Option<Buffer>,
+    stream_staging: Vec<Buffer>,
+    /// A streamed ray caster's rays between its dispatches, made on first use.
+    ray_states: Option<Buffer>,
 }
 
 impl Renderer {
@@ -248,7 +287,8 @@ impl Renderer {
             last_passes: Vec::new(),
             last_trace: None,
             stream_pages: None,
-            stream_staging: None,
+            stream_staging: Vec::new(),
+            ray_states: None,
         })
     }
 
@@ -332,8 +372,16 @@ impl Renderer {
         let frame = Frame { path, camera, settings, width, height };
         let (prepared, setup) = self.prepare_traced(resources, &frame, ResultUse::Readback)?;
         let ctx = self.ctx.clone();
-        let (names, commands) =
-            ctx.submit_and_wait_traced(self.tracing, |rec| self.record_prepared(rec, &prepared, &Output::Readback))?;
+        let (names, commands) = if prepared.stream.is_some() {
+            // The staging buffers leave the renderer while the frame fills them.
+            let mut staging = std::mem::take(&mut self.stream_staging);
+            let source = crate::render::resources::VolumeTexels(&resources.volume);
+            let streamed = self.record_streamed(&prepared, &mut staging, &source);
+            self.stream_staging = staging;
+            streamed?
+        } else {
+            ctx.submit_and_wait_traced(self.tracing, |rec| self.record_prepared(rec, &prepared, &Output::Readback))?
+        };
         let (passes, gpu_ns) = self.read_timings(&names, true)?;
         let trace = self.tracing.then(|| FrameTrace {
             path: path.name(),
@@ -394,7 +442,11 @@ impl Renderer {
         if resources.streamed() {
             // Its staging and page tables are rewritten every frame, which the host's frames
             // in flight could still be reading.
-            return Err(streaming_refusal(resources, "frames recorded into a host's command buffer"));
+            return Err(streaming_refusal(
+                resources,
+                "frames recorded into a host's command buffer",
+                "render it with Renderer::render (vkdvr render), which submits a streamed frame dispatch by dispatch",
+            ));
         }
         let (prepared, setup) = self.prepare_traced(resources, frame, ResultUse::Blit)?;
         let ctx = self.ctx.clone();
@@ -458,8 +510,12 @@ impl Renderer {
         let mut plan = self.plan(resources, frame)?;
         // A streamed volume: which bricks each dispatch uploads (render/stream.rs).
         let stream = match &mut plan {
-            FramePlan::RayCast(_) if resources.streamed() => {
-                return Err(streaming_refusal(resources, "the ray caster's rays"));
+            FramePlan::RayCast(p) if resources.streamed() => {
+                let max = self.ctx.device_info().limits.max_image_dimension3_d;
+                let empty_adds_nothing =
+                    matches!(p.mode, ModeKind::EmissionAbsorption | ModeKind::Additive) && p.preintegration.is_none();
+                let step = frame.settings.world_step(&resources.volume);
+                Some(plan_ray_stream(resources, frame.camera, step, max, empty_adds_nothing)?)
             }
             FramePlan::Slices { slabs, settings, variant } if resources.streamed() => {
                 let k = settings.slices_per_dispatch.min(slabs.slices.max(1));
@@ -504,9 +560,9 @@ impl Renderer {
                 PipelineKey::RayCast(p) => ComputePipeline::new(
                     &self.ctx,
                     raycast::shader_for(p),
-                    &raycast::bindings(table_binding, occupancy_binding, p.bricked()),
+                    &raycast::bindings(table_binding, occupancy_binding, p.bricked(), p.streamed),
                     &p.specialization(),
-                    0,
+                    if p.bricked() && p.streamed { std::mem::size_of::<RayChunkPushConstants>() as u32 } else { 0 },
                 )?,
                 PipelineKey::Slices(v) => ComputePipeline::new(
                     &self.ctx,
@@ -603,19 +659,20 @@ impl Renderer {
                 )?;
                 self.stream_pages = Some((s.page_versions.clone(), extent, pages));
             }
-            if !s.staging.is_empty() {
-                if self.stream_staging.as_ref().is_none_or(|b| b.size() < s.staging.len() as u64) {
-                    self.stream_staging = None;
-                    self.stream_staging = Some(Buffer::new(
+            // Two staging buffers of the largest dispatch's uploads: the host fills one while
+            // the GPU copies from the other (Renderer::record_streamed).
+            let bytes = s.max_staging_bytes();
+            if bytes > 0 && (self.stream_staging.len() < STAGING_RING || self.stream_staging[0].size() < bytes) {
+                self.stream_staging.clear();
+                for i in 0..STAGING_RING {
+                    self.stream_staging.push(Buffer::new(
                         &self.ctx,
-                        s.staging.len() as u64,
+                        bytes,
                         vk::BufferUsageFlags::TRANSFER_SRC,
                         MemoryLocation::Host,
-                        "streamed bricks (staging)",
+                        &format!("streamed bricks (staging {i})"),
                     )?);
                 }
-                let staging = self.stream_staging.as_mut().ok_or_else(|| Error::Unsupported("staging".into()))?;
-                staging.write_bytes(&s.staging)?;
             }
         }
         if render_plan.bricked() {
@@ -648,7 +705,58 @@ impl Renderer {
 
         let full_groups = [group_count(width, WORKGROUP_SIZE[0]), group_count(height, WORKGROUP_SIZE[1]), 1];
         let (clear, dispatches, accumulators) = match &plan {
-            FramePlan::RayCast(_) => (None, vec![(full_groups, None)], Vec::new()),
+            FramePlan::RayCast(_) => match &stream {
+                None => (
+                    None,
+                    vec![Dispatch { name: "ray march".into(), groups: full_groups, push: Vec::new() }],
+                    Vec::new(),
+                ),
+                Some(s) => {
+                    // One dispatch per chunk, the rays' state in a buffer between them.
+                    let bytes = width as u64 * height as u64 * STORED_RAY_BYTES;
+                    if self.ray_states.as_ref().is_none_or(|b| b.size() < bytes) {
+                        self.ray_states = None;
+                        self.ray_states = Some(Buffer::new(
+                            &self.ctx,
+                            bytes,
+                            vk::BufferUsageFlags::STORAGE_BUFFER,
+                            MemoryLocation::Device,
+                            "streamed rays' state",
+                        )?);
+                    }
+                    let states = self.ray_states.as_ref().ok_or_else(|| Error::Unsupported("ray states".into()))?;
+                    descriptors.push(Descriptor::Storage { binding: binding::RAY_STATE, buffer: states.handle() });
+                    let count = s.ray_chunks.len();
+                    let dispatches = s
+                        .ray_chunks
+                        .iter()
+                        .zip(&s.dispatches)
+                        .enumerate()
+                        .map(|(i, (chunk, (page_layer, _)))| {
+                            let flags = [
+                                (chunk.open[0], chunk_flags::LOW_OPEN),
+                                (chunk.open[1], chunk_flags::HIGH_OPEN),
+                                (i == 0, chunk_flags::FIRST),
+                                (i + 1 == count, chunk_flags::LAST),
+                            ]
+                            .iter()
+                            .filter(|(on, _)| *on)
+                            .fold(0, |f, (_, bit)| f | bit);
+                            let push = RayChunkPushConstants {
+                                planes: [chunk.planes[0], chunk.planes[1], 0.0, 0.0],
+                                chunk: [chunk.axis, flags, *page_layer, 0],
+                            };
+                            let axis = ["x", "y", "z"][chunk.axis as usize];
+                            Dispatch {
+                                name: format!("ray march, {axis} in [{}, {}]", chunk.planes[0], chunk.planes[1]),
+                                groups: full_groups,
+                                push: push.as_bytes().to_vec(),
+                            }
+                        })
+                        .collect();
+                    (None, dispatches, Vec::new())
+                }
+            },
             FramePlan::Slices { variant, slabs, settings } => {
                 let compensated = variant.compensation_image();
                 match self.accumulators.iter().position(|a| a.fits(width, height, settings.accumulator, compensated)) {
@@ -695,13 +803,18 @@ impl Renderer {
                 let dispatches = (0..slabs.dispatches)
                     .map(|d| {
                         let first = d * k;
+                        let steps = k.min(slabs.slices - first);
                         let push = SlicePushConstants {
                             plane_origin: [o.x as f32, o.y as f32, o.z as f32, slabs.thickness as f32],
                             plane_normal: [n.x as f32, n.y as f32, n.z as f32, slabs.segment_length as f32],
                             rect: [rect.x0, rect.y0, rect.x1, rect.y1],
-                            steps: [first, k.min(slabs.slices - first), slabs.slices, page_layer(d)],
+                            steps: [first, steps, slabs.slices, page_layer(d)],
                         };
-                        (groups, Some(push))
+                        Dispatch {
+                            name: format!("slabs {}..{}", first, first + steps),
+                            groups,
+                            push: push.as_bytes().to_vec(),
+                        }
                     })
                     .collect();
                 (clear, dispatches, images)
@@ -709,12 +822,12 @@ impl Renderer {
         };
         let pipeline = self.pipelines.get(&key).ok_or_else(|| Error::Unsupported("pipeline cache".into()))?;
         pipeline.write_descriptors(&descriptors);
-        let uploads = stream.map(|s| s.dispatches.into_iter().map(|(_, u)| u).collect()).unwrap_or_default();
+
         let stream_atlas = resources
             .streamed()
             .then(|| resources.bricks().map(|b| (resources.volume_image.handle(), b.slot_side(), b.texel_bytes)))
             .flatten();
-        let prepared = Prepared { plan, key, clear, dispatches, accumulators, uploads, stream_atlas };
+        let prepared = Prepared { plan, key, clear, dispatches, accumulators, stream, stream_atlas };
         if self.timestamps.as_ref().is_some_and(|ts| ts.count() < prepared.timestamps()) {
             self.timestamps = None;
             self.timestamps = TimestampQueries::new(&self.ctx, prepared.timestamps().next_power_of_two())?;
@@ -722,28 +835,98 @@ impl Renderer {
         Ok(prepared)
     }
 
-    /// Records a prepared frame: result and accumulators made writable, timestamps, optional
-    /// clear, the dispatches with a barrier between consecutive ones, the output. Returns the
-    /// names of the passes between consecutive timestamps (timestamp `i + 1` ends pass `i`).
+    /// Records a prepared frame in one command buffer: result and accumulators made writable,
+    /// timestamps, optional clear, the dispatches with a barrier between consecutive ones, the
+    /// output. Returns the names of the passes between consecutive timestamps (timestamp `i + 1`
+    /// ends pass `i`). Streamed frames are recorded by [`Renderer::record_streamed`].
     fn record_prepared(&self, rec: &mut Recorder, prepared: &Prepared, output: &Output) -> Result<Vec<String>> {
+        if prepared.stream.is_some() {
+            return Err(Error::Unsupported("a streamed frame recorded in one command buffer".into()));
+        }
+        let mut stamps = self.frame_stamps(prepared);
+        rec.begin_pass(frame_label(prepared));
+        self.record_head(rec, prepared, &mut stamps)?;
+        for i in 0..prepared.dispatches.len() {
+            self.record_dispatch(rec, prepared, i, i == 0, None, &mut stamps)?;
+        }
+        self.record_output(rec, prepared, output, &mut stamps)?;
+        rec.end_pass();
+        Ok(stamps.passes)
+    }
+
+    /// Submits a streamed frame as one command buffer per dispatch, each with the bricks it
+    /// uploads: the host reads dispatch i + 1's bricks into one staging buffer while the GPU
+    /// copies dispatch i's from the other and renders (two buffers of the largest dispatch's
+    /// uploads, so the host never holds a frame's bricks). Returns the pass names and the
+    /// commands' trace.
+    fn record_streamed(
+        &self,
+        prepared: &Prepared,
+        staging: &mut [Buffer],
+        source: &dyn crate::render::bricks::TexelSource,
+    ) -> Result<(Vec<String>, Vec<TraceCommand>)> {
+        let stream = prepared.stream.as_ref().ok_or_else(|| Error::Unsupported("streamed frame".into()))?;
+        let mut chain = self.ctx.submission_chain(self.tracing)?;
+        let mut stamps = self.frame_stamps(prepared);
+        let label = frame_label(prepared);
+        let count = prepared.dispatches.len();
+        if count == 0 {
+            chain.submit(|rec| {
+                rec.begin_pass(label);
+                self.record_head(rec, prepared, &mut stamps)?;
+                self.record_output(rec, prepared, &Output::Readback, &mut stamps)?;
+                rec.end_pass();
+                Ok(())
+            })?;
+        }
+        let ring = staging.len();
+        for i in 0..count {
+            let uploads = if stream.staging_bytes(i) > 0 {
+                let buffer = i % ring.max(1);
+                if i >= ring {
+                    // Dispatch i - ring copied from this buffer last (one submission each).
+                    chain.wait(i - ring)?;
+                }
+                let b = staging.get_mut(buffer).ok_or_else(|| Error::Unsupported("stream staging".into()))?;
+                let copies = b.write_with(|bytes| stream.write_uploads(i, source, bytes))?;
+                Some((buffer, copies))
+            } else {
+                None
+            };
+            chain.submit(|rec| {
+                rec.begin_pass(&format!("{label}, dispatch {} of {count}", i + 1));
+                if i == 0 {
+                    self.record_head(rec, prepared, &mut stamps)?;
+                }
+                let uploads = uploads.as_ref().map(|(b, copies)| (&staging[*b], &copies[..]));
+                // Each command buffer binds the pipeline anew.
+                self.record_dispatch(rec, prepared, i, true, uploads, &mut stamps)?;
+                if i + 1 == count {
+                    self.record_output(rec, prepared, &Output::Readback, &mut stamps)?;
+                }
+                rec.end_pass();
+                Ok(())
+            })?;
+        }
+        let commands = chain.finish()?;
+        Ok((stamps.passes, commands))
+    }
+
+    /// The timestamps a frame writes, if the pool is large enough.
+    fn frame_stamps(&self, prepared: &Prepared) -> FrameStamps<'_> {
+        FrameStamps {
+            timestamps: self.timestamps.as_ref().filter(|ts| ts.count() >= prepared.timestamps()),
+            passes: Vec::new(),
+        }
+    }
+
+    /// The start of a frame: timestamps reset, the previous frame's images discarded, the clear.
+    fn record_head(&self, rec: &mut Recorder, prepared: &Prepared, stamps: &mut FrameStamps) -> Result<()> {
         let missing = || Error::Unsupported("renderer resources".into());
         let target = self.targets.last().ok_or_else(missing)?;
-        let pipeline = self.pipelines.get(&prepared.key).ok_or_else(missing)?;
         let result = target.result.image().handle();
         let counts = target.sample_counts.buffer().handle();
-        let timestamps = self.timestamps.as_ref().filter(|ts| ts.count() >= prepared.timestamps());
-        let mut passes = Vec::new();
-        let mut stamp = |rec: &mut Recorder, name: String, stage: vk::PipelineStageFlags2| {
-            if let Some(ts) = timestamps {
-                passes.push(name);
-                ts.write(rec, stage, passes.len() as u32);
-            }
-        };
-        rec.begin_pass(match prepared.plan {
-            FramePlan::RayCast(_) => "vkdvr frame (ray casting)",
-            FramePlan::Slices { .. } => "vkdvr frame (slice compositing)",
-        });
-        if let Some(ts) = timestamps {
+        if let Some(ts) = stamps.timestamps {
             ts.reset(rec);
             ts.write(rec, vk::PipelineStageFlags2::NONE, 0);
         }
@@ -781,16 +964,60 @@ impl Renderer {
                 );
             }
             rec.end_pass();
-            stamp(rec, "clear".into(), vk::PipelineStageFlags2::CLEAR);
+            stamps.stamp(rec, "clear".into(), vk::PipelineStageFlags2::CLEAR);
         }
-        let local_size = [WORKGROUP_SIZE[0], WORKGROUP_SIZE[1], 1];
-        for (i, (groups, push)) in prepared.dispatches.iter().enumerate() {
-            let name = match push {
-                Some(p) => format!("slabs {}..{}", p.steps[0], p.steps[0] + p.steps[1]),
-                None => "ray march".into(),
-            };
-            rec.begin_pass(&name);
-            if i > 0 {
+        if let Some(states) = self.ray_states_of(prepared) {
+            // The first chunk writes every ray's state over the previous frame's.
+            rec.barrier(
+                "stream: the previous frame's ray states before the first chunk writes them",
+                &[],
+                &[(states, Access::COMPUTE_STORAGE_READ_WRITE, Access::COMPUTE_STORAGE_WRITE)],
+            );
+        }
+        Ok(())
+    }
+
+    /// A streamed ray caster's state buffer.
+    fn ray_states_of(&self, prepared: &Prepared) -> Option<vk::Buffer> {
+        match prepared.plan {
+            FramePlan::RayCast(p) if p.streamed => self.ray_states.as_ref().map(|b| b.handle()),
+            _ => None,
+        }
+    }
+
+    /// Dispatch `i`: the barrier after the one before, a streamed volume's uploads (from
+    /// `uploads`' staging buffer), the dispatch (`bind`: binding the pipeline and its set first).
+    #[allow(clippy::too_many_arguments)]
+    fn record_dispatch(
+        &self,
+        rec: &mut Recorder,
+        prepared: &Prepared,
+        i: usize,
+        bind: bool,
+        uploads: Option<(&Buffer, &[SlotUpload])>,
+        stamps: &mut FrameStamps,
+    ) -> Result<()> {
+        let missing = || Error::Unsupported("renderer resources".into());
+        let target = self.targets.last().ok_or_else(missing)?;
+        let pipeline = self.pipelines.get(&prepared.key).ok_or_else(missing)?;
+        let result = target.result.image().handle();
+        let counts = target.sample_counts.buffer().handle();
+        let dispatch = prepared.dispatches.get(i).ok_or_else(missing)?;
+        rec.begin_pass(&dispatch.name);
+        match (self.ray_states_of(prepared), i > 0) {
+            (Some(states), true) => {
+                // The next chunk reads the rays' state this one wrote; rays done here wrote
+                // their pixel and count, which a later chunk must not overtake.
+                storage_barrier(
+                    rec,
+                    "stream: ray states, result and counters between chunks",
+                    &[result],
+                    &[states, counts],
+                    Access::COMPUTE_STORAGE_READ_WRITE,
+                    Access::COMPUTE_STORAGE_READ_WRITE,
+                );
+            }
+            (None, true) => {
                 // The next slab reads what this one wrote, and overwrites what it read.
                 storage_barrier(
                     rec,
@@ -801,37 +1028,46 @@ impl Renderer {
                     Access::COMPUTE_STORAGE_READ_WRITE,
                 );
             }
-            if let Some(uploads) = prepared.uploads.get(i).filter(|u| !u.is_empty()) {
-                self.record_uploads(rec, prepared.stream_atlas.ok_or_else(missing)?, uploads)?;
-            }
-            pipeline.dispatch(rec, i == 0, *groups, local_size, push.as_ref().map_or(&[][..], |p| p.as_bytes()));
-            rec.end_pass();
-            stamp(rec, name, vk::PipelineStageFlags2::COMPUTE_SHADER);
+            _ => {}
         }
-        let (image_written, counts_written) = if dispatched {
+        if let Some((staging, copies)) = uploads.filter(|(_, c)| !c.is_empty()) {
+            self.record_uploads(rec, prepared.stream_atlas.ok_or_else(missing)?, staging, copies);
+        }
+        let local_size = [WORKGROUP_SIZE[0], WORKGROUP_SIZE[1], 1];
+        pipeline.dispatch(rec, bind, dispatch.groups, local_size, &dispatch.push);
+        rec.end_pass();
+        stamps.stamp(rec, dispatch.name.clone(), vk::PipelineStageFlags2::COMPUTE_SHADER);
+        Ok(())
+    }
+
+    /// The result image and the sample counts to the host (readback) or the host's image.
+    fn record_output(
+        &self,
+        rec: &mut Recorder,
+        prepared: &Prepared,
+        output: &Output,
+        stamps: &mut FrameStamps,
+    ) -> Result<()> {
+        let missing = || Error::Unsupported("renderer resources".into());
+        let target = self.targets.last().ok_or_else(missing)?;
+        let (image_written, counts_written) = if !prepared.dispatches.is_empty() {
             (Access::COMPUTE_STORAGE_WRITE, Access::COMPUTE_STORAGE_WRITE)
         } else {
             (Access::CLEAR_WRITE, Access::FILL_WRITE)
         };
         rec.begin_pass("output");
-        let output_stage = match (&target.result, output) {
-            (ResultImage::Readback(readback), Output::Readback) => {
-                readback.record_copy_out(rec, image_written);
-                vk::PipelineStageFlags2::COPY
-            }
+        match (&target.result, output) {
+            (ResultImage::Readback(readback), Output::Readback) => readback.record_copy_out(rec, image_written),
             (ResultImage::Blit(image), Output::Blit(host)) => {
-                record_blit_to_target(rec, image.handle(), (target.width, target.height), image_written, host);
-                vk::PipelineStageFlags2::BLIT
+                record_blit_to_target(rec, image.handle(), (target.width, target.height), image_written, host)
             }
             _ => return Err(missing()),
-        };
+        }
         target.sample_counts.record_copy_out(rec, counts_written);
         rec.end_pass();
         // One stage per timestamp: ALL_TRANSFER covers the copies and the blit.
-        let _ = output_stage;
-        stamp(rec, "output (readback or blit)".into(), vk::PipelineStageFlags2::ALL_TRANSFER);
-        rec.end_pass();
-        Ok(passes)
+        stamps.stamp(rec, "output (readback or blit)".into(), vk::PipelineStageFlags2::ALL_TRANSFER);
+        Ok(())
     }
 
     /// A streamed volume's uploads before a dispatch: the previous dispatches' samples of the
@@ -841,9 +1077,9 @@ impl Renderer {
         &self,
         rec: &mut Recorder,
         (atlas, side, texel_bytes): (vk::Image, u32, u64),
+        staging: &Buffer,
         uploads: &[SlotUpload],
-    ) -> Result<()> {
-        let staging = self.stream_staging.as_ref().ok_or_else(|| Error::Unsupported("stream staging".into()))?;
+    ) {
         let sampled = vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL;
         let copy = vk::ImageLayout::TRANSFER_DST_OPTIMAL;
         rec.barrier(
@@ -860,7 +1096,6 @@ impl Renderer {
             &[(atlas, copy, sampled, Access::TRANSFER_WRITE, Access::COMPUTE_SAMPLED_READ)],
             &[],
         );
-        Ok(())
     }
 
     /// Per-pass timings of the last frame and its GPU time (start to the end of the last

@@ -1,21 +1,31 @@
-//! Streaming a bricked volume whose bricks do not all fit the memory budget: each frame of
-//! object-aligned slices uploads the bricks its slabs need into the atlas just before the
-//! dispatch that samples them, in the slabs' order, evicting the brick layers it has passed.
+//! Streaming a bricked volume whose bricks do not all fit the memory budget: each frame uploads
+//! the bricks its dispatches need into the atlas just before the dispatch that samples them,
+//! evicting the brick layers it has passed.
 //!
-//! A dispatch of object-aligned slabs samples only within its slabs (plus the trilinear
-//! neighbour and the gradient taps, one voxel each way), so it needs the brick layers along the
-//! slicing axis that its slabs cross, with a margin. Each change of the resident set gets its own
-//! version of the page table, stacked along z in one image; a dispatch reads its version
-//! (slice.glsl sets the layer from its push constants). The samples read the same texels as the
-//! single image, so the image is the same to the bit.
+//! - **Object-aligned slices.** A dispatch of slabs samples only within its slabs (plus the
+//!   trilinear neighbour and the gradient taps, one voxel each way), so it needs the brick layers
+//!   along the slicing axis that its slabs cross, with a margin.
+//! - **The ray caster.** The frame is cut into chunks of brick layers along the axis nearest the
+//!   view direction, one dispatch each. A ray is monotonic along every axis, so it crosses the
+//!   chunks in order: outwards from the chunk that holds the eye, up one side and down the other.
+//!   The dispatches follow that order (the eye's chunk, the chunks beyond it one way, then the
+//!   other way); each marches the segments whose midpoints lie in its chunk and leaves the
+//!   ray's state in a buffer for the next (raycast.comp, `RAY_STREAMED`). Each segment is
+//!   marched once, in the order of one dispatch over the whole volume.
+//!
+//! Each change of the resident set gets its own version of the page table, stacked along z in
+//! one image; a dispatch reads its version (its push constants name the layer). The samples
+//! read the same texels as the single image, so the image is the same to the bit.
 //!
 //! The uploads are copies recorded between the dispatches on the compute queue, with barriers
 //! (the previous dispatch's reads before a slot is overwritten; the copy before the next
-//! dispatch's reads): they do not overlap the rendering, and a dedicated transfer queue is not
-//! used. The ray caster and view-aligned slices, whose samples are not ordered by layer, are
-//! refused for streamed volumes.
+//! dispatch's reads). The frame is submitted dispatch by dispatch, and the host reads the bricks
+//! of the next dispatch into one of two staging buffers ([`StreamFrame::write_uploads`]) while
+//! the GPU runs the previous one (`Renderer::record_streamed`); the GPU's copies themselves do
+//! not overlap its dispatches, and a dedicated transfer queue is not used. View-aligned slices,
+//! whose slabs cross every layer, are refused for streamed volumes.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use crate::error::{Error, Result};
 use crate::render::bricks::{page_entry, write_slot, BrickLayout, TexelBox, TexelSource};
@@ -38,19 +48,38 @@ pub(crate) struct SlotUpload {
     pub(crate) atlas_texel: [u32; 3],
 }
 
+/// One dispatch of a streamed ray caster: the segments whose midpoints lie between two planes
+/// across `axis`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct RayChunk {
+    /// 0, 1 or 2: x, y or z.
+    pub(crate) axis: u32,
+    /// The low and high planes (world units along the axis).
+    pub(crate) planes: [f32; 2],
+    /// The low plane is the volume's low end (nothing lies before it), and the high one its
+    /// high end.
+    pub(crate) open: [bool; 2],
+}
+
 /// What one frame streams.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub(crate) struct StreamFrame {
     /// Slabs per dispatch (the asked K, halved until one dispatch's bricks fit the atlas).
     pub(crate) slices_per_dispatch: u32,
-    /// Per dispatch: the first page-table layer of its version, and the uploads before it.
-    pub(crate) dispatches: Vec<(u32, Vec<SlotUpload>)>,
+    /// The ray caster's chunks, one per dispatch, in dispatch order (empty for slices).
+    pub(crate) ray_chunks: Vec<RayChunk>,
+    /// Per dispatch: the first page-table layer of its version, and the bricks uploaded before
+    /// it (brick, slot).
+    pub(crate) dispatches: Vec<(u32, Uploads)>,
+    /// A slot for bricks left out as empty, and a brick of the values it holds (uploaded before
+    /// the first dispatch).
+    void: Option<(u32, [u32; 3])>,
     /// The page-table versions, each `grid` RGBA32I texels, stacked along z.
     pub(crate) page_versions: Vec<u8>,
     /// Versions in `page_versions`.
     pub(crate) versions: u32,
-    /// The texels of every upload, one slot after another.
-    pub(crate) staging: Vec<u8>,
+    /// The volume's bricks.
+    layout: BrickLayout,
 }
 
 /// The slab indices (along the slicing axis, `u` in `[j, j + 1]`) that dispatch steps `[s0, s1)`
@@ -81,27 +110,23 @@ fn ray_directions(camera: &Camera, normal: glam::DVec3, width: u32, height: u32)
     Ok(directions)
 }
 
-/// Plans the uploads of one frame of `slabs` (object-aligned, in `order`, `k` slabs per
-/// dispatch) for a streamed volume, halving K until every dispatch's bricks fit the atlas;
-/// `leave_out_empty` where empty space adds exactly nothing to the frame.
-pub(crate) fn plan_stream(
+/// A slot for the bricks left out as empty, and a brick of the values it holds.
+type Void = Option<(u32, [u32; 3])>;
+
+/// The slot of every constant brick, with the bricks that need not be uploaded sent to a "void"
+/// slot where `leave_out_empty` (empty space adds exactly nothing to the frame: emission and
+/// absorption or additive, without pre-integration). Such bricks are empty under the transfer
+/// function with 26 empty neighbours: they read one slot holding a value of their own range,
+/// whose extinction is zero. Samples there add zero either way, and no sample of a brick that
+/// may absorb reaches them (its gradient taps stay within its neighbours). Returns the slots,
+/// the void (its slot and a brick of the values it holds) and the slots it reserves.
+fn leave_out_empty_bricks(
     resources: &SceneResources,
-    slabs: &SlicePlan,
-    camera: &Camera,
-    (order, k): (SliceOrder, u32),
-    (width, height): (u32, u32),
-    max_dimension: u32,
+    layout: &BrickLayout,
+    constant_slot: &[i32],
     leave_out_empty: bool,
-) -> Result<StreamFrame> {
-    let (Some(layout), Some(source)) = (resources.bricks(), resources.stream_source()) else {
-        return Err(Error::Unsupported("streaming a volume that is not streamed".into()));
-    };
-    // Where empty space adds exactly nothing (emission-absorption and additive without
-    // pre-integration), bricks that the transfer function leaves empty and whose 26 neighbours
-    // are empty too are not uploaded: they read one "void" slot holding a value of their own
-    // range, whose extinction is zero. Samples there add zero either way, and no sample of a
-    // brick that may absorb reaches them (its gradient taps stay within its neighbours).
-    let mut constant_slot = source.constant_slot.clone();
+) -> (Vec<i32>, Void, u32) {
+    let mut constant_slot = constant_slot.to_vec();
     let mut void: Option<(u32, [u32; 3])> = None;
     if leave_out_empty && layout.slots > layout.constant_slots + 1 {
         if let Some(grid) = resources.stream_occupancy() {
@@ -117,8 +142,52 @@ pub(crate) fn plan_stream(
         }
     }
     let reserved = void.is_some() as u32;
+    (constant_slot, void, reserved)
+}
+
+/// The refusal of a residency that does not fit: too many page-table versions, or one
+/// dispatch's layers beyond the atlas (`what`).
+fn residency_error(resources: &SceneResources, layout: &BrickLayout, failure: Failure, what: &str, max: u32) -> Error {
+    let volume = &resources.volume;
+    match failure {
+        Failure::Versions(n) => Error::TooLarge {
+            what: format!("streamed volume `{}`", volume.name()),
+            asked: format!("{n} page-table versions of {} bricks deep", layout.grid[2]),
+            limit: format!("maxImageDimension3D = {max}; raise --memory-budget or use larger bricks"),
+        },
+        Failure::Capacity => Error::TooLarge {
+            what: format!("streamed volume `{}`", volume.name()),
+            asked: format!("the bricks of {what}"),
+            limit: format!(
+                "{} atlas slots ({} for constant bricks) within the memory budget of {} bytes; raise \
+                 --memory-budget or use smaller bricks (--brick-size)",
+                layout.slots,
+                layout.constant_slots,
+                resources.memory_budget()
+            ),
+        },
+    }
+}
+
+/// Plans the uploads of one frame of `slabs` (object-aligned, in `order`, `k` slabs per
+/// dispatch) for a streamed volume, halving K until every dispatch's bricks fit the atlas;
+/// `leave_out_empty` where empty space adds exactly nothing to the frame.
+pub(crate) fn plan_stream(
+    resources: &SceneResources,
+    slabs: &SlicePlan,
+    camera: &Camera,
+    (order, k): (SliceOrder, u32),
+    (width, height): (u32, u32),
+    max_dimension: u32,
+    leave_out_empty: bool,
+) -> Result<StreamFrame> {
+    let (Some(layout), Some(source)) = (resources.bricks(), resources.stream_source()) else {
+        return Err(Error::Unsupported("streaming a volume that is not streamed".into()));
+    };
+    let (constant_slot, void, reserved) =
+        leave_out_empty_bricks(resources, layout, &source.constant_slot, leave_out_empty);
     let Some(axis) = slabs.axis else {
-        return Err(streaming_refusal(resources, "view-aligned slices"));
+        return Err(streaming_refusal(resources, "view-aligned slices", STREAMING_PATHS));
     };
     let directions = ray_directions(camera, slabs.plane_normal, width, height)?;
     let volume = &resources.volume;
@@ -136,43 +205,162 @@ pub(crate) fn plan_stream(
         let hi = hi.clamp(0.0, n_voxels - 1.0);
         ((lo / b).floor() as u32, (hi / b).floor() as u32)
     };
+    let back_to_front = order == SliceOrder::BackToFront;
+    let total = slabs.slices;
     let mut k = k.max(1);
     loop {
-        let simulated =
-            simulate(layout, &constant_slot, reserved, slabs, order, k, &directions, axis, &layers_of, max_dimension);
-        match simulated {
-            Ok(plan) => return fill(plan, void, layout, &crate::render::resources::VolumeTexels(volume)),
-            Err(Failure::Versions(n)) => {
-                return Err(Error::TooLarge {
-                    what: format!("streamed volume `{}`", volume.name()),
-                    asked: format!("{n} page-table versions of {} bricks deep", layout.grid[2]),
-                    limit: format!("maxImageDimension3D = {max_dimension}; raise --memory-budget or use larger bricks"),
-                })
+        let count = if slabs.dispatches == 0 { 0 } else { total.div_ceil(k) };
+        let needs: Vec<BTreeSet<u32>> = (0..count)
+            .map(|d| {
+                let (s0, s1) = (d * k, ((d + 1) * k).min(total));
+                let mut needed = BTreeSet::new();
+                for (j0, j1) in slab_ranges(s0, s1, total, back_to_front, &directions) {
+                    let (l0, l1) = layers_of(j0, j1);
+                    needed.extend(l0..=l1);
+                }
+                needed
+            })
+            .collect();
+        match simulate(layout, &constant_slot, reserved, &needs, axis, max_dimension) {
+            Ok(plan) => {
+                let mut frame = finish(plan, void, layout);
+                frame.slices_per_dispatch = k;
+                return Ok(frame);
             }
             Err(Failure::Capacity) if k > 1 => k /= 2,
-            Err(Failure::Capacity) => {
-                return Err(Error::TooLarge {
-                    what: format!("streamed volume `{}`", volume.name()),
-                    asked: "the bricks of one slab's layers".into(),
-                    limit: format!(
-                        "{} atlas slots ({} for constant bricks) within the memory budget of {} bytes; raise \
-                         --memory-budget or use smaller bricks (--brick-size)",
-                        layout.slots,
-                        layout.constant_slots,
-                        resources.memory_budget()
-                    ),
-                })
+            Err(failure) => {
+                return Err(residency_error(resources, layout, failure, "one slab's layers", max_dimension))
             }
         }
     }
 }
 
-/// The refusal of a path that cannot stream.
-pub(crate) fn streaming_refusal(resources: &SceneResources, what: &str) -> Error {
+/// Plans one frame of the ray caster for a streamed volume: chunks of brick layers along the
+/// axis nearest the view direction (or the next nearest, where one chunk's layers across it do
+/// not fit the atlas), in the order rays cross them, halved until every chunk's bricks fit.
+/// `step` is the world step; `leave_out_empty` as for slices.
+pub(crate) fn plan_ray_stream(
+    resources: &SceneResources,
+    camera: &Camera,
+    step: f64,
+    max_dimension: u32,
+    leave_out_empty: bool,
+) -> Result<StreamFrame> {
+    let (Some(layout), Some(source)) = (resources.bricks(), resources.stream_source()) else {
+        return Err(Error::Unsupported("streaming a volume that is not streamed".into()));
+    };
+    let (constant_slot, void, reserved) =
+        leave_out_empty_bricks(resources, layout, &source.constant_slot, leave_out_empty);
+    let frame = camera.frame()?;
+    let forward = frame.forward;
+    let mut axes = [0usize, 1, 2];
+    axes.sort_by(|&a, &b| forward[b].abs().total_cmp(&forward[a].abs()));
+    let eye = match camera.projection {
+        crate::scene::Projection::Perspective { .. } => Some(camera.eye),
+        // Parallel rays all cross the chunks one way.
+        crate::scene::Projection::Orthographic { .. } => None,
+    };
+    let mut first_failure = None;
+    for axis in axes {
+        let chunking = RayChunking::new(resources, layout, axis, step);
+        let mut per_chunk = chunking.layers;
+        let planned = loop {
+            let order = chunking.order(per_chunk, eye.map(|e| e[axis]), forward[axis]);
+            let needs: Vec<BTreeSet<u32>> = order.iter().map(|&c| chunking.needed_layers(c, per_chunk)).collect();
+            match simulate(layout, &constant_slot, reserved, &needs, axis, max_dimension) {
+                Ok(plan) => break Ok((plan, order)),
+                Err(Failure::Capacity) if per_chunk > 1 => per_chunk = per_chunk.div_ceil(2),
+                Err(failure) => break Err(failure),
+            }
+        };
+        match planned {
+            Ok((plan, order)) => {
+                let mut stream = finish(plan, void, layout);
+                stream.ray_chunks = order.iter().map(|&c| chunking.chunk(c, per_chunk)).collect();
+                return Ok(stream);
+            }
+            Err(failure) => {
+                first_failure.get_or_insert(failure);
+            }
+        }
+    }
+    let failure = first_failure.unwrap_or(Failure::Capacity);
+    Err(residency_error(resources, layout, failure, "one chunk of brick layers", max_dimension))
+}
+
+/// The brick layers along one axis, cut into chunks for the ray caster.
+struct RayChunking {
+    axis: usize,
+    /// Brick layers along the axis.
+    layers: u32,
+    brick: u32,
+    spacing: f64,
+    box_min: f64,
+    /// How far a chunk's samples reach beyond its planes, in voxels.
+    margin: f64,
+}
+
+impl RayChunking {
+    fn new(resources: &SceneResources, layout: &BrickLayout, axis: usize, step: f64) -> Self {
+        let volume = &resources.volume;
+        let spacing = volume.spacing()[axis];
+        // A chunk's segments have their midpoints between its planes. Their samples reach a step
+        // beyond (the isosurface's previous sample and its refinement; half a step for the back
+        // value of pre-integration), the gradient taps one voxel more, plus f32 rounding.
+        let margin = step / spacing + 1.0 + 0.01;
+        Self {
+            axis,
+            layers: layout.grid[axis],
+            brick: layout.brick_size,
+            spacing,
+            box_min: volume.world_box().0[axis],
+            margin,
+        }
+    }
+
+    /// The layers chunk `c` (of `per_chunk` layers) samples: the bricks of the trilinear base
+    /// voxels of every tap within the margin of its planes.
+    fn needed_layers(&self, c: u32, per_chunk: u32) -> BTreeSet<u32> {
+        let (l0, l1) = (c * per_chunk, ((c + 1) * per_chunk).min(self.layers));
+        let b = self.brick as f64;
+        let layer_of_tap = |cell: f64| ((cell - 0.5).floor() / b).floor().clamp(0.0, (self.layers - 1) as f64) as u32;
+        (layer_of_tap(l0 as f64 * b - self.margin)..=layer_of_tap(l1 as f64 * b + self.margin)).collect()
+    }
+
+    /// The dispatch order of the chunks: the eye's chunk (clamped to the volume; for parallel
+    /// rays the first along `forward`), the chunks beyond it, then those before it backwards.
+    fn order(&self, per_chunk: u32, eye: Option<f64>, forward: f64) -> Vec<u32> {
+        let count = self.layers.div_ceil(per_chunk);
+        let first = match eye {
+            Some(e) => {
+                let layer = ((e - self.box_min) / (self.spacing * self.brick as f64)).floor();
+                (layer.clamp(0.0, (self.layers - 1) as f64) as u32) / per_chunk
+            }
+            None if forward >= 0.0 => 0,
+            None => count - 1,
+        };
+        (first..count).chain((0..first).rev()).collect()
+    }
+
+    /// Chunk `c`'s planes: the plane between layers l - 1 and l is the same f32 in both chunks
+    /// that share it.
+    fn chunk(&self, c: u32, per_chunk: u32) -> RayChunk {
+        let (l0, l1) = (c * per_chunk, ((c + 1) * per_chunk).min(self.layers));
+        let plane = |l: u32| (self.box_min + (l * self.brick) as f64 * self.spacing) as f32;
+        RayChunk { axis: self.axis as u32, planes: [plane(l0), plane(l1)], open: [l0 == 0, l1 == self.layers] }
+    }
+}
+
+/// What can render a streamed volume, for refusals of what cannot.
+pub(crate) const STREAMING_PATHS: &str =
+    "render it with the ray caster (--path ray) or object-aligned slices (--path slice, [slice] geometry = \"object\")";
+
+/// The refusal of `what`, which cannot stream: do `instead`, or raise the budget.
+pub(crate) fn streaming_refusal(resources: &SceneResources, what: &str, instead: &str) -> Error {
     let layout = resources.bricks();
     Error::InvalidSettings(format!(
-        "volume `{}` is streamed ({}): {what} need every brick resident; render it with object-aligned slices \
-         (--path slice, [slice] geometry = \"object\") or raise the memory budget (--memory-budget)",
+        "volume `{}` is streamed ({}): {what} need every brick resident; {instead}, or raise the memory budget \
+         (--memory-budget)",
         resources.volume.name(),
         layout.map(|l| l.describe()).unwrap_or_default()
     ))
@@ -191,28 +379,23 @@ enum Failure {
 
 /// A frame's residency, before the texels are copied.
 struct Simulated {
-    k: u32,
     /// Per dispatch: version index and uploads.
     dispatches: Vec<(u32, Uploads)>,
     /// Per version: the slot of every brick (−1: not resident).
     versions: Vec<Vec<i32>>,
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The residency of a frame whose dispatches need the brick layers `needs` (along `axis`), in
+/// order: each dispatch evicts the layers it does not need and uploads those it lacks.
 fn simulate(
     layout: &BrickLayout,
     constant_slot: &[i32],
     reserved: u32,
-    slabs: &SlicePlan,
-    order: SliceOrder,
-    k: u32,
-    directions: &[bool],
+    needs: &[BTreeSet<u32>],
     axis: usize,
-    layers_of: &dyn Fn(u32, u32) -> (u32, u32),
     max_dimension: u32,
 ) -> std::result::Result<Simulated, Failure> {
     let [gx, gy, gz] = layout.grid;
-    let back_to_front = order == SliceOrder::BackToFront;
     let brick_index = |b: [u32; 3]| (b[0] + gx * (b[1] + gy * b[2])) as usize;
     // The bricks of layer l along the axis that are not constant.
     let layer_bricks = |l: u32| {
@@ -234,16 +417,7 @@ fn simulate(
     let mut slot_of: Vec<i32> = constant_slot.to_vec();
     let mut versions: Vec<Vec<i32>> = Vec::new();
     let mut dispatches = Vec::new();
-    let total = slabs.slices;
-    let count = if slabs.dispatches == 0 { 0 } else { total.div_ceil(k) };
-    for d in 0..count {
-        let s0 = d * k;
-        let s1 = ((d + 1) * k).min(total);
-        let mut needed = std::collections::BTreeSet::new();
-        for (j0, j1) in slab_ranges(s0, s1, total, back_to_front, directions) {
-            let (l0, l1) = layers_of(j0, j1);
-            needed.extend(l0..=l1);
-        }
+    for needed in needs {
         let evicted: Vec<u32> = resident.keys().copied().filter(|l| !needed.contains(l)).collect();
         let mut changed = versions.is_empty();
         for l in evicted {
@@ -254,7 +428,7 @@ fn simulate(
             }
         }
         let mut uploads = Vec::new();
-        for &l in &needed {
+        for &l in needed {
             if resident.contains_key(&l) {
                 continue;
             }
@@ -276,49 +450,12 @@ fn simulate(
     if versions.len() as u64 * gz as u64 > max_dimension as u64 {
         return Err(Failure::Versions(versions.len()));
     }
-    Ok(Simulated { k, dispatches, versions })
+    Ok(Simulated { dispatches, versions })
 }
 
-/// Copies the texels of every upload and writes the page-table versions. `void` (a slot and a
-/// brick of the values it holds) is filled before the first dispatch with that brick's first
-/// value.
-fn fill(
-    plan: Simulated,
-    void: Option<(u32, [u32; 3])>,
-    layout: &BrickLayout,
-    source: &dyn TexelSource,
-) -> Result<StreamFrame> {
-    let side = layout.slot_side() as usize;
-    let texel_bytes = layout.texel_bytes as usize;
-    let slot_bytes = (side * side * side * texel_bytes) as u64;
-    let uploads: usize = plan.dispatches.iter().map(|(_, u)| u.len()).sum::<usize>() + void.is_some() as usize;
-    let mut staging = vec![0u8; uploads * slot_bytes as usize];
-    // The void slot first: every texel the first voxel of an empty brick.
-    let mut void_upload = None;
-    if let Some((slot, brick)) = void {
-        let value = source.texel_box(brick.map(|c| c * layout.brick_size), [1; 3])?;
-        for t in staging[..slot_bytes as usize].chunks_exact_mut(texel_bytes) {
-            t.copy_from_slice(&value);
-        }
-        let [sx, sy, _] = layout.atlas_slots;
-        let cell = [slot % sx, (slot / sx) % sy, slot / (sx * sy)];
-        void_upload = Some(SlotUpload { staging_offset: 0, atlas_texel: cell.map(|c| c * side as u32) });
-    }
-    let [sx, sy, _] = layout.atlas_slots;
-    let mut offset = if void.is_some() { slot_bytes } else { 0 };
-    let mut dispatches = Vec::with_capacity(plan.dispatches.len());
-    for (version, list) in &plan.dispatches {
-        let mut copies: Vec<SlotUpload> = void_upload.take().into_iter().collect();
-        for &(brick, slot) in list {
-            let dst = &mut staging[offset as usize..(offset + slot_bytes) as usize];
-            let texels = TexelBox::read(source, brick.map(|c| c * layout.brick_size), [side as u32; 3])?;
-            write_slot(&texels, layout.brick_size, brick, dst, 0, (side, side * side));
-            let cell = [slot % sx, (slot / sx) % sy, slot / (sx * sy)];
-            copies.push(SlotUpload { staging_offset: offset, atlas_texel: cell.map(|c| c * side as u32) });
-            offset += slot_bytes;
-        }
-        dispatches.push((version * layout.grid[2], copies));
-    }
+/// Writes the page-table versions of a planned residency; the texels are read dispatch by
+/// dispatch ([`StreamFrame::write_uploads`]), while the GPU renders the dispatches before.
+fn finish(plan: Simulated, void: Option<(u32, [u32; 3])>, layout: &BrickLayout) -> StreamFrame {
     let [gx, gy, gz] = layout.grid;
     let mut page_versions = Vec::with_capacity(plan.versions.len() * layout.page_table_bytes() as usize);
     for slots in &plan.versions {
@@ -337,13 +474,76 @@ fn fill(
             }
         }
     }
-    Ok(StreamFrame {
-        slices_per_dispatch: plan.k,
-        dispatches,
+    StreamFrame {
+        slices_per_dispatch: 0,
+        ray_chunks: Vec::new(),
+        dispatches: plan.dispatches.into_iter().map(|(version, uploads)| (version * gz, uploads)).collect(),
+        void,
         page_versions,
         versions: plan.versions.len() as u32,
-        staging,
-    })
+        layout: layout.clone(),
+    }
+}
+
+impl StreamFrame {
+    /// Bytes of one slot's texels.
+    fn slot_bytes(&self) -> u64 {
+        (self.layout.slot_side() as u64).pow(3) * self.layout.texel_bytes
+    }
+
+    /// Slots dispatch `d` uploads (the void slot with the first).
+    fn upload_count(&self, d: usize) -> u64 {
+        self.dispatches.get(d).map_or(0, |(_, u)| u.len() as u64) + (d == 0 && self.void.is_some()) as u64
+    }
+
+    /// Staging bytes of dispatch `d`'s uploads.
+    pub(crate) fn staging_bytes(&self, d: usize) -> u64 {
+        self.upload_count(d) * self.slot_bytes()
+    }
+
+    /// Staging bytes of the dispatch that uploads the most.
+    pub(crate) fn max_staging_bytes(&self) -> u64 {
+        (0..self.dispatches.len()).map(|d| self.staging_bytes(d)).max().unwrap_or(0)
+    }
+
+    /// Reads dispatch `d`'s bricks from `source` into `staging` (at least
+    /// [`StreamFrame::staging_bytes`] long), slot after slot, and returns their copies into the
+    /// atlas. The void slot, before the first dispatch, gets the first voxel of an empty brick
+    /// in every texel.
+    pub(crate) fn write_uploads(
+        &self,
+        d: usize,
+        source: &dyn TexelSource,
+        staging: &mut [u8],
+    ) -> Result<Vec<SlotUpload>> {
+        let layout = &self.layout;
+        let side = layout.slot_side() as usize;
+        let texel_bytes = layout.texel_bytes as usize;
+        let slot_bytes = self.slot_bytes();
+        if (staging.len() as u64) < self.staging_bytes(d) {
+            return Err(Error::Unsupported("stream staging smaller than a dispatch's uploads".into()));
+        }
+        let [sx, sy, _] = layout.atlas_slots;
+        let atlas_texel = |slot: u32| [slot % sx, (slot / sx) % sy, slot / (sx * sy)].map(|c| c * side as u32);
+        let mut copies = Vec::with_capacity(self.upload_count(d) as usize);
+        let mut offset = 0u64;
+        if let (0, Some((slot, brick))) = (d, self.void) {
+            let value = source.texel_box(brick.map(|c| c * layout.brick_size), [1; 3])?;
+            for t in staging[..slot_bytes as usize].chunks_exact_mut(texel_bytes) {
+                t.copy_from_slice(&value);
+            }
+            copies.push(SlotUpload { staging_offset: 0, atlas_texel: atlas_texel(slot) });
+            offset = slot_bytes;
+        }
+        for &(brick, slot) in self.dispatches.get(d).map_or(&[][..], |(_, u)| &u[..]) {
+            let dst = &mut staging[offset as usize..(offset + slot_bytes) as usize];
+            let texels = TexelBox::read(source, brick.map(|c| c * layout.brick_size), [side as u32; 3])?;
+            write_slot(&texels, layout.brick_size, brick, dst, 0, (side, side * side));
+            copies.push(SlotUpload { staging_offset: offset, atlas_texel: atlas_texel(slot) });
+            offset += slot_bytes;
+        }
+        Ok(copies)
+    }
 }
 
 #[cfg(test)]

@@ -81,6 +81,19 @@ impl Buffer {
         self.allocation.flush()
     }
 
+    /// Lets `write` fill the mapping of a host-visible buffer in place (no intermediate copy),
+    /// then flushes. Call only when no pending submission reads the buffer.
+    pub fn write_with<T>(&mut self, write: impl FnOnce(&mut [u8]) -> Result<T>) -> Result<T> {
+        let size = self.size as usize;
+        let mapped = self
+            .allocation
+            .mapped_mut()
+            .ok_or_else(|| Error::Unsupported("write to a buffer that is not host-visible".into()))?;
+        let value = write(&mut mapped[..size])?;
+        self.allocation.flush()?;
+        Ok(value)
+    }
+
     /// Invalidates and returns the first `size` bytes of a host-visible buffer. Call only
     /// after the fence of the submission that wrote it.
     pub fn read_bytes(&self) -> Result<&[u8]> {

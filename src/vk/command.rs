@@ -241,6 +241,118 @@ impl GpuContext {
     }
 }
 
+/// Command buffers submitted one after another to the context's queue without waiting, each
+/// with its own fence, so that the host works (fills staging for the next) while the GPU runs
+/// the earlier ones. Submission order on one queue orders them, and barriers recorded in a later
+/// command buffer synchronize with the commands of earlier ones, as within one. Holds the queue
+/// for its whole life; [`SubmissionChain::finish`] waits for everything, and dropping it
+/// unfinished waits for the device to be idle before freeing.
+pub struct SubmissionChain<'a> {
+    ctx: &'a GpuContext,
+    submission: std::sync::MutexGuard<'a, crate::vk::context::Submission>,
+    trace: bool,
+    submitted: Vec<(vk::CommandBuffer, vk::Fence)>,
+    commands: Vec<TraceCommand>,
+}
+
+impl GpuContext {
+    /// A chain of submissions ([`SubmissionChain`]), traced when `trace`.
+    pub fn submission_chain(&self, trace: bool) -> Result<SubmissionChain<'_>> {
+        let submission =
+            self.submission.lock().map_err(|_| Error::Unsupported("a previous submission panicked".into()))?;
+        Ok(SubmissionChain { ctx: self, submission, trace, submitted: Vec::new(), commands: Vec::new() })
+    }
+}
+
+impl SubmissionChain<'_> {
+    /// Records one command buffer with `record` and submits it; returns its index (for
+    /// [`SubmissionChain::wait`]) and what `record` returned.
+    pub fn submit<T>(&mut self, record: impl FnOnce(&mut Recorder) -> Result<T>) -> Result<(usize, T)> {
+        let device = &self.ctx.device;
+        let alloc_info = vk::CommandBufferAllocateInfo::default()
+            .command_pool(self.submission.command_pool)
+            .level(vk::CommandBufferLevel::PRIMARY)
+            .command_buffer_count(1);
+        // SAFETY: the pool belongs to this device and is externally synchronized by the lock.
+        let cmd = unsafe { device.allocate_command_buffers(&alloc_info) }.vk("vkAllocateCommandBuffers")?[0];
+        let recorded = (|| {
+            let begin = vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
+            // SAFETY: freshly allocated command buffer.
+            unsafe { device.begin_command_buffer(cmd, &begin) }.vk("vkBeginCommandBuffer")?;
+            let mut recorder = Recorder::new(self.ctx, cmd, self.trace);
+            let value = record(&mut recorder)?;
+            self.commands.extend(recorder.take_trace());
+            // SAFETY: recording.
+            unsafe { device.end_command_buffer(cmd) }.vk("vkEndCommandBuffer")?;
+            // SAFETY: valid device.
+            let fence = unsafe { device.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
+            Ok((value, fence))
+        })();
+        let (value, fence) = match recorded {
+            Ok(v) => v,
+            Err(e) => {
+                // SAFETY: cmd was never submitted.
+                unsafe { device.free_command_buffers(self.submission.command_pool, &[cmd]) };
+                return Err(e);
+            }
+        };
+        let cmd_infos = [vk::CommandBufferSubmitInfo::default().command_buffer(cmd)];
+        let submit = [vk::SubmitInfo2::default().command_buffer_infos(&cmd_infos)];
+        // SAFETY: the queue is externally synchronized by the lock; cmd is executable.
+        let outcome = unsafe { device.queue_submit2(self.submission.queue, &submit, fence) }.vk("vkQueueSubmit2");
+        if let Err(e) = outcome {
+            // SAFETY: nothing was submitted with them.
+            unsafe {
+                device.destroy_fence(fence, None);
+                device.free_command_buffers(self.submission.command_pool, &[cmd]);
+            }
+            return Err(e);
+        }
+        self.submitted.push((cmd, fence));
+        Ok((self.submitted.len() - 1, value))
+    }
+
+    /// Waits until submission `index` (and so every earlier one) has completed.
+    pub fn wait(&self, index: usize) -> Result<()> {
+        let Some(&(_, fence)) = self.submitted.get(index) else { return Ok(()) };
+        // SAFETY: the fence was submitted.
+        unsafe { self.ctx.device.wait_for_fences(&[fence], true, FENCE_TIMEOUT.as_nanos() as u64) }
+            .vk("vkWaitForFences")
+    }
+
+    /// Waits for every submission, frees them, and returns the trace of their commands.
+    pub fn finish(mut self) -> Result<Vec<TraceCommand>> {
+        if let Some(last) = self.submitted.len().checked_sub(1) {
+            self.wait(last)?;
+        }
+        self.release();
+        Ok(std::mem::take(&mut self.commands))
+    }
+
+    /// Frees the command buffers and fences of completed submissions.
+    fn release(&mut self) {
+        let device = &self.ctx.device;
+        for (cmd, fence) in self.submitted.drain(..) {
+            // SAFETY: every submission has completed (the last fence, or the device idle).
+            unsafe {
+                device.destroy_fence(fence, None);
+                device.free_command_buffers(self.submission.command_pool, &[cmd]);
+            }
+        }
+    }
+}
+
+impl Drop for SubmissionChain<'_> {
+    fn drop(&mut self) {
+        if !self.submitted.is_empty() {
+            // Unfinished (an error part-way): nothing may be freed while the GPU could use it.
+            // SAFETY: valid device.
+            let _ = unsafe { self.ctx.device.device_wait_idle() };
+            self.release();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
