@@ -153,16 +153,19 @@ RayState ray_start(int mode) {
 }
 
 #ifdef RAY_STREAMED
-void store_ray(uint index, RayState ray) {
+// The ray's state and the segments it samples, [first, last) (found once, in the first chunk).
+void store_ray(uint index, RayState ray, uint first, uint last) {
     ray_states[index] = StoredRay(vec4(ray.acc.color, ray.acc.transmittance),
                                   vec4(ray.acc.color_compensation, ray.acc.tau),
                                   vec4(ray.acc.tau_compensation, ray.projected, ray.covered, ray.previous_value),
                                   vec4(ray.previous_t, ray.crossing_t, ray.front_value, 0.0),
-                                  uvec4(ray.samples, ray.done ? 1u : 0u, 0u, 0u));
+                                  uvec4(ray.samples, ray.done ? 1u : 0u, first, last));
 }
 
-RayState load_ray(uint index) {
+RayState load_ray(uint index, out uint first, out uint last) {
     StoredRay s = ray_states[index];
+    first = s.samples_done.z;
+    last = s.samples_done.w;
     RayState ray;
     ray.acc.color = s.color_transmittance.rgb;
     ray.acc.transmittance = s.color_transmittance.a;
@@ -257,32 +260,83 @@ void march_run(inout RayState ray, int mode, inout uint i, uint end, uint segmen
     }
 }
 
-#ifdef RAY_STREAMED
-// How many of the ray's segments come before the plane `plane` along the chunk axis, in ray
-// order: a binary search over the midpoints march_segment uses (they do not decrease with the
-// index), so two chunks that share a plane split the segments exactly, each segment in one.
-// `open_end`: the plane is the volume's end on its side (`low_plane`: the low end).
-uint segments_before(float plane, bool open_end, bool low_plane, float o, float d, uint segments, float t_enter,
-                     float t_exit, float step, float jitter) {
-    // A ray parallel to the planes lies on one side of each: all its segments or none.
-    bool parallel = abs(d) < 1.0e-30;
-    bool forward = d >= 0.0 || parallel;
-    if (open_end) return low_plane == forward ? 0u : segments;
-    if (parallel) return o < plane ? segments : 0u;
-    float t_plane = (plane - o) / d;
-    uint lo = 0u;
-    uint hi = segments;
-    while (lo < hi) {
-        uint m = (lo + hi) >> 1u;
-        float a, b;
-        segment_bounds(m, segments, t_enter, t_exit, step, jitter, a, b);
-        if (0.5 * (a + b) < t_plane) {
-            lo = m + 1u;
-        } else {
-            hi = m;
+// The segments of the ray to sample, [first, last): all of them, or with skipping those between
+// the first and the last whose midpoints may be occupied.
+void sampled_segments(vec3 origin, vec3 direction, float t_enter, float t_exit, float step, float jitter,
+                      uint segments, out uint first, out uint last) {
+    first = 0u;
+    last = segments;
+#ifdef EMPTY_SPACE_SKIPPING
+    if (skipping_on()) {
+        // The ray in voxel units, for the walk over the brick grid.
+        vec3 voxels_per_world = vec3(params.volume_dims.xyz) * params.inv_extent.xyz;
+        vec3 voxel_origin = (origin - params.box_min.xyz) * voxels_per_world;
+        vec3 voxel_direction = direction * voxels_per_world;
+        // Axes the ray does not move along never bound a cube: a huge inverse of the right sign
+        // (the bound minus the origin is then >= 0 for points inside).
+        vec3 inverse_voxel_direction = 1.0 / mix(voxel_direction, vec3(1.0e-30),
+                                                 lessThan(abs(voxel_direction), vec3(1.0e-30)));
+        // Tight entry: leap from the front over cubes of empty bricks to the first segment whose
+        // midpoint may be occupied.
+        while (first < segments) {
+            float a, b;
+            segment_bounds(first, segments, t_enter, t_exit, step, jitter, a, b);
+            float cube_entry, cube_exit;
+            bool occupied = classify_bricks(voxel_origin + (0.5 * (a + b)) * voxel_direction, voxel_origin,
+                                            inverse_voxel_direction, cube_entry, cube_exit);
+            if (occupied) break;
+            // Every segment whose midpoint lies in the cube adds exactly nothing. Resume one
+            // segment before the first beyond it (f32 rounding), never before the next one.
+            float beyond = clamp(ceil((cube_exit - t_enter) / step + jitter - 0.5), 0.0, float(segments));
+            first = max(uint(max(beyond - 1.0, 0.0)), first + 1u);
         }
+        // Tight exit: the same from the back; `last` is one past the last segment to sample.
+        while (last > first) {
+            float a, b;
+            segment_bounds(last - 1u, segments, t_enter, t_exit, step, jitter, a, b);
+            float cube_entry, cube_exit;
+            bool occupied = classify_bricks(voxel_origin + (0.5 * (a + b)) * voxel_direction, voxel_origin,
+                                            inverse_voxel_direction, cube_entry, cube_exit);
+            if (occupied) break;
+            // The last segment whose midpoint lies before the cube, plus one for rounding.
+            float before = floor((cube_entry - t_enter) / step + jitter - 0.5);
+            last = min(uint(clamp(before + 2.0, 0.0, float(segments))), last - 1u);
+        }
+        // Between them, every lane samples in step. Leaping over the empty runs inside as well
+        // (per lane, or when the whole group is empty) took up to 30 % fewer samples on the
+        // shared volumes but ran 1.3-3.5x slower on lavapipe: lanes leaping at different times
+        // wait for each other (docs/performance.md).
     }
-    return lo;
+#endif
+}
+
+#ifdef RAY_STREAMED
+// The ray parameter where it crosses the plane `plane` along the chunk axis: -huge / +huge for
+// an open end before / after every segment, and for a ray parallel to the planes by its side.
+float plane_crossing(float plane, bool open_end, bool low_plane, float o, float d, bool forward) {
+    if (open_end) return (low_plane == forward) ? -3.0e38 : 3.0e38;
+    if (abs(d) < 1.0e-30) return (o < plane) ? 3.0e38 : -3.0e38;
+    return (plane - o) / d;
+}
+
+// How many of the ray's segments have their midpoint before the ray parameter `t_plane`. The
+// midpoints march_segment uses do not decrease with the index, so the count is where the
+// comparison flips: estimated from the step, then moved until the midpoints on either side
+// agree (a segment or two at most; a binary search took ~20 iterations). Two chunks that share
+// a plane therefore split the segments exactly, each segment in one.
+uint segments_before(float t_plane, uint segments, float t_enter, float t_exit, float step, float jitter) {
+    float estimate = clamp(ceil((t_plane - t_enter) / step + jitter - 0.5), 0.0, float(segments));
+    uint k = uint(estimate);
+    float a, b;
+    for (; k > 0u; --k) {
+        segment_bounds(k - 1u, segments, t_enter, t_exit, step, jitter, a, b);
+        if (0.5 * (a + b) < t_plane) break;
+    }
+    for (; k < segments; ++k) {
+        segment_bounds(k, segments, t_enter, t_exit, step, jitter, a, b);
+        if (!(0.5 * (a + b) < t_plane)) break;
+    }
+    return k;
 }
 #endif
 
@@ -295,91 +349,64 @@ void main() {
     vec3 origin, direction;
     float t_min, t_enter, t_exit;
     camera_ray(pixel, origin, direction, t_min);
+    bool hit = intersect_volume_box(origin, direction, t_min, t_enter, t_exit);
+    if (hit && (clip_plane_count() > 0 || crop_on())) {
+        clip_interval(origin, direction, t_enter, t_exit);
+        hit = t_exit > t_enter;
+    }
+    float step = params.box_min.w;
+    float jitter = jitter_on() ? jitter_offset(pixel, params.image.z) : 0.0;
+    uint segments = hit ? uint(ceil((t_exit - t_enter) / step + jitter)) : 0u;
 
 #ifdef RAY_STREAMED
     page_table_layer = int(pc.chunk.z);
     uint ray_index = pixel.y * params.image.x + pixel.x;
     bool first_chunk = (pc.chunk.y & CHUNK_FIRST) != 0u;
     bool last_chunk = (pc.chunk.y & CHUNK_LAST) != 0u;
-    RayState ray = first_chunk ? ray_start(mode) : load_ray(ray_index);
-    // A ray done in an earlier chunk wrote its pixel there.
-    if (ray.done) return;
-#else
-    bool first_chunk = true;
-    RayState ray = ray_start(mode);
-#endif
-    bool hit = intersect_volume_box(origin, direction, t_min, t_enter, t_exit);
-    if (hit && (clip_plane_count() > 0 || crop_on())) {
-        clip_interval(origin, direction, t_enter, t_exit);
-        hit = t_exit > t_enter;
-    }
+    // This chunk's segments of the ray: [chunk_start, chunk_end).
+    uint chunk_start = 0u;
+    uint chunk_end = 0u;
     if (hit) {
-        float step = params.box_min.w;
-        float jitter = jitter_on() ? jitter_offset(pixel, params.image.z) : 0.0;
-        uint segments = uint(ceil((t_exit - t_enter) / step + jitter));
-        if (first_chunk) ray.previous_t = t_enter;
-        // The segments to sample: [first, last).
-        uint first = 0u;
-        uint last = segments;
-#ifdef EMPTY_SPACE_SKIPPING
-        if (skipping_on()) {
-            // The ray in voxel units, for the walk over the brick grid.
-            vec3 voxels_per_world = vec3(params.volume_dims.xyz) * params.inv_extent.xyz;
-            vec3 voxel_origin = (origin - params.box_min.xyz) * voxels_per_world;
-            vec3 voxel_direction = direction * voxels_per_world;
-            // Axes the ray does not move along never bound a cube: a huge inverse of the
-            // right sign (the bound minus the origin is then >= 0 for points inside).
-            vec3 inverse_voxel_direction = 1.0 / mix(voxel_direction, vec3(1.0e-30),
-                                                     lessThan(abs(voxel_direction), vec3(1.0e-30)));
-            // Tight entry: leap from the front over cubes of empty bricks to the first segment
-            // whose midpoint may be occupied.
-            while (first < segments) {
-                float a, b;
-                segment_bounds(first, segments, t_enter, t_exit, step, jitter, a, b);
-                float cube_entry, cube_exit;
-                bool occupied = classify_bricks(voxel_origin + (0.5 * (a + b)) * voxel_direction, voxel_origin,
-                                                inverse_voxel_direction, cube_entry, cube_exit);
-                if (occupied) break;
-                // Every segment whose midpoint lies in the cube adds exactly nothing. Resume one
-                // segment before the first beyond it (f32 rounding), never before the next one.
-                float beyond = clamp(ceil((cube_exit - t_enter) / step + jitter - 0.5), 0.0, float(segments));
-                first = max(uint(max(beyond - 1.0, 0.0)), first + 1u);
-            }
-            // Tight exit: the same from the back; `last` is one past the last segment to sample.
-            while (last > first) {
-                float a, b;
-                segment_bounds(last - 1u, segments, t_enter, t_exit, step, jitter, a, b);
-                float cube_entry, cube_exit;
-                bool occupied = classify_bricks(voxel_origin + (0.5 * (a + b)) * voxel_direction, voxel_origin,
-                                                inverse_voxel_direction, cube_entry, cube_exit);
-                if (occupied) break;
-                // The last segment whose midpoint lies before the cube, plus one for rounding.
-                float before = floor((cube_entry - t_enter) / step + jitter - 0.5);
-                last = min(uint(clamp(before + 2.0, 0.0, float(segments))), last - 1u);
-            }
-            // Between them, every lane samples in step. Leaping over the empty runs inside as
-            // well (per lane, or when the whole group is empty) took up to 30 % fewer samples on
-            // the shared volumes but ran 1.3-3.5x slower on lavapipe: lanes leaping at different
-            // times wait for each other (docs/performance.md).
+        uint axis = pc.chunk.x;
+        float o = origin[axis];
+        float d = direction[axis];
+        bool forward = d >= 0.0 || abs(d) < 1.0e-30;
+        float t_low = plane_crossing(pc.planes.x, (pc.chunk.y & CHUNK_LOW_OPEN) != 0u, true, o, d, forward);
+        float t_high = plane_crossing(pc.planes.y, (pc.chunk.y & CHUNK_HIGH_OPEN) != 0u, false, o, d, forward);
+        float t_near = min(t_low, t_high);
+        float t_far = max(t_low, t_high);
+        // Every midpoint lies in [t_enter, t_exit]: a chunk wholly before or after holds none.
+        if (t_far > t_enter && t_near <= t_exit) {
+            chunk_start = segments_before(t_near, segments, t_enter, t_exit, step, jitter);
+            chunk_end = segments_before(t_far, segments, t_enter, t_exit, step, jitter);
         }
+    }
+    // A ray with nothing in this chunk keeps its state as it is (the first chunk starts it, the
+    // last writes its pixel).
+    if (chunk_start >= chunk_end && !first_chunk && !last_chunk) return;
+    uint first = 0u;
+    uint last = 0u;
+    RayState ray;
+    if (first_chunk) {
+        ray = ray_start(mode);
+        ray.previous_t = t_enter;
+        if (hit) sampled_segments(origin, direction, t_enter, t_exit, step, jitter, segments, first, last);
+    } else {
+        ray = load_ray(ray_index, first, last);
+        // A ray done in an earlier chunk wrote its pixel there.
+        if (ray.done) return;
+    }
+    uint start = max(first, chunk_start);
+    uint end = min(last, chunk_end);
+#else
+    RayState ray = ray_start(mode);
+    ray.previous_t = t_enter;
+    uint start = 0u;
+    uint end = 0u;
+    if (hit) sampled_segments(origin, direction, t_enter, t_exit, step, jitter, segments, start, end);
+    uint first = start;
 #endif
-        // This dispatch's part of them: all, or those of its chunk.
-        uint start = first;
-        uint end = last;
-#ifdef RAY_STREAMED
-        {
-            uint axis = pc.chunk.x;
-            bool low_open = (pc.chunk.y & CHUNK_LOW_OPEN) != 0u;
-            bool high_open = (pc.chunk.y & CHUNK_HIGH_OPEN) != 0u;
-            float o = origin[axis];
-            float d = direction[axis];
-            uint below_low = segments_before(pc.planes.x, low_open, true, o, d, segments, t_enter, t_exit, step, jitter);
-            uint below_high =
-                segments_before(pc.planes.y, high_open, false, o, d, segments, t_enter, t_exit, step, jitter);
-            start = max(first, min(below_low, below_high));
-            end = min(last, max(below_low, below_high));
-        }
-#endif
+    if (hit) {
 #ifdef PREINTEGRATED
         // The front value of the ray's first segment; later chunks carry it in the state.
         if (preintegration_on() && start == first && start < end) {
@@ -393,7 +420,7 @@ void main() {
 
 #ifdef RAY_STREAMED
     if (!last_chunk) {
-        store_ray(ray_index, ray);
+        store_ray(ray_index, ray, first, last);
         // A ray that goes on writes its pixel in a later chunk.
         if (!ray.done) return;
     }

@@ -439,7 +439,7 @@ fn a_streamed_volume_renders_through_the_ray_caster_chunk_by_chunk_to_the_same_i
     eprintln!("{compared} streamed ray-cast renders, largest difference {worst:e}, up to {most_chunks} chunks");
 
     // A tighter atlas: chunks of one layer, on whichever axis their layers fit.
-    let narrow = VolumeStorage { memory_budget: Some(62 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let narrow = VolumeStorage { memory_budget: Some(40 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
     let narrow = SceneResources::with_storage(&ctx, &volume, &tf, 256, &narrow).unwrap();
     let mut fewest = usize::MAX;
     for (name, settings) in

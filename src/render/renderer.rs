@@ -662,9 +662,16 @@ impl Renderer {
             // Two staging buffers of the largest dispatch's uploads: the host fills one while
             // the GPU copies from the other (Renderer::record_streamed).
             let bytes = s.max_staging_bytes();
-            if bytes > 0 && (self.stream_staging.len() < STAGING_RING || self.stream_staging[0].size() < bytes) {
+            // VKDVR_STAGING_BUFFERS=1 (an experiment for docs/performance.md): one buffer, so the
+            // host waits for each dispatch before reading the next one's bricks.
+            let ring = std::env::var("VKDVR_STAGING_BUFFERS")
+                .ok()
+                .and_then(|v| v.parse::<usize>().ok())
+                .filter(|n| (1..=4).contains(n))
+                .unwrap_or(STAGING_RING);
+            if bytes > 0 && (self.stream_staging.len() != ring || self.stream_staging[0].size() < bytes) {
                 self.stream_staging.clear();
-                for i in 0..STAGING_RING {
+                for i in 0..ring {
                     self.stream_staging.push(Buffer::new(
                         &self.ctx,
                         bytes,

@@ -237,7 +237,7 @@ pub(crate) fn plan_stream(
 
 /// Plans one frame of the ray caster for a streamed volume: chunks of brick layers along the
 /// axis nearest the view direction (or the next nearest, where one chunk's layers across it do
-/// not fit the atlas), in the order rays cross them, halved until every chunk's bricks fit.
+/// not fit the atlas), in the order rays cross them, as thick as every chunk's bricks fit.
 /// `step` is the world step; `leave_out_empty` as for slices.
 pub(crate) fn plan_ray_stream(
     resources: &SceneResources,
@@ -269,7 +269,8 @@ pub(crate) fn plan_ray_stream(
             let needs: Vec<BTreeSet<u32>> = order.iter().map(|&c| chunking.needed_layers(c, per_chunk)).collect();
             match simulate(layout, &constant_slot, reserved, &needs, axis, max_dimension) {
                 Ok(plan) => break Ok((plan, order)),
-                Err(Failure::Capacity) if per_chunk > 1 => per_chunk = per_chunk.div_ceil(2),
+                // The thickest chunks that fit (the residency is planned on the host only).
+                Err(Failure::Capacity) if per_chunk > 1 => per_chunk -= 1,
                 Err(failure) => break Err(failure),
             }
         };
@@ -289,6 +290,12 @@ pub(crate) fn plan_ray_stream(
 }
 
 /// The brick layers along one axis, cut into chunks for the ray caster.
+///
+/// A chunk's samples reach `margin` voxels beyond its planes, and a sample's trilinear base
+/// voxel half a voxel below it. Planes on brick boundaries would make a chunk of W layers need
+/// W + 2 (a neighbour each side); planes `shift` voxels past the boundaries (margin + ½ +
+/// rounding), where the margin is below half a brick, make it need W + 1: its samples start in
+/// its first layer and end in the first layer of the next chunk.
 struct RayChunking {
     axis: usize,
     /// Brick layers along the axis.
@@ -298,6 +305,8 @@ struct RayChunking {
     box_min: f64,
     /// How far a chunk's samples reach beyond its planes, in voxels.
     margin: f64,
+    /// Voxels from a brick boundary to the chunk plane that follows it.
+    shift: f64,
 }
 
 impl RayChunking {
@@ -308,23 +317,27 @@ impl RayChunking {
         // beyond (the isosurface's previous sample and its refinement; half a step for the back
         // value of pre-integration), the gradient taps one voxel more, plus f32 rounding.
         let margin = step / spacing + 1.0 + 0.01;
-        Self {
-            axis,
-            layers: layout.grid[axis],
-            brick: layout.brick_size,
-            spacing,
-            box_min: volume.world_box().0[axis],
-            margin,
-        }
+        let brick = layout.brick_size;
+        let shift = if 2.0 * margin + 0.5 < brick as f64 { margin + 0.5 + 0.01 } else { 0.0 };
+        Self { axis, layers: layout.grid[axis], brick, spacing, box_min: volume.world_box().0[axis], margin, shift }
+    }
+
+    /// The cell coordinate (voxel units from the box's low face) of the plane after layer l - 1.
+    fn plane_cell(&self, l: u32) -> f64 {
+        (l * self.brick) as f64 + self.shift
     }
 
     /// The layers chunk `c` (of `per_chunk` layers) samples: the bricks of the trilinear base
-    /// voxels of every tap within the margin of its planes.
+    /// voxels of every tap within the margin of its planes (an open end reaches nothing beyond
+    /// the volume).
     fn needed_layers(&self, c: u32, per_chunk: u32) -> BTreeSet<u32> {
         let (l0, l1) = (c * per_chunk, ((c + 1) * per_chunk).min(self.layers));
         let b = self.brick as f64;
         let layer_of_tap = |cell: f64| ((cell - 0.5).floor() / b).floor().clamp(0.0, (self.layers - 1) as f64) as u32;
-        (layer_of_tap(l0 as f64 * b - self.margin)..=layer_of_tap(l1 as f64 * b + self.margin)).collect()
+        let low = if l0 == 0 { 0.0 } else { self.plane_cell(l0) - self.margin };
+        let high =
+            if l1 == self.layers { (self.layers * self.brick) as f64 } else { self.plane_cell(l1) + self.margin };
+        (layer_of_tap(low)..=layer_of_tap(high)).collect()
     }
 
     /// The dispatch order of the chunks: the eye's chunk (clamped to the volume; for parallel
@@ -333,7 +346,7 @@ impl RayChunking {
         let count = self.layers.div_ceil(per_chunk);
         let first = match eye {
             Some(e) => {
-                let layer = ((e - self.box_min) / (self.spacing * self.brick as f64)).floor();
+                let layer = (((e - self.box_min) / self.spacing - self.shift) / self.brick as f64).floor();
                 (layer.clamp(0.0, (self.layers - 1) as f64) as u32) / per_chunk
             }
             None if forward >= 0.0 => 0,
@@ -342,18 +355,18 @@ impl RayChunking {
         (first..count).chain((0..first).rev()).collect()
     }
 
-    /// Chunk `c`'s planes: the plane between layers l - 1 and l is the same f32 in both chunks
-    /// that share it.
+    /// Chunk `c`'s planes: the plane after layer l - 1 is the same f32 in both chunks that
+    /// share it.
     fn chunk(&self, c: u32, per_chunk: u32) -> RayChunk {
         let (l0, l1) = (c * per_chunk, ((c + 1) * per_chunk).min(self.layers));
-        let plane = |l: u32| (self.box_min + (l * self.brick) as f64 * self.spacing) as f32;
+        let plane = |l: u32| (self.box_min + self.plane_cell(l) * self.spacing) as f32;
         RayChunk { axis: self.axis as u32, planes: [plane(l0), plane(l1)], open: [l0 == 0, l1 == self.layers] }
     }
 }
 
 /// What can render a streamed volume, for refusals of what cannot.
 pub(crate) const STREAMING_PATHS: &str =
-    "render it with the ray caster (--path ray) or object-aligned slices (--path slice, [slice] geometry = \"object\")";
+    "render it with the ray caster (--path raycast) or object-aligned slices (--path slice, [slice] geometry = \"object\")";
 
 /// The refusal of `what`, which cannot stream: do `instead`, or raise the budget.
 pub(crate) fn streaming_refusal(resources: &SceneResources, what: &str, instead: &str) -> Error {
