@@ -284,6 +284,26 @@ fn a_volume_beyond_the_budget_is_bricked_and_a_budget_below_one_brick_is_a_clear
     common::assert_no_validation_messages(&ctx);
 }
 
+/// Views along x, y and z each way (the slicing or chunk axis), one from inside the volume, one
+/// orthographic.
+fn streaming_cameras() -> Vec<Camera> {
+    vec![
+        orbit(80.0, 10.0),
+        orbit(-100.0, -15.0),
+        orbit(20.0, 75.0),
+        orbit(200.0, -70.0),
+        orbit(10.0, 5.0),
+        orbit(170.0, 20.0),
+        Camera::look_at(
+            DVec3::new(-0.05, -0.1, 0.1),
+            DVec3::new(0.3, 0.8, -1.0),
+            DVec3::Y,
+            Projection::Perspective { fov_y_degrees: 70.0 },
+        ),
+        Camera { projection: Projection::Orthographic { height: 2.5 }, ..orbit(-30.0, 25.0) },
+    ]
+}
+
 /// Object-aligned slices in the given order, K slabs per dispatch.
 fn object_slices(order: SliceOrder, k: u32) -> RenderPath {
     RenderPath::Slices(SliceSettings {
@@ -326,21 +346,7 @@ fn a_volume_beyond_the_budget_streams_its_bricks_through_object_aligned_slices_t
         ("additive", RenderSettings { mode: CompositingMode::Additive, ..base.clone() }),
         ("isosurface", RenderSettings { mode: CompositingMode::Isosurface { value: 120.0 }, ..base.clone() }),
     ];
-    // Views whose slicing axis is x, y and z, each way, and one from inside the volume.
-    let cameras = [
-        orbit(80.0, 10.0),
-        orbit(-100.0, -15.0),
-        orbit(20.0, 75.0),
-        orbit(200.0, -70.0),
-        orbit(10.0, 5.0),
-        orbit(170.0, 20.0),
-        Camera::look_at(
-            DVec3::new(-0.05, -0.1, 0.1),
-            DVec3::new(0.3, 0.8, -1.0),
-            DVec3::Y,
-            Projection::Perspective { fov_y_degrees: 70.0 },
-        ),
-    ];
+    let cameras = streaming_cameras();
     let mut compared = 0;
     for (name, settings) in &cases {
         for (c, camera) in cameras.iter().enumerate() {
@@ -399,24 +405,10 @@ fn a_streamed_volume_renders_through_the_ray_caster_chunk_by_chunk_to_the_same_i
         .collect();
     let base = cases[0].1.clone();
     cases.push(("jitter", RenderSettings { jitter_seed: Some(7), ..base.clone() }));
-    // A step longer than a brick: the chunks' margins follow the step.
+    // A step of three voxels: a chunk's samples then reach further than its planes' shift past
+    // the brick boundaries, and its residency takes a layer on each side.
     cases.push(("long step", RenderSettings { step: vkdvr::scene::StepSize::Voxels(3.0), ..base.clone() }));
-    // Views along x, y and z each way, one from inside the volume, one orthographic.
-    let cameras = [
-        orbit(80.0, 10.0),
-        orbit(-100.0, -15.0),
-        orbit(20.0, 75.0),
-        orbit(200.0, -70.0),
-        orbit(10.0, 5.0),
-        orbit(170.0, 20.0),
-        Camera::look_at(
-            DVec3::new(-0.05, -0.1, 0.1),
-            DVec3::new(0.3, 0.8, -1.0),
-            DVec3::Y,
-            Projection::Perspective { fov_y_degrees: 70.0 },
-        ),
-        Camera { projection: Projection::Orthographic { height: 2.5 }, ..orbit(-30.0, 25.0) },
-    ];
+    let cameras = streaming_cameras();
     let (mut compared, mut worst, mut most_chunks) = (0, 0.0f64, 0);
     for (name, settings) in &cases {
         for (c, camera) in cameras.iter().enumerate() {

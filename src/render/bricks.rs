@@ -119,7 +119,7 @@ pub struct BrickLayout {
     /// Slots holding the constant bricks' values (the first ones of the atlas).
     pub constant_slots: u32,
     /// True when not every brick fits the budget: `slots` is then the atlas's capacity, the
-    /// constant slots stay and the others are streamed in each frame (object-aligned slices).
+    /// constant slots stay and the others are streamed in each frame (render/stream.rs).
     pub streamed: bool,
 }
 

@@ -145,6 +145,17 @@ fn leave_out_empty_bricks(
     (constant_slot, void, reserved)
 }
 
+/// A streamed volume's bricks and the slots of its constant bricks, with those left out as
+/// empty ([`leave_out_empty_bricks`]).
+fn streamed_bricks(resources: &SceneResources, leave_out_empty: bool) -> Result<(&BrickLayout, Vec<i32>, Void, u32)> {
+    let (Some(layout), Some(source)) = (resources.bricks(), resources.stream_source()) else {
+        return Err(Error::Unsupported("streaming a volume that is not streamed".into()));
+    };
+    let (constant_slot, void, reserved) =
+        leave_out_empty_bricks(resources, layout, &source.constant_slot, leave_out_empty);
+    Ok((layout, constant_slot, void, reserved))
+}
+
 /// The refusal of a residency that does not fit: too many page-table versions, or one
 /// dispatch's layers beyond the atlas (`what`).
 fn residency_error(resources: &SceneResources, layout: &BrickLayout, failure: Failure, what: &str, max: u32) -> Error {
@@ -181,11 +192,7 @@ pub(crate) fn plan_stream(
     max_dimension: u32,
     leave_out_empty: bool,
 ) -> Result<StreamFrame> {
-    let (Some(layout), Some(source)) = (resources.bricks(), resources.stream_source()) else {
-        return Err(Error::Unsupported("streaming a volume that is not streamed".into()));
-    };
-    let (constant_slot, void, reserved) =
-        leave_out_empty_bricks(resources, layout, &source.constant_slot, leave_out_empty);
+    let (layout, constant_slot, void, reserved) = streamed_bricks(resources, leave_out_empty)?;
     let Some(axis) = slabs.axis else {
         return Err(streaming_refusal(resources, "view-aligned slices", STREAMING_PATHS));
     };
@@ -246,11 +253,7 @@ pub(crate) fn plan_ray_stream(
     max_dimension: u32,
     leave_out_empty: bool,
 ) -> Result<StreamFrame> {
-    let (Some(layout), Some(source)) = (resources.bricks(), resources.stream_source()) else {
-        return Err(Error::Unsupported("streaming a volume that is not streamed".into()));
-    };
-    let (constant_slot, void, reserved) =
-        leave_out_empty_bricks(resources, layout, &source.constant_slot, leave_out_empty);
+    let (layout, constant_slot, void, reserved) = streamed_bricks(resources, leave_out_empty)?;
     let frame = camera.frame()?;
     let forward = frame.forward;
     let mut axes = [0usize, 1, 2];
