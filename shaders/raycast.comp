@@ -109,10 +109,20 @@ bool classify_bricks(vec3 voxel, vec3 voxel_origin, vec3 inverse_voxel_direction
 // Segment i of [t_enter, t_exit]: boundaries t_enter + (i - jitter) * step, clamped; the last
 // ends exactly at t_exit. Positions come from i, never from repeated addition. Segments past
 // the last have a <= b = t_exit: zero length.
+// `precise`: no fused multiply-add, so every call site (and every build: a streamed chunk
+// counts segments against the midpoints another dispatch marches) computes the same bounds.
 void segment_bounds(uint i, uint segments, float t_enter, float t_exit, float step, float jitter,
                     out float a, out float b) {
-    a = max(t_enter + (float(i) - jitter) * step, t_enter);
-    b = (i + 1u == segments) ? t_exit : min(t_enter + (float(i + 1u) - jitter) * step, t_exit);
+    precise float front = t_enter + (float(i) - jitter) * step;
+    precise float back = t_enter + (float(i + 1u) - jitter) * step;
+    a = max(front, t_enter);
+    b = (i + 1u == segments) ? t_exit : min(back, t_exit);
+}
+
+// The midpoint of a segment, the same wherever it is computed.
+float segment_midpoint(float a, float b) {
+    precise float m = 0.5 * (a + b);
+    return m;
 }
 
 // True when no segment's sigma * len can overflow f32 (len <= step, sigma <= SIGMA_MAX and
@@ -193,7 +203,7 @@ void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 ori
     // A zero-length segment (sigma may be 1e30: opaque) adds nothing and is not a sample.
     float len = max(b - a, 0.0);
     bool counts = len > 0.0;
-    float tm = 0.5 * (a + b);
+    float tm = segment_midpoint(a, b);
     vec3 p = origin + tm * direction;
     ray.samples += counts ? 1u : 0u;
     if (mode == MODE_EMISSION_ABSORPTION) {
@@ -247,12 +257,9 @@ void march_run(inout RayState ray, int mode, inout uint i, uint end, uint segmen
                float t_enter, float t_exit, float step, float jitter) {
     for (; i < end && !ray.done; i += RAY_UNROLL) {
         [[unroll]] for (uint k = 0u; k < RAY_UNROLL; ++k) {
-#ifdef RAY_STREAMED
-            // A chunk's run ends exactly at its last segment: the next chunk marches the rest.
+            // The run ends exactly at `end` (the last segment skipping keeps, or a streamed
+            // chunk's last, whose successor the next chunk marches), as with RAY_UNROLL = 1.
             bool inside = i + k < end;
-#else
-            bool inside = true;
-#endif
             if (k == 0u || (inside && !ray.done)) {
                 march_segment(ray, mode, i + k, segments, origin, direction, t_enter, t_exit, step, jitter);
             }
@@ -330,11 +337,11 @@ uint segments_before(float t_plane, uint segments, float t_enter, float t_exit, 
     float a, b;
     for (; k > 0u; --k) {
         segment_bounds(k - 1u, segments, t_enter, t_exit, step, jitter, a, b);
-        if (0.5 * (a + b) < t_plane) break;
+        if (segment_midpoint(a, b) < t_plane) break;
     }
     for (; k < segments; ++k) {
         segment_bounds(k, segments, t_enter, t_exit, step, jitter, a, b);
-        if (!(0.5 * (a + b) < t_plane)) break;
+        if (!(segment_midpoint(a, b) < t_plane)) break;
     }
     return k;
 }

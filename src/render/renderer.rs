@@ -129,7 +129,8 @@ impl FramePlan {
         all.into_iter().filter(|(_, on)| !on).map(|(name, _)| name).collect()
     }
 
-    /// Compute dispatches the frame records.
+    /// Compute dispatches the frame records (for a streamed ray caster, one per chunk of brick
+    /// layers, decided when the frame is prepared: see [`RenderOutput::passes`]; this says 1).
     pub fn dispatches(&self) -> u32 {
         match self {
             FramePlan::RayCast(_) => 1,
@@ -721,6 +722,19 @@ impl Renderer {
                 Some(s) => {
                     // One dispatch per chunk, the rays' state in a buffer between them.
                     let bytes = width as u64 * height as u64 * STORED_RAY_BYTES;
+                    // One storage buffer: beyond the device's range its far pixels would be
+                    // dropped, a silently wrong image.
+                    let range = self.ctx.device_info().limits.max_storage_buffer_range as u64;
+                    if bytes > range {
+                        return Err(Error::TooLarge {
+                            what: format!("streamed ray casting at {width}x{height}"),
+                            asked: format!("{bytes} bytes of ray state ({STORED_RAY_BYTES} per pixel)"),
+                            limit: format!(
+                                "maxStorageBufferRange = {range}; render a smaller image, raise --memory-budget so \
+                                 the volume is not streamed, or use object-aligned slices (--path slice)"
+                            ),
+                        });
+                    }
                     if self.ray_states.as_ref().is_none_or(|b| b.size() < bytes) {
                         self.ray_states = None;
                         self.ray_states = Some(Buffer::new(

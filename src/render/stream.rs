@@ -266,17 +266,34 @@ pub(crate) fn plan_ray_stream(
     let mut first_failure = None;
     for axis in axes {
         let chunking = RayChunking::new(resources, layout, axis, step);
-        let mut per_chunk = chunking.layers;
-        let planned = loop {
+        // The thickest chunks that fit: a bisection over the thickness (thicker chunks need
+        // more slots), each try planned on the host only.
+        let plan_for = |per_chunk: u32| {
             let order = chunking.order(per_chunk, eye.map(|e| e[axis]), forward[axis]);
             let needs: Vec<BTreeSet<u32>> = order.iter().map(|&c| chunking.needed_layers(c, per_chunk)).collect();
-            match simulate(layout, &constant_slot, reserved, &needs, axis, max_dimension) {
-                Ok(plan) => break Ok((plan, order)),
-                // The thickest chunks that fit (the residency is planned on the host only).
-                Err(Failure::Capacity) if per_chunk > 1 => per_chunk -= 1,
-                Err(failure) => break Err(failure),
-            }
+            simulate(layout, &constant_slot, reserved, &needs, axis, max_dimension).map(|plan| (plan, order))
         };
+        let (mut per_chunk, mut planned) = (chunking.layers, plan_for(chunking.layers));
+        if matches!(planned, Err(Failure::Capacity)) && chunking.layers > 1 {
+            // Invariant: `fits` fits (or is 0), `fails` does not.
+            let (mut fits, mut fails) = (0, chunking.layers);
+            let mut best = plan_for(1);
+            if best.is_ok() {
+                fits = 1;
+                while fails - fits > 1 {
+                    let mid = fits + (fails - fits) / 2;
+                    match plan_for(mid) {
+                        Ok(p) => {
+                            fits = mid;
+                            best = Ok(p);
+                        }
+                        Err(_) => fails = mid,
+                    }
+                }
+            }
+            per_chunk = fits.max(1);
+            planned = best;
+        }
         match planned {
             Ok((plan, order)) => {
                 let mut stream = finish(plan, void, layout);
@@ -348,9 +365,14 @@ impl RayChunking {
     fn order(&self, per_chunk: u32, eye: Option<f64>, forward: f64) -> Vec<u32> {
         let count = self.layers.div_ceil(per_chunk);
         let first = match eye {
+            // The chunk whose f32 planes, the ones the shader compares with, hold the eye.
             Some(e) => {
-                let layer = (((e - self.box_min) / self.spacing - self.shift) / self.brick as f64).floor();
-                (layer.clamp(0.0, (self.layers - 1) as f64) as u32) / per_chunk
+                let e = e as f32;
+                let holds = |c: &u32| {
+                    let chunk = self.chunk(*c, per_chunk);
+                    (chunk.open[0] || chunk.planes[0] <= e) && (chunk.open[1] || e < chunk.planes[1])
+                };
+                (0..count).find(holds).unwrap_or(0)
             }
             None if forward >= 0.0 => 0,
             None => count - 1,
@@ -413,21 +435,18 @@ fn simulate(
 ) -> std::result::Result<Simulated, Failure> {
     let [gx, gy, gz] = layout.grid;
     let brick_index = |b: [u32; 3]| (b[0] + gx * (b[1] + gy * b[2])) as usize;
-    // The bricks of layer l along the axis that are not constant.
-    let layer_bricks = |l: u32| {
-        let mut out = Vec::new();
-        for z in 0..gz {
-            for y in 0..gy {
-                for x in 0..gx {
-                    let b = [x, y, z];
-                    if b[axis] == l && constant_slot[brick_index(b)] < 0 {
-                        out.push(b);
-                    }
+    // The bricks of each layer along the axis that are not constant (one pass over the grid).
+    let mut layer_bricks: Vec<Vec<[u32; 3]>> = vec![Vec::new(); layout.grid[axis] as usize];
+    for z in 0..gz {
+        for y in 0..gy {
+            for x in 0..gx {
+                let b = [x, y, z];
+                if constant_slot[brick_index(b)] < 0 {
+                    layer_bricks[b[axis] as usize].push(b);
                 }
             }
         }
-        out
-    };
+    }
     let mut free: Vec<u32> = (layout.constant_slots..layout.slots - reserved).rev().collect();
     let mut resident: BTreeMap<u32, Vec<([u32; 3], u32)>> = BTreeMap::new();
     let mut slot_of: Vec<i32> = constant_slot.to_vec();
@@ -449,7 +468,7 @@ fn simulate(
                 continue;
             }
             let mut here = Vec::new();
-            for b in layer_bricks(l) {
+            for &b in layer_bricks.get(l as usize).map_or(&[][..], |v| &v[..]) {
                 let slot = free.pop().ok_or(Failure::Capacity)?;
                 slot_of[brick_index(b)] = slot as i32;
                 here.push((b, slot));
@@ -565,6 +584,31 @@ impl StreamFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ray_chunks_need_one_layer_more_than_they_hold_and_start_at_the_eye() {
+        // 8 layers of 16 voxels from -64; samples reach 1.51 voxels past a plane (half a voxel
+        // step), so the planes sit 2.02 voxels past the brick boundaries.
+        let chunking =
+            RayChunking { axis: 0, layers: 8, brick: 16, spacing: 1.0, box_min: -64.0, margin: 1.51, shift: 2.02 };
+        let layers = |c, w| chunking.needed_layers(c, w).into_iter().collect::<Vec<_>>();
+        assert_eq!(layers(0, 1), vec![0, 1]);
+        assert_eq!(layers(2, 1), vec![2, 3]);
+        assert_eq!(layers(7, 1), vec![7]);
+        assert_eq!(layers(1, 3), vec![3, 4, 5, 6]);
+        // Without the shift (a margin beyond half a brick), a neighbour each side.
+        let wide = RayChunking { margin: 9.0, shift: 0.0, ..chunking };
+        assert_eq!(wide.needed_layers(2, 1).into_iter().collect::<Vec<_>>(), vec![1, 2, 3]);
+        // Chunks of two layers: planes at -64 (open), -29.98, 2.02, 34.02, 64 (open).
+        assert_eq!(chunking.chunk(1, 2).planes, [-29.98, 2.02]);
+        assert_eq!(chunking.chunk(0, 2).open, [true, false]);
+        assert_eq!(chunking.order(2, Some(-100.0), 0.0), vec![0, 1, 2, 3]);
+        assert_eq!(chunking.order(2, Some(100.0), 0.0), vec![3, 2, 1, 0]);
+        assert_eq!(chunking.order(2, Some(0.0), 0.0), vec![1, 2, 3, 0]);
+        assert_eq!(chunking.order(2, Some(2.02), 0.0), vec![2, 3, 1, 0]);
+        assert_eq!(chunking.order(2, None, 0.5), vec![0, 1, 2, 3]);
+        assert_eq!(chunking.order(2, None, -0.5), vec![3, 2, 1, 0]);
+    }
 
     #[test]
     fn dispatch_steps_map_to_slabs_by_order_and_ray_direction() {
