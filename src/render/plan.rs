@@ -238,6 +238,13 @@ impl RenderPlan {
         self.features().into_iter().filter(|(_, on)| *on).map(|(n, _)| n).collect()
     }
 
+    /// True when samples where the transfer function gives zero extinction add exactly nothing
+    /// (emission–absorption and additive, without pre-integration, whose segments straddle
+    /// values): a streamed frame need not upload bricks that are empty with empty neighbours.
+    pub fn empty_adds_nothing(&self) -> bool {
+        matches!(self.mode, ModeKind::EmissionAbsorption | ModeKind::Additive) && self.preintegration.is_none()
+    }
+
     /// True when gradient fetches run.
     pub fn needs_gradients(&self) -> bool {
         self.shading || self.gradient_opacity

@@ -513,21 +513,16 @@ impl Renderer {
         let stream = match &mut plan {
             FramePlan::RayCast(p) if resources.streamed() => {
                 let max = self.ctx.device_info().limits.max_image_dimension3_d;
-                let empty_adds_nothing =
-                    matches!(p.mode, ModeKind::EmissionAbsorption | ModeKind::Additive) && p.preintegration.is_none();
                 let step = frame.settings.world_step(&resources.volume);
-                Some(plan_ray_stream(resources, frame.camera, step, max, empty_adds_nothing)?)
+                Some(plan_ray_stream(resources, frame.camera, step, max, p.empty_adds_nothing())?)
             }
             FramePlan::Slices { slabs, settings, variant } if resources.streamed() => {
                 let k = settings.slices_per_dispatch.min(slabs.slices.max(1));
                 let max = self.ctx.device_info().limits.max_image_dimension3_d;
                 // Where empty space adds exactly nothing, empty bricks need not be uploaded.
-                let p = &variant.plan;
-                let empty_adds_nothing =
-                    matches!(p.mode, ModeKind::EmissionAbsorption | ModeKind::Additive) && p.preintegration.is_none();
+                let empty = variant.plan.empty_adds_nothing();
                 let size = (width, height);
-                let s =
-                    plan_stream(resources, slabs, frame.camera, (settings.order, k), size, max, empty_adds_nothing)?;
+                let s = plan_stream(resources, slabs, frame.camera, (settings.order, k), size, max, empty)?;
                 if slabs.dispatches > 0 {
                     slabs.dispatches = slabs.slices.div_ceil(s.slices_per_dispatch);
                 }

@@ -69,16 +69,17 @@ impl Buffer {
 
     /// Copies `bytes` to the start of a host-visible buffer and flushes.
     pub fn write_bytes(&mut self, bytes: &[u8]) -> Result<()> {
-        let size = self.size as usize;
-        let mapped = self
-            .allocation
-            .mapped_mut()
-            .ok_or_else(|| Error::Unsupported("write to a buffer that is not host-visible".into()))?;
-        if bytes.len() > size {
-            return Err(Error::InvalidSettings(format!("{} bytes do not fit a {size}-byte buffer", bytes.len())));
-        }
-        mapped[..bytes.len()].copy_from_slice(bytes);
-        self.allocation.flush()
+        self.write_with(|mapped| {
+            if bytes.len() > mapped.len() {
+                return Err(Error::InvalidSettings(format!(
+                    "{} bytes do not fit a {}-byte buffer",
+                    bytes.len(),
+                    mapped.len()
+                )));
+            }
+            mapped[..bytes.len()].copy_from_slice(bytes);
+            Ok(())
+        })
     }
 
     /// Lets `write` fill the mapping of a host-visible buffer in place (no intermediate copy),
