@@ -376,7 +376,7 @@ fn broken_files_are_refused_naming_the_slice() {
     std::fs::write(&p, &unknown).unwrap();
     let e = volume_error(loaders::load_with_info(&dir), &dir);
     assert!(e.contains("s0: transfer syntax 1.2.840.10008.1.2.9 (unknown) is not supported"), "{e}");
-    assert!(e.contains("RLE lossless, JPEG lossless (process 14) and 8-bit JPEG baseline or extended"), "{e}");
+    assert!(e.contains("8-bit JPEG baseline or extended, JPEG-LS lossless or near-lossless, and JPEG 2000"), "{e}");
 
     // Truncated: the pixel data's length claims more than the file holds.
     let dir = tmp.sub("truncated");
@@ -414,7 +414,7 @@ fn pydicom_test_files() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).expect("expected.json"))
             .expect("json");
     let object = expected.as_object().expect("object");
-    assert!(object.len() >= 12);
+    assert!(object.len() >= 28);
     let values_of = |name: &str| -> Vec<f64> {
         let want = &object[name];
         let values = match want.get("values_of") {
@@ -454,31 +454,53 @@ fn pydicom_test_files() {
             "1.2.840.10008.1.2.5" => Encoding::Rle,
             "1.2.840.10008.1.2.4.70" => Encoding::JpegLossless,
             "1.2.840.10008.1.2.4.50" => Encoding::Jpeg,
+            "1.2.840.10008.1.2.4.80" => Encoding::JpegLs,
+            "1.2.840.10008.1.2.4.81" => Encoding::JpegLsNearLossless,
+            "1.2.840.10008.1.2.4.90" => Encoding::Jpeg2000Lossless,
+            "1.2.840.10008.1.2.4.91" => Encoding::Jpeg2000,
             _ => Encoding::Raw,
         };
         assert_eq!(info.encoding, encoding, "{name}");
         assert_eq!(notes.contains("lossy JPEG"), encoding == Encoding::Jpeg, "{name}: {notes}");
+        assert_eq!(
+            notes.contains("near-lossless JPEG-LS"),
+            encoding == Encoding::JpegLsNearLossless,
+            "{name}: {notes}"
+        );
+        // A near-lossless copy stays within its NEAR of the file it was made from, and is not
+        // that file (the test would not notice a decoder that ignored NEAR otherwise).
+        if let Some(within) = want.get("within") {
+            let source = values_of(within["of"].as_str().unwrap());
+            let near = within["near"].as_f64().unwrap();
+            let largest = values.iter().zip(&source).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(
+                largest > 0.0 && largest <= near,
+                "{name}: differs from its source by up to {largest}, NEAR {near}"
+            );
+        }
         // Native and deflated values have a byte order; RLE and JPEG fix their own.
         let native = matches!(encoding, Encoding::Raw | Encoding::Deflate);
         assert_eq!(info.endian.is_some(), native && v.voxel_type() != VoxelType::U8, "{name}");
     }
-    for uid in ["1.2.840.10008.1.2.1.99", "1.2.840.10008.1.2.5", "1.2.840.10008.1.2.4.70", "1.2.840.10008.1.2.4.50"] {
+    for uid in [
+        "1.2.840.10008.1.2.1.99",
+        "1.2.840.10008.1.2.5",
+        "1.2.840.10008.1.2.4.70",
+        "1.2.840.10008.1.2.4.50",
+        "1.2.840.10008.1.2.4.80",
+        "1.2.840.10008.1.2.4.81",
+        "1.2.840.10008.1.2.4.90",
+        "1.2.840.10008.1.2.4.91",
+    ] {
         assert!(syntaxes.contains(uid), "no test file in {uid}");
     }
-    // Compressed syntaxes without a pure-Rust decoder here are refused by name, as is 12-bit
-    // DCT JPEG (jpeg-decoder reads 8-bit DCT only).
-    for (file, phrase) in [
-        ("MR_small_jp2klossless.dcm", "(JPEG 2000 lossless) is not supported"),
-        ("MR_small_jpeg_ls_lossless.dcm", "(JPEG-LS lossless) is not supported"),
-        ("JPGExtended.dcm", "JPEG extended with 12 bits stored is not supported"),
-    ] {
-        let p = dir.join("refused").join(file);
-        let e = volume_error(loaders::load_with_info(&p), &p);
-        assert!(e.contains(phrase), "{file}: {e}");
-        let bytes = std::fs::read(&p).unwrap();
-        let e = loaders::parse_dicom_header(&bytes).unwrap_err().to_string();
-        assert!(e.contains(phrase), "{file}: {e}");
-    }
+    // 12-bit DCT JPEG is refused by name (jpeg-decoder reads 8-bit DCT only).
+    let phrase = "JPEG extended with 12 bits stored is not supported";
+    let p = dir.join("refused").join("JPGExtended.dcm");
+    let e = volume_error(loaders::load_with_info(&p), &p);
+    assert!(e.contains(phrase), "{e}");
+    let e = loaders::parse_dicom_header(&std::fs::read(&p).unwrap()).unwrap_err().to_string();
+    assert!(e.contains(phrase), "{e}");
 }
 
 fn data_dir() -> PathBuf {
@@ -511,17 +533,20 @@ fn rows_element(rows: u16) -> Vec<u8> {
 fn a_series_may_mix_transfer_syntaxes() {
     let tmp = TempDir::new("mixed-syntax");
     let dir = tmp.sub("series");
-    // Three copies of MR_small's slice, moved along z by its 0.8 mm thickness.
-    for (file, z) in
-        [("MR_small.dcm", "6.6406"), ("MR_small_RLE.dcm", "7.4406"), ("MR_small_jpeg_lossless.dcm", "8.2406")]
-    {
+    // Four copies of MR_small's slice, moved along z by its 0.8 mm thickness.
+    for (file, z) in [
+        ("MR_small.dcm", "6.6406"),
+        ("MR_small_RLE.dcm", "7.4406"),
+        ("MR_small_jpeg_lossless.dcm", "8.2406"),
+        ("MR_small_jpeg_ls_lossless.dcm", "9.0406"),
+    ] {
         let bytes = patch(&read_data(file), b"\\6.6406", format!("\\{z}").as_bytes());
         std::fs::write(dir.join(file), bytes).unwrap();
     }
     let (v, info) = loaders::load_with_info(&dir).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(v.dims(), [64, 64, 3]);
+    assert_eq!(v.dims(), [64, 64, 4]);
     let (one, _) = loaders::load_with_info(data_dir().join("MR_small.dcm")).unwrap();
-    for k in 0..3 {
+    for k in 0..4 {
         for i in 0..64 * 64 {
             assert_eq!(v.data().unwrap().get(k * 64 * 64 + i), one.data().unwrap().get(i), "slice {k} voxel {i}");
         }
@@ -533,7 +558,7 @@ fn a_series_may_mix_transfer_syntaxes() {
         notes.contains(
             "transfer syntaxes (each slice decoded by its own): 1 slice(s) explicit VR little endian \
              (1.2.840.10008.1.2.1), 1 slice(s) JPEG lossless, selection value 1 (1.2.840.10008.1.2.4.70), 1 slice(s) \
-             RLE lossless (1.2.840.10008.1.2.5)"
+             JPEG-LS lossless (1.2.840.10008.1.2.4.80), 1 slice(s) RLE lossless (1.2.840.10008.1.2.5)"
         ),
         "{notes}"
     );
@@ -657,4 +682,207 @@ fn an_oblique_series_is_placed() {
     assert!((p.obliquity_degrees() - 36.8699).abs() < 1e-3);
     assert_eq!(v.spacing()[2], 4.0);
     assert!(info.notes.iter().any(|n| n.contains("oblique")), "{:?}", info.notes);
+}
+
+/// The JPEG-LS codestream in a DICOM file here: from its SOI to its EOI.
+fn jpeg_ls_stream(name: &str) -> Vec<u8> {
+    let file = read_data(name);
+    let start = file.windows(3).position(|w| w == [0xFF, 0xD8, 0xFF]).expect("SOI");
+    let end = file.windows(2).rposition(|w| w == [0xFF, 0xD9]).expect("EOI") + 2;
+    file[start..end].to_vec()
+}
+
+/// JPEG-LS streams broken one field at a time, and what the decoder does not read: each a
+/// clear error naming the field, none a panic. MR_small's stream has a frame header, an LSE
+/// preset (MAXVAL 65535, T1 18, T2 67, T3 276, RESET 64) and the scan.
+#[test]
+fn jpeg_ls_streams_broken_field_by_field_are_refused() {
+    use vkdvr::scene::loaders::jpeg_ls::decode;
+    let mr = jpeg_ls_stream("MR_small_jpeg_ls_lossless.dcm");
+    let frame = [0xFF, 0xF7, 0x00, 0x0B, 0x10, 0x00, 0x40, 0x00, 0x40, 0x01, 0x01, 0x11, 0x00];
+    let preset = [0xFF, 0xF8, 0x00, 0x0D, 0x01, 0xFF, 0xFF, 0x00, 0x12, 0x00, 0x43, 0x01, 0x14, 0x00, 0x40];
+    let scan = [0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0x00, 0x00, 0x00];
+    let good = decode(&mr, (64, 64)).expect("MR_small's stream");
+    assert_eq!((good.precision, good.near, good.samples.len()), (16, 0, 4096));
+    let with_frame = |f: &[u8]| patch(&mr, &frame, f);
+    let with_scan = |s: &[u8]| patch(&mr, &scan, s);
+    let with_preset = |p: &[u8]| patch(&mr, &preset, p);
+    let mut restart = frame.to_vec();
+    restart.extend_from_slice(&[0xFF, 0xDD, 0x00, 0x04, 0x00, 0x08]);
+    let cut = mr.len() / 2;
+    let mut near_200 = jpeg_ls_stream("MR_small_8bit_jpeg_ls_lossless.dcm");
+    let sos = near_200.windows(2).position(|w| w == [0xFF, 0xDA]).expect("SOS");
+    near_200[sos + 7] = 200;
+    type Case<'a> = (&'a str, Vec<u8>, (u32, u32), &'a str);
+    let cases: Vec<Case> = vec![
+        ("no SOI", mr[2..].to_vec(), (64, 64), "does not start with a JPEG SOI marker"),
+        ("size", mr.clone(), (64, 32), "the JPEG-LS image is 64x64 but Columns x Rows say 64x32"),
+        (
+            "colour",
+            with_frame(&[0xFF, 0xF7, 0x00, 0x0B, 0x10, 0x00, 0x40, 0x00, 0x40, 0x03, 1, 0x11, 0]),
+            (64, 64),
+            "3 components",
+        ),
+        (
+            "precision",
+            with_frame(&[0xFF, 0xF7, 0x00, 0x0B, 0x11, 0x00, 0x40, 0x00, 0x40, 0x01, 1, 0x11, 0]),
+            (64, 64),
+            "17 bits",
+        ),
+        (
+            "DNL height",
+            with_frame(&[0xFF, 0xF7, 0x00, 0x0B, 0x10, 0x00, 0x00, 0x00, 0x40, 0x01, 1, 0x11, 0]),
+            (64, 0),
+            "DNL",
+        ),
+        ("restart", with_frame(&restart), (64, 64), "restart intervals (DRI)"),
+        (
+            "palette",
+            with_preset(&[0xFF, 0xF8, 0x00, 0x0D, 0x02, 0xFF, 0xFF, 0, 0x12, 0, 0x43, 1, 0x14, 0, 0x40]),
+            (64, 64),
+            "mapping table",
+        ),
+        (
+            "thresholds",
+            with_preset(&[0xFF, 0xF8, 0x00, 0x0D, 0x01, 0xFF, 0xFF, 0x01, 0x2C, 0, 0x43, 1, 0x14, 0, 0x40]),
+            (64, 64),
+            "T1 = 300, T2 = 67",
+        ),
+        (
+            "RESET",
+            with_preset(&[0xFF, 0xF8, 0x00, 0x0D, 0x01, 0xFF, 0xFF, 0, 0x12, 0, 0x43, 1, 0x14, 0, 0x02]),
+            (64, 64),
+            "RESET is 2",
+        ),
+        (
+            "MAXVAL",
+            with_frame(&[0xFF, 0xF7, 0x00, 0x0B, 0x08, 0x00, 0x40, 0x00, 0x40, 0x01, 1, 0x11, 0]),
+            (64, 64),
+            "MAXVAL 65535 is outside 1..=255",
+        ),
+        (
+            "NEAR against T1",
+            with_scan(&[0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0xFF, 0x00, 0x00]),
+            (64, 64),
+            "NEAR + 1 = 256 <= T1",
+        ),
+        ("NEAR", near_200, (64, 64), "NEAR is 200, above the largest allowed for MAXVAL 255 (127)"),
+        (
+            "point transform",
+            with_scan(&[0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0x00, 0x00, 0x02]),
+            (64, 64),
+            "point transform",
+        ),
+        (
+            "two components in the scan",
+            with_scan(&[0xFF, 0xDA, 0x00, 0x08, 0x02, 0x01, 0x00, 0x00, 0x00, 0x00]),
+            (64, 64),
+            "2 components",
+        ),
+        ("segment past the end", mr[..frame_at(&mr) + 6].to_vec(), (64, 64), "runs past the end of the stream"),
+        ("scan cut short", mr[..cut].to_vec(), (64, 64), "the scan ends before the image does"),
+        ("EOI inside the scan", [&mr[..cut], &[0xFF, 0xD9][..]].concat(), (64, 64), "a marker (0xFFD9) ends the scan"),
+    ];
+    for (what, stream, size, phrase) in cases {
+        let e = decode(&stream, size).expect_err(what);
+        assert!(e.contains(phrase), "{what}: `{e}` does not say `{phrase}`");
+    }
+
+    // In a DICOM file: a lossless syntax over a near-lossless stream, and Rows that disagree.
+    let tmp = TempDir::new("broken-jpeg-ls");
+    let near = read_data("CT_small_jpeg_ls_near3.dcm");
+    let lossless = read_data("MR_small_jpeg_ls_lossless.dcm");
+    for (file, bytes, phrase) in [
+        (
+            "near-as-lossless.dcm",
+            patch(&near, b"1.2.840.10008.1.2.4.81", b"1.2.840.10008.1.2.4.80"),
+            "the transfer syntax says JPEG-LS lossless but the stream is near-lossless (NEAR = 3)",
+        ),
+        (
+            "rows.dcm",
+            patch(&lossless, &rows_element(64), &rows_element(32)),
+            "the JPEG-LS image is 64x64 but Columns x Rows say 64x32",
+        ),
+    ] {
+        let dir = tmp.sub(file.trim_end_matches(".dcm"));
+        std::fs::write(dir.join(file), &bytes).unwrap();
+        let e = volume_error(loaders::load_with_info(&dir), &dir);
+        assert!(e.starts_with(&format!("{file}: ")) && e.contains(phrase), "{file}: `{e}`");
+    }
+}
+
+fn frame_at(stream: &[u8]) -> usize {
+    stream.windows(2).position(|w| w == [0xFF, 0xF7]).expect("SOF55")
+}
+
+/// The JPEG 2000 codestream in a DICOM file here: its one fragment, from SOC on.
+fn jpeg_2000_stream(name: &str) -> Vec<u8> {
+    let file = read_data(name);
+    let start = file.windows(4).position(|w| w == [0xFF, 0x4F, 0xFF, 0x51]).expect("SOC, SIZ");
+    let end = file.windows(2).rposition(|w| w == [0xFF, 0xD9]).expect("EOC") + 2;
+    file[start..end].to_vec()
+}
+
+/// JPEG 2000 refused where it is broken or not what the file says: a lossy stream under the
+/// lossless UID, a size that disagrees with Rows, a header OpenJPEG rejects (pydicom's file with
+/// four bytes of the stream overwritten), a truncated stream (strict mode: no partial image),
+/// and bytes that are no JPEG 2000 at all.
+#[test]
+fn broken_jpeg_2000_is_refused() {
+    use vkdvr::scene::loaders::jpeg2000::decode;
+    let stream = jpeg_2000_stream("CT_small_j2k_lossless.dcm");
+    let image = decode(&stream, (128, 128)).expect("CT_small's stream");
+    assert!(image.reversible && image.signed && image.precision == 16, "{image:?}");
+    assert!(!decode(&jpeg_2000_stream("CT_small_j2k_lossy.dcm"), (128, 128)).unwrap().reversible);
+    for (what, bytes, size, phrase) in [
+        ("not JPEG 2000", b"\xFF\xD8\xFF\xF7 not a codestream".to_vec(), (128, 128), "neither a JPEG 2000 codestream"),
+        ("size", stream.clone(), (128, 64), "the JPEG 2000 image is 128x128 but Columns x Rows say 128x64"),
+        ("truncated", stream[..stream.len() / 2].to_vec(), (128, 128), "decoding the JPEG 2000 stream failed"),
+        ("header only", stream[..40].to_vec(), (128, 128), "failed"),
+    ] {
+        let e = decode(&bytes, size).expect_err(what);
+        assert!(e.contains(phrase), "{what}: `{e}` does not say `{phrase}`");
+    }
+
+    let tmp = TempDir::new("broken-jpeg-2000");
+    for (file, bytes, phrase) in [
+        (
+            "lossy-as-lossless.dcm",
+            patch(&read_data("CT_small_j2k_lossy.dcm"), b"1.2.840.10008.1.2.4.91", b"1.2.840.10008.1.2.4.90"),
+            "the transfer syntax says JPEG 2000 lossless but the stream uses the irreversible 9/7 wavelet",
+        ),
+        (
+            "rows.dcm",
+            patch(&read_data("CT_small_j2k_lossless.dcm"), &rows_element(128), &rows_element(64)),
+            "the JPEG 2000 image is 128x128 but Columns x Rows say 128x64",
+        ),
+        (
+            "JPEG2000-embedded-sequence-delimiter.dcm",
+            std::fs::read(data_dir().join("refused/JPEG2000-embedded-sequence-delimiter.dcm")).unwrap(),
+            "reading the JPEG 2000 header failed: Invalid number of tiles",
+        ),
+    ] {
+        let dir = tmp.sub(file.trim_end_matches(".dcm"));
+        std::fs::write(dir.join(file), &bytes).unwrap();
+        let e = volume_error(loaders::load_with_info(&dir), &dir);
+        assert!(e.starts_with(&format!("{file}: ")) && e.contains(phrase), "{file}: `{e}`");
+    }
+}
+
+/// JPEG-LS lines of 40000 samples (tests/data/dicom/jls_wide8.dcm, written by GDCM's CharLS):
+/// zero, like the line above the first, so the runs grow through the whole J table to 2^15
+/// samples a bit; interrupted deep in a run, at a line's last sample, and ending in a step. The
+/// same image is written here, sample for sample.
+#[test]
+fn jpeg_ls_runs_reach_the_end_of_the_j_table() {
+    let (v, info) = loaders::load_with_info(data_dir().join("jls_wide8.dcm")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(info.encoding, Encoding::JpegLs);
+    assert_eq!(v.dims(), [40000, 4, 1]);
+    let mut want = vec![0.0; 4 * 40000];
+    want[40000 + 35000] = 5.0;
+    want[2 * 40000 + 39999] = 9.0;
+    want[3 * 40000 + 39990..].fill(3.0);
+    for (i, w) in want.iter().enumerate() {
+        assert_eq!(v.data().unwrap().get(i), *w, "sample {} of line {}", i % 40000, i / 40000);
+    }
 }

@@ -253,7 +253,7 @@ fn loaders_never_panic_on_mutated_files() {
     let dir = std::env::temp_dir().join(format!("vkdvr-loaders-fuzz-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let mut rng = Rng(0x5eed_1234_abcd_0002);
-    let seeds: [(&str, Vec<u8>); 15] = [
+    let seeds: [(&str, Vec<u8>); 18] = [
         ("m.nrrd", nrrd_seed()),
         ("g.nrrd", nrrd_gzip_seed()),
         ("m.mha", metaimage_seed()),
@@ -265,6 +265,9 @@ fn loaders_never_panic_on_mutated_files() {
         ("r.dcm", dicom_seed("CT_small_RLE.dcm")),
         ("j.dcm", dicom_seed("MR_small_jpeg_lossless.dcm")),
         ("p.dcm", dicom_seed("MR_small_8bit_jpeg_baseline.dcm")),
+        ("l.dcm", dicom_seed("MR_small_jpeg_ls_lossless.dcm")),
+        ("n.dcm", dicom_seed("jls_noise12_near2.dcm")),
+        ("k.dcm", dicom_seed("MR_small_jp2klossless.dcm")),
         ("a.vti", vti_seed("ascii_uint8.vti")),
         ("i.vti", vti_seed("binary_zlib_float32.vti")),
         ("r.vti", vti_seed("two_arrays_active_second.vti")),
@@ -317,4 +320,74 @@ fn transfer_function_parser_never_panics() {
             }
         }
     }
+}
+
+/// The JPEG-LS codestream inside a DICOM file: from its SOI to its EOI.
+fn jpeg_ls_stream(name: &str) -> Vec<u8> {
+    let file = dicom_seed(name);
+    let start = file.windows(4).position(|w| w == [0xFF, 0xD8, 0xFF, 0xF7] || w == [0xFF, 0xD8, 0xFF, 0xF8]);
+    let start = start.unwrap_or_else(|| panic!("{name}: no JPEG-LS stream"));
+    let end = file.windows(2).rposition(|w| w == [0xFF, 0xD9]).expect("EOI") + 2;
+    file[start..end].to_vec()
+}
+
+/// The JPEG-LS decoder (hand-written, so fuzzed hardest) on thousands of mutated codestreams
+/// of each coding: lossless and near-lossless, 8, 12 and 16 bits, long runs and one column.
+/// Never a panic (overflow checks are on in tests); an accepted stream decodes to exactly the
+/// frame's samples, each within its precision.
+#[test]
+fn jpeg_ls_decoder_never_panics_on_mutated_streams() {
+    use vkdvr::scene::loaders::jpeg_ls;
+    let mut rng = Rng(0x5eed_1234_abcd_0003);
+    let mut decoded = 0usize;
+    for name in [
+        "MR_small_jpeg_ls_lossless.dcm",
+        "CT_small_jpeg_ls_near3.dcm",
+        "jls_noise12.dcm",
+        "jls_runs8_near2.dcm",
+        "jls_column16.dcm",
+        "JPEGLSNearLossless_16.dcm",
+    ] {
+        let seed = jpeg_ls_stream(name);
+        let size = |s: &[u8]| (u16::from_be_bytes([s[7], s[8]]) as u32, u16::from_be_bytes([s[5], s[6]]) as u32);
+        let at = seed.windows(2).position(|w| w == [0xFF, 0xF7]).expect("SOF55");
+        let (columns, rows) = size(&seed[at..]);
+        let image = jpeg_ls::decode(&seed, (columns, rows)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(image.samples.len(), (columns * rows) as usize);
+        for _ in 0..2500 {
+            let input = mutate(&mut rng, &seed);
+            if let Ok(image) = jpeg_ls::decode(&input, (columns, rows)) {
+                assert_eq!((image.width, image.height), (columns, rows));
+                assert_eq!(image.samples.len(), (columns * rows) as usize);
+                assert!(image.samples.iter().all(|&v| (v as u32) < 1 << image.precision));
+                decoded += 1;
+            }
+        }
+    }
+    // Edits in the scan's entropy-coded bytes mostly still decode (to other values).
+    assert!(decoded > 500, "{decoded}");
+}
+
+/// OpenJPEG through vkdvr's stream callbacks on mutated JPEG 2000 codestreams (lossless and
+/// lossy): never a panic or a crash; an accepted stream decodes to exactly the frame's samples.
+#[test]
+fn jpeg_2000_decoder_never_fails_badly_on_mutated_streams() {
+    use vkdvr::scene::loaders::jpeg2000;
+    let mut rng = Rng(0x5eed_1234_abcd_0004);
+    let mut decoded = 0usize;
+    for (name, size) in [("MR_small_jp2klossless.dcm", (64, 64)), ("CT_small_j2k_lossy.dcm", (128, 128))] {
+        let file = dicom_seed(name);
+        let start = file.windows(4).position(|w| w == [0xFF, 0x4F, 0xFF, 0x51]).expect("SOC, SIZ");
+        let end = file.windows(2).rposition(|w| w == [0xFF, 0xD9]).expect("EOC") + 2;
+        let seed = &file[start..end];
+        jpeg2000::decode(seed, size).unwrap_or_else(|e| panic!("{name}: {e}"));
+        for _ in 0..600 {
+            if let Ok(image) = jpeg2000::decode(&mutate(&mut rng, seed), size) {
+                assert_eq!((image.width, image.height), size);
+                assert_eq!(image.samples.len(), (size.0 * size.1) as usize);
+                decoded += 1;
+            }
+        }
+    }
+    assert!(decoded > 100, "{decoded}");
 }

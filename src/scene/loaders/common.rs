@@ -234,6 +234,14 @@ pub enum Encoding {
     JpegLossless,
     /// DCT-based (lossy) JPEG, as DICOM encapsulates it.
     Jpeg,
+    /// Lossless JPEG-LS (ITU T.87), as DICOM encapsulates it.
+    JpegLs,
+    /// Near-lossless JPEG-LS: each value within the stream's NEAR of the original.
+    JpegLsNearLossless,
+    /// JPEG 2000 under DICOM's lossless-only syntax (the reversible wavelet).
+    Jpeg2000Lossless,
+    /// JPEG 2000 under DICOM's syntax that allows either (lossless or lossy).
+    Jpeg2000,
     /// Several of the above across a DICOM series' files (the notes list them).
     Mixed,
 }
@@ -250,6 +258,10 @@ impl fmt::Display for Encoding {
             Encoding::Rle => "rle",
             Encoding::JpegLossless => "jpeg-lossless",
             Encoding::Jpeg => "jpeg",
+            Encoding::JpegLs => "jpeg-ls",
+            Encoding::JpegLsNearLossless => "jpeg-ls-near-lossless",
+            Encoding::Jpeg2000Lossless => "jpeg2000-lossless",
+            Encoding::Jpeg2000 => "jpeg2000",
             Encoding::Mixed => "mixed",
         })
     }
@@ -510,7 +522,15 @@ pub(crate) fn read_region(
             buf.drain(..skip as usize);
             Ok((buf, endian))
         }
-        Encoding::Deflate | Encoding::Rle | Encoding::JpegLossless | Encoding::Jpeg | Encoding::Mixed => {
+        Encoding::Deflate
+        | Encoding::Rle
+        | Encoding::JpegLossless
+        | Encoding::Jpeg
+        | Encoding::JpegLs
+        | Encoding::JpegLsNearLossless
+        | Encoding::Jpeg2000Lossless
+        | Encoding::Jpeg2000
+        | Encoding::Mixed => {
             Err(format!("{role}: {} is only decoded by the DICOM loader, not as a data region", region.encoding))
         }
         Encoding::Ascii | Encoding::Hex => {

@@ -10,9 +10,14 @@
 //! - JPEG lossless (process 14, `.4.57`, and its selection value 1, `.4.70`) and 8-bit JPEG
 //!   baseline / extended (`.4.50`, `.4.51`), with `jpeg-decoder` (pure Rust): one component of
 //!   Columns × Rows, checked from the frame header before decoding. Lossy JPEG is noted as such.
+//! - JPEG-LS lossless and near-lossless (`.4.80`, `.4.81`) with this crate's own decoder
+//!   ([`super::jpeg_ls`], safe Rust): one component, the same checks; near-lossless is noted.
+//! - JPEG 2000 (`.4.90` lossless, `.4.91`) with OpenJPEG ([`super::jpeg2000`]): a codestream
+//!   or a JP2 file of one component, the same checks; a 9/7 stream under the lossless UID is
+//!   refused.
 //!
 //! Encapsulated pixel data must hold one frame: an offset table, if any, of one entry at 0, and
-//! no later fragment starting a JPEG image of its own. JPEG-LS, JPEG 2000, HTJ2K, 12-bit DCT JPEG
+//! no later fragment starting a JPEG image of its own. HTJ2K, 12-bit DCT JPEG
 //! (jpeg-decoder reads 8-bit DCT only), MPEG and unknown syntaxes are refused with their name;
 //! decompress the series first (e.g. `gdcmconv --raw`, `dcmdjpls`). A folder may mix syntaxes:
 //! each file is decoded by its own, and the notes name them.
@@ -102,6 +107,10 @@ const JPEG_BASELINE: &str = "1.2.840.10008.1.2.4.50";
 const JPEG_EXTENDED: &str = "1.2.840.10008.1.2.4.51";
 const JPEG_LOSSLESS: &str = "1.2.840.10008.1.2.4.57";
 const JPEG_LOSSLESS_SV1: &str = "1.2.840.10008.1.2.4.70";
+const JPEG_LS_LOSSLESS: &str = "1.2.840.10008.1.2.4.80";
+const JPEG_LS_NEAR_LOSSLESS: &str = "1.2.840.10008.1.2.4.81";
+const JPEG_2000_LOSSLESS: &str = "1.2.840.10008.1.2.4.90";
+const JPEG_2000: &str = "1.2.840.10008.1.2.4.91";
 
 /// How a transfer syntax stores the pixel data, for those this loader decodes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -114,6 +123,10 @@ enum Syntax {
     Rle,
     /// Encapsulated JPEG (jpeg-decoder): lossless process 14, or 8-bit DCT (baseline, extended).
     Jpeg { lossless: bool },
+    /// Encapsulated JPEG-LS (T.87, [`super::jpeg_ls`]): lossless, or near-lossless.
+    JpegLs { lossless: bool },
+    /// Encapsulated JPEG 2000 (OpenJPEG, [`super::jpeg2000`]): lossless only, or either.
+    Jpeg2000 { lossless: bool },
 }
 
 impl Syntax {
@@ -125,6 +138,10 @@ impl Syntax {
             RLE_LOSSLESS => Syntax::Rle,
             JPEG_BASELINE | JPEG_EXTENDED => Syntax::Jpeg { lossless: false },
             JPEG_LOSSLESS | JPEG_LOSSLESS_SV1 => Syntax::Jpeg { lossless: true },
+            JPEG_LS_LOSSLESS => Syntax::JpegLs { lossless: true },
+            JPEG_LS_NEAR_LOSSLESS => Syntax::JpegLs { lossless: false },
+            JPEG_2000_LOSSLESS => Syntax::Jpeg2000 { lossless: true },
+            JPEG_2000 => Syntax::Jpeg2000 { lossless: false },
             _ => return None,
         })
     }
@@ -136,26 +153,37 @@ impl Syntax {
             Syntax::Rle => Encoding::Rle,
             Syntax::Jpeg { lossless: true } => Encoding::JpegLossless,
             Syntax::Jpeg { lossless: false } => Encoding::Jpeg,
+            Syntax::JpegLs { lossless: true } => Encoding::JpegLs,
+            Syntax::JpegLs { lossless: false } => Encoding::JpegLsNearLossless,
+            Syntax::Jpeg2000 { lossless: true } => Encoding::Jpeg2000Lossless,
+            Syntax::Jpeg2000 { lossless: false } => Encoding::Jpeg2000,
         }
     }
 
     /// The largest ratio of decoded pixel bytes to file bytes that the coding allows, so that a
     /// small file cannot make the loader reserve room for a huge image: deflate at most 1032:1
     /// (a 258-byte match in 2 bits); RLE 64:1 (a 2-byte run of 128); lossless JPEG codes each
-    /// sample in at least 1 bit; DCT JPEG each 8x8 block in at least 2 bits (DC and end of block).
-    fn max_ratio(self, bits_allocated: u16) -> u64 {
+    /// sample in at least 1 bit; DCT JPEG each 8x8 block in at least 2 bits (DC and end of block);
+    /// JPEG-LS's run mode codes a line of one value in as little as 1 bit (its runs grow to 2^15
+    /// samples a bit, and a run that reaches the end of the line needs no terminating bit);
+    /// JPEG 2000 has no useful bound (an image of one value is a header and empty packets, a
+    /// few dozen bytes at any size), so only the dimension checks bound it.
+    fn max_ratio(self, bits_allocated: u16, columns: u32) -> u64 {
         match self {
             Syntax::Native { .. } => 1,
             Syntax::Deflated => 1032,
             Syntax::Rle => 64,
             Syntax::Jpeg { lossless: true } => bits_allocated as u64,
             Syntax::Jpeg { lossless: false } => 32 * bits_allocated as u64,
+            Syntax::JpegLs { .. } => columns.div_ceil(1 << 15) as u64 * (1 << 15) * bits_allocated as u64,
+            Syntax::Jpeg2000 { .. } => u64::MAX,
         }
     }
 }
 
 const SUPPORTED: &str = "implicit VR little endian, explicit VR little or big endian, deflated explicit VR little \
-                         endian, RLE lossless, JPEG lossless (process 14) and 8-bit JPEG baseline or extended";
+                         endian, RLE lossless, JPEG lossless (process 14), 8-bit JPEG baseline or extended, JPEG-LS lossless or \
+                         near-lossless, and JPEG 2000";
 
 fn unsupported_syntax(uid: &str) -> String {
     format!(
@@ -570,7 +598,8 @@ fn slice_of(obj: &DefaultDicomObject, path: &Path) -> std::result::Result<Option
     if slope == 0.0 {
         return Err("RescaleSlope is 0".into());
     }
-    let series = text(obj, tags::SERIES_INSTANCE_UID).ok_or("no SeriesInstanceUID")?;
+    // Empty when missing: one file needs none; a folder's slices are refused without one.
+    let series = text(obj, tags::SERIES_INSTANCE_UID).unwrap_or_default();
     Ok(Some(Slice {
         path: path.to_path_buf(),
         series,
@@ -659,10 +688,15 @@ fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), Strin
         (Value::PixelSequence(_), Syntax::Native { .. } | Syntax::Deflated) => {
             return Err("PixelData is encapsulated (compressed fragments) under a native transfer syntax".into())
         }
-        (Value::PixelSequence(seq), Syntax::Rle | Syntax::Jpeg { .. }) => {
+        (
+            Value::PixelSequence(seq),
+            Syntax::Rle | Syntax::Jpeg { .. } | Syntax::JpegLs { .. } | Syntax::Jpeg2000 { .. },
+        ) => {
             let frame = single_frame(seq.offset_table(), seq.fragments(), syntax)?;
             let words = match syntax {
                 Syntax::Rle => decode_rle(&frame, count, bytes_per)?,
+                Syntax::JpegLs { lossless } => decode_jpeg_ls(&frame, s, lossless)?,
+                Syntax::Jpeg2000 { lossless } => decode_jpeg_2000(&frame, s, lossless)?,
                 _ => decode_jpeg(&frame, s, syntax == Syntax::Jpeg { lossless: true })?,
             };
             out.extend(words.iter().map(|&w| finish(w as u32)));
@@ -749,8 +783,14 @@ fn single_frame(offsets: &[u32], fragments: &[Vec<u8>], syntax: Syntax) -> std::
             ))
         }
     }
-    if let Syntax::Jpeg { .. } = syntax {
-        if let Some(k) = fragments.iter().skip(1).position(|f| f.starts_with(&[0xFF, 0xD8])) {
+    // The start of an image in each JPEG family: SOI, or JPEG 2000's SOC and SIZ.
+    let image_start: &[u8] = match syntax {
+        Syntax::Jpeg { .. } | Syntax::JpegLs { .. } => &[0xFF, 0xD8],
+        Syntax::Jpeg2000 { .. } => &[0xFF, 0x4F, 0xFF, 0x51],
+        _ => &[],
+    };
+    if !image_start.is_empty() {
+        if let Some(k) = fragments.iter().skip(1).position(|f| f.starts_with(image_start)) {
             return Err(format!(
                 "fragment {} of {} starts a JPEG image of its own: more than one frame in the PixelData (one slice \
                  per file)",
@@ -918,6 +958,49 @@ fn decode_jpeg(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<V
     })
 }
 
+/// Decodes one JPEG-LS frame ([`super::jpeg_ls`]): one component of the slice's Columns x Rows
+/// (checked from the frame header before anything is decoded) and at most BitsAllocated bits;
+/// `lossless` (the transfer syntax says so) refuses a near-lossless stream (NEAR > 0).
+fn decode_jpeg_ls(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<Vec<u16>, String> {
+    let image = super::jpeg_ls::decode(frame, (s.columns, s.rows)).map_err(|e| format!("JPEG-LS: {e}"))?;
+    if image.precision as u16 > s.bits_allocated {
+        return Err(format!(
+            "the JPEG-LS samples have {} bits but BitsAllocated is {}",
+            image.precision, s.bits_allocated
+        ));
+    }
+    if lossless && image.near != 0 {
+        return Err(format!(
+            "the transfer syntax says JPEG-LS lossless but the stream is near-lossless (NEAR = {})",
+            image.near
+        ));
+    }
+    Ok(image.samples)
+}
+
+/// Decodes one JPEG 2000 frame ([`super::jpeg2000`]): one component of the slice's Columns x
+/// Rows (checked from the header before anything is decoded) and at most BitsAllocated bits;
+/// `lossless` (the transfer syntax says so) refuses a stream coded with the irreversible 9/7
+/// wavelet. Signed samples come back as their two's complement, which `finish` masks to
+/// BitsStored and sign-extends by PixelRepresentation, as pydicom does (a J2K sign that
+/// disagrees with PixelRepresentation then reads as DICOM says).
+fn decode_jpeg_2000(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<Vec<u16>, String> {
+    let image = super::jpeg2000::decode(frame, (s.columns, s.rows))?;
+    if image.precision > s.bits_allocated as u32 {
+        return Err(format!(
+            "the JPEG 2000 samples have {} bits but BitsAllocated is {}",
+            image.precision, s.bits_allocated
+        ));
+    }
+    if lossless && !image.reversible {
+        return Err(
+            "the transfer syntax says JPEG 2000 lossless but the stream uses the irreversible 9/7 wavelet (lossy)"
+                .into(),
+        );
+    }
+    Ok(image.samples.iter().map(|&v| v as u16).collect())
+}
+
 fn name_of(p: &Path) -> String {
     p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
 }
@@ -1010,6 +1093,12 @@ pub fn load_series(dir: &Path, series: Option<&str>) -> Result<(Volume, VolumeIn
             continue;
         }
         match read_slice(path).map_err(|e| err(format!("{}: {e}", name_of(path))))? {
+            Some(slice) if slice.series.is_empty() => {
+                return Err(err(format!(
+                    "{}: no SeriesInstanceUID (the slices of a folder are grouped by it; load the file alone)",
+                    name_of(path)
+                )))
+            }
             Some(slice) => groups.entry(slice.series.clone()).or_default().push(slice),
             None => no_image += 1,
         }
@@ -1264,7 +1353,8 @@ fn build(
         .iter()
         .map(|s| Syntax::of(&s.transfer_syntax).ok_or_else(|| err(unsupported_syntax(&s.transfer_syntax))))
         .collect::<Result<_>>()?;
-    let least: u64 = syntaxes.iter().map(|x| slice_bytes.div_ceil(x.max_ratio(first.bits_allocated))).sum();
+    let least: u64 =
+        syntaxes.iter().map(|x| slice_bytes.div_ceil(x.max_ratio(first.bits_allocated, first.columns))).sum();
     if on_disk < least {
         let voxels = format!("{}x{}x{} {original} voxels", dims[0], dims[1], dims[2]);
         return Err(err(if least < data_bytes {
@@ -1342,6 +1432,14 @@ fn syntax_notes(slices: &[Slice], syntaxes: &[Syntax]) -> (Encoding, String) {
         note.push_str(
             "; lossy JPEG: the values are this decoder's reconstruction, which conforming decoders may differ \
              from by 1",
+        );
+    }
+    if syntaxes.contains(&Syntax::Jpeg2000 { lossless: false }) {
+        note.push_str("; JPEG 2000 (lossless or lossy): the values are OpenJPEG's reconstruction");
+    }
+    if syntaxes.contains(&Syntax::JpegLs { lossless: false }) {
+        note.push_str(
+            "; near-lossless JPEG-LS: each value may differ from the original by up to the stream's NEAR (lossy)",
         );
     }
     (encoding, note)

@@ -40,6 +40,8 @@
 
 mod common;
 pub mod dicom;
+pub mod jpeg2000;
+pub mod jpeg_ls;
 pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;

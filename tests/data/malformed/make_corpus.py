@@ -301,7 +301,9 @@ write("dicom_deflated.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.1.99"),
       "the deflated data set is corrupt or truncated")
 write("dicom_jpeg_lossless.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.70"),
       "PixelData is not encapsulated (no fragments)", "JPEG lossless")
-write("dicom_jpeg2000.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.90"), "(JPEG 2000", "is not supported")
+write("dicom_jpeg2000.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.90"),
+      "PixelData is not encapsulated (no fragments)", "(JPEG 2000 lossless)")
+write("dicom_htj2k.dcm", dcm_file(dcm_slice(), ts="1.2.840.10008.1.2.4.201"), "(HTJ2K)", "is not supported")
 rgb = dcm_slice()
 rgb[(0x0028, 0x0002)] = us((0x0028, 0x0002), 3)
 rgb[(0x0028, 0x0004)] = dcm_el((0x0028, 0x0004), "CS", "RGB")
@@ -322,7 +324,8 @@ write("dicom_absurd_rows.dcm", dcm_file(dcm_slice(rows=60000, cols=60000, pixels
 write("dicom_zero_rows.dcm", dcm_file(dcm_slice(rows=0, pixels=b"")), "Rows is 0")
 no_series = dcm_slice()
 del no_series[(0x0020, 0x000E)]
-write("dicom_no_series.dcm", dcm_file(no_series), "no SeriesInstanceUID")
+# One file needs no SeriesInstanceUID; a folder's slices are grouped by it.
+write_dir("dicom_no_series", {"a.dcm": dcm_file(no_series)}, "a.dcm: no SeriesInstanceUID")
 write("dicom_bad_position.dcm", dcm_file(dcm_slice(position="a\\b\\c")),
       "ImagePositionPatient `a\\b\\c` is not a list of numbers")
 write("dicom_bad_orientation.dcm", dcm_file(dcm_slice(orientation="1\\0\\0\\0.5\\1\\0")),
