@@ -167,3 +167,38 @@ fn without_a_display_one_line_and_failure() {
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
     assert!(stderr.contains("no display") && !stderr.contains("panicked"), "{stderr}");
 }
+
+/// A volume streamed from host memory (bricks beyond the memory budget, several dispatches a
+/// frame, each submitted on its own) is viewed, validation and synchronization validation
+/// clean, and presents what `vkdvr render` gives with the same budget.
+#[test]
+fn a_streamed_volume_is_viewed_as_it_renders() {
+    let Some(xvfb) = xvfb_run() else {
+        eprintln!("skipped: xvfb-run is not installed (apt-get install xvfb; .ci/run installs it)");
+        return;
+    };
+    let storage = ["--memory-budget", "3M", "--brick-size", "16"];
+    let shot = temp_path("view-streamed.png");
+    let mut args = vec!["scenes/demo.toml", "--width", "96", "--height", "96", "--frames", "3"];
+    args.extend(storage);
+    args.extend(["--screenshot", shot.to_str().unwrap()]);
+    let out = view(&xvfb, &args);
+    assert_clean(&out, "view of a streamed volume");
+    let reference = temp_path("render-streamed.png");
+    let render = Command::new(env!("CARGO_BIN_EXE_vkdvr"))
+        .args(["render", "scenes/demo.toml", "--width", "96", "--height", "96", "--explain"])
+        .args(storage)
+        .args(["-o", reference.to_str().unwrap()])
+        .env("VKDVR_VALIDATION", "required")
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the binary runs");
+    let explain = String::from_utf8_lossy(&render.stdout);
+    assert!(render.status.success(), "{}", String::from_utf8_lossy(&render.stderr));
+    assert!(explain.contains("streamed each frame"), "not streamed:\n{explain}");
+    let a = image::open(&shot).unwrap().to_rgb8();
+    let b = image::open(&reference).unwrap().to_rgb8();
+    let e = rmse(&a, &b);
+    assert!(e <= 1.0 / 510.0, "RMSE {e} against vkdvr render");
+    assert!(a.get_pixel(48, 48)[0] > 100, "{:?}", a.get_pixel(48, 48));
+}

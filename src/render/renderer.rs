@@ -23,7 +23,7 @@ use crate::render::slice::variant::Accumulators;
 use crate::render::slice::{
     check_accumulator_support, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants, SliceSettings, SliceVariant,
 };
-use crate::render::stream::{plan_ray_stream, plan_stream, streaming_refusal, SlotUpload, StreamFrame};
+use crate::render::stream::{plan_ray_stream, plan_stream, SlotUpload, StreamFrame};
 use crate::render::target::{RenderTarget, ResultImage, ResultUse};
 use crate::render::trace::{FrameTrace, PassTiming};
 use crate::scene::{Camera, RenderSettings};
@@ -377,9 +377,11 @@ impl Renderer {
             // The staging buffers leave the renderer while the frame fills them.
             let mut staging = std::mem::take(&mut self.stream_staging);
             let source = crate::render::resources::VolumeTexels(&resources.volume);
-            let streamed = self.record_streamed(&prepared, &mut staging, &source);
+            let mut stamps = self.frame_stamps(&prepared);
+            let streamed = self.record_streamed(&prepared, &mut staging, &source, &mut stamps, true);
+            let names = stamps.passes;
             self.stream_staging = staging;
-            streamed?
+            (names, streamed?)
         } else {
             ctx.submit_and_wait_traced(self.tracing, |rec| self.record_prepared(rec, &prepared, &Output::Readback))?
         };
@@ -413,7 +415,11 @@ impl Renderer {
     }
 
     /// Records a frame into the host's command buffer, ending with a blit into `target`; does
-    /// not submit or wait.
+    /// not submit or wait, except for a streamed volume (bricks beyond the memory budget): its
+    /// frame cannot be one command buffer (the host fills each dispatch's bricks while the GPU
+    /// renders the one before), so its dispatches are submitted to the context's queue and
+    /// waited for here, and the host's command buffer gets the blit alone. Submit that one to
+    /// the context's queue too.
     ///
     /// # Synchronization contract
     ///
@@ -440,25 +446,41 @@ impl Renderer {
     ) -> Result<FramePlan> {
         commands.check_recording()?;
         check_target(&self.ctx, target, frame.width, frame.height)?;
-        if resources.streamed() {
-            // Its staging and page tables are rewritten every frame, which the host's frames
-            // in flight could still be reading.
-            return Err(streaming_refusal(
-                resources,
-                "frames recorded into a host's command buffer",
-                "render it with Renderer::render (vkdvr render), which submits a streamed frame dispatch by dispatch",
-            ));
-        }
         let (prepared, setup) = self.prepare_traced(resources, frame, ResultUse::Blit)?;
         let ctx = self.ctx.clone();
         let mut rec = Recorder::new(&ctx, commands.handle(), self.tracing);
-        let names = self.record_prepared(&mut rec, &prepared, &Output::Blit(target))?;
+        let mut chain_commands = Vec::new();
+        let names = if prepared.stream.is_some() {
+            // A streamed frame cannot be one command buffer: the host fills each dispatch's
+            // bricks into a staging buffer while the GPU renders the one before. So it is
+            // submitted here, dispatch by dispatch, and waited for (the contract already has
+            // the host wait for its previous frame, the only other user of the staging buffers
+            // and page tables); the host's command buffer gets the blit. Its barrier from the
+            // dispatches' compute writes orders it after them: they came earlier on the queue.
+            let mut staging = std::mem::take(&mut self.stream_staging);
+            let source = crate::render::resources::VolumeTexels(&resources.volume);
+            let mut stamps = self.frame_stamps(&prepared);
+            let streamed = self.record_streamed(&prepared, &mut staging, &source, &mut stamps, false).and_then(|c| {
+                chain_commands = c;
+                rec.begin_pass(frame_label(&prepared));
+                self.record_output(&mut rec, &prepared, &Output::Blit(target), &mut stamps)?;
+                rec.end_pass();
+                Ok(())
+            });
+            let names = stamps.passes;
+            self.stream_staging = staging;
+            streamed?;
+            names
+        } else {
+            self.record_prepared(&mut rec, &prepared, &Output::Blit(target))?
+        };
         self.last_trace = self.tracing.then(|| FrameTrace {
             path: frame.path.name(),
             features: prepared.plan.features_on(),
             left_out: prepared.plan.features_off(),
             setup,
-            commands: rec.take_trace(),
+            // A streamed frame's submitted dispatches, then what the host's buffer holds.
+            commands: chain_commands.into_iter().chain(rec.take_trace()).collect(),
             passes: Vec::new(),
         });
         self.last_passes = names;
@@ -880,17 +902,20 @@ impl Renderer {
         prepared: &Prepared,
         staging: &mut [Buffer],
         source: &dyn crate::render::bricks::TexelSource,
-    ) -> Result<(Vec<String>, Vec<TraceCommand>)> {
+        stamps: &mut FrameStamps,
+        readback: bool,
+    ) -> Result<Vec<TraceCommand>> {
         let stream = prepared.stream.as_ref().ok_or_else(|| Error::Unsupported("streamed frame".into()))?;
         let mut chain = self.ctx.submission_chain(self.tracing)?;
-        let mut stamps = self.frame_stamps(prepared);
         let label = frame_label(prepared);
         let count = prepared.dispatches.len();
         if count == 0 {
             chain.submit(|rec| {
                 rec.begin_pass(label);
-                self.record_head(rec, prepared, &mut stamps)?;
-                self.record_output(rec, prepared, &Output::Readback, &mut stamps)?;
+                self.record_head(rec, prepared, stamps)?;
+                if readback {
+                    self.record_output(rec, prepared, &Output::Readback, stamps)?;
+                }
                 rec.end_pass();
                 Ok(())
             })?;
@@ -912,20 +937,19 @@ impl Renderer {
             chain.submit(|rec| {
                 rec.begin_pass(&format!("{label}, dispatch {} of {count}", i + 1));
                 if i == 0 {
-                    self.record_head(rec, prepared, &mut stamps)?;
+                    self.record_head(rec, prepared, stamps)?;
                 }
                 let uploads = uploads.as_ref().map(|(b, copies)| (&staging[*b], &copies[..]));
                 // Each command buffer binds the pipeline anew.
-                self.record_dispatch(rec, prepared, i, true, uploads, &mut stamps)?;
-                if i + 1 == count {
-                    self.record_output(rec, prepared, &Output::Readback, &mut stamps)?;
+                self.record_dispatch(rec, prepared, i, true, uploads, stamps)?;
+                if readback && i + 1 == count {
+                    self.record_output(rec, prepared, &Output::Readback, stamps)?;
                 }
                 rec.end_pass();
                 Ok(())
             })?;
         }
-        let commands = chain.finish()?;
-        Ok((stamps.passes, commands))
+        chain.finish()
     }
 
     /// The timestamps a frame writes, if the pool is large enough.
