@@ -746,7 +746,7 @@ fn jpeg_ls_streams_broken_field_by_field_are_refused() {
             "thresholds",
             with_preset(&[0xFF, 0xF8, 0x00, 0x0D, 0x01, 0xFF, 0xFF, 0x01, 0x2C, 0, 0x43, 1, 0x14, 0, 0x40]),
             (64, 64),
-            "T1 = 300, T2 = 67",
+            "threshold T2 = 67 is outside 300..=65535",
         ),
         (
             "RESET",
@@ -764,7 +764,7 @@ fn jpeg_ls_streams_broken_field_by_field_are_refused() {
             "NEAR against T1",
             with_scan(&[0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0xFF, 0x00, 0x00]),
             (64, 64),
-            "NEAR + 1 = 256 <= T1",
+            "threshold T1 = 18 is outside 256..=65535",
         ),
         ("NEAR", near_200, (64, 64), "NEAR is 200, above the largest allowed for MAXVAL 255 (127)"),
         (
@@ -824,9 +824,10 @@ fn jpeg_2000_stream(name: &str) -> Vec<u8> {
 }
 
 /// JPEG 2000 refused where it is broken or not what the file says: a lossy stream under the
-/// lossless UID, a size that disagrees with Rows, a header OpenJPEG rejects (pydicom's file with
-/// four bytes of the stream overwritten), a truncated stream (strict mode: no partial image),
-/// and bytes that are no JPEG 2000 at all.
+/// lossless UID, a size that disagrees with Rows (pydicom's file with four bytes of the stream
+/// overwritten forges the width), forged frame headers that would make OpenJPEG allocate, a
+/// truncated stream (strict mode: no partial image), and bytes that are no JPEG 2000 at all;
+/// a JP2 wrapper is unwrapped to the same image.
 #[test]
 fn broken_jpeg_2000_is_refused() {
     use vkdvr::scene::loaders::jpeg2000::decode;
@@ -834,11 +835,27 @@ fn broken_jpeg_2000_is_refused() {
     let image = decode(&stream, (128, 128)).expect("CT_small's stream");
     assert!(image.reversible && image.signed && image.precision == 16, "{image:?}");
     assert!(!decode(&jpeg_2000_stream("CT_small_j2k_lossy.dcm"), (128, 128)).unwrap().reversible);
+    // A JP2 wrapper (signature box, then the codestream box) gives the same image.
+    let mut jp2 = vec![0, 0, 0, 0x0C, b'j', b'P', b' ', b' ', 0x0D, 0x0A, 0x87, 0x0A];
+    jp2.extend_from_slice(&(stream.len() as u32 + 8).to_be_bytes());
+    jp2.extend_from_slice(b"jp2c");
+    jp2.extend_from_slice(&stream);
+    assert_eq!(decode(&jp2, (128, 128)).expect("JP2"), image);
+    // Forged frame headers, refused before OpenJPEG allocates for them: 2048 components, and
+    // tiles of one sample (16384 of them: OpenJPEG would take ~100 MB).
+    let mut components = stream.clone();
+    components[40..42].copy_from_slice(&2048u16.to_be_bytes());
+    let mut tiles = stream.clone();
+    tiles[24..32].copy_from_slice(&[0, 0, 0, 1, 0, 0, 0, 1]);
     for (what, bytes, size, phrase) in [
         ("not JPEG 2000", b"\xFF\xD8\xFF\xF7 not a codestream".to_vec(), (128, 128), "neither a JPEG 2000 codestream"),
         ("size", stream.clone(), (128, 64), "the JPEG 2000 image is 128x128 but Columns x Rows say 128x64"),
         ("truncated", stream[..stream.len() / 2].to_vec(), (128, 128), "decoding the JPEG 2000 stream failed"),
-        ("header only", stream[..40].to_vec(), (128, 128), "failed"),
+        ("header only", stream[..40].to_vec(), (128, 128), "the JPEG 2000 frame header (SIZ) is cut short"),
+        ("SIZ only", stream[..45].to_vec(), (128, 128), "reading the JPEG 2000 header failed"),
+        ("components", components, (128, 128), "the JPEG 2000 image has 2048 components"),
+        ("tiles", tiles, (128, 128), "has 16384 tiles of 1x1, more than the 64 allowed"),
+        ("JP2 without a codestream", jp2[..12].to_vec(), (128, 128), "the JP2 file has no codestream (jp2c) box"),
     ] {
         let e = decode(&bytes, size).expect_err(what);
         assert!(e.contains(phrase), "{what}: `{e}` does not say `{phrase}`");
@@ -859,7 +876,7 @@ fn broken_jpeg_2000_is_refused() {
         (
             "JPEG2000-embedded-sequence-delimiter.dcm",
             std::fs::read(data_dir().join("refused/JPEG2000-embedded-sequence-delimiter.dcm")).unwrap(),
-            "reading the JPEG 2000 header failed: Invalid number of tiles",
+            "the JPEG 2000 image is 3722445056x1024 but Columns x Rows say 256x1024",
         ),
     ] {
         let dir = tmp.sub(file.trim_end_matches(".dcm"));

@@ -695,7 +695,14 @@ fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), Strin
             let frame = single_frame(seq.offset_table(), seq.fragments(), syntax)?;
             let words = match syntax {
                 Syntax::Rle => decode_rle(&frame, count, bytes_per)?,
-                Syntax::JpegLs { lossless } => decode_jpeg_ls(&frame, s, lossless)?,
+                Syntax::JpegLs { lossless } => {
+                    // Not masked to BitsStored: JPEG-LS codes the values themselves (in P bits,
+                    // often BitsAllocated), and a near-lossless one may lie up to NEAR beyond
+                    // BitsStored's range; masking would wrap a near-white voxel to black.
+                    let (samples, precision) = decode_jpeg_ls(&frame, s, lossless)?;
+                    out.extend(samples.iter().map(|&v| jpeg_ls_value(v, precision, s.signed)));
+                    return Ok(());
+                }
                 Syntax::Jpeg2000 { lossless } => decode_jpeg_2000(&frame, s, lossless)?,
                 _ => decode_jpeg(&frame, s, syntax == Syntax::Jpeg { lossless: true })?,
             };
@@ -961,7 +968,7 @@ fn decode_jpeg(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<V
 /// Decodes one JPEG-LS frame ([`super::jpeg_ls`]): one component of the slice's Columns x Rows
 /// (checked from the frame header before anything is decoded) and at most BitsAllocated bits;
 /// `lossless` (the transfer syntax says so) refuses a near-lossless stream (NEAR > 0).
-fn decode_jpeg_ls(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<Vec<u16>, String> {
+fn decode_jpeg_ls(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<(Vec<u16>, u8), String> {
     let image = super::jpeg_ls::decode(frame, (s.columns, s.rows)).map_err(|e| format!("JPEG-LS: {e}"))?;
     if image.precision as u16 > s.bits_allocated {
         return Err(format!(
@@ -975,7 +982,18 @@ fn decode_jpeg_ls(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Resul
             image.near
         ));
     }
-    Ok(image.samples)
+    Ok((image.samples, image.precision))
+}
+
+/// A JPEG-LS sample as a value: signed data (PixelRepresentation 1) is the two's complement of
+/// the stream's P bits, as pydicom reads it.
+fn jpeg_ls_value(sample: u16, precision: u8, signed: bool) -> i32 {
+    let v = sample as i32;
+    if signed && precision < 32 && v >= 1 << (precision - 1) {
+        v - (1 << precision)
+    } else {
+        v
+    }
 }
 
 /// Decodes one JPEG 2000 frame ([`super::jpeg2000`]): one component of the slice's Columns x

@@ -3,8 +3,13 @@
 //! source): DICOM's `.4.90` (lossless only) and `.4.91` pixel data.
 //!
 //! The stream is read from memory through callbacks that never read past its end. The frame
-//! header is read and checked (one component, sampled on the full grid, the caller's size, at
-//! most 16 bits) before any sample is decoded, so a forged header allocates nothing; decoding
+//! header (SIZ) is parsed here first (one component, the caller's size, a bounded tile count),
+//! since OpenJPEG allocates per tile and component as it reads it; OpenJPEG's own reading of it
+//! is then checked again (sampled on the full grid, at most 16 bits) before any sample is
+//! decoded, so a forged header allocates little. A JP2 wrapper is unwrapped to its codestream
+//! (its palette is not applied: DICOM forbids the wrapper, and a palette would change the
+//! samples after the checks). The `reversible` flag reads the main header's wavelet only (a
+//! tile's COD may differ, and a reversible stream with dropped layers is lossy). Decoding
 //! is in strict mode (a truncated stream is an error, not a partial image); OpenJPEG's error
 //! messages become the error's text and nothing is printed. Every handle is released on every
 //! path by the guard that holds it.
@@ -116,17 +121,84 @@ impl Drop for Handles {
     }
 }
 
-/// Decodes a JPEG 2000 codestream (or a JP2 file, which some writers put in DICOM) of one
-/// component, refusing it before any sample is decoded unless its image is `expected`
-/// (columns, rows) in size.
-pub fn decode(stream: &[u8], expected: (u32, u32)) -> Result<Jpeg2000Image> {
-    let format = if stream.starts_with(&[0xFF, 0x4F, 0xFF, 0x51]) {
-        opj::CODEC_FORMAT::OPJ_CODEC_J2K
-    } else if stream.starts_with(&[0, 0, 0, 0x0C, b'j', b'P', b' ', b' ']) {
-        opj::CODEC_FORMAT::OPJ_CODEC_JP2
-    } else {
-        return Err("the stream starts with neither a JPEG 2000 codestream (SOC, SIZ) nor a JP2 signature".into());
+/// The codestream of a JP2 file: the payload of its first `jp2c` box. DICOM forbids the JP2
+/// wrapper (PS3.5 A.4.4) but some writers add it; its palette and channel boxes, which would
+/// change the components after the checks, are not applied.
+fn jp2_codestream(file: &[u8]) -> Result<&[u8]> {
+    let mut at = 0usize;
+    while at + 8 <= file.len() {
+        let length = u32::from_be_bytes([file[at], file[at + 1], file[at + 2], file[at + 3]]) as u64;
+        let kind = &file[at + 4..at + 8];
+        let (header, length) = match length {
+            0 => (8, (file.len() - at) as u64),
+            1 if at + 16 <= file.len() => {
+                let mut long = [0u8; 8];
+                long.copy_from_slice(&file[at + 8..at + 16]);
+                (16, u64::from_be_bytes(long))
+            }
+            n => (8, n),
+        };
+        if length < header || length > (file.len() - at) as u64 {
+            return Err(format!("the JP2 box at byte {at} claims {length} bytes, beyond the file"));
+        }
+        if kind == b"jp2c" {
+            return Ok(&file[at + header as usize..at + length as usize]);
+        }
+        at += length as usize;
+    }
+    Err("the JP2 file has no codestream (jp2c) box".into())
+}
+
+/// The frame header (SIZ) read here, before OpenJPEG sees the stream: OpenJPEG allocates per
+/// tile and component from it (about 6 KB a tile, 1 KB a component), so a tiny forged header
+/// could ask for gigabytes before any check of ours.
+fn check_siz(codestream: &[u8], expected: (u32, u32)) -> Result<()> {
+    let u32_at = |at: usize| codestream.get(at..at + 4).map(|b| u32::from_be_bytes([b[0], b[1], b[2], b[3]]));
+    let u16_at = |at: usize| codestream.get(at..at + 2).map(|b| u16::from_be_bytes([b[0], b[1]]));
+    let cut = || "the JPEG 2000 frame header (SIZ) is cut short".to_string();
+    let [x, y, x0, y0, tx, ty, tx0, ty0] = [8, 12, 16, 20, 24, 28, 32, 36].map(u32_at);
+    let (Some(x), Some(y), Some(x0), Some(y0), Some(tx), Some(ty), Some(tx0), Some(ty0)) =
+        (x, y, x0, y0, tx, ty, tx0, ty0)
+    else {
+        return Err(cut());
     };
+    let components = u16_at(40).ok_or_else(cut)?;
+    if components != 1 {
+        return Err(format!("the JPEG 2000 image has {components} components, not the 1 of a scalar image"));
+    }
+    let (width, height) = (x.saturating_sub(x0), y.saturating_sub(y0));
+    if (width, height) != expected {
+        return Err(format!(
+            "the JPEG 2000 image is {width}x{height} but Columns x Rows say {}x{}",
+            expected.0, expected.1
+        ));
+    }
+    if tx == 0 || ty == 0 {
+        return Err("the JPEG 2000 tiles are 0 samples wide or high".into());
+    }
+    let tiles = (x.saturating_sub(tx0) as u64).div_ceil(tx as u64) * (y.saturating_sub(ty0) as u64).div_ceil(ty as u64);
+    // Tiles of 16 x 16 samples on average at the least (real files use 64 x 64 and up, or one).
+    let most = (width as u64 * height as u64 / 256).max(64);
+    if tiles > most {
+        return Err(format!(
+            "the JPEG 2000 image of {width}x{height} has {tiles} tiles of {tx}x{ty}, more than the {most} allowed (tiles \
+             of 256 samples on average)"
+        ));
+    }
+    Ok(())
+}
+
+/// Decodes a JPEG 2000 codestream (or a JP2 file, which some writers put in DICOM) of one
+/// component, refusing it before OpenJPEG reads it unless its image is `expected` (columns,
+/// rows) in size, of one component, in a sane number of tiles.
+pub fn decode(stream: &[u8], expected: (u32, u32)) -> Result<Jpeg2000Image> {
+    let stream =
+        if stream.starts_with(&[0, 0, 0, 0x0C, b'j', b'P', b' ', b' ']) { jp2_codestream(stream)? } else { stream };
+    if !stream.starts_with(&[0xFF, 0x4F, 0xFF, 0x51]) {
+        return Err("the stream starts with neither a JPEG 2000 codestream (SOC, SIZ) nor a JP2 signature".into());
+    }
+    check_siz(stream, expected)?;
+    let format = opj::CODEC_FORMAT::OPJ_CODEC_J2K;
     let mut source = Source { data: stream, at: 0 };
     let mut errors = String::new();
     let failed = |what: &str, errors: &str| {
@@ -205,7 +277,12 @@ pub fn decode(stream: &[u8], expected: (u32, u32)) -> Result<Jpeg2000Image> {
         if opj::opj_end_decompress(h.codec, h.stream) == 0 {
             return Err(failed("finishing the JPEG 2000 stream", &errors));
         }
-        let component = &*(*h.image).comps;
+        // What was checked still holds (a codestream has no palette to change it; checked anyway).
+        let image = &*h.image;
+        if image.numcomps != 1 || image.comps.is_null() || (*image.comps).prec != precision {
+            return Err("the JPEG 2000 image changed its components while decoding".into());
+        }
+        let component = &*image.comps;
         let count = width as usize * height as usize;
         if (component.w, component.h) != (width, height) || component.data.is_null() {
             return Err(format!(

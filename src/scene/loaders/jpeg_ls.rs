@@ -10,10 +10,13 @@
 //! allocated, and a stream that ends early or codes a value out of range is an error, never a
 //! panic.
 //!
-//! The decoding follows T.87 annex A as CharLS implements it (the reference decoders agree):
+//! The decoding follows T.87 annex A (and CharLS, checked against it on thousands of streams):
 //! regular mode with 365 contexts, median edge prediction and bias correction, limited-length
 //! Golomb codes; run mode with the J table and run interruption samples; lines padded with the
-//! neighbours T.87 prescribes at the edges.
+//! neighbours T.87 prescribes at the edges. Where CharLS departs from T.87 it is followed only
+//! for thresholds left at 0 in an LSE segment; for a preset MAXVAL that is not 2^P - 1 this
+//! decoder keeps T.87's LIMIT (from ceil(log2(MAXVAL + 1))) and clamping, so such CharLS streams
+//! (rare: DICOM encoders write MAXVAL 2^P - 1 or none) may not decode alike.
 
 /// A decoded image: `samples` holds `width × height` values, row by row.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -98,13 +101,17 @@ impl Coding {
             (t1, t2, clamp((21 / factor + 7 * near).max(4), t2))
         };
         let pick = |given: u16, default: i32| if given == 0 { default } else { given as i32 };
+        // A threshold the stream leaves at 0 takes its default, computed from the defaults (as
+        // CharLS, the encoder behind most DICOM JPEG-LS, does); a given one must lie between the
+        // one before it and MAXVAL (T1 above NEAR).
         let (t1, t2, t3) = (pick(preset.t1, d1), pick(preset.t2, d2), pick(preset.t3, d3));
-        if !(near < t1 && t1 <= t2 && t2 <= t3 && t3 <= maxval) {
-            return Err(format!(
-                "the thresholds T1 = {t1}, T2 = {t2}, T3 = {t3} are not ordered NEAR + 1 = {} <= T1 <= T2 <= T3 <= \
-                 MAXVAL = {maxval}",
-                near + 1
-            ));
+        for (name, given, low) in [("T1", preset.t1, near + 1), ("T2", preset.t2, t1), ("T3", preset.t3, t2)] {
+            if given != 0 && !(low..=maxval).contains(&(given as i32)) {
+                return Err(format!(
+                    "the preset threshold {name} = {given} is outside {low}..={maxval} (T1 = {t1}, T2 = {t2}, T3 = \
+                     {t3}, NEAR = {near}, MAXVAL = {maxval})"
+                ));
+            }
         }
         let reset = pick(preset.reset, 64);
         if reset < 3 || reset > maxval.max(255) {
@@ -521,4 +528,38 @@ fn decode_scan(scan: &[u8], width: usize, height: usize, coding: &Coding) -> Res
         std::mem::swap(&mut previous, &mut current);
     }
     Ok(samples)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// T.87's default thresholds (C.2.4.1.1.1): 3, 7, 21 for 8 bits, 18, 67, 276 for 16 (the
+    /// values MR_small's encoder wrote explicitly), NEAR raising them.
+    #[test]
+    fn default_thresholds() {
+        let t = |p: u8, near: i32| {
+            let c = Coding::new(p, near, Preset::default()).unwrap();
+            (c.t1, c.t2, c.t3, c.reset)
+        };
+        assert_eq!(t(8, 0), (3, 7, 21, 64));
+        assert_eq!(t(16, 0), (18, 67, 276, 64));
+        assert_eq!(t(12, 0), (18, 67, 276, 64));
+        assert_eq!(t(8, 2), (9, 17, 35, 64));
+        // Below 128: FACTOR = 256 / (MAXVAL + 1), each at least 2, 3, 4.
+        assert_eq!(t(4, 0), (2, 3, 4, 64));
+        assert_eq!(t(6, 1), (3, 6, 12, 64));
+    }
+
+    /// Thresholds a preset leaves at 0 take their defaults, as CharLS reads them; a given one
+    /// must lie between the one before it and MAXVAL.
+    #[test]
+    fn partly_given_thresholds() {
+        let c = Coding::new(8, 0, Preset { t1: 10, ..Preset::default() }).unwrap();
+        assert_eq!((c.t1, c.t2, c.t3), (10, 7, 21));
+        let e = Coding::new(8, 0, Preset { t1: 10, t2: 9, ..Preset::default() }).unwrap_err();
+        assert!(e.contains("T2 = 9 is outside 10..=255"), "{e}");
+        let c = Coding::new(8, 0, Preset { maxval: 100, ..Preset::default() }).unwrap();
+        assert_eq!((c.maxval, c.range, c.qbpp, c.limit), (100, 101, 7, 30));
+    }
 }

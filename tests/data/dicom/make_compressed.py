@@ -93,6 +93,18 @@ if sys.argv[1:] == ["--jpeg-ls"]:
     synthetic("jls_wide8_src.dcm", wide)
     gdcm_transcode("jls_wide8_src.dcm", "jls_wide8.dcm", "JPEGLSLossless")
     os.remove(path("jls_wide8_src.dcm"))
+    # 12 bits stored in 16 (GDCM's CharLS codes P = 16): near-lossless values may lie up to NEAR
+    # beyond BitsStored's range, unsigned and signed.
+    edge = (np.arange(50 * 99).reshape(50, 99) * 811 % 4096).astype(np.uint16)
+    edge[::7] = 4095
+    synthetic("jls_bs12_src.dcm", edge, bits_stored=12)
+    gdcm_transcode("jls_bs12_src.dcm", "jls_bs12_near6.dcm", "JPEGLSNearLossless", near=6)
+    os.remove(path("jls_bs12_src.dcm"))
+    signed = (edge.astype(np.int32) - 2048).astype(np.int16)
+    signed[1::7] = -2048
+    synthetic("jls_bs12s_src.dcm", signed, signed=True, bits_stored=12)
+    gdcm_transcode("jls_bs12s_src.dcm", "jls_bs12_signed_near5.dcm", "JPEGLSNearLossless", near=5)
+    os.remove(path("jls_bs12s_src.dcm"))
     for src in ["jls_noise12", "jls_runs8", "jls_column16"]:
         gdcm_transcode(f"{src}_src.dcm", f"{src}.dcm", "JPEGLSLossless")
         gdcm_transcode(f"{src}_src.dcm", f"{src}_near2.dcm", "JPEGLSNearLossless", near=2)

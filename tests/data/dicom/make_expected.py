@@ -52,6 +52,8 @@ FILES = [
     ("jls_runs8_near2.dcm", "pylibjpeg", 0),
     ("jls_column16.dcm", "pylibjpeg", 0),
     ("jls_column16_near2.dcm", "pylibjpeg", 0),
+    ("jls_bs12_near6.dcm", "pylibjpeg", 0),
+    ("jls_bs12_signed_near5.dcm", "pylibjpeg", 0),
     # JPEG 2000 through OpenJPEG (pylibjpeg-openjpeg). The lossy file's 9/7 wavelet is
     # computed in floating point, so two builds of one decoder may round a value apart: 1.
     ("MR_small_jp2klossless.dcm", "pylibjpeg", 0),
