@@ -703,7 +703,10 @@ fn decode_pixels(s: &Slice, out: &mut Vec<i32>) -> std::result::Result<(), Strin
                     out.extend(samples.iter().map(|&v| jpeg_ls_value(v, precision, s.signed)));
                     return Ok(());
                 }
-                Syntax::Jpeg2000 { lossless } => decode_jpeg_2000(&frame, s, lossless)?,
+                Syntax::Jpeg2000 { lossless } => {
+                    out.extend(decode_jpeg_2000(&frame, s, lossless)?);
+                    return Ok(());
+                }
                 _ => decode_jpeg(&frame, s, syntax == Syntax::Jpeg { lossless: true })?,
             };
             out.extend(words.iter().map(|&w| finish(w as u32)));
@@ -999,10 +1002,10 @@ fn jpeg_ls_value(sample: u16, precision: u8, signed: bool) -> i32 {
 /// Decodes one JPEG 2000 frame ([`super::jpeg2000`]): one component of the slice's Columns x
 /// Rows (checked from the header before anything is decoded) and at most BitsAllocated bits;
 /// `lossless` (the transfer syntax says so) refuses a stream coded with the irreversible 9/7
-/// wavelet. Signed samples come back as their two's complement, which `finish` masks to
-/// BitsStored and sign-extends by PixelRepresentation, as pydicom does (a J2K sign that
-/// disagrees with PixelRepresentation then reads as DICOM says).
-fn decode_jpeg_2000(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<Vec<u16>, String> {
+/// wavelet. The values are kept as decoded (not masked to BitsStored: a lossy one may ring past
+/// its range), except where the codestream's sign disagrees with PixelRepresentation: then its
+/// `precision` bits are read as DICOM says, sign-extended or not, as pydicom does.
+fn decode_jpeg_2000(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Result<Vec<i32>, String> {
     let image = super::jpeg2000::decode(frame, (s.columns, s.rows))?;
     if image.precision > s.bits_allocated as u32 {
         return Err(format!(
@@ -1016,7 +1019,15 @@ fn decode_jpeg_2000(frame: &[u8], s: &Slice, lossless: bool) -> std::result::Res
                 .into(),
         );
     }
-    Ok(image.samples.iter().map(|&v| v as u16).collect())
+    if image.signed == s.signed {
+        return Ok(image.samples);
+    }
+    let shift = 32 - image.precision;
+    Ok(if s.signed {
+        image.samples.iter().map(|&v| (v << shift) >> shift).collect()
+    } else {
+        image.samples.iter().map(|&v| ((v as u32) << shift >> shift) as i32).collect()
+    })
 }
 
 fn name_of(p: &Path) -> String {

@@ -124,6 +124,24 @@ if sys.argv[1:] == ["--jpeg-2000"]:
     ds = pydicom.dcmread(path("MR_small_8bit.dcm"))
     ds.compress(JPEG2000, encoding_plugin="pylibjpeg", j2k_cr=[1])
     ds.save_as(path("MR_small_8bit_j2k_reversible.dcm"), enforce_file_format=True)
+    # Signed 13-bit data coded as an unsigned 13-bit codestream, PixelRepresentation 1 (like
+    # pydicom's J2K_pixelrep_mismatch.dcm, at a tenth of its size): the codestream's sign
+    # disagrees with the file's, and the 13 bits read as DICOM says.
+    import openjpeg
+    from pydicom.encaps import encapsulate
+    from pydicom.uid import JPEG2000Lossless
+
+    ds = pydicom.dcmread(path("CT_small.dcm"))
+    values = ds.pixel_array.astype(np.int32) - 1500  # -1372 .. 691
+    code = openjpeg.encode(
+        (values & 0x1FFF).astype(np.uint16), bits_stored=13, photometric_interpretation=2, use_mct=False
+    )
+    ds.BitsStored, ds.HighBit = 13, 12
+    ds.PixelData = encapsulate([bytes(code)])
+    ds["PixelData"].VR = "OB"
+    ds["PixelData"].is_undefined_length = True
+    ds.file_meta.TransferSyntaxUID = JPEG2000Lossless
+    ds.save_as(path("CT_small_j2k_sign_mismatch.dcm"), enforce_file_format=True)
     sys.exit(0)
 
 if sys.argv[1:] == ["--gdcm"]:

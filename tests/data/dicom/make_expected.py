@@ -60,6 +60,7 @@ FILES = [
     ("CT_small_j2k_lossless.dcm", "pylibjpeg", 0),
     ("MR_small_8bit_j2k_reversible.dcm", "pylibjpeg", 0),
     ("CT_small_j2k_lossy.dcm", "pylibjpeg", 1),
+    ("CT_small_j2k_sign_mismatch.dcm", "pylibjpeg", 0),
 ]
 # Near-lossless copies and the lossless file they were made from, with the NEAR they were
 # written with: every value lies within NEAR of the source (checked here and by the test).
