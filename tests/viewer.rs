@@ -196,6 +196,7 @@ fn a_streamed_volume_is_viewed_as_it_renders() {
     let explain = String::from_utf8_lossy(&render.stdout);
     assert!(render.status.success(), "{}", String::from_utf8_lossy(&render.stderr));
     assert!(explain.contains("streamed each frame"), "not streamed:\n{explain}");
+    assert!(explain.contains("ray state 96x96 x 80 bytes") && explain.contains("737280"), "{explain}");
     let a = image::open(&shot).unwrap().to_rgb8();
     let b = image::open(&reference).unwrap().to_rgb8();
     let e = rmse(&a, &b);

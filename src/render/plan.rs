@@ -286,6 +286,14 @@ impl RenderPlan {
         if let Some(n) = self.preintegration {
             list.push((format!("pre-integration table {n}x{n} RGBA32F"), n as u64 * n as u64 * 16));
         }
+        if self.streamed {
+            // Outside the memory budget, which sizes the volume's images (the atlas).
+            let per = crate::render::raycast::STORED_RAY_BYTES;
+            list.push((
+                format!("ray state {width}x{height} x {per} bytes (between chunks; not in the memory budget)"),
+                width as u64 * height as u64 * per,
+            ));
+        }
         if self.empty_space_skipping {
             let b = self.brick_size;
             let g = [d[0].div_ceil(b), d[1].div_ceil(b), d[2].div_ceil(b)];
