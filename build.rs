@@ -27,7 +27,10 @@ impl IncludeHandler for ShaderDirIncludes {
 }
 
 fn main() {
-    let shader_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    // Read when the script runs, not when it was compiled: a build script binary is shared by
+    // checkouts that share a target directory, and `env!` would point them all at the first.
+    let manifest_dir = std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR");
+    let shader_dir = Path::new(&manifest_dir).join("shaders");
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     println!("cargo:rerun-if-changed={}", shader_dir.display());
 
