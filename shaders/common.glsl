@@ -98,7 +98,45 @@ int page_table_layer = 0;
 ivec3 atlas_offset(ivec3 voxel) {
     return texelFetch(page_table, brick_of(voxel) + ivec3(0, 0, page_table_layer), 0).xyz;
 }
+
+// A streamed frame is cut into chunks of brick layers along one axis, one dispatch each
+// (src/render/stream.rs); a dispatch takes the segments whose midpoints lie between its chunk's
+// two planes. Flags of a chunk (src/render/raycast.rs: chunk_flags):
+#define CHUNK_LOW_OPEN 1u   // the low plane is the volume's end: no segment lies before it
+#define CHUNK_HIGH_OPEN 2u  // the high plane is the volume's other end
+#define CHUNK_FIRST 4u      // the frame's first dispatch: every ray starts here
+#define CHUNK_LAST 8u       // the frame's last dispatch: every ray that is not done ends here
+#define CHUNK_SLABS 16u     // slice.glsl: the dispatch is a chunk (view-aligned slabs streamed)
+
+// The ray parameter where it crosses the plane `plane` along the chunk axis: -huge / +huge for
+// an open end before / after every segment, and for a ray parallel to the planes by its side.
+float plane_crossing(float plane, bool open_end, bool low_plane, float o, float d, bool forward) {
+    if (open_end) return (low_plane == forward) ? -3.0e38 : 3.0e38;
+    if (abs(d) < 1.0e-30) return (o < plane) ? 3.0e38 : -3.0e38;
+    return (plane - o) / d;
+}
+
+// Where the ray crosses a chunk's planes (`planes`; `chunk`: its axis and flags), in ray order:
+// a segment is the chunk's when t_near <= its midpoint < t_far. Two chunks that share a plane
+// compute the same f32 crossing, so every segment is in exactly one.
+void chunk_crossings(vec2 planes, uvec2 chunk, vec3 origin, vec3 direction, out float t_near, out float t_far) {
+    uint axis = chunk.x;
+    float o = origin[axis];
+    float d = direction[axis];
+    bool forward = d >= 0.0 || abs(d) < 1.0e-30;
+    float t_low = plane_crossing(planes.x, (chunk.y & CHUNK_LOW_OPEN) != 0u, true, o, d, forward);
+    float t_high = plane_crossing(planes.y, (chunk.y & CHUNK_HIGH_OPEN) != 0u, false, o, d, forward);
+    t_near = min(t_low, t_high);
+    t_far = max(t_low, t_high);
+}
 #endif
+
+// The midpoint of a segment [a, b], the same wherever it is computed (`precise`: a streamed
+// chunk assigns segments by it, so every dispatch must round it alike).
+float segment_midpoint(float a, float b) {
+    precise float m = 0.5 * (a + b);
+    return m;
+}
 
 // ---- Rays -------------------------------------------------------------------------------
 

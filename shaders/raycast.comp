@@ -45,10 +45,7 @@ layout(push_constant) uniform RayChunkPushConstants {
     vec4 planes;  // x, y: the chunk's low and high planes along the axis (world units)
     uvec4 chunk;  // x: the axis; y: CHUNK_* flags; z: the page-table layer of its residency
 } pc;
-#define CHUNK_LOW_OPEN 1u   // the low plane is the volume's end: no segment lies before it
-#define CHUNK_HIGH_OPEN 2u  // the high plane is the volume's other end
-#define CHUNK_FIRST 4u      // the frame's first dispatch: every ray starts here
-#define CHUNK_LAST 8u       // the frame's last dispatch: every ray that is not done ends here
+// CHUNK_* flags and plane_crossing: common.glsl.
 
 // RayState between dispatches, in f32 and u32: stored and loaded exactly.
 struct StoredRay {
@@ -117,12 +114,6 @@ void segment_bounds(uint i, uint segments, float t_enter, float t_exit, float st
     precise float back = t_enter + (float(i + 1u) - jitter) * step;
     a = max(front, t_enter);
     b = (i + 1u == segments) ? t_exit : min(back, t_exit);
-}
-
-// The midpoint of a segment, the same wherever it is computed.
-float segment_midpoint(float a, float b) {
-    precise float m = 0.5 * (a + b);
-    return m;
 }
 
 // True when no segment's sigma * len can overflow f32 (len <= step, sigma <= SIGMA_MAX and
@@ -318,14 +309,6 @@ void sampled_segments(vec3 origin, vec3 direction, float t_enter, float t_exit, 
 }
 
 #ifdef RAY_STREAMED
-// The ray parameter where it crosses the plane `plane` along the chunk axis: -huge / +huge for
-// an open end before / after every segment, and for a ray parallel to the planes by its side.
-float plane_crossing(float plane, bool open_end, bool low_plane, float o, float d, bool forward) {
-    if (open_end) return (low_plane == forward) ? -3.0e38 : 3.0e38;
-    if (abs(d) < 1.0e-30) return (o < plane) ? 3.0e38 : -3.0e38;
-    return (plane - o) / d;
-}
-
 // How many of the ray's segments have their midpoint before the ray parameter `t_plane`. The
 // midpoints march_segment uses do not decrease with the index, so the count is where the
 // comparison flips: estimated from the step, then moved until the midpoints on either side
@@ -374,14 +357,8 @@ void main() {
     uint chunk_start = 0u;
     uint chunk_end = 0u;
     if (hit) {
-        uint axis = pc.chunk.x;
-        float o = origin[axis];
-        float d = direction[axis];
-        bool forward = d >= 0.0 || abs(d) < 1.0e-30;
-        float t_low = plane_crossing(pc.planes.x, (pc.chunk.y & CHUNK_LOW_OPEN) != 0u, true, o, d, forward);
-        float t_high = plane_crossing(pc.planes.y, (pc.chunk.y & CHUNK_HIGH_OPEN) != 0u, false, o, d, forward);
-        float t_near = min(t_low, t_high);
-        float t_far = max(t_low, t_high);
+        float t_near, t_far;
+        chunk_crossings(pc.planes.xy, pc.chunk.xy, origin, direction, t_near, t_far);
         // Every midpoint lies in [t_enter, t_exit]: a chunk wholly before or after holds none.
         if (t_far > t_enter && t_near <= t_exit) {
             chunk_start = segments_before(t_near, segments, t_enter, t_exit, step, jitter);

@@ -71,6 +71,8 @@ layout(push_constant) uniform SlicePushConstants {
     uvec4 rect;        // xy: first pixel of the dispatched rectangle; zw: one past its last pixel
     uvec4 steps;       // x: first step of this dispatch; y: steps in it; z: steps in all (N);
                        // w: a streamed volume's page-table layer (common.glsl)
+    vec4 chunk_planes; // streamed view-aligned slabs (BRICKED_VOLUME builds): x, y: the chunk's
+    uvec4 chunk;       // planes; chunk x: its axis, y: CHUNK_* flags (CHUNK_SLABS: chunked)
 } pc;
 
 // Isosurface progress in the accumulator's alpha.
@@ -90,6 +92,27 @@ void slab_segment(uint r, uint total, float w0, float dw, bool parallel, float t
         if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) / dw);
     }
 }
+
+#ifdef BRICKED_VOLUME
+// How many of ray-order slabs [r_begin, r_end) have their segment's midpoint before `t_plane`.
+// The midpoints do not decrease with r, so the count is where the comparison flips: guessed from
+// the slab holding t_plane, then moved until the midpoints on either side agree (a slab or two).
+uint slabs_before(float t_plane, uint r_begin, uint r_end, uint total, float w0, float dw, bool parallel,
+                  float t_enter, float t_exit) {
+    float guess = parallel ? float(r_begin) : floor(w0 + t_plane * dw);
+    uint k = uint(clamp(guess, float(r_begin), float(r_end)));
+    float a, b;
+    for (; k > r_begin; --k) {
+        slab_segment(k - 1u, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        if (segment_midpoint(a, b) < t_plane) break;
+    }
+    for (; k < r_end; ++k) {
+        slab_segment(k, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        if (!(segment_midpoint(a, b) < t_plane)) break;
+    }
+    return k;
+}
+#endif
 
 #ifdef PREINTEGRATED
 // A table entry for a segment `ratio` times as long as the table's: the optical depth scales
@@ -171,8 +194,32 @@ void main() {
     uint q_end = BACK_TO_FRONT ? total - r_begin : r_end;
     uint lo = max(first, q_begin);
     uint hi = min(end, q_end);
-    if (lo >= hi && !last) return;
     bool started = q_begin < min(first, q_end);
+    bool keeps_state = lo >= hi && !last;
+#ifdef BRICKED_VOLUME
+    if ((pc.chunk.y & CHUNK_SLABS) != 0u) {
+        // A streamed view-aligned frame (src/render/stream.rs): the dispatch is a chunk of brick
+        // layers, as in the ray caster, and composites the pixel's segments whose midpoints lie
+        // between the chunk's planes, in the same order. Its rays cross the chunks in dispatch
+        // order (front to back; back to front reversed), so each pixel composites its segments
+        // in its own order, each once. The first chunk starts every pixel, the last ends it.
+        bool first_chunk = (pc.chunk.y & CHUNK_FIRST) != 0u;
+        last = (pc.chunk.y & CHUNK_LAST) != 0u;
+        started = !first_chunk;
+        uint r_lo = r_begin;
+        uint r_hi = r_begin;
+        if (hit) {
+            float t_near, t_far;
+            chunk_crossings(pc.chunk_planes.xy, pc.chunk.xy, origin, direction, t_near, t_far);
+            r_lo = slabs_before(t_near, r_begin, r_end, total, w0, dw, parallel, t_enter, t_exit);
+            r_hi = slabs_before(t_far, r_begin, r_end, total, w0, dw, parallel, t_enter, t_exit);
+        }
+        lo = BACK_TO_FRONT ? total - r_hi : r_lo;
+        hi = BACK_TO_FRONT ? total - r_lo : r_hi;
+        keeps_state = lo >= hi && !last && !first_chunk;
+    }
+#endif
+    if (keeps_state) return;
 
     // Emission-absorption (and additive: its colour). Low-precision accumulators store the
     // transmittance T itself; it enters as the scale t0 of a fresh compensated accumulation
@@ -240,7 +287,7 @@ void main() {
         // Empty segments are skipped: sigma may be 1e30 (opaque), and an empty segment must not
         // count as a sample.
         if (len <= 0.0) continue;
-        float tm = 0.5 * (a + b);
+        float tm = segment_midpoint(a, b);
         vec3 p = origin + tm * direction;
         samples += 1u;
         if (ea) {

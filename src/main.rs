@@ -537,12 +537,8 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     for path in [scene_path(scene, false), scene_path(scene, true)] {
-        // Streamed volumes do not render through view-aligned slices.
-        let view_aligned =
-            matches!(&path, RenderPath::Slices(s) if matches!(s.geometry, vkdvr::render::SliceGeometry::ViewAligned));
-        let runs_on = |r: &SceneResources| !(r.streamed() && view_aligned);
         for _ in 0..warmup {
-            for (r, _) in configs.iter().filter(|(r, _)| runs_on(r)) {
+            for (r, _) in &configs {
                 render_path(&mut renderer, &path, r, scene)?;
             }
         }
@@ -550,7 +546,7 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
         let mut wall: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
         let mut images = vec![Vec::new(); configs.len()];
         for round in 0..runs {
-            for (i, (r, _)) in configs.iter().enumerate().filter(|(_, (r, _))| runs_on(r)) {
+            for (i, (r, _)) in configs.iter().enumerate() {
                 let (out, _) = render_path(&mut renderer, &path, r, scene)?;
                 gpu[i].push(out.gpu_ns.context("bench --bricks needs GPU timestamps")? as f64 * 1e-6);
                 wall[i].push(out.wall.as_secs_f64() * 1e3);
@@ -568,13 +564,6 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
                     format!("{} ({})", b.slots, b.constant_bricks),
                 ),
             };
-            if gpu[i].is_empty() {
-                println!(
-                    "| {} | {name} | {bricks} | {slots} | - | {setup_ms:.0} | refused: streamed | - | - |",
-                    scene.name
-                );
-                continue;
-            }
             let ratio = if i == 0 {
                 "-".to_string()
             } else {

@@ -373,17 +373,110 @@ fn a_volume_beyond_the_budget_streams_its_bricks_through_object_aligned_slices_t
     }
     eprintln!("{compared} streamed renders equal to the single image");
 
-    // What cannot stream says so, and what to do instead.
-    let camera = orbit(35.0, 20.0);
-    let view = RenderPath::Slices(SliceSettings { geometry: SliceGeometry::ViewAligned, ..SliceSettings::default() });
-    let err = renderer.render(&view, &streamed, &camera, &base, 8, 8).unwrap_err().to_string();
-    assert!(err.contains("view-aligned") && err.contains("--path ray"), "{err}");
     // An atlas too small for the layers of one slab.
+    let camera = orbit(35.0, 20.0);
     let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
     let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
     let err = renderer.render(&object_slices(SliceOrder::FrontToBack, 64), &small, &camera, &base, 8, 8);
     let err = err.unwrap_err().to_string();
     assert!(err.contains("one slab's layers") && err.contains("--memory-budget"), "{err}");
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_streamed_volume_renders_view_aligned_slices_chunk_by_chunk_to_the_same_image() {
+    let ctx = common::context();
+    let (volume, tf) = (field(), tf());
+    // Bricks of 5 (5 x 4 x 6) in an atlas of about 80 slots: a few layers at a time.
+    let slot = 6u64 * 6 * 6;
+    let storage = VolumeStorage { memory_budget: Some(80 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let streamed = SceneResources::with_storage(&ctx, &volume, &tf, 256, &storage).unwrap();
+    assert!(streamed.streamed(), "{}", streamed.bricks().unwrap().describe());
+    let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let view = |order, accumulator| {
+        RenderPath::Slices(SliceSettings {
+            geometry: SliceGeometry::ViewAligned,
+            order,
+            slices_per_dispatch: 16,
+            accumulator,
+        })
+    };
+    // Streamed atlases are not neighbour-packed: the manual filter's image is the reference.
+    let cases: Vec<(&str, RenderSettings)> = cases()
+        .into_iter()
+        .map(|(name, settings)| (name, RenderSettings { filtering: Filtering::Manual, ..settings }))
+        .collect();
+    let cameras = streaming_cameras();
+    let (mut compared, mut most_chunks) = (0, 0);
+    for (name, settings) in &cases {
+        let projection_or_sum =
+            !matches!(settings.mode, CompositingMode::EmissionAbsorption | CompositingMode::Isosurface { .. });
+        for (c, camera) in cameras.iter().enumerate() {
+            if c > 1 && c < 6 && !matches!(*name, "emission-absorption" | "shaded isosurface" | "pre-integration") {
+                continue;
+            }
+            // Back to front where the mode has it (additive and the projections).
+            let orders: &[SliceOrder] = if projection_or_sum {
+                &[SliceOrder::FrontToBack, SliceOrder::BackToFront]
+            } else {
+                &[SliceOrder::FrontToBack]
+            };
+            for &order in orders {
+                let path = view(order, vkdvr::render::AccumulatorFormat::Rgba32F);
+                let reference = render(&mut renderer, &path, &single, camera, settings);
+                let out = render(&mut renderer, &path, &streamed, camera, settings);
+                let d = max_difference(&reference, &out);
+                assert!(d == 0.0, "{name}, camera {c}, {order:?}: streamed view-aligned slices differ by {d}");
+                assert_eq!(out.samples, reference.samples, "{name}, camera {c}, {order:?}: samples differ");
+                let chunks = out.passes.iter().filter(|p| p.name.starts_with("slabs, ")).count();
+                assert!(chunks > 1, "{name}, camera {c}, {order:?}: {chunks} chunk(s)");
+                most_chunks = most_chunks.max(chunks);
+                compared += 1;
+            }
+        }
+    }
+    eprintln!("{compared} streamed view-aligned renders identical to the single image, up to {most_chunks} chunks");
+
+    // A tighter atlas: chunks of one layer, on whichever axis their layers fit.
+    let narrow = VolumeStorage { memory_budget: Some(40 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let narrow = SceneResources::with_storage(&ctx, &volume, &tf, 256, &narrow).unwrap();
+    let mut fewest = usize::MAX;
+    for (name, settings) in
+        cases.iter().filter(|(n, _)| matches!(*n, "pre-integration" | "shaded isosurface" | "average"))
+    {
+        let order = if *name == "average" { SliceOrder::BackToFront } else { SliceOrder::FrontToBack };
+        let path = view(order, vkdvr::render::AccumulatorFormat::Rgba32F);
+        for (c, camera) in cameras.iter().enumerate() {
+            let reference = render(&mut renderer, &path, &single, camera, settings);
+            let out = render(&mut renderer, &path, &narrow, camera, settings);
+            let d = max_difference(&reference, &out);
+            assert!(d == 0.0, "{name}, camera {c}, narrow atlas: differs by {d}");
+            assert_eq!(out.samples, reference.samples, "{name}, camera {c}, narrow atlas");
+            fewest = fewest.min(out.passes.iter().filter(|p| p.name.starts_with("slabs, ")).count());
+        }
+    }
+    assert!(fewest >= 4, "the narrow atlas streamed in {fewest} chunks");
+
+    // A half-float accumulator rounds the pixels' state where a dispatch ends: at every chunk's
+    // end here, every K slabs in one image. The images differ by that rounding only.
+    let settings = &cases[0].1;
+    let half = view(SliceOrder::FrontToBack, vkdvr::render::AccumulatorFormat::Rgba16F);
+    for (c, camera) in cameras.iter().enumerate().take(3) {
+        let reference = render(&mut renderer, &half, &single, camera, settings);
+        let out = render(&mut renderer, &half, &streamed, camera, settings);
+        let d = max_difference(&reference, &out);
+        assert!(d <= 4e-3, "rgba16f, camera {c}: streamed differs by {d}");
+        eprintln!("rgba16f, camera {c}: streamed differs by {d:e}");
+        assert_eq!(out.samples, reference.samples, "rgba16f, camera {c}");
+    }
+
+    // An atlas too small for one chunk's layers says so.
+    let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
+    let path = view(SliceOrder::FrontToBack, vkdvr::render::AccumulatorFormat::Rgba32F);
+    let err = renderer.render(&path, &small, &orbit(35.0, 20.0), settings, 8, 8).unwrap_err().to_string();
+    assert!(err.contains("one chunk of brick layers") && err.contains("--memory-budget"), "{err}");
     common::assert_no_validation_messages(&ctx);
 }
 

@@ -58,7 +58,7 @@ pub struct RayChunkPushConstants {
 const _: () = assert!(std::mem::size_of::<RayChunkPushConstants>() == 32);
 const _: () = assert!(std::mem::align_of::<RayChunkPushConstants>() == 4);
 
-/// `RayChunkPushConstants::chunk[1]` (raycast.comp `CHUNK_*`).
+/// `RayChunkPushConstants::chunk[1]` and `SlicePushConstants::chunk[1]` (common.glsl `CHUNK_*`).
 pub mod chunk_flags {
     /// The low plane is the volume's end: no segment lies before it.
     pub const LOW_OPEN: u32 = 1;
@@ -68,6 +68,8 @@ pub mod chunk_flags {
     pub const FIRST: u32 = 4;
     /// The frame's last dispatch: every ray that is not done ends here.
     pub const LAST: u32 = 8;
+    /// A slice dispatch that is a chunk (streamed view-aligned slabs; slice.glsl).
+    pub const SLABS: u32 = 16;
 }
 
 impl RayChunkPushConstants {

@@ -23,7 +23,7 @@ use crate::render::slice::variant::Accumulators;
 use crate::render::slice::{
     check_accumulator_support, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants, SliceSettings, SliceVariant,
 };
-use crate::render::stream::{plan_ray_stream, plan_stream, SlotUpload, StreamFrame};
+use crate::render::stream::{plan_ray_stream, plan_stream, plan_view_stream, SlotUpload, StreamFrame};
 use crate::render::target::{RenderTarget, ResultImage, ResultUse};
 use crate::render::trace::{FrameTrace, PassTiming};
 use crate::scene::{Camera, RenderSettings};
@@ -544,9 +544,16 @@ impl Renderer {
                 // Where empty space adds exactly nothing, empty bricks need not be uploaded.
                 let empty = variant.plan.empty_adds_nothing();
                 let size = (width, height);
-                let s = plan_stream(resources, slabs, frame.camera, (settings.order, k), size, max, empty)?;
+                let s = if slabs.axis.is_some() {
+                    plan_stream(resources, slabs, frame.camera, (settings.order, k), size, max, empty)?
+                } else {
+                    plan_view_stream(resources, slabs, frame.camera, (settings.order, size), max, empty)?
+                };
                 if slabs.dispatches > 0 {
-                    slabs.dispatches = slabs.slices.div_ceil(s.slices_per_dispatch);
+                    slabs.dispatches = match s.ray_chunks.len() {
+                        0 => slabs.slices.div_ceil(s.slices_per_dispatch),
+                        chunks => chunks as u32,
+                    };
                 }
                 Some(s)
             }
@@ -771,18 +778,9 @@ impl Renderer {
                         .zip(&s.dispatches)
                         .enumerate()
                         .map(|(i, (chunk, (page_layer, _)))| {
-                            let flags = [
-                                (chunk.open[0], chunk_flags::LOW_OPEN),
-                                (chunk.open[1], chunk_flags::HIGH_OPEN),
-                                (i == 0, chunk_flags::FIRST),
-                                (i + 1 == count, chunk_flags::LAST),
-                            ]
-                            .iter()
-                            .filter(|(on, _)| *on)
-                            .fold(0, |f, (_, bit)| f | bit);
                             let push = RayChunkPushConstants {
                                 planes: [chunk.planes[0], chunk.planes[1], 0.0, 0.0],
-                                chunk: [chunk.axis, flags, *page_layer, 0],
+                                chunk: [chunk.axis, chunk.flags(i, count), *page_layer, 0],
                             };
                             let axis = ["x", "y", "z"][chunk.axis as usize];
                             Dispatch {
@@ -838,21 +836,37 @@ impl Renderer {
                 let (o, n) = (slabs.plane_origin, slabs.plane_normal);
                 let groups =
                     [group_count(rect.width(), WORKGROUP_SIZE[0]), group_count(rect.height(), WORKGROUP_SIZE[1]), 1];
+                let planes = SlicePushConstants {
+                    plane_origin: [o.x as f32, o.y as f32, o.z as f32, slabs.thickness as f32],
+                    plane_normal: [n.x as f32, n.y as f32, n.z as f32, slabs.segment_length as f32],
+                    rect: [rect.x0, rect.y0, rect.x1, rect.y1],
+                    ..SlicePushConstants::default()
+                };
+                let chunks = stream.as_ref().map_or(&[][..], |s| &s.ray_chunks[..]);
                 let dispatches = (0..slabs.dispatches)
                     .map(|d| {
-                        let first = d * k;
-                        let steps = k.min(slabs.slices - first);
-                        let push = SlicePushConstants {
-                            plane_origin: [o.x as f32, o.y as f32, o.z as f32, slabs.thickness as f32],
-                            plane_normal: [n.x as f32, n.y as f32, n.z as f32, slabs.segment_length as f32],
-                            rect: [rect.x0, rect.y0, rect.x1, rect.y1],
-                            steps: [first, steps, slabs.slices, page_layer(d)],
+                        let (push, name) = match chunks.get(d as usize) {
+                            // A streamed view-aligned frame: every slab, within one chunk.
+                            Some(chunk) => {
+                                let flags = chunk.flags(d as usize, chunks.len()) | chunk_flags::SLABS;
+                                let push = SlicePushConstants {
+                                    steps: [0, slabs.slices, slabs.slices, page_layer(d)],
+                                    chunk_planes: [chunk.planes[0], chunk.planes[1], 0.0, 0.0],
+                                    chunk: [chunk.axis, flags, 0, 0],
+                                    ..planes
+                                };
+                                let axis = ["x", "y", "z"][chunk.axis as usize];
+                                (push, format!("slabs, {axis} in [{}, {}]", chunk.planes[0], chunk.planes[1]))
+                            }
+                            None => {
+                                let first = d * k;
+                                let steps = k.min(slabs.slices - first);
+                                let push =
+                                    SlicePushConstants { steps: [first, steps, slabs.slices, page_layer(d)], ..planes };
+                                (push, format!("slabs {}..{}", first, first + steps))
+                            }
                         };
-                        Dispatch {
-                            name: format!("slabs {}..{}", first, first + steps),
-                            groups,
-                            push: push.as_bytes().to_vec(),
-                        }
+                        Dispatch { name, groups, push: push.as_bytes().to_vec() }
                     })
                     .collect();
                 (clear, dispatches, images)

@@ -12,6 +12,10 @@
 //!   other way); each marches the segments whose midpoints lie in its chunk and leaves the
 //!   ray's state in a buffer for the next (raycast.comp, `RAY_STREAMED`). Each segment is
 //!   marched once, in the order of one dispatch over the whole volume.
+//! - **View-aligned slices**, whose slabs cross every layer, are chunked as the ray caster is:
+//!   one dispatch per chunk composites every slab's segments whose midpoints lie in the chunk
+//!   (slice.glsl, `CHUNK_SLABS`), with the pixels' state in the accumulator between chunks. A
+//!   pixel's segments are then composited in its ray's order, each once, as in one traversal.
 //!
 //! Each change of the resident set gets its own version of the page table, stacked along z in
 //! one image; a dispatch reads its version (its push constants name the layer). The samples
@@ -22,8 +26,7 @@
 //! dispatch's reads). The frame is submitted dispatch by dispatch, and the host reads the bricks
 //! of the next dispatch into one of two staging buffers ([`StreamFrame::write_uploads`]) while
 //! the GPU runs the previous one (`Renderer::record_streamed`); the GPU's copies themselves do
-//! not overlap its dispatches, and a dedicated transfer queue is not used. View-aligned slices,
-//! whose slabs cross every layer, are refused for streamed volumes.
+//! not overlap its dispatches, and a dedicated transfer queue is not used.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -59,6 +62,22 @@ pub(crate) struct RayChunk {
     /// The low plane is the volume's low end (nothing lies before it), and the high one its
     /// high end.
     pub(crate) open: [bool; 2],
+}
+
+impl RayChunk {
+    /// The `chunk_flags` of dispatch `i` of `count` at this chunk.
+    pub(crate) fn flags(&self, i: usize, count: usize) -> u32 {
+        use crate::render::raycast::chunk_flags;
+        [
+            (self.open[0], chunk_flags::LOW_OPEN),
+            (self.open[1], chunk_flags::HIGH_OPEN),
+            (i == 0, chunk_flags::FIRST),
+            (i + 1 == count, chunk_flags::LAST),
+        ]
+        .iter()
+        .filter(|(on, _)| *on)
+        .fold(0, |f, (_, bit)| f | bit)
+    }
 }
 
 /// What one frame streams.
@@ -194,7 +213,8 @@ pub(crate) fn plan_stream(
 ) -> Result<StreamFrame> {
     let (layout, constant_slot, void, reserved) = streamed_bricks(resources, leave_out_empty)?;
     let Some(axis) = slabs.axis else {
-        return Err(streaming_refusal(resources, "view-aligned slices", STREAMING_PATHS));
+        // View-aligned slabs stream by chunks (`plan_view_stream`).
+        return Err(Error::Unsupported("object-aligned streaming of view-aligned slabs".into()));
     };
     let directions = ray_directions(camera, slabs.plane_normal, width, height)?;
     let volume = &resources.volume;
@@ -242,6 +262,33 @@ pub(crate) fn plan_stream(
     }
 }
 
+/// Plans one frame of view-aligned `slabs` for a streamed volume: the ray caster's chunks
+/// ([`plan_ray_stream`]), with the longest segment a slab cuts from a ray as the step (its
+/// samples reach that far beyond a chunk's planes), in reverse for back-to-front order. Each
+/// dispatch covers every slab.
+pub(crate) fn plan_view_stream(
+    resources: &SceneResources,
+    slabs: &SlicePlan,
+    camera: &Camera,
+    (order, (width, height)): (SliceOrder, (u32, u32)),
+    max_dimension: u32,
+    leave_out_empty: bool,
+) -> Result<StreamFrame> {
+    let frame = camera.frame()?;
+    // A slab's segment along a ray is thickness / |cos| of the ray's angle to the normal, longest
+    // at a corner of the image (the normal is the view direction).
+    let mut reach = slabs.thickness;
+    for (px, py) in [(0.0, 0.0), (width as f64, 0.0), (0.0, height as f64), (width as f64, height as f64)] {
+        let cos = camera.ray(&frame, px, py, width, height).direction.dot(slabs.plane_normal).abs();
+        reach = reach.max(slabs.thickness / cos.max(1e-6));
+    }
+    // Back to front, each ray crosses the reversed chunks from its far end (the eye's chunk last).
+    let back_to_front = order == SliceOrder::BackToFront;
+    let mut stream = plan_chunks(resources, camera, reach, back_to_front, max_dimension, leave_out_empty)?;
+    stream.slices_per_dispatch = slabs.slices;
+    Ok(stream)
+}
+
 /// Plans one frame of the ray caster for a streamed volume: chunks of brick layers along the
 /// axis nearest the view direction (or the next nearest, where one chunk's layers across it do
 /// not fit the atlas), in the order rays cross them, as thick as every chunk's bricks fit.
@@ -250,6 +297,19 @@ pub(crate) fn plan_ray_stream(
     resources: &SceneResources,
     camera: &Camera,
     step: f64,
+    max_dimension: u32,
+    leave_out_empty: bool,
+) -> Result<StreamFrame> {
+    plan_chunks(resources, camera, step, false, max_dimension, leave_out_empty)
+}
+
+/// [`plan_ray_stream`] for samples that reach `step` beyond a chunk's planes, the chunks in
+/// reverse (`reverse`: back to front) or in the order rays cross them.
+fn plan_chunks(
+    resources: &SceneResources,
+    camera: &Camera,
+    step: f64,
+    reverse: bool,
     max_dimension: u32,
     leave_out_empty: bool,
 ) -> Result<StreamFrame> {
@@ -269,7 +329,10 @@ pub(crate) fn plan_ray_stream(
         // The thickest chunks that fit: a bisection over the thickness (thicker chunks need
         // more slots), each try planned on the host only.
         let plan_for = |per_chunk: u32| {
-            let order = chunking.order(per_chunk, eye.map(|e| e[axis]), forward[axis]);
+            let mut order = chunking.order(per_chunk, eye.map(|e| e[axis]), forward[axis]);
+            if reverse {
+                order.reverse();
+            }
             let needs: Vec<BTreeSet<u32>> = order.iter().map(|&c| chunking.needed_layers(c, per_chunk)).collect();
             simulate(layout, &constant_slot, reserved, &needs, axis, max_dimension).map(|plan| (plan, order))
         };
@@ -387,21 +450,6 @@ impl RayChunking {
         let plane = |l: u32| (self.box_min + self.plane_cell(l) * self.spacing) as f32;
         RayChunk { axis: self.axis as u32, planes: [plane(l0), plane(l1)], open: [l0 == 0, l1 == self.layers] }
     }
-}
-
-/// What can render a streamed volume, for refusals of what cannot.
-pub(crate) const STREAMING_PATHS: &str =
-    "render it with the ray caster (--path raycast) or object-aligned slices (--path slice, [slice] geometry = \"object\")";
-
-/// The refusal of `what`, which cannot stream: do `instead`, or raise the budget.
-pub(crate) fn streaming_refusal(resources: &SceneResources, what: &str, instead: &str) -> Error {
-    let layout = resources.bricks();
-    Error::InvalidSettings(format!(
-        "volume `{}` is streamed ({}): {what} need every brick resident; {instead}, or raise the memory budget \
-         (--memory-budget)",
-        resources.volume.name(),
-        layout.map(|l| l.describe()).unwrap_or_default()
-    ))
 }
 
 /// Bricks uploaded before a dispatch: (brick, slot).

@@ -26,9 +26,15 @@ pub struct SlicePushConstants {
     /// x: first step of the dispatch; y: steps in it; z: steps in the traversal; w: the first
     /// page-table layer of a streamed volume's version for this dispatch.
     pub steps: [u32; 4],
+    /// A streamed view-aligned frame's chunk (render/stream.rs): x, y: its low and high planes
+    /// along its axis (world units).
+    pub chunk_planes: [f32; 4],
+    /// x: the chunk's axis; y: its [`crate::render::raycast::chunk_flags`], with `SLABS` set
+    /// (0: the dispatch is not a chunk).
+    pub chunk: [u32; 4],
 }
 
-const _: () = assert!(std::mem::size_of::<SlicePushConstants>() == 64);
+const _: () = assert!(std::mem::size_of::<SlicePushConstants>() == 96);
 const _: () = assert!(std::mem::align_of::<SlicePushConstants>() == 4);
 
 impl SlicePushConstants {
