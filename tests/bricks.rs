@@ -516,6 +516,17 @@ fn a_streamed_volume_renders_through_the_ray_caster_chunk_by_chunk_to_the_same_i
             assert!(out.plan.features_on().contains(&"streamed-volume"), "{name}");
             let chunks = out.passes.iter().filter(|p| p.name.starts_with("ray march")).count();
             assert!(chunks > 1, "{name}, camera {c}: {chunks} dispatch(es)");
+            // One submission per chunk: the GPU's waits for the host between them are passes of
+            // their own, left out of the frame's GPU time.
+            let idle: Vec<u64> = out.passes.iter().filter(|p| p.name.starts_with("idle")).map(|p| p.gpu_ns).collect();
+            assert_eq!(idle.len(), chunks - 1, "{name}, camera {c}: {:?}", out.passes);
+            let rendering: u64 = out
+                .passes
+                .iter()
+                .filter(|p| !p.name.starts_with("idle") && !p.name.starts_with("output"))
+                .map(|p| p.gpu_ns)
+                .sum();
+            assert_eq!(out.gpu_ns, Some(rendering), "{name}, camera {c}: {:?}", out.passes);
             worst = worst.max(d);
             most_chunks = most_chunks.max(chunks);
             compared += 1;

@@ -18,7 +18,9 @@ pub struct RenderOutput {
     pub pixels: Vec<[f32; 4]>,
     /// Samples taken (TF lookups), summed over all pixels.
     pub samples: u64,
-    /// GPU time of the rendering passes from timestamps, if the queue has them.
+    /// GPU time of the rendering passes from timestamps, if the queue has them: from the
+    /// frame's first timestamp to the end of its last dispatch, less a streamed frame's waits
+    /// for the host between its submissions (the `idle` passes of [`RenderOutput::passes`]).
     pub gpu_ns: Option<u64>,
     /// Host time from recording to the readback's end.
     pub wall: Duration,

@@ -150,7 +150,8 @@ impl FramePlan {
 /// Measurements of a frame recorded with [`Renderer::record`], read after it completed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameStats {
-    /// GPU time of the passes (timestamps), where the queue has timestamps.
+    /// GPU time of the passes (timestamps), where the queue has timestamps; as
+    /// [`RenderOutput::gpu_ns`], without a streamed frame's waits for the host.
     pub gpu_ns: Option<u64>,
     /// Samples taken, summed over all pixels.
     pub samples: u64,
@@ -190,11 +191,17 @@ struct Prepared {
 
 impl Prepared {
     /// Timestamps the frame writes: the start, after the clear, after each dispatch, after the
-    /// output.
+    /// output; a streamed frame also one at the start of each submission after the first.
     fn timestamps(&self) -> u32 {
-        2 + self.clear.is_some() as u32 + self.dispatches.len() as u32
+        let submissions = if self.stream.is_some() { self.dispatches.len().saturating_sub(1) as u32 } else { 0 };
+        2 + self.clear.is_some() as u32 + self.dispatches.len() as u32 + submissions
     }
 }
+
+/// The passes of a streamed frame that time the GPU waiting for the host's next submission
+/// (from the previous dispatch's end to the next command buffer's start): not rendering, so left
+/// out of the frame's GPU time.
+const IDLE_PASS: &str = "idle: waiting for the next submission";
 
 /// One dispatch of a frame.
 struct Dispatch {
@@ -952,6 +959,11 @@ impl Renderer {
                 rec.begin_pass(&format!("{label}, dispatch {} of {count}", i + 1));
                 if i == 0 {
                     self.record_head(rec, prepared, stamps)?;
+                } else {
+                    // Written once the commands before have finished their compute work and this
+                    // command buffer has started: the time in between is the GPU's wait for the
+                    // host (its reads of this dispatch's bricks, the submission).
+                    stamps.stamp(rec, IDLE_PASS.into(), vk::PipelineStageFlags2::COMPUTE_SHADER);
                 }
                 let uploads = uploads.as_ref().map(|(b, copies)| (&staging[*b], &copies[..]));
                 // Each command buffer binds the pipeline anew.
@@ -1164,8 +1176,9 @@ impl Renderer {
             previous = end;
         }
         // The frame's GPU time ends with its last compute pass (or the clear when nothing was
-        // dispatched): the output copy is not rendering.
+        // dispatched): the output copy is not rendering; nor is a streamed frame's waiting.
         let last_render = names.len().saturating_sub(2);
-        Ok((passes, ends.get(last_render).copied()))
+        let idle: u64 = passes.iter().take(last_render + 1).filter(|p| p.name == IDLE_PASS).map(|p| p.gpu_ns).sum();
+        Ok((passes, ends.get(last_render).map(|&end| end.saturating_sub(idle))))
     }
 }
