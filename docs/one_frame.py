@@ -29,11 +29,18 @@ ANNOTATIONS = {
         "result and read-modify-write the sample counters in the compute stage.",
         "write-after-write on the result image and read-after-write on the counters.",
     ),
-    "slabs: accumulator and counters between dispatches": (
-        "Compute read|write → compute read|write on the accumulators (GENERAL → GENERAL) and the "
-        "counters: dispatch d + 1 reads the state dispatch d stored and overwrites it. Execution "
-        "order alone does not make the stores visible; a GPU overlaps consecutive dispatches.",
+    "slabs: accumulator, counters and slab ranges between dispatches": (
+        "Compute read|write → compute read|write on the accumulators (GENERAL → GENERAL), the "
+        "counters and, with empty-space skipping, the per-pixel slab ranges: dispatch d + 1 reads "
+        "the state dispatch d stored and overwrites it (the ranges: written by the first dispatch, "
+        "read by the others). Execution order alone does not make the stores visible; a GPU "
+        "overlaps consecutive dispatches.",
         "read-after-write (and write-after-read) on the accumulators between slab dispatches.",
+    ),
+    "skipping: the previous frame's slab ranges before the first dispatch writes them": (
+        "Compute read|write of the previous frame → compute storage writes: the first slab "
+        "dispatch writes every pixel's range without reading it.",
+        "write-after-read (and write-after-write) on the slab ranges across frames.",
     ),
     "readback: written linear image to host read": (
         "Direct path (a host-visible linear image): the compute writes are made available to the "

@@ -25,6 +25,14 @@
 // 9: features.glsl.
 #define BINDING_PAGE_TABLE 10
 #define BINDING_RAY_STATE 11
+#define BINDING_SLAB_RANGES 12
+
+// Flags of a streamed frame's chunk (src/render/raycast.rs: chunk_flags; see plane_crossing).
+#define CHUNK_LOW_OPEN 1u   // the low plane is the volume's end: no segment lies before it
+#define CHUNK_HIGH_OPEN 2u  // the high plane is the volume's other end
+#define CHUNK_FIRST 4u      // the frame's first dispatch: every ray starts here
+#define CHUNK_LAST 8u       // the frame's last dispatch: every ray that is not done ends here
+#define CHUNK_SLABS 16u     // slice.glsl: the dispatch is a chunk (view-aligned slabs streamed)
 
 // Specialization constant ids (src/render/params.rs: `SpecId`).
 #define SPEC_PERSPECTIVE 0
@@ -101,13 +109,7 @@ ivec3 atlas_offset(ivec3 voxel) {
 
 // A streamed frame is cut into chunks of brick layers along one axis, one dispatch each
 // (src/render/stream.rs); a dispatch takes the segments whose midpoints lie between its chunk's
-// two planes. Flags of a chunk (src/render/raycast.rs: chunk_flags):
-#define CHUNK_LOW_OPEN 1u   // the low plane is the volume's end: no segment lies before it
-#define CHUNK_HIGH_OPEN 2u  // the high plane is the volume's other end
-#define CHUNK_FIRST 4u      // the frame's first dispatch: every ray starts here
-#define CHUNK_LAST 8u       // the frame's last dispatch: every ray that is not done ends here
-#define CHUNK_SLABS 16u     // slice.glsl: the dispatch is a chunk (view-aligned slabs streamed)
-
+// two planes (CHUNK_* flags: above).
 // The ray parameter where it crosses the plane `plane` along the chunk axis: -huge / +huge for
 // an open end before / after every segment, and for a ray parallel to the planes by its side.
 float plane_crossing(float plane, bool open_end, bool low_plane, float o, float d, bool forward) {

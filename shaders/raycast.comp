@@ -69,39 +69,7 @@ uvec2 tile_pixel() {
     return gl_WorkGroupID.xy * uvec2(WORKGROUP_SIZE_X, WORKGROUP_SIZE_Y) + local;
 }
 
-#ifdef EMPTY_SPACE_SKIPPING
-// Per brick of BRICK_SIZE^3 voxels (src/render/empty_space.rs): bit 7 set where the transfer
-// function may absorb; for empty bricks, bits 0-6 hold the Chebyshev distance d >= 1, in
-// bricks, to the nearest occupied one, so the cube of bricks within d - 1 is all empty.
-layout(set = 0, binding = BINDING_OCCUPANCY) uniform usampler3D occupancy_grid;
-layout(constant_id = SPEC_BRICK_SIZE) const int BRICK_SIZE = 8;
-
-bool skipping_on() {
-    bool modes = MODE == MODE_EMISSION_ABSORPTION || MODE == MODE_ADDITIVE;
-    return UBER ? ((features.flags.x & FLAG_EMPTY_SPACE_SKIPPING) != 0u
-                   && (features.flags.z == MODE_EMISSION_ABSORPTION || features.flags.z == MODE_ADDITIVE))
-                : modes;
-}
-
-// One step over the distance map at the point `voxel` (voxel units) of the ray
-// voxel(t) = voxel_origin + t * voxel_direction: whether the brick there is occupied, and
-// where the ray enters and leaves the cube of empty bricks around it.
-bool classify_bricks(vec3 voxel, vec3 voxel_origin, vec3 inverse_voxel_direction,
-                     out float cube_entry, out float cube_exit) {
-    ivec3 grid = textureSize(occupancy_grid, 0);
-    ivec3 brick = clamp(ivec3(floor(voxel / float(BRICK_SIZE))), ivec3(0), grid - 1);
-    uint code = texelFetch(occupancy_grid, brick, 0).r;
-    int radius = int(code & 127u) - 1;
-    vec3 lo = vec3((brick - radius) * BRICK_SIZE);
-    vec3 hi = vec3((brick + radius + 1) * BRICK_SIZE);
-    bvec3 forward = greaterThanEqual(inverse_voxel_direction, vec3(0.0));
-    vec3 exits = (mix(lo, hi, forward) - voxel_origin) * inverse_voxel_direction;
-    vec3 entries = (mix(hi, lo, forward) - voxel_origin) * inverse_voxel_direction;
-    cube_exit = min(exits.x, min(exits.y, exits.z));
-    cube_entry = max(entries.x, max(entries.y, entries.z));
-    return code >= 128u;
-}
-#endif
+// The occupancy grid and classify_bricks (EMPTY_SPACE_SKIPPING builds): features.glsl.
 
 // Segment i of [t_enter, t_exit]: boundaries t_enter + (i - jitter) * step, clamped; the last
 // ends exactly at t_exit. Positions come from i, never from repeated addition. Segments past
@@ -266,14 +234,8 @@ void sampled_segments(vec3 origin, vec3 direction, float t_enter, float t_exit, 
     last = segments;
 #ifdef EMPTY_SPACE_SKIPPING
     if (skipping_on()) {
-        // The ray in voxel units, for the walk over the brick grid.
-        vec3 voxels_per_world = vec3(params.volume_dims.xyz) * params.inv_extent.xyz;
-        vec3 voxel_origin = (origin - params.box_min.xyz) * voxels_per_world;
-        vec3 voxel_direction = direction * voxels_per_world;
-        // Axes the ray does not move along never bound a cube: a huge inverse of the right sign
-        // (the bound minus the origin is then >= 0 for points inside).
-        vec3 inverse_voxel_direction = 1.0 / mix(voxel_direction, vec3(1.0e-30),
-                                                 lessThan(abs(voxel_direction), vec3(1.0e-30)));
+        vec3 voxel_origin, voxel_direction, inverse_voxel_direction;
+        voxel_ray(origin, direction, voxel_origin, voxel_direction, inverse_voxel_direction);
         // Tight entry: leap from the front over cubes of empty bricks to the first segment whose
         // midpoint may be occupied.
         while (first < segments) {

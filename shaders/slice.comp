@@ -7,6 +7,7 @@
 // vkdvr-variant: preintegrated PREINTEGRATED
 // vkdvr-variant: uncompensated UNCOMPENSATED
 // vkdvr-variant-axis: bricked BRICKED_VOLUME
+// vkdvr-variant-axis: skipping EMPTY_SPACE_SKIPPING
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba32f
 #ifndef UNCOMPENSATED

@@ -75,6 +75,14 @@ layout(push_constant) uniform SlicePushConstants {
     uvec4 chunk;       // planes; chunk x: its axis, y: CHUNK_* flags (CHUNK_SLABS: chunked)
 } pc;
 
+#ifdef EMPTY_SPACE_SKIPPING
+// Per pixel, the ray-order slabs [x, y) between the first and the last whose segment midpoints
+// may be occupied: found by the frame's first dispatch, read by the others.
+layout(std430, set = 0, binding = BINDING_SLAB_RANGES) buffer SlabRanges {
+    uvec2 slab_ranges[];
+};
+#endif
+
 // Isosurface progress in the accumulator's alpha.
 #define ISO_NO_SAMPLE 0.0
 #define ISO_SAMPLED 1.0
@@ -92,6 +100,46 @@ void slab_segment(uint r, uint total, float w0, float dw, bool parallel, float t
         if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) / dw);
     }
 }
+
+#ifdef EMPTY_SPACE_SKIPPING
+// Narrows ray-order slabs [r_begin, r_end) to those between the first and the last whose
+// segment midpoints may be occupied, as the ray caster narrows its segments: from each end, leap
+// over the cube of empty bricks around a midpoint to the slab one before the first beyond it.
+// Every slab left out has its midpoint in an empty brick (or an empty segment) and adds exactly
+// nothing, so the image is the same; the walk is per pixel, once a frame.
+void occupied_slabs(vec3 origin, vec3 direction, uint total, float w0, float dw, bool parallel, float t_enter,
+                    float t_exit, inout uint r_begin, inout uint r_end) {
+    vec3 voxel_origin, voxel_direction, inverse_voxel_direction;
+    voxel_ray(origin, direction, voxel_origin, voxel_direction, inverse_voxel_direction);
+    float a, b, cube_entry, cube_exit;
+    while (r_begin < r_end) {
+        slab_segment(r_begin, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        if (b - a > 0.0) {
+            float m = segment_midpoint(a, b);
+            if (classify_bricks(voxel_origin + m * voxel_direction, voxel_origin, inverse_voxel_direction,
+                                cube_entry, cube_exit)) break;
+            // The slab holding the cube's exit, less one for rounding; never before the next.
+            float beyond = parallel ? float(r_end) : floor(w0 + cube_exit * dw) - 1.0;
+            r_begin = max(uint(clamp(beyond, 0.0, float(r_end))), r_begin + 1u);
+        } else {
+            r_begin += 1u;
+        }
+    }
+    while (r_end > r_begin) {
+        slab_segment(r_end - 1u, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        if (b - a > 0.0) {
+            float m = segment_midpoint(a, b);
+            if (classify_bricks(voxel_origin + m * voxel_direction, voxel_origin, inverse_voxel_direction,
+                                cube_entry, cube_exit)) break;
+            // One past the slab holding the cube's entry, plus one for rounding.
+            float before = parallel ? float(r_begin) : floor(w0 + cube_entry * dw) + 2.0;
+            r_end = min(uint(clamp(before, float(r_begin), float(r_end))), r_end - 1u);
+        } else {
+            r_end -= 1u;
+        }
+    }
+}
+#endif
 
 #ifdef BRICKED_VOLUME
 // How many of ray-order slabs [r_begin, r_end) have their segment's midpoint before `t_plane`.
@@ -189,6 +237,20 @@ void main() {
             r_end = uint(clamp(ceil(w0 + t_exit * dw) + 1.0, 1.0, float(total)));
         }
     }
+#ifdef EMPTY_SPACE_SKIPPING
+    if (skipping_on()) {
+        // The frame's first dispatch (or a streamed frame's first chunk) narrows the range.
+        bool frame_start = (pc.chunk.y & CHUNK_SLABS) != 0u ? (pc.chunk.y & CHUNK_FIRST) != 0u : first == 0u;
+        if (frame_start) {
+            if (hit) occupied_slabs(origin, direction, total, w0, dw, parallel, t_enter, t_exit, r_begin, r_end);
+            slab_ranges[index] = uvec2(r_begin, r_end);
+        } else {
+            uvec2 range = slab_ranges[index];
+            r_begin = range.x;
+            r_end = range.y;
+        }
+    }
+#endif
     // The same range in dispatch order.
     uint q_begin = BACK_TO_FRONT ? total - r_end : r_begin;
     uint q_end = BACK_TO_FRONT ? total - r_begin : r_end;

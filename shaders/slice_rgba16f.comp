@@ -3,6 +3,7 @@
 // precision after every slab write: the precision study's FP16 column. See slice.glsl.
 // vkdvr-variant: preintegrated PREINTEGRATED
 // vkdvr-variant-axis: bricked BRICKED_VOLUME
+// vkdvr-variant-axis: skipping EMPTY_SPACE_SKIPPING
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba16f
 #include "slice.glsl"

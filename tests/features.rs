@@ -1062,9 +1062,10 @@ fn packed_filtering_equals_manual_filtering() {
 /// transfer function: two thirds of the bricks are empty), with every EA option that interacts
 /// with it (jitter, pre-integration, early termination, additive). The ray caster leaps over
 /// empty bricks: within f32 rounding, at most two thirds of the samples. Slices cull the pixels
-/// whose rays miss the occupied bricks: bit for bit, the same slabs over at most three quarters
-/// of the pixels, fewer samples (both geometries, both orders; jitter is refused, and
-/// pre-integration culls nothing).
+/// whose rays miss the occupied bricks, and each pixel composites only the slabs between its
+/// first and last occupied one: bit for bit, the same slabs over at most three quarters of the
+/// pixels, at most two thirds of the samples (both geometries, both orders; jitter is refused,
+/// and pre-integration culls nothing).
 #[test]
 fn empty_space_skipping_changes_nothing_but_the_work_done() {
     let ctx = common::context();
@@ -1129,7 +1130,12 @@ fn empty_space_skipping_changes_nothing_but_the_work_done() {
                         skip_plan.rect.pixel_count() * 4 < full_plan.rect.pixel_count() * 3,
                         "{what}: {skip_plan:?} vs {full_plan:?}"
                     );
-                    assert!(skip.samples < full.samples, "{what}: {} vs {} samples", skip.samples, full.samples);
+                    assert!(
+                        skip.samples * 3 < full.samples * 2,
+                        "{what}: {} vs {} samples",
+                        skip.samples,
+                        full.samples
+                    );
                 }
                 _ => unreachable!("one path per pair"),
             }

@@ -29,6 +29,9 @@ pub mod binding {
     pub const PAGE_TABLE: u32 = 10;
     /// `buffer RayStates`: a streamed ray caster's rays between its dispatches (raycast.comp).
     pub const RAY_STATE: u32 = 11;
+    /// `buffer SlabRanges`: the slabs each pixel composites, with empty-space skipping
+    /// (slice.glsl).
+    pub const SLAB_RANGES: u32 = 12;
 }
 
 /// The bindings both paths' shaders have (common.glsl), with the optional pre-integration

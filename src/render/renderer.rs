@@ -276,6 +276,8 @@ pub struct Renderer {
     stream_staging: Vec<Buffer>,
     /// A streamed ray caster's rays between its dispatches, made on first use.
     ray_states: Option<Buffer>,
+    /// The slabs each pixel composites (slices with empty-space skipping), made on first use.
+    slab_ranges: Option<Buffer>,
 }
 
 impl Renderer {
@@ -297,6 +299,7 @@ impl Renderer {
             stream_pages: None,
             stream_staging: Vec::new(),
             ray_states: None,
+            slab_ranges: None,
         })
     }
 
@@ -584,7 +587,8 @@ impl Renderer {
             }
             FramePlan::Slices { variant, slabs, settings } => {
                 check_accumulator_support(&self.ctx, settings.accumulator)?;
-                (PipelineKey::Slices(*variant), variant.table_binding(), false, slabs.segment_length)
+                let occupancy = variant.skipping_binding();
+                (PipelineKey::Slices(*variant), variant.table_binding(), occupancy, slabs.segment_length)
             }
         };
         if !self.pipelines.contains_key(&key) {
@@ -826,6 +830,22 @@ impl Renderer {
                         .push(Descriptor::StorageImage { binding: binding::ACCUMULATOR_DEPTH, view: depth.view() });
                     images.push(depth.handle());
                 }
+                if variant.skipping_binding() {
+                    // One uvec2 per pixel: the first dispatch writes, the others read.
+                    let bytes = width as u64 * height as u64 * 8;
+                    if self.slab_ranges.as_ref().is_none_or(|b| b.size() < bytes) {
+                        self.slab_ranges = None;
+                        self.slab_ranges = Some(Buffer::new(
+                            &self.ctx,
+                            bytes,
+                            vk::BufferUsageFlags::STORAGE_BUFFER,
+                            MemoryLocation::Device,
+                            "slab ranges (empty-space skipping)",
+                        )?);
+                    }
+                    let ranges = self.slab_ranges.as_ref().ok_or_else(|| Error::Unsupported("slab ranges".into()))?;
+                    descriptors.push(Descriptor::Storage { binding: binding::SLAB_RANGES, buffer: ranges.handle() });
+                }
                 let rect = slabs.rect;
                 let full = rect == PixelRect { x0: 0, y0: 0, x1: width, y1: height };
                 // Pixels outside the rectangle are never dispatched: they get what a ray that
@@ -1040,7 +1060,25 @@ impl Renderer {
                 &[(states, Access::COMPUTE_STORAGE_READ_WRITE, Access::COMPUTE_STORAGE_WRITE)],
             );
         }
+        if let Some(ranges) = self.slab_ranges_of(prepared) {
+            // The first dispatch writes every pixel's range over the previous frame's.
+            rec.barrier(
+                "skipping: the previous frame's slab ranges before the first dispatch writes them",
+                &[],
+                &[(ranges, Access::COMPUTE_STORAGE_READ_WRITE, Access::COMPUTE_STORAGE_WRITE)],
+            );
+        }
         Ok(())
+    }
+
+    /// The slab ranges of a slice frame with empty-space skipping.
+    fn slab_ranges_of(&self, prepared: &Prepared) -> Option<vk::Buffer> {
+        match &prepared.plan {
+            FramePlan::Slices { variant, .. } if variant.skipping_binding() => {
+                self.slab_ranges.as_ref().map(|b| b.handle())
+            }
+            _ => None,
+        }
     }
 
     /// A streamed ray caster's state buffer.
@@ -1084,12 +1122,15 @@ impl Renderer {
                 );
             }
             (None, true) => {
-                // The next slab reads what this one wrote, and overwrites what it read.
+                // The next slab reads what this one wrote, and overwrites what it read (the slab
+                // ranges: written by the first dispatch, read by the others).
+                let mut buffers = vec![counts];
+                buffers.extend(self.slab_ranges_of(prepared));
                 storage_barrier(
                     rec,
-                    "slabs: accumulator and counters between dispatches",
+                    "slabs: accumulator, counters and slab ranges between dispatches",
                     &prepared.accumulators,
-                    &[counts],
+                    &buffers,
                     Access::COMPUTE_STORAGE_READ_WRITE,
                     Access::COMPUTE_STORAGE_READ_WRITE,
                 );

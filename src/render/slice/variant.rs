@@ -73,8 +73,10 @@ impl SliceVariant {
         let mut plan = RenderPlan::new(resources, camera, settings);
         // Back to front, the front of the ray is still unseen: nothing can terminate early.
         plan.early_termination &= !back_to_front;
-        // Empty-space skipping is the ray caster's: slabs cover the whole box.
-        plan.empty_space_skipping = false;
+        // Each pixel composites the slabs between its first and last whose midpoints may be
+        // occupied, where the slabs left out add exactly nothing (not pre-integrated: a table
+        // segment's ends are not its midpoint).
+        plan.empty_space_skipping &= plan.empty_adds_nothing();
         plan.transmittance = TransmittanceUpdate::Compensated;
         Self { plan, back_to_front, accumulator: slicing.accumulator }
     }
@@ -116,6 +118,12 @@ impl SliceVariant {
         self.plan.preintegration.is_some() || self.plan.uber
     }
 
+    /// True when the pipeline has the occupancy grid and the per-pixel slab ranges: skipping
+    /// plans and the unspecialized pipeline.
+    pub fn skipping_binding(&self) -> bool {
+        self.plan.empty_space_skipping || self.plan.uber
+    }
+
     /// True when the RGBA32F compensation image (colour and optical depth) is created and bound:
     /// the RGBA32F accumulator in emission-absorption (and the unspecialized pipeline, which has
     /// every mode); the other modes keep their whole state in the accumulator.
@@ -137,7 +145,11 @@ impl SliceVariant {
             (AccumulatorFormat::Rgba32F, false, false) => "_uncompensated",
             _ => "",
         };
-        let name = format!("{stem}{interface}{}.comp", if self.plan.bricked() { "_bricked" } else { "" });
+        let name = format!(
+            "{stem}{interface}{}{}.comp",
+            if self.plan.bricked() { "_bricked" } else { "" },
+            if self.skipping_binding() { "_skipping" } else { "" }
+        );
         // build.rs builds every combination (the variant lines of the slice shaders; a unit test
         // checks).
         shaders::by_name(&name).unwrap_or(shaders::SLICE_COMP)
@@ -177,6 +189,9 @@ impl SliceVariant {
         if self.compensation_image() {
             list.push((format!("colour and optical-depth compensation {width}x{height} RGBA32F"), pixels * 16));
         }
+        if self.skipping_binding() {
+            list.push((format!("slab ranges {width}x{height} x 8 bytes (first and last occupied slab)"), pixels * 8));
+        }
         list
     }
 
@@ -198,6 +213,10 @@ impl SliceVariant {
         b.push((binding::ACCUMULATOR, BindingKind::StorageImage));
         if self.compensation_image() {
             b.push((binding::ACCUMULATOR_DEPTH, BindingKind::StorageImage));
+        }
+        if self.skipping_binding() {
+            b.push((crate::render::params::feature_binding::OCCUPANCY, BindingKind::SampledImage));
+            b.push((binding::SLAB_RANGES, BindingKind::StorageBuffer));
         }
         b
     }
