@@ -191,7 +191,8 @@ def main():
         w("")
         w(f"Left out by specialization constants (`BindPipeline` below lists their values; the compiler "
           f"removes the code they guard): {', '.join(t['left_out'])}. Optional bindings (pre-integration "
-          "table, occupancy grid) exist only in the shader builds that use them, so the descriptor set "
+          "table, occupancy grid, slab ranges, a brick atlas's page table) exist only in the shader "
+          "builds that use them, so the descriptor set "
           "below has only what this plan binds.")
         w("")
         if t.get("setup"):
