@@ -239,7 +239,7 @@ void main() {
     }
 #ifdef EMPTY_SPACE_SKIPPING
     if (skipping_on()) {
-        // The frame's first dispatch (or a streamed frame's first chunk) narrows the range.
+        // The frame's first dispatch narrows the range.
         bool frame_start = (pc.chunk.y & CHUNK_SLABS) != 0u ? (pc.chunk.y & CHUNK_FIRST) != 0u : first == 0u;
         if (frame_start) {
             if (hit) occupied_slabs(origin, direction, total, w0, dw, parallel, t_enter, t_exit, r_begin, r_end);
@@ -260,11 +260,12 @@ void main() {
     bool keeps_state = lo >= hi && !last;
 #ifdef BRICKED_VOLUME
     if ((pc.chunk.y & CHUNK_SLABS) != 0u) {
-        // A streamed view-aligned frame (src/render/stream.rs): the dispatch is a chunk of brick
-        // layers, as in the ray caster, and composites the pixel's segments whose midpoints lie
-        // between the chunk's planes, in the same order. Its rays cross the chunks in dispatch
-        // order (front to back; back to front reversed), so each pixel composites its segments
-        // in its own order, each once. The first chunk starts every pixel, the last ends it.
+        // A streamed view-aligned frame (src/render/stream.rs): the dispatch is a window of K
+        // steps within a chunk of brick layers, as in the ray caster, and composites the pixel's
+        // segments in the window whose midpoints lie between the chunk's planes. Rays cross the
+        // chunks in dispatch order (front to back; back to front reversed) and the windows of a
+        // chunk follow the steps, so each pixel composites its segments in its own order, each
+        // once. The frame's first dispatch starts every pixel, its last ends it.
         bool first_chunk = (pc.chunk.y & CHUNK_FIRST) != 0u;
         last = (pc.chunk.y & CHUNK_LAST) != 0u;
         started = !first_chunk;
@@ -276,8 +277,8 @@ void main() {
             r_lo = slabs_before(t_near, r_begin, r_end, total, w0, dw, parallel, t_enter, t_exit);
             r_hi = slabs_before(t_far, r_begin, r_end, total, w0, dw, parallel, t_enter, t_exit);
         }
-        lo = BACK_TO_FRONT ? total - r_hi : r_lo;
-        hi = BACK_TO_FRONT ? total - r_lo : r_hi;
+        lo = max(first, BACK_TO_FRONT ? total - r_hi : r_lo);
+        hi = min(end, BACK_TO_FRONT ? total - r_lo : r_hi);
         keeps_state = lo >= hi && !last && !first_chunk;
     }
 #endif

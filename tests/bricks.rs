@@ -304,6 +304,31 @@ fn streaming_cameras() -> Vec<Camera> {
     ]
 }
 
+/// The test field in bricks of 5 (5 x 4 x 6 of them) with a memory budget of about `slots`
+/// atlas slots of 6^3 texels (and the page table): streamed where that is below the 97 it needs.
+fn field_streamed(
+    ctx: &std::sync::Arc<vkdvr::vk::GpuContext>,
+    volume: &Volume,
+    tf: &TransferFunction,
+    slots: u64,
+) -> SceneResources {
+    let storage = VolumeStorage { memory_budget: Some(slots * 6 * 6 * 6 + 5 * 4 * 6 * 16), brick_size: Some(5) };
+    SceneResources::with_storage(ctx, volume, tf, 256, &storage).unwrap()
+}
+
+/// The chunks a streamed view-aligned frame went through (its dispatches are windows of K steps
+/// within each chunk, named after both).
+fn view_chunks(out: &RenderOutput) -> usize {
+    let chunks: std::collections::BTreeSet<&str> = out
+        .passes
+        .iter()
+        .filter(|p| p.name.starts_with("slabs "))
+        .filter_map(|p| p.name.split_once(", "))
+        .map(|(_, c)| c)
+        .collect();
+    chunks.len()
+}
+
 /// Object-aligned slices in the given order, K slabs per dispatch.
 fn object_slices(order: SliceOrder, k: u32) -> RenderPath {
     RenderPath::Slices(SliceSettings {
@@ -319,9 +344,7 @@ fn a_volume_beyond_the_budget_streams_its_bricks_through_object_aligned_slices_t
     let ctx = common::context();
     let (volume, tf) = (field(), tf());
     // Bricks of 5 (5 x 4 x 6, a layer holds at most 30) in an atlas of about 80 slots.
-    let slot = 6u64 * 6 * 6;
-    let storage = VolumeStorage { memory_budget: Some(80 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let streamed = SceneResources::with_storage(&ctx, &volume, &tf, 256, &storage).unwrap();
+    let streamed = field_streamed(&ctx, &volume, &tf, 80);
     let layout = streamed.bricks().expect("bricked").clone();
     assert!(layout.streamed && streamed.streamed(), "{}", layout.describe());
     assert!(layout.slots < 5 * 4 * 6, "{}", layout.describe());
@@ -375,8 +398,7 @@ fn a_volume_beyond_the_budget_streams_its_bricks_through_object_aligned_slices_t
 
     // An atlas too small for the layers of one slab.
     let camera = orbit(35.0, 20.0);
-    let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
+    let small = field_streamed(&ctx, &volume, &tf, 12);
     let err = renderer.render(&object_slices(SliceOrder::FrontToBack, 64), &small, &camera, &base, 8, 8);
     let err = err.unwrap_err().to_string();
     assert!(err.contains("one slab's layers") && err.contains("--memory-budget"), "{err}");
@@ -388,9 +410,7 @@ fn a_streamed_volume_renders_view_aligned_slices_chunk_by_chunk_to_the_same_imag
     let ctx = common::context();
     let (volume, tf) = (field(), tf());
     // Bricks of 5 (5 x 4 x 6) in an atlas of about 80 slots: a few layers at a time.
-    let slot = 6u64 * 6 * 6;
-    let storage = VolumeStorage { memory_budget: Some(80 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let streamed = SceneResources::with_storage(&ctx, &volume, &tf, 256, &storage).unwrap();
+    let streamed = field_streamed(&ctx, &volume, &tf, 80);
     assert!(streamed.streamed(), "{}", streamed.bricks().unwrap().describe());
     let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
     let mut renderer = Renderer::new(&ctx).unwrap();
@@ -409,18 +429,19 @@ fn a_streamed_volume_renders_view_aligned_slices_chunk_by_chunk_to_the_same_imag
         .collect();
     let cameras = streaming_cameras();
     let (mut compared, mut most_chunks) = (0, 0);
+    // Windows of K = 16 steps: more dispatches than chunks, fewer than chunks x windows (a chunk
+    // leaves out the windows whose slabs miss its part of the box).
+    let (mut windowed, mut culled) = (false, false);
     for (name, settings) in &cases {
-        let projection_or_sum =
-            !matches!(settings.mode, CompositingMode::EmissionAbsorption | CompositingMode::Isosurface { .. });
         for (c, camera) in cameras.iter().enumerate() {
             if c > 1 && c < 6 && !matches!(*name, "emission-absorption" | "shaded isosurface" | "pre-integration") {
                 continue;
             }
-            // Back to front where the mode has it (additive and the projections).
-            let orders: &[SliceOrder] = if projection_or_sum {
-                &[SliceOrder::FrontToBack, SliceOrder::BackToFront]
-            } else {
+            // Back to front where the mode has it (all but the isosurface).
+            let orders: &[SliceOrder] = if matches!(settings.mode, CompositingMode::Isosurface { .. }) {
                 &[SliceOrder::FrontToBack]
+            } else {
+                &[SliceOrder::FrontToBack, SliceOrder::BackToFront]
             };
             for &order in orders {
                 let path = view(order, vkdvr::render::AccumulatorFormat::Rgba32F);
@@ -429,18 +450,31 @@ fn a_streamed_volume_renders_view_aligned_slices_chunk_by_chunk_to_the_same_imag
                 let d = max_difference(&reference, &out);
                 assert!(d == 0.0, "{name}, camera {c}, {order:?}: streamed view-aligned slices differ by {d}");
                 assert_eq!(out.samples, reference.samples, "{name}, camera {c}, {order:?}: samples differ");
-                let chunks = out.passes.iter().filter(|p| p.name.starts_with("slabs, ")).count();
+                let chunks = view_chunks(&out);
                 assert!(chunks > 1, "{name}, camera {c}, {order:?}: {chunks} chunk(s)");
+                let dispatches = out.passes.iter().filter(|p| p.name.starts_with("slabs ")).count();
+                let slices = out.plan.slabs().map_or(0, |s| s.slices);
+                windowed |= dispatches > chunks;
+                culled |= dispatches < chunks * slices.div_ceil(16) as usize;
+                if matches!(*name, "emission-absorption" | "additive" | "shading") {
+                    // Skipping (on in both) leaves the image as it is without: per pixel, the
+                    // slabs before the first occupied one and after the last add nothing.
+                    let off = RenderSettings { empty_space_skipping: false, ..settings.clone() };
+                    let full = render(&mut renderer, &path, &single, camera, &off);
+                    let d = max_difference(&full, &out);
+                    assert!(d == 0.0, "{name}, camera {c}, {order:?}: streamed with skipping differs by {d}");
+                    assert!(out.samples < full.samples, "{name}, camera {c}, {order:?}: skipping skipped nothing");
+                }
                 most_chunks = most_chunks.max(chunks);
                 compared += 1;
             }
         }
     }
+    assert!(windowed && culled, "windows: {windowed}, culled: {culled}");
     eprintln!("{compared} streamed view-aligned renders identical to the single image, up to {most_chunks} chunks");
 
     // A tighter atlas: chunks of one layer, on whichever axis their layers fit.
-    let narrow = VolumeStorage { memory_budget: Some(40 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let narrow = SceneResources::with_storage(&ctx, &volume, &tf, 256, &narrow).unwrap();
+    let narrow = field_streamed(&ctx, &volume, &tf, 40);
     let mut fewest = usize::MAX;
     for (name, settings) in
         cases.iter().filter(|(n, _)| matches!(*n, "pre-integration" | "shaded isosurface" | "average"))
@@ -453,13 +487,14 @@ fn a_streamed_volume_renders_view_aligned_slices_chunk_by_chunk_to_the_same_imag
             let d = max_difference(&reference, &out);
             assert!(d == 0.0, "{name}, camera {c}, narrow atlas: differs by {d}");
             assert_eq!(out.samples, reference.samples, "{name}, camera {c}, narrow atlas");
-            fewest = fewest.min(out.passes.iter().filter(|p| p.name.starts_with("slabs, ")).count());
+            fewest = fewest.min(view_chunks(&out));
         }
     }
     assert!(fewest >= 4, "the narrow atlas streamed in {fewest} chunks");
 
     // A half-float accumulator rounds the pixels' state where a dispatch ends: at every chunk's
-    // end here, every K slabs in one image. The images differ by that rounding only.
+    // end as well as every K slabs here, every K slabs in one image. The images differ by that
+    // rounding only (8 half-float ulps at 1).
     let settings = &cases[0].1;
     let half = view(SliceOrder::FrontToBack, vkdvr::render::AccumulatorFormat::Rgba16F);
     for (c, camera) in cameras.iter().enumerate().take(3) {
@@ -472,11 +507,52 @@ fn a_streamed_volume_renders_view_aligned_slices_chunk_by_chunk_to_the_same_imag
     }
 
     // An atlas too small for one chunk's layers says so.
-    let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
+    let small = field_streamed(&ctx, &volume, &tf, 12);
     let path = view(SliceOrder::FrontToBack, vkdvr::render::AccumulatorFormat::Rgba32F);
     let err = renderer.render(&path, &small, &orbit(35.0, 20.0), settings, 8, 8).unwrap_err().to_string();
     assert!(err.contains("one chunk of brick layers") && err.contains("--memory-budget"), "{err}");
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// Streamed frames (a submission per dispatch, uploads between them, state and slab ranges
+/// carried across) under synchronization validation: the ray caster and both slice geometries,
+/// with skipping (the default), twice each so that a frame follows a frame.
+#[test]
+fn streamed_frames_are_clean_under_synchronization_validation() {
+    let options = vkdvr::vk::ContextOptions {
+        validation: vkdvr::vk::Validation::Required,
+        device_selector: std::env::var("VKDVR_DEVICE").ok().filter(|s| !s.is_empty()),
+        sync_validation: true,
+        ..vkdvr::vk::ContextOptions::default()
+    };
+    let ctx = vkdvr::vk::GpuContext::new(&options).unwrap();
+    let (volume, tf) = (field(), tf());
+    let streamed = field_streamed(&ctx, &volume, &tf, 80);
+    assert!(streamed.streamed());
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let settings = RenderSettings { filtering: Filtering::Manual, lut_resolution: 256, ..RenderSettings::default() };
+    let additive = RenderSettings { mode: CompositingMode::Additive, ..settings.clone() };
+    let view = |order| {
+        RenderPath::Slices(SliceSettings {
+            geometry: SliceGeometry::ViewAligned,
+            order,
+            slices_per_dispatch: 16,
+            ..SliceSettings::default()
+        })
+    };
+    let runs = [
+        (RenderPath::RayCast, &settings),
+        (object_slices(SliceOrder::FrontToBack, 8), &settings),
+        (view(SliceOrder::FrontToBack), &settings),
+        (view(SliceOrder::BackToFront), &additive),
+    ];
+    for (path, settings) in &runs {
+        for _ in 0..2 {
+            let out = renderer.render(path, &streamed, &orbit(80.0, 10.0), settings, 12, 10).unwrap();
+            assert!(out.all_finite());
+            assert!(out.passes.iter().any(|p| p.name.starts_with("idle")), "{:?}", out.passes);
+        }
+    }
     common::assert_no_validation_messages(&ctx);
 }
 
@@ -485,9 +561,7 @@ fn a_streamed_volume_renders_through_the_ray_caster_chunk_by_chunk_to_the_same_i
     let ctx = common::context();
     let (volume, tf) = (field(), tf());
     // Bricks of 5 (5 x 4 x 6) in an atlas of about 80 slots: a few layers at a time.
-    let slot = 6u64 * 6 * 6;
-    let storage = VolumeStorage { memory_budget: Some(80 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let streamed = SceneResources::with_storage(&ctx, &volume, &tf, 256, &storage).unwrap();
+    let streamed = field_streamed(&ctx, &volume, &tf, 80);
     assert!(streamed.streamed(), "{}", streamed.bricks().unwrap().describe());
     let single = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
     let mut renderer = Renderer::new(&ctx).unwrap();
@@ -535,8 +609,7 @@ fn a_streamed_volume_renders_through_the_ray_caster_chunk_by_chunk_to_the_same_i
     eprintln!("{compared} streamed ray-cast renders, largest difference {worst:e}, up to {most_chunks} chunks");
 
     // A tighter atlas: chunks of one layer, on whichever axis their layers fit.
-    let narrow = VolumeStorage { memory_budget: Some(40 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let narrow = SceneResources::with_storage(&ctx, &volume, &tf, 256, &narrow).unwrap();
+    let narrow = field_streamed(&ctx, &volume, &tf, 40);
     let mut fewest = usize::MAX;
     for (name, settings) in
         cases.iter().filter(|(n, _)| matches!(*n, "pre-integration" | "shaded isosurface" | "jitter"))
@@ -553,8 +626,7 @@ fn a_streamed_volume_renders_through_the_ray_caster_chunk_by_chunk_to_the_same_i
     assert!(fewest >= 4, "the narrow atlas streamed in {fewest} chunks");
 
     // An atlas too small for one chunk's layers says so.
-    let tight = VolumeStorage { memory_budget: Some(12 * slot + 5 * 4 * 6 * 16), brick_size: Some(5) };
-    let small = SceneResources::with_storage(&ctx, &volume, &tf, 256, &tight).unwrap();
+    let small = field_streamed(&ctx, &volume, &tf, 12);
     let camera = orbit(35.0, 20.0);
     let err = renderer.render(&RenderPath::RayCast, &small, &camera, &base, 8, 8).unwrap_err().to_string();
     assert!(err.contains("one chunk of brick layers") && err.contains("--memory-budget"), "{err}");

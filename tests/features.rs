@@ -1078,6 +1078,12 @@ fn empty_space_skipping_changes_nothing_but_the_work_done() {
         RenderSettings { jitter_seed: Some(9), early_termination: None, ..base.clone() },
         RenderSettings { preintegration: Some(Preintegration { resolution: 128 }), ..base.clone() },
         RenderSettings { mode: CompositingMode::Additive, ..base.clone() },
+        RenderSettings {
+            shading: Some(Shading::default()),
+            clip_planes: vec![ClipPlane { normal: DVec3::new(1.0, 0.3, 0.0), offset: 5.0 }],
+            crop_box: Some(CropBox { min: DVec3::splat(-50.0), max: DVec3::new(60.0, 40.0, 30.0) }),
+            ..base.clone()
+        },
     ];
     let paths = [
         RenderPath::RayCast,
@@ -1125,11 +1131,14 @@ fn empty_space_skipping_changes_nothing_but_the_work_done() {
                         assert_eq!(skip.samples, full.samples, "{what}");
                         continue;
                     }
-                    // The same slabs, over fewer pixels.
-                    assert!(
-                        skip_plan.rect.pixel_count() * 4 < full_plan.rect.pixel_count() * 3,
-                        "{what}: {skip_plan:?} vs {full_plan:?}"
-                    );
+                    // The same slabs, over fewer pixels (the crop box's own projection is mostly
+                    // occupied: there, no more pixels).
+                    let (skip_pixels, full_pixels) = (skip_plan.rect.pixel_count(), full_plan.rect.pixel_count());
+                    if settings.crop_box.is_some() {
+                        assert!(skip_pixels <= full_pixels, "{what}: {skip_plan:?} vs {full_plan:?}");
+                    } else {
+                        assert!(skip_pixels * 4 < full_pixels * 3, "{what}: {skip_plan:?} vs {full_plan:?}");
+                    }
                     assert!(
                         skip.samples * 3 < full.samples * 2,
                         "{what}: {} vs {} samples",

@@ -617,6 +617,18 @@ fn synchronization_validation_is_clean() {
         }
     }
     assert!(compositor.pipeline_count() >= 4);
+    // The skipping build (per-pixel slab ranges written by the first dispatch, read by the
+    // others): the MRI head, whose transfer function leaves most bricks empty.
+    let (head, camera) = common::brainsmall(&ctx);
+    let settings = RenderSettings::default();
+    for geometry in [SliceGeometry::ObjectAligned { slices_per_voxel: 1 }, SliceGeometry::ViewAligned] {
+        let slices = SliceSettings { geometry, slices_per_dispatch: 16, ..SliceSettings::default() };
+        for _ in 0..2 {
+            let out = compositor.render(&RenderPath::Slices(slices), &head, &camera, &settings, 12, 10).unwrap();
+            assert!(out.plan.render_plan().empty_space_skipping, "{geometry:?}");
+            assert!(out.all_finite());
+        }
+    }
     common::assert_no_validation_messages(&ctx);
 }
 

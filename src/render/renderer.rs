@@ -228,6 +228,15 @@ impl FrameStamps<'_> {
     }
 }
 
+/// The per-pixel storage buffer in `slot`, made (or remade larger) to hold `bytes`: its handle.
+fn per_pixel_buffer(ctx: &Arc<GpuContext>, slot: &mut Option<Buffer>, bytes: u64, name: &str) -> Result<vk::Buffer> {
+    if slot.as_ref().is_none_or(|b| b.size() < bytes) {
+        *slot = None;
+        *slot = Some(Buffer::new(ctx, bytes, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryLocation::Device, name)?);
+    }
+    slot.as_ref().map(|b| b.handle()).ok_or_else(|| Error::Unsupported(format!("{name} buffer")))
+}
+
 /// The debug label around a frame's commands.
 fn frame_label(prepared: &Prepared) -> &'static str {
     match prepared.plan {
@@ -557,7 +566,7 @@ impl Renderer {
                 let s = if slabs.axis.is_some() {
                     plan_stream(resources, slabs, frame.camera, (settings.order, k), size, max, empty)?
                 } else {
-                    plan_view_stream(resources, slabs, frame.camera, (settings.order, size), max, empty)?
+                    plan_view_stream(resources, slabs, frame.camera, (settings.order, k, size), max, empty)?
                 };
                 if slabs.dispatches > 0 {
                     slabs.dispatches = match s.ray_chunks.len() {
@@ -770,18 +779,8 @@ impl Renderer {
                             ),
                         });
                     }
-                    if self.ray_states.as_ref().is_none_or(|b| b.size() < bytes) {
-                        self.ray_states = None;
-                        self.ray_states = Some(Buffer::new(
-                            &self.ctx,
-                            bytes,
-                            vk::BufferUsageFlags::STORAGE_BUFFER,
-                            MemoryLocation::Device,
-                            "streamed rays' state",
-                        )?);
-                    }
-                    let states = self.ray_states.as_ref().ok_or_else(|| Error::Unsupported("ray states".into()))?;
-                    descriptors.push(Descriptor::Storage { binding: binding::RAY_STATE, buffer: states.handle() });
+                    let states = per_pixel_buffer(&self.ctx, &mut self.ray_states, bytes, "streamed rays' state")?;
+                    descriptors.push(Descriptor::Storage { binding: binding::RAY_STATE, buffer: states });
                     let count = s.ray_chunks.len();
                     let dispatches = s
                         .ray_chunks
@@ -833,18 +832,25 @@ impl Renderer {
                 if variant.skipping_binding() {
                     // One uvec2 per pixel: the first dispatch writes, the others read.
                     let bytes = width as u64 * height as u64 * 8;
-                    if self.slab_ranges.as_ref().is_none_or(|b| b.size() < bytes) {
-                        self.slab_ranges = None;
-                        self.slab_ranges = Some(Buffer::new(
-                            &self.ctx,
-                            bytes,
-                            vk::BufferUsageFlags::STORAGE_BUFFER,
-                            MemoryLocation::Device,
-                            "slab ranges (empty-space skipping)",
-                        )?);
+                    let range = self.ctx.device_info().limits.max_storage_buffer_range as u64;
+                    if bytes > range {
+                        // Far pixels would be dropped: a silently wrong image.
+                        return Err(Error::TooLarge {
+                            what: format!("slices with empty-space skipping at {width}x{height}"),
+                            asked: format!("{bytes} bytes of slab ranges (8 per pixel)"),
+                            limit: format!(
+                                "maxStorageBufferRange = {range}; render a smaller image or turn skipping off \
+                                 ([render] empty_space_skipping = false)"
+                            ),
+                        });
                     }
-                    let ranges = self.slab_ranges.as_ref().ok_or_else(|| Error::Unsupported("slab ranges".into()))?;
-                    descriptors.push(Descriptor::Storage { binding: binding::SLAB_RANGES, buffer: ranges.handle() });
+                    let ranges = per_pixel_buffer(
+                        &self.ctx,
+                        &mut self.slab_ranges,
+                        bytes,
+                        "slab ranges (empty-space skipping)",
+                    )?;
+                    descriptors.push(Descriptor::Storage { binding: binding::SLAB_RANGES, buffer: ranges });
                 }
                 let rect = slabs.rect;
                 let full = rect == PixelRect { x0: 0, y0: 0, x1: width, y1: height };
@@ -869,23 +875,31 @@ impl Renderer {
                     rect: [rect.x0, rect.y0, rect.x1, rect.y1],
                     ..SlicePushConstants::default()
                 };
-                let chunks = stream.as_ref().map_or(&[][..], |s| &s.ray_chunks[..]);
+                let (chunks, windows) =
+                    stream.as_ref().map_or((&[][..], &[][..]), |s| (&s.ray_chunks[..], &s.slab_windows[..]));
                 let dispatches = (0..slabs.dispatches)
                     .map(|d| {
-                        let (push, name) = match chunks.get(d as usize) {
-                            // A streamed view-aligned frame: every slab, within one chunk.
-                            Some(chunk) => {
+                        let (push, name) = match (chunks.get(d as usize), windows.get(d as usize)) {
+                            // A streamed view-aligned frame: a window of steps within one chunk.
+                            (Some(chunk), Some(&(first, steps))) => {
                                 let flags = chunk.flags(d as usize, chunks.len()) | chunk_flags::SLABS;
                                 let push = SlicePushConstants {
-                                    steps: [0, slabs.slices, slabs.slices, page_layer(d)],
+                                    steps: [first, steps, slabs.slices, page_layer(d)],
                                     chunk_planes: [chunk.planes[0], chunk.planes[1], 0.0, 0.0],
                                     chunk: [chunk.axis, flags, 0, 0],
                                     ..planes
                                 };
                                 let axis = ["x", "y", "z"][chunk.axis as usize];
-                                (push, format!("slabs, {axis} in [{}, {}]", chunk.planes[0], chunk.planes[1]))
+                                let end = first + steps;
+                                (
+                                    push,
+                                    format!(
+                                        "slabs {first}..{end}, {axis} in [{}, {}]",
+                                        chunk.planes[0], chunk.planes[1]
+                                    ),
+                                )
                             }
-                            None => {
+                            _ => {
                                 let first = d * k;
                                 let steps = k.min(slabs.slices - first);
                                 let push =

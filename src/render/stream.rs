@@ -13,9 +13,10 @@
 //!   ray's state in a buffer for the next (raycast.comp, `RAY_STREAMED`). Each segment is
 //!   marched once, in the order of one dispatch over the whole volume.
 //! - **View-aligned slices**, whose slabs cross every layer, are chunked as the ray caster is:
-//!   one dispatch per chunk composites every slab's segments whose midpoints lie in the chunk
-//!   (slice.glsl, `CHUNK_SLABS`), with the pixels' state in the accumulator between chunks. A
-//!   pixel's segments are then composited in its ray's order, each once, as in one traversal.
+//!   each chunk's dispatches, windows of K steps (those whose slabs meet the chunk's part of the
+//!   box), composite the segments whose midpoints lie in the chunk (slice.glsl, `CHUNK_SLABS`),
+//!   with the pixels' state in the accumulator between dispatches. A pixel's segments are then
+//!   composited in its ray's order, each once, as in one traversal.
 //!
 //! Each change of the resident set gets its own version of the page table, stacked along z in
 //! one image; a dispatch reads its version (its push constants name the layer). The samples
@@ -85,8 +86,11 @@ impl RayChunk {
 pub(crate) struct StreamFrame {
     /// Slabs per dispatch (the asked K, halved until one dispatch's bricks fit the atlas).
     pub(crate) slices_per_dispatch: u32,
-    /// The ray caster's chunks, one per dispatch, in dispatch order (empty for slices).
+    /// The ray caster's chunks, one per dispatch, in dispatch order (empty for object-aligned
+    /// slices; view-aligned slices repeat a chunk for each of its windows).
     pub(crate) ray_chunks: Vec<RayChunk>,
+    /// View-aligned slices: per dispatch, the window of steps it composites (first, count).
+    pub(crate) slab_windows: Vec<(u32, u32)>,
     /// Per dispatch: the first page-table layer of its version, and the bricks uploaded before
     /// it (brick, slot).
     pub(crate) dispatches: Vec<(u32, Uploads)>,
@@ -270,7 +274,7 @@ pub(crate) fn plan_view_stream(
     resources: &SceneResources,
     slabs: &SlicePlan,
     camera: &Camera,
-    (order, (width, height)): (SliceOrder, (u32, u32)),
+    (order, k, (width, height)): (SliceOrder, u32, (u32, u32)),
     max_dimension: u32,
     leave_out_empty: bool,
 ) -> Result<StreamFrame> {
@@ -285,7 +289,55 @@ pub(crate) fn plan_view_stream(
     // Back to front, each ray crosses the reversed chunks from its far end (the eye's chunk last).
     let back_to_front = order == SliceOrder::BackToFront;
     let mut stream = plan_chunks(resources, camera, reach, back_to_front, max_dimension, leave_out_empty)?;
-    stream.slices_per_dispatch = slabs.slices;
+    // Each chunk's dispatches: the windows of K steps that may hold one of its segments (each
+    // pixel's slabs in a window are one loop, so K keeps it within a driver's loop budget, as
+    // without streaming). A segment whose midpoint lies in the chunk is in a slab that meets the
+    // chunk's part of the box.
+    let k = k.max(1);
+    let directions = ray_directions(camera, slabs.plane_normal, width, height)?;
+    let (box_min, box_max) = resources.volume.world_box();
+    let total = slabs.slices;
+    let (mut chunks, mut dispatches, mut windows) = (Vec::new(), Vec::new(), Vec::new());
+    for (chunk, (layer, uploads)) in stream.ray_chunks.iter().zip(std::mem::take(&mut stream.dispatches)) {
+        let axis = chunk.axis as usize;
+        let (mut lo, mut hi) = (box_min, box_max);
+        if !chunk.open[0] {
+            lo[axis] = chunk.planes[0] as f64;
+        }
+        if !chunk.open[1] {
+            hi[axis] = chunk.planes[1] as f64;
+        }
+        let u = |p: glam::DVec3| (p - slabs.plane_origin).dot(slabs.plane_normal) / slabs.thickness;
+        let corners = (0..8).map(|c| {
+            glam::DVec3::new(
+                if c & 1 == 0 { lo.x } else { hi.x },
+                if c & 2 == 0 { lo.y } else { hi.y },
+                if c & 4 == 0 { lo.z } else { hi.z },
+            )
+        });
+        let (u_lo, u_hi) = corners.map(u).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        // One slab more each side for rounding.
+        let j0 = (u_lo.floor() - 1.0).clamp(0.0, total as f64) as u32;
+        let j1 = (u_hi.ceil() + 1.0).clamp(0.0, total as f64) as u32;
+        let steps = slab_ranges(j0, j1, total, back_to_front, &directions);
+        let mut kept: Vec<(u32, u32)> = (0..total.div_ceil(k))
+            .map(|w| (w * k, k.min(total - w * k)))
+            .filter(|&(first, n)| steps.iter().any(|&(s0, s1)| first < s1 && s0 < first + n))
+            .collect();
+        if kept.is_empty() {
+            // The chunk's uploads still come before its (empty) dispatch.
+            kept.push((0, k.min(total)));
+        }
+        for (i, window) in kept.into_iter().enumerate() {
+            chunks.push(*chunk);
+            dispatches.push((layer, if i == 0 { uploads.clone() } else { Vec::new() }));
+            windows.push(window);
+        }
+    }
+    stream.ray_chunks = chunks;
+    stream.dispatches = dispatches;
+    stream.slab_windows = windows;
+    stream.slices_per_dispatch = k;
     Ok(stream)
 }
 
@@ -560,6 +612,7 @@ fn finish(plan: Simulated, void: Option<(u32, [u32; 3])>, layout: &BrickLayout) 
     StreamFrame {
         slices_per_dispatch: 0,
         ray_chunks: Vec::new(),
+        slab_windows: Vec::new(),
         dispatches: plan.dispatches.into_iter().map(|(version, uploads)| (version * gz, uploads)).collect(),
         void,
         page_versions,
