@@ -237,10 +237,13 @@ void main() {
             r_end = uint(clamp(ceil(w0 + t_exit * dw) + 1.0, 1.0, float(total)));
         }
     }
+    // A streamed view-aligned frame's dispatches are chunked (CHUNK_SLABS) and its first one is
+    // flagged; otherwise the frame's first dispatch is the one at step 0.
+    bool chunked = (pc.chunk.y & CHUNK_SLABS) != 0u;
+    bool frame_start = chunked ? (pc.chunk.y & CHUNK_FIRST) != 0u : first == 0u;
 #ifdef EMPTY_SPACE_SKIPPING
     if (skipping_on()) {
         // The frame's first dispatch narrows the range.
-        bool frame_start = (pc.chunk.y & CHUNK_SLABS) != 0u ? (pc.chunk.y & CHUNK_FIRST) != 0u : first == 0u;
         if (frame_start) {
             if (hit) occupied_slabs(origin, direction, total, w0, dw, parallel, t_enter, t_exit, r_begin, r_end);
             slab_ranges[index] = uvec2(r_begin, r_end);
@@ -259,16 +262,15 @@ void main() {
     bool started = q_begin < min(first, q_end);
     bool keeps_state = lo >= hi && !last;
 #ifdef BRICKED_VOLUME
-    if ((pc.chunk.y & CHUNK_SLABS) != 0u) {
+    if (chunked) {
         // A streamed view-aligned frame (src/render/stream.rs): the dispatch is a window of K
         // steps within a chunk of brick layers, as in the ray caster, and composites the pixel's
         // segments in the window whose midpoints lie between the chunk's planes. Rays cross the
         // chunks in dispatch order (front to back; back to front reversed) and the windows of a
         // chunk follow the steps, so each pixel composites its segments in its own order, each
         // once. The frame's first dispatch starts every pixel, its last ends it.
-        bool first_chunk = (pc.chunk.y & CHUNK_FIRST) != 0u;
         last = (pc.chunk.y & CHUNK_LAST) != 0u;
-        started = !first_chunk;
+        started = !frame_start;
         uint r_lo = r_begin;
         uint r_hi = r_begin;
         if (hit) {
@@ -279,7 +281,7 @@ void main() {
         }
         lo = max(first, BACK_TO_FRONT ? total - r_hi : r_lo);
         hi = min(end, BACK_TO_FRONT ? total - r_lo : r_hi);
-        keeps_state = lo >= hi && !last && !first_chunk;
+        keeps_state = lo >= hi && !last && !frame_start;
     }
 #endif
     if (keeps_state) return;

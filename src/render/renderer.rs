@@ -229,7 +229,19 @@ impl FrameStamps<'_> {
 }
 
 /// The per-pixel storage buffer in `slot`, made (or remade larger) to hold `bytes`: its handle.
-fn per_pixel_buffer(ctx: &Arc<GpuContext>, slot: &mut Option<Buffer>, bytes: u64, name: &str) -> Result<vk::Buffer> {
+/// One storage buffer of the whole frame: beyond the device's range its far pixels would be
+/// dropped, a silently wrong image, so that is refused with `too_large(range)`.
+fn per_pixel_buffer(
+    ctx: &Arc<GpuContext>,
+    slot: &mut Option<Buffer>,
+    bytes: u64,
+    name: &str,
+    too_large: impl FnOnce(u64) -> Error,
+) -> Result<vk::Buffer> {
+    let range = ctx.device_info().limits.max_storage_buffer_range as u64;
+    if bytes > range {
+        return Err(too_large(range));
+    }
     if slot.as_ref().is_none_or(|b| b.size() < bytes) {
         *slot = None;
         *slot = Some(Buffer::new(ctx, bytes, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryLocation::Device, name)?);
@@ -766,20 +778,17 @@ impl Renderer {
                 Some(s) => {
                     // One dispatch per chunk, the rays' state in a buffer between them.
                     let bytes = width as u64 * height as u64 * STORED_RAY_BYTES;
-                    // One storage buffer: beyond the device's range its far pixels would be
-                    // dropped, a silently wrong image.
-                    let range = self.ctx.device_info().limits.max_storage_buffer_range as u64;
-                    if bytes > range {
-                        return Err(Error::TooLarge {
-                            what: format!("streamed ray casting at {width}x{height}"),
-                            asked: format!("{bytes} bytes of ray state ({STORED_RAY_BYTES} per pixel)"),
-                            limit: format!(
-                                "maxStorageBufferRange = {range}; render a smaller image, raise --memory-budget so \
-                                 the volume is not streamed, or use object-aligned slices (--path slice)"
-                            ),
-                        });
-                    }
-                    let states = per_pixel_buffer(&self.ctx, &mut self.ray_states, bytes, "streamed rays' state")?;
+                    let states =
+                        per_pixel_buffer(&self.ctx, &mut self.ray_states, bytes, "streamed rays' state", |range| {
+                            Error::TooLarge {
+                                what: format!("streamed ray casting at {width}x{height}"),
+                                asked: format!("{bytes} bytes of ray state ({STORED_RAY_BYTES} per pixel)"),
+                                limit: format!(
+                                    "maxStorageBufferRange = {range}; render a smaller image, raise --memory-budget \
+                                     so the volume is not streamed, or use object-aligned slices (--path slice)"
+                                ),
+                            }
+                        })?;
                     descriptors.push(Descriptor::Storage { binding: binding::RAY_STATE, buffer: states });
                     let count = s.ray_chunks.len();
                     let dispatches = s
@@ -832,24 +841,16 @@ impl Renderer {
                 if variant.skipping_binding() {
                     // One uvec2 per pixel: the first dispatch writes, the others read.
                     let bytes = width as u64 * height as u64 * 8;
-                    let range = self.ctx.device_info().limits.max_storage_buffer_range as u64;
-                    if bytes > range {
-                        // Far pixels would be dropped: a silently wrong image.
-                        return Err(Error::TooLarge {
+                    let name = "slab ranges (empty-space skipping)";
+                    let ranges =
+                        per_pixel_buffer(&self.ctx, &mut self.slab_ranges, bytes, name, |range| Error::TooLarge {
                             what: format!("slices with empty-space skipping at {width}x{height}"),
                             asked: format!("{bytes} bytes of slab ranges (8 per pixel)"),
                             limit: format!(
                                 "maxStorageBufferRange = {range}; render a smaller image or turn skipping off \
                                  ([render] empty_space_skipping = false)"
                             ),
-                        });
-                    }
-                    let ranges = per_pixel_buffer(
-                        &self.ctx,
-                        &mut self.slab_ranges,
-                        bytes,
-                        "slab ranges (empty-space skipping)",
-                    )?;
+                        })?;
                     descriptors.push(Descriptor::Storage { binding: binding::SLAB_RANGES, buffer: ranges });
                 }
                 let rect = slabs.rect;

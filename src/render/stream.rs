@@ -269,7 +269,7 @@ pub(crate) fn plan_stream(
 /// Plans one frame of view-aligned `slabs` for a streamed volume: the ray caster's chunks
 /// ([`plan_ray_stream`]), with the longest segment a slab cuts from a ray as the step (its
 /// samples reach that far beyond a chunk's planes), in reverse for back-to-front order. Each
-/// dispatch covers every slab.
+/// chunk's dispatches are the windows of `k` steps that may hold one of its segments.
 pub(crate) fn plan_view_stream(
     resources: &SceneResources,
     slabs: &SlicePlan,
