@@ -69,26 +69,33 @@ fn main() {
         }
         // `// vkdvr-variant-axis: SUFFIX DEFINE [REQUIRED]` doubles them: each build also with
         // DEFINE, its name suffixed (for an interface change independent of the others, like
-        // bricking); with REQUIRED, only the builds that already define REQUIRED.
+        // bricking); with REQUIRED, only the builds that already define REQUIRED. `A|B DA|DB`
+        // names alternatives: each build also once with DA (suffix _A) and once with DB.
         for line in text.lines() {
             if let Some(rest) = line.trim().strip_prefix("// vkdvr-variant-axis:") {
                 let mut words = rest.split_whitespace();
-                if let (Some(suffix), Some(define)) = (words.next(), words.next()) {
+                if let (Some(suffixes), Some(defines)) = (words.next(), words.next()) {
                     let required = words.next();
-                    let doubled: Vec<(String, Option<String>)> = variants
-                        .iter()
-                        .filter(|(_, d)| {
-                            required.is_none_or(|r| d.as_deref().is_some_and(|d| d.split(',').any(|x| x == r)))
-                        })
-                        .map(|(s, d)| {
-                            let defines = match d {
-                                Some(d) => format!("{d},{define}"),
-                                None => define.to_string(),
-                            };
-                            (format!("{s}_{suffix}"), Some(defines))
-                        })
-                        .collect();
-                    variants.extend(doubled);
+                    // `A|B SUFFIX_A|SUFFIX_B`: alternatives, each build also once with each.
+                    let alternatives: Vec<(&str, &str)> = suffixes.split('|').zip(defines.split('|')).collect();
+                    let mut added: Vec<(String, Option<String>)> = Vec::new();
+                    for (suffix, define) in alternatives {
+                        added.extend(
+                            variants
+                                .iter()
+                                .filter(|(_, d)| {
+                                    required.is_none_or(|r| d.as_deref().is_some_and(|d| d.split(',').any(|x| x == r)))
+                                })
+                                .map(|(s, d)| {
+                                    let defines = match d {
+                                        Some(d) => format!("{d},{define}"),
+                                        None => define.to_string(),
+                                    };
+                                    (format!("{s}_{suffix}"), Some(defines))
+                                }),
+                        );
+                    }
+                    variants.extend(added);
                 }
             }
         }

@@ -10,6 +10,11 @@
 #ifndef VKDVR_COMMON_GLSL
 #define VKDVR_COMMON_GLSL
 
+// The `_storage16` and `_storage32f` builds read the neighbour-packed volume as a storage image.
+#if defined(STORAGE_RGBA16) || defined(STORAGE_RGBA32F)
+#define STORAGE_VOLUME 1
+#endif
+
 #define WORKGROUP_SIZE_X 8
 #define WORKGROUP_SIZE_Y 8
 
@@ -77,10 +82,32 @@ struct RenderParams {
 };
 
 layout(std140, set = 0, binding = BINDING_PARAMS) uniform ParamsBlock {
-    RenderParams params;
+    RenderParams uniform_params;
 };
 
+// The shaders read a private copy of the block, filled once by read_params() at the top of main.
+// llvmpipe does not treat a uniform's fields as the same in every lane: each read inside a loop
+// was a gather, lane by lane with a bounds check (16 of them per ray-cast sample, ~40 % of the
+// loop's instructions). Read once, the fields stay in registers (docs/performance.md).
+RenderParams params;
+
+void read_params() {
+    params = uniform_params;
+}
+
+#ifdef STORAGE_VOLUME
+// The neighbour-packed copy of a 16-bit or f32 volume (PACKED_VOLUME plans only), read with
+// imageLoad (render/resources.rs: packed_volume_storage). llvmpipe inlines a texel fetch only
+// from RGBA8 formats and calls a sampling function for the others, three calls per sample with
+// the transfer function's; a storage image load is always inlined.
+#ifdef STORAGE_RGBA16
+layout(set = 0, binding = BINDING_VOLUME, rgba16) uniform readonly image3D packed_volume;
+#else
+layout(set = 0, binding = BINDING_VOLUME, rgba32f) uniform readonly image3D packed_volume;
+#endif
+#else
 layout(set = 0, binding = BINDING_VOLUME) uniform sampler3D volume_texture;
+#endif
 layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_function;
 
 #ifdef BRICKED_VOLUME
@@ -88,7 +115,9 @@ layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_
 // per brick of VOLUME_BRICK^3 voxels the offset from its voxels to their atlas texels. Each slot
 // has a one-voxel apron on the high side, so a sample's eight voxels are all in the slot of the
 // brick that owns the first.
-layout(set = 0, binding = BINDING_PAGE_TABLE) uniform isampler3D page_table;
+// A storage image: llvmpipe calls a sampling function for every texel fetch from a format that
+// is not RGBA8, and this one is read on every sample; an image load is inlined.
+layout(set = 0, binding = BINDING_PAGE_TABLE, rgba32i) uniform readonly iimage3D page_table;
 layout(constant_id = SPEC_VOLUME_BRICK) const int VOLUME_BRICK = 64;
 
 // The brick of a voxel, voxel / VOLUME_BRICK: in f32, since SIMD units have no integer division
@@ -104,7 +133,7 @@ ivec3 brick_of(ivec3 voxel) {
 int page_table_layer = 0;
 
 ivec3 atlas_offset(ivec3 voxel) {
-    return texelFetch(page_table, brick_of(voxel) + ivec3(0, 0, page_table_layer), 0).xyz;
+    return imageLoad(page_table, brick_of(voxel) + ivec3(0, 0, page_table_layer)).xyz;
 }
 
 // A streamed frame is cut into chunks of brick layers along one axis, one dispatch each
@@ -217,12 +246,24 @@ float sample_volume(vec3 p) {
         i0 += offset;
         i1 += offset;
 #endif
+#ifdef STORAGE_VOLUME
+        vec4 front = imageLoad(packed_volume, i0);
+        vec4 back = imageLoad(packed_volume, i1);
+#else
         vec4 front = texelFetch(volume_texture, i0, 0);
         vec4 back = texelFetch(volume_texture, i1, 0);
+#endif
         vec4 c = mix(front, back, w.z);       // (x0 y0, x1 y0, x0 y1, x1 y1) at z
         vec2 row = mix(c.xz, c.yw, w.x);      // (y0, y1) at x
         texel = mix(row.x, row.y, w.y);
-    } else if (MANUAL_TRILINEAR) {
+    }
+#ifdef STORAGE_VOLUME
+    else {
+        // Storage builds are made only for packed plans (render/plan.rs: storage_volume).
+        texel = 0.0;
+    }
+#else
+    else if (MANUAL_TRILINEAR) {
         ivec3 dims = params.volume_dims.xyz;
         vec3 g = u * vec3(dims) - 0.5;
         vec3 f = floor(g);
@@ -255,6 +296,7 @@ float sample_volume(vec3 p) {
         texel = textureLod(volume_texture, u, 0.0).r;
 #endif
     }
+#endif
     return texel * params.value_map.x + params.value_map.y;
 }
 

@@ -62,8 +62,17 @@ struct FeatureParams {
 };
 
 layout(std140, set = 0, binding = BINDING_FEATURE_PARAMS) uniform FeatureBlock {
-    FeatureParams features;
+    FeatureParams uniform_features;
 };
+
+// A private copy, as `params` (common.glsl): filled by read_uniforms() at the top of main.
+FeatureParams features;
+
+// Both uniform blocks into their private copies; every main calls it first.
+void read_uniforms() {
+    read_params();
+    features = uniform_features;
+}
 
 // Feature switches: the specialization constant, or the run-time flag in the UBER pipeline.
 bool shading_on() { return UBER ? (features.flags.x & FLAG_SHADING) != 0u : SHADING; }

@@ -5,6 +5,7 @@
 // vkdvr-variant: preintegrated_skipping PREINTEGRATED,EMPTY_SPACE_SKIPPING
 // vkdvr-variant-axis: bricked BRICKED_VOLUME
 // vkdvr-variant-axis: streamed RAY_STREAMED BRICKED_VOLUME
+// vkdvr-variant-axis: storage16|storage32f STORAGE_RGBA16|STORAGE_RGBA32F
 //
 // The shape of the loop is the performance (docs/performance.md). Invocations run in lock-step
 // SIMD lanes: 8 per 256-bit vector on lavapipe, 32 per warp on NVIDIA. A lane group runs as
@@ -293,6 +294,7 @@ uint segments_before(float t_plane, uint segments, float t_enter, float t_exit, 
 #endif
 
 void main() {
+    read_uniforms();
     uvec2 pixel = tile_pixel();
     if (pixel.x >= params.image.x || pixel.y >= params.image.y) return;
     // The compositing mode: specialized, or chosen at run time by the UBER pipeline.

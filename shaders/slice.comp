@@ -8,6 +8,7 @@
 // vkdvr-variant: uncompensated UNCOMPENSATED
 // vkdvr-variant-axis: bricked BRICKED_VOLUME
 // vkdvr-variant-axis: skipping EMPTY_SPACE_SKIPPING
+// vkdvr-variant-axis: storage16|storage32f STORAGE_RGBA16|STORAGE_RGBA32F
 #extension GL_GOOGLE_include_directive : require
 #define ACCUMULATOR_FORMAT rgba32f
 #ifndef UNCOMPENSATED

@@ -189,6 +189,7 @@ void accumulate_precomputed_behind(inout Accumulation acc, vec3 emitted, float x
 }
 
 void main() {
+    read_uniforms();
 #ifdef BRICKED_VOLUME
     page_table_layer = int(pc.steps.w);
 #endif

@@ -980,9 +980,15 @@ fn the_plan_lists_exactly_the_features_a_scene_uses() {
     let text = rich_slices.explain(&resources, 8, 8);
     assert!(text.contains("plan (slice compositing):") && text.contains("slice_preintegrated.comp"), "{text}");
     assert!(text.contains("back-to-front        off") && text.contains("pre-integration      on"), "{text}");
-    assert!(mip_slices.explain(&resources, 8, 8).contains("slice_uncompensated.comp"));
-    assert!(plan(&renderer, &ftb, &plain).unwrap().explain(&resources, 8, 8).contains("pipeline: slice.comp"));
-    assert!(low_slices.explain(&resources, 8, 8).contains("slice_rgba8.comp"));
+    // A packed f32 copy is read as a storage image where the device can: a `_storage32f` build.
+    let storage = |p: &vkdvr::render::FramePlan| p.render_plan().storage_volume.map_or("", |s| s.build_suffix());
+    let uncompensated = format!("slice_uncompensated{}.comp", storage(&mip_slices));
+    assert!(mip_slices.explain(&resources, 8, 8).contains(&uncompensated), "{uncompensated}");
+    let plain_slices = plan(&renderer, &ftb, &plain).unwrap();
+    let pipeline = format!("pipeline: slice{}.comp", storage(&plain_slices));
+    assert!(plain_slices.explain(&resources, 8, 8).contains(&pipeline), "{pipeline}");
+    let rgba8 = format!("slice_rgba8{}.comp", storage(&low_slices));
+    assert!(low_slices.explain(&resources, 8, 8).contains(&rgba8), "{rgba8}");
     let text = plan(&renderer, &ray, &rich).unwrap().explain(&resources, 8, 8);
     assert!(text.starts_with("plan:\n") && text.contains("pre-integration      on"), "{text}");
 
@@ -1038,7 +1044,11 @@ fn packed_filtering_equals_manual_filtering() {
         let settings =
             |filtering| RenderSettings { filtering, step: StepSize::Voxels(0.4), ..RenderSettings::default() };
         let packed_settings = settings(Filtering::Packed);
-        assert!(RenderPlan::new(&resources, &camera, &packed_settings).packed_volume, "{t:?}");
+        let plan = RenderPlan::new(&resources, &camera, &packed_settings);
+        assert!(plan.packed_volume, "{t:?}");
+        // 16-bit and f32 copies are storage images where the device can (lavapipe can).
+        assert_eq!(plan.storage_volume, resources.packed_volume_storage(), "{t:?}");
+        assert!(!(plan.storage_volume.is_some() && t == VoxelType::U8), "{t:?}: 8-bit copies are fetched");
         for path in [RenderPath::RayCast, RenderPath::slices()] {
             let what = format!("{t:?} {}", describe(&path));
             let packed = renderer.render(&path, &resources, &camera, &packed_settings, 24, 20).unwrap();

@@ -17,7 +17,7 @@ pub mod target;
 pub mod trace;
 
 pub use output::{image_difference, RenderOutput};
-pub use plan::RenderPlan;
+pub use plan::{RenderPlan, StorageVolume};
 pub use renderer::{Frame, FramePlan, FrameStats, RenderPath, Renderer};
 pub use resources::SceneResources;
 pub use slice::{AccumulatorFormat, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant};

@@ -25,7 +25,7 @@ pub mod binding {
     pub const ACCUMULATOR: u32 = 5;
     /// The slice path's Kahan compensation of the optical depth (RGBA32F accumulator only).
     pub const ACCUMULATOR_DEPTH: u32 = 8;
-    /// `isampler3D page_table` of a bricked volume (render/bricks.rs).
+    /// `iimage3D page_table` of a bricked volume (render/bricks.rs), a storage image.
     pub const PAGE_TABLE: u32 = 10;
     /// `buffer RayStates`: a streamed ray caster's rays between its dispatches (raycast.comp).
     pub const RAY_STATE: u32 = 11;
@@ -36,10 +36,12 @@ pub mod binding {
 
 /// The bindings both paths' shaders have (common.glsl), with the optional pre-integration
 /// table and page table; each path adds its own (the occupancy grid; the accumulators).
-pub fn shared_bindings(preintegrated: bool, bricked: bool) -> Vec<(u32, crate::vk::BindingKind)> {
+/// `storage_volume`: the volume is the packed copy as a storage image (the `_storage` builds).
+pub fn shared_bindings(preintegrated: bool, bricked: bool, storage_volume: bool) -> Vec<(u32, crate::vk::BindingKind)> {
     use crate::vk::BindingKind;
+    let volume = if storage_volume { BindingKind::StorageImage } else { BindingKind::SampledImage };
     let mut b = vec![
-        (binding::VOLUME, BindingKind::SampledImage),
+        (binding::VOLUME, volume),
         (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
         (binding::RESULT, BindingKind::StorageImage),
         (binding::PARAMS, BindingKind::UniformBuffer),
@@ -50,7 +52,7 @@ pub fn shared_bindings(preintegrated: bool, bricked: bool) -> Vec<(u32, crate::v
         b.push((feature_binding::PREINTEGRATION_TABLE, BindingKind::SampledImage));
     }
     if bricked {
-        b.push((binding::PAGE_TABLE, BindingKind::SampledImage));
+        b.push((binding::PAGE_TABLE, BindingKind::StorageImage));
     }
     b
 }

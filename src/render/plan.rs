@@ -38,6 +38,25 @@ impl From<&CompositingMode> for ModeKind {
     }
 }
 
+/// The storage-image format a plan reads the neighbour-packed volume as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StorageVolume {
+    /// `rgba16` (UNORM): 16-bit voxels.
+    Rgba16,
+    /// `rgba32f`: f32 voxels.
+    Rgba32F,
+}
+
+impl StorageVolume {
+    /// The suffix of the shader builds that read it.
+    pub fn build_suffix(self) -> &'static str {
+        match self {
+            StorageVolume::Rgba16 => "_storage16",
+            StorageVolume::Rgba32F => "_storage32f",
+        }
+    }
+}
+
 /// What one render needs compiled in. Equal plans share a pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct RenderPlan {
@@ -49,6 +68,10 @@ pub struct RenderPlan {
     pub manual_trilinear: bool,
     /// Two fetches of the neighbour-packed copy with f32 weights ([`Filtering::Packed`]).
     pub packed_volume: bool,
+    /// The packed copy is read as a storage image of this format (`imageLoad`, the `_storage16`
+    /// and `_storage32f` builds) instead of by `texelFetch`
+    /// ([`crate::render::SceneResources::packed_volume_storage`]).
+    pub storage_volume: Option<StorageVolume>,
     /// Manual lerp of the transfer-function table (devices without RGBA32F filtering).
     pub manual_tf_filter: bool,
     /// Early ray termination (emission–absorption only).
@@ -158,6 +181,7 @@ impl RenderPlan {
         let ea = mode == ModeKind::EmissionAbsorption;
         let uses_transfer_colour = !matches!(mode, ModeKind::Maximum | ModeKind::Minimum | ModeKind::Average);
         let packed_volume = settings.filtering == Filtering::Packed && resources.packed_volume_fits();
+        let storage_volume = resources.packed_volume_storage().filter(|_| packed_volume);
         let volume_brick = resources.bricks().map_or(0, |b| b.brick_size);
         // Skipping costs two leaps from each end of a ray and pays wherever a brick is empty.
         let empty_space_skipping = matches!(mode, ModeKind::EmissionAbsorption | ModeKind::Additive)
@@ -173,6 +197,7 @@ impl RenderPlan {
                 Filtering::Hardware => !resources.volume_linear_filter || volume_brick > 0,
             },
             packed_volume,
+            storage_volume,
             manual_tf_filter: !resources.transfer_function_linear_filter,
             early_termination: ea && settings.early_termination.is_some_and(|e| e > 0.0),
             jitter: settings.jitter_seed.is_some(),
@@ -274,7 +299,8 @@ impl RenderPlan {
                 None => ("volume", d, volume.size_bytes()),
                 Some(b) => ("brick atlas", b.atlas_dims(), b.atlas_bytes()),
             };
-            list.push((format!("neighbour-packed {what} {x}x{y}x{z} {voxel} x4"), bytes * 4));
+            let read = if self.storage_volume.is_some() { ", storage image" } else { "" };
+            list.push((format!("neighbour-packed {what} {x}x{y}x{z} {voxel} x4{read}"), bytes * 4));
         }
         list.extend([
             (format!("transfer-function table {lut_resolution} x RGBA32F"), lut_resolution as u64 * 16),

@@ -17,11 +17,12 @@ use crate::vk::{shaders, BindingKind, GpuContext};
 pub fn shader_for(plan: &RenderPlan) -> (&'static str, &'static [u8]) {
     let (table, skipping) = optional_bindings(plan);
     let name = format!(
-        "raycast{}{}{}{}.comp",
+        "raycast{}{}{}{}{}.comp",
         if table { "_preintegrated" } else { "" },
         if skipping { "_skipping" } else { "" },
         if plan.bricked() { "_bricked" } else { "" },
-        if plan.bricked() && plan.streamed { "_streamed" } else { "" }
+        if plan.bricked() && plan.streamed { "_streamed" } else { "" },
+        plan.storage_volume.map_or("", |s| s.build_suffix())
     );
     // build.rs builds every combination (raycast.comp's variant lines; a unit test checks).
     shaders::by_name(&name).unwrap_or(shaders::RAYCAST_COMP)
@@ -33,8 +34,9 @@ pub(crate) fn optional_bindings(plan: &RenderPlan) -> (bool, bool) {
 }
 
 /// Bindings of raycast.comp with the optional ones the build has.
-pub(crate) fn bindings(preintegrated: bool, skipping: bool, bricked: bool, streamed: bool) -> Vec<(u32, BindingKind)> {
-    let mut b = shared_bindings(preintegrated, bricked);
+pub(crate) fn bindings(plan: &RenderPlan, preintegrated: bool, skipping: bool) -> Vec<(u32, BindingKind)> {
+    let (bricked, streamed) = (plan.bricked(), plan.streamed);
+    let mut b = shared_bindings(preintegrated, bricked, plan.storage_volume.is_some());
     if skipping {
         b.push((feature_binding::OCCUPANCY, BindingKind::SampledImage));
     }
@@ -122,8 +124,10 @@ mod tests {
         for table in ["", "_preintegrated"] {
             for skipping in ["", "_skipping"] {
                 for bricked in ["", "_bricked", "_bricked_streamed"] {
-                    let name = format!("raycast{table}{skipping}{bricked}.comp");
-                    assert!(shaders::by_name(&name).is_some(), "{name} is not built");
+                    for storage in ["", "_storage16", "_storage32f"] {
+                        let name = format!("raycast{table}{skipping}{bricked}{storage}.comp");
+                        assert!(shaders::by_name(&name).is_some(), "{name} is not built");
+                    }
                 }
                 // Streaming is an axis of the bricked builds only.
                 assert!(shaders::by_name(&format!("raycast{table}{skipping}_streamed.comp")).is_none());
@@ -136,8 +140,12 @@ mod tests {
         ] {
             for interface in interfaces {
                 for bricked in ["", "_bricked"] {
-                    let name = format!("{stem}{interface}{bricked}.comp");
-                    assert!(shaders::by_name(&name).is_some(), "{name} is not built");
+                    for skipping in ["", "_skipping"] {
+                        for storage in ["", "_storage16", "_storage32f"] {
+                            let name = format!("{stem}{interface}{bricked}{skipping}{storage}.comp");
+                            assert!(shaders::by_name(&name).is_some(), "{name} is not built");
+                        }
+                    }
                 }
             }
         }

@@ -617,7 +617,7 @@ impl Renderer {
                 PipelineKey::RayCast(p) => ComputePipeline::new(
                     &self.ctx,
                     raycast::shader_for(p),
-                    &raycast::bindings(table_binding, occupancy_binding, p.bricked(), p.streamed),
+                    &raycast::bindings(p, table_binding, occupancy_binding),
                     &p.specialization(),
                     if p.bricked() && p.streamed { std::mem::size_of::<RayChunkPushConstants>() as u32 } else { 0 },
                 )?,
@@ -684,8 +684,13 @@ impl Renderer {
         } else {
             resources.linear_sampler.handle()
         };
+        let volume_descriptor = if render_plan.storage_volume.is_some() {
+            Descriptor::StorageImage { binding: binding::VOLUME, view: volume_view }
+        } else {
+            Descriptor::Sampled { binding: binding::VOLUME, view: volume_view, sampler: volume_sampler }
+        };
         let mut descriptors = vec![
-            Descriptor::Sampled { binding: binding::VOLUME, view: volume_view, sampler: volume_sampler },
+            volume_descriptor,
             Descriptor::Sampled {
                 binding: binding::TRANSFER_FUNCTION,
                 view: resources.transfer_function_image.view(),
@@ -705,12 +710,9 @@ impl Renderer {
                 self.stream_pages.as_ref().is_some_and(|(bytes, e, _)| *e == extent && *bytes == s.page_versions);
             if !same {
                 self.stream_pages = None;
-                let (pages, _) = crate::vk::transfer::create_sampled_image(
+                let pages = crate::vk::transfer::create_storage_read_image(
                     &self.ctx,
-                    vk::ImageType::TYPE_3D,
-                    vk::Format::R32G32B32A32_SINT,
-                    extent,
-                    vk::FormatFeatureFlags::empty(),
+                    (vk::ImageType::TYPE_3D, vk::Format::R32G32B32A32_SINT, extent),
                     &s.page_versions,
                     "streamed page-table versions",
                 )?;
@@ -745,11 +747,7 @@ impl Renderer {
                 None => resources.page_table(),
             };
             let page_table = page_table.ok_or_else(|| Error::Unsupported("brick page table".into()))?;
-            descriptors.push(Descriptor::Sampled {
-                binding: binding::PAGE_TABLE,
-                view: page_table.view(),
-                sampler: resources.nearest_sampler.handle(),
-            });
+            descriptors.push(Descriptor::StorageImage { binding: binding::PAGE_TABLE, view: page_table.view() });
         }
         if let Some(view) = table_view {
             descriptors.push(Descriptor::Sampled {

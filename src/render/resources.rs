@@ -8,9 +8,10 @@ use crate::render::bricks::{
     DEFAULT_BUDGET_FRACTION,
 };
 use crate::render::empty_space::{BrickGrid, BrickRanges};
+use crate::render::plan::StorageVolume;
 use crate::scene::{TransferFunction, Volume, VoxelData, VoxelType};
 use crate::vk::raw as vk;
-use crate::vk::transfer::{create_image_by_regions, create_sampled_image, TransferPath};
+use crate::vk::transfer::{create_image_by_regions, create_sampled_image, create_storage_read_image, TransferPath};
 use crate::vk::{GpuContext, Image, Sampler};
 
 /// The Vulkan format a voxel type is stored in (each keeps its full precision).
@@ -132,6 +133,8 @@ pub struct SceneResources {
     packed_volume: std::sync::OnceLock<Image>,
     /// Whether the packed copy fits (see [`SceneResources::packed_volume_fits`]).
     packed_fits: bool,
+    /// How shaders read the packed copy (see [`SceneResources::packed_volume_storage`]).
+    packed_storage: Option<StorageVolume>,
     /// The bricks, when the volume is bricked (`volume_image` is then their atlas).
     bricks: Option<BrickLayout>,
     /// The bricks' page table (RGBA32I per brick).
@@ -176,6 +179,29 @@ fn packed_fits(ctx: &GpuContext, volume: &Volume, single_bytes: u64, resident_by
     sampled
         && packed <= ctx.device_info().device_local_heap_size() / 4
         && resident_bytes.saturating_add(packed) <= budget
+}
+
+/// How shaders read the packed copy of a volume of these voxels: as a storage image for 16-bit
+/// (with the device's extended storage formats) and f32 voxels, where the format allows;
+/// `None`: by `texelFetch`. 8-bit copies stay fetched: llvmpipe inlines RGBA8 fetches, and their
+/// storage read measured the same (docs/performance.md).
+///
+/// `VKDVR_PACKED_READ=fetch` (an A/B switch for docs/performance.md and the tests) keeps every
+/// copy fetched.
+fn packed_storage_read(ctx: &GpuContext, volume: &Volume) -> Option<StorageVolume> {
+    if std::env::var("VKDVR_PACKED_READ").is_ok_and(|v| v == "fetch") {
+        return None;
+    }
+    let (storage, needs_extended) = match volume.voxel_type() {
+        VoxelType::U8 => return None,
+        VoxelType::U16 | VoxelType::I16 => (StorageVolume::Rgba16, true),
+        VoxelType::F32 => (StorageVolume::Rgba32F, false),
+    };
+    let format = packed_volume_format(volume.voxel_type());
+    let usable = (!needs_extended || ctx.device_info().storage_extended_formats)
+        && crate::vk::image::format_features(ctx, format, vk::ImageTiling::OPTIMAL)
+            .contains(vk::FormatFeatureFlags::STORAGE_IMAGE);
+    usable.then_some(storage)
 }
 
 /// The memory budget of `storage` on this device: the one asked for (at most the largest
@@ -320,12 +346,14 @@ impl SceneResources {
                     stream = Some(StreamSource { constant_slot: bricked.constant_slot.clone() });
                     None
                 } else {
-                    let (pages, _) = create_sampled_image(
+                    // Read as a storage image (common.glsl: page_table).
+                    let pages = create_storage_read_image(
                         ctx,
-                        vk::ImageType::TYPE_3D,
-                        vk::Format::R32G32B32A32_SINT,
-                        vk::Extent3D { width: gx, height: gy, depth: gz },
-                        vk::FormatFeatureFlags::empty(),
+                        (
+                            vk::ImageType::TYPE_3D,
+                            vk::Format::R32G32B32A32_SINT,
+                            vk::Extent3D { width: gx, height: gy, depth: gz },
+                        ),
                         &bricked.page_table,
                         &format!("brick page table of `{}`", volume.name()),
                     )?;
@@ -357,6 +385,7 @@ impl SceneResources {
             packed_fits: stream.is_none()
                 && !volume.is_out_of_core()
                 && packed_fits(ctx, volume, single_bytes, resident_bytes, budget),
+            packed_storage: packed_storage_read(ctx, volume),
             bricks,
             page_table,
             memory_budget: budget,
@@ -421,6 +450,15 @@ impl SceneResources {
         self.packed_fits
     }
 
+    /// The storage-image format shaders read the packed copy as (`imageLoad`, the `_storage16`
+    /// and `_storage32f` builds), or `None` for `texelFetch`. On lavapipe the two differ in
+    /// cost: llvmpipe inlines a texel fetch only from RGBA8 formats and calls a sampling function
+    /// for the others (the 16-bit copy read by `imageLoad`: 0.77-0.85x the ray caster's time on
+    /// lung1_ct, the image the same to the bit).
+    pub fn packed_volume_storage(&self) -> Option<StorageVolume> {
+        self.packed_storage
+    }
+
     /// The image view and sampler a render under `plan` binds as its volume (both paths): the
     /// packed copy or the single-channel image, nearest for f32-weighted filtering.
     pub fn volume_binding(
@@ -429,6 +467,7 @@ impl SceneResources {
         plan: &crate::render::RenderPlan,
     ) -> Result<(vk::ImageView, vk::Sampler)> {
         if plan.packed_volume {
+            // A storage-read copy (plan.storage_volume) is bound without the sampler.
             return Ok((self.packed_volume(ctx)?.view(), self.nearest_sampler.handle()));
         }
         let sampler = if plan.manual_trilinear { &self.nearest_sampler } else { &self.linear_sampler };
@@ -448,15 +487,23 @@ impl SceneResources {
                 (b.atlas_dims(), packed_texels(&bricked.atlas, b.atlas_dims()), "brick atlas")
             }
         };
-        let (image, _) = create_sampled_image(
-            ctx,
-            vk::ImageType::TYPE_3D,
-            packed_volume_format(self.volume.voxel_type()),
-            vk::Extent3D { width: dims[0], height: dims[1], depth: dims[2] },
-            vk::FormatFeatureFlags::empty(),
-            &texels,
-            &format!("neighbour-packed {what} `{}`", self.volume.name()),
-        )?;
+        let format = packed_volume_format(self.volume.voxel_type());
+        let extent = vk::Extent3D { width: dims[0], height: dims[1], depth: dims[2] };
+        let name = format!("neighbour-packed {what} `{}`", self.volume.name());
+        let image = if self.packed_storage.is_some() {
+            create_storage_read_image(ctx, (vk::ImageType::TYPE_3D, format, extent), &texels, &name)?
+        } else {
+            create_sampled_image(
+                ctx,
+                vk::ImageType::TYPE_3D,
+                format,
+                extent,
+                vk::FormatFeatureFlags::empty(),
+                &texels,
+                &name,
+            )?
+            .0
+        };
         Ok(self.packed_volume.get_or_init(|| image))
     }
 

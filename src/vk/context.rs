@@ -184,6 +184,10 @@ pub struct DeviceInfo {
     pub device_id: u32,
     /// `pipelineCacheUUID`: a cache saved by another driver build is not loaded.
     pub pipeline_cache_uuid: [u8; 16],
+    /// `shaderStorageImageExtendedFormats`, supported and enabled on the device: shaders may
+    /// declare storage images of formats such as `rgba16` (the `_storage16` builds read the
+    /// neighbour-packed copy of a 16-bit volume so, render/plan.rs: `storage_volume`).
+    pub storage_extended_formats: bool,
 }
 
 impl DeviceInfo {
@@ -309,6 +313,7 @@ pub(crate) fn inspect_device(
         )
     };
     let props = props2.properties;
+    let storage_extended_formats = features2.features.shader_storage_image_extended_formats == vk::TRUE;
     let synchronization2 = features13.synchronization2 == vk::TRUE;
     let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let driver = format!(
@@ -369,9 +374,16 @@ pub(crate) fn inspect_device(
             vendor_id: props.vendor_id,
             device_id: props.device_id,
             pipeline_cache_uuid: props.pipeline_cache_uuid,
+            storage_extended_formats,
         },
         problems,
     }
+}
+
+/// The core features the renderer enables where the device has them (each one's user falls
+/// back without it): storage images of the extended formats.
+pub(crate) fn optional_features(info: &DeviceInfo) -> vk::PhysicalDeviceFeatures {
+    vk::PhysicalDeviceFeatures::default().shader_storage_image_extended_formats(info.storage_extended_formats)
 }
 
 fn matches_selector(info: &DeviceInfo, selector: &str) -> bool {
@@ -695,8 +707,10 @@ impl GpuContext {
             [vk::DeviceQueueCreateInfo::default().queue_family_index(info.queue_family).queue_priorities(&priorities)];
         let mut features13 = vk::PhysicalDeviceVulkan13Features::default().synchronization2(true);
         let mut features12 = vk::PhysicalDeviceVulkan12Features::default();
+        let features = optional_features(&info);
         let create_info = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_infos)
+            .enabled_features(&features)
             .push_next(&mut features13)
             .push_next(&mut features12);
         // SAFETY: physical belongs to this instance; the create info is valid and live.
@@ -741,8 +755,10 @@ impl GpuContext {
     ///
     /// There is no validation report: the host's debug messenger, if any, gets the messages.
     pub fn adopt(host: HostVulkan, options: &ContextOptions) -> Result<std::sync::Arc<Self>> {
-        let Candidate { info, mut problems, .. } =
+        let Candidate { mut info, mut problems, .. } =
             inspect_device(&host.instance, 0, host.physical_device, Some(host.queue_family_index));
+        // What the host enabled is not known: only what every device has is used.
+        info.storage_extended_formats = false;
         if host.api_version < vk::API_VERSION_1_3 {
             problems.push(format!("the instance was created for Vulkan {} < 1.3", version_string(host.api_version)));
         }
@@ -973,6 +989,7 @@ mod tests {
                 vendor_id: 0,
                 device_id: 0,
                 pipeline_cache_uuid: [0; 16],
+                storage_extended_formats: false,
             },
             problems,
         }

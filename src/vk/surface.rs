@@ -78,9 +78,11 @@ impl PresentDevice {
             [vk::DeviceQueueCreateInfo::default().queue_family_index(info.queue_family).queue_priorities(&priorities)];
         let device_extensions = [khr::swapchain::NAME.as_ptr()];
         let mut features13 = vk::PhysicalDeviceVulkan13Features::default().synchronization2(true);
+        let features = crate::vk::context::optional_features(&info);
         let create_info = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_infos)
             .enabled_extension_names(&device_extensions)
+            .enabled_features(&features)
             .push_next(&mut features13);
         // SAFETY: physical belongs to this instance and has the extension and the feature
         // (checked by `present_candidates`); the create info is live.

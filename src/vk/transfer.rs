@@ -116,7 +116,29 @@ pub fn create_sampled_image(
     bytes: &[u8],
     what: &str,
 ) -> Result<(Image, TransferPath)> {
-    create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, None)
+    create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, None, ImageRead::Sampled)
+}
+
+/// How shaders read an uploaded image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageRead {
+    /// Through a sampler: SAMPLED usage, left in SHADER_READ_ONLY_OPTIMAL.
+    Sampled,
+    /// As a storage image (`imageLoad`): STORAGE usage, left in GENERAL.
+    Storage,
+}
+
+/// [`create_sampled_image`] for an image shaders read with `imageLoad` (see [`ImageRead::Storage`]).
+pub fn create_storage_read_image(
+    ctx: &Arc<GpuContext>,
+    (image_type, format, extent): (vk::ImageType, vk::Format, vk::Extent3D),
+    bytes: &[u8],
+    what: &str,
+) -> Result<Image> {
+    let features = vk::FormatFeatureFlags::STORAGE_IMAGE;
+    let (image, _) =
+        create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, None, ImageRead::Storage)?;
+    Ok(image)
 }
 
 /// [`create_sampled_image`]: `path` forces a transfer path, else the context's choice for the format.
@@ -127,16 +149,23 @@ fn create_sampled_image_on(
     bytes: &[u8],
     what: &str,
     path: Option<TransferPath>,
+    read: ImageRead,
 ) -> Result<(Image, TransferPath)> {
     let expected = extent.width as usize * extent.height as usize * extent.depth as usize * texel_size(format)?;
     if bytes.len() != expected {
         return Err(Error::InvalidVolume(format!("{what}: {} bytes given, {expected} expected", bytes.len())));
     }
+    let (read_usage, final_layout, read_access) = match read {
+        ImageRead::Sampled => {
+            (vk::ImageUsageFlags::SAMPLED, vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL, Access::COMPUTE_SAMPLED_READ)
+        }
+        ImageRead::Storage => (vk::ImageUsageFlags::STORAGE, vk::ImageLayout::GENERAL, Access::COMPUTE_STORAGE_READ),
+    };
     let base = ImageDesc {
         image_type,
         format,
         extent,
-        usage: vk::ImageUsageFlags::SAMPLED,
+        usage: read_usage,
         tiling: vk::ImageTiling::OPTIMAL,
         location: MemoryLocation::Device,
     };
@@ -165,9 +194,9 @@ fn create_sampled_image_on(
                         "upload: host-written linear image to sampled",
                         image.handle(),
                         vk::ImageLayout::PREINITIALIZED,
-                        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                        final_layout,
                         Access::HOST_WRITE,
-                        Access::COMPUTE_SAMPLED_READ,
+                        read_access,
                     );
                     Ok(())
                 },
@@ -177,9 +206,7 @@ fn create_sampled_image_on(
         TransferPath::Staged => {
             // TRANSFER_SRC too, so the upload can be verified by reading it back.
             let desc = ImageDesc {
-                usage: vk::ImageUsageFlags::SAMPLED
-                    | vk::ImageUsageFlags::TRANSFER_DST
-                    | vk::ImageUsageFlags::TRANSFER_SRC,
+                usage: read_usage | vk::ImageUsageFlags::TRANSFER_DST | vk::ImageUsageFlags::TRANSFER_SRC,
                 ..base
             };
             let image = Image::new(ctx, desc, what)?;
@@ -209,9 +236,9 @@ fn create_sampled_image_on(
                         "upload: copied image to sampled",
                         image.handle(),
                         vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                        final_layout,
                         Access::TRANSFER_WRITE,
-                        Access::COMPUTE_SAMPLED_READ,
+                        read_access,
                     );
                     Ok(())
                 },

@@ -146,9 +146,10 @@ impl SliceVariant {
             _ => "",
         };
         let name = format!(
-            "{stem}{interface}{}{}.comp",
+            "{stem}{interface}{}{}{}.comp",
             if self.plan.bricked() { "_bricked" } else { "" },
-            if self.skipping_binding() { "_skipping" } else { "" }
+            if self.skipping_binding() { "_skipping" } else { "" },
+            self.plan.storage_volume.map_or("", |s| s.build_suffix())
         );
         // build.rs builds every combination (the variant lines of the slice shaders; a unit test
         // checks).
@@ -209,7 +210,7 @@ impl SliceVariant {
 
     /// The descriptor bindings of the variant's build.
     pub fn bindings(&self) -> Vec<(u32, BindingKind)> {
-        let mut b = shared_bindings(self.table_binding(), self.plan.bricked());
+        let mut b = shared_bindings(self.table_binding(), self.plan.bricked(), self.plan.storage_volume.is_some());
         b.push((binding::ACCUMULATOR, BindingKind::StorageImage));
         if self.compensation_image() {
             b.push((binding::ACCUMULATOR_DEPTH, BindingKind::StorageImage));
