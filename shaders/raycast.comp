@@ -211,10 +211,75 @@ void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 ori
     }
 }
 
+// Emission-absorption without a table, software-pipelined: the volume fetch of segment i + 2
+// and the transfer-function lookup of segment i + 1 are issued before segment i is composited.
+// The loop is bound by the latency of those loads (gathers, lane by lane, and on lavapipe a
+// call for the lookup), which in program order would wait on each other and on the compositing;
+// one or two segments ahead, they overlap it. Every segment gets the same values, classified and
+// composited in the same order, as march_segment: the image is the same to the bit.
+struct Pipeline {
+    vec4 tf;       // segment i, classified
+    float len;     // and its length
+    vec3 p_next;   // segment i + 1: midpoint, length and value
+    float len_next;
+    float value_next;
+};
+
+// The midpoint and length of segment i, as march_segment computes them.
+void segment_point(uint i, uint segments, vec3 origin, vec3 direction, float t_enter, float t_exit, float step,
+                   float jitter, out vec3 p, out float len) {
+    float a, b;
+    segment_bounds(i, segments, t_enter, t_exit, step, jitter, a, b);
+    len = max(b - a, 0.0);
+    p = origin + segment_midpoint(a, b) * direction;
+}
+
+// Composites segment i from the pipeline and moves it on by one. `end` bounds the look-ahead: a
+// segment past the run (a streamed chunk's successor may not be resident) is never fetched.
+void pipelined_segment(inout RayState ray, inout Pipeline pipe, uint i, uint end, uint segments, vec3 origin,
+                       vec3 direction, float t_enter, float t_exit, float step, float jitter) {
+    vec3 p_ahead;
+    float len_ahead;
+    segment_point(min(i + 2u, end - 1u), segments, origin, direction, t_enter, t_exit, step, jitter, p_ahead, len_ahead);
+    float value_ahead = sample_volume(p_ahead);
+    vec4 tf_next = classified_sample(pipe.p_next, pipe.value_next, direction);
+    ray.samples += pipe.len > 0.0 ? 1u : 0u;
+    accumulate_segment(ray.acc, pipe.tf.rgb, segment_optical_depth(pipe.tf.a, pipe.len));
+    ray.done = early_termination_on() && ray.acc.transmittance < params.box_max.w;
+    pipe = Pipeline(tf_next, pipe.len_next, p_ahead, len_ahead, value_ahead);
+}
+
+void march_run_pipelined(inout RayState ray, inout uint i, uint end, uint segments, vec3 origin, vec3 direction,
+                         float t_enter, float t_exit, float step, float jitter) {
+    if (i >= end) return;
+    Pipeline pipe;
+    vec3 p;
+    segment_point(i, segments, origin, direction, t_enter, t_exit, step, jitter, p, pipe.len);
+    pipe.tf = classified_sample(p, sample_volume(p), direction);
+    segment_point(min(i + 1u, end - 1u), segments, origin, direction, t_enter, t_exit, step, jitter, pipe.p_next,
+                  pipe.len_next);
+    pipe.value_next = sample_volume(pipe.p_next);
+    for (; i < end && !ray.done; i += RAY_UNROLL) {
+        [[unroll]] for (uint k = 0u; k < RAY_UNROLL; ++k) {
+            if (k == 0u || (i + k < end && !ray.done)) {
+                pipelined_segment(ray, pipe, i + k, end, segments, origin, direction, t_enter, t_exit, step, jitter);
+            }
+        }
+    }
+}
+
 // Segments [i, end) in one loop; RAY_UNROLL per iteration where rays are long (segments past
 // the ray's last have zero length and add nothing).
 void march_run(inout RayState ray, int mode, inout uint i, uint end, uint segments, vec3 origin, vec3 direction,
                float t_enter, float t_exit, float step, float jitter) {
+    bool table = false;
+#ifdef PREINTEGRATED
+    table = preintegration_on();
+#endif
+    if (mode == MODE_EMISSION_ABSORPTION && !table) {
+        march_run_pipelined(ray, i, end, segments, origin, direction, t_enter, t_exit, step, jitter);
+        return;
+    }
     for (; i < end && !ray.done; i += RAY_UNROLL) {
         [[unroll]] for (uint k = 0u; k < RAY_UNROLL; ++k) {
             // The run ends exactly at `end` (the last segment skipping keeps, or a streamed
