@@ -167,28 +167,24 @@ void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 ori
     vec3 p = origin + tm * direction;
     ray.samples += counts ? 1u : 0u;
     if (mode == MODE_EMISSION_ABSORPTION) {
+        // Only with the pre-integration table: march_run sends emission-absorption without one
+        // to march_run_pipelined.
 #ifdef PREINTEGRATED
-        if (preintegration_on()) {
-            float back_value = sample_volume(origin + b * direction);
-            if (abs(len - step) <= 1.0e-4 * step) {
-                // A full step: the table holds its exact contribution for a scalar linear
-                // between front and back.
-                vec4 seg = preintegrated_classified(preintegrated_segment(ray.front_value, back_value), p, direction);
-                accumulate_precomputed(ray.acc, seg.rgb, seg.a);
-            } else {
-                // Partial first or last segment (or one of zero length): the midpoint rule,
-                // exact on slabs.
-                vec4 tf = classified_sample(p, sample_volume(p), direction);
-                accumulate_segment(ray.acc, tf.rgb, segment_optical_depth(tf.a, len));
-            }
-            ray.front_value = back_value;
-        } else
-#endif
-        {
+        float back_value = sample_volume(origin + b * direction);
+        if (abs(len - step) <= 1.0e-4 * step) {
+            // A full step: the table holds its exact contribution for a scalar linear between
+            // front and back.
+            vec4 seg = preintegrated_classified(preintegrated_segment(ray.front_value, back_value), p, direction);
+            accumulate_precomputed(ray.acc, seg.rgb, seg.a);
+        } else {
+            // Partial first or last segment (or one of zero length): the midpoint rule, exact
+            // on slabs.
             vec4 tf = classified_sample(p, sample_volume(p), direction);
             accumulate_segment(ray.acc, tf.rgb, segment_optical_depth(tf.a, len));
         }
+        ray.front_value = back_value;
         ray.done = early_termination_on() && ray.acc.transmittance < params.box_max.w;
+#endif
     } else if (mode == MODE_ADDITIVE) {
         vec4 tf = classified_sample(p, sample_volume(p), direction);
         ray.acc.color += tf.rgb * (tf.a * len);
