@@ -76,8 +76,10 @@ fn main() {
                 let mut words = rest.split_whitespace();
                 if let (Some(suffixes), Some(defines)) = (words.next(), words.next()) {
                     let required = words.next();
-                    // `A|B SUFFIX_A|SUFFIX_B`: alternatives, each build also once with each.
-                    let alternatives: Vec<(&str, &str)> = suffixes.split('|').zip(defines.split('|')).collect();
+                    let (suffixes, defines): (Vec<&str>, Vec<&str>) =
+                        (suffixes.split('|').collect(), defines.split('|').collect());
+                    assert_eq!(suffixes.len(), defines.len(), "{name}: `{}`: one define per suffix", line.trim());
+                    let alternatives = suffixes.into_iter().zip(defines);
                     let mut added: Vec<(String, Option<String>)> = Vec::new();
                     for (suffix, define) in alternatives {
                         added.extend(
