@@ -47,7 +47,7 @@ pub enum RenderPath {
 
 impl RenderPath {
     /// Slice compositing with the default settings (object-aligned, one slice per voxel,
-    /// K = 64, front to back, RGBA32F).
+    /// K = [`SliceSettings::DEFAULT_SLICES_PER_DISPATCH`], front to back, RGBA32F).
     pub fn slices() -> Self {
         RenderPath::Slices(SliceSettings::default())
     }

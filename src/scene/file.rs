@@ -25,7 +25,7 @@
 //! geometry = "object"          # or "view" (spacing = [render] step)
 //! slices_per_voxel = 1
 //! order = "front-to-back"
-//! slices_per_dispatch = 64     # or "all"
+//! slices_per_dispatch = 1024   # or "all"
 //! accumulator = "rgba32f"
 //! ```
 

@@ -166,6 +166,14 @@ impl SliceSettings {
     /// `slices_per_dispatch` for a single dispatch over all slices.
     pub const WHOLE_VOLUME: u32 = u32::MAX;
 
+    /// The default K. Every dispatch re-runs each pixel's set-up (its ray, the box, its slab
+    /// range) and moves its state through the accumulator images, and on lavapipe ends in a wait
+    /// for the slower of its two threads. On the shared peer volumes at 512², K = 1024 took
+    /// 0.65–0.85 of the time of K = 64 (the earlier default) at 1 and 4 slices per voxel, K = 256
+    /// 0.72–0.90, one dispatch for everything about the same as 1024 (docs/performance.md). The
+    /// image does not depend on K.
+    pub const DEFAULT_SLICES_PER_DISPATCH: u32 = 1024;
+
     /// Checks the fields.
     pub fn validate(&self) -> Result<()> {
         if self.slices_per_dispatch == 0 {
@@ -183,13 +191,13 @@ impl SliceSettings {
 }
 
 impl Default for SliceSettings {
-    /// Object-aligned at the voxel-centre planes, front to back, 64 slices per dispatch (on
-    /// lavapipe within ~10 % of a single dispatch, see LAVAPIPE.md), RGBA32F.
+    /// Object-aligned at the voxel-centre planes, front to back, [`Self::DEFAULT_SLICES_PER_DISPATCH`]
+    /// slices per dispatch, RGBA32F.
     fn default() -> Self {
         Self {
             geometry: SliceGeometry::ObjectAligned { slices_per_voxel: 1 },
             order: SliceOrder::FrontToBack,
-            slices_per_dispatch: 64,
+            slices_per_dispatch: Self::DEFAULT_SLICES_PER_DISPATCH,
             accumulator: AccumulatorFormat::Rgba32F,
         }
     }
