@@ -5,8 +5,9 @@ For each shared volume: writes vkdvr scenes with VTK's camera, transfer function
 distance; renders a fine reference with vkdvr (manual trilinear, 1/16 of the smallest spacing,
 no early termination, cropped to the voxel-centre box VTK integrates over); then R rounds, each
 one `vkdvr compare` (ray caster and slice compositor, interleaved inside, GPU timestamps), one
-more for the slices at the fewest slices per voxel (2, 4, 8, 16) whose error is no worse than
-the ray caster's, and
+more for the slices at the fewest slices per voxel (2, 3, 4, 6, 8, 12, 16) whose error is no
+worse than the ray caster's (both with early termination off: its own error floor would decide
+otherwise), and
 warm renders by vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL,
 here on llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
 per round (one round = every renderer back to back), reported as median and min-max.
@@ -247,18 +248,35 @@ def main():
             "raycast": rmse(read_image(cropped["raycast"]["output"]), reference),
             "slice": rmse(read_image(cropped["slice"]["output"]), reference),
         }
-        # Slices per voxel for the ray caster's error: the fewest of 2, 4, 8, 16 whose image is
-        # no worse (or 16).
+        # Slices per voxel for the ray caster's error. Early termination (1/510 by default, in
+        # both paths) leaves an error floor of its own, about 4e-4 on lung1_ct: there the ray
+        # caster's default image sits on it and no slice count reaches it exactly (16 per voxel
+        # was picked as the fallback where 3 match). So the count is matched on the
+        # discretization error, both paths with early termination off: the fewest r whose slices
+        # are no worse than the ray caster (or 16). Both errors with the defaults are reported.
+        no_termination = crop + "early_termination = 0.0\n"
+        exact_scene = os.path.join(a.out, f"{name}-cropped-no-termination.toml")
+        write_scene(exact_scene, header, tf, dims, spacing, eye, up, step, no_termination)
+        exact_ray = os.path.join(a.out, f"{name}-raycast-no-termination.exr")
+        run_json(vk + ["render", exact_scene, "-o", exact_ray])
+        errors["raycast_no_termination"] = rmse(read_image(exact_ray), reference)
         matched = 16
-        for r in (2, 4, 8, 16):
-            probe = os.path.join(a.out, f"{name}-slices{r}.toml")
-            write_scene(probe, header, tf, dims, spacing, eye, up, step, crop + f"\n[slice]\nslices_per_voxel = {r}\n")
-            out = os.path.join(a.out, f"{name}-slices{r}.exr")
+        for r in (2, 3, 4, 6, 8, 12, 16):
+            probe = os.path.join(a.out, f"{name}-slices{r}-no-termination.toml")
+            write_scene(probe, header, tf, dims, spacing, eye, up, step,
+                        no_termination + f"\n[slice]\nslices_per_voxel = {r}\n")
+            out = os.path.join(a.out, f"{name}-slices{r}-no-termination.exr")
             run_json(vk + ["render", probe, "--path", "slice", "-o", out])
-            errors[f"slice_{r}"] = rmse(read_image(out), reference)
-            if errors[f"slice_{r}"] <= errors["raycast"]:
+            errors[f"slice_{r}_no_termination"] = rmse(read_image(out), reference)
+            if errors[f"slice_{r}_no_termination"] <= errors["raycast_no_termination"]:
                 matched = r
                 break
+        errors["slice_matched_no_termination"] = errors[f"slice_{matched}_no_termination"]
+        probe = os.path.join(a.out, f"{name}-slices{matched}.toml")
+        write_scene(probe, header, tf, dims, spacing, eye, up, step, crop + f"\n[slice]\nslices_per_voxel = {matched}\n")
+        out = os.path.join(a.out, f"{name}-slices{matched}.exr")
+        run_json(vk + ["render", probe, "--path", "slice", "-o", out])
+        errors[f"slice_{matched}"] = rmse(read_image(out), reference)
         errors["slice_matched"] = errors[f"slice_{matched}"]
         paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
         write_scene(paths["matched"], header, tf, dims, spacing, eye, up, step,
@@ -296,6 +314,7 @@ def main():
             "name": name, "dims": dims, "type": dtype, "spacing": spacing, "sample_distance": sample_distance,
             "times_ms": times, "samples": samples, "rmse": errors, "ratios": ratios,
             "reference_samples": ref["samples"], "device": c["device"], "matched_slices_per_voxel": matched,
+            "slices_per_dispatch": c["slice"]["slice"]["slices_per_dispatch"],
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -311,8 +330,8 @@ def markdown(report):
         "|---|---|---|---|---|---|",
     ]
     for case in report["cases"]:
-        names = {"raycast": "vkdvr ray caster", "slice": "vkdvr slices (1/voxel, K=64)",
-                 "slice_matched": f"vkdvr slices ({case['matched_slices_per_voxel']}/voxel: the ray caster's RMSE)",
+        names = {"raycast": "vkdvr ray caster", "slice": f"vkdvr slices (1/voxel, K={case['slices_per_dispatch']})",
+                 "slice_matched": f"vkdvr slices ({case['matched_slices_per_voxel']}/voxel: the ray caster's error)",
                  "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
             t = case["times_ms"][key]
@@ -329,6 +348,15 @@ def markdown(report):
             r = case["ratios"][key]
             cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
         lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
+    lines += ["", "Slices per voxel are matched on the discretization error: RMSE against the fine reference with "
+              "early termination off in both paths (the defaults' RMSE above includes termination's own error).", "",
+              "| volume | slices per voxel | ray caster, no termination | slices, no termination | "
+              "slices at 2/voxel, no termination |", "|---|---|---|---|---|"]
+    for case in report["cases"]:
+        e = case["rmse"]
+        one = e["slice_2_no_termination"]
+        lines.append(f"| {case['name']} | {case['matched_slices_per_voxel']} | {e['raycast_no_termination']:.5f} | "
+                     f"{e['slice_matched_no_termination']:.5f} | {one:.5f} |")
     return "\n".join(lines)
 
 
