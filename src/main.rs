@@ -746,7 +746,7 @@ impl SliceSummary {
             geometry: geometry_name(settings.geometry),
             slices_per_voxel: match settings.geometry {
                 SliceGeometry::ObjectAligned { slices_per_voxel } => Some(slices_per_voxel),
-                SliceGeometry::ViewAligned => None,
+                SliceGeometry::ObjectAlignedAtStep | SliceGeometry::ViewAligned => None,
             },
             order: order_name(settings.order),
             slices_per_dispatch: if k == SliceSettings::WHOLE_VOLUME { "all".into() } else { k.into() },

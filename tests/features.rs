@@ -51,6 +51,7 @@ fn describe(path: &RenderPath) -> String {
         RenderPath::Slices(s) => {
             let geometry = match s.geometry {
                 SliceGeometry::ObjectAligned { slices_per_voxel } => format!("object-aligned r={slices_per_voxel}"),
+                SliceGeometry::ObjectAlignedAtStep => "object-aligned at the step".into(),
                 SliceGeometry::ViewAligned => "view-aligned".into(),
             };
             format!("slices {geometry} {:?} K={} {:?}", s.order, s.slices_per_dispatch, s.accumulator)
@@ -1100,6 +1101,7 @@ fn empty_space_skipping_changes_nothing_but_the_work_done() {
         slices(object_aligned(1), FRONT_TO_BACK, 8),
         slices(VIEW_ALIGNED, FRONT_TO_BACK, 8),
         slices(object_aligned(2), BACK_TO_FRONT, 8),
+        slices(SliceGeometry::ObjectAlignedAtStep, FRONT_TO_BACK, 8),
     ];
     for settings in &variants {
         for path in &paths {

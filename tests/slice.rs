@@ -124,6 +124,7 @@ fn constant_slab_matches_closed_form_at_every_angle() {
     let geometries = [
         SliceGeometry::ObjectAligned { slices_per_voxel: 1 },
         SliceGeometry::ObjectAligned { slices_per_voxel: 2 },
+        SliceGeometry::ObjectAlignedAtStep,
         SliceGeometry::ViewAligned,
     ];
     let mut worst = 0.0f64;

@@ -22,7 +22,8 @@
 //! step = 0.5
 //!
 //! [slice]                      # the slice path's settings (`vkdvr render --path slice`)
-//! geometry = "object"          # or "view" (spacing = [render] step)
+//! geometry = "object"          # or "object-step" (the object axis, one slab per [render] step
+//!                              # along the view), "view" (spacing = [render] step)
 //! slices_per_voxel = 1
 //! order = "front-to-back"
 //! slices_per_dispatch = 1024   # or "all"
@@ -754,13 +755,19 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
 fn build_slice(section: &SliceSection) -> std::result::Result<SliceSettings, String> {
     let geometry = match (section.geometry.as_deref(), section.slices_per_voxel) {
         (None | Some("object"), r) => SliceGeometry::ObjectAligned { slices_per_voxel: r.unwrap_or(1) },
+        (Some("object-step"), None) => SliceGeometry::ObjectAlignedAtStep,
         (Some("view"), None) => SliceGeometry::ViewAligned,
+        (Some("object-step"), Some(_)) => {
+            return Err(
+                "`slices_per_voxel` is for geometry = \"object\"; \"object-step\" slabs follow [render] step".into()
+            )
+        }
         (Some("view"), Some(_)) => {
             return Err(
                 "`slices_per_voxel` is for geometry = \"object\"; view-aligned slices are [render] step apart".into()
             )
         }
-        (Some(other), _) => return Err(format!("geometry `{other}`: use \"object\" or \"view\"")),
+        (Some(other), _) => return Err(format!("geometry `{other}`: use \"object\", \"object-step\" or \"view\"")),
     };
     let mut s = SliceSettings { geometry, ..SliceSettings::default() };
     if let Some(order) = section.order.as_deref() {
@@ -857,11 +864,14 @@ mod tests {
         assert_eq!(s.order, SliceOrder::BackToFront);
         assert_eq!(s.slices_per_dispatch, SliceSettings::WHOLE_VOLUME);
         assert_eq!(s.accumulator, AccumulatorFormat::Rgba16F);
+        let o = parse(&format!("{base}[slice]\ngeometry = \"object-step\"\n")).unwrap().slice;
+        assert_eq!(o.geometry, SliceGeometry::ObjectAlignedAtStep);
         let v = parse(&format!("{base}[slice]\ngeometry = \"view\"\nslices_per_dispatch = 8\n")).unwrap().slice;
         assert_eq!((v.geometry, v.slices_per_dispatch), (SliceGeometry::ViewAligned, 8));
         let bad = [
             ("geometry = \"diagonal\"", "geometry `diagonal`"),
             ("geometry = \"view\"\nslices_per_voxel = 2", "`slices_per_voxel` is for"),
+            ("geometry = \"object-step\"\nslices_per_voxel = 2", "`slices_per_voxel` is for"),
             ("slices_per_voxel = 0", "slices per voxel 0"),
             ("slices_per_voxel = 5000", "slices per voxel 5000"),
             ("slices_per_dispatch = 0", "slices_per_dispatch 0"),

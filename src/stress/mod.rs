@@ -111,6 +111,7 @@ impl RenderPath {
             RenderPath::Slice(s) => {
                 let geometry = match s.geometry {
                     SliceGeometry::ObjectAligned { slices_per_voxel } => format!("object r={slices_per_voxel}"),
+                    SliceGeometry::ObjectAlignedAtStep => "object at step".into(),
                     SliceGeometry::ViewAligned => "view".into(),
                 };
                 let order = match s.order {

@@ -88,6 +88,7 @@ pub fn order_name(order: SliceOrder) -> &'static str {
 pub fn geometry_name(geometry: SliceGeometry) -> &'static str {
     match geometry {
         SliceGeometry::ObjectAligned { .. } => "object-aligned",
+        SliceGeometry::ObjectAlignedAtStep => "object-aligned-step",
         SliceGeometry::ViewAligned => "view-aligned",
     }
 }
@@ -109,7 +110,7 @@ impl MethodParameters for RenderPath {
                 slice_geometry: Some(geometry_name(s.geometry).into()),
                 slices_per_voxel: match s.geometry {
                     SliceGeometry::ObjectAligned { slices_per_voxel } => Some(slices_per_voxel as f64),
-                    SliceGeometry::ViewAligned => None,
+                    SliceGeometry::ObjectAlignedAtStep | SliceGeometry::ViewAligned => None,
                 },
                 slices_per_dispatch: Some(s.slices_per_dispatch),
                 accumulator: Some(accumulator_name(s.accumulator).into()),

@@ -15,6 +15,8 @@
 //!   thickness `spacing / r`; the slab boundaries include the box faces, so an unclipped slab's
 //!   centre plane is a voxel-centre plane for `r = 1` (and for every odd `r`), and intermediate
 //!   planes are reconstructed by trilinear filtering.
+//! - [`SliceGeometry::ObjectAlignedAtStep`]: the same normal, the thickness `step · |cos θ|` for
+//!   the angle θ between forward and the axis, so the forward ray crosses one slab per ray step.
 //! - [`SliceGeometry::ViewAligned`]: the normal is the camera's forward axis (for perspective,
 //!   planes of constant depth along forward), the thickness is [`crate::scene::RenderSettings::step`], and the
 //!   first plane passes through the nearest visible point of the box.
@@ -101,6 +103,14 @@ pub enum SliceGeometry {
         /// Slices per voxel along the slicing axis, `1 ..=` [`MAX_SLICES_PER_VOXEL`].
         slices_per_voxel: u32,
     },
+    /// Planes perpendicular to the same volume axis as [`SliceGeometry::ObjectAligned`], spaced so
+    /// that the camera's forward ray crosses one slab per [`crate::scene::RenderSettings::step`]:
+    /// thickness `step · |forward · axis|`. The segments along the rays then have the ray caster's
+    /// length (exactly on the forward ray, within the field of view's spread elsewhere), whatever
+    /// the view's angle to the axis and the voxels' spacing along it; whole slices per voxel give
+    /// segments `1 / |cos θ|` times the layer's thickness, so anisotropic or oblique cases need
+    /// more of them for the same error.
+    ObjectAlignedAtStep,
     /// Planes perpendicular to the camera's forward axis, [`crate::scene::RenderSettings::step`] apart.
     ViewAligned,
 }

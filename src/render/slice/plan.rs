@@ -155,15 +155,34 @@ pub fn plan_slices(
     };
     let diagonal = (box_max - box_min).length();
     let (axis, normal, thickness, origin, slices) = match slicing.geometry {
-        SliceGeometry::ObjectAligned { slices_per_voxel } => {
+        SliceGeometry::ObjectAligned { .. } | SliceGeometry::ObjectAlignedAtStep => {
             let axis = slice_axis(frame.forward);
-            let layers = volume.dims()[axis] as u64 * slices_per_voxel as u64;
+            let extent = box_max[axis] - box_min[axis];
+            let (h, layers) = match slicing.geometry {
+                SliceGeometry::ObjectAligned { slices_per_voxel } => (
+                    volume.spacing()[axis] / slices_per_voxel as f64,
+                    volume.dims()[axis] as u64 * slices_per_voxel as u64,
+                ),
+                _ => {
+                    // |forward[axis]| >= 1/sqrt(3): the axis is forward's largest component.
+                    let h = settings.world_step(volume) * frame.forward[axis].abs();
+                    if !(h.is_finite() && h > 0.0) {
+                        return Err(Error::InvalidSettings(format!("slice spacing {h} must be positive")));
+                    }
+                    let layers = (extent / h).ceil();
+                    if layers > MAX_SLICES as f64 {
+                        return Err(Error::InvalidSettings(format!(
+                            "{layers} object-aligned slices of {h} along axis {axis}; at most {MAX_SLICES} are supported"
+                        )));
+                    }
+                    (h, layers as u64)
+                }
+            };
             if layers > MAX_SLICES {
                 return Err(Error::InvalidSettings(format!(
                     "{layers} object-aligned slices along axis {axis}; at most {MAX_SLICES} are supported"
                 )));
             }
-            let h = volume.spacing()[axis] / slices_per_voxel as f64;
             let u = |p: DVec3| (p[axis] - box_min[axis]) / h;
             let u_lo = whole.iter().map(|&p| u(p)).fold(f64::INFINITY, f64::min);
             let u_hi = whole.iter().map(|&p| u(p)).fold(f64::NEG_INFINITY, f64::max);
@@ -254,6 +273,28 @@ mod tests {
         assert_eq!(slice_axis(DVec3::new(0.0, -1.0, 1.0 + 1e-12).normalize()), 1);
         assert_eq!(slice_axis(DVec3::ONE.normalize()), 0);
         assert_eq!(slice_axis(DVec3::new(0.5, 0.5 + 1e-6, 0.0)), 1);
+    }
+
+    #[test]
+    fn object_step_slabs_follow_the_ray_step_along_forward() {
+        // Anisotropic voxels (z is 8x thicker) and an oblique view: whole slices per voxel would
+        // make each slab's segment 1/|cos| times the layer, far from the ray caster's step.
+        let volume = builtin::constant([16, 12, 6], [0.25, 0.25, 2.0], 1.0).unwrap();
+        let eye = DVec3::new(1.0, -2.0, 9.0);
+        let camera = ortho(eye);
+        let forward = -eye.normalize();
+        let settings = RenderSettings::default();
+        let step = settings.world_step(&volume);
+        let slicing = SliceSettings { geometry: SliceGeometry::ObjectAlignedAtStep, ..SliceSettings::default() };
+        let plan = plan_slices(&volume, &camera, &settings, &slicing, 40, 40, None).unwrap();
+        let object = SliceSettings { geometry: SliceGeometry::ObjectAligned { slices_per_voxel: 1 }, ..slicing };
+        assert_eq!(plan.axis, plan_slices(&volume, &camera, &settings, &object, 40, 40, None).unwrap().axis);
+        assert_eq!(plan.axis, Some(2));
+        assert!((plan.thickness - step * forward.z.abs()).abs() < 1e-12, "{}", plan.thickness);
+        // The forward ray's segment is one ray step; the slabs cover the whole 12-unit box.
+        assert!((plan.segment_length - step).abs() < 1e-12, "{} against {step}", plan.segment_length);
+        assert_eq!(plan.slices as f64, (12.0 / plan.thickness).ceil());
+        assert!((plan.plane_origin.z + 6.0).abs() < 1e-12);
     }
 
     #[test]
