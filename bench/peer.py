@@ -278,6 +278,17 @@ def main():
         run_json(vk + ["render", probe, "--path", "slice", "-o", out])
         errors[f"slice_{matched}"] = rmse(read_image(out), reference)
         errors["slice_matched"] = errors[f"slice_{matched}"]
+        # Object-aligned slabs that follow the ray caster's step (geometry = "object-step"): the
+        # forward ray crosses one per step, whatever its angle to the axis or the spacing.
+        at_step = '\n[slice]\ngeometry = "object-step"\n'
+        for kind, extra in (("slice_step", crop), ("slice_step_no_termination", no_termination)):
+            probe = os.path.join(a.out, f"{name}-{kind}.toml")
+            write_scene(probe, header, tf, dims, spacing, eye, up, step, extra + at_step)
+            out = os.path.join(a.out, f"{name}-{kind}.exr")
+            run_json(vk + ["render", probe, "--path", "slice", "-o", out])
+            errors[kind] = rmse(read_image(out), reference)
+        paths["step"] = os.path.join(a.out, f"{name}-step.toml")
+        write_scene(paths["step"], header, tf, dims, spacing, eye, up, step, at_step)
         paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
         write_scene(paths["matched"], header, tf, dims, spacing, eye, up, step,
                     f"\n[slice]\nslices_per_voxel = {matched}\n")
@@ -288,7 +299,8 @@ def main():
             png = os.path.join(a.out, f"{name}-vtk-{kind}.png")
             peer.save(png)
             errors[f"vtk_{kind}"] = rmse(read_image(png), reference)
-        times = {k: [] for k in ("raycast", "slice", "slice_matched", "vtk_cpu", "vtk_gpu")}
+        times = {k: [] for k in ("raycast", "slice", "slice_matched", "slice_step", "raycast_step_pair", "vtk_cpu",
+                                 "vtk_gpu")}
         samples = {}
         for r in range(a.rounds):
             print(f"{name}: round {r + 1}/{a.rounds}", file=sys.stderr)
@@ -297,8 +309,11 @@ def main():
             times["slice"].append(c["slice"]["gpu_ms_median"])
             m = run_json(vk + ["compare", paths["matched"], "--runs", str(a.runs), "--warmup", "1"])
             times["slice_matched"].append(m["slice"]["gpu_ms_median"])
+            st = run_json(vk + ["compare", paths["step"], "--runs", str(a.runs), "--warmup", "1"])
+            times["slice_step"].append(st["slice"]["gpu_ms_median"])
+            times["raycast_step_pair"].append(st["raycast"]["gpu_ms_median"])
             samples = {"raycast": c["raycast"]["samples"], "slice": c["slice"]["samples"],
-                       "slice_matched": m["slice"]["samples"]}
+                       "slice_matched": m["slice"]["samples"], "slice_step": st["slice"]["samples"]}
             for kind, peer in peers.items():
                 times[f"vtk_{kind}"].append(statistics.median(peer.render_once() for _ in range(a.runs)))
         del peers
@@ -308,6 +323,8 @@ def main():
             "slice_over_raycast": ratio_summary([s / r for s, r in zip(times["slice"], times["raycast"])]),
             "matched_slice_over_raycast": ratio_summary(
                 [s / r for s, r in zip(times["slice_matched"], times["raycast"])]),
+            "step_slice_over_raycast": ratio_summary(
+                [s / r for s, r in zip(times["slice_step"], times["raycast_step_pair"])]),
             "vtk_cpu_over_slice": ratio_summary([v / s for v, s in zip(times["vtk_cpu"], times["slice"])]),
         }
         report["cases"].append({
@@ -332,6 +349,7 @@ def markdown(report):
     for case in report["cases"]:
         names = {"raycast": "vkdvr ray caster", "slice": f"vkdvr slices (1/voxel, K={case['slices_per_dispatch']})",
                  "slice_matched": f"vkdvr slices ({case['matched_slices_per_voxel']}/voxel: the ray caster's error)",
+                 "slice_step": "vkdvr slices (object-step: one slab per ray step)",
                  "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
             t = case["times_ms"][key]
@@ -340,23 +358,24 @@ def markdown(report):
             lines.append(f"| {case['name']} | {label} | {statistics.median(t):.0f} ({min(t):.0f}–{max(t):.0f}) | "
                          f"{case['rmse'][key]:.4f} | {f'{n / 1e6:.1f} M' if n else '–'} | {rate} |")
     lines += ["", "| volume | VTK CPU / ray caster | VTK GPU / ray caster | slices / ray caster | "
-              "slices at its RMSE / ray caster | VTK CPU / slices |", "|---|---|---|---|---|---|"]
+              "slices at its error (r/voxel) / ray caster | object-step slices / ray caster | VTK CPU / slices |",
+              "|---|---|---|---|---|---|---|"]
     for case in report["cases"]:
         cells = []
         for key in ("vtk_cpu_over_raycast", "vtk_gpu_over_raycast", "slice_over_raycast",
-                    "matched_slice_over_raycast", "vtk_cpu_over_slice"):
+                    "matched_slice_over_raycast", "step_slice_over_raycast", "vtk_cpu_over_slice"):
             r = case["ratios"][key]
             cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
         lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
     lines += ["", "Slices per voxel are matched on the discretization error: RMSE against the fine reference with "
               "early termination off in both paths (the defaults' RMSE above includes termination's own error).", "",
               "| volume | slices per voxel | ray caster, no termination | slices, no termination | "
-              "slices at 2/voxel, no termination |", "|---|---|---|---|---|"]
+              "slices at 2/voxel, no termination | object-step slices, no termination |", "|---|---|---|---|---|---|"]
     for case in report["cases"]:
         e = case["rmse"]
         one = e["slice_2_no_termination"]
         lines.append(f"| {case['name']} | {case['matched_slices_per_voxel']} | {e['raycast_no_termination']:.5f} | "
-                     f"{e['slice_matched_no_termination']:.5f} | {one:.5f} |")
+                     f"{e['slice_matched_no_termination']:.5f} | {one:.5f} | {e['slice_step_no_termination']:.5f} |")
     return "\n".join(lines)
 
 
