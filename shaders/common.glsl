@@ -171,6 +171,17 @@ float segment_midpoint(float a, float b) {
 
 // ---- Rays -------------------------------------------------------------------------------
 
+// The pixel of an invocation, relative to the dispatch's first. Both paths run 1D workgroups of
+// 64 invocations, dispatched as a grid of 8x8 tiles; the invocations cover their tile in Morton
+// order, so any 8 consecutive ones (a SIMD group on lavapipe) form a 4x2 block and any 32 (a
+// warp) an 8x4 block: neighbouring rays, similar lengths, empty space and termination.
+uvec2 tile_pixel() {
+    uint i = gl_LocalInvocationIndex;
+    uvec2 local = uvec2((i & 1u) | ((i >> 1u) & 2u) | ((i >> 2u) & 4u),
+                        ((i >> 1u) & 1u) | ((i >> 2u) & 2u) | ((i >> 3u) & 4u));
+    return gl_WorkGroupID.xy * uvec2(WORKGROUP_SIZE_X, WORKGROUP_SIZE_Y) + local;
+}
+
 // The ray through the centre of pixel `pixel`; the same formulas as Camera::ray on the host.
 void camera_ray(uvec2 pixel, out vec3 origin, out vec3 direction, out float t_min) {
     vec2 ndc = vec2(2.0 * (float(pixel.x) + 0.5) / float(params.image.x) - 1.0,

@@ -61,15 +61,6 @@ layout(std430, set = 0, binding = BINDING_RAY_STATE) buffer RayStates {
 };
 #endif
 
-// The pixel of an invocation: the 64 invocations of a workgroup cover an 8x8 tile in Morton
-// order, so any 8 consecutive ones form a 4x2 block and any 32 an 8x4 block.
-uvec2 tile_pixel() {
-    uint i = gl_LocalInvocationIndex;
-    uvec2 local = uvec2((i & 1u) | ((i >> 1u) & 2u) | ((i >> 2u) & 4u),
-                        ((i >> 1u) & 1u) | ((i >> 2u) & 2u) | ((i >> 3u) & 4u));
-    return gl_WorkGroupID.xy * uvec2(WORKGROUP_SIZE_X, WORKGROUP_SIZE_Y) + local;
-}
-
 // The occupancy grid and classify_bricks (EMPTY_SPACE_SKIPPING builds): features.glsl.
 
 // Segment i of [t_enter, t_exit]: boundaries t_enter + (i - jitter) * step, clamped; the last

@@ -46,7 +46,9 @@
 #include "common.glsl"
 #include "features.glsl"
 
-layout(local_size_x = WORKGROUP_SIZE_X, local_size_y = WORKGROUP_SIZE_Y) in;
+// 1D workgroups covering 8x8 tiles in Morton order (common.glsl: tile_pixel), so a SIMD group of
+// 8 lanes is a 4x2 pixel block, as in the ray caster.
+layout(local_size_x = WORKGROUP_SIZE_X * WORKGROUP_SIZE_Y) in;
 
 layout(constant_id = SPEC_BACK_TO_FRONT) const bool BACK_TO_FRONT = false;
 
@@ -193,7 +195,7 @@ void main() {
 #ifdef BRICKED_VOLUME
     page_table_layer = int(pc.steps.w);
 #endif
-    uvec2 pixel = pc.rect.xy + gl_GlobalInvocationID.xy;
+    uvec2 pixel = pc.rect.xy + tile_pixel();
     if (pixel.x >= pc.rect.z || pixel.y >= pc.rect.w) return;
     uint total = pc.steps.z;
     uint first = pc.steps.x;
