@@ -179,9 +179,9 @@ impl SliceSettings {
     /// The default K. Every dispatch re-runs each pixel's set-up (its ray, the box, its slab
     /// range) and moves its state through the accumulator images, and on lavapipe ends in a wait
     /// for the slower of its two threads. On the shared peer volumes at 512², K = 1024 took
-    /// 0.65–0.85 of the time of K = 64 (the earlier default) at 1 and 4 slices per voxel, K = 256
-    /// 0.72–0.90, one dispatch for everything about the same as 1024 (docs/performance.md). The
-    /// image does not depend on K.
+    /// 0.67–1.01 (median 0.80) of the time of K = 64 (the earlier default) at 1 and 4 slices per
+    /// voxel in two rounds, K = 256 0.72–1.02, one dispatch for everything about the same as 1024
+    /// (docs/performance.md, technique 6). The image does not depend on K.
     pub const DEFAULT_SLICES_PER_DISPATCH: u32 = 1024;
 
     /// Checks the fields.
