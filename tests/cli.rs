@@ -146,7 +146,7 @@ fn render_both_paths_writes_two_images_and_two_summaries() {
     let slice = &list[1]["slice"];
     assert_eq!(slice["geometry"], "object-aligned");
     assert_eq!(slice["accumulator"], "rgba32f");
-    assert_eq!(slice["slices_per_dispatch"], 64);
+    assert_eq!(slice["slices_per_dispatch"], 1024, "the default K (SliceSettings::DEFAULT_SLICES_PER_DISPATCH)");
     assert_eq!(slice["slices"], 41, "one slab per voxel layer of the 41³ volume: {slice}");
     for (summary, suffix) in list.iter().zip(["raycast", "slice"]) {
         assert!(summary["samples"].as_u64().unwrap() > 0);
@@ -236,7 +236,8 @@ fn compare_prints_both_paths_and_their_difference() {
 fn bad_slice_sections_are_clear_errors() {
     let base = "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0, 1, 1, 1, 0.5]]\n[slice]\n";
     let cases = [
-        ("geometry = \"oblique\"", "geometry `oblique`: use \"object\" or \"view\""),
+        ("geometry = \"oblique\"", "geometry `oblique`: use \"object\", \"object-step\" or \"view\""),
+        ("geometry = \"object-step\"\nslices_per_voxel = 2", "\"object-step\" slabs follow [render] step"),
         ("accumulator = \"rgba64f\"", "accumulator `rgba64f`"),
         ("slices_per_dispatch = 0", "slices_per_dispatch 0"),
         ("geometry = \"view\"\nslices_per_voxel = 4", "`slices_per_voxel` is for geometry = \"object\""),
