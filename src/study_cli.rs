@@ -42,18 +42,18 @@ pub struct StudyArgs {
     /// Untimed warm-up runs per point (default 1).
     #[arg(long)]
     pub warmup: Option<usize>,
-    /// Finest step of the two main polylines, in voxels (default 1/128 = 0.0078125); no other
-    /// polyline goes finer, and slices go up to 1/min_step per voxel.
+    /// Finest step of the two main polylines and of the object-step slices, in voxels (default
+    /// 1/128 = 0.0078125); no other polyline goes finer, and slices go up to 1/min_step per voxel.
     #[arg(long)]
     pub min_step: Option<f64>,
-    /// Coarsest step of the two main polylines, in voxels (default 2).
+    /// Coarsest step of the two main polylines and of the object-step slices, in voxels (default 2).
     #[arg(long)]
     pub max_step: Option<f64>,
     /// Relative tolerance of the f64 reference (default 1e-9).
     #[arg(long)]
     pub tolerance: Option<f64>,
     /// Only the main step polylines: hardware and manual trilinear for the ray caster,
-    /// object-aligned RGBA32F for slices (no table, early-termination, pre-integration,
+    /// object-aligned RGBA32F and object-step for slices (no table, early-termination, pre-integration,
     /// accumulator, view-aligned or K sweeps).
     #[arg(long)]
     pub steps_only: bool,
@@ -105,6 +105,7 @@ impl StudyArgs {
             let min_step = self.min_step.unwrap_or(1.0 / 128.0);
             o.sweep = SweepOptions::full(min_step);
             o.sweep.steps = halvings(self.max_step.unwrap_or(2.0), min_step);
+            o.sweep.object_steps = o.sweep.steps.clone();
         }
         if let Some(r) = self.max_slices_per_voxel {
             o.sweep.slices_per_voxel = doublings(r);

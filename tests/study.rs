@@ -74,7 +74,7 @@ fn quick_study_writes_sane_files() {
     }
     // Both paths are there, each slice point with its slab plan.
     let slices: Vec<_> = report.points.iter().filter(|p| p.method == "slice").collect();
-    assert_eq!(slices.len(), 7);
+    assert_eq!(slices.len(), 9);
     for p in &slices {
         let (n, d) = (p.path.slices.unwrap(), p.path.dispatches.unwrap());
         assert!(n > 0 && d >= 1 && d <= n, "{p:?}");
@@ -82,7 +82,7 @@ fn quick_study_writes_sane_files() {
     }
     // Object-aligned RGBA32F: one slab per voxel layer of the 12³ volume at 1 per voxel, the
     // step is the slab thickness, and the error falls with the second slice per voxel.
-    let object = report.series_points("slice: object-aligned, RGBA32F, K 64");
+    let object = report.series_points("slice: object-aligned, RGBA32F, K 1024");
     assert_eq!(object.len(), 2);
     assert_eq!(object[0].path.slices, Some(12));
     assert!((object[0].step_voxels - 1.0).abs() < 1e-12 && (object[1].step_voxels - 0.5).abs() < 1e-12);
@@ -90,6 +90,21 @@ fn quick_study_writes_sane_files() {
         object[1].error.rmse < 0.6 * object[0].error.rmse,
         "{:?}",
         object.iter().map(|p| p.error.rmse).collect::<Vec<_>>()
+    );
+    // Object-step slabs are labelled by the ray caster's step (not their thickness along the
+    // normal), converge as it halves, and the report compares them with the ray caster there.
+    let object_step = report.series_points("slice: object-step, RGBA32F, K 1024");
+    assert_eq!(object_step.iter().map(|p| p.label.as_str()).collect::<Vec<_>>(), ["1", "1/2"]);
+    assert!((object_step[1].step_voxels - 0.5).abs() < 1e-12);
+    assert!(
+        object_step[1].error.rmse < 0.6 * object_step[0].error.rmse,
+        "{:?}",
+        object_step.iter().map(|p| p.error.rmse).collect::<Vec<_>>()
+    );
+    assert!(
+        report.observations.iter().any(|o| o.starts_with("Object-step slices (RGBA32F, hardware trilinear) against")),
+        "{:?}",
+        report.observations
     );
     // K changes the dispatches, not the image.
     let k = report.series_points("slice: object-aligned, RGBA32F, K sweep at 1 per voxel");

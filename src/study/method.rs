@@ -84,11 +84,11 @@ pub fn order_name(order: SliceOrder) -> &'static str {
     }
 }
 
-/// "object-aligned" or "view-aligned".
+/// "object-aligned", "object-step" (the scene file's name for it) or "view-aligned".
 pub fn geometry_name(geometry: SliceGeometry) -> &'static str {
     match geometry {
         SliceGeometry::ObjectAligned { .. } => "object-aligned",
-        SliceGeometry::ObjectAlignedAtStep => "object-aligned-step",
+        SliceGeometry::ObjectAlignedAtStep => "object-step",
         SliceGeometry::ViewAligned => "view-aligned",
     }
 }

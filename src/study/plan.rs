@@ -53,7 +53,11 @@ pub struct SweepOptions {
     /// Object-aligned slices per voxel of the slice path's main polyline (RGBA32F, K =
     /// `slice_k`) and of the accumulator polylines, coarse to fine.
     pub slices_per_voxel: Vec<u32>,
-    /// Slices per dispatch of every slice polyline but the K sweep.
+    /// Steps Δ in voxels of the object-step polyline (RGBA32F, K = `slice_k`, hardware
+    /// trilinear): object-aligned slabs spaced so that the forward ray crosses one per Δ, the
+    /// slice path's counterpart of the ray caster at the same Δ.
+    pub object_steps: Vec<f64>,
+    /// Slices per dispatch of every slice polyline but the K sweep and the accumulators'.
     pub slice_k: u32,
     /// The main slice polyline also with manual trilinear, up to this many slices per voxel
     /// (on integer volumes the hardware filter's fixed-point weights floor the error of both
@@ -125,10 +129,10 @@ impl SweepOptions {
     /// The report sweeps. Ray caster: steps 2 … `min_step` voxels for the main polylines, 1 …
     /// 1/16 for the others, tables of 64, 256 and 1024 entries besides 4096, ε = 1/510 and 0.01,
     /// pre-integration with 256² entries at steps 2 … 1/16. Slices: object-aligned 1, 2, 4, …
-    /// `1/min_step` slices per voxel with RGBA32F at K = 64 (manual trilinear up to 16),
-    /// RGBA16F and RGBA8 at
-    /// K = 1 and RGBA8 at K = 64 up to 4 per voxel, view-aligned at 1 … 1/16 voxel, and K = 1,
-    /// 8, 64, all at one slice per voxel.
+    /// `1/min_step` slices per voxel with RGBA32F at the default K (1024; manual trilinear up to
+    /// 16), object-step slabs at the main steps 2 … `min_step`, RGBA16F and RGBA8 at K = 1 and
+    /// RGBA8 at K = 64 up to 4 per voxel, view-aligned at 1 … 1/16 voxel, and K = 1, 8, 64, all
+    /// at one slice per voxel.
     pub fn full(min_step: f64) -> Self {
         Self {
             steps: halvings(2.0, min_step),
@@ -138,7 +142,8 @@ impl SweepOptions {
             early_terminations: vec![1.0 / 510.0, 0.01],
             preintegration: PreintegrationSweep::for_resolutions(&[256]),
             slices_per_voxel: doublings((1.0 / min_step).round().clamp(1.0, MAX_SLICES_PER_VOXEL as f64) as u32),
-            slice_k: 64,
+            object_steps: halvings(2.0, min_step),
+            slice_k: SliceSettings::DEFAULT_SLICES_PER_DISPATCH,
             slice_manual: Some(16),
             accumulators: vec![
                 (AccumulatorFormat::Rgba16F, 1),
@@ -154,7 +159,8 @@ impl SweepOptions {
 
     /// A few points, for tests: steps 1 … 1/8, one other table (64) and one threshold (0.01)
     /// at two steps each, pre-integration (256²) at two steps; slices: 1 and 2 per voxel with
-    /// RGBA32F (K = 64) and RGBA8 (K = 1), view-aligned at 1/2 voxel, K = 1 and all.
+    /// RGBA32F (the default K) and RGBA8 (K = 1), object-step at 1 and 1/2 voxel, view-aligned at
+    /// 1/2 voxel, K = 1 and all.
     pub fn quick() -> Self {
         Self {
             steps: halvings(1.0, 0.125),
@@ -164,7 +170,8 @@ impl SweepOptions {
             early_terminations: vec![0.01],
             preintegration: vec![PreintegrationSweep { resolution: 256, steps: vec![1.0, 0.5] }],
             slices_per_voxel: vec![1, 2],
-            slice_k: 64,
+            object_steps: vec![1.0, 0.5],
+            slice_k: SliceSettings::DEFAULT_SLICES_PER_DISPATCH,
             slice_manual: None,
             accumulators: vec![(AccumulatorFormat::Rgba8, 1)],
             accumulator_max_slices_per_voxel: 2,
@@ -176,7 +183,7 @@ impl SweepOptions {
 
     /// Drops every polyline but the main ones (ray caster: hardware and manual trilinear at the
     /// base table; slices: object-aligned RGBA32F, hardware and (`slice_manual`) manual
-    /// trilinear).
+    /// trilinear, and object-step).
     pub fn main_only(&mut self) {
         self.lut_resolutions.clear();
         self.early_terminations.clear();
@@ -191,6 +198,7 @@ impl SweepOptions {
     pub fn limit_to(&mut self, min_step: f64) {
         let keep = |s: &f64| *s >= min_step * (1.0 - 1e-9);
         self.short_steps.retain(keep);
+        self.object_steps.retain(keep);
         self.view_steps.retain(keep);
         for p in &mut self.preintegration {
             p.steps.retain(keep);
@@ -201,6 +209,7 @@ impl SweepOptions {
     /// Drops every slice polyline.
     pub fn without_slices(&mut self) {
         self.slices_per_voxel.clear();
+        self.object_steps.clear();
         self.accumulators.clear();
         self.view_steps.clear();
         self.dispatch_sizes.clear();
@@ -274,13 +283,18 @@ impl StudyOptions {
             .steps
             .iter()
             .chain(&sweep.short_steps)
+            .chain(&sweep.object_steps)
             .chain(&sweep.view_steps)
             .chain(sweep.preintegration.iter().flat_map(|p| &p.steps));
         if let Some(s) = steps.find(|s| !(s.is_finite() && **s > 0.0)) {
             return bad(format!("step {s} voxels must be positive"));
         }
-        if sweep.steps.is_empty() && sweep.slices_per_voxel.is_empty() && sweep.view_steps.is_empty() {
-            return bad("both main sweeps (ray-caster steps, slices per voxel) are empty".into());
+        if sweep.steps.is_empty()
+            && sweep.slices_per_voxel.is_empty()
+            && sweep.object_steps.is_empty()
+            && sweep.view_steps.is_empty()
+        {
+            return bad("both main sweeps (ray-caster steps, slices per voxel or object steps) are empty".into());
         }
         let k_values = std::iter::once(&sweep.slice_k).chain(&sweep.dispatch_sizes);
         let r_values = sweep.slices_per_voxel.iter().chain(std::iter::once(&sweep.k_sweep_slices_per_voxel));
@@ -386,6 +400,8 @@ pub fn accumulator_label(format: AccumulatorFormat) -> String {
 ///   spacing plays the step's role, `settings.step = Voxels(1 / r)` (the runner replaces it by
 ///   the plan's slab thickness, which differs for anisotropic volumes);
 /// - the same RGBA32F polyline with manual trilinear, up to `slice_manual` slices per voxel;
+/// - object-step at `object_steps`, RGBA32F: the slab spacing along the forward ray is
+///   `settings.step`, as the ray caster's step (the report labels these points by it);
 /// - view-aligned at `view_steps` (the slab spacing is `settings.step`), RGBA32F;
 /// - K = `dispatch_sizes` at `k_sweep_slices_per_voxel`, RGBA32F: one polyline at one step whose
 ///   points are labelled by K (time only: K must not change the image).
@@ -428,6 +444,13 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
             label: None,
         }));
     }
+    let setting = format!("object-step, RGBA32F, K {}", k_label(k));
+    points.extend(sweep.object_steps.iter().map(|&s| PlannedPoint {
+        method: Method::Slices(slicing(SliceGeometry::ObjectAlignedAtStep, AccumulatorFormat::Rgba32F, k)),
+        setting: setting.clone(),
+        settings: settings(s),
+        label: None,
+    }));
     let setting = format!("view-aligned, RGBA32F, K {}", k_label(k));
     points.extend(sweep.view_steps.iter().map(|&s| PlannedPoint {
         method: Method::Slices(slicing(SliceGeometry::ViewAligned, AccumulatorFormat::Rgba32F, k)),
@@ -476,13 +499,14 @@ mod tests {
         assert_eq!(doublings(0), vec![1]);
         let quick = plan(&RenderSettings::default(), &SweepOptions::quick());
         // Ray caster: 2 × 4 main points, 2 table, 2 threshold, 2 pre-integrated points.
-        // Slices: 2 RGBA32F, 2 RGBA8, 1 view-aligned, 2 K points.
-        assert_eq!(quick.len(), 21);
+        // Slices: 2 RGBA32F, 2 RGBA8, 2 object-step, 1 view-aligned, 2 K points.
+        assert_eq!(quick.len(), 23);
         assert_eq!(quick.iter().filter(|p| p.method == Method::RayCast).count(), 14);
         let series: std::collections::BTreeSet<_> =
             quick.iter().map(|p| format!("{}: {}", p.method.name(), p.setting)).collect();
-        assert_eq!(series.len(), 9, "{series:?}");
-        assert!(series.contains("slice: object-aligned, RGBA32F, K 64"), "{series:?}");
+        assert_eq!(series.len(), 10, "{series:?}");
+        assert!(series.contains("slice: object-aligned, RGBA32F, K 1024"), "{series:?}");
+        assert!(series.contains("slice: object-step, RGBA32F, K 1024"), "{series:?}");
         let k_sweep: Vec<_> = quick.iter().filter(|p| p.label.is_some()).collect();
         assert_eq!(k_sweep.len(), 2);
         assert_eq!(k_sweep[1].label.as_deref(), Some("K=all"));
@@ -490,10 +514,14 @@ mod tests {
         let full = plan(&RenderSettings::default(), &SweepOptions::full(1.0 / 128.0));
         assert_eq!(full.iter().filter(|p| p.setting == "manual, LUT 4096").count(), 9);
         // Slices follow the ray caster's finest step: 1 … 128 per voxel, manual up to 16.
-        assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64").count(), 8);
-        let manual = full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 64, manual");
+        assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 1024").count(), 8);
+        let manual = full.iter().filter(|p| p.setting == "object-aligned, RGBA32F, K 1024, manual");
         assert!(manual.clone().count() == 5 && manual.clone().all(|p| p.settings.filtering == Filtering::Manual));
         assert_eq!(full.iter().filter(|p| p.setting == "object-aligned, RGBA8, K 1").count(), 3);
+        // Object-step slabs at the ray caster's main steps, labelled by them.
+        let object_step: Vec<f64> =
+            full.iter().filter(|p| p.setting == "object-step, RGBA32F, K 1024").map(|p| p.step_voxels()).collect();
+        assert_eq!(object_step, halvings(2.0, 1.0 / 128.0));
         assert_eq!(full.iter().filter(|p| p.settings.preintegration.is_some()).count(), 6);
         assert_eq!(PreintegrationSweep::for_resolutions(&[256, 1024])[1].steps, vec![1.0, 0.25]);
         let mut limited = SweepOptions::full(0.125);
@@ -503,7 +531,7 @@ mod tests {
         assert_eq!(limited.preintegration[0].steps.last(), Some(&0.125));
         let mut main = SweepOptions::quick();
         main.main_only();
-        assert_eq!(plan(&RenderSettings::default(), &main).len(), 10);
+        assert_eq!(plan(&RenderSettings::default(), &main).len(), 12);
         main.without_slices();
         assert_eq!(plan(&RenderSettings::default(), &main).len(), 8);
         assert!(StudyOptions::quick().validate().is_ok());

@@ -395,7 +395,12 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
     // Slices against the ray caster at the same step and filtering.
     let object = slice_polyline(report, "object-aligned", "rgba32f", "hardware");
     let object_manual = slice_polyline(report, "object-aligned", "rgba32f", "manual");
-    for (slices, rays, filtering) in [(&object, &hw, "hardware"), (&object_manual, &manual, "manual")] {
+    let object_step = slice_polyline(report, "object-step", "rgba32f", "hardware");
+    for (geometry, slices, rays, filtering) in [
+        ("Object-aligned", &object, &hw, "hardware"),
+        ("Object-aligned", &object_manual, &manual, "manual"),
+        ("Object-step", &object_step, &hw, "hardware"),
+    ] {
         let pairs: Vec<(&StudyPoint, &StudyPoint)> = slices
             .iter()
             .filter_map(|s| rays.iter().find(|h| same_step(h.step_voxels, s.step_voxels)).map(|h| (*s, *h)))
@@ -417,7 +422,7 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
                 })
                 .collect();
             out.push(format!(
-                "Object-aligned slices (RGBA32F, {filtering} trilinear) against the ray caster ({filtering}, no early \
+                "{geometry} slices (RGBA32F, {filtering} trilinear) against the ray caster ({filtering}, no early \
                  termination) at the same step: {} the time, {} the RMSE ({}).",
                 ratio_range(&time),
                 ratio_range(&error),
@@ -425,7 +430,7 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
             ));
         } else if !slices.is_empty() && !rays.is_empty() {
             out.push(format!(
-                "Object-aligned slab thicknesses ({filtering} trilinear) match no ray-caster step (anisotropic \
+                "{geometry} slab thicknesses ({filtering} trilinear) match no ray-caster step (anisotropic \
                  spacing along the slicing axis): compare them on the plots."
             ));
         }

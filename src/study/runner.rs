@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::reference::TfMode;
 use crate::render::Renderer;
-use crate::render::{AccumulatorFormat, RenderOutput, SceneResources};
+use crate::render::{AccumulatorFormat, RenderOutput, SceneResources, SliceGeometry};
 use crate::scene::{Projection, Scene};
 use crate::study::ground_truth::{ground_truth, GroundTruth};
 use crate::study::method::{replay, Method, MethodParameters, PathParameters};
@@ -407,11 +407,14 @@ pub fn run_study(
         };
         // Slices: the step is the plan's slab thickness (spacing / r along the slicing axis for
         // object-aligned slabs, which is not 1/r voxel of the smallest spacing when the volume is
-        // anisotropic).
+        // anisotropic). Object-step slabs are spaced by the step along the forward ray (their
+        // thickness along the normal is step · |cos θ|), so their step is the settings' step,
+        // the same Δ as the ray caster's they are compared with.
         let slice_plan = slice_plans.get(i).copied().flatten();
+        let at_step = matches!(&p.method, Method::Slices(s) if s.geometry == SliceGeometry::ObjectAlignedAtStep);
         let (step_voxels, step_world) = match &slice_plan {
-            Some(sp) => (sp.thickness / volume.min_spacing(), sp.thickness),
-            None => (p.step_voxels(), p.settings.world_step(volume)),
+            Some(sp) if !at_step => (sp.thickness / volume.min_spacing(), sp.thickness),
+            _ => (p.step_voxels(), p.settings.world_step(volume)),
         };
         let mut path = p.method.parameters(&p.settings);
         if let Some(sp) = &slice_plan {
