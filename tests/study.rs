@@ -147,7 +147,7 @@ fn quick_study_writes_sane_files() {
     assert_eq!(json["points"].as_array().unwrap().len(), report.points.len());
     let rmse0 = json["points"][0]["error"]["rmse"].as_f64().unwrap();
     assert!((rmse0 / report.points[0].error.rmse - 1.0).abs() < 1e-12);
-    assert_eq!(json["points"].as_array().unwrap().iter().filter(|p| p["method"] == "slice").count(), 7);
+    assert_eq!(json["points"].as_array().unwrap().iter().filter(|p| p["method"] == "slice").count(), 9);
     let summary = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     assert!(summary.contains("## Observations") && summary.contains("| Δ |") && summary.contains("error_vs_time.png"));
     assert!(summary.contains("### slice: object-aligned, RGBA8, K 1") && summary.contains("| K=1 |"), "{summary}");
@@ -179,8 +179,8 @@ fn study_command_line_quick() {
     assert!(stderr.contains("validation: 0 error(s), 0 warning(s)"), "{stderr}");
     let stdout = String::from_utf8_lossy(&out.stdout);
     // --steps-only: the ray caster's two main polylines (4 steps each) and the slice path's
-    // main one (1 and 2 slices per voxel).
-    assert!(stdout.contains("10 points"), "{stdout}");
+    // main ones (1 and 2 slices per voxel, object-step at 1 and 1/2 voxel).
+    assert!(stdout.contains("12 points"), "{stdout}");
     for f in study::REPORT_FILES {
         assert!(dir.join("out").join(f).is_file(), "{f} missing; {stdout}");
     }
@@ -192,7 +192,7 @@ fn study_command_line_quick() {
         .unwrap();
     assert!(json.status.success(), "{}", String::from_utf8_lossy(&json.stderr));
     let summary: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
-    assert_eq!(summary["points"], 2, "{summary}");
+    assert_eq!(summary["points"], 4, "{summary}");
     assert_eq!(summary["files"].as_array().unwrap().len(), study::REPORT_FILES.len());
     let bad = std::process::Command::new(env!("CARGO_BIN_EXE_vkdvr"))
         .args(["study", scene.to_str().unwrap(), "-o", dir.join("bad").to_str().unwrap(), "--quick", "--runs", "0"])
