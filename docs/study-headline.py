@@ -8,7 +8,8 @@ Usage: python3 docs/study-headline.py docs/study REPORT [REPORT ...]
 import csv, math, sys, os
 MAIN = {'raycast': ['hardware, LUT 4096', 'manual, LUT 4096'],
         'slice': ['object-aligned, RGBA32F, K 1024', 'object-aligned, RGBA32F, K 1024, manual',
-                  'object-step, RGBA32F, K 1024', 'view-aligned, RGBA32F, K 1024']}
+                  'object-step, RGBA32F, K 1024', 'object-step, RGBA32F, K 1024, manual',
+                  'view-aligned, RGBA32F, K 1024']}
 def time_to(rows, target):
     # rows coarse to fine (as listed); first crossing, log-log interpolation
     prev = None

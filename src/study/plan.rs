@@ -59,9 +59,9 @@ pub struct SweepOptions {
     pub object_steps: Vec<f64>,
     /// Slices per dispatch of every slice polyline but the K sweep and the accumulators'.
     pub slice_k: u32,
-    /// The main slice polyline also with manual trilinear, up to this many slices per voxel
-    /// (on integer volumes the hardware filter's fixed-point weights floor the error of both
-    /// paths); `None`: no manual polyline.
+    /// The main slice polyline also with manual trilinear, up to this many slices per voxel,
+    /// and the object-step one at steps down to 1/this (on integer volumes the hardware
+    /// filter's fixed-point weights floor the error of both paths); `None`: no manual polylines.
     pub slice_manual: Option<u32>,
     /// Low-precision accumulators with their K, each a polyline over the `slices_per_voxel` up
     /// to `accumulator_max_slices_per_voxel` (RGBA32F at `slice_k` is the main polyline). An
@@ -401,7 +401,8 @@ pub fn accumulator_label(format: AccumulatorFormat) -> String {
 ///   the plan's slab thickness, which differs for anisotropic volumes);
 /// - the same RGBA32F polyline with manual trilinear, up to `slice_manual` slices per voxel;
 /// - object-step at `object_steps`, RGBA32F: the slab spacing along the forward ray is
-///   `settings.step`, as the ray caster's step (the report labels these points by it);
+///   `settings.step`, as the ray caster's step (the report labels these points by it); also
+///   with manual trilinear at the steps of at least 1/`slice_manual` voxel;
 /// - view-aligned at `view_steps` (the slab spacing is `settings.step`), RGBA32F;
 /// - K = `dispatch_sizes` at `k_sweep_slices_per_voxel`, RGBA32F: one polyline at one step whose
 ///   points are labelled by K (time only: K must not change the image).
@@ -451,6 +452,16 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
         settings: settings(s),
         label: None,
     }));
+    if let Some(max_r) = sweep.slice_manual {
+        let setting = format!("object-step, RGBA32F, K {}, manual", k_label(k));
+        let coarse_enough = |s: &&f64| **s * max_r as f64 >= 1.0 - 1e-9;
+        points.extend(sweep.object_steps.iter().filter(coarse_enough).map(|&s| PlannedPoint {
+            method: Method::Slices(slicing(SliceGeometry::ObjectAlignedAtStep, AccumulatorFormat::Rgba32F, k)),
+            setting: setting.clone(),
+            settings: filtered(s, Filtering::Manual),
+            label: None,
+        }));
+    }
     let setting = format!("view-aligned, RGBA32F, K {}", k_label(k));
     points.extend(sweep.view_steps.iter().map(|&s| PlannedPoint {
         method: Method::Slices(slicing(SliceGeometry::ViewAligned, AccumulatorFormat::Rgba32F, k)),
@@ -522,6 +533,9 @@ mod tests {
         let object_step: Vec<f64> =
             full.iter().filter(|p| p.setting == "object-step, RGBA32F, K 1024").map(|p| p.step_voxels()).collect();
         assert_eq!(object_step, halvings(2.0, 1.0 / 128.0));
+        let manual_step = full.iter().filter(|p| p.setting == "object-step, RGBA32F, K 1024, manual");
+        assert!(manual_step.clone().all(|p| p.settings.filtering == Filtering::Manual));
+        assert_eq!(manual_step.map(|p| p.step_voxels()).collect::<Vec<_>>(), halvings(2.0, 1.0 / 16.0));
         assert_eq!(full.iter().filter(|p| p.settings.preintegration.is_some()).count(), 6);
         assert_eq!(PreintegrationSweep::for_resolutions(&[256, 1024])[1].steps, vec![1.0, 0.25]);
         let mut limited = SweepOptions::full(0.125);

@@ -277,11 +277,12 @@ pub fn plot_error_against_time(report: &StudyReport, path: &Path) -> Result<()> 
     save_png(pixels, path)
 }
 
-/// Plot (b): RMSE against step in voxels (for slices the slab thickness), log-log; solid
-/// lines are the GPU against the reference (ray caster: circles, slices: squares), dashed lines
-/// the f64 replay of the same scheme against the reference (the discretization error alone), so
-/// where they part is the round-off / sampler floor; slope-1 and slope-2 guides through the
-/// coarsest point of the first polyline. Polylines at a single step (the K sweep) are left out.
+/// Plot (b): RMSE against step in voxels (for slices the slab thickness; object-step: the
+/// step), log-log; solid lines are the GPU against the reference (ray caster: circles, slices:
+/// squares), dashed lines the f64 replay of the same scheme against the reference (the
+/// discretization error alone), so where they part is the round-off / sampler floor; slope-1
+/// and slope-2 guides through the coarsest point of the first polyline. Polylines at a single
+/// step (the K sweep) are left out.
 pub fn plot_error_against_step(report: &StudyReport, path: &Path) -> Result<()> {
     ensure_font()?;
     let f = fail(path);

@@ -396,10 +396,12 @@ pub fn observations(report: &StudyReport) -> Vec<String> {
     let object = slice_polyline(report, "object-aligned", "rgba32f", "hardware");
     let object_manual = slice_polyline(report, "object-aligned", "rgba32f", "manual");
     let object_step = slice_polyline(report, "object-step", "rgba32f", "hardware");
+    let object_step_manual = slice_polyline(report, "object-step", "rgba32f", "manual");
     for (geometry, slices, rays, filtering) in [
         ("Object-aligned", &object, &hw, "hardware"),
         ("Object-aligned", &object_manual, &manual, "manual"),
         ("Object-step", &object_step, &hw, "hardware"),
+        ("Object-step", &object_step_manual, &manual, "manual"),
     ] {
         let pairs: Vec<(&StudyPoint, &StudyPoint)> = slices
             .iter()
@@ -634,7 +636,7 @@ pub fn summary(report: &StudyReport) -> String {
     let _ = writeln!(md, "\n## Points\n");
     let _ = writeln!(
         md,
-        "Columns: step Δ (voxels of the smallest spacing; for slices the slab thickness); GPU ms median (min–max); \
+        "Columns: step Δ (voxels of the smallest spacing; for slices the slab thickness, for object-step slices the step they follow along the forward ray); GPU ms median (min–max); \
          samples per frame; RMSE, max, p99 of |error|; PSNR; fraction of pixel-channels off by more than 1/510; mean \
          relative error in T; observed order p of the RMSE against the previous row. Ray caster only: the f64 replay \
          of the same scheme against the reference (discretization: step and table) with its order; the replay with \

@@ -64,7 +64,8 @@ pub struct StudyPoint {
     pub setting: String,
     /// The point's label in plots: its step, or what its polyline sweeps (`K=8`).
     pub label: String,
-    /// Step Δ in voxels (fraction of the smallest spacing); for slices, the slab thickness.
+    /// Step Δ in voxels (fraction of the smallest spacing); for slices, the slab thickness (for
+    /// object-step slices, the step they follow along the forward ray).
     pub step_voxels: f64,
     /// Step in world units; for slices, the slab thickness along the slab normal.
     pub step_world: f64,
