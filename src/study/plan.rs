@@ -445,30 +445,26 @@ pub fn slice_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<PlannedP
             label: None,
         }));
     }
-    let setting = format!("object-step, RGBA32F, K {}", k_label(k));
-    points.extend(sweep.object_steps.iter().map(|&s| PlannedPoint {
-        method: Method::Slices(slicing(SliceGeometry::ObjectAlignedAtStep, AccumulatorFormat::Rgba32F, k)),
-        setting: setting.clone(),
-        settings: settings(s),
-        label: None,
-    }));
-    if let Some(max_r) = sweep.slice_manual {
-        let setting = format!("object-step, RGBA32F, K {}, manual", k_label(k));
-        let coarse_enough = |s: &&f64| **s * max_r as f64 >= 1.0 - 1e-9;
-        points.extend(sweep.object_steps.iter().filter(coarse_enough).map(|&s| PlannedPoint {
-            method: Method::Slices(slicing(SliceGeometry::ObjectAlignedAtStep, AccumulatorFormat::Rgba32F, k)),
+    // RGBA32F polylines whose points are steps Δ (object-step slabs spaced Δ along the forward
+    // ray, view-aligned slabs Δ apart).
+    let at_steps = |geometry: SliceGeometry, name: &str, steps: Vec<f64>, filtering: Filtering| {
+        let manual = if filtering == Filtering::Manual { ", manual" } else { "" };
+        let setting = format!("{name}, RGBA32F, K {}{manual}", k_label(k));
+        steps.into_iter().map(move |s| PlannedPoint {
+            method: Method::Slices(slicing(geometry, AccumulatorFormat::Rgba32F, k)),
             setting: setting.clone(),
-            settings: filtered(s, Filtering::Manual),
+            settings: filtered(s, filtering),
             label: None,
-        }));
+        })
+    };
+    let object_step = SliceGeometry::ObjectAlignedAtStep;
+    points.extend(at_steps(object_step, "object-step", sweep.object_steps.clone(), Filtering::Hardware));
+    if let Some(max_r) = sweep.slice_manual {
+        let coarse_enough: Vec<f64> =
+            sweep.object_steps.iter().copied().filter(|s| s * max_r as f64 >= 1.0 - 1e-9).collect();
+        points.extend(at_steps(object_step, "object-step", coarse_enough, Filtering::Manual));
     }
-    let setting = format!("view-aligned, RGBA32F, K {}", k_label(k));
-    points.extend(sweep.view_steps.iter().map(|&s| PlannedPoint {
-        method: Method::Slices(slicing(SliceGeometry::ViewAligned, AccumulatorFormat::Rgba32F, k)),
-        setting: setting.clone(),
-        settings: settings(s),
-        label: None,
-    }));
+    points.extend(at_steps(SliceGeometry::ViewAligned, "view-aligned", sweep.view_steps.clone(), Filtering::Hardware));
     let r = sweep.k_sweep_slices_per_voxel;
     let setting = format!("object-aligned, RGBA32F, K sweep at {r} per voxel");
     points.extend(sweep.dispatch_sizes.iter().map(|&k| PlannedPoint {
