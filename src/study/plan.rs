@@ -53,9 +53,9 @@ pub struct SweepOptions {
     /// Object-aligned slices per voxel of the slice path's main polyline (RGBA32F, K =
     /// `slice_k`) and of the accumulator polylines, coarse to fine.
     pub slices_per_voxel: Vec<u32>,
-    /// Steps Δ in voxels of the object-step polyline (RGBA32F, K = `slice_k`, hardware
-    /// trilinear): object-aligned slabs spaced so that the forward ray crosses one per Δ, the
-    /// slice path's counterpart of the ray caster at the same Δ.
+    /// Steps Δ in voxels of the object-step polylines (RGBA32F, K = `slice_k`, hardware
+    /// trilinear, and manual down to 1/`slice_manual`): object-aligned slabs spaced so that the
+    /// forward ray crosses one per Δ, the slice path's counterpart of the ray caster at the same Δ.
     pub object_steps: Vec<f64>,
     /// Slices per dispatch of every slice polyline but the K sweep and the accumulators'.
     pub slice_k: u32,
@@ -130,9 +130,9 @@ impl SweepOptions {
     /// 1/16 for the others, tables of 64, 256 and 1024 entries besides 4096, ε = 1/510 and 0.01,
     /// pre-integration with 256² entries at steps 2 … 1/16. Slices: object-aligned 1, 2, 4, …
     /// `1/min_step` slices per voxel with RGBA32F at the default K (1024; manual trilinear up to
-    /// 16), object-step slabs at the main steps 2 … `min_step`, RGBA16F and RGBA8 at K = 1 and
-    /// RGBA8 at K = 64 up to 4 per voxel, view-aligned at 1 … 1/16 voxel, and K = 1, 8, 64, all
-    /// at one slice per voxel.
+    /// 16), object-step slabs at the main steps 2 … `min_step` (manual trilinear down to 1/16),
+    /// RGBA16F and RGBA8 at K = 1 and RGBA8 at K = 64 up to 4 per voxel, view-aligned at 1 …
+    /// 1/16 voxel, and K = 1, 8, 64, all at one slice per voxel.
     pub fn full(min_step: f64) -> Self {
         Self {
             steps: halvings(2.0, min_step),

@@ -636,13 +636,14 @@ pub fn summary(report: &StudyReport) -> String {
     let _ = writeln!(md, "\n## Points\n");
     let _ = writeln!(
         md,
-        "Columns: step Δ (voxels of the smallest spacing; for slices the slab thickness, for object-step slices the step they follow along the forward ray); GPU ms median (min–max); \
-         samples per frame; RMSE, max, p99 of |error|; PSNR; fraction of pixel-channels off by more than 1/510; mean \
-         relative error in T; observed order p of the RMSE against the previous row. Ray caster only: the f64 replay \
-         of the same scheme against the reference (discretization: step and table) with its order; the replay with \
-         the exact TF (step alone); GPU against replay (f32 and sampler); pre-integrated points have no replay. \
-         Slices only: slabs traversed and dispatches recorded; for RGBA16F/RGBA8 accumulators the image against the \
-         RGBA32F image of the same slabs (the accumulator's rounding alone).\n"
+        "Columns: step Δ (voxels of the smallest spacing; for slices the slab thickness, for object-step slices the \
+         step they follow along the forward ray); GPU ms median (min–max); samples per frame; RMSE, max, p99 of \
+         |error|; PSNR; fraction of pixel-channels off by more than 1/510; mean relative error in T; observed order p \
+         of the RMSE against the previous row. Ray caster only: the f64 replay of the same scheme against the reference \
+         (discretization: step and table) with its order; the replay with the exact TF (step alone); GPU against replay \
+         (f32 and sampler); pre-integrated points have no replay. Slices only: slabs traversed and dispatches recorded; \
+         for RGBA16F/RGBA8 accumulators the image against the RGBA32F image of the same slabs (the accumulator's \
+         rounding alone).\n"
     );
     for series in report.series() {
         let _ = writeln!(md, "### {series}\n");
