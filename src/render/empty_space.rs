@@ -33,7 +33,12 @@ pub struct BrickGrid {
 /// Per-brick value ranges of a volume (they do not depend on the transfer function): for brick
 /// `b` of `B` voxels, voxels `b·B − 1 ..= (b + 1)·B` clamped to the volume, because a sample whose
 /// unnormalized coordinate `u·dims` lies in brick `b` interpolates those (the sampler's clamp
-/// included).
+/// included). The apron also keeps every brick boundary half a voxel from the places where a
+/// sample's footprint changes (integer `u·dims − ½`): the walk's positions round differently
+/// from the sample's, the sampler quantizes to 8 subtexel bits, and pre-integration reads values
+/// half a step from the midpoint. A grid between voxel centres, `(B + 1)³` voxels a brick, has
+/// its boundaries exactly there; tried, it changed images with skipping (docs/performance.md,
+/// technique 2).
 #[derive(Debug, Clone)]
 pub struct BrickRanges {
     /// Voxels per brick side.
