@@ -59,6 +59,8 @@ struct FeatureParams {
     vec4 gradient;                     // xyz: central-difference step per axis; w: gradient-opacity reference
     vec4 iso;                          // x: iso value; y: pre-integration entries; z: table value min; w: 1 / range
     uvec4 flags;                       // UBER only: x: FLAG_*; y: clip-plane count; z: mode
+    vec4 occupied_min;                 // skipping: the occupied bricks' world box (xyz)...
+    vec4 occupied_max;                 // ...empty (min > max on some axis) when none is occupied
 };
 
 layout(std140, set = 0, binding = BINDING_FEATURE_PARAMS) uniform FeatureBlock {
@@ -247,6 +249,19 @@ void voxel_ray(vec3 origin, vec3 direction, out vec3 voxel_origin, out vec3 voxe
     voxel_origin = (origin - params.box_min.xyz) * voxels_per_world;
     voxel_direction = direction * voxels_per_world;
     inverse_voxel_direction = 1.0 / mix(voxel_direction, vec3(1.0e-30), lessThan(abs(voxel_direction), vec3(1.0e-30)));
+}
+
+// The ray's parameter interval inside the box [lo, hi]; false when it misses it or the box is
+// empty (lo > hi on some axis).
+bool ray_box(vec3 origin, vec3 direction, vec3 lo, vec3 hi, out float t0, out float t1) {
+    vec3 inverse = 1.0 / mix(direction, vec3(1.0e-30), lessThan(abs(direction), vec3(1.0e-30)));
+    vec3 a = (lo - origin) * inverse;
+    vec3 b = (hi - origin) * inverse;
+    vec3 near = min(a, b);
+    vec3 far = max(a, b);
+    t0 = max(near.x, max(near.y, near.z));
+    t1 = min(far.x, min(far.y, far.z));
+    return all(lessThanEqual(lo, hi)) && t1 >= t0;
 }
 
 // One step over the distance map at the point `voxel` (voxel units) of the ray

@@ -287,11 +287,22 @@ void sampled_segments(vec3 origin, vec3 direction, float t_enter, float t_exit, 
     last = segments;
 #ifdef EMPTY_SPACE_SKIPPING
     if (skipping_on()) {
+        // Every brick that may absorb lies in the occupied bricks' box (src/render/empty_space.rs:
+        // occupied_world_box): both walks start at its faces, a segment or more outside them, so a
+        // ray that misses it walks not at all and the others skip the leaps to reach it.
+        // Segment i > 0 has its midpoint at t_enter + (i + 0.5 - jitter) * step (the first and last
+        // are clipped to the ray, which only moves their midpoints inwards).
+        float box_enter, box_exit;
+        bool meets = ray_box(origin, direction, features.occupied_min.xyz, features.occupied_max.xyz, box_enter, box_exit);
+        float lead = floor((box_enter - t_enter) / step + jitter - 0.5) - 1.0;
+        float trail = ceil((box_exit - t_enter) / step + jitter - 0.5) + 2.0;
+        first = meets ? uint(clamp(lead, 0.0, float(segments))) : segments;
+        last = meets ? uint(clamp(trail, float(first), float(segments))) : segments;
         vec3 voxel_origin, voxel_direction, inverse_voxel_direction;
         voxel_ray(origin, direction, voxel_origin, voxel_direction, inverse_voxel_direction);
         // Tight entry: leap from the front over cubes of empty bricks to the first segment whose
         // midpoint may be occupied.
-        while (first < segments) {
+        while (first < last) {
             float a, b;
             segment_bounds(first, segments, t_enter, t_exit, step, jitter, a, b);
             float cube_entry, cube_exit;

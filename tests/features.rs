@@ -1205,6 +1205,66 @@ fn skipping_rays_near_the_loop_budget_are_sampled_to_the_end() {
     common::assert_no_validation_messages(&ctx);
 }
 
+/// The ray caster's walks start at the occupied bricks' box (raycast.comp: sampled_segments). A
+/// small solid block off centre, seen obliquely in perspective, so most rays miss the box and
+/// the rest cross its faces at every angle: with and without jitter, the image is the one
+/// without skipping, and only rays that meet the block sample. A transfer function under which nothing
+/// absorbs leaves no box at all: no samples, the background.
+#[test]
+fn skipping_walks_start_at_the_occupied_box() {
+    let ctx = common::context();
+    // A solid block, so the samples just inside the box's faces absorb: a walk that started late
+    // would miss them.
+    let block = |p: DVec3| {
+        let inside = p.cmpge(DVec3::new(0.2, -0.6, 0.1)) & p.cmple(DVec3::new(0.7, 0.1, 0.8));
+        if inside.all() {
+            1.0
+        } else {
+            0.0
+        }
+    };
+    let volume = builtin::sample_field("block", [40, 36, 44], block).unwrap();
+    let absorbing = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [0.2, 0.5, 1.0], extinction: 0.0 },
+        ControlPoint { value: 0.3, color: [0.2, 0.5, 1.0], extinction: 0.0 },
+        ControlPoint { value: 1.0, color: [1.0, 0.8, 0.4], extinction: 40.0 },
+    ])
+    .unwrap();
+    let nothing = TransferFunction::constant([1.0; 3], 0.0).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 3.5, 35.0, 25.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 45.0 });
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let ray = RenderPath::RayCast;
+    let resources = SceneResources::new(&ctx, &volume, &absorbing, 256).unwrap();
+    let (lo, hi) = resources.brick_grid().occupied_world_box(&volume);
+    let (box_min, box_max) = volume.world_box();
+    let fraction = (hi - lo).element_product() / (box_max - box_min).element_product();
+    assert!(fraction > 0.0 && fraction < 0.1, "the occupied box is {fraction} of the volume");
+    for jitter_seed in [None, Some(5)] {
+        let settings = RenderSettings { step: StepSize::Voxels(0.6), jitter_seed, ..RenderSettings::default() };
+        assert!(RenderPlan::new(&resources, &camera, &settings).empty_space_skipping);
+        let skip = renderer.render(&ray, &resources, &camera, &settings, 48, 40).unwrap();
+        let off = RenderSettings { empty_space_skipping: false, ..settings.clone() };
+        let full = renderer.render(&ray, &resources, &camera, &off, 48, 40).unwrap();
+        let (_, max) = image_difference(&skip.pixels, &full.pixels);
+        assert!(max < 2e-6, "jitter {jitter_seed:?}: skipping changed the image by {max}");
+        let lit = skip.pixels.iter().filter(|p| p[3] > 0.01).count();
+        assert!(lit > 20 && lit * 4 < skip.pixels.len(), "jitter {jitter_seed:?}: {lit} pixels meet the block");
+        assert!(skip.samples * 10 < full.samples, "{} vs {}", skip.samples, full.samples);
+    }
+    let transparent = SceneResources::new(&ctx, &volume, &nothing, 256).unwrap();
+    let (lo, hi) = transparent.brick_grid().occupied_world_box(&volume);
+    assert!(lo.x > hi.x, "no brick absorbs: {lo} {hi}");
+    let settings = RenderSettings::default();
+    assert!(RenderPlan::new(&transparent, &camera, &settings).empty_space_skipping);
+    let skip = renderer.render(&ray, &transparent, &camera, &settings, 24, 20).unwrap();
+    assert_eq!(skip.samples, 0);
+    let off = RenderSettings { empty_space_skipping: false, ..settings };
+    let full = renderer.render(&ray, &transparent, &camera, &off, 24, 20).unwrap();
+    let (_, max) = image_difference(&skip.pixels, &full.pixels);
+    assert!(max < 2e-6 && full.samples > 0, "{max}, {} samples", full.samples);
+    common::assert_no_validation_messages(&ctx);
+}
+
 // ---- The slice path only --------------------------------------------------------------------
 
 /// Every mode keeps its per-pixel state in RGBA32F between dispatches, stored exactly, so the

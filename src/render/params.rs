@@ -255,9 +255,13 @@ pub struct FeatureParams {
     pub iso: [f32; 4],
     /// UBER only: x: flags, y: clip-plane count, z: mode.
     pub flags: [u32; 4],
+    /// Skipping: the world box of the occupied bricks (xyz), where the ray caster's walks start.
+    pub occupied_min: [f32; 4],
+    /// Its max corner; below `occupied_min` on some axis when no brick is occupied.
+    pub occupied_max: [f32; 4],
 }
 
-const _: () = assert!(std::mem::size_of::<FeatureParams>() == 13 * 16);
+const _: () = assert!(std::mem::size_of::<FeatureParams>() == 15 * 16);
 
 impl FeatureParams {
     /// The bytes of the block.

@@ -371,8 +371,17 @@ impl RenderPlan {
     }
 
     /// The feature block for a render under this plan.
-    pub fn feature_params(&self, volume: &Volume, settings: &RenderSettings, table_range: (f64, f64)) -> FeatureParams {
+    pub fn feature_params(
+        &self,
+        volume: &Volume,
+        settings: &RenderSettings,
+        table_range: (f64, f64),
+        occupied_box: (glam::DVec3, glam::DVec3),
+    ) -> FeatureParams {
         let mut p = FeatureParams::default();
+        let (lo, hi) = occupied_box;
+        p.occupied_min = [lo.x as f32, lo.y as f32, lo.z as f32, 0.0];
+        p.occupied_max = [hi.x as f32, hi.y as f32, hi.z as f32, 0.0];
         for (slot, plane) in p.clip_planes.iter_mut().zip(&settings.clip_planes) {
             *slot = [plane.normal.x as f32, plane.normal.y as f32, plane.normal.z as f32, plane.offset as f32];
         }

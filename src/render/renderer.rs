@@ -671,10 +671,17 @@ impl Renderer {
         }
         let target = self.targets.last_mut().ok_or_else(|| Error::Unsupported("render target".into()))?;
         target.write_params(&params)?;
+        // The occupied bricks' box only where the ray caster skips (the grid is built on first use).
+        let occupied_box = if render_plan.empty_space_skipping {
+            resources.brick_grid().occupied_world_box(&resources.volume)
+        } else {
+            resources.volume.world_box()
+        };
         target.write_features(&render_plan.feature_params(
             &resources.volume,
             frame.settings,
             resources.transfer_function.domain(),
+            occupied_box,
         ))?;
         let target = &*target;
 
