@@ -111,6 +111,19 @@ void slab_segment(uint r, uint total, float w0, float dw, bool parallel, float t
 // nothing, so the image is the same; the walk is per pixel, once a frame.
 void occupied_slabs(vec3 origin, vec3 direction, uint total, float w0, float dw, bool parallel, float t_enter,
                     float t_exit, inout uint r_begin, inout uint r_end) {
+    // Every brick that may absorb lies in the occupied bricks' box, as in the ray caster's walks:
+    // start both walks a slab outside its faces (slabs wholly outside it are empty), and not at
+    // all for a pixel whose ray misses it.
+    float box_enter, box_exit;
+    bool meets = ray_box(origin, direction, features.occupied_min.xyz, features.occupied_max.xyz, box_enter, box_exit);
+    if (!parallel) {
+        float entry_slab = floor(w0 + box_enter * dw) - 1.0;
+        float after_exit = floor(w0 + box_exit * dw) + 2.0;
+        r_begin = meets ? uint(clamp(entry_slab, float(r_begin), float(r_end))) : r_end;
+        r_end = meets ? uint(clamp(after_exit, float(r_begin), float(r_end))) : r_begin;
+    } else if (!meets) {
+        r_begin = r_end;
+    }
     vec3 voxel_origin, voxel_direction, inverse_voxel_direction;
     voxel_ray(origin, direction, voxel_origin, voxel_direction, inverse_voxel_direction);
     float a, b, cube_entry, cube_exit;

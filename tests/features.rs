@@ -1251,6 +1251,20 @@ fn skipping_walks_start_at_the_occupied_box() {
         assert!(lit > 20 && lit * 4 < skip.pixels.len(), "jitter {jitter_seed:?}: {lit} pixels meet the block");
         assert!(skip.samples * 10 < full.samples, "{} vs {}", skip.samples, full.samples);
     }
+    // The slice path's per-pixel walk starts at the same box: bit for bit the same image.
+    let settings = RenderSettings { step: StepSize::Voxels(0.6), ..RenderSettings::default() };
+    for path in [
+        slices(SliceGeometry::ObjectAlignedAtStep, FRONT_TO_BACK, 64),
+        slices(VIEW_ALIGNED, BACK_TO_FRONT, 64),
+        slices(object_aligned(2), FRONT_TO_BACK, 64),
+    ] {
+        let skip = renderer.render(&path, &resources, &camera, &settings, 48, 40).unwrap();
+        let off = RenderSettings { empty_space_skipping: false, ..settings.clone() };
+        let full = renderer.render(&path, &resources, &camera, &off, 48, 40).unwrap();
+        let (_, max) = image_difference(&skip.pixels, &full.pixels);
+        assert_eq!(max, 0.0, "{}: skipping changed the image", describe(&path));
+        assert!(skip.samples * 10 < full.samples, "{}: {} vs {}", describe(&path), skip.samples, full.samples);
+    }
     let transparent = SceneResources::new(&ctx, &volume, &nothing, 256).unwrap();
     let (lo, hi) = transparent.brick_grid().occupied_world_box(&volume);
     assert!(lo.x > hi.x, "no brick absorbs: {lo} {hi}");
