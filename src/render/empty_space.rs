@@ -28,6 +28,24 @@ pub struct BrickGrid {
     pub codes: Vec<u8>,
     /// Fraction of bricks that are empty.
     pub empty_fraction: f64,
+    /// The occupied bricks' bounds in bricks, `[lo, hi)` per axis (`None`: every brick empty),
+    /// found once: the box is asked for every frame.
+    occupied_bricks: Option<([u32; 3], [u32; 3])>,
+}
+
+/// The bounds `[lo, hi)` in bricks of the occupied bricks of a grid of `dims`; `None` when there
+/// are none.
+fn occupied_brick_bounds(dims: [u32; 3], occupancy: &[u8]) -> Option<([u32; 3], [u32; 3])> {
+    let [gx, gy, _] = dims.map(|d| d as usize);
+    let (mut lo, mut hi) = ([u32::MAX; 3], [0u32; 3]);
+    for (i, _) in occupancy.iter().enumerate().filter(|(_, &o)| o == 1) {
+        let b = [(i % gx) as u32, ((i / gx) % gy) as u32, (i / (gx * gy)) as u32];
+        for axis in 0..3 {
+            lo[axis] = lo[axis].min(b[axis]);
+            hi[axis] = hi[axis].max(b[axis] + 1);
+        }
+    }
+    (lo[0] != u32::MAX).then_some((lo, hi))
 }
 
 /// Per-brick value ranges of a volume (they do not depend on the transfer function): for brick
@@ -110,6 +128,7 @@ impl BrickGrid {
         Self {
             brick_size: ranges.brick_size,
             dims: ranges.grid,
+            occupied_bricks: occupied_brick_bounds(ranges.grid, &occupancy),
             occupancy,
             codes,
             empty_fraction: empty as f64 / total as f64,
@@ -122,24 +141,22 @@ impl BrickGrid {
     pub fn all_occupied(volume_dims: [u32; 3], brick_size: u32) -> Self {
         let dims = volume_dims.map(|n| n.div_ceil(brick_size));
         let n = dims.iter().map(|&d| d as usize).product();
-        Self { brick_size, dims, occupancy: vec![1; n], codes: vec![OCCUPIED_BIT | 1; n], empty_fraction: 0.0 }
+        Self {
+            brick_size,
+            dims,
+            occupancy: vec![1; n],
+            codes: vec![OCCUPIED_BIT | 1; n],
+            empty_fraction: 0.0,
+            occupied_bricks: (n > 0).then_some(([0; 3], dims)),
+        }
     }
 
     /// The world box of the occupied bricks (where a sample may absorb); an empty box
     /// (min > max) when every brick is empty.
     pub fn occupied_world_box(&self, volume: &Volume) -> (glam::DVec3, glam::DVec3) {
-        let [gx, gy, _] = self.dims.map(|d| d as usize);
-        let (mut lo, mut hi) = ([u32::MAX; 3], [0u32; 3]);
-        for (i, _) in self.occupancy.iter().enumerate().filter(|(_, &o)| o == 1) {
-            let b = [(i % gx) as u32, ((i / gx) % gy) as u32, (i / (gx * gy)) as u32];
-            for axis in 0..3 {
-                lo[axis] = lo[axis].min(b[axis]);
-                hi[axis] = hi[axis].max(b[axis] + 1);
-            }
-        }
-        if lo[0] == u32::MAX {
+        let Some((lo, hi)) = self.occupied_bricks else {
             return (glam::DVec3::ONE, -glam::DVec3::ONE);
-        }
+        };
         let (box_min, _) = volume.world_box();
         let dims = volume.dims();
         let spacing = glam::DVec3::from(volume.spacing());

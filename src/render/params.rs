@@ -255,7 +255,7 @@ pub struct FeatureParams {
     pub iso: [f32; 4],
     /// UBER only: x: flags, y: clip-plane count, z: mode.
     pub flags: [u32; 4],
-    /// Skipping: the world box of the occupied bricks (xyz), where the ray caster's walks start.
+    /// Skipping: the world box of the occupied bricks (xyz), where both paths' walks start.
     pub occupied_min: [f32; 4],
     /// Its max corner; below `occupied_min` on some axis when no brick is occupied.
     pub occupied_max: [f32; 4],

@@ -671,7 +671,7 @@ impl Renderer {
         }
         let target = self.targets.last_mut().ok_or_else(|| Error::Unsupported("render target".into()))?;
         target.write_params(&params)?;
-        // The occupied bricks' box only where the ray caster skips (the grid is built on first use).
+        // The occupied bricks' box where the plan skips, either path (the grid is built on first use).
         let occupied_box = if render_plan.empty_space_skipping {
             resources.brick_grid().occupied_world_box(&resources.volume)
         } else {
