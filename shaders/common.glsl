@@ -329,6 +329,18 @@ vec4 sample_transfer_function(float value) {
 
 #include "optics.glsl"
 
+// True when no segment's sigma * len can overflow f32 (sigma <= SIGMA_MAX, and the plan bounds
+// len: the ray caster's step, the slabs' segments by the volume's diagonal; SIGMA_MAX times
+// that bound below 1e37, src/render/plan.rs: bounded_optical_depth). The product is then capped
+// directly, without the division optical_depth needs to stay finite for any length (~5 % of a
+// sample on lavapipe).
+layout(constant_id = SPEC_BOUNDED_DEPTH) const bool BOUNDED_DEPTH = false;
+
+// sigma * len capped at OPTICAL_DEPTH_MAX, as optical_depth.
+float segment_optical_depth(float sigma, float len) {
+    return BOUNDED_DEPTH ? min(sigma * len, OPTICAL_DEPTH_MAX) : optical_depth(sigma, len);
+}
+
 // Front-to-back accumulation state. Transmittance is exp(-tau) with tau summed by Kahan
 // compensation, not the product of (1 - alpha) factors: with many small steps the product
 // forms 1 - alpha next to 1 where f32 spacing is 6e-8 (NUMERICS.md: 1.4e-2 relative error at

@@ -76,15 +76,7 @@ void segment_bounds(uint i, uint segments, float t_enter, float t_exit, float st
     b = (i + 1u == segments) ? t_exit : min(back, t_exit);
 }
 
-// True when no segment's sigma * len can overflow f32 (len <= step, sigma <= SIGMA_MAX and
-// step * SIGMA_MAX < 1e37: src/render/plan.rs). The product is then capped directly, without the
-// division optical_depth needs to stay finite for any length (~5 % of a sample on lavapipe).
-layout(constant_id = SPEC_BOUNDED_DEPTH) const bool BOUNDED_DEPTH = false;
-
-// sigma * len capped at OPTICAL_DEPTH_MAX, as optics.glsl's optical_depth.
-float segment_optical_depth(float sigma, float len) {
-    return BOUNDED_DEPTH ? min(sigma * len, OPTICAL_DEPTH_MAX) : optical_depth(sigma, len);
-}
+// BOUNDED_DEPTH and segment_optical_depth (the capped sigma * len): common.glsl.
 
 // What a ray has gathered so far, for every mode.
 struct RayState {

@@ -92,15 +92,26 @@ layout(std430, set = 0, binding = BINDING_SLAB_RANGES) buffer SlabRanges {
 
 // The segment of ray-order slab r: its planes' crossings, clipped to [t_enter, t_exit]. Slab 0
 // and slab N-1 extend to the interval's ends. Neighbouring segments share each boundary through
-// the same expression, so the segments tile [t_enter, t_exit].
-void slab_segment(uint r, uint total, float w0, float dw, bool parallel, float t_enter, float t_exit,
+// the same expression, so the segments tile [t_enter, t_exit]. The crossing of plane w is
+// (w - w0) / dw, computed with the pixel's one reciprocal `inverse_dw` (1 / dw, from main):
+// dividing in every segment cost the slab loop a division on its critical path.
+void slab_segment(uint r, uint total, float w0, float inverse_dw, bool parallel, float t_enter, float t_exit,
                   out float a, out float b) {
     a = t_enter;
     b = t_exit;
     if (!parallel) {
-        if (r > 0u) a = max(t_enter, (float(r) - w0) / dw);
-        if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) / dw);
+        if (r > 0u) a = max(t_enter, (float(r) - w0) * inverse_dw);
+        if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) * inverse_dw);
     }
+}
+
+// The midpoint and length (0 or more) of ray-order slab r's segment.
+void slab_point(uint r, uint total, float w0, float inverse_dw, bool parallel, float t_enter, float t_exit,
+                vec3 origin, vec3 direction, out vec3 p, out float len) {
+    float a, b;
+    slab_segment(r, total, w0, inverse_dw, parallel, t_enter, t_exit, a, b);
+    len = max(b - a, 0.0);
+    p = origin + segment_midpoint(a, b) * direction;
 }
 
 #ifdef EMPTY_SPACE_SKIPPING
@@ -109,8 +120,8 @@ void slab_segment(uint r, uint total, float w0, float dw, bool parallel, float t
 // over the cube of empty bricks around a midpoint to the slab one before the first beyond it.
 // Every slab left out has its midpoint in an empty brick (or an empty segment) and adds exactly
 // nothing, so the image is the same; the walk is per pixel, once a frame.
-void occupied_slabs(vec3 origin, vec3 direction, uint total, float w0, float dw, bool parallel, float t_enter,
-                    float t_exit, inout uint r_begin, inout uint r_end) {
+void occupied_slabs(vec3 origin, vec3 direction, uint total, float w0, float dw, float inverse_dw, bool parallel,
+                    float t_enter, float t_exit, inout uint r_begin, inout uint r_end) {
     // Every brick that may absorb lies in the occupied bricks' box, as in the ray caster's walks:
     // start both walks a slab outside its faces (slabs wholly outside it are empty), and not at
     // all for a pixel whose ray misses it.
@@ -128,7 +139,7 @@ void occupied_slabs(vec3 origin, vec3 direction, uint total, float w0, float dw,
     voxel_ray(origin, direction, voxel_origin, voxel_direction, inverse_voxel_direction);
     float a, b, cube_entry, cube_exit;
     while (r_begin < r_end) {
-        slab_segment(r_begin, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        slab_segment(r_begin, total, w0, inverse_dw, parallel, t_enter, t_exit, a, b);
         if (b - a > 0.0) {
             float m = segment_midpoint(a, b);
             if (classify_bricks(voxel_origin + m * voxel_direction, voxel_origin, inverse_voxel_direction,
@@ -141,7 +152,7 @@ void occupied_slabs(vec3 origin, vec3 direction, uint total, float w0, float dw,
         }
     }
     while (r_end > r_begin) {
-        slab_segment(r_end - 1u, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        slab_segment(r_end - 1u, total, w0, inverse_dw, parallel, t_enter, t_exit, a, b);
         if (b - a > 0.0) {
             float m = segment_midpoint(a, b);
             if (classify_bricks(voxel_origin + m * voxel_direction, voxel_origin, inverse_voxel_direction,
@@ -160,17 +171,17 @@ void occupied_slabs(vec3 origin, vec3 direction, uint total, float w0, float dw,
 // How many of ray-order slabs [r_begin, r_end) have their segment's midpoint before `t_plane`.
 // The midpoints do not decrease with r, so the count is where the comparison flips: guessed from
 // the slab holding t_plane, then moved until the midpoints on either side agree (a slab or two).
-uint slabs_before(float t_plane, uint r_begin, uint r_end, uint total, float w0, float dw, bool parallel,
-                  float t_enter, float t_exit) {
+uint slabs_before(float t_plane, uint r_begin, uint r_end, uint total, float w0, float dw, float inverse_dw,
+                  bool parallel, float t_enter, float t_exit) {
     float guess = parallel ? float(r_begin) : floor(w0 + t_plane * dw);
     uint k = uint(clamp(guess, float(r_begin), float(r_end)));
     float a, b;
     for (; k > r_begin; --k) {
-        slab_segment(k - 1u, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        slab_segment(k - 1u, total, w0, inverse_dw, parallel, t_enter, t_exit, a, b);
         if (segment_midpoint(a, b) < t_plane) break;
     }
     for (; k < r_end; ++k) {
-        slab_segment(k, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        slab_segment(k, total, w0, inverse_dw, parallel, t_enter, t_exit, a, b);
         if (!(segment_midpoint(a, b) < t_plane)) break;
     }
     return k;
@@ -237,6 +248,7 @@ void main() {
     float dw = abs(du);
     // A ray (almost) parallel to the planes stays in one slab; t(w) would overflow.
     bool parallel = dw < 1.0e-20;
+    float inverse_dw = parallel ? 0.0 : 1.0 / dw;
 
     // Ray-order slabs [r_begin, r_end) that may hold a non-empty segment of this pixel: one slab
     // wider on each side than the exact range, so rounding never drops a segment (an empty one
@@ -261,7 +273,7 @@ void main() {
     if (skipping_on()) {
         // The frame's first dispatch narrows the range.
         if (frame_start) {
-            if (hit) occupied_slabs(origin, direction, total, w0, dw, parallel, t_enter, t_exit, r_begin, r_end);
+            if (hit) occupied_slabs(origin, direction, total, w0, dw, inverse_dw, parallel, t_enter, t_exit, r_begin, r_end);
             slab_ranges[index] = uvec2(r_begin, r_end);
         } else {
             uvec2 range = slab_ranges[index];
@@ -292,8 +304,8 @@ void main() {
         if (hit) {
             float t_near, t_far;
             chunk_crossings(pc.chunk_planes.xy, pc.chunk.xy, origin, direction, t_near, t_far);
-            r_lo = slabs_before(t_near, r_begin, r_end, total, w0, dw, parallel, t_enter, t_exit);
-            r_hi = slabs_before(t_far, r_begin, r_end, total, w0, dw, parallel, t_enter, t_exit);
+            r_lo = slabs_before(t_near, r_begin, r_end, total, w0, dw, inverse_dw, parallel, t_enter, t_exit);
+            r_hi = slabs_before(t_far, r_begin, r_end, total, w0, dw, inverse_dw, parallel, t_enter, t_exit);
         }
         lo = max(first, BACK_TO_FRONT ? total - r_hi : r_lo);
         hi = min(end, BACK_TO_FRONT ? total - r_lo : r_hi);
@@ -360,10 +372,52 @@ void main() {
     float plane_t = 0.0;
     float plane_value = 0.0;
 #endif
-    for (uint q = lo; q < hi && !finished; ++q) {
+    // Front-to-back emission-absorption without a table, the default, is software-pipelined as
+    // in the ray caster (raycast.comp: march_run_pipelined): the volume fetch of slab q + 2 and
+    // the transfer-function lookup of slab q + 1 are issued before slab q is composited, so the
+    // chain of one slab (bounds, fetch, lookup, compositing) overlaps its neighbours' instead of
+    // waiting on each link. A zero-length segment is composited and then discarded by a select,
+    // which leaves the state as the general loop's `continue` does: the same image to the bit.
+    bool pipelined = ea && !BACK_TO_FRONT;
+#ifdef PREINTEGRATED
+    pipelined = pipelined && !use_table;
+#endif
+    if (pipelined && lo < hi && !finished) {
+        vec3 p;
+        float len;
+        slab_point(lo, total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction, p, len);
+        vec4 tf = classified_sample(p, sample_volume(p), direction);
+        // The look-ahead stays within [lo, hi): a streamed chunk's next slab may not be resident.
+        vec3 p_next;
+        float len_next;
+        slab_point(min(lo + 1u, hi - 1u), total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction,
+                   p_next, len_next);
+        float value_next = sample_volume(p_next);
+        for (uint q = lo; q < hi && !finished; ++q) {
+            vec3 p_ahead;
+            float len_ahead;
+            slab_point(min(q + 2u, hi - 1u), total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction,
+                       p_ahead, len_ahead);
+            float value_ahead = sample_volume(p_ahead);
+            vec4 tf_next = classified_sample(p_next, value_next, direction);
+            bool counts = len > 0.0;
+            samples += counts ? 1u : 0u;
+            Accumulation next = acc;
+            accumulate_segment(next, t0 * tf.rgb, segment_optical_depth(tf.a, len));
+            acc = counts ? next : acc;
+            if (terminate) finished = t0 * acc.transmittance < epsilon;
+            tf = tf_next;
+            len = len_next;
+            p_next = p_ahead;
+            len_next = len_ahead;
+            value_next = value_ahead;
+        }
+    }
+    // Every other case: one slab per iteration.
+    for (uint q = lo; q < hi && !finished && !pipelined; ++q) {
         uint r = BACK_TO_FRONT ? total - 1u - q : q;
         float a, b;
-        slab_segment(r, total, w0, dw, parallel, t_enter, t_exit, a, b);
+        slab_segment(r, total, w0, inverse_dw, parallel, t_enter, t_exit, a, b);
         float len = b - a;
         // Empty segments are skipped: sigma may be 1e30 (opaque), and an empty segment must not
         // count as a sample.
@@ -399,11 +453,11 @@ void main() {
                 // A partial segment, or no table: the midpoint rule, exact on slabs.
                 vec4 tf = classified_sample(p, sample_volume(p), direction);
                 if (BACK_TO_FRONT) {
-                    accumulate_segment_behind(acc, tf.rgb, optical_depth(tf.a, len));
+                    accumulate_segment_behind(acc, tf.rgb, segment_optical_depth(tf.a, len));
                 } else {
                     // Scaling the colour by t0 adds t0 * T_local * alpha * c, the true
                     // contribution.
-                    accumulate_segment(acc, t0 * tf.rgb, optical_depth(tf.a, len));
+                    accumulate_segment(acc, t0 * tf.rgb, segment_optical_depth(tf.a, len));
                 }
             }
             if (terminate) finished = t0 * acc.transmittance < epsilon;

@@ -92,7 +92,8 @@ pub struct RenderPlan {
     pub empty_space_skipping: bool,
     /// Voxels per side of the bricks of the skipping grid.
     pub brick_size: u32,
-    /// No segment's `σ · len` can overflow f32 at this step ([`bounded_optical_depth`]).
+    /// No segment's `σ · len` can overflow f32: at this step for the ray caster
+    /// ([`bounded_optical_depth`]), within the volume's diagonal for slices ([`bounded_slab_depth`]).
     pub bounded_depth: bool,
     /// Transmittance update scheme.
     pub transmittance: TransmittanceUpdate,
@@ -145,6 +146,13 @@ pub fn ray_unroll(segments: u64, other_iterations: u64) -> u32 {
 /// the shader may cap the product itself instead of dividing to avoid forming it.
 pub fn bounded_optical_depth(world_step: f64) -> bool {
     world_step.is_finite() && world_step * crate::scene::transfer_function::SIGMA_MAX as f64 <= 1e37
+}
+
+/// [`bounded_optical_depth`] for the slice path's segments: a slab's segment lies on a ray inside
+/// the volume's box (clip planes and the crop box only shorten it), so the box's diagonal bounds
+/// its length whatever the slab thickness or the angle between the ray and the planes.
+pub fn bounded_slab_depth(volume: &Volume) -> bool {
+    bounded_optical_depth(volume.extent().length())
 }
 
 /// Loop iterations the empty-space leaps of one ray may take (raycast.comp): none without

@@ -168,6 +168,11 @@ mod tests {
         assert!(
             !bounded_optical_depth(1e8) && !bounded_optical_depth(f64::INFINITY) && !bounded_optical_depth(f64::NAN)
         );
+        // Slabs: bounded by the volume's diagonal, not the step (2³ voxels: diagonal 2√3 spacings).
+        use crate::render::plan::bounded_slab_depth;
+        let volume_at = |spacing: f64| crate::scene::builtin::constant([2, 2, 2], [spacing; 3], 1.0).unwrap();
+        assert!(bounded_slab_depth(&volume_at(1.0)) && bounded_slab_depth(&volume_at(2.8e6)));
+        assert!(!bounded_slab_depth(&volume_at(3.0e6)) && !bounded_slab_depth(&volume_at(1.0e8)));
         // Leaps over empty space share the budget.
         assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET - 100, 100), 1);
         assert_eq!(ray_unroll(LOOP_ITERATION_BUDGET - 100, 101), 2);

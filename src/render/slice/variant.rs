@@ -78,6 +78,8 @@ impl SliceVariant {
         // segment's ends are not its midpoint).
         plan.empty_space_skipping &= plan.empty_adds_nothing();
         plan.transmittance = TransmittanceUpdate::Compensated;
+        // A slab's segment is not bounded by the step but by the volume's diagonal.
+        plan.bounded_depth = crate::render::plan::bounded_slab_depth(&resources.volume);
         Self { plan, back_to_front, accumulator: slicing.accumulator }
     }
 
