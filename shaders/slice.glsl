@@ -273,7 +273,10 @@ void main() {
     if (skipping_on()) {
         // The frame's first dispatch narrows the range.
         if (frame_start) {
-            if (hit) occupied_slabs(origin, direction, total, w0, dw, inverse_dw, parallel, t_enter, t_exit, r_begin, r_end);
+            if (hit) {
+                occupied_slabs(origin, direction, total, w0, dw, inverse_dw, parallel, t_enter, t_exit, r_begin,
+                               r_end);
+            }
             slab_ranges[index] = uvec2(r_begin, r_end);
         } else {
             uvec2 range = slab_ranges[index];
