@@ -11,7 +11,8 @@
 # Needs perf (Debian: linux-perf), objdump, and the right to read another process's memory and
 # to sample it (root, or ptrace and perf_event_paranoid allowing it). The mapping of a shader to
 # a path is by size and order of compilation; `annotated_*.txt` holds each instruction with its
-# samples for reading by hand.
+# samples for reading by hand. The mappings are listed once, after SETTLE_S: a pipeline compiled
+# later (a scene whose frames switch pipelines) is missing.
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 scene=${1:?usage: bench/jit-profile.sh SCENE [OUT_DIR]}
@@ -23,6 +24,8 @@ mkdir -p "$out"
 rm -f "$out"/region_*.bin "$out"/annotated_*.txt
 "$repo/target/release/vkdvr" compare "$scene" --runs "${RUNS:-60}" --warmup 1 > "$out/compare.txt" 2>&1 &
 pid=$!
+# Whatever fails below, the compare does not outlive the script.
+trap 'kill "$pid" 2>/dev/null || true' EXIT
 # Past the pipelines' compilation (inside the first dispatches): copy the compiled code, then
 # sample the warm frames.
 sleep "${SETTLE_S:-4}"
@@ -42,12 +45,12 @@ with open(f"/proc/{pid}/mem", "rb", 0) as mem, open(f"{out}/regions.txt", "w") a
         open(f"{out}/region_{lo:x}.bin", "wb").write(mem.read(hi - lo))
         listing.write(f"{lo:x} {hi:x}\n")
 EOF
-perf record -q -e cpu-clock -p "$pid" -o "$out/perf.data" -- sleep "${SAMPLE_S:-8}" 2>/dev/null
-wait "$pid"
+perf record -q -e cpu-clock -p "$pid" -o "$out/perf.data" -- sleep "${SAMPLE_S:-8}"
+wait "$pid" || { echo "vkdvr compare failed:" >&2; cat "$out/compare.txt" >&2; exit 1; }
 perf script -i "$out/perf.data" -F ip 2>/dev/null > "$out/ips.txt"
 cat "$out/compare.txt"
 python3 - "$out" <<'EOF'
-import collections, re, subprocess, sys
+import bisect, collections, re, subprocess, sys
 out = sys.argv[1]
 regions = [tuple(int(x, 16) for x in line.split()) for line in open(f"{out}/regions.txt")]
 hits = collections.Counter(int(line.split()[0], 16) for line in open(f"{out}/ips.txt") if line.strip())
@@ -56,19 +59,23 @@ total = sum(hits.values())
 def kind(op, text):
     if "div" in op: return "divisions"
     if op.startswith("call"): return "calls"
-    if re.match(r"v?(pextr|pinsr|extract|insert|vperm|vpbroadcast|vbroadcast|vmovd|vmovq|movz|movs)", op):
-        return "lane extracts/inserts"
-    if re.match(r"v?mov", op) and ("rsp" in text or "rbp" in text): return "stack spills/reloads"
+    # Moves to and from the stack first: llvmpipe spills whole vectors there around calls.
+    if op.startswith(("mov", "vmov")) and re.search(r"\((%rsp|%rbp)", text): return "stack spills/reloads"
+    # The per-lane pieces of a gather: lane extracts and inserts, one lane's scalar loads.
+    if re.match(r"v?(pextr[bwdq]|pinsr[bwdq]|extractps|insertps|vextract\w*|vinsert\w*|movzb\w*|movzw\w*|movs[lb]\w*|vmovd|vmovq|vmovss|vmovsd)$", op):
+        return "per-lane loads, extracts, inserts"
     if op.startswith("v"): return "other vector"
     return "scalar"
 
 for lo, hi in regions:
-    listing = subprocess.run(["objdump", "-D", "-b", "binary", "-m", "i386:x86-64", f"--adjust-vma={lo:#x}",
+    # -w: one line an instruction (long AVX encodings otherwise wrap onto lines of bytes alone).
+    listing = subprocess.run(["objdump", "-D", "-w", "-b", "binary", "-m", "i386:x86-64", f"--adjust-vma={lo:#x}",
                               f"{out}/region_{lo:x}.bin"], capture_output=True, text=True, check=True).stdout
     code = []
     for line in listing.splitlines():
-        m = re.match(r"\s*([0-9a-f]+):\s+(?:[0-9a-f]{2} )+\s*(.*)", line)
+        m = re.match(r"\s*([0-9a-f]+):\s+(?:[0-9a-f]{2} )+\s*(\S.*)", line)
         if m: code.append((int(m.group(1), 16), m.group(2).strip()))
+    addresses = [a for a, _ in code]
     inside = sum(v for ip, v in hits.items() if lo <= ip < hi)
     if not inside: continue
     print(f"\nJIT mapping {lo:#x}: {len(code)} instructions, {inside} samples ({100 * inside / total:.0f} % of all)")
@@ -77,7 +84,7 @@ for lo, hi in regions:
         m = re.match(r"(j\w+)\s+0x([0-9a-f]+)", text)
         if m and int(m.group(2), 16) <= address:  # a backward jump closes a loop
             start = int(m.group(2), 16)
-            body = [(a, t) for a, t in code if start <= a <= address]
+            body = code[bisect.bisect_left(addresses, start):bisect.bisect_right(addresses, address)]
             loops.append((sum(hits.get(a, 0) for a, _ in body), start, address, body))
     for samples, start, end, body in sorted(loops, reverse=True)[:3]:
         print(f"  loop {start:#x}-{end:#x}: {len(body)} instructions, {samples} samples "
@@ -87,7 +94,7 @@ for lo, hi in regions:
             k = kind(t.split()[0] if t else "?", t)
             split[k] += hits.get(a, 0); count[k] += 1
         for k, v in split.most_common():
-            print(f"    {k:22s} {count[k]:4d} instructions, {100 * v / max(samples, 1):3.0f} % of the loop's samples")
+            print(f"    {k:34s} {count[k]:4d} instructions, {100 * v / max(samples, 1):3.0f} % of the loop's samples")
     with open(f"{out}/annotated_{lo:x}.txt", "w") as f:
         f.writelines(f"{hits.get(a, 0):7d}  {a:x}: {t}\n" for a, t in code)
 EOF

@@ -252,7 +252,7 @@ void main() {
 
     // Ray-order slabs [r_begin, r_end) that may hold a non-empty segment of this pixel: one slab
     // wider on each side than the exact range, so rounding never drops a segment (an empty one
-    // costs a skipped iteration). The same expressions run in every dispatch, so every dispatch
+    // costs an iteration that adds nothing). The same expressions run in every dispatch, so every dispatch
     // agrees on the range; the dispatch holding r_begin starts the pixel's state.
     uint r_begin = 0u;
     uint r_end = 0u;
@@ -391,6 +391,10 @@ void main() {
         slab_point(lo, total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction, p, len);
         vec4 tf = classified_sample(p, sample_volume(p), direction);
         // The look-ahead stays within [lo, hi): a streamed chunk's next slab may not be resident.
+        // Unlike the general loop it also fetches zero-length segments (the range's one-slab
+        // margins), whose midpoints may lie up to half a slab outside the ray's interval: the
+        // sampler clamps to the volume, a non-resident brick's page-table entry points at slot 0,
+        // and the value is discarded with the segment.
         vec3 p_next;
         float len_next;
         slab_point(min(lo + 1u, hi - 1u), total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction,
