@@ -7,7 +7,8 @@
 # of the gathers, stack spills and other vector work). docs/performance.md, technique 6, used it
 # to compare the slab loop with the ray loop; technique 5 describes the method.
 #
-# Usage: bash bench/jit-profile.sh SCENE [OUT_DIR]      (RUNS: compare's runs, default 60; SETTLE_S, SAMPLE_S: seconds before and of sampling)
+# Usage: bash bench/jit-profile.sh SCENE [OUT_DIR]
+#        (RUNS: compare's runs, default 60; SETTLE_S, SAMPLE_S: seconds before and of sampling)
 # Needs perf (Debian: linux-perf), objdump, and the right to read another process's memory and
 # to sample it (root, or ptrace and perf_event_paranoid allowing it). The mapping of a shader to
 # a path is by size and order of compilation; `annotated_*.txt` holds each instruction with its

@@ -252,8 +252,8 @@ void main() {
 
     // Ray-order slabs [r_begin, r_end) that may hold a non-empty segment of this pixel: one slab
     // wider on each side than the exact range, so rounding never drops a segment (an empty one
-    // costs an iteration that adds nothing). The same expressions run in every dispatch, so every dispatch
-    // agrees on the range; the dispatch holding r_begin starts the pixel's state.
+    // costs an iteration that adds nothing). The same expressions run in every dispatch, so
+    // every dispatch agrees on the range; the dispatch holding r_begin starts the pixel's state.
     uint r_begin = 0u;
     uint r_end = 0u;
     if (hit) {
