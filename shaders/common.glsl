@@ -171,15 +171,46 @@ float segment_midpoint(float a, float b) {
 
 // ---- Rays -------------------------------------------------------------------------------
 
+// The tile row that workgroup row r of `rows` covers: a permutation of [0, rows) that sends the
+// first half of the workgroup rows to the even tile rows and the second half to the odd ones,
+// each half permuted the same way in turn (bit reversal, for any number of rows). Why: lavapipe
+// (Mesa's lp_cs_tpool) hands each of its N threads one contiguous range of a dispatch's
+// workgroups, in order, with no stealing, so in the identity order thread 0 rendered the top of
+// the image and thread 1 the bottom, and the dispatch took as long as the heavier half: on the
+// peer views 1.64-1.79x the 1-thread speed on two threads instead of ~2 (docs/performance.md,
+// technique 7). Interleaved, every contiguous range of 1/2, 1/4, 1/8... of the workgroups covers
+// the whole image evenly. A pure permutation of whole tiles: every pixel is computed as before,
+// so images do not change. A GPU schedules workgroups dynamically, and a tile row is still
+// contiguous. Unrolled: no loop (lavapipe counts loop iterations against a budget); 13 levels
+// cover 8192 rows of tiles, beyond any device's largest image.
+#define SPREAD_LEVEL(level) \
+    { \
+        uint half_rows = (rows + 1u) >> 1u; \
+        bool second = r >= half_rows; \
+        row |= (second ? 1u : 0u) << (level); \
+        r = second ? r - half_rows : r; \
+        rows = second ? rows - half_rows : half_rows; \
+    }
+uint spread_tile_row(uint r, uint rows) {
+    uint row = 0u;
+    SPREAD_LEVEL(0u) SPREAD_LEVEL(1u) SPREAD_LEVEL(2u) SPREAD_LEVEL(3u) SPREAD_LEVEL(4u) SPREAD_LEVEL(5u)
+    SPREAD_LEVEL(6u) SPREAD_LEVEL(7u) SPREAD_LEVEL(8u) SPREAD_LEVEL(9u) SPREAD_LEVEL(10u) SPREAD_LEVEL(11u)
+    SPREAD_LEVEL(12u)
+    return row;
+}
+#undef SPREAD_LEVEL
+
 // The pixel of an invocation, relative to the dispatch's first. Both paths run 1D workgroups of
 // 64 invocations, dispatched as a grid of 8x8 tiles; the invocations cover their tile in Morton
 // order, so any 8 consecutive ones (a SIMD group on lavapipe) form a 4x2 block and any 32 (a
-// warp) an 8x4 block: neighbouring rays, similar lengths, empty space and termination.
+// warp) an 8x4 block: neighbouring rays, similar lengths, empty space and termination. The
+// grid's rows are spread over the image's tile rows (spread_tile_row).
 uvec2 tile_pixel() {
     uint i = gl_LocalInvocationIndex;
     uvec2 local = uvec2((i & 1u) | ((i >> 1u) & 2u) | ((i >> 2u) & 4u),
                         ((i >> 1u) & 1u) | ((i >> 2u) & 2u) | ((i >> 3u) & 4u));
-    return gl_WorkGroupID.xy * uvec2(WORKGROUP_SIZE_X, WORKGROUP_SIZE_Y) + local;
+    uvec2 tile = uvec2(gl_WorkGroupID.x, spread_tile_row(gl_WorkGroupID.y, gl_NumWorkGroups.y));
+    return tile * uvec2(WORKGROUP_SIZE_X, WORKGROUP_SIZE_Y) + local;
 }
 
 // The ray through the centre of pixel `pixel`; the same formulas as Camera::ray on the host.
