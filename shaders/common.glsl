@@ -175,10 +175,10 @@ float segment_midpoint(float a, float b) {
 // first half of the workgroup rows to the even tile rows and the second half to the odd ones,
 // each half permuted the same way in turn (bit reversal, for any number of rows). Why: lavapipe
 // (Mesa's lp_cs_tpool) hands each of its N threads one contiguous range of a dispatch's
-// workgroups, in order, with no stealing, so in the identity order thread 0 rendered the top of
-// the image and thread 1 the bottom, and the dispatch took as long as the heavier half: on the
-// peer views 1.64-1.79x the 1-thread speed on two threads instead of ~2 (docs/performance.md,
-// technique 7). Interleaved, every contiguous range of 1/2, 1/4, 1/8... of the workgroups covers
+// workgroups, in order, with no stealing, so in the identity order one thread rendered the top
+// of the image and the other the bottom, and the dispatch took as long as the heavier half: on
+// the peer views two threads ran 1.61-1.98x as fast as one, 1.88-2.02x now
+// (docs/performance.md, technique 7). Interleaved, every contiguous range of 1/2, 1/4, 1/8... of the workgroups covers
 // the whole image evenly. A pure permutation of whole tiles: every pixel is computed as before,
 // so images do not change. A GPU schedules workgroups dynamically, and a tile row is still
 // contiguous. Unrolled: no loop (lavapipe counts loop iterations against a budget); 13 levels

@@ -248,8 +248,9 @@ fn camera_inside_the_volume() {
 fn oblique_perspective_view_and_odd_image_sizes() {
     let camera = Camera::orbit(DVec3::ZERO, 3.5, 37.0, 28.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
     // Tall images too: the workgroup rows are permuted over the tile rows (common.glsl
-    // spread_tile_row), so 3 to 33 rows of tiles check that every pixel is still its own ray.
-    for (w, h) in [(17, 9), (1, 1), (8, 8), (33, 1), (3, 23), (2, 41), (5, 100), (1, 257)] {
+    // spread_tile_row), so 3, 5, 6, 9, 13, 17 and 33 rows of tiles check that every pixel is
+    // still its own ray (odd counts above 4 are where a wrong split of the halves shows).
+    for (w, h) in [(17, 9), (1, 1), (8, 8), (33, 1), (3, 23), (3, 40), (2, 41), (2, 72), (5, 100), (1, 136), (1, 257)] {
         assert_constant_medium_closed_form(&camera, w, h, 2e-5);
     }
     let ortho = Camera::orbit(DVec3::ZERO, 3.5, -61.0, -33.0, DVec3::Y, Projection::Orthographic { height: 3.0 });

@@ -165,21 +165,27 @@ fn constant_slab_matches_closed_form_at_every_angle() {
 #[test]
 fn tall_images_composite_every_pixel_once() {
     // The workgroup rows of a dispatch are permuted over its rectangle's tile rows (common.glsl
-    // spread_tile_row); 3 to 33 rows of tiles, several dispatches a frame (K = 3), every geometry:
-    // each pixel must still be its own ray's closed form.
+    // spread_tile_row). The eye is inside the box, so every pixel's ray meets the volume and the
+    // rectangle is the whole image: 3, 5, 9, 17 and 33 rows of tiles, several dispatches a frame
+    // (K = 3), every geometry; each pixel must still be its own ray's closed form.
     let ctx = common::context();
     let volume = builtin::constant([6, 5, 4], [0.3, 0.25, 0.35], 0.5).unwrap();
     let (color, sigma) = ([0.8, 0.5, 0.1], 1.7);
     let tf = TransferFunction::constant(color, sigma).unwrap();
     let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
     let mut compositor = Renderer::new(&ctx).unwrap();
-    let camera = Camera::orbit(DVec3::ZERO, 3.5, 37.0, 28.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
+    let camera = Camera::look_at(
+        DVec3::new(0.2, -0.1, 0.3),
+        DVec3::new(-1.0, 0.5, -2.0),
+        DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 70.0 },
+    );
     for geometry in [
         SliceGeometry::ObjectAligned { slices_per_voxel: 1 },
         SliceGeometry::ObjectAlignedAtStep,
         SliceGeometry::ViewAligned,
     ] {
-        for (w, h) in [(3, 23), (2, 41), (5, 100), (1, 257)] {
+        for (w, h) in [(3, 23), (2, 40), (5, 72), (1, 136), (2, 257)] {
             let path = RenderPath::Slices(slicing(geometry, SliceOrder::FrontToBack, 3));
             let out = compositor.render(&path, &resources, &camera, &exact_settings(0.07), w, h).unwrap();
             let err = closed_form_error(&out, &volume, &camera, color, sigma);

@@ -9,6 +9,11 @@ use crate::scene::{Camera, RenderSettings, TransferFunction, Volume};
 /// `WORKGROUP_SIZE_X` / `_Y` of common.glsl.
 pub const WORKGROUP_SIZE: [u32; 2] = [8, 8];
 
+/// The most workgroup rows a dispatch may have: common.glsl's `spread_tile_row` permutes them
+/// over the tile rows in 13 unrolled levels (65536 pixels, beyond any device's largest image,
+/// which the target's creation checks first).
+pub const MAX_WORKGROUP_ROWS: u32 = 1 << 13;
+
 /// Binding numbers of descriptor set 0 (common.glsl `BINDING_*`).
 pub mod binding {
     /// `sampler3D volume_texture`.

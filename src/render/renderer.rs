@@ -14,7 +14,9 @@ use std::time::Instant;
 
 use crate::error::{Error, Result};
 use crate::render::output::RenderOutput;
-use crate::render::params::{binding, feature_binding, render_params, TransmittanceUpdate, WORKGROUP_SIZE};
+use crate::render::params::{
+    binding, feature_binding, render_params, TransmittanceUpdate, MAX_WORKGROUP_ROWS, WORKGROUP_SIZE,
+};
 use crate::render::plan::{ModeKind, RenderPlan};
 use crate::render::preintegration::{TableCache, TableKey};
 use crate::render::raycast::{self, chunk_flags, RayChunkPushConstants, STORED_RAY_BYTES};
@@ -773,6 +775,7 @@ impl Renderer {
         }
 
         let full_groups = [group_count(width, WORKGROUP_SIZE[0]), group_count(height, WORKGROUP_SIZE[1]), 1];
+        debug_assert!(full_groups[1] <= MAX_WORKGROUP_ROWS, "{height} rows: beyond spread_tile_row");
         let (clear, dispatches, accumulators) = match &plan {
             FramePlan::RayCast(_) => match &stream {
                 None => (
