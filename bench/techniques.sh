@@ -8,15 +8,9 @@
 # Usage: bash bench/techniques.sh [SCENE...]   (ROUNDS, RUNS; default: the peer scenes and demo).
 # The variants' settings are appended to the scene, so its [render] section must come last.
 set -euo pipefail
-repo=$(cd "$(dirname "$0")/.." && pwd)
 rounds=${ROUNDS:-5}
 runs=${RUNS:-3}
-scenes=("$@")
-[ ${#scenes[@]} -gt 0 ] || scenes=("$repo"/scenes/bench/peer-*.toml "$repo/scenes/demo.toml")
-cargo build --release --manifest-path "$repo/Cargo.toml" >&2
-vkdvr="$repo/target/release/vkdvr"
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
+source "$(dirname "$0")/common.sh"
 variants=(default no-skipping no-early-termination neither)
 
 echo "| scene | variant | GPU ms (median of rounds) | samples | time / default (median, min-max) |"

@@ -11,16 +11,10 @@
 # THREADS, default the number of CPUs; default scenes: the peer scenes and the demo). Lavapipe only:
 # other drivers ignore LP_NUM_THREADS, and their ratio reads 1.
 set -euo pipefail
-repo=$(cd "$(dirname "$0")/.." && pwd)
 rounds=${ROUNDS:-3}
 runs=${RUNS:-3}
 threads=${THREADS:-$(nproc)}
-scenes=("$@")
-[ ${#scenes[@]} -gt 0 ] || scenes=("$repo"/scenes/bench/peer-*.toml "$repo/scenes/demo.toml")
-cargo build --release --manifest-path "$repo/Cargo.toml" >&2
-vkdvr="$repo/target/release/vkdvr"
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
+source "$(dirname "$0")/common.sh"
 
 echo "| scene | path | GPU ms, 1 thread | GPU ms, $threads threads | speed-up (median, min-max) |"
 echo "|---|---|---|---|---|"
