@@ -7,9 +7,11 @@ no early termination, cropped to the voxel-centre box VTK integrates over); then
 one `vkdvr compare` (ray caster and slice compositor, interleaved inside, GPU timestamps), one
 more for the slices at the fewest slices per voxel (2, 3, 4, 6, 8, 12, 16) whose error is no
 worse than the ray caster's (both with early termination off: its own error floor would decide
-otherwise), and
-warm renders by vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL,
-here on llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
+otherwise), one for object-step slices, a `vkdvr bench` of the ray caster at the coarsest
+multiple of the step (COARSE_STEPS) whose error is no worse than each VTK mapper's (an
+equal-error comparison beside the defaults' one), and warm renders by
+vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL, here on
+llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
 per round (one round = every renderer back to back), reported as median and min-max.
 
 Writes OUT/performance.json and the Markdown tables of docs/performance.md to stdout.
@@ -38,6 +40,8 @@ CASES = [
     ("lung1_ct", "lung1_ct_512x512x48_int16.nhdr", "lung1_ct.json", 30, 15, (0, 0, 1), 0.28515625),
 ]
 SIZE = 512
+# Multiples of the peer's step tried for the ray caster at VTK's error (the table "At equal error").
+COARSE_STEPS = (1.5, 2, 3, 4, 6, 8)
 
 
 def read_nhdr(path):
@@ -287,11 +291,11 @@ def main():
             out = os.path.join(a.out, f"{name}-{kind}.exr")
             run_json(vk + ["render", probe, "--path", "slice", "-o", out])
             errors[kind] = rmse(read_image(out), reference)
-        paths["step"] = os.path.join(a.out, f"{name}-step.toml")
-        write_scene(paths["step"], header, tf, dims, spacing, eye, up, step, at_step)
-        paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
-        write_scene(paths["matched"], header, tf, dims, spacing, eye, up, step,
-                    f"\n[slice]\nslices_per_voxel = {matched}\n")
+        # The ray caster at VTK's error: the same scene at coarser steps (a stated setting, not a
+        # default), each multiple's error against the fine reference; for each VTK mapper, the
+        # coarsest multiple no worse than that mapper is timed in the rounds below. Chosen per
+        # volume with the fine reference, so it says what the ray caster costs at equal error,
+        # not what its defaults do on data nobody measured.
         print(f"{name}: VTK mappers", file=sys.stderr)
         peers = {kind: VtkRenderer(kind, raw, dims, dtype, spacing, json.load(open(tf)), az, el, up, sample_distance)
                  for kind in ("cpu", "gpu")}
@@ -299,8 +303,31 @@ def main():
             png = os.path.join(a.out, f"{name}-vtk-{kind}.png")
             peer.save(png)
             errors[f"vtk_{kind}"] = rmse(read_image(png), reference)
-        times = {k: [] for k in ("raycast", "slice", "slice_matched", "slice_step", "raycast_step_pair", "vtk_cpu",
-                                 "vtk_gpu")}
+        ladder = {1: errors["raycast"]}
+        for m in COARSE_STEPS:
+            if min(ladder.values()) > max(errors["vtk_cpu"], errors["vtk_gpu"]):
+                break
+            probe = os.path.join(a.out, f"{name}-raycast-step{m}.toml")
+            write_scene(probe, header, tf, dims, spacing, eye, up, step * m, crop)
+            out = os.path.join(a.out, f"{name}-raycast-step{m}.exr")
+            run_json(vk + ["render", probe, "-o", out])
+            ladder[m] = rmse(read_image(out), reference)
+            if ladder[m] > max(errors["vtk_cpu"], errors["vtk_gpu"]):
+                break
+        at_error = {}
+        for kind in ("cpu", "gpu"):
+            m = max(k for k, e in ladder.items() if e <= errors[f"vtk_{kind}"] or k == 1)
+            at_error[kind] = m
+            errors[f"raycast_at_vtk_{kind}"] = ladder[m]
+            paths[f"at_{kind}"] = os.path.join(a.out, f"{name}-raycast-at-vtk-{kind}.toml")
+            write_scene(paths[f"at_{kind}"], header, tf, dims, spacing, eye, up, step * m)
+        paths["step"] = os.path.join(a.out, f"{name}-step.toml")
+        write_scene(paths["step"], header, tf, dims, spacing, eye, up, step, at_step)
+        paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
+        write_scene(paths["matched"], header, tf, dims, spacing, eye, up, step,
+                    f"\n[slice]\nslices_per_voxel = {matched}\n")
+        times = {k: [] for k in ("raycast", "slice", "slice_matched", "slice_step", "raycast_step_pair",
+                                 "raycast_at_vtk_cpu", "raycast_at_vtk_gpu", "vtk_cpu", "vtk_gpu")}
         samples = {}
         for r in range(a.rounds):
             print(f"{name}: round {r + 1}/{a.rounds}", file=sys.stderr)
@@ -312,8 +339,16 @@ def main():
             st = run_json(vk + ["compare", paths["step"], "--runs", str(a.runs), "--warmup", "1"])
             times["slice_step"].append(st["slice"]["gpu_ms_median"])
             times["raycast_step_pair"].append(st["raycast"]["gpu_ms_median"])
+            coarse = {}
+            for kind in ("cpu", "gpu"):
+                scene = paths[f"at_{kind}"]
+                if scene not in coarse:
+                    coarse[scene] = run_json(vk + ["bench", scene, "--runs", str(a.runs), "--warmup", "1"])
+                times[f"raycast_at_vtk_{kind}"].append(coarse[scene]["gpu_ms_median"])
             samples = {"raycast": c["raycast"]["samples"], "slice": c["slice"]["samples"],
-                       "slice_matched": m["slice"]["samples"], "slice_step": st["slice"]["samples"]}
+                       "slice_matched": m["slice"]["samples"], "slice_step": st["slice"]["samples"],
+                       "raycast_at_vtk_cpu": coarse[paths["at_cpu"]]["samples"],
+                       "raycast_at_vtk_gpu": coarse[paths["at_gpu"]]["samples"]}
             for kind, peer in peers.items():
                 times[f"vtk_{kind}"].append(statistics.median(peer.render_once() for _ in range(a.runs)))
         del peers
@@ -326,12 +361,17 @@ def main():
             "step_slice_over_raycast": ratio_summary(
                 [s / r for s, r in zip(times["slice_step"], times["raycast_step_pair"])]),
             "vtk_cpu_over_slice": ratio_summary([v / s for v, s in zip(times["vtk_cpu"], times["slice"])]),
+            "vtk_cpu_over_raycast_at_its_error": ratio_summary(
+                [v / r for v, r in zip(times["vtk_cpu"], times["raycast_at_vtk_cpu"])]),
+            "vtk_gpu_over_raycast_at_its_error": ratio_summary(
+                [v / r for v, r in zip(times["vtk_gpu"], times["raycast_at_vtk_gpu"])]),
         }
         report["cases"].append({
             "name": name, "dims": dims, "type": dtype, "spacing": spacing, "sample_distance": sample_distance,
             "times_ms": times, "samples": samples, "rmse": errors, "ratios": ratios,
             "reference_samples": ref["samples"], "device": c["device"], "matched_slices_per_voxel": matched,
             "slices_per_dispatch": c["slice"]["slice"]["slices_per_dispatch"],
+            "raycast_step_ladder": {str(k): v for k, v in ladder.items()}, "raycast_step_at_vtk_error": at_error,
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -350,6 +390,10 @@ def markdown(report):
         names = {"raycast": "vkdvr ray caster", "slice": f"vkdvr slices (1/voxel, K={case['slices_per_dispatch']})",
                  "slice_matched": f"vkdvr slices ({case['matched_slices_per_voxel']}/voxel: the ray caster's error)",
                  "slice_step": "vkdvr slices (object-step: one slab per ray step)",
+                 "raycast_at_vtk_cpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['cpu']}: "
+                                       "VTK CPU's error)",
+                 "raycast_at_vtk_gpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['gpu']}: "
+                                       "VTK GPU's error)",
                  "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
             t = case["times_ms"][key]
@@ -376,6 +420,21 @@ def markdown(report):
         one = e["slice_2_no_termination"]
         lines.append(f"| {case['name']} | {case['matched_slices_per_voxel']} | {e['raycast_no_termination']:.5f} | "
                      f"{e['slice_matched_no_termination']:.5f} | {one:.5f} | {e['slice_step_no_termination']:.5f} |")
+    lines += ["", "At equal error (a stated setting, not the defaults): the ray caster at the coarsest multiple of "
+              f"the peer's step ({', '.join(f'×{m}' for m in COARSE_STEPS)}) whose RMSE against the fine reference "
+              "is no worse than each VTK mapper's, chosen per volume with that reference and timed in the same "
+              "rounds. RMSE of the ray caster (cropped, default early termination) at each multiple tried:", "",
+              "| volume | " + " | ".join(f"×{m}" for m in (1,) + COARSE_STEPS) + " | VTK CPU | VTK GPU | "
+              "VTK CPU / ray caster at its error | VTK GPU / ray caster at its error |",
+              "|---|" + "---|" * (len(COARSE_STEPS) + 5)]
+    for case in report["cases"]:
+        ladder = case["raycast_step_ladder"]
+        cells = [f"{ladder[str(m)]:.4f}" if str(m) in ladder else "–" for m in (1,) + COARSE_STEPS]
+        cells += [f"{case['rmse']['vtk_cpu']:.4f}", f"{case['rmse']['vtk_gpu']:.4f}"]
+        for key in ("vtk_cpu_over_raycast_at_its_error", "vtk_gpu_over_raycast_at_its_error"):
+            r = case["ratios"][key]
+            cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
+        lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
