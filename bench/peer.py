@@ -119,6 +119,11 @@ def read_image(path):
     return np.asarray(Image.open(path).convert("RGB"), dtype=np.float64) / 255.0
 
 
+def as_8_bit(rgb):
+    """The image as an 8-bit framebuffer would hold it (round to nearest)."""
+    return np.round(np.clip(rgb, 0.0, 1.0) * 255.0) / 255.0
+
+
 def rmse(a, b):
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
@@ -303,7 +308,9 @@ def main():
             png = os.path.join(a.out, f"{name}-vtk-{kind}.png")
             peer.save(png)
             errors[f"vtk_{kind}"] = rmse(read_image(png), reference)
-        ladder = {1: errors["raycast"]}
+        # VTK's images are the 8-bit framebuffer, whose rounding is part of their error; the
+        # ray caster's images are rounded alike for this match (not for the tables above).
+        ladder = {1: rmse(as_8_bit(read_image(cropped["raycast"]["output"])), reference)}
         for m in COARSE_STEPS:
             if min(ladder.values()) > max(errors["vtk_cpu"], errors["vtk_gpu"]):
                 break
@@ -311,7 +318,7 @@ def main():
             write_scene(probe, header, tf, dims, spacing, eye, up, step * m, crop)
             out = os.path.join(a.out, f"{name}-raycast-step{m}.exr")
             run_json(vk + ["render", probe, "-o", out])
-            ladder[m] = rmse(read_image(out), reference)
+            ladder[m] = rmse(as_8_bit(read_image(out)), reference)
             if ladder[m] > max(errors["vtk_cpu"], errors["vtk_gpu"]):
                 break
         at_error = {}
@@ -423,7 +430,8 @@ def markdown(report):
     lines += ["", "At equal error (a stated setting, not the defaults): the ray caster at the coarsest multiple of "
               f"the peer's step ({', '.join(f'×{m}' for m in COARSE_STEPS)}) whose RMSE against the fine reference "
               "is no worse than each VTK mapper's, chosen per volume with that reference and timed in the same "
-              "rounds. RMSE of the ray caster (cropped, default early termination) at each multiple tried:", "",
+              "rounds. RMSE of the ray caster (cropped, default early termination, its image rounded to 8 bits as "
+              "VTK's framebuffer is) at each multiple tried:", "",
               "| volume | " + " | ".join(f"×{m}" for m in (1,) + COARSE_STEPS) + " | VTK CPU | VTK GPU | "
               "VTK CPU / ray caster at its error | VTK GPU / ray caster at its error |",
               "|---|" + "---|" * (len(COARSE_STEPS) + 5)]
