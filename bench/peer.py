@@ -398,9 +398,9 @@ def markdown(report):
                  "slice_matched": f"vkdvr slices ({case['matched_slices_per_voxel']}/voxel: the ray caster's error)",
                  "slice_step": "vkdvr slices (object-step: one slab per ray step)",
                  "raycast_at_vtk_cpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['cpu']}: "
-                                       "VTK CPU's error)",
+                                       "VTK CPU's error; RMSE of its 8-bit image)",
                  "raycast_at_vtk_gpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['gpu']}: "
-                                       "VTK GPU's error)",
+                                       "VTK GPU's error; RMSE of its 8-bit image)",
                  "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
             t = case["times_ms"][key]
