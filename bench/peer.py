@@ -9,7 +9,8 @@ more for the slices at the fewest slices per voxel (2, 3, 4, 6, 8, 12, 16) whose
 worse than the ray caster's (both with early termination off: its own error floor would decide
 otherwise), one for object-step slices, a `vkdvr bench` of the ray caster at the coarsest
 multiple of the step (COARSE_STEPS) whose error is no worse than each VTK mapper's (an
-equal-error comparison beside the defaults' one), and warm renders by
+equal-error comparison beside the defaults' one; the same choice is also made without the
+reference, from each image's difference to the image at half its step), and warm renders by
 vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL, here on
 llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
 per round (one round = every renderer back to back), reported as median and min-max.
@@ -310,19 +311,35 @@ def main():
             errors[f"vtk_{kind}"] = rmse(read_image(png), reference)
         # VTK's images are the 8-bit framebuffer, whose rounding is part of their error; the
         # ray caster's images are rounded alike for this match (not for the tables above).
-        ladder = {1: rmse(as_8_bit(read_image(cropped["raycast"]["output"])), reference)}
-        for m in COARSE_STEPS:
-            if min(ladder.values()) > max(errors["vtk_cpu"], errors["vtk_gpu"]):
-                break
+        def render_at(m):
             probe = os.path.join(a.out, f"{name}-raycast-step{m}.toml")
             write_scene(probe, header, tf, dims, spacing, eye, up, step * m, crop)
             out = os.path.join(a.out, f"{name}-raycast-step{m}.exr")
             run_json(vk + ["render", probe, "-o", out])
-            ladder[m] = rmse(as_8_bit(read_image(out)), reference)
+            return read_image(out)
+
+        images = {1: read_image(cropped["raycast"]["output"])}
+        ladder = {1: rmse(as_8_bit(images[1]), reference)}
+        for m in COARSE_STEPS:
+            if min(ladder.values()) > max(errors["vtk_cpu"], errors["vtk_gpu"]):
+                break
+            images[m] = render_at(m)
+            ladder[m] = rmse(as_8_bit(images[m]), reference)
             if ladder[m] > max(errors["vtk_cpu"], errors["vtk_gpu"]):
                 break
-        at_error = {}
+        # The same choice without the reference, as a user could make it: a multiple's error
+        # estimated by its image's difference from the image at half its step (both f32). On
+        # an order-2 discretization that difference is 3/4 of the coarser image's error if the
+        # two errors had the same shape; it measured 1.04-1.12x that error here (see
+        # docs/performance.md, "At equal error"), so it is used as it is, among the multiples
+        # rendered above.
+        for m in (0.5, 0.75):
+            if 2 * m in images:
+                images[m] = render_at(m)
+        estimate = {m: rmse(images[m], images[m / 2]) for m in ladder if m / 2 in images}
+        at_error, by_estimate = {}, {}
         for kind in ("cpu", "gpu"):
+            by_estimate[kind] = max([k for k, e in estimate.items() if e <= errors[f"vtk_{kind}"]], default=1)
             m = max(k for k, e in ladder.items() if e <= errors[f"vtk_{kind}"] or k == 1)
             at_error[kind] = m
             errors[f"raycast_at_vtk_{kind}"] = ladder[m]
@@ -379,6 +396,7 @@ def main():
             "reference_samples": ref["samples"], "device": c["device"], "matched_slices_per_voxel": matched,
             "slices_per_dispatch": c["slice"]["slice"]["slices_per_dispatch"],
             "raycast_step_ladder": {str(k): v for k, v in ladder.items()}, "raycast_step_at_vtk_error": at_error,
+            "raycast_step_estimate": {str(k): v for k, v in estimate.items()}, "raycast_step_by_estimate": by_estimate,
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -442,6 +460,18 @@ def markdown(report):
         for key in ("vtk_cpu_over_raycast_at_its_error", "vtk_gpu_over_raycast_at_its_error"):
             r = case["ratios"][key]
             cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
+        lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
+    lines += ["", "The same choice without the reference: each multiple's error estimated by the RMSE between its "
+              "image and the image at half its step (f32 images), and the coarsest multiple whose estimate is no "
+              "worse than each VTK mapper's error, against the choice the reference made above:", "",
+              "| volume | " + " | ".join(f"×{m}" for m in (1,) + COARSE_STEPS) + " | step for VTK CPU's error: "
+              "reference, estimate | step for VTK GPU's error: reference, estimate |",
+              "|---|" + "---|" * (len(COARSE_STEPS) + 3)]
+    for case in report["cases"]:
+        estimate = case["raycast_step_estimate"]
+        cells = [f"{estimate[str(m)]:.4f}" if str(m) in estimate else "–" for m in (1,) + COARSE_STEPS]
+        for kind in ("cpu", "gpu"):
+            cells.append(f"×{case['raycast_step_at_vtk_error'][kind]}, ×{case['raycast_step_by_estimate'][kind]}")
         lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
