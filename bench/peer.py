@@ -8,9 +8,10 @@ one `vkdvr compare` (ray caster and slice compositor, interleaved inside, GPU ti
 more for the slices at the fewest slices per voxel (2, 3, 4, 6, 8, 12, 16) whose error is no
 worse than the ray caster's (both with early termination off: its own error floor would decide
 otherwise), one for object-step slices, a `vkdvr bench` of the ray caster at the coarsest
-multiple of the step (COARSE_STEPS) whose error is no worse than each VTK mapper's (an
-equal-error comparison beside the defaults' one; the same choice is also made without the
-reference, from each image's difference to the image at half its step), and warm renders by
+multiple of the step (COARSE_STEPS) whose error (of its image rounded to 8 bits, as VTK's are)
+is no worse than each VTK mapper's, or x1 when none is (an equal-error comparison beside the
+defaults' one; the same choice is also made without the reference, from each image's
+difference to the image at half its step), and warm renders by
 vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL, here on
 llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
 per round (one round = every renderer back to back), reported as median and min-max.
@@ -320,31 +321,36 @@ def main():
 
         images = {1: read_image(cropped["raycast"]["output"])}
         ladder = {1: rmse(as_8_bit(images[1]), reference)}
+        # Coarser until past the larger of VTK's two errors (not at all if x1 is past it).
         for m in COARSE_STEPS:
-            if min(ladder.values()) > max(errors["vtk_cpu"], errors["vtk_gpu"]):
+            if ladder[max(ladder)] > max(errors["vtk_cpu"], errors["vtk_gpu"]):
                 break
             images[m] = render_at(m)
             ladder[m] = rmse(as_8_bit(images[m]), reference)
-            if ladder[m] > max(errors["vtk_cpu"], errors["vtk_gpu"]):
-                break
         # The same choice without the reference, as a user could make it: a multiple's error
         # estimated by its image's difference from the image at half its step (both f32). On
         # an order-2 discretization that difference is 3/4 of the coarser image's error if the
-        # two errors had the same shape; it measured 1.04-1.12x that error here (see
-        # docs/performance.md, "At equal error"), so it is used as it is, among the multiples
-        # rendered above.
+        # two errors had the same shape; on the shared volumes it measured 1.04-1.12x that error
+        # from x2 on (docs/performance.md, "At equal error"), so it is used as it is, among the
+        # multiples rendered above.
         for m in (0.5, 0.75):
             if 2 * m in images:
                 images[m] = render_at(m)
-        estimate = {m: rmse(images[m], images[m / 2]) for m in ladder if m / 2 in images}
-        at_error, by_estimate = {}, {}
+        # Compared with VTK's 8-bit error like the ladder: the image's own rounding (which the
+        # image shows exactly) added in quadrature.
+        estimate = {m: math.hypot(rmse(images[m], images[m / 2]), rmse(as_8_bit(images[m]), images[m]))
+                    for m in ladder if m / 2 in images}
+        # The timed scenes are uncropped, like the defaults' rows (their errors are of the
+        # cropped renders): one per multiple, so a multiple both mappers share is timed once.
+        at_error, at_error_held, by_estimate = {}, {}, {}
         for kind in ("cpu", "gpu"):
-            by_estimate[kind] = max([k for k, e in estimate.items() if e <= errors[f"vtk_{kind}"]], default=1)
-            m = max(k for k, e in ladder.items() if e <= errors[f"vtk_{kind}"] or k == 1)
-            at_error[kind] = m
-            errors[f"raycast_at_vtk_{kind}"] = ladder[m]
-            paths[f"at_{kind}"] = os.path.join(a.out, f"{name}-raycast-at-vtk-{kind}.toml")
-            write_scene(paths[f"at_{kind}"], header, tf, dims, spacing, eye, up, step * m)
+            budget = errors[f"vtk_{kind}"]
+            by_estimate[kind] = max([k for k, e in estimate.items() if e <= budget], default=1)
+            chosen = max([k for k, e in ladder.items() if e <= budget], default=1)
+            at_error[kind], at_error_held[kind] = chosen, ladder[chosen] <= budget
+            errors[f"raycast_at_vtk_{kind}"] = ladder[chosen]
+            paths[f"at_{kind}"] = os.path.join(a.out, f"{name}-raycast-step{chosen}-timed.toml")
+            write_scene(paths[f"at_{kind}"], header, tf, dims, spacing, eye, up, step * chosen)
         paths["step"] = os.path.join(a.out, f"{name}-step.toml")
         write_scene(paths["step"], header, tf, dims, spacing, eye, up, step, at_step)
         paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
@@ -358,8 +364,8 @@ def main():
             c = run_json(vk + ["compare", paths["default"], "--runs", str(a.runs), "--warmup", "1"])
             times["raycast"].append(c["raycast"]["gpu_ms_median"])
             times["slice"].append(c["slice"]["gpu_ms_median"])
-            m = run_json(vk + ["compare", paths["matched"], "--runs", str(a.runs), "--warmup", "1"])
-            times["slice_matched"].append(m["slice"]["gpu_ms_median"])
+            mt = run_json(vk + ["compare", paths["matched"], "--runs", str(a.runs), "--warmup", "1"])
+            times["slice_matched"].append(mt["slice"]["gpu_ms_median"])
             st = run_json(vk + ["compare", paths["step"], "--runs", str(a.runs), "--warmup", "1"])
             times["slice_step"].append(st["slice"]["gpu_ms_median"])
             times["raycast_step_pair"].append(st["raycast"]["gpu_ms_median"])
@@ -370,7 +376,7 @@ def main():
                     coarse[scene] = run_json(vk + ["bench", scene, "--runs", str(a.runs), "--warmup", "1"])
                 times[f"raycast_at_vtk_{kind}"].append(coarse[scene]["gpu_ms_median"])
             samples = {"raycast": c["raycast"]["samples"], "slice": c["slice"]["samples"],
-                       "slice_matched": m["slice"]["samples"], "slice_step": st["slice"]["samples"],
+                       "slice_matched": mt["slice"]["samples"], "slice_step": st["slice"]["samples"],
                        "raycast_at_vtk_cpu": coarse[paths["at_cpu"]]["samples"],
                        "raycast_at_vtk_gpu": coarse[paths["at_gpu"]]["samples"]}
             for kind, peer in peers.items():
@@ -396,11 +402,19 @@ def main():
             "reference_samples": ref["samples"], "device": c["device"], "matched_slices_per_voxel": matched,
             "slices_per_dispatch": c["slice"]["slice"]["slices_per_dispatch"],
             "raycast_step_ladder": {str(k): v for k, v in ladder.items()}, "raycast_step_at_vtk_error": at_error,
+            "raycast_step_at_vtk_error_held": at_error_held,
             "raycast_step_estimate": {str(k): v for k, v in estimate.items()}, "raycast_step_by_estimate": by_estimate,
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
     print(markdown(report))
+
+
+def at_error_label(case, kind):
+    """What the equal-error row is: at the mapper's error, or ×1 when even that is above it."""
+    name = {"cpu": "VTK CPU", "gpu": "VTK GPU"}[kind]
+    held = case.get("raycast_step_at_vtk_error_held", {}).get(kind, True)
+    return f"{name}'s error" if held else f"above {name}'s error even at ×1"
 
 
 def markdown(report):
@@ -416,9 +430,9 @@ def markdown(report):
                  "slice_matched": f"vkdvr slices ({case['matched_slices_per_voxel']}/voxel: the ray caster's error)",
                  "slice_step": "vkdvr slices (object-step: one slab per ray step)",
                  "raycast_at_vtk_cpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['cpu']}: "
-                                       "VTK CPU's error; RMSE of its 8-bit image)",
+                                       f"{at_error_label(case, 'cpu')}; RMSE of its 8-bit image)",
                  "raycast_at_vtk_gpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['gpu']}: "
-                                       "VTK GPU's error; RMSE of its 8-bit image)",
+                                       f"{at_error_label(case, 'gpu')}; RMSE of its 8-bit image)",
                  "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
             t = case["times_ms"][key]
@@ -448,7 +462,7 @@ def markdown(report):
     lines += ["", "At equal error (a stated setting, not the defaults): the ray caster at the coarsest multiple of "
               f"the peer's step ({', '.join(f'×{m}' for m in COARSE_STEPS)}) whose RMSE against the fine reference "
               "is no worse than each VTK mapper's, chosen per volume with that reference and timed in the same "
-              "rounds. RMSE of the ray caster (cropped, default early termination, its image rounded to 8 bits as "
+              "rounds (uncropped, like the defaults' rows). RMSE of the ray caster (cropped, default early termination, its image rounded to 8 bits as "
               "VTK's framebuffer is) at each multiple tried:", "",
               "| volume | " + " | ".join(f"×{m}" for m in (1,) + COARSE_STEPS) + " | VTK CPU | VTK GPU | "
               "VTK CPU / ray caster at its error | VTK GPU / ray caster at its error |",
@@ -462,8 +476,9 @@ def markdown(report):
             cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
         lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
     lines += ["", "The same choice without the reference: each multiple's error estimated by the RMSE between its "
-              "image and the image at half its step (f32 images), and the coarsest multiple whose estimate is no "
-              "worse than each VTK mapper's error, against the choice the reference made above:", "",
+              "image and the image at half its step (f32 images; its own 8-bit rounding added in quadrature), and the "
+              "coarsest multiple whose estimate is no worse than each VTK mapper's error, against the choice the "
+              "reference made above:", "",
               "| volume | " + " | ".join(f"×{m}" for m in (1,) + COARSE_STEPS) + " | step for VTK CPU's error: "
               "reference, estimate | step for VTK GPU's error: reference, estimate |",
               "|---|" + "---|" * (len(COARSE_STEPS) + 3)]
