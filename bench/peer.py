@@ -417,6 +417,19 @@ def at_error_label(case, kind):
     return f"{name}'s error" if held else f"above {name}'s error even at ×1"
 
 
+def step_table(report, intro, key, extra_headers, extra_cells):
+    """Markdown lines: `intro`, then a table of one value per multiple of the step (case[key], keyed by
+    the multiple as a string) and the columns `extra_cells(case)` under `extra_headers`."""
+    steps = (1,) + COARSE_STEPS
+    lines = ["", intro, "", "| volume | " + " | ".join([f"×{m}" for m in steps] + extra_headers) + " |",
+             "|---|" + "---|" * (len(steps) + len(extra_headers))]
+    for case in report["cases"]:
+        values = case[key]
+        cells = [f"{values[str(m)]:.4f}" if str(m) in values else "–" for m in steps]
+        lines.append(f"| {case['name']} | " + " | ".join(cells + extra_cells(case)) + " |")
+    return lines
+
+
 def markdown(report):
     lines = [
         f"VTK {report['vtk']}, {report['size']}x{report['size']}, {report['rounds']} rounds of {report['runs']} "
@@ -459,35 +472,26 @@ def markdown(report):
         one = e["slice_2_no_termination"]
         lines.append(f"| {case['name']} | {case['matched_slices_per_voxel']} | {e['raycast_no_termination']:.5f} | "
                      f"{e['slice_matched_no_termination']:.5f} | {one:.5f} | {e['slice_step_no_termination']:.5f} |")
-    lines += ["", "At equal error (a stated setting, not the defaults): the ray caster at the coarsest multiple of "
-              f"the peer's step ({', '.join(f'×{m}' for m in COARSE_STEPS)}) whose RMSE against the fine reference "
-              "is no worse than each VTK mapper's, chosen per volume with that reference and timed in the same "
-              "rounds (uncropped, like the defaults' rows). RMSE of the ray caster (cropped, default early termination, its image rounded to 8 bits as "
-              "VTK's framebuffer is) at each multiple tried:", "",
-              "| volume | " + " | ".join(f"×{m}" for m in (1,) + COARSE_STEPS) + " | VTK CPU | VTK GPU | "
-              "VTK CPU / ray caster at its error | VTK GPU / ray caster at its error |",
-              "|---|" + "---|" * (len(COARSE_STEPS) + 5)]
-    for case in report["cases"]:
-        ladder = case["raycast_step_ladder"]
-        cells = [f"{ladder[str(m)]:.4f}" if str(m) in ladder else "–" for m in (1,) + COARSE_STEPS]
-        cells += [f"{case['rmse']['vtk_cpu']:.4f}", f"{case['rmse']['vtk_gpu']:.4f}"]
-        for key in ("vtk_cpu_over_raycast_at_its_error", "vtk_gpu_over_raycast_at_its_error"):
-            r = case["ratios"][key]
-            cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
-        lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
-    lines += ["", "The same choice without the reference: each multiple's error estimated by the RMSE between its "
-              "image and the image at half its step (f32 images; its own 8-bit rounding added in quadrature), and the "
-              "coarsest multiple whose estimate is no worse than each VTK mapper's error, against the choice the "
-              "reference made above:", "",
-              "| volume | " + " | ".join(f"×{m}" for m in (1,) + COARSE_STEPS) + " | step for VTK CPU's error: "
-              "reference, estimate | step for VTK GPU's error: reference, estimate |",
-              "|---|" + "---|" * (len(COARSE_STEPS) + 3)]
-    for case in report["cases"]:
-        estimate = case["raycast_step_estimate"]
-        cells = [f"{estimate[str(m)]:.4f}" if str(m) in estimate else "–" for m in (1,) + COARSE_STEPS]
-        for kind in ("cpu", "gpu"):
-            cells.append(f"×{case['raycast_step_at_vtk_error'][kind]}, ×{case['raycast_step_by_estimate'][kind]}")
-        lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
+    lines += step_table(
+        report, "At equal error (a stated setting, not the defaults): the ray caster at the coarsest multiple of "
+        f"the peer's step ({', '.join(f'×{m}' for m in COARSE_STEPS)}) whose RMSE against the fine reference "
+        "is no worse than each VTK mapper's, chosen per volume with that reference and timed in the same "
+        "rounds (uncropped, like the defaults' rows). RMSE of the ray caster (cropped, default early termination, "
+        "its image rounded to 8 bits as VTK's framebuffer is) at each multiple tried:",
+        "raycast_step_ladder",
+        ["VTK CPU", "VTK GPU", "VTK CPU / ray caster at its error", "VTK GPU / ray caster at its error"],
+        lambda case: [f"{case['rmse']['vtk_cpu']:.4f}", f"{case['rmse']['vtk_gpu']:.4f}"] + [
+            "{median:.2f} ({min:.2f}–{max:.2f})".format(**case["ratios"][key])
+            for key in ("vtk_cpu_over_raycast_at_its_error", "vtk_gpu_over_raycast_at_its_error")])
+    lines += step_table(
+        report, "The same choice without the reference: each multiple's error estimated by the RMSE between its "
+        "image and the image at half its step (f32 images; its own 8-bit rounding added in quadrature), and the "
+        "coarsest multiple whose estimate is no worse than each VTK mapper's error, against the choice the "
+        "reference made above:",
+        "raycast_step_estimate",
+        ["step for VTK CPU's error: reference, estimate", "step for VTK GPU's error: reference, estimate"],
+        lambda case: [f"×{case['raycast_step_at_vtk_error'][kind]}, ×{case['raycast_step_by_estimate'][kind]}"
+                      for kind in ("cpu", "gpu")])
     return "\n".join(lines)
 
 
