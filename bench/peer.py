@@ -340,6 +340,9 @@ def main():
         # image shows exactly) added in quadrature.
         estimate = {m: math.hypot(rmse(images[m], images[m / 2]), rmse(as_8_bit(images[m]), images[m]))
                     for m in ladder if m / 2 in images}
+        # How good the estimate is: the half-step difference alone against the f32 image's error.
+        estimate_over_error = {m: rmse(images[m], images[m / 2]) / rmse(images[m], reference)
+                               for m in estimate}
         # The timed scenes are uncropped, like the defaults' rows (their errors are of the
         # cropped renders): one per multiple, so a multiple both mappers share is timed once.
         at_error, at_error_held, by_estimate = {}, {}, {}
@@ -403,7 +406,8 @@ def main():
             "slices_per_dispatch": c["slice"]["slice"]["slices_per_dispatch"],
             "raycast_step_ladder": {str(k): v for k, v in ladder.items()}, "raycast_step_at_vtk_error": at_error,
             "raycast_step_at_vtk_error_held": at_error_held,
-            "raycast_step_estimate": {str(k): v for k, v in estimate.items()}, "raycast_step_by_estimate": by_estimate,
+            "raycast_step_estimate": {str(k): v for k, v in estimate.items()},
+            "raycast_step_estimate_over_error": {str(k): v for k, v in estimate_over_error.items()}, "raycast_step_by_estimate": by_estimate,
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -417,15 +421,18 @@ def at_error_label(case, kind):
     return f"{name}'s error" if held else f"above {name}'s error even at ×1"
 
 
-def step_table(report, intro, key, extra_headers, extra_cells):
+def step_table(report, intro, key, extra_headers, extra_cells, ratio_key=None):
     """Markdown lines: `intro`, then a table of one value per multiple of the step (case[key], keyed by
-    the multiple as a string) and the columns `extra_cells(case)` under `extra_headers`."""
+    the multiple as a string, with case[ratio_key] in brackets when given) and the columns
+    `extra_cells(case)` under `extra_headers`."""
     steps = (1,) + COARSE_STEPS
     lines = ["", intro, "", "| volume | " + " | ".join([f"×{m}" for m in steps] + extra_headers) + " |",
              "|---|" + "---|" * (len(steps) + len(extra_headers))]
     for case in report["cases"]:
         values = case[key]
         cells = [f"{values[str(m)]:.4f}" if str(m) in values else "–" for m in steps]
+        if ratio_key:
+            cells = [c if c == "–" else f"{c} ({case[ratio_key][str(m)]:.2f})" for c, m in zip(cells, steps)]
         lines.append(f"| {case['name']} | " + " | ".join(cells + extra_cells(case)) + " |")
     return lines
 
@@ -487,11 +494,13 @@ def markdown(report):
         report, "The same choice without the reference: each multiple's error estimated by the RMSE between its "
         "image and the image at half its step (f32 images; its own 8-bit rounding added in quadrature), and the "
         "coarsest multiple whose estimate is no worse than each VTK mapper's error, against the choice the "
-        "reference made above:",
+        "reference made above. In brackets: the half-step difference alone over the f32 image's RMSE against "
+        "the fine reference (how well it estimates the error):",
         "raycast_step_estimate",
         ["step for VTK CPU's error: reference, estimate", "step for VTK GPU's error: reference, estimate"],
         lambda case: [f"×{case['raycast_step_at_vtk_error'][kind]}, ×{case['raycast_step_by_estimate'][kind]}"
-                      for kind in ("cpu", "gpu")])
+                      for kind in ("cpu", "gpu")],
+        "raycast_step_estimate_over_error")
     return "\n".join(lines)
 
 
