@@ -331,8 +331,9 @@ def main():
         # estimated by its image's difference from the image at half its step (both f32). On
         # an order-2 discretization that difference is 3/4 of the coarser image's error if the
         # two errors had the same shape; on the shared volumes it measured 1.04-1.12x that error
-        # from x2 on (docs/performance.md, "At equal error"), so it is used as it is, among the
-        # multiples rendered above.
+        # wherever the error is above early termination's floor, and less below it, where
+        # termination's error cancels between the two steps (docs/performance.md, "At equal
+        # error"). It is used as it is, among the multiples rendered above.
         for m in (0.5, 0.75):
             if 2 * m in images:
                 images[m] = render_at(m)
