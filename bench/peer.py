@@ -330,7 +330,7 @@ def main():
         # The same choice without the reference, as a user could make it: a multiple's error
         # estimated by its image's difference from the image at half its step (both f32). On
         # an order-2 discretization that difference is 3/4 of the coarser image's error if the
-        # two errors had the same shape; on the shared volumes it measured 1.04-1.12x that error
+        # two errors had the same shape; on the shared volumes it measured 1.00-1.12x that error
         # wherever the error is above early termination's floor, and less below it, where
         # termination's error cancels between the two steps (docs/performance.md, "At equal
         # error"). It is used as it is, among the multiples rendered above.
@@ -342,8 +342,9 @@ def main():
         estimate = {m: math.hypot(rmse(images[m], images[m / 2]), rmse(as_8_bit(images[m]), images[m]))
                     for m in ladder if m / 2 in images}
         # How good the estimate is: the half-step difference alone against the f32 image's error.
-        estimate_over_error = {m: rmse(images[m], images[m / 2]) / rmse(images[m], reference)
-                               for m in estimate}
+        # (NaN where the image is exact, as in a scene where every ray misses.)
+        estimate_over_error = {m: rmse(images[m], images[m / 2]) / error if (error := rmse(images[m], reference))
+                               else float("nan") for m in estimate}
         # The timed scenes are uncropped, like the defaults' rows (their errors are of the
         # cropped renders): one per multiple, so a multiple both mappers share is timed once.
         at_error, at_error_held, by_estimate = {}, {}, {}
