@@ -5,14 +5,18 @@
 # median over rounds of each variant's time, its samples, and the median and min-max over rounds
 # of its time relative to both-on in the same round (> 1: slower than the default).
 #
-# Usage: bash bench/techniques.sh [SCENE...]   (ROUNDS, RUNS; default: the peer scenes and demo).
+# Usage: bash bench/techniques.sh [SCENE...]   (ROUNDS, RUNS; default: the peer scenes and demo;
+#        STEP_SCALE=X multiplies each scene's `step` or `step_world`, or the default step of half a
+#        voxel where it has neither: skipping at coarse steps, docs/performance.md "At equal error").
 # The variants' settings are appended to the scene, so its [render] section must come last.
 set -euo pipefail
 rounds=${ROUNDS:-5}
 runs=${RUNS:-3}
+step_scale=${STEP_SCALE:-1}
 source "$(dirname "$0")/common.sh"
 variants=(default no-skipping no-early-termination neither)
 
+[ "$step_scale" = 1 ] || echo "Steps ×$step_scale of each scene's."
 echo "| scene | variant | GPU ms (median of rounds) | samples | time / default (median, min-max) |"
 echo "|---|---|---|---|---|"
 for scene in "${scenes[@]}"; do
@@ -25,6 +29,17 @@ for scene in "${scenes[@]}"; do
             -e '/^early_termination *=/d' -e '/^empty_space_skipping *=/d' "$scene" > "$work/$name-$v.toml"
         # The default's own settings, for the variants that keep them.
         grep -E '^(early_termination|empty_space_skipping) *=' "$scene" > "$work/keep" || true
+        python3 - "$work/$name-$v.toml" "$step_scale" <<'EOF'
+import re, sys
+path, scale = sys.argv[1], float(sys.argv[2])
+text = open(path).read()
+if scale != 1.0:
+    text, n = re.subn(r"^(step(?:_world)?) *= *([0-9.eE+-]+)", lambda m: f"{m[1]} = {float(m[2]) * scale!r}",
+                      text, flags=re.M)
+    if n == 0:
+        text = text.rstrip("\n") + f"\nstep = {0.5 * scale!r}\n"
+open(path, "w").write(text)
+EOF
         case $v in
             default) cat "$work/keep" >> "$work/$name-$v.toml" ;;
             no-skipping)
