@@ -339,12 +339,12 @@ def main():
                 images[m] = render_at(m)
         # Compared with VTK's 8-bit error like the ladder: the image's own rounding (which the
         # image shows exactly) added in quadrature.
-        estimate = {m: math.hypot(rmse(images[m], images[m / 2]), rmse(as_8_bit(images[m]), images[m]))
-                    for m in ladder if m / 2 in images}
+        difference = {m: rmse(images[m], images[m / 2]) for m in ladder if m / 2 in images}
+        estimate = {m: math.hypot(d, rmse(as_8_bit(images[m]), images[m])) for m, d in difference.items()}
         # How good the estimate is: the half-step difference alone against the f32 image's error.
         # (NaN where the image is exact, as in a scene where every ray misses.)
-        estimate_over_error = {m: rmse(images[m], images[m / 2]) / error if (error := rmse(images[m], reference))
-                               else float("nan") for m in estimate}
+        estimate_over_error = {m: d / error if (error := rmse(images[m], reference)) else float("nan")
+                               for m, d in difference.items()}
         # The timed scenes are uncropped, like the defaults' rows (their errors are of the
         # cropped renders): one per multiple, so a multiple both mappers share is timed once.
         at_error, at_error_held, by_estimate = {}, {}, {}
@@ -409,7 +409,8 @@ def main():
             "raycast_step_ladder": {str(k): v for k, v in ladder.items()}, "raycast_step_at_vtk_error": at_error,
             "raycast_step_at_vtk_error_held": at_error_held,
             "raycast_step_estimate": {str(k): v for k, v in estimate.items()},
-            "raycast_step_estimate_over_error": {str(k): v for k, v in estimate_over_error.items()}, "raycast_step_by_estimate": by_estimate,
+            "raycast_step_estimate_over_error": {str(k): v for k, v in estimate_over_error.items()},
+            "raycast_step_by_estimate": by_estimate,
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -419,8 +420,7 @@ def main():
 def at_error_label(case, kind):
     """What the equal-error row is: at the mapper's error, or ×1 when even that is above it."""
     name = {"cpu": "VTK CPU", "gpu": "VTK GPU"}[kind]
-    held = case.get("raycast_step_at_vtk_error_held", {}).get(kind, True)
-    return f"{name}'s error" if held else f"above {name}'s error even at ×1"
+    return f"{name}'s error" if case["raycast_step_at_vtk_error_held"][kind] else f"above {name}'s error even at ×1"
 
 
 def step_table(report, intro, key, extra_headers, extra_cells, ratio_key=None):

@@ -29,15 +29,13 @@ for scene in "${scenes[@]}"; do
             -e '/^early_termination *=/d' -e '/^empty_space_skipping *=/d' "$scene" > "$work/$name-$v.toml"
         # The default's own settings, for the variants that keep them.
         grep -E '^(early_termination|empty_space_skipping) *=' "$scene" > "$work/keep" || true
-        python3 - "$work/$name-$v.toml" "$step_scale" <<'EOF'
+        [ "$step_scale" = 1 ] || python3 - "$work/$name-$v.toml" "$step_scale" <<'EOF'
 import re, sys
 path, scale = sys.argv[1], float(sys.argv[2])
-text = open(path).read()
-if scale != 1.0:
-    text, n = re.subn(r"^(step(?:_world)?) *= *([0-9.eE+-]+)", lambda m: f"{m[1]} = {float(m[2]) * scale!r}",
-                      text, flags=re.M)
-    if n == 0:
-        text = text.rstrip("\n") + f"\nstep = {0.5 * scale!r}\n"
+text, n = re.subn(r"^(step(?:_world)?) *= *([0-9.eE+-]+)", lambda m: f"{m[1]} = {float(m[2]) * scale!r}",
+                  open(path).read(), flags=re.M)
+if n == 0:
+    text = text.rstrip("\n") + f"\nstep = {0.5 * scale!r}\n"
 open(path, "w").write(text)
 EOF
         case $v in
