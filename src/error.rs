@@ -157,6 +157,22 @@ pub enum Error {
     #[error("cannot record the frame: {0}")]
     InvalidFrameTarget(String),
 
+    /// No step of the ladder [`crate::render::choose_step`] may try has an estimated error
+    /// within the budget.
+    #[error(
+        "the step error budget {budget:.3e} is not reached: at {finest_multiple}x the scene's step, the finest \
+         tried, the estimated RMSE is {estimate:.3e} (the error the step does not change, such as the transfer \
+         function's table's, may be above the budget; a finer table or a larger budget may reach it)"
+    )]
+    StepErrorNotReached {
+        /// The budget asked for.
+        budget: f64,
+        /// The finest multiple of the scene's step tried.
+        finest_multiple: f64,
+        /// Its estimated error.
+        estimate: f64,
+    },
+
     /// The pipeline-cache file could not be read or written.
     #[error("pipeline cache {}: {problem}", path.display())]
     PipelineCache {

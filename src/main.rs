@@ -13,8 +13,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
 use vkdvr::render::{
-    image_difference, Frame, FramePlan, FrameTrace, RenderOutput, RenderPath, Renderer, SceneResources, SliceGeometry,
-    SlicePlan, SliceSettings,
+    choose_step, image_difference, Frame, FramePlan, FrameTrace, RenderOutput, RenderPath, Renderer, SceneResources,
+    SliceGeometry, SlicePlan, SliceSettings, StepChoice, StepRule,
 };
 use vkdvr::scene::loaders::OutOfCore;
 use vkdvr::scene::Scene;
@@ -62,6 +62,12 @@ struct GlobalArgs {
     /// [volume] out_of_core.
     #[arg(long, global = true, value_name = "WHEN", value_parser = parse_out_of_core)]
     out_of_core: Option<vkdvr::scene::loaders::OutOfCore>,
+    /// Render at the coarsest multiple of the scene's step whose estimated RGB RMSE is within E,
+    /// like [render] step_error (render, demo, bench, compare, view): chosen on the ray caster
+    /// for the scene's camera and size (the viewer: its opening view), from frames at a ladder
+    /// of steps, and printed.
+    #[arg(long, global = true, value_name = "E")]
+    step_error: Option<f64>,
 }
 
 fn parse_out_of_core(text: &str) -> std::result::Result<vkdvr::scene::loaders::OutOfCore, String> {
@@ -493,6 +499,87 @@ struct BenchSummary {
     wall_ms_median: f64,
     samples: u64,
     samples_per_second_median: Option<f64>,
+    /// The step chosen from `--step-error` or `[render] step_error`; null without one.
+    step_choice: Option<StepChoiceSummary>,
+}
+
+/// What the step rule measured and chose (`vkdvr::render::StepChoice`), for the JSON summaries.
+#[derive(Serialize)]
+struct StepChoiceSummary {
+    budget: f64,
+    /// The scene's step, world units.
+    base_step: f64,
+    /// The chosen multiple of it, and the step.
+    multiple: f64,
+    step: f64,
+    /// The chosen step's estimated RGB RMSE.
+    estimate: f64,
+    /// Frames rendered to choose, and their GPU time together.
+    frames: usize,
+    gpu_ms: Option<f64>,
+    /// Every multiple measured: multiple, estimate, pilot multiple, GPU ms, samples.
+    rungs: Vec<StepRungSummary>,
+}
+
+#[derive(Serialize)]
+struct StepRungSummary {
+    multiple: f64,
+    estimate: f64,
+    pilot_multiple: f64,
+    gpu_ms: Option<f64>,
+    samples: u64,
+}
+
+impl StepChoiceSummary {
+    fn new(c: &StepChoice) -> Self {
+        Self {
+            budget: c.budget,
+            base_step: c.base_step,
+            multiple: c.multiple,
+            step: c.step,
+            estimate: c.estimate,
+            frames: c.frames,
+            gpu_ms: c.gpu_ns.map(|ns| ns as f64 * 1e-6),
+            rungs: c
+                .rungs
+                .iter()
+                .map(|r| StepRungSummary {
+                    multiple: r.multiple,
+                    estimate: r.estimate,
+                    pilot_multiple: r.pilot_multiple,
+                    gpu_ms: r.gpu_ns.map(|ns| ns as f64 * 1e-6),
+                    samples: r.samples,
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Applies the scene's step budget (`--step-error` or `[render] step_error`): chooses the step
+/// on the ray caster for the scene's camera and size and puts it in the scene's settings; prints
+/// what it measured (to stderr under --json, whose stdout is the summary).
+fn apply_step_error(
+    global: &GlobalArgs,
+    renderer: &mut Renderer,
+    resources: &SceneResources,
+    scene: &mut Scene,
+) -> Result<Option<StepChoice>> {
+    let Some(budget) = scene.step_error else { return Ok(None) };
+    let frame = Frame {
+        path: &RenderPath::RayCast,
+        camera: &scene.camera,
+        settings: &scene.settings,
+        width: scene.width,
+        height: scene.height,
+    };
+    let choice = choose_step(renderer, resources, &frame, &StepRule::new(budget))?;
+    if global.json {
+        eprint!("{}", choice.describe());
+    } else {
+        print!("{}", choice.describe());
+    }
+    scene.settings = choice.apply(&scene.settings);
+    Ok(Some(choice))
 }
 
 /// The median of a non-empty slice (sorted copy; mean of the middle two for even lengths).
@@ -584,11 +671,13 @@ fn brick_bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize, s
     Ok(())
 }
 
-fn bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize) -> Result<()> {
+fn bench(global: &GlobalArgs, scene: &mut Scene, runs: usize, warmup: usize) -> Result<()> {
     anyhow::ensure!(runs > 0, "--runs must be at least 1");
     let ctx = context(global)?;
     let resources = scene_resources(global, &ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
+    let step_choice = apply_step_error(global, &mut renderer, &resources, scene)?;
+    let scene = &*scene;
     for _ in 0..warmup {
         render_path(&mut renderer, &RenderPath::RayCast, &resources, scene)?;
     }
@@ -617,6 +706,7 @@ fn bench(global: &GlobalArgs, scene: &Scene, runs: usize, warmup: usize) -> Resu
         wall_ms_median: median(&wall),
         samples,
         samples_per_second_median: gpu_median.map(|ms| samples as f64 / (ms * 1e-3)),
+        step_choice: step_choice.as_ref().map(StepChoiceSummary::new),
     };
     if global.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -676,6 +766,9 @@ struct RenderSummary {
     out_of_core: bool,
     /// The process's peak resident host memory so far (`VmHWM`), where the system says.
     host_peak_bytes: Option<u64>,
+    /// The step chosen from `--step-error` or `[render] step_error`; absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    step_choice: Option<StepChoiceSummary>,
 }
 
 /// The peak resident memory of this process (`VmHWM` of `/proc/self/status`).
@@ -848,19 +941,20 @@ fn paths_of(path: PathArg, scene: &Scene) -> Vec<RenderPath> {
 
 fn render_scene(
     global: &GlobalArgs,
-    scene: &Scene,
+    scene: &mut Scene,
     output: &Path,
     explain: bool,
     path: PathArg,
     trace: &TraceArgs,
 ) -> Result<()> {
-    let paths = paths_of(path, scene);
-
     let ctx = context(global)?;
     let upload_start = Instant::now();
     let resources = scene_resources(global, &ctx, scene)?;
     let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
     let mut renderer = Renderer::new(&ctx)?;
+    let step_choice = apply_step_error(global, &mut renderer, &resources, scene)?;
+    let scene = &*scene;
+    let paths = paths_of(path, scene);
     renderer.set_tracing(trace.wanted());
     let info = ctx.device_info();
     let mut summaries = Vec::new();
@@ -927,6 +1021,7 @@ fn render_scene(
             bricks: resources.bricks().map(BricksSummary::new),
             out_of_core: scene.volume.is_out_of_core(),
             host_peak_bytes: host_peak_bytes(),
+            step_choice: step_choice.as_ref().map(StepChoiceSummary::new),
         });
     }
     if global.json {
@@ -1069,7 +1164,7 @@ struct CompareSummary {
 /// `vkdvr compare`: both paths on one scene, warm-up then interleaved timed runs.
 fn compare(
     global: &GlobalArgs,
-    scene: &Scene,
+    scene: &mut Scene,
     runs: usize,
     warmup: usize,
     output: Option<&Path>,
@@ -1079,6 +1174,8 @@ fn compare(
     let ctx = context(global)?;
     let resources = scene_resources(global, &ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
+    apply_step_error(global, &mut renderer, &resources, scene)?;
+    let scene = &*scene;
     let paths = [scene_path(scene, false), scene_path(scene, true)];
     for _ in 0..warmup {
         for p in &paths {
@@ -1345,18 +1442,45 @@ fn stress(global: &GlobalArgs, output: &Path, reduced: bool) -> Result<()> {
 }
 
 fn run(cli: Cli) -> Result<()> {
+    let step_error_applies = matches!(
+        cli.command,
+        None | Some(
+            Command::Demo { .. }
+                | Command::Render { .. }
+                | Command::Bench { .. }
+                | Command::Compare { .. }
+                | Command::View { .. }
+        )
+    );
+    anyhow::ensure!(
+        cli.global.step_error.is_none() || step_error_applies,
+        "--step-error is for render, demo, bench, compare and view"
+    );
+    // The flag overrides the scene's [render] step_error.
+    let with_budget = |mut scene: Scene| -> Result<Scene> {
+        if let Some(budget) = cli.global.step_error {
+            StepRule::new(budget).validate().context("--step-error")?;
+            scene.step_error = Some(budget);
+        }
+        Ok(scene)
+    };
     match cli.command {
         None => render_scene(
             &cli.global,
-            &Scene::demo()?,
+            &mut with_budget(Scene::demo()?)?,
             Path::new("vkdvr-demo.png"),
             false,
             PathArg::Raycast,
             &TraceArgs::default(),
         ),
-        Some(Command::Demo { output }) => {
-            render_scene(&cli.global, &Scene::demo()?, &output, false, PathArg::Raycast, &TraceArgs::default())
-        }
+        Some(Command::Demo { output }) => render_scene(
+            &cli.global,
+            &mut with_budget(Scene::demo()?)?,
+            &output,
+            false,
+            PathArg::Raycast,
+            &TraceArgs::default(),
+        ),
         Some(Command::PlanBench { scenes, runs, output, size }) => {
             plan_bench(&cli.global, &scenes, runs, &output, size)
         }
@@ -1376,7 +1500,7 @@ fn run(cli: Cli) -> Result<()> {
                 s.height = height.unwrap_or(s.height);
                 s
             };
-            render_scene(&cli.global, &scene, &output, explain, path, &trace)
+            render_scene(&cli.global, &mut with_budget(scene)?, &output, explain, path, &trace)
         }
         Some(Command::Devices) => devices(&cli.global),
         Some(Command::View { scene, width, height, frames, screenshot, orbit, resize_at, scale }) => {
@@ -1390,7 +1514,22 @@ fn run(cli: Cli) -> Result<()> {
             };
             let g = &cli.global;
             let storage = (g.out_of_core, g.memory_budget, g.brick_size);
-            let args = viewer::ViewArgs { scene, width, height, frames, screenshot, orbit, resize_at, scale, storage };
+            if let Some(budget) = g.step_error {
+                StepRule::new(budget).validate().context("--step-error")?;
+            }
+            let step_error = g.step_error;
+            let args = viewer::ViewArgs {
+                scene,
+                width,
+                height,
+                frames,
+                screenshot,
+                orbit,
+                resize_at,
+                scale,
+                storage,
+                step_error,
+            };
             viewer::run(args, context_options(&cli.global))
         }
         Some(Command::Info { file }) => {
@@ -1407,8 +1546,12 @@ fn run(cli: Cli) -> Result<()> {
             let scene = Scene::load_with(&scene, cli.global.out_of_core)
                 .with_context(|| format!("loading {}", scene.display()))?;
             if bricks.is_empty() {
-                bench(&cli.global, &scene, runs, warmup)
+                bench(&cli.global, &mut with_budget(scene)?, runs, warmup)
             } else {
+                anyhow::ensure!(
+                    scene.step_error.is_none() && cli.global.step_error.is_none(),
+                    "--bricks times the scene's own step; it does not take a step error budget"
+                );
                 brick_bench(&cli.global, &scene, runs, warmup, &bricks)
             }
         }
@@ -1422,7 +1565,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Some(Command::Compare { scene, width, height, runs, warmup, output, trace }) => {
             let scene = load_sized(&cli.global, &scene, width, height)?;
-            compare(&cli.global, &scene, runs, warmup, output.as_deref(), &trace)
+            compare(&cli.global, &mut with_budget(scene)?, runs, warmup, output.as_deref(), &trace)
         }
     }
 }

@@ -414,3 +414,69 @@ fn brick_size_and_memory_budget_brick_the_volume_and_the_summary_says_how() {
     let out = vkdvr(&[&common[..], &["--brick-size", "1"]].concat());
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("at least 2"));
 }
+
+/// `--step-error` (and `[render] step_error`) chooses the step before rendering: the summary
+/// says which multiple, its estimate and every multiple measured; the image is rendered at it.
+/// A bad budget, and the flag on a command that does not render at a step, are clear errors.
+#[test]
+fn step_error_chooses_the_step_and_reports_it() {
+    let out_png = temp_path("step-error.png");
+    let args =
+        ["--json", "--step-error", "0.004", "render", "scenes/marschner-lobb.toml", "--width", "48", "--height", "40"];
+    let out = vkdvr(&[&args[..], &["-o", out_png.to_str().unwrap()]].concat());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("step from error budget 4.000e-3"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let choice = &summary["step_choice"];
+    assert_eq!(choice["budget"], 0.004);
+    let (multiple, estimate) = (choice["multiple"].as_f64().unwrap(), choice["estimate"].as_f64().unwrap());
+    assert!(estimate <= 0.004, "{choice}");
+    let rungs = choice["rungs"].as_array().unwrap();
+    assert!(rungs.iter().any(|r| r["multiple"].as_f64() == Some(multiple)), "{choice}");
+    // The climb stopped at the first multiple above the budget, unless it reached the top.
+    let last = rungs.last().unwrap();
+    assert!(last["estimate"].as_f64().unwrap() > 0.004 || multiple == 16.0, "{choice}");
+    assert_eq!(choice["frames"].as_u64().unwrap(), rungs.len() as u64 + 1, "the rungs and one pilot");
+    // The frame rendered at the chosen step: its samples are the chosen rung's.
+    let chosen = rungs.iter().find(|r| r["multiple"].as_f64() == Some(multiple)).unwrap();
+    assert_eq!(summary["samples"], chosen["samples"], "{summary}");
+    assert_eq!(image::open(&out_png).unwrap().to_rgb8().dimensions(), (48, 40));
+
+    // Without the flag there is no choice in the summary.
+    let plain = vkdvr(&[
+        "--json",
+        "render",
+        "scenes/marschner-lobb.toml",
+        "--width",
+        "8",
+        "--height",
+        "8",
+        "-o",
+        out_png.to_str().unwrap(),
+    ]);
+    let summary: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
+    assert!(summary.get("step_choice").is_none(), "{summary}");
+
+    for (args, needle) in [
+        (
+            vec!["--step-error", "0", "render", "scenes/marschner-lobb.toml"],
+            "step error budget 0 must be finite and positive",
+        ),
+        (vec!["--step-error", "nan", "bench", "scenes/marschner-lobb.toml"], "step error budget NaN"),
+        (
+            vec!["--step-error", "0.01", "info", "../shared/data/brainsmall_128x128x84_uint8.nhdr"],
+            "--step-error is for render, demo, bench, compare and view",
+        ),
+        (
+            vec!["--step-error", "0.01", "bench", "scenes/marschner-lobb.toml", "--bricks", "16"],
+            "does not take a step error budget",
+        ),
+    ] {
+        let out = vkdvr(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}

@@ -203,3 +203,48 @@ fn a_streamed_volume_is_viewed_as_it_renders() {
     assert!(e <= 1.0 / 510.0, "RMSE {e} against vkdvr render");
     assert!(a.get_pixel(48, 48)[0] > 100, "{:?}", a.get_pixel(48, 48));
 }
+
+/// `--step-error` in the viewer chooses the step once, for the opening view at the scene's size:
+/// the same choice, and the same frame, as `vkdvr render` with the same budget.
+#[test]
+fn step_error_in_the_viewer_is_the_renders_choice() {
+    let Some(xvfb) = xvfb_run() else {
+        eprintln!("skipped: xvfb-run is not installed (apt-get install xvfb; .ci/run installs it)");
+        return;
+    };
+    let shot = temp_path("view-step-error.png");
+    let size = ["--width", "96", "--height", "96"];
+    let out = view(
+        &xvfb,
+        &[
+            &["scenes/demo.toml", "--step-error", "0.003", "--frames", "2", "--screenshot", shot.to_str().unwrap()],
+            &size[..],
+        ]
+        .concat(),
+    );
+    assert_clean(&out, "view --step-error");
+    let viewer_choice = String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .find(|l| l.starts_with("step from error budget"))
+        .map(str::to_owned)
+        .expect("the viewer prints its choice");
+    let reference = temp_path("render-step-error.png");
+    let render = Command::new(env!("CARGO_BIN_EXE_vkdvr"))
+        .args(
+            [&["--step-error", "0.003", "render", "scenes/demo.toml", "-o", reference.to_str().unwrap()], &size[..]]
+                .concat(),
+        )
+        .env("VKDVR_VALIDATION", "required")
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the binary runs");
+    assert!(render.status.success(), "{}", String::from_utf8_lossy(&render.stderr));
+    let stdout = String::from_utf8_lossy(&render.stdout);
+    let render_choice = stdout.lines().find(|l| l.starts_with("step from error budget")).expect("render prints it");
+    // The same multiple and estimate (the GPU times after them differ).
+    let head = |l: &str| l.split("; ").next().unwrap().to_owned();
+    assert_eq!(head(&viewer_choice), head(render_choice));
+    assert!(!render_choice.contains(" 1x the scene's step"), "the demo at 0.003 should coarsen: {render_choice}");
+    let e = rmse(&image::open(&shot).unwrap().to_rgb8(), &image::open(&reference).unwrap().to_rgb8());
+    assert!(e <= 1.0 / 510.0, "RMSE {e} against vkdvr render at the same budget");
+}

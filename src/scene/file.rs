@@ -63,6 +63,11 @@ pub struct Scene {
     pub height: u32,
     /// Render settings.
     pub settings: RenderSettings,
+    /// `[render] step_error`: choose the step for this RGB RMSE budget
+    /// ([`crate::render::choose_step`], from multiples of `settings.step`) before rendering.
+    /// The library's [`crate::Renderer`] renders `settings.step` as given; the command line
+    /// applies this.
+    pub step_error: Option<f64>,
     /// Settings of the slice path (the `[slice]` section; defaults when absent).
     pub slice: SliceSettings,
     /// The frame the scene file's coordinates were given in.
@@ -294,6 +299,8 @@ struct RenderSection {
     step: Option<f64>,
     /// Step in world units (overrides `step`).
     step_world: Option<f64>,
+    /// An RGB RMSE budget: the coarsest multiple of the step whose estimated error is within it.
+    step_error: Option<f64>,
     /// Transmittance threshold for early ray termination; 0 turns it off.
     early_termination: Option<f64>,
     jitter_seed: Option<u32>,
@@ -430,6 +437,10 @@ impl Scene {
         let camera = camera.transformed(&scene_to_volume);
         let settings = settings.in_volume_frame(&volume_to_scene).map_err(|e| wrap(e, origin))?;
         settings.validate(&volume).map_err(|e| wrap(e, origin))?;
+        let step_error = file.render.step_error;
+        if let Some(budget) = step_error {
+            crate::render::StepRule::new(budget).validate().map_err(|e| fail(format!("[render] step_error: {e}")))?;
+        }
         Ok(Self {
             name: name.to_string(),
             volume,
@@ -438,6 +449,7 @@ impl Scene {
             width,
             height,
             settings,
+            step_error,
             slice,
             frame,
             volume_to_scene,
@@ -807,6 +819,15 @@ mod tests {
     }
 
     #[test]
+    fn step_error_is_read_and_absent_by_default() {
+        let base = "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n";
+        assert_eq!(parse(base).unwrap().step_error, None);
+        let s = parse(&format!("{base}[render]\nstep = 0.25\nstep_error = 0.004\n")).unwrap();
+        assert_eq!(s.step_error, Some(0.004));
+        assert_eq!(s.settings.step, StepSize::Voxels(0.25));
+    }
+
+    #[test]
     fn demo_scene_parses() {
         let demo = Scene::demo().unwrap();
         assert!(demo.width > 0 && demo.volume.voxel_count() > 0);
@@ -905,6 +926,14 @@ mod tests {
             (
                 "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nstep = -1\n",
                 "step",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nstep_error = 0\n",
+                "step_error: invalid render settings: step error budget 0 must be finite and positive",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nstep_error = nan\n",
+                "step error budget NaN",
             ),
             (
                 "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\neye = [0,0,0]\n",

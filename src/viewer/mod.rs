@@ -21,7 +21,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
-use vkdvr::render::{Frame, Renderer, SceneResources};
+use vkdvr::render::{choose_step, Frame, RenderPath, Renderer, SceneResources, StepRule};
 use vkdvr::scene::Scene;
 use vkdvr::vk::context::ValidationReport;
 use vkdvr::vk::surface::PresentDevice;
@@ -53,6 +53,8 @@ pub struct ViewArgs {
     /// The command line's `--out-of-core`, `--memory-budget` and `--brick-size`, over the
     /// scene's.
     pub storage: (Option<vkdvr::scene::loaders::OutOfCore>, Option<u64>, Option<u32>),
+    /// The command line's `--step-error`, over the scene's `[render] step_error` (validated).
+    pub step_error: Option<f64>,
 }
 
 /// Opens the window and runs until it is closed, or until the scripted frames are done.
@@ -70,6 +72,7 @@ pub fn run(args: ViewArgs, options: ContextOptions) -> Result<()> {
         Scene::load_with(&args.scene, out_of_core).with_context(|| format!("loading {}", args.scene.display()))?;
     scene.settings.memory_budget = memory_budget.or(scene.settings.memory_budget);
     scene.settings.brick_size = brick_size.or(scene.settings.brick_size);
+    scene.step_error = args.step_error.or(scene.step_error);
     if let Some(w) = args.width {
         scene.width = w;
     }
@@ -358,7 +361,21 @@ impl Viewer {
         }
         let ctx = GpuContext::adopt(present.handover(), options)?;
         let resources = SceneResources::for_scene(&ctx, &scene)?;
-        let renderer = Renderer::new(&ctx)?;
+        let mut renderer = Renderer::new(&ctx)?;
+        let mut scene = scene;
+        if let Some(budget) = scene.step_error {
+            // Chosen once, for the opening view at the scene's size; the step keys scale it.
+            let frame = Frame {
+                path: &RenderPath::RayCast,
+                camera: &scene.camera,
+                settings: &scene.settings,
+                width: scene.width,
+                height: scene.height,
+            };
+            let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget))?;
+            eprint!("{}", choice.describe());
+            scene.settings = choice.apply(&scene.settings);
+        }
         let sync = FrameSync::new(&ctx)?;
         let info = present.device_info();
         eprintln!("vkdvr view: {} on {} ({})", label, info.name, info.driver);

@@ -1,0 +1,346 @@
+//! The step from an error budget: the coarsest step whose estimated error is within it.
+//!
+//! A frame's error against the exact integral has a part that shrinks with the step (the
+//! discretization: second order on smooth data, `NUMERICS.md`) and parts that do not: early
+//! termination's bias, the transfer function's table, the filter's precision. A renderer that
+//! samples finer than its user needs spends the difference; one that samples coarser hides the
+//! error. This module measures, for one frame (camera, settings, image size), what each step on a
+//! ladder of multiples of the scene's step costs in error, without a reference:
+//!
+//! - a **pilot** frame at a quarter of the finest multiple tried, with early termination off;
+//! - for a multiple `m`, the RGB RMSE `d` between its frame and the pilot's, scaled to the error
+//!   of the frame at `m` under the assumed order `p`: if `I(h) = I + C hᵖ` (the errors of the two
+//!   frames have the same shape), `I(m) − I(pilot) = C mᵖ (1 − (pilot/m)ᵖ)`, so the estimate is
+//!   `d / (1 − (pilot/m)ᵖ)`. Where the two errors are uncorrelated instead (sampling noise on
+//!   real data: what `bench/peer.py` measured on the shared volumes, where the half-step
+//!   difference came out 1.00–1.12× the error rather than ¾ of it), the same estimate is at most
+//!   `√(1 + 4⁻²ᵖ) / (1 − 4⁻ᵖ)`, 1.07× the error at `p = 2`. A quarter rather than a half keeps
+//!   both cases within 7 % of the truth where a half-step partner would be off by a third in one
+//!   of them.
+//! - The pilot runs without early termination, so termination's bias, which barely changes with
+//!   the step and would cancel between two terminated frames, is in the estimate. The table's
+//!   error (a property of [`crate::render::SceneResources`]) and the reconstruction's are in both
+//!   frames alike and are not: they are small beside any budget above 10⁻⁴ at the default table
+//!   sizes (`docs/study/`), and below them no step helps.
+//!
+//! The ladder is `1, 1.5, 2, 3, 4, 6, 8, …` times the scene's step (and `0.75, 0.5, …` below):
+//! starting at 1, the rule climbs while the estimate stays within the budget and takes the last
+//! multiple that did, or descends until one does. It stops at the first multiple above the budget:
+//! the estimates rose with the step in every case measured (`docs/performance.md`, "At equal
+//! error"), and a frame whose error fell again at a coarser step would be an accident of phase,
+//! not a setting to rely on for the next frame.
+//!
+//! A coarser step trades error for speed: this is a stated setting (`[render] step_error`,
+//! `--step-error`), never a default, and [`StepChoice`] reports every multiple it measured.
+
+use crate::error::{Error, Result};
+use crate::render::output::{image_difference, RenderOutput};
+use crate::render::renderer::{Frame, RenderPath, Renderer};
+use crate::render::resources::SceneResources;
+use crate::render::slice::SliceGeometry;
+use crate::scene::{RenderSettings, StepSize};
+
+/// How the step is chosen from an error budget.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRule {
+    /// The largest RGB RMSE (linear, premultiplied RGB in [0, 1], as the study measures it) the
+    /// chosen step's frame may have. One 8-bit level is 1/255 ≈ 0.0039.
+    pub budget: f64,
+    /// The order of the discretization error in the step assumed by the estimate: 2 for the
+    /// midpoint samples on smooth data (the study measures 2.0 ± 0.25 on a smooth scene); a
+    /// transfer function with a jump is first order, where an estimate made at order 2 is 0.8×
+    /// the error.
+    pub order: f64,
+    /// The coarsest multiple of the scene's step the rule may choose.
+    pub max_multiple: f64,
+    /// The finest multiple it may try before giving up.
+    pub min_multiple: f64,
+}
+
+impl StepRule {
+    /// A rule for `budget` with order 2, multiples from 1/8 to 16 of the scene's step.
+    pub fn new(budget: f64) -> Self {
+        Self { budget, order: 2.0, max_multiple: 16.0, min_multiple: 0.125 }
+    }
+
+    /// Checks the fields.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.budget.is_finite() && self.budget > 0.0) {
+            return Err(Error::InvalidSettings(format!(
+                "step error budget {} must be finite and positive",
+                self.budget
+            )));
+        }
+        if !(self.order.is_finite() && (0.5..=4.0).contains(&self.order)) {
+            return Err(Error::InvalidSettings(format!("step rule order {} is not in [0.5, 4]", self.order)));
+        }
+        if !(self.min_multiple.is_finite()
+            && self.max_multiple.is_finite()
+            && 0.0 < self.min_multiple
+            && self.min_multiple <= 1.0
+            && 1.0 <= self.max_multiple)
+        {
+            return Err(Error::InvalidSettings(format!(
+                "step rule multiples [{}, {}] must satisfy 0 < min <= 1 <= max",
+                self.min_multiple, self.max_multiple
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// One multiple the rule measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRung {
+    /// Multiple of the scene's step.
+    pub multiple: f64,
+    /// The step, world units.
+    pub step: f64,
+    /// Estimated RGB RMSE of the frame at this step.
+    pub estimate: f64,
+    /// Multiple of the scene's step of the pilot it was estimated against.
+    pub pilot_multiple: f64,
+    /// GPU time of its frame, where the queue has timestamps.
+    pub gpu_ns: Option<u64>,
+    /// Samples of its frame.
+    pub samples: u64,
+}
+
+/// The step the rule chose, and what it measured to choose it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepChoice {
+    /// The budget it was chosen for.
+    pub budget: f64,
+    /// The scene's step, world units (multiple 1).
+    pub base_step: f64,
+    /// The chosen multiple of it.
+    pub multiple: f64,
+    /// The chosen step, world units.
+    pub step: f64,
+    /// Its estimated error (at most the budget).
+    pub estimate: f64,
+    /// Every multiple measured, in the order measured (the chosen one among them).
+    pub rungs: Vec<StepRung>,
+    /// Frames rendered to choose (the rungs and the pilots).
+    pub frames: usize,
+    /// Their GPU time together, where the queue has timestamps.
+    pub gpu_ns: Option<u64>,
+}
+
+impl StepChoice {
+    /// `settings` with the chosen step.
+    pub fn apply(&self, settings: &RenderSettings) -> RenderSettings {
+        RenderSettings { step: StepSize::World(self.step), ..settings.clone() }
+    }
+
+    /// The multiples measured, one line each, for reports.
+    pub fn describe(&self) -> String {
+        let mut text = format!(
+            "step from error budget {:.3e}: {}x the scene's step ({:.4e} world units), estimated RMSE {:.3e}; \
+             {} frames{}\n",
+            self.budget,
+            self.multiple,
+            self.step,
+            self.estimate,
+            self.frames,
+            self.gpu_ns.map_or(String::new(), |ns| format!(", {:.1} ms GPU", ns as f64 * 1e-6)),
+        );
+        let mut rungs = self.rungs.clone();
+        rungs.sort_by(|a, b| a.multiple.total_cmp(&b.multiple));
+        for r in &rungs {
+            let mark = if r.multiple == self.multiple { "  <- chosen" } else { "" };
+            text.push_str(&format!(
+                "  x{:<6} estimate {:.3e} (pilot x{}){}{mark}\n",
+                r.multiple,
+                r.estimate,
+                r.pilot_multiple,
+                r.gpu_ns.map_or(String::new(), |ns| format!(", {:.2} ms", ns as f64 * 1e-6)),
+            ));
+        }
+        text
+    }
+}
+
+/// The multiple of ladder index `k`: `2^⌊k/2⌋`, times 1.5 for odd `k` (…, 0.5, 0.75, 1, 1.5, 2,
+/// 3, …). Index `k − 4` is a quarter of index `k`.
+fn ladder(k: i32) -> f64 {
+    let octave = 2f64.powi(k.div_euclid(2));
+    if k.rem_euclid(2) == 1 {
+        1.5 * octave
+    } else {
+        octave
+    }
+}
+
+/// Ladder indices `k` from the pilot of `k` to `k`: a quarter.
+const PILOT_RUNGS: i32 = 4;
+
+/// Chooses the coarsest step of the ladder whose estimated error for `frame` is within
+/// `rule.budget` (the module's documentation says how). The path must sample at the step: the
+/// ray caster, or slices with [`SliceGeometry::ObjectAlignedAtStep`] or
+/// [`SliceGeometry::ViewAligned`]. Errors: [`Error::InvalidSettings`] for a bad rule or a path
+/// whose samples do not follow the step, [`Error::StepErrorNotReached`] when even the finest
+/// multiple is above the budget, and whatever rendering a rung returns.
+pub fn choose_step(
+    renderer: &mut Renderer,
+    resources: &SceneResources,
+    frame: &Frame,
+    rule: &StepRule,
+) -> Result<StepChoice> {
+    rule.validate()?;
+    if let RenderPath::Slices(s) = frame.path {
+        if let SliceGeometry::ObjectAligned { .. } = s.geometry {
+            return Err(Error::InvalidSettings(
+                "a step from an error budget needs a path whose samples follow the step: slices of geometry \
+                 \"object\" are spaced by slices per voxel (use \"object-step\" or \"view\", or the ray caster)"
+                    .into(),
+            ));
+        }
+    }
+    frame.settings.validate(&resources.volume)?;
+    let k_max = (0..).take_while(|&k| ladder(k) <= rule.max_multiple).last().unwrap_or(0);
+    let k_min = (0..).map(|k: i32| -k).take_while(|&k| ladder(k) >= rule.min_multiple).last().unwrap_or(0);
+    let mut run = Calibration {
+        renderer,
+        resources,
+        frame,
+        base_step: frame.settings.world_step(&resources.volume),
+        order: rule.order,
+        rungs: Vec::new(),
+        frames: 0,
+        gpu_ns: Some(0),
+    };
+    let mut pilot = run.pilot(-PILOT_RUNGS)?;
+    let first = run.rung(0, &pilot)?;
+    let (chosen_k, estimate) = if first <= rule.budget {
+        let mut best = (0, first);
+        for k in 1..=k_max {
+            let e = run.rung(k, &pilot)?;
+            if e > rule.budget {
+                break;
+            }
+            best = (k, e);
+        }
+        best
+    } else {
+        let mut k = 0;
+        let mut last = first;
+        loop {
+            k -= 1;
+            if k < k_min {
+                return Err(Error::StepErrorNotReached {
+                    budget: rule.budget,
+                    finest_multiple: ladder(k + 1),
+                    estimate: last,
+                });
+            }
+            // Each finer multiple needs a pilot a quarter of it.
+            if pilot.k > k - PILOT_RUNGS {
+                pilot = run.pilot(k - PILOT_RUNGS)?;
+            }
+            last = run.rung(k, &pilot)?;
+            if last <= rule.budget {
+                break (k, last);
+            }
+        }
+    };
+    Ok(StepChoice {
+        budget: rule.budget,
+        base_step: run.base_step,
+        multiple: ladder(chosen_k),
+        step: run.base_step * ladder(chosen_k),
+        estimate,
+        rungs: run.rungs,
+        frames: run.frames,
+        gpu_ns: run.gpu_ns,
+    })
+}
+
+/// The frame a rung is estimated against: ladder index and pixels.
+struct Pilot {
+    k: i32,
+    pixels: Vec<[f32; 4]>,
+}
+
+/// The frames of one [`choose_step`], and what they measured.
+struct Calibration<'a, 'f> {
+    renderer: &'a mut Renderer,
+    resources: &'a SceneResources,
+    frame: &'a Frame<'f>,
+    base_step: f64,
+    order: f64,
+    rungs: Vec<StepRung>,
+    frames: usize,
+    gpu_ns: Option<u64>,
+}
+
+impl Calibration<'_, '_> {
+    /// The frame at `multiple` of the scene's step, early termination as the frame has it or off.
+    fn render(&mut self, multiple: f64, terminate: bool) -> Result<RenderOutput> {
+        let frame = self.frame;
+        let settings = RenderSettings {
+            step: StepSize::World(self.base_step * multiple),
+            early_termination: if terminate { frame.settings.early_termination } else { None },
+            ..frame.settings.clone()
+        };
+        let out =
+            self.renderer.render(frame.path, self.resources, frame.camera, &settings, frame.width, frame.height)?;
+        self.frames += 1;
+        self.gpu_ns = self.gpu_ns.zip(out.gpu_ns).map(|(a, b)| a + b);
+        Ok(out)
+    }
+
+    /// The pilot at ladder index `k`, without early termination (so that its bias, which
+    /// changes little with the step, does not cancel from the estimate).
+    fn pilot(&mut self, k: i32) -> Result<Pilot> {
+        Ok(Pilot { k, pixels: self.render(ladder(k), false)?.pixels })
+    }
+
+    /// Renders ladder index `k`, records its rung, returns its estimate.
+    fn rung(&mut self, k: i32, pilot: &Pilot) -> Result<f64> {
+        let (multiple, pilot_multiple) = (ladder(k), ladder(pilot.k));
+        let out = self.render(multiple, true)?;
+        let difference = image_difference(&out.pixels, &pilot.pixels).0;
+        let estimate = difference / (1.0 - (pilot_multiple / multiple).powf(self.order));
+        self.rungs.push(StepRung {
+            multiple,
+            step: self.base_step * multiple,
+            estimate,
+            pilot_multiple,
+            gpu_ns: out.gpu_ns,
+            samples: out.samples,
+        });
+        Ok(estimate)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ladder_goes_by_halves_and_quarters() {
+        let got: Vec<f64> = (-4..=6).map(ladder).collect();
+        assert_eq!(got, [0.25, 0.375, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0]);
+        for k in -8..12 {
+            assert_eq!(ladder(k - PILOT_RUNGS) * 4.0, ladder(k), "k {k}");
+        }
+    }
+
+    #[test]
+    fn bad_rules_are_refused() {
+        for rule in [
+            StepRule::new(0.0),
+            StepRule::new(-1.0),
+            StepRule::new(f64::NAN),
+            StepRule::new(f64::INFINITY),
+            StepRule { order: 0.0, ..StepRule::new(0.01) },
+            StepRule { max_multiple: 0.5, ..StepRule::new(0.01) },
+            StepRule { min_multiple: 0.0, ..StepRule::new(0.01) },
+            StepRule { min_multiple: 2.0, ..StepRule::new(0.01) },
+        ] {
+            assert!(matches!(rule.validate(), Err(Error::InvalidSettings(_))), "{rule:?}");
+        }
+        assert!(StepRule::new(0.01).validate().is_ok());
+    }
+}

@@ -1,0 +1,198 @@
+//! The step from an error budget (`vkdvr::render::choose_step`) against the f64 reference: its
+//! estimates track each step's true error, the step it chooses is within the budget, early
+//! termination's bias is in the estimate, and what it cannot do is an error.
+
+mod common;
+
+use glam::DVec3;
+use vkdvr::reference::render_image;
+use vkdvr::render::{choose_step, Frame, RenderPath, Renderer, SceneResources, SliceGeometry, SliceSettings, StepRule};
+use vkdvr::scene::{builtin, Camera, ControlPoint, Filtering, Projection, RenderSettings, StepSize, TransferFunction};
+use vkdvr::study::ErrorMetrics;
+use vkdvr::Error;
+
+fn cp(value: f64, color: [f64; 3], extinction: f64) -> ControlPoint {
+    ControlPoint { value, color, extinction }
+}
+
+/// For every multiple the rule measured: (multiple, estimate, true RMSE against `reference`).
+fn rung_errors(
+    renderer: &mut Renderer,
+    resources: &SceneResources,
+    frame: &Frame,
+    choice: &vkdvr::render::StepChoice,
+    reference: &[[f64; 4]],
+) -> Vec<(f64, f64, f64)> {
+    choice
+        .rungs
+        .iter()
+        .map(|r| {
+            let settings = RenderSettings { step: StepSize::World(r.step), ..frame.settings.clone() };
+            let out =
+                renderer.render(frame.path, resources, frame.camera, &settings, frame.width, frame.height).unwrap();
+            (r.multiple, r.estimate, ErrorMetrics::compare(&out.pixels, reference).rmse)
+        })
+        .collect()
+}
+
+/// A smooth scene (a Gaussian blob, σ and colour linear in the value, an exact two-entry table,
+/// manual trilinear: the study's order-2 scene): every estimate is within 3–5 % of the true error
+/// against the f64 reference, and for budgets between the rungs' errors the rule takes the
+/// coarsest step whose true error is within the budget.
+#[test]
+fn estimates_track_the_true_error_on_a_smooth_scene() {
+    let ctx = common::context();
+    let blob = builtin::GaussianBlob { centre: DVec3::new(0.1, -0.05, 0.05), sigma: 0.35, amplitude: 1.0 };
+    let volume = builtin::gaussian_blobs([24; 3], &[blob]).unwrap();
+    let tf =
+        TransferFunction::from_extinction(vec![cp(0.0, [0.2, 0.4, 1.0], 0.0), cp(1.0, [1.0, 0.5, 0.1], 8.0)]).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 2).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 4.0, 35.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 30.0 });
+    let (w, h) = (32, 32);
+    let settings = RenderSettings {
+        step: StepSize::Voxels(0.5),
+        early_termination: None,
+        filtering: Filtering::Manual,
+        lut_resolution: 2,
+        background: [0.0; 3],
+        ..RenderSettings::default()
+    };
+    let reference = render_image(&volume, &tf, &camera, w, h, settings.background, 1e-10).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &settings, width: w, height: h };
+
+    // A budget no rung reaches climbs the whole ladder: every multiple from 1 to 16.
+    let all = choose_step(&mut renderer, &resources, &frame, &StepRule::new(1.0)).unwrap();
+    let errors = rung_errors(&mut renderer, &resources, &frame, &all, &reference);
+    eprintln!("estimates_track_the_true_error_on_a_smooth_scene: (multiple, estimate, true) {errors:?}");
+    assert_eq!(all.multiple, 16.0);
+    assert_eq!(errors.len(), 9, "{errors:?}");
+    for &(m, estimate, truth) in &errors {
+        assert!(truth > 1e-5, "x{m}: the error {truth:e} should be well above f32's floor");
+        let ratio = estimate / truth;
+        assert!((0.97..=1.05).contains(&ratio), "x{m}: estimate {estimate:e} against {truth:e} ({ratio:.3})");
+    }
+    // The errors rise with the step, so a budget between two rungs' errors picks the lower one.
+    for pair in errors.windows(2) {
+        assert!(pair[1].2 > pair[0].2 * 1.3, "errors should rise with the step: {errors:?}");
+    }
+    for i in 0..errors.len() - 1 {
+        let budget = (errors[i].1 * errors[i + 1].1).sqrt();
+        let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
+        assert_eq!(choice.multiple, errors[i].0, "budget {budget:e}: {}", choice.describe());
+        assert!(errors[i].2 <= budget, "budget {budget:e}: the chosen step's error is {:e}", errors[i].2);
+        assert!((choice.step - choice.base_step * choice.multiple).abs() < 1e-12);
+        let applied = choice.apply(&settings);
+        assert_eq!(applied.step, StepSize::World(choice.step));
+        assert_eq!(applied.early_termination, settings.early_termination);
+    }
+    // Below the finest rung's error the rule descends the ladder to a finer step than the scene's.
+    let fine = choose_step(&mut renderer, &resources, &frame, &StepRule::new(errors[0].1 * 0.5)).unwrap();
+    assert!(fine.multiple < 1.0, "{}", fine.describe());
+    assert!(fine.estimate <= errors[0].1 * 0.5);
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// Real data at the default settings (early termination on, the packed filter, a 1024-entry
+/// table): the MRI head. The estimates are within 10–15 % of the true error (measured: 1.00–1.07)
+/// and the chosen step's true error is within the budget.
+#[test]
+fn the_chosen_step_is_within_the_budget_on_real_data() {
+    let ctx = common::context();
+    let (resources, camera) = common::brainsmall(&ctx);
+    let (w, h) = (48, 48);
+    let settings = RenderSettings { background: [0.0; 3], ..RenderSettings::default() };
+    assert!(settings.early_termination.is_some(), "the default terminates early");
+    let tf = vkdvr::scene::loaders::load_transfer_function(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/tf/brainsmall.json"
+    ))
+    .unwrap();
+    let reference = render_image(&resources.volume, &tf, &camera, w, h, settings.background, 1e-7).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &settings, width: w, height: h };
+    let all = choose_step(&mut renderer, &resources, &frame, &StepRule::new(1.0)).unwrap();
+    let errors = rung_errors(&mut renderer, &resources, &frame, &all, &reference);
+    eprintln!("the_chosen_step_is_within_the_budget_on_real_data: (multiple, estimate, true) {errors:?}");
+    for &(m, estimate, truth) in &errors {
+        let ratio = estimate / truth;
+        assert!((0.9..=1.15).contains(&ratio), "x{m}: estimate {estimate:e} against {truth:e} ({ratio:.3})");
+    }
+    for budget in [2e-3, 5e-3, 1e-2] {
+        let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
+        let truth = errors.iter().find(|e| e.0 == choice.multiple).map(|e| e.2).unwrap();
+        assert!(truth <= budget * 1.1, "budget {budget:e}: x{} has error {truth:e}", choice.multiple);
+        assert!(choice.multiple > 1.0, "budget {budget:e}: {}", choice.describe());
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// A homogeneous slab, where every step is exact and only early termination errs: the pilot
+/// renders without termination, so its bias is in the estimate, the rule refuses a budget below
+/// it (a finer step does not remove it) and meets one above it.
+#[test]
+fn early_termination_bias_is_in_the_estimate() {
+    let ctx = common::context();
+    let volume = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
+    let color = [0.9, 0.6, 0.2];
+    let sigma = 3.0;
+    let tf = TransferFunction::constant(color, sigma).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
+    let camera =
+        Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.7 });
+    let threshold = 0.05;
+    let background = [0.1, 0.2, 1.0];
+    let settings = RenderSettings { early_termination: Some(threshold), background, ..RenderSettings::default() };
+    let (w, h) = (8, 8);
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let out = renderer.render(&RenderPath::RayCast, &resources, &camera, &settings, w, h).unwrap();
+    // The closed form without termination: 2 world units of σ = 3 along z.
+    let t = (-sigma * 2.0f64).exp();
+    let exact: Vec<[f64; 4]> = (0..w * h)
+        .map(|_| [0, 1, 2].map(|c| color[c] * (1.0 - t) + t * background[c]))
+        .map(|[r, g, b]| [r, g, b, 1.0 - t])
+        .collect();
+    let bias = ErrorMetrics::compare(&out.pixels, &exact).rmse;
+    assert!(bias > 1e-2, "termination should err here: {bias:e}");
+    let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &settings, width: w, height: h };
+    match choose_step(&mut renderer, &resources, &frame, &StepRule::new(bias * 0.5)) {
+        Err(Error::StepErrorNotReached { budget, finest_multiple, estimate }) => {
+            assert_eq!(budget, bias * 0.5);
+            assert_eq!(finest_multiple, 0.125);
+            assert!(estimate > bias * 0.5, "{estimate:e}");
+        }
+        other => panic!("a budget below termination's bias {bias:e} was met: {other:?}"),
+    }
+    let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(bias * 1.5)).unwrap();
+    let out = renderer.render(&RenderPath::RayCast, &resources, &camera, &choice.apply(&settings), w, h).unwrap();
+    let truth = ErrorMetrics::compare(&out.pixels, &exact).rmse;
+    assert!(truth <= bias * 1.5, "x{}: error {truth:e}, budget {:e}", choice.multiple, bias * 1.5);
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// Slices that follow the step take a budget; slices spaced per voxel, and bad rules, are refused
+/// with errors that say why.
+#[test]
+fn paths_that_do_not_follow_the_step_and_bad_budgets_are_refused() {
+    let ctx = common::context();
+    let volume = builtin::marschner_lobb(16).unwrap();
+    let tf = TransferFunction::from_extinction(vec![cp(0.0, [1.0; 3], 0.0), cp(1.0, [1.0, 0.5, 0.2], 6.0)]).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 64).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 5.0, 30.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 30.0 });
+    let settings = RenderSettings::default();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let per_voxel = RenderPath::slices();
+    let frame = Frame { path: &per_voxel, camera: &camera, settings: &settings, width: 16, height: 16 };
+    let err = choose_step(&mut renderer, &resources, &frame, &StepRule::new(0.01)).unwrap_err().to_string();
+    assert!(err.contains("slices of geometry \"object\" are spaced by slices per voxel"), "{err}");
+    let at_step =
+        RenderPath::Slices(SliceSettings { geometry: SliceGeometry::ObjectAlignedAtStep, ..Default::default() });
+    let frame = Frame { path: &at_step, ..frame };
+    let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(0.01)).unwrap();
+    assert!(choice.estimate <= 0.01 && choice.rungs.len() >= 2, "{}", choice.describe());
+    for budget in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let err = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap_err().to_string();
+        assert!(err.contains("must be finite and positive"), "{budget}: {err}");
+    }
+    common::assert_no_validation_messages(&ctx);
+}
