@@ -10,8 +10,8 @@ worse than the ray caster's (both with early termination off: its own error floo
 otherwise), one for object-step slices, a `vkdvr bench` of the ray caster at the coarsest
 multiple of the step (COARSE_STEPS) whose error (of its image rounded to 8 bits, as VTK's are)
 is no worse than each VTK mapper's, or x1 when none is (an equal-error comparison beside the
-defaults' one; the same choice is also made without the reference, from each image's
-difference to the image at half its step), and warm renders by
+defaults' one; the same choice is also made without the reference, by vkdvr's own
+`--step-error` rule, and timed alike), and warm renders by
 vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL, here on
 llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
 per round (one round = every renderer back to back), reported as median and min-max.
@@ -124,6 +124,11 @@ def read_image(path):
 def as_8_bit(rgb):
     """The image as an 8-bit framebuffer would hold it (round to nearest)."""
     return np.round(np.clip(rgb, 0.0, 1.0) * 255.0) / 255.0
+
+
+def as_multiple(m):
+    """A multiple of the step as the ladder keys it (2, not 2.0), from vkdvr's JSON."""
+    return int(m) if float(m).is_integer() else m
 
 
 def rmse(a, b):
@@ -327,42 +332,52 @@ def main():
                 break
             images[m] = render_at(m)
             ladder[m] = rmse(as_8_bit(images[m]), reference)
-        # The same choice without the reference, as a user could make it: a multiple's error
-        # estimated by its image's difference from the image at half its step (both f32). On
-        # an order-2 discretization that difference is 3/4 of the coarser image's error if the
-        # two errors had the same shape; on the shared volumes it measured 1.00-1.12x that error
-        # wherever the error is above early termination's floor, and less below it, where
-        # termination's error cancels between the two steps (docs/performance.md, "At equal
-        # error"). It is used as it is, among the multiples rendered above.
-        for m in (0.5, 0.75):
-            if 2 * m in images:
-                images[m] = render_at(m)
-        # Compared with VTK's 8-bit error like the ladder: the image's own rounding (which the
-        # image shows exactly) added in quadrature.
-        difference = {m: rmse(images[m], images[m / 2]) for m in ladder if m / 2 in images}
-        estimate = {m: math.hypot(d, rmse(as_8_bit(images[m]), images[m])) for m, d in difference.items()}
-        # How good the estimate is: the half-step difference alone against the f32 image's error.
-        # (NaN where the image is exact, as in a scene where every ray misses.)
-        estimate_over_error = {m: d / error if (error := rmse(images[m], reference)) else float("nan")
-                               for m, d in difference.items()}
+        # The same choice without the reference, as a user makes it: the renderer's own rule
+        # (`--step-error E`, vkdvr::render::choose_step) on the cropped scene, whose image the
+        # error is measured on. It estimates the f32 image's RMSE from frames at a ladder of
+        # steps against a pilot at a quarter of each, so the budget it gets is the mapper's
+        # RMSE less the image's own 8-bit rounding, in quadrature.
+        rounding = rmse(as_8_bit(images[1]), images[1])
+        rule = {}
+        for kind in ("cpu", "gpu"):
+            vtk_error = errors[f"vtk_{kind}"]
+            budget = math.sqrt(max(vtk_error ** 2 - rounding ** 2, (0.5 * vtk_error) ** 2))
+            out = os.path.join(a.out, f"{name}-raycast-rule-{kind}.exr")
+            summary = run_json(vk + ["--step-error", repr(budget), "render", paths["cropped"], "-o", out])
+            image = read_image(out)
+            rule[kind] = {"budget": budget, "choice": summary["step_choice"],
+                          "rmse_8_bit": rmse(as_8_bit(image), reference), "rmse": rmse(image, reference)}
+        # Every multiple either run measured (the same frames, so the same estimates), and the
+        # estimate over the f32 image's RMSE where the ladder rendered that multiple.
+        estimate = {as_multiple(r["multiple"]): r["estimate"]
+                    for kind in ("cpu", "gpu") for r in rule[kind]["choice"]["rungs"]}
+        estimate_over_error = {m: e / error if (error := rmse(images[m], reference)) else float("nan")
+                               for m, e in estimate.items() if m in images}
         # The timed scenes are uncropped, like the defaults' rows (their errors are of the
         # cropped renders): one per multiple, so a multiple both mappers share is timed once.
-        at_error, at_error_held, by_estimate = {}, {}, {}
+        def timed_scene(m):
+            path = os.path.join(a.out, f"{name}-raycast-step{m}-timed.toml")
+            write_scene(path, header, tf, dims, spacing, eye, up, step * m)
+            return path
+
+        at_error, at_error_held, by_rule = {}, {}, {}
         for kind in ("cpu", "gpu"):
             budget = errors[f"vtk_{kind}"]
-            by_estimate[kind] = max([k for k, e in estimate.items() if e <= budget], default=1)
             chosen = max([k for k, e in ladder.items() if e <= budget], default=1)
             at_error[kind], at_error_held[kind] = chosen, ladder[chosen] <= budget
             errors[f"raycast_at_vtk_{kind}"] = ladder[chosen]
-            paths[f"at_{kind}"] = os.path.join(a.out, f"{name}-raycast-step{chosen}-timed.toml")
-            write_scene(paths[f"at_{kind}"], header, tf, dims, spacing, eye, up, step * chosen)
+            paths[f"at_{kind}"] = timed_scene(chosen)
+            by_rule[kind] = as_multiple(rule[kind]["choice"]["multiple"])
+            errors[f"raycast_by_rule_{kind}"] = rule[kind]["rmse_8_bit"]
+            paths[f"rule_{kind}"] = timed_scene(by_rule[kind])
         paths["step"] = os.path.join(a.out, f"{name}-step.toml")
         write_scene(paths["step"], header, tf, dims, spacing, eye, up, step, at_step)
         paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
         write_scene(paths["matched"], header, tf, dims, spacing, eye, up, step,
                     f"\n[slice]\nslices_per_voxel = {matched}\n")
         times = {k: [] for k in ("raycast", "slice", "slice_matched", "slice_step", "raycast_step_pair",
-                                 "raycast_at_vtk_cpu", "raycast_at_vtk_gpu", "vtk_cpu", "vtk_gpu")}
+                                 "raycast_at_vtk_cpu", "raycast_at_vtk_gpu", "raycast_by_rule_cpu",
+                                 "raycast_by_rule_gpu", "vtk_cpu", "vtk_gpu")}
         samples = {}
         for r in range(a.rounds):
             print(f"{name}: round {r + 1}/{a.rounds}", file=sys.stderr)
@@ -376,14 +391,17 @@ def main():
             times["raycast_step_pair"].append(st["raycast"]["gpu_ms_median"])
             coarse = {}
             for kind in ("cpu", "gpu"):
-                scene = paths[f"at_{kind}"]
-                if scene not in coarse:
-                    coarse[scene] = run_json(vk + ["bench", scene, "--runs", str(a.runs), "--warmup", "1"])
-                times[f"raycast_at_vtk_{kind}"].append(coarse[scene]["gpu_ms_median"])
+                for row, scene in ((f"raycast_at_vtk_{kind}", paths[f"at_{kind}"]),
+                                   (f"raycast_by_rule_{kind}", paths[f"rule_{kind}"])):
+                    if scene not in coarse:
+                        coarse[scene] = run_json(vk + ["bench", scene, "--runs", str(a.runs), "--warmup", "1"])
+                    times[row].append(coarse[scene]["gpu_ms_median"])
             samples = {"raycast": c["raycast"]["samples"], "slice": c["slice"]["samples"],
                        "slice_matched": mt["slice"]["samples"], "slice_step": st["slice"]["samples"],
                        "raycast_at_vtk_cpu": coarse[paths["at_cpu"]]["samples"],
-                       "raycast_at_vtk_gpu": coarse[paths["at_gpu"]]["samples"]}
+                       "raycast_at_vtk_gpu": coarse[paths["at_gpu"]]["samples"],
+                       "raycast_by_rule_cpu": coarse[paths["rule_cpu"]]["samples"],
+                       "raycast_by_rule_gpu": coarse[paths["rule_gpu"]]["samples"]}
             for kind, peer in peers.items():
                 times[f"vtk_{kind}"].append(statistics.median(peer.render_once() for _ in range(a.runs)))
         del peers
@@ -400,6 +418,10 @@ def main():
                 [v / r for v, r in zip(times["vtk_cpu"], times["raycast_at_vtk_cpu"])]),
             "vtk_gpu_over_raycast_at_its_error": ratio_summary(
                 [v / r for v, r in zip(times["vtk_gpu"], times["raycast_at_vtk_gpu"])]),
+            "vtk_cpu_over_raycast_by_rule": ratio_summary(
+                [v / r for v, r in zip(times["vtk_cpu"], times["raycast_by_rule_cpu"])]),
+            "vtk_gpu_over_raycast_by_rule": ratio_summary(
+                [v / r for v, r in zip(times["vtk_gpu"], times["raycast_by_rule_gpu"])]),
         }
         report["cases"].append({
             "name": name, "dims": dims, "type": dtype, "spacing": spacing, "sample_distance": sample_distance,
@@ -410,7 +432,7 @@ def main():
             "raycast_step_at_vtk_error_held": at_error_held,
             "raycast_step_estimate": {str(k): v for k, v in estimate.items()},
             "raycast_step_estimate_over_error": {str(k): v for k, v in estimate_over_error.items()},
-            "raycast_step_by_estimate": by_estimate,
+            "raycast_step_by_rule": by_rule, "raycast_rule": rule, "raycast_8_bit_rounding": rounding,
         })
         with open(os.path.join(a.out, "performance.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -455,6 +477,10 @@ def markdown(report):
                                        f"{at_error_label(case, 'cpu')}; RMSE of its 8-bit image)",
                  "raycast_at_vtk_gpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['gpu']}: "
                                        f"{at_error_label(case, 'gpu')}; RMSE of its 8-bit image)",
+                 "raycast_by_rule_cpu": f"vkdvr ray caster (step ×{case['raycast_step_by_rule']['cpu']}: its rule "
+                                        "for VTK CPU's error; RMSE of its 8-bit image)",
+                 "raycast_by_rule_gpu": f"vkdvr ray caster (step ×{case['raycast_step_by_rule']['gpu']}: its rule "
+                                        "for VTK GPU's error; RMSE of its 8-bit image)",
                  "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
             t = case["times_ms"][key]
@@ -493,15 +519,25 @@ def markdown(report):
             "{median:.2f} ({min:.2f}–{max:.2f})".format(**case["ratios"][key])
             for key in ("vtk_cpu_over_raycast_at_its_error", "vtk_gpu_over_raycast_at_its_error")])
     lines += step_table(
-        report, "The same choice without the reference: each multiple's error estimated by the RMSE between its "
-        "image and the image at half its step (f32 images; its own 8-bit rounding added in quadrature), and the "
-        "coarsest multiple whose estimate is no worse than each VTK mapper's error, against the choice the "
-        "reference made above. In brackets: the half-step difference alone over the f32 image's RMSE against "
-        "the fine reference (how well it estimates the error):",
+        report, "The same choice without the reference, by the renderer's rule (`vkdvr --step-error E`, "
+        "`render::choose_step`; E = the mapper's RMSE less the image's own 8-bit rounding at ×1, in quadrature): "
+        "its estimate of each multiple's error (f32 image; the RMSE against a pilot frame at a quarter of the "
+        "step without early termination, scaled for order 2). In brackets: the estimate over the f32 image's "
+        "RMSE against the fine reference (how well it estimates the error). Then, per mapper: the reference's step "
+        "and the rule's, the rule's image's RMSE (8-bit) and the mapper's time over the ray caster's at the rule's "
+        "step, timed in the same rounds:",
         "raycast_step_estimate",
-        ["step for VTK CPU's error: reference, estimate", "step for VTK GPU's error: reference, estimate"],
-        lambda case: [f"×{case['raycast_step_at_vtk_error'][kind]}, ×{case['raycast_step_by_estimate'][kind]}"
-                      for kind in ("cpu", "gpu")],
+        ["VTK CPU's error: reference, rule (its RMSE; VTK CPU / ray caster)",
+         "VTK GPU's error: reference, rule (its RMSE; VTK GPU / ray caster)", "rule's frames, GPU ms (CPU, GPU)"],
+        lambda case: [f"×{case['raycast_step_at_vtk_error'][kind]}, ×{case['raycast_step_by_rule'][kind]} "
+                      f"({case['raycast_rule'][kind]['rmse_8_bit']:.4f}"
+                      + ("" if case["raycast_rule"][kind]["rmse_8_bit"] <= case["rmse"][f"vtk_{kind}"]
+                         else ", above the mapper's")
+                      + "; "
+                      + "{median:.2f} ({min:.2f}–{max:.2f}))".format(**case["ratios"][f"vtk_{kind}_over_raycast_by_rule"])
+                      for kind in ("cpu", "gpu")]
+        + [", ".join(f"{c['frames']}, {c['gpu_ms']:.0f}" for c in
+                     (case["raycast_rule"][kind]["choice"] for kind in ("cpu", "gpu")))],
         "raycast_step_estimate_over_error")
     return "\n".join(lines)
 
