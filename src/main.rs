@@ -557,14 +557,21 @@ impl StepChoiceSummary {
 
 /// Applies the scene's step budget (`--step-error` or `[render] step_error`): chooses the step
 /// on the ray caster for the scene's camera and size and puts it in the scene's settings; prints
-/// what it measured (to stderr under --json, whose stdout is the summary).
+/// what it measured (to stderr under --json, whose stdout is the summary). `slices`: the slice
+/// path renders too, so its slabs must follow the step.
 fn apply_step_error(
     global: &GlobalArgs,
     renderer: &mut Renderer,
     resources: &SceneResources,
     scene: &mut Scene,
+    slices: bool,
 ) -> Result<Option<StepChoice>> {
     let Some(budget) = scene.step_error else { return Ok(None) };
+    anyhow::ensure!(
+        !(slices && matches!(scene.slice.geometry, SliceGeometry::ObjectAligned { .. })),
+        "a step error budget sets the step, and slices of [slice] geometry = \"object\" are spaced by slices per \
+         voxel, not by the step: use geometry = \"object-step\" or \"view\", or the ray caster"
+    );
     let frame = Frame {
         path: &RenderPath::RayCast,
         camera: &scene.camera,
@@ -676,7 +683,7 @@ fn bench(global: &GlobalArgs, scene: &mut Scene, runs: usize, warmup: usize) -> 
     let ctx = context(global)?;
     let resources = scene_resources(global, &ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
-    let step_choice = apply_step_error(global, &mut renderer, &resources, scene)?;
+    let step_choice = apply_step_error(global, &mut renderer, &resources, scene, false)?;
     let scene = &*scene;
     for _ in 0..warmup {
         render_path(&mut renderer, &RenderPath::RayCast, &resources, scene)?;
@@ -952,7 +959,7 @@ fn render_scene(
     let resources = scene_resources(global, &ctx, scene)?;
     let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
     let mut renderer = Renderer::new(&ctx)?;
-    let step_choice = apply_step_error(global, &mut renderer, &resources, scene)?;
+    let step_choice = apply_step_error(global, &mut renderer, &resources, scene, path != PathArg::Raycast)?;
     let scene = &*scene;
     let paths = paths_of(path, scene);
     renderer.set_tracing(trace.wanted());
@@ -1174,7 +1181,7 @@ fn compare(
     let ctx = context(global)?;
     let resources = scene_resources(global, &ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
-    apply_step_error(global, &mut renderer, &resources, scene)?;
+    apply_step_error(global, &mut renderer, &resources, scene, true)?;
     let scene = &*scene;
     let paths = [scene_path(scene, false), scene_path(scene, true)];
     for _ in 0..warmup {

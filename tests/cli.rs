@@ -472,6 +472,8 @@ fn step_error_chooses_the_step_and_reports_it() {
             vec!["--step-error", "0.01", "bench", "scenes/marschner-lobb.toml", "--bricks", "16"],
             "does not take a step error budget",
         ),
+        (vec!["--step-error", "0.01", "compare", "scenes/marschner-lobb.toml"], "are spaced by slices per voxel"),
+        (vec!["--step-error", "0.01", "render", "scenes/marschner-lobb.toml", "--path", "slice"], "not by the step"),
     ] {
         let out = vkdvr(&args);
         let stderr = String::from_utf8_lossy(&out.stderr);
