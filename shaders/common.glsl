@@ -79,6 +79,7 @@ struct RenderParams {
     vec4 value_map;    // data = texel * x + y; LUT coordinate = (data - z) * w
     uvec4 image;       // x: width, y: height, z: jitter seed, w: LUT entries
     ivec4 volume_dims; // xyz: voxels per axis
+    uvec4 pixel_rect;  // the ray caster's dispatched pixels: xy the first, zw one past the last
 };
 
 layout(std140, set = 0, binding = BINDING_PARAMS) uniform ParamsBlock {

@@ -350,8 +350,10 @@ uint segments_before(float t_plane, uint segments, float t_enter, float t_exit, 
 
 void main() {
     read_uniforms();
-    uvec2 pixel = tile_pixel();
-    if (pixel.x >= params.image.x || pixel.y >= params.image.y) return;
+    // Only the pixels whose rays can meet what adds to the image are dispatched; the others
+    // were cleared to a missing ray's result (render/renderer.rs).
+    uvec2 pixel = params.pixel_rect.xy + tile_pixel();
+    if (pixel.x >= params.pixel_rect.z || pixel.y >= params.pixel_rect.w) return;
     // The compositing mode: specialized, or chosen at run time by the UBER pipeline.
     int mode = UBER ? int(features.flags.z) : MODE;
 

@@ -339,3 +339,94 @@ fn no_suitable_device_is_a_clear_error() {
     assert!(stderr.contains("no Vulkan driver found") || stderr.contains("vkEnumeratePhysicalDevices"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// The dispatched invocations of a traced frame.
+fn dispatched_invocations(out: &vkdvr::render::RenderOutput) -> u64 {
+    let trace = out.trace.as_ref().expect("tracing was on");
+    trace
+        .commands
+        .iter()
+        .map(|c| match c {
+            vkdvr::vk::record::TraceCommand::Dispatch { invocations, .. } => *invocations,
+            _ => 0,
+        })
+        .sum()
+}
+
+/// The ray caster dispatches only the pixels whose rays can meet the part of the volume that
+/// adds to the image (the projected box, or its occupied bricks where skipping is on); every
+/// other pixel is exactly the background, transparent, with no samples, and the image is the
+/// same whatever the rectangle (skipping on and off give different ones).
+#[test]
+fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
+    let ctx = common::context();
+    let mut caster = Renderer::new(&ctx).unwrap();
+    caster.set_tracing(true);
+    let background = [0.2, 0.3, 0.4];
+    // A 1 × 1 × 2 slab looked at down z in a 4-unit-wide image: its face is a quarter of it.
+    let volume = builtin::constant([4, 4, 8], [0.25, 0.25, 0.25], 0.5).unwrap();
+    let tf = TransferFunction::constant([0.8, 0.5, 0.1], 1.0).unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 16).unwrap();
+    let camera =
+        Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 4.0 });
+    let settings = RenderSettings { background, early_termination: None, ..RenderSettings::default() };
+    let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 32, 32).unwrap();
+    // Pixels [12, 20)² are the face; one pixel of margin each side: [11, 21)², two 8x8 tiles
+    // a side, 256 invocations of the full image's 1024.
+    assert_eq!(dispatched_invocations(&out), 256);
+    assert!(out.passes.iter().any(|p| p.name == "ray march, pixels [11, 21) x [11, 21)"), "{:?}", out.passes);
+    let bg = [background[0] as f32, background[1] as f32, background[2] as f32, 0.0];
+    let mut covered = 0;
+    for y in 0..32 {
+        for x in 0..32 {
+            let p = out.pixel(x, y);
+            if (12..20).contains(&x) && (12..20).contains(&y) {
+                covered += 1;
+                assert!(p[3] > 0.5, "({x}, {y}) {p:?}");
+            } else {
+                assert_eq!(p, bg, "({x}, {y})");
+            }
+        }
+    }
+    // 2 world units at the default half-voxel step (0.125): 16 samples per covered ray.
+    assert_eq!(out.samples, covered * 16);
+
+    // Looking away: nothing dispatched, the background everywhere, no samples.
+    let away = Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 9.0), DVec3::Y, camera.projection);
+    let out = caster.render(&RenderPath::RayCast, &resources, &away, &settings, 8, 8).unwrap();
+    assert_eq!((dispatched_invocations(&out), out.samples), (0, 0));
+    assert!(out.pixels.iter().all(|&p| p == bg));
+
+    // The camera inside the box: every pixel is dispatched, and there is no clear.
+    let inside = Camera::look_at(
+        DVec3::new(0.1, 0.1, 0.5),
+        DVec3::new(0.1, 0.1, -1.0),
+        DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 60.0 },
+    );
+    let out = caster.render(&RenderPath::RayCast, &resources, &inside, &settings, 24, 16).unwrap();
+    assert_eq!(dispatched_invocations(&out), 3 * 2 * 64);
+    assert_eq!(out.trace.as_ref().unwrap().count("ClearColorImage"), 0);
+
+    // One occupied corner (a blob the transfer function sees only near its centre): with
+    // skipping on the rectangle is the occupied bricks', smaller than the box's; the image is
+    // bit for bit the image with skipping off, whose rectangle is the whole box's.
+    let blob = builtin::GaussianBlob { centre: DVec3::new(0.55, 0.5, 0.5), sigma: 0.12, amplitude: 1.0 };
+    let volume = builtin::gaussian_blobs([32; 3], &[blob]).unwrap();
+    let tf = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [1.0; 3], extinction: 0.0 },
+        ControlPoint { value: 0.3, color: [1.0; 3], extinction: 0.0 },
+        ControlPoint { value: 1.0, color: [1.0, 0.6, 0.2], extinction: 8.0 },
+    ])
+    .unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 256).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 7.0, 30.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
+    let on = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 64, 48).unwrap();
+    let off_settings = RenderSettings { empty_space_skipping: false, ..settings.clone() };
+    let off = caster.render(&RenderPath::RayCast, &resources, &camera, &off_settings, 64, 48).unwrap();
+    assert!(on.pixels.iter().any(|p| p[3] > 0.1), "the blob should show");
+    assert_eq!(on.pixels, off.pixels, "the rectangle changed the image");
+    let (on_n, off_n) = (dispatched_invocations(&on), dispatched_invocations(&off));
+    assert!(on_n < off_n && off_n < 64 * 48, "invocations: skipping {on_n}, without {off_n}");
+    common::assert_no_validation_messages(&ctx);
+}

@@ -128,9 +128,13 @@ pub struct RenderParams {
     pub image: [u32; 4],
     /// Voxels per axis.
     pub volume_dims: [i32; 4],
+    /// The ray caster's dispatched pixels: x0, y0 (the first), x1, y1 (one past the last). The
+    /// pixels outside are cleared to what a ray that misses gives ([`crate::render::plan`]'s
+    /// `ray_cast_rect`); the whole image by default.
+    pub pixel_rect: [u32; 4],
 }
 
-const _: () = assert!(std::mem::size_of::<RenderParams>() == 11 * 16);
+const _: () = assert!(std::mem::size_of::<RenderParams>() == 12 * 16);
 const _: () = assert!(std::mem::align_of::<RenderParams>() == 4);
 
 impl RenderParams {
@@ -193,6 +197,7 @@ pub fn render_params(
         value_map: [mapping.scale as f32, mapping.offset as f32, lut_lo as f32, lut_scale as f32],
         image: [width, height, settings.jitter_seed.unwrap_or(0), lut_resolution],
         volume_dims: [dims[0] as i32, dims[1] as i32, dims[2] as i32, 0],
+        pixel_rect: [0, 0, width, height],
     })
 }
 

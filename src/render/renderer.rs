@@ -23,7 +23,8 @@ use crate::render::raycast::{self, chunk_flags, RayChunkPushConstants, STORED_RA
 use crate::render::resources::SceneResources;
 use crate::render::slice::variant::Accumulators;
 use crate::render::slice::{
-    check_accumulator_support, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants, SliceSettings, SliceVariant,
+    check_accumulator_support, plan::ray_cast_rect, plan_slices_for, PixelRect, SlicePlan, SlicePushConstants,
+    SliceSettings, SliceVariant,
 };
 use crate::render::stream::{plan_ray_stream, plan_stream, plan_view_stream, SlotUpload, StreamFrame};
 use crate::render::target::{RenderTarget, ResultImage, ResultUse};
@@ -592,7 +593,7 @@ impl Renderer {
             }
             _ => None,
         };
-        let params = render_params(
+        let mut params = render_params(
             &resources.volume,
             &resources.transfer_function,
             resources.lut_resolution,
@@ -602,6 +603,28 @@ impl Renderer {
             height,
         )?;
         let render_plan = *plan.render_plan();
+        // The ray caster dispatches only the pixels whose rays can meet what adds to the image:
+        // the visible box, or its occupied bricks where empty space adds nothing (the image is
+        // the same: a ray through empty bricks alone gives what a missing ray gives). On the
+        // peer views that is 40-53 % of a 512² image, and every dispatched ray costs its set-up
+        // and output on lavapipe even when it samples nothing (docs/performance.md, technique
+        // 8). The pixels outside are then cleared, which costs lavapipe 1-2 ms at 512² (about
+        // as much as 15 % of the image's missing rays), so a rectangle of more than 3/4 of the
+        // image is not worth its clear and the whole image is dispatched. A streamed frame
+        // dispatches every pixel (its rays' state is kept per pixel between chunks).
+        let ray_rect = match (&plan, &stream) {
+            (FramePlan::RayCast(p), None) => {
+                let contributing =
+                    p.empty_space_skipping.then(|| resources.brick_grid().occupied_world_box(&resources.volume));
+                let rect = ray_cast_rect(&resources.volume, frame.camera, frame.settings, width, height, contributing)?;
+                let worth_its_clear = rect.pixel_count() * 4 <= width as u64 * height as u64 * 3;
+                worth_its_clear.then(|| {
+                    params.pixel_rect = [rect.x0, rect.y0, rect.x1, rect.y1];
+                    rect
+                })
+            }
+            _ => None,
+        };
         let (key, table_binding, occupancy_binding, table_step) = match &plan {
             FramePlan::RayCast(p) => {
                 raycast::check_loop_budget(&self.ctx, resources, frame.settings, p)?;
@@ -777,12 +800,27 @@ impl Renderer {
         let full_groups = [group_count(width, WORKGROUP_SIZE[0]), group_count(height, WORKGROUP_SIZE[1]), 1];
         debug_assert!(full_groups[1] <= MAX_WORKGROUP_ROWS, "{height} rows: beyond spread_tile_row");
         let (clear, dispatches, accumulators) = match &plan {
-            FramePlan::RayCast(_) => match &stream {
-                None => (
-                    None,
-                    vec![Dispatch { name: "ray march".into(), groups: full_groups, push: Vec::new() }],
-                    Vec::new(),
-                ),
+            FramePlan::RayCast(p) => match &stream {
+                None => {
+                    let rect = ray_rect.unwrap_or(PixelRect { x0: 0, y0: 0, x1: width, y1: height });
+                    let full = rect == PixelRect { x0: 0, y0: 0, x1: width, y1: height };
+                    // The pixels outside get what a missing ray writes in raycast.comp: the
+                    // background, alpha 0 (1 in additive mode), 0 samples.
+                    let bg = frame.settings.background;
+                    let miss_alpha = if p.mode == ModeKind::Additive { 1.0 } else { 0.0 };
+                    let clear = (!full).then_some([bg[0] as f32, bg[1] as f32, bg[2] as f32, miss_alpha]);
+                    let groups = [
+                        group_count(rect.width(), WORKGROUP_SIZE[0]),
+                        group_count(rect.height(), WORKGROUP_SIZE[1]),
+                        1,
+                    ];
+                    let name = if full {
+                        "ray march".to_string()
+                    } else {
+                        format!("ray march, pixels [{}, {}) x [{}, {})", rect.x0, rect.x1, rect.y0, rect.y1)
+                    };
+                    (clear, vec![Dispatch { name, groups, push: Vec::new() }], Vec::new())
+                }
                 Some(s) => {
                     // One dispatch per chunk, the rays' state in a buffer between them.
                     let bytes = width as u64 * height as u64 * STORED_RAY_BYTES;

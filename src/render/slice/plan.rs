@@ -113,6 +113,57 @@ fn screen_rect(
     }
 }
 
+/// The part of the volume's box that can contribute, in front of the near plane, as vertices of
+/// its hull: the box inside the crop box (clip planes are left to the shaders), and of that the
+/// part inside `contributing` (the same where `None`).
+fn visible_parts(
+    volume: &Volume,
+    camera: &Camera,
+    forward: DVec3,
+    settings: &RenderSettings,
+    contributing: Option<(DVec3, DVec3)>,
+) -> (Vec<DVec3>, Vec<DVec3>) {
+    let (box_min, box_max) = volume.world_box();
+    let (visible_min, visible_max) = match &settings.integration_crop(volume) {
+        Some(crop) => (box_min.max(crop.min), box_max.min(crop.max)),
+        None => (box_min, box_max),
+    };
+    let vertices_of = |lo: DVec3, hi: DVec3| {
+        if lo.cmplt(hi).all() {
+            visible_vertices(lo, hi, camera.eye, forward, camera.near)
+        } else {
+            Vec::new()
+        }
+    };
+    let whole = vertices_of(visible_min, visible_max);
+    let part = match contributing {
+        Some((lo, hi)) => vertices_of(visible_min.max(lo), visible_max.min(hi)),
+        None => whole.clone(),
+    };
+    (whole, part)
+}
+
+/// The pixels a ray caster must dispatch: those whose rays may meet the part of the box that
+/// can contribute (inside `contributing`, where given: the occupied bricks where empty space
+/// adds nothing), with the one-pixel margin of the slices' rectangle. Every other pixel's ray
+/// misses it and gives what a missing ray gives. Empty when nothing is visible.
+pub fn ray_cast_rect(
+    volume: &Volume,
+    camera: &Camera,
+    settings: &RenderSettings,
+    width: u32,
+    height: u32,
+    contributing: Option<(DVec3, DVec3)>,
+) -> Result<PixelRect> {
+    let frame = camera.frame()?;
+    let (_, vertices) = visible_parts(volume, camera, frame.forward, settings, contributing);
+    Ok(if vertices.is_empty() {
+        PixelRect::default()
+    } else {
+        screen_rect(&vertices, camera, frame.forward, frame.right, frame.up, width, height)
+    })
+}
+
 /// Plans one render: slab planes, slab range, dispatches and screen rectangle.
 ///
 /// `contributing`, where given, is a world box outside which nothing adds to the image (the
@@ -135,24 +186,8 @@ pub fn plan_slices(
     }
     let frame = camera.frame()?;
     let (box_min, box_max) = volume.world_box();
-    // Only the part of the box inside the crop box can contribute (clip planes are left to the
-    // shader). Object-aligned planes stay anchored at the volume's own voxel layers.
-    let (visible_min, visible_max) = match &settings.integration_crop(volume) {
-        Some(crop) => (box_min.max(crop.min), box_max.min(crop.max)),
-        None => (box_min, box_max),
-    };
-    let vertices_of = |lo: DVec3, hi: DVec3| {
-        if lo.cmplt(hi).all() {
-            visible_vertices(lo, hi, camera.eye, frame.forward, camera.near)
-        } else {
-            Vec::new()
-        }
-    };
-    let whole = vertices_of(visible_min, visible_max);
-    let vertices = match contributing {
-        Some((lo, hi)) => vertices_of(visible_min.max(lo), visible_max.min(hi)),
-        None => whole.clone(),
-    };
+    // Object-aligned planes stay anchored at the volume's own voxel layers.
+    let (whole, vertices) = visible_parts(volume, camera, frame.forward, settings, contributing);
     let diagonal = (box_max - box_min).length();
     let (axis, normal, thickness, origin, slices) = match slicing.geometry {
         SliceGeometry::ObjectAligned { .. } | SliceGeometry::ObjectAlignedAtStep => {
@@ -331,6 +366,65 @@ mod tests {
         assert_eq!(plan.axis, None);
         let nearest = (plan.plane_origin - camera.eye).length();
         assert!((nearest - (18f64.sqrt() - 2f64.sqrt())).abs() < 1e-12);
+    }
+
+    /// Every pixel outside the ray caster's rectangle has a ray (through any point of the pixel)
+    /// that misses the contributing box, over views from every side, both projections, a crop box
+    /// and a contributing sub-box; and the rectangle is tight: within the one-pixel margin of the
+    /// pixels whose centre rays hit.
+    #[test]
+    fn ray_cast_rect_holds_every_pixel_whose_ray_meets_the_box() {
+        use crate::scene::intersect_box;
+        let volume = builtin::constant([4, 6, 8], [0.25, 0.25, 0.25], 1.0).unwrap();
+        let cropped = RenderSettings {
+            crop_box: Some(crate::scene::CropBox { min: DVec3::splat(-0.4), max: DVec3::splat(0.3) }),
+            ..RenderSettings::default()
+        };
+        let sub = (DVec3::new(-0.5, 0.0, -1.0), DVec3::new(0.0, 0.75, 0.25));
+        let (w, h) = (40, 30);
+        let mut rects = 0;
+        for (az, el) in [(0.0, 0.0), (30.0, 20.0), (100.0, -35.0), (200.0, 60.0), (290.0, 5.0)] {
+            for projection in
+                [Projection::Perspective { fov_y_degrees: 35.0 }, Projection::Orthographic { height: 2.5 }]
+            {
+                let camera = Camera::orbit(DVec3::ZERO, 4.0, az, el, DVec3::Y, projection);
+                let frame = camera.frame().unwrap();
+                for (settings, contributing) in
+                    [(RenderSettings::default(), None), (cropped.clone(), None), (RenderSettings::default(), Some(sub))]
+                {
+                    let (lo, hi) = match (&settings.crop_box, contributing) {
+                        (Some(c), _) => (c.min, c.max),
+                        (None, Some(b)) => b,
+                        (None, None) => volume.world_box(),
+                    };
+                    let rect = ray_cast_rect(&volume, &camera, &settings, w, h, contributing).unwrap();
+                    assert!(rect.pixel_count() < (w * h) as u64, "{az} {el} {projection:?}: {rect:?}");
+                    rects += 1;
+                    let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
+                    for y in 0..h {
+                        for x in 0..w {
+                            let inside = (rect.x0..rect.x1).contains(&x) && (rect.y0..rect.y1).contains(&y);
+                            let hits =
+                                |px: f64, py: f64| intersect_box(&camera.ray(&frame, px, py, w, h), lo, hi).is_some();
+                            if hits(x as f64 + 0.5, y as f64 + 0.5) {
+                                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1));
+                            }
+                            if !inside {
+                                for (fx, fy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (0.5, 0.5)] {
+                                    let p = (x as f64 + fx, y as f64 + fy);
+                                    assert!(!hits(p.0, p.1), "{az} {el} {projection:?}: ({x}, {y}) outside {rect:?}");
+                                }
+                            }
+                        }
+                    }
+                    // At most the margin (one pixel, and one for a corner's rounding) beyond the
+                    // pixels hit.
+                    assert!(rect.x0 + 2 >= x0 && rect.y0 + 2 >= y0, "{rect:?} against [{x0}, {x1}) x [{y0}, {y1})");
+                    assert!(rect.x1 <= x1 + 2 && rect.y1 <= y1 + 2, "{rect:?} against [{x0}, {x1}) x [{y0}, {y1})");
+                }
+            }
+        }
+        assert_eq!(rects, 30);
     }
 
     #[test]
