@@ -13,7 +13,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
 use vkdvr::render::{
-    choose_step, image_difference, Frame, FramePlan, FrameTrace, RenderOutput, RenderPath, Renderer, SceneResources,
+    choose_step, image_difference, FramePlan, FrameTrace, RenderOutput, RenderPath, Renderer, SceneResources,
     SliceGeometry, SlicePlan, SliceSettings, StepChoice, StepRule,
 };
 use vkdvr::scene::loaders::OutOfCore;
@@ -572,13 +572,7 @@ fn apply_step_error(
         "a step error budget sets the step, and slices of [slice] geometry = \"object\" are spaced by slices per \
          voxel, not by the step: use geometry = \"object-step\" or \"view\", or the ray caster"
     );
-    let frame = Frame {
-        path: &RenderPath::RayCast,
-        camera: &scene.camera,
-        settings: &scene.settings,
-        width: scene.width,
-        height: scene.height,
-    };
+    let frame = scene.frame(&RenderPath::RayCast);
     let choice = choose_step(renderer, resources, &frame, &StepRule::new(budget))?;
     if global.json {
         eprint!("{}", choice.describe());
@@ -968,13 +962,7 @@ fn render_scene(
     let mut traces = Vec::new();
     for p in &paths {
         if explain {
-            let frame = Frame {
-                path: p,
-                camera: &scene.camera,
-                settings: &scene.settings,
-                width: scene.width,
-                height: scene.height,
-            };
+            let frame = scene.frame(p);
             let plan = renderer.plan(&resources, &frame)?;
             let mut text = plan.explain(&resources, scene.width, scene.height);
             if let (FramePlan::Slices { slabs, .. }, RenderPath::Slices(asked)) = (&plan, p) {
@@ -1317,13 +1305,7 @@ fn plan_bench(global: &GlobalArgs, scenes: &[PathBuf], runs: usize, output: &Pat
         }
         let resources = scene_resources(global, &ctx, &scene)?;
         let mut renderer = Renderer::new(&ctx)?;
-        let frame = Frame {
-            path: &RenderPath::RayCast,
-            camera: &scene.camera,
-            settings: &scene.settings,
-            width: scene.width,
-            height: scene.height,
-        };
+        let frame = scene.frame(&RenderPath::RayCast);
         let features = renderer.plan(&resources, &frame)?.features_on().join(", ");
         let mut times = [Vec::new(), Vec::new()];
         // Warm both pipelines, then interleave so load changes hit both alike.

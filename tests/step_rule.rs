@@ -42,12 +42,7 @@ fn rung_errors(
 #[test]
 fn estimates_track_the_true_error_on_a_smooth_scene() {
     let ctx = common::context();
-    let blob = builtin::GaussianBlob { centre: DVec3::new(0.1, -0.05, 0.05), sigma: 0.35, amplitude: 1.0 };
-    let volume = builtin::gaussian_blobs([24; 3], &[blob]).unwrap();
-    let tf =
-        TransferFunction::from_extinction(vec![cp(0.0, [0.2, 0.4, 1.0], 0.0), cp(1.0, [1.0, 0.5, 0.1], 8.0)]).unwrap();
-    let resources = SceneResources::new(&ctx, &volume, &tf, 2).unwrap();
-    let camera = Camera::orbit(DVec3::ZERO, 4.0, 35.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 30.0 });
+    let (volume, tf, resources, camera) = common::smooth_blob(&ctx);
     let (w, h) = (32, 32);
     let settings = RenderSettings {
         step: StepSize::Voxels(0.5),

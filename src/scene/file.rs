@@ -456,6 +456,17 @@ impl Scene {
         })
     }
 
+    /// The scene's frame on `path`: its camera, settings and image size.
+    pub fn frame<'a>(&'a self, path: &'a crate::render::RenderPath) -> crate::render::Frame<'a> {
+        crate::render::Frame {
+            path,
+            camera: &self.camera,
+            settings: &self.settings,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
     /// The built-in demo scene.
     pub fn demo() -> Result<Self> {
         Self::parse(DEMO_SCENE, "demo", Path::new("."), Path::new("<built-in demo>"))

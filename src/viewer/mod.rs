@@ -365,13 +365,7 @@ impl Viewer {
         let mut scene = scene;
         if let Some(budget) = scene.step_error {
             // Chosen once, for the opening view at the scene's size; the step keys scale it.
-            let frame = Frame {
-                path: &RenderPath::RayCast,
-                camera: &scene.camera,
-                settings: &scene.settings,
-                width: scene.width,
-                height: scene.height,
-            };
+            let frame = scene.frame(&RenderPath::RayCast);
             let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget))?;
             eprint!("{}", choice.describe());
             scene.settings = choice.apply(&scene.settings);

@@ -72,6 +72,25 @@ pub fn sphere_isosurface_errors(
     (worst, (covered * pixel * pixel / std::f64::consts::PI).sqrt())
 }
 
+/// The study's smooth order-2 scene: a Gaussian blob, σ and colour linear in the value (an
+/// exact two-entry table), uploaded, and a perspective camera on it.
+pub fn smooth_blob(
+    ctx: &Arc<GpuContext>,
+) -> (vkdvr::scene::Volume, vkdvr::scene::TransferFunction, vkdvr::render::SceneResources, vkdvr::scene::Camera) {
+    use glam::DVec3;
+    use vkdvr::scene::{builtin, Camera, ControlPoint, Projection, TransferFunction};
+    let blob = builtin::GaussianBlob { centre: DVec3::new(0.1, -0.05, 0.05), sigma: 0.35, amplitude: 1.0 };
+    let volume = builtin::gaussian_blobs([24; 3], &[blob]).unwrap();
+    let tf = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [0.2, 0.4, 1.0], extinction: 0.0 },
+        ControlPoint { value: 1.0, color: [1.0, 0.5, 0.1], extinction: 8.0 },
+    ])
+    .unwrap();
+    let resources = vkdvr::render::SceneResources::new(ctx, &volume, &tf, 2).unwrap();
+    let camera = Camera::orbit(DVec3::ZERO, 4.0, 35.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 30.0 });
+    (volume, tf, resources, camera)
+}
+
 /// The MRI head of `../shared/data` with its transfer function (two thirds of its bricks are
 /// empty), uploaded, and a perspective camera that sees all of it at a slant.
 pub fn brainsmall(ctx: &Arc<GpuContext>) -> (vkdvr::render::SceneResources, vkdvr::scene::Camera) {
