@@ -520,7 +520,8 @@ def markdown(report):
             for key in ("vtk_cpu_over_raycast_at_its_error", "vtk_gpu_over_raycast_at_its_error")])
     lines += step_table(
         report, "The same choice without the reference, by the renderer's rule (`vkdvr --step-error E`, "
-        "`render::choose_step`; E = the mapper's RMSE less the image's own 8-bit rounding at ×1, in quadrature): "
+        "`render::choose_step`; E = the mapper's RMSE less the image's own 8-bit rounding at ×1, in quadrature, "
+        "and at least half the mapper's RMSE): "
         "its estimate of each multiple's error (f32 image; the RMSE against a pilot frame at a quarter of the "
         "step without early termination, scaled for order 2). In brackets: the estimate over the f32 image's "
         "RMSE against the fine reference (how well it estimates the error). Then, per mapper: the reference's step "

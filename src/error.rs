@@ -158,11 +158,12 @@ pub enum Error {
     InvalidFrameTarget(String),
 
     /// No step of the ladder [`crate::render::choose_step`] may try has an estimated error
-    /// within the budget.
+    /// within the budget. The estimate includes early termination's bias (its pilot does not
+    /// terminate), which no step removes.
     #[error(
         "the step error budget {budget:.3e} is not reached: at {finest_multiple}x the scene's step, the finest \
-         tried, the estimated RMSE is {estimate:.3e} (the error the step does not change, such as the transfer \
-         function's table's, may be above the budget; a finer table or a larger budget may reach it)"
+         tried, the estimated RMSE is {estimate:.3e} (early termination's bias, which no step removes, may be above \
+         the budget: a lower [render] early_termination, or a larger budget, may reach it)"
     )]
     StepErrorNotReached {
         /// The budget asked for.

@@ -499,7 +499,8 @@ struct BenchSummary {
     wall_ms_median: f64,
     samples: u64,
     samples_per_second_median: Option<f64>,
-    /// The step chosen from `--step-error` or `[render] step_error`; null without one.
+    /// The step chosen from `--step-error` or `[render] step_error`; absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
     step_choice: Option<StepChoiceSummary>,
 }
 
@@ -1154,6 +1155,10 @@ struct CompareSummary {
     /// Slice GPU time / ray-casting GPU time, per interleaved pair.
     slice_over_raycast: Option<PairRatio>,
     difference: ImageDifference,
+    /// The step chosen from `--step-error` or `[render] step_error` (both paths render at it);
+    /// absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    step_choice: Option<StepChoiceSummary>,
 }
 
 /// `vkdvr compare`: both paths on one scene, warm-up then interleaved timed runs.
@@ -1169,7 +1174,7 @@ fn compare(
     let ctx = context(global)?;
     let resources = scene_resources(global, &ctx, scene)?;
     let mut renderer = Renderer::new(&ctx)?;
-    apply_step_error(global, &mut renderer, &resources, scene, true)?;
+    let step_choice = apply_step_error(global, &mut renderer, &resources, scene, true)?;
     let scene = &*scene;
     let paths = [scene_path(scene, false), scene_path(scene, true)];
     for _ in 0..warmup {
@@ -1247,6 +1252,7 @@ fn compare(
         raycast: timing(0, &ray_out, ray_path, None),
         slice: timing(1, &slice_out, slice_path, slice),
         slice_over_raycast: PairRatio::new(&gpu[1], &gpu[0]),
+        step_choice: step_choice.as_ref().map(StepChoiceSummary::new),
         difference: ImageDifference {
             rmse,
             max_abs,
@@ -1299,6 +1305,11 @@ fn plan_bench(global: &GlobalArgs, scenes: &[PathBuf], runs: usize, output: &Pat
     );
     for path in scenes {
         let mut scene = Scene::load(path).with_context(|| format!("loading {}", path.display()))?;
+        anyhow::ensure!(
+            scene.step_error.is_none(),
+            "{}: plan-bench times each scene at its own step; it does not take [render] step_error",
+            path.display()
+        );
         if let Some(s) = size {
             scene.width = s;
             scene.height = s;

@@ -443,6 +443,25 @@ fn step_error_chooses_the_step_and_reports_it() {
     assert_eq!(summary["samples"], chosen["samples"], "{summary}");
     assert_eq!(image::open(&out_png).unwrap().to_rgb8().dimensions(), (48, 40));
 
+    // The same budget from the scene file, with object-step slices: compare renders both paths
+    // at the chosen step and its summary carries the choice; plan-bench, which times each
+    // scene at its own step, refuses the key.
+    let scene = temp_path("step-error.toml");
+    let text = std::fs::read_to_string("scenes/marschner-lobb.toml").unwrap().replace(
+        "[render]\nstep = 0.25",
+        "[render]\nstep = 0.25\nstep_error = 0.004\n\n[slice]\ngeometry = \"object-step\"",
+    );
+    assert!(text.contains("step_error = 0.004"), "the scene file's [render] section moved");
+    std::fs::write(&scene, text).unwrap();
+    let scene = scene.to_str().unwrap();
+    let out = vkdvr(&["--json", "compare", scene, "--width", "32", "--height", "32", "--runs", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["step_choice"]["budget"], 0.004, "{summary}");
+    let out = vkdvr(&["plan-bench", scene, "--runs", "1", "-o", temp_path("plan.md").to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not take [render] step_error"));
+
     // Without the flag there is no choice in the summary.
     let plain = vkdvr(&[
         "--json",

@@ -390,6 +390,20 @@ fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
     }
     // 2 world units at the default half-voxel step (0.125): 16 samples per covered ray.
     assert_eq!(out.samples, covered * 16);
+    // Additive mode's missing rays have alpha 1: so does the clear.
+    let additive = RenderSettings { mode: vkdvr::scene::CompositingMode::Additive, ..settings.clone() };
+    let out = caster.render(&RenderPath::RayCast, &resources, &camera, &additive, 32, 32).unwrap();
+    assert_eq!(dispatched_invocations(&out), 256);
+    assert_eq!(out.pixel(0, 0), [bg[0], bg[1], bg[2], 1.0]);
+    assert!(out.pixel(15, 15)[0] > bg[0] + 0.1, "{:?}", out.pixel(15, 15));
+    // A face that fills more than 3/4 of the image: its clear would cost about what its few
+    // missing rays do, so the whole image is dispatched, and nothing cleared.
+    let close =
+        Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.1 });
+    let out = caster.render(&RenderPath::RayCast, &resources, &close, &settings, 32, 32).unwrap();
+    assert_eq!(dispatched_invocations(&out), 32 * 32);
+    assert_eq!(out.trace.as_ref().unwrap().count("ClearColorImage"), 0);
+    assert_eq!(out.pixel(0, 0), bg, "a corner outside the face still misses");
 
     // Looking away: nothing dispatched, the background everywhere, no samples.
     let away = Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 9.0), DVec3::Y, camera.projection);

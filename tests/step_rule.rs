@@ -82,15 +82,18 @@ fn estimates_track_the_true_error_on_a_smooth_scene() {
         assert_eq!(applied.early_termination, settings.early_termination);
     }
     // Below the finest rung's error the rule descends the ladder to a finer step than the scene's.
-    let fine = choose_step(&mut renderer, &resources, &frame, &StepRule::new(errors[0].1 * 0.5)).unwrap();
+    let budget = errors[0].1 * 0.5;
+    let fine = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
     assert!(fine.multiple < 1.0, "{}", fine.describe());
-    assert!(fine.estimate <= errors[0].1 * 0.5);
+    let out = renderer.render(&RenderPath::RayCast, &resources, &camera, &fine.apply(&settings), w, h).unwrap();
+    let truth = ErrorMetrics::compare(&out.pixels, &reference).rmse;
+    assert!(truth <= budget, "x{}: error {truth:e} above the budget {budget:e}", fine.multiple);
     common::assert_no_validation_messages(&ctx);
 }
 
 /// Real data at the default settings (early termination on, the packed filter, a 1024-entry
 /// table): the MRI head. The estimates are within 10–15 % of the true error (measured: 1.00–1.07)
-/// and the chosen step's true error is within the budget.
+/// and the chosen step's true error is within the budget (the estimate is above the truth here).
 #[test]
 fn the_chosen_step_is_within_the_budget_on_real_data() {
     let ctx = common::context();
@@ -115,9 +118,9 @@ fn the_chosen_step_is_within_the_budget_on_real_data() {
     }
     for budget in [2e-3, 5e-3, 1e-2] {
         let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
-        let truth = errors.iter().find(|e| e.0 == choice.multiple).map(|e| e.2).unwrap();
-        assert!(truth <= budget * 1.1, "budget {budget:e}: x{} has error {truth:e}", choice.multiple);
         assert!(choice.multiple > 1.0, "budget {budget:e}: {}", choice.describe());
+        let truth = errors.iter().find(|e| e.0 == choice.multiple).map(|e| e.2).unwrap();
+        assert!(truth <= budget, "budget {budget:e}: x{} has error {truth:e}", choice.multiple);
     }
     common::assert_no_validation_messages(&ctx);
 }
@@ -184,7 +187,11 @@ fn paths_that_do_not_follow_the_step_and_bad_budgets_are_refused() {
         RenderPath::Slices(SliceSettings { geometry: SliceGeometry::ObjectAlignedAtStep, ..Default::default() });
     let frame = Frame { path: &at_step, ..frame };
     let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(0.01)).unwrap();
-    assert!(choice.estimate <= 0.01 && choice.rungs.len() >= 2, "{}", choice.describe());
+    // The slabs follow the step: their frames' estimates rise with it, and the climb stopped at
+    // the first above the budget.
+    let estimates: Vec<f64> = choice.rungs.iter().map(|r| r.estimate).collect();
+    assert!(estimates.len() >= 2 && estimates.windows(2).all(|e| e[1] > e[0]), "{}", choice.describe());
+    assert!(*estimates.last().unwrap() > 0.01, "{}", choice.describe());
     for budget in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         let err = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap_err().to_string();
         assert!(err.contains("must be finite and positive"), "{budget}: {err}");

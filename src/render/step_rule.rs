@@ -40,6 +40,9 @@ use crate::render::resources::SceneResources;
 use crate::render::slice::SliceGeometry;
 use crate::scene::{RenderSettings, StepSize};
 
+/// The largest multiple of the scene's step a rule may go to, and the inverse of the smallest.
+pub const MULTIPLE_LIMIT: f64 = 1024.0;
+
 /// How the step is chosen from an error budget.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepRule {
@@ -74,14 +77,15 @@ impl StepRule {
         if !(self.order.is_finite() && (0.5..=4.0).contains(&self.order)) {
             return Err(Error::InvalidSettings(format!("step rule order {} is not in [0.5, 4]", self.order)));
         }
-        if !(self.min_multiple.is_finite()
-            && self.max_multiple.is_finite()
-            && 0.0 < self.min_multiple
+        // The ladder has two multiples per octave: 2^10 either way is 20 rungs, more than any
+        // frame needs (a step beyond the volume's diagonal samples nothing new).
+        if !(1.0 / MULTIPLE_LIMIT <= self.min_multiple
             && self.min_multiple <= 1.0
-            && 1.0 <= self.max_multiple)
+            && 1.0 <= self.max_multiple
+            && self.max_multiple <= MULTIPLE_LIMIT)
         {
             return Err(Error::InvalidSettings(format!(
-                "step rule multiples [{}, {}] must satisfy 0 < min <= 1 <= max",
+                "step rule multiples [{}, {}] must satisfy 1/{MULTIPLE_LIMIT} <= min <= 1 <= max <= {MULTIPLE_LIMIT}",
                 self.min_multiple, self.max_multiple
             )));
         }
@@ -180,7 +184,10 @@ const PILOT_RUNGS: i32 = 4;
 /// ray caster, or slices with [`SliceGeometry::ObjectAlignedAtStep`] or
 /// [`SliceGeometry::ViewAligned`]. Errors: [`Error::InvalidSettings`] for a bad rule or a path
 /// whose samples do not follow the step, [`Error::StepErrorNotReached`] when even the finest
-/// multiple is above the budget, and whatever rendering a rung returns.
+/// multiple is above the budget, and whatever rendering a rung returns: the pilot samples four
+/// times as finely as the finest rung, so on a driver with a loop budget (lavapipe) a long ray
+/// that renders at the scene's step can be refused there ([`Error::TooLarge`], naming the
+/// segments).
 pub fn choose_step(
     renderer: &mut Renderer,
     resources: &SceneResources,
@@ -234,7 +241,8 @@ pub fn choose_step(
                     estimate: last,
                 });
             }
-            // Each finer multiple needs a pilot a quarter of it.
+            // Each finer multiple needs a pilot a quarter of it, so a descent renders two frames
+            // per rung (the pilot without early termination).
             if pilot.k > k - PILOT_RUNGS {
                 pilot = run.pilot(k - PILOT_RUNGS)?;
             }
@@ -338,6 +346,9 @@ mod tests {
             StepRule { max_multiple: 0.5, ..StepRule::new(0.01) },
             StepRule { min_multiple: 0.0, ..StepRule::new(0.01) },
             StepRule { min_multiple: 2.0, ..StepRule::new(0.01) },
+            StepRule { max_multiple: 1e300, ..StepRule::new(0.01) },
+            StepRule { min_multiple: 1e-300, ..StepRule::new(0.01) },
+            StepRule { max_multiple: f64::NAN, ..StepRule::new(0.01) },
         ] {
             assert!(matches!(rule.validate(), Err(Error::InvalidSettings(_))), "{rule:?}");
         }

@@ -21,7 +21,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
-use vkdvr::render::{choose_step, Frame, RenderPath, Renderer, SceneResources, StepRule};
+use vkdvr::render::{choose_step, Frame, RenderPath, Renderer, SceneResources, SliceGeometry, StepRule};
 use vkdvr::scene::Scene;
 use vkdvr::vk::context::ValidationReport;
 use vkdvr::vk::surface::PresentDevice;
@@ -451,7 +451,16 @@ impl Viewer {
             Key::Named(NamedKey::ArrowDown) => self.view.widen_window(1.0 / 1.1),
             Key::Character(c) => match c.as_str() {
                 "q" | "Q" => return true,
-                "p" => self.view.slices = !self.view.slices,
+                "p" => {
+                    self.view.slices = !self.view.slices;
+                    let per_voxel = matches!(self.scene.slice.geometry, SliceGeometry::ObjectAligned { .. });
+                    if self.view.slices && per_voxel && self.scene.step_error.is_some() {
+                        eprintln!(
+                            "vkdvr view: slices of [slice] geometry = \"object\" are spaced per voxel: the step chosen \
+                             for step_error does not apply to them (geometry = \"object-step\" or \"view\" follow it)"
+                        );
+                    }
+                }
                 "+" | "=" => self.view.scale_step(std::f64::consts::FRAC_1_SQRT_2),
                 "-" | "_" => self.view.scale_step(std::f64::consts::SQRT_2),
                 "e" => self.view.early_termination = !self.view.early_termination,
