@@ -967,18 +967,20 @@ fn render_scene(
             let plan = renderer.plan(&resources, &frame)?;
             let mut text = plan.explain(&resources, scene.width, scene.height);
             if let (FramePlan::Slices { slabs, .. }, RenderPath::Slices(asked)) = (&plan, p) {
-                let r = slabs.rect;
-                text.push_str(&format!(
-                    "slice plan: {}\n  pixels dispatched: [{}, {}) x [{}, {}) ({} of {})\n",
-                    SliceSummary::new(asked, slabs).describe(),
-                    r.x0,
-                    r.x1,
-                    r.y0,
-                    r.y1,
-                    r.pixel_count(),
-                    scene.width as u64 * scene.height as u64
-                ));
+                text.push_str(&format!("slice plan: {}\n", SliceSummary::new(asked, slabs).describe()));
             }
+            // Both paths dispatch only the pixels that can see the volume (the rest get a
+            // missing ray's result); the ray caster all of them where that is most of the image.
+            let r = renderer.dispatched_pixels(&resources, &frame)?;
+            text.push_str(&format!(
+                "  pixels dispatched: [{}, {}) x [{}, {}) ({} of {})\n",
+                r.x0,
+                r.x1,
+                r.y0,
+                r.y1,
+                r.pixel_count(),
+                scene.width as u64 * scene.height as u64
+            ));
             if global.json {
                 eprint!("{text}");
             } else {

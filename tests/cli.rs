@@ -462,6 +462,23 @@ fn step_error_chooses_the_step_and_reports_it() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("does not take [render] step_error"));
 
+    // --explain says which pixels the ray caster dispatches: the MRI head fills about half.
+    let out = vkdvr(&[
+        "render",
+        "scenes/bench/peer-brainsmall.toml",
+        "--explain",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "-o",
+        out_png.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| l.contains("pixels dispatched")).unwrap_or_else(|| panic!("{text}"));
+    let count: u64 = line.split('(').nth(1).and_then(|t| t.split(' ').next()).and_then(|n| n.parse().ok()).unwrap();
+    assert!(line.ends_with("of 4096)") && count > 0 && count * 4 <= 4096 * 3, "{line}");
+
     // Without the flag there is no choice in the summary.
     let plain = vkdvr(&[
         "--json",

@@ -375,6 +375,15 @@ fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
     // a side, 256 invocations of the full image's 1024.
     assert_eq!(dispatched_invocations(&out), 256);
     assert!(out.passes.iter().any(|p| p.name == "ray march, pixels [11, 21) x [11, 21)"), "{:?}", out.passes);
+    let frame = vkdvr::render::Frame {
+        path: &RenderPath::RayCast,
+        camera: &camera,
+        settings: &settings,
+        width: 32,
+        height: 32,
+    };
+    let rect = caster.dispatched_pixels(&resources, &frame).unwrap();
+    assert_eq!((rect.x0, rect.y0, rect.x1, rect.y1), (11, 11, 21, 21));
     let bg = [background[0] as f32, background[1] as f32, background[2] as f32, 0.0];
     let mut covered = 0;
     for y in 0..32 {
@@ -403,6 +412,8 @@ fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
     let out = caster.render(&RenderPath::RayCast, &resources, &close, &settings, 32, 32).unwrap();
     assert_eq!(dispatched_invocations(&out), 32 * 32);
     assert_eq!(out.trace.as_ref().unwrap().count("ClearColorImage"), 0);
+    let frame = vkdvr::render::Frame { camera: &close, ..frame };
+    assert_eq!(caster.dispatched_pixels(&resources, &frame).unwrap().pixel_count(), 32 * 32);
     assert_eq!(out.pixel(0, 0), bg, "a corner outside the face still misses");
 
     // Looking away: nothing dispatched, the background everywhere, no samples.

@@ -38,6 +38,26 @@ use crate::vk::{
     FrameCommands, GpuContext, Image, MemoryLocation, Recorder, TargetImage, TimestampQueries,
 };
 
+/// The pixels a ray cast dispatches; `None` for the whole image. Those whose rays can meet what
+/// adds to the image: the visible box, or its occupied bricks where empty space adds nothing (the
+/// image is the same: a ray through empty bricks alone gives what a missing ray gives). On the
+/// peer views that is 40-53 % of a 512² image, and every dispatched ray costs its set-up and
+/// output on lavapipe even when it samples nothing (docs/performance.md, technique 8). The
+/// pixels outside are then cleared, which costs lavapipe 1-2 ms at 512² (about as much as 15 %
+/// of the image's missing rays), so a rectangle of more than 3/4 of the image is not worth its
+/// clear and the whole image is dispatched. A streamed frame dispatches every pixel (its rays'
+/// state is kept per pixel between chunks).
+fn ray_cast_pixels(resources: &SceneResources, frame: &Frame, plan: &RenderPlan) -> Result<Option<PixelRect>> {
+    if resources.streamed() {
+        return Ok(None);
+    }
+    let (width, height) = (frame.width, frame.height);
+    let contributing = plan.empty_space_skipping.then(|| resources.brick_grid().occupied_world_box(&resources.volume));
+    let rect = ray_cast_rect(&resources.volume, frame.camera, frame.settings, width, height, contributing)?;
+    let worth_its_clear = rect.pixel_count() * 4 <= width as u64 * height as u64 * 3;
+    Ok(worth_its_clear.then_some(rect))
+}
+
 /// The rendering path of a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum RenderPath {
@@ -560,6 +580,22 @@ impl Renderer {
         Ok((prepared?, setup))
     }
 
+    /// The pixels `frame` dispatches: the ray caster's rectangle (only the pixels whose rays can
+    /// meet what adds to the image) or the slices' (docs/performance.md, techniques 8 and 6);
+    /// the whole image where every pixel is dispatched, empty where none is. The others get what
+    /// a missing ray gives.
+    pub fn dispatched_pixels(&self, resources: &SceneResources, frame: &Frame) -> Result<PixelRect> {
+        Ok(match self.plan(resources, frame)? {
+            FramePlan::RayCast(p) => ray_cast_pixels(resources, frame, &p)?.unwrap_or(PixelRect {
+                x0: 0,
+                y0: 0,
+                x1: frame.width,
+                y1: frame.height,
+            }),
+            FramePlan::Slices { slabs, .. } => slabs.rect,
+        })
+    }
+
     /// Everything on the host before recording: plan, pipeline, tables, occupancy, target,
     /// uniform blocks and descriptors.
     fn prepare(&mut self, resources: &SceneResources, frame: &Frame, usage: ResultUse) -> Result<Prepared> {
@@ -603,28 +639,13 @@ impl Renderer {
             height,
         )?;
         let render_plan = *plan.render_plan();
-        // The ray caster dispatches only the pixels whose rays can meet what adds to the image:
-        // the visible box, or its occupied bricks where empty space adds nothing (the image is
-        // the same: a ray through empty bricks alone gives what a missing ray gives). On the
-        // peer views that is 40-53 % of a 512² image, and every dispatched ray costs its set-up
-        // and output on lavapipe even when it samples nothing (docs/performance.md, technique
-        // 8). The pixels outside are then cleared, which costs lavapipe 1-2 ms at 512² (about
-        // as much as 15 % of the image's missing rays), so a rectangle of more than 3/4 of the
-        // image is not worth its clear and the whole image is dispatched. A streamed frame
-        // dispatches every pixel (its rays' state is kept per pixel between chunks).
-        let ray_rect = match (&plan, &stream) {
-            (FramePlan::RayCast(p), None) => {
-                let contributing =
-                    p.empty_space_skipping.then(|| resources.brick_grid().occupied_world_box(&resources.volume));
-                let rect = ray_cast_rect(&resources.volume, frame.camera, frame.settings, width, height, contributing)?;
-                let worth_its_clear = rect.pixel_count() * 4 <= width as u64 * height as u64 * 3;
-                worth_its_clear.then(|| {
-                    params.pixel_rect = [rect.x0, rect.y0, rect.x1, rect.y1];
-                    rect
-                })
-            }
-            _ => None,
+        let ray_rect = match &plan {
+            FramePlan::RayCast(p) => ray_cast_pixels(resources, frame, p)?,
+            FramePlan::Slices { .. } => None,
         };
+        if let Some(r) = ray_rect {
+            params.pixel_rect = [r.x0, r.y0, r.x1, r.y1];
+        }
         let (key, table_binding, occupancy_binding, table_step) = match &plan {
             FramePlan::RayCast(p) => {
                 raycast::check_loop_budget(&self.ctx, resources, frame.settings, p)?;
