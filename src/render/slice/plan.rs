@@ -56,11 +56,85 @@ fn snap(x: f64, up: bool) -> f64 {
     }
 }
 
-/// The pixels whose rays may hit the convex hull of `vertices`, with a one-pixel margin for the
-/// shader's f32 rays. The whole image when a vertex is at (or behind) the eye of a perspective
-/// camera, which happens only when the camera is inside the box or the box spans the eye plane
-/// with `near = 0`.
+/// The vertices of the box `[lo, hi]` cut by a perspective camera's frustum (its near plane at
+/// `max(near, 0)` and the four planes through the eye and the image's edges): every point where
+/// three of the eleven planes meet that lies on the right side of all of them. A convex
+/// polyhedron's vertices are such points, and a few dozen 3×3 solves cost nothing beside a frame.
+fn frustum_vertices(
+    lo: DVec3,
+    hi: DVec3,
+    camera: &Camera,
+    frame: (DVec3, DVec3, DVec3),
+    half: (f64, f64),
+) -> Vec<DVec3> {
+    let (forward, right, up) = frame;
+    let eye = camera.eye;
+    // Half-spaces n · p <= d.
+    let mut planes: Vec<(DVec3, f64)> = Vec::with_capacity(11);
+    for axis in [DVec3::X, DVec3::Y, DVec3::Z] {
+        planes.push((-axis, -lo.dot(axis)));
+        planes.push((axis, hi.dot(axis)));
+    }
+    planes.push((-forward, -(eye.dot(forward) + camera.near.max(0.0))));
+    for n in [right - forward * half.0, -right - forward * half.0, up - forward * half.1, -up - forward * half.1] {
+        planes.push((n, n.dot(eye)));
+    }
+    let scale = (hi - lo).length() + (eye - 0.5 * (lo + hi)).length();
+    let mut out = Vec::new();
+    for i in 0..planes.len() {
+        for j in i + 1..planes.len() {
+            for k in j + 1..planes.len() {
+                let (a, b, c) = (planes[i], planes[j], planes[k]);
+                let det = a.0.dot(b.0.cross(c.0));
+                if det.abs() < 1e-12 {
+                    continue;
+                }
+                let p = (b.0.cross(c.0) * a.1 + c.0.cross(a.0) * b.1 + a.0.cross(b.0) * c.1) / det;
+                if p.is_finite() && planes.iter().all(|&(n, d)| n.dot(p) <= d + 1e-9 * scale * n.length()) {
+                    out.push(p);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The pixels whose rays may hit the convex hull of `vertices` (the visible part of the box
+/// `bounds`), with a one-pixel margin for the shader's f32 rays. When a vertex is at or behind
+/// the eye of a perspective camera (the box spans the eye plane with `near = 0`, or holds the
+/// eye), the box is cut by the frustum instead, whose vertices all project into the image; the
+/// whole image when one of those is at the eye itself (the eye in or on the box).
+#[allow(clippy::too_many_arguments)]
 fn screen_rect(
+    vertices: &[DVec3],
+    bounds: (DVec3, DVec3),
+    camera: &Camera,
+    forward: DVec3,
+    right: DVec3,
+    up: DVec3,
+    w: u32,
+    h: u32,
+) -> PixelRect {
+    if vertices.is_empty() {
+        return PixelRect::default();
+    }
+    let (half_w, half_h) = camera.half_extents(w, h);
+    let scale = vertices.iter().map(|v| (*v - camera.eye).length()).fold(0.0, f64::max);
+    let perspective = matches!(camera.projection, Projection::Perspective { .. });
+    let behind = |v: &DVec3| (*v - camera.eye).dot(forward) <= 1e-9 * scale;
+    if perspective && vertices.iter().any(behind) {
+        let cut = frustum_vertices(bounds.0, bounds.1, camera, (forward, right, up), (half_w, half_h));
+        if cut.iter().any(behind) {
+            return PixelRect { x0: 0, y0: 0, x1: w, y1: h };
+        }
+        // An empty cut: nothing of the box is inside the frustum.
+        return project_rect(&cut, camera, forward, right, up, w, h);
+    }
+    project_rect(vertices, camera, forward, right, up, w, h)
+}
+
+/// The pixels whose rays may hit the hull of `vertices`, all in front of the eye.
+fn project_rect(
     vertices: &[DVec3],
     camera: &Camera,
     forward: DVec3,
@@ -74,16 +148,12 @@ fn screen_rect(
         return PixelRect::default();
     }
     let (half_w, half_h) = camera.half_extents(w, h);
-    let scale = vertices.iter().map(|v| (*v - camera.eye).length()).fold(0.0, f64::max);
     let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for &v in vertices {
         let d = v - camera.eye;
         let (nx, ny) = match camera.projection {
             Projection::Perspective { .. } => {
                 let depth = d.dot(forward);
-                if depth <= 1e-9 * scale {
-                    return full;
-                }
                 (d.dot(right) / (depth * half_w), d.dot(up) / (depth * half_h))
             }
             Projection::Orthographic { .. } => (d.dot(right) / half_w, d.dot(up) / half_h),
@@ -115,14 +185,14 @@ fn screen_rect(
 
 /// The part of the volume's box that can contribute, in front of the near plane, as vertices of
 /// its hull: the box inside the crop box (clip planes are left to the shaders), and of that the
-/// part inside `contributing` (the same where `None`).
+/// part inside `contributing` (the same where `None`), with that part's box.
 fn visible_parts(
     volume: &Volume,
     camera: &Camera,
     forward: DVec3,
     settings: &RenderSettings,
     contributing: Option<(DVec3, DVec3)>,
-) -> (Vec<DVec3>, Vec<DVec3>) {
+) -> (Vec<DVec3>, Vec<DVec3>, (DVec3, DVec3)) {
     let (box_min, box_max) = volume.world_box();
     let (visible_min, visible_max) = match &settings.integration_crop(volume) {
         Some(crop) => (box_min.max(crop.min), box_max.min(crop.max)),
@@ -136,11 +206,12 @@ fn visible_parts(
         }
     };
     let whole = vertices_of(visible_min, visible_max);
-    let part = match contributing {
-        Some((lo, hi)) => vertices_of(visible_min.max(lo), visible_max.min(hi)),
-        None => whole.clone(),
+    let bounds = match contributing {
+        Some((lo, hi)) => (visible_min.max(lo), visible_max.min(hi)),
+        None => (visible_min, visible_max),
     };
-    (whole, part)
+    let part = if contributing.is_some() { vertices_of(bounds.0, bounds.1) } else { whole.clone() };
+    (whole, part, bounds)
 }
 
 /// The pixels a ray caster must dispatch: those whose rays may meet the part of the box that
@@ -156,12 +227,8 @@ pub fn ray_cast_rect(
     contributing: Option<(DVec3, DVec3)>,
 ) -> Result<PixelRect> {
     let frame = camera.frame()?;
-    let (_, vertices) = visible_parts(volume, camera, frame.forward, settings, contributing);
-    Ok(if vertices.is_empty() {
-        PixelRect::default()
-    } else {
-        screen_rect(&vertices, camera, frame.forward, frame.right, frame.up, width, height)
-    })
+    let (_, vertices, bounds) = visible_parts(volume, camera, frame.forward, settings, contributing);
+    Ok(screen_rect(&vertices, bounds, camera, frame.forward, frame.right, frame.up, width, height))
 }
 
 /// Plans one render: slab planes, slab range, dispatches and screen rectangle.
@@ -187,7 +254,7 @@ pub fn plan_slices(
     let frame = camera.frame()?;
     let (box_min, box_max) = volume.world_box();
     // Object-aligned planes stay anchored at the volume's own voxel layers.
-    let (whole, vertices) = visible_parts(volume, camera, frame.forward, settings, contributing);
+    let (whole, vertices, bounds) = visible_parts(volume, camera, frame.forward, settings, contributing);
     let diagonal = (box_max - box_min).length();
     let (axis, normal, thickness, origin, slices) = match slicing.geometry {
         SliceGeometry::ObjectAligned { .. } | SliceGeometry::ObjectAlignedAtStep => {
@@ -254,7 +321,7 @@ pub fn plan_slices(
     let rect = if slices == 0 || vertices.is_empty() {
         PixelRect::default()
     } else {
-        screen_rect(&vertices, camera, frame.forward, frame.right, frame.up, width, height)
+        screen_rect(&vertices, bounds, camera, frame.forward, frame.right, frame.up, width, height)
     };
     let dispatches = if rect.is_empty() { 0 } else { slices.div_ceil(slicing.slices_per_dispatch) };
     // |normal · forward| >= 1/√3: the object-aligned axis is forward's largest component.
@@ -425,6 +492,37 @@ mod tests {
             }
         }
         assert_eq!(rects, 30);
+
+        // Perspective cameras beside the box, whose eye plane cuts it (near = 0): the part in
+        // front is cut by the frustum, and the rectangle is that part's, not the whole image.
+        let settings = RenderSettings::default();
+        let (lo, hi) = volume.world_box();
+        let mut partial = 0;
+        for (eye, target) in [
+            (DVec3::new(0.7, 0.1, 0.0), DVec3::new(0.7, 0.1, -5.0)),
+            (DVec3::new(0.9, 0.0, 0.2), DVec3::new(-0.5, 0.2, -3.0)),
+            (DVec3::new(-0.2, 1.2, -0.3), DVec3::new(0.3, 0.9, 4.0)),
+            (DVec3::new(0.55, 0.8, 0.9), DVec3::new(0.6, 0.0, -2.0)),
+        ] {
+            let camera = Camera::look_at(eye, target, DVec3::Y, Projection::Perspective { fov_y_degrees: 50.0 });
+            let frame = camera.frame().unwrap();
+            let rect = ray_cast_rect(&volume, &camera, &settings, w, h, None).unwrap();
+            let hits = |px: f64, py: f64| intersect_box(&camera.ray(&frame, px, py, w, h), lo, hi).is_some();
+            let mut any = false;
+            for y in 0..h {
+                for x in 0..w {
+                    let inside = (rect.x0..rect.x1).contains(&x) && (rect.y0..rect.y1).contains(&y);
+                    for (fx, fy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (0.5, 0.5)] {
+                        let hit = hits(x as f64 + fx, y as f64 + fy);
+                        any |= hit;
+                        assert!(inside || !hit, "eye {eye}: ({x}, {y}) outside {rect:?}");
+                    }
+                }
+            }
+            assert!(any, "eye {eye}: the box should be in view");
+            partial += usize::from(rect.pixel_count() < (w * h) as u64);
+        }
+        assert!(partial >= 3, "{partial} of 4 cut views got a rectangle smaller than the image");
     }
 
     #[test]
