@@ -422,6 +422,39 @@ fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
     assert_eq!((dispatched_invocations(&out), out.samples), (0, 0));
     assert!(out.pixels.iter().all(|&p| p == bg));
 
+    // Beside the box, its far half in view and its near half behind the eye plane (near = 0):
+    // the rectangle is the box cut by the frustum. Every pixel whose ray meets the box is in it
+    // and sampled; the others are the background.
+    let beside = Camera::look_at(
+        DVec3::new(0.8, 0.1, 0.0),
+        DVec3::new(0.8, 0.1, -5.0),
+        DVec3::Y,
+        Projection::Perspective { fov_y_degrees: 60.0 },
+    );
+    let (w, h) = (40, 30);
+    let out = caster.render(&RenderPath::RayCast, &resources, &beside, &settings, w, h).unwrap();
+    let frame = vkdvr::render::Frame { camera: &beside, width: w, height: h, ..frame };
+    let rect = caster.dispatched_pixels(&resources, &frame).unwrap();
+    assert!(rect.pixel_count() > 0 && rect.pixel_count() * 2 < (w * h) as u64, "{rect:?}");
+    let camera_frame = beside.frame().unwrap();
+    let (lo, hi) = volume.world_box();
+    let mut hit_pixels = 0;
+    for y in 0..h {
+        for x in 0..w {
+            let ray = beside.ray(&camera_frame, x as f64 + 0.5, y as f64 + 0.5, w, h);
+            let p = out.pixel(x, y);
+            match intersect_box(&ray, lo, hi) {
+                Some((t0, t1)) if t1 - t0 > 0.05 => {
+                    hit_pixels += 1;
+                    assert!(p[3] > 0.01, "({x}, {y}) meets the box but is {p:?}");
+                }
+                Some(_) => {}
+                None => assert_eq!(p, bg, "({x}, {y}) misses the box"),
+            }
+        }
+    }
+    assert!(hit_pixels > 20, "{hit_pixels} pixels see the box");
+
     // The camera inside the box: every pixel is dispatched, and there is no clear.
     let inside = Camera::look_at(
         DVec3::new(0.1, 0.1, 0.5),
