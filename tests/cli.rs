@@ -474,6 +474,7 @@ fn step_error_chooses_the_step_and_reports_it() {
         "-o",
         out_png.to_str().unwrap(),
     ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().find(|l| l.contains("pixels dispatched")).unwrap_or_else(|| panic!("{text}"));
     let count: u64 = line.split('(').nth(1).and_then(|t| t.split(' ').next()).and_then(|n| n.parse().ok()).unwrap();

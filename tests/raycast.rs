@@ -436,6 +436,9 @@ fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
     let frame = vkdvr::render::Frame { camera: &beside, width: w, height: h, ..frame };
     let rect = caster.dispatched_pixels(&resources, &frame).unwrap();
     assert!(rect.pixel_count() > 0 && rect.pixel_count() * 2 < (w * h) as u64, "{rect:?}");
+    // The frame dispatched that rectangle, in whole 8x8 tiles.
+    let tiles = rect.width().div_ceil(8) as u64 * rect.height().div_ceil(8) as u64;
+    assert_eq!(dispatched_invocations(&out), tiles * 64, "{rect:?}");
     let camera_frame = beside.frame().unwrap();
     let (lo, hi) = volume.world_box();
     let mut hit_pixels = 0;

@@ -59,7 +59,8 @@ fn snap(x: f64, up: bool) -> f64 {
 /// The vertices of the box `[lo, hi]` cut by a perspective camera's frustum (its near plane at
 /// `max(near, 0)` and the four planes through the eye and the image's edges): every point where
 /// three of the eleven planes meet that lies on the right side of all of them. A convex
-/// polyhedron's vertices are such points, and a few dozen 3×3 solves cost nothing beside a frame.
+/// polyhedron's vertices are such points, and C(11, 3) = 165 3×3 solves cost nothing beside a
+/// frame.
 fn frustum_vertices(
     lo: DVec3,
     hi: DVec3,
@@ -123,7 +124,15 @@ fn screen_rect(
     let perspective = matches!(camera.projection, Projection::Perspective { .. });
     let behind = |v: &DVec3| (*v - camera.eye).dot(forward) <= 1e-9 * scale;
     if perspective && vertices.iter().any(behind) {
-        let cut = frustum_vertices(bounds.0, bounds.1, camera, (forward, right, up), (half_w, half_h));
+        let mut cut = frustum_vertices(bounds.0, bounds.1, camera, (forward, right, up), (half_w, half_h));
+        // The visible vertices inside the frustum are vertices of the cut too: kept in case a
+        // nearly degenerate triple dropped one.
+        let inside = |v: &DVec3| {
+            let d = *v - camera.eye;
+            let depth = d.dot(forward);
+            depth > 1e-9 * scale && d.dot(right).abs() <= half_w * depth && d.dot(up).abs() <= half_h * depth
+        };
+        cut.extend(vertices.iter().copied().filter(inside));
         if cut.iter().any(behind) {
             return PixelRect { x0: 0, y0: 0, x1: w, y1: h };
         }
@@ -497,7 +506,6 @@ mod tests {
         // front is cut by the frustum, and the rectangle is that part's, not the whole image.
         let settings = RenderSettings::default();
         let (lo, hi) = volume.world_box();
-        let mut partial = 0;
         for (eye, target) in [
             (DVec3::new(0.7, 0.1, 0.0), DVec3::new(0.7, 0.1, -5.0)),
             (DVec3::new(0.9, 0.0, 0.2), DVec3::new(-0.5, 0.2, -3.0)),
@@ -508,21 +516,27 @@ mod tests {
             let frame = camera.frame().unwrap();
             let rect = ray_cast_rect(&volume, &camera, &settings, w, h, None).unwrap();
             let hits = |px: f64, py: f64| intersect_box(&camera.ray(&frame, px, py, w, h), lo, hi).is_some();
-            let mut any = false;
+            let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
             for y in 0..h {
                 for x in 0..w {
                     let inside = (rect.x0..rect.x1).contains(&x) && (rect.y0..rect.y1).contains(&y);
                     for (fx, fy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (0.5, 0.5)] {
                         let hit = hits(x as f64 + fx, y as f64 + fy);
-                        any |= hit;
+                        if hit && (fx, fy) == (0.5, 0.5) {
+                            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1));
+                        }
                         assert!(inside || !hit, "eye {eye}: ({x}, {y}) outside {rect:?}");
                     }
                 }
             }
-            assert!(any, "eye {eye}: the box should be in view");
-            partial += usize::from(rect.pixel_count() < (w * h) as u64);
+            assert!(x1 > x0, "eye {eye}: the box should be in view");
+            // Tight, as in front of the eye: within the margin of the pixels hit.
+            assert!(rect.x0 + 2 >= x0 && rect.y0 + 2 >= y0, "eye {eye}: {rect:?} against [{x0}, {x1}) x [{y0}, {y1})");
+            assert!(rect.x1 <= x1 + 2 && rect.y1 <= y1 + 2, "eye {eye}: {rect:?} against [{x0}, {x1}) x [{y0}, {y1})");
+            // The slices' rectangle is the same cut.
+            let slicing = SliceSettings::default();
+            assert_eq!(plan_slices(&volume, &camera, &settings, &slicing, w, h, None).unwrap().rect, rect, "eye {eye}");
         }
-        assert!(partial >= 3, "{partial} of 4 cut views got a rectangle smaller than the image");
     }
 
     #[test]
