@@ -6,7 +6,7 @@ use glam::DVec3;
 use crate::error::{Error, Result};
 use crate::render::resources::SceneResources;
 use crate::render::slice::{PixelRect, SliceGeometry, SlicePlan, SliceSettings, MAX_SLICES};
-use crate::scene::{Camera, CompositingMode, Projection, RenderSettings, Volume};
+use crate::scene::{Camera, CameraFrame, CompositingMode, Projection, RenderSettings, Volume};
 
 /// The slicing axis for a view direction: the largest `|forward|` component, ties (within a
 /// relative 1e-9) to the lowest index.
@@ -61,14 +61,8 @@ fn snap(x: f64, up: bool) -> f64 {
 /// three of the eleven planes meet that lies on the right side of all of them. A convex
 /// polyhedron's vertices are such points, and C(11, 3) = 165 3×3 solves cost nothing beside a
 /// frame.
-fn frustum_vertices(
-    lo: DVec3,
-    hi: DVec3,
-    camera: &Camera,
-    frame: (DVec3, DVec3, DVec3),
-    half: (f64, f64),
-) -> Vec<DVec3> {
-    let (forward, right, up) = frame;
+fn frustum_vertices(lo: DVec3, hi: DVec3, camera: &Camera, frame: &CameraFrame, half: (f64, f64)) -> Vec<DVec3> {
+    let (forward, right, up) = (frame.forward, frame.right, frame.up);
     let eye = camera.eye;
     // Half-spaces n · p <= d.
     let mut planes: Vec<(DVec3, f64)> = Vec::with_capacity(11);
@@ -105,17 +99,15 @@ fn frustum_vertices(
 /// the eye of a perspective camera (the box spans the eye plane with `near = 0`, or holds the
 /// eye), the box is cut by the frustum instead, whose vertices all project into the image; the
 /// whole image when one of those is at the eye itself (the eye in or on the box).
-#[allow(clippy::too_many_arguments)]
 fn screen_rect(
     vertices: &[DVec3],
     bounds: (DVec3, DVec3),
     camera: &Camera,
-    forward: DVec3,
-    right: DVec3,
-    up: DVec3,
+    frame: &CameraFrame,
     w: u32,
     h: u32,
 ) -> PixelRect {
+    let (forward, right, up) = (frame.forward, frame.right, frame.up);
     if vertices.is_empty() {
         return PixelRect::default();
     }
@@ -124,7 +116,7 @@ fn screen_rect(
     let perspective = matches!(camera.projection, Projection::Perspective { .. });
     let behind = |v: &DVec3| (*v - camera.eye).dot(forward) <= 1e-9 * scale;
     if perspective && vertices.iter().any(behind) {
-        let mut cut = frustum_vertices(bounds.0, bounds.1, camera, (forward, right, up), (half_w, half_h));
+        let mut cut = frustum_vertices(bounds.0, bounds.1, camera, frame, (half_w, half_h));
         // The visible vertices inside the frustum are vertices of the cut too: kept in case a
         // nearly degenerate triple dropped one.
         let inside = |v: &DVec3| {
@@ -136,22 +128,15 @@ fn screen_rect(
         if cut.iter().any(behind) {
             return PixelRect { x0: 0, y0: 0, x1: w, y1: h };
         }
-        // An empty cut: nothing of the box is inside the frustum.
-        return project_rect(&cut, camera, forward, right, up, w, h);
+        // (An empty cut, nothing of the box inside the frustum, is an empty rectangle.)
+        return project_rect(&cut, camera, frame, w, h);
     }
-    project_rect(vertices, camera, forward, right, up, w, h)
+    project_rect(vertices, camera, frame, w, h)
 }
 
 /// The pixels whose rays may hit the hull of `vertices`, all in front of the eye.
-fn project_rect(
-    vertices: &[DVec3],
-    camera: &Camera,
-    forward: DVec3,
-    right: DVec3,
-    up: DVec3,
-    w: u32,
-    h: u32,
-) -> PixelRect {
+fn project_rect(vertices: &[DVec3], camera: &Camera, frame: &CameraFrame, w: u32, h: u32) -> PixelRect {
+    let (forward, right, up) = (frame.forward, frame.right, frame.up);
     let full = PixelRect { x0: 0, y0: 0, x1: w, y1: h };
     if vertices.is_empty() {
         return PixelRect::default();
@@ -237,7 +222,7 @@ pub fn ray_cast_rect(
 ) -> Result<PixelRect> {
     let frame = camera.frame()?;
     let (_, vertices, bounds) = visible_parts(volume, camera, frame.forward, settings, contributing);
-    Ok(screen_rect(&vertices, bounds, camera, frame.forward, frame.right, frame.up, width, height))
+    Ok(screen_rect(&vertices, bounds, camera, &frame, width, height))
 }
 
 /// Plans one render: slab planes, slab range, dispatches and screen rectangle.
@@ -330,7 +315,7 @@ pub fn plan_slices(
     let rect = if slices == 0 || vertices.is_empty() {
         PixelRect::default()
     } else {
-        screen_rect(&vertices, bounds, camera, frame.forward, frame.right, frame.up, width, height)
+        screen_rect(&vertices, bounds, camera, &frame, width, height)
     };
     let dispatches = if rect.is_empty() { 0 } else { slices.div_ceil(slicing.slices_per_dispatch) };
     // |normal · forward| >= 1/√3: the object-aligned axis is forward's largest component.
