@@ -58,6 +58,14 @@ fn ray_cast_pixels(resources: &SceneResources, frame: &Frame, plan: &RenderPlan)
     Ok(worth_its_clear.then_some(rect))
 }
 
+/// What a ray that misses writes in raycast.comp (and so what the pixels outside a dispatched
+/// rectangle are cleared to): the background, alpha 0 (1 in additive mode); its count is 0.
+fn missing_ray_result(settings: &RenderSettings, plan: &RenderPlan) -> [f32; 4] {
+    let bg = settings.background;
+    let alpha = if plan.mode == ModeKind::Additive { 1.0 } else { 0.0 };
+    [bg[0] as f32, bg[1] as f32, bg[2] as f32, alpha]
+}
+
 /// The rendering path of a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum RenderPath {
@@ -586,12 +594,9 @@ impl Renderer {
     /// a missing ray gives.
     pub fn dispatched_pixels(&self, resources: &SceneResources, frame: &Frame) -> Result<PixelRect> {
         Ok(match self.plan(resources, frame)? {
-            FramePlan::RayCast(p) => ray_cast_pixels(resources, frame, &p)?.unwrap_or(PixelRect {
-                x0: 0,
-                y0: 0,
-                x1: frame.width,
-                y1: frame.height,
-            }),
+            FramePlan::RayCast(p) => {
+                ray_cast_pixels(resources, frame, &p)?.unwrap_or(PixelRect::whole(frame.width, frame.height))
+            }
             FramePlan::Slices { slabs, .. } => slabs.rect,
         })
     }
@@ -823,13 +828,9 @@ impl Renderer {
         let (clear, dispatches, accumulators) = match &plan {
             FramePlan::RayCast(p) => match &stream {
                 None => {
-                    let rect = ray_rect.unwrap_or(PixelRect { x0: 0, y0: 0, x1: width, y1: height });
-                    let full = rect == PixelRect { x0: 0, y0: 0, x1: width, y1: height };
-                    // The pixels outside get what a missing ray writes in raycast.comp: the
-                    // background, alpha 0 (1 in additive mode), 0 samples.
-                    let bg = frame.settings.background;
-                    let miss_alpha = if p.mode == ModeKind::Additive { 1.0 } else { 0.0 };
-                    let clear = (!full).then_some([bg[0] as f32, bg[1] as f32, bg[2] as f32, miss_alpha]);
+                    let rect = ray_rect.unwrap_or(PixelRect::whole(width, height));
+                    let full = rect == PixelRect::whole(width, height);
+                    let clear = (!full).then(|| missing_ray_result(frame.settings, p));
                     let groups = [
                         group_count(rect.width(), WORKGROUP_SIZE[0]),
                         group_count(rect.height(), WORKGROUP_SIZE[1]),
@@ -921,14 +922,10 @@ impl Renderer {
                     descriptors.push(Descriptor::Storage { binding: binding::SLAB_RANGES, buffer: ranges });
                 }
                 let rect = slabs.rect;
-                let full = rect == PixelRect { x0: 0, y0: 0, x1: width, y1: height };
+                let full = rect == PixelRect::whole(width, height);
                 // Pixels outside the rectangle are never dispatched: they get what a ray that
-                // misses gives (the background; alpha 1 in additive mode, as in
-                // raycast.comp), 0 samples.
-                let bg = frame.settings.background;
-                let miss_alpha = if variant.plan.mode == ModeKind::Additive { 1.0 } else { 0.0 };
-                let clear =
-                    (!full || slabs.dispatches == 0).then_some([bg[0] as f32, bg[1] as f32, bg[2] as f32, miss_alpha]);
+                // misses gives.
+                let clear = (!full || slabs.dispatches == 0).then(|| missing_ray_result(frame.settings, &variant.plan));
                 let k = match &stream {
                     Some(s) => s.slices_per_dispatch,
                     None => settings.slices_per_dispatch.min(slabs.slices.max(1)),

@@ -227,6 +227,11 @@ pub struct PixelRect {
 }
 
 impl PixelRect {
+    /// Every pixel of a `width × height` image.
+    pub fn whole(width: u32, height: u32) -> Self {
+        Self { x0: 0, y0: 0, x1: width, y1: height }
+    }
+
     /// Width in pixels.
     pub fn width(&self) -> u32 {
         self.x1.saturating_sub(self.x0)

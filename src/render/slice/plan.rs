@@ -126,7 +126,7 @@ fn screen_rect(
         };
         cut.extend(vertices.iter().copied().filter(inside));
         if cut.iter().any(behind) {
-            return PixelRect { x0: 0, y0: 0, x1: w, y1: h };
+            return PixelRect::whole(w, h);
         }
         // (An empty cut, nothing of the box inside the frustum, is an empty rectangle.)
         return project_rect(&cut, camera, frame, w, h);
@@ -137,7 +137,7 @@ fn screen_rect(
 /// The pixels whose rays may hit the hull of `vertices`, all in front of the eye.
 fn project_rect(vertices: &[DVec3], camera: &Camera, frame: &CameraFrame, w: u32, h: u32) -> PixelRect {
     let (forward, right, up) = (frame.forward, frame.right, frame.up);
-    let full = PixelRect { x0: 0, y0: 0, x1: w, y1: h };
+    let full = PixelRect::whole(w, h);
     if vertices.is_empty() {
         return PixelRect::default();
     }
