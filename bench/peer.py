@@ -55,8 +55,26 @@ def read_nhdr(path):
             fields[k.strip()] = v.strip()
     dims = [int(x) for x in fields["sizes"].split()]
     spacing = [float(x) for x in fields.get("spacings", "1 1 1").split()]
+    if fields.get("encoding") != "raw" or "data file" not in fields or fields.get("endian", "little") != "little":
+        sys.exit(f"{path}: VTK is fed here from a detached header with little-endian raw voxels "
+                 "(encoding: raw, data file: ...); convert the volume first (bench/heldout_data.py does)")
     raw = os.path.join(os.path.dirname(path), fields["data file"])
     return raw, dims, fields["type"], spacing
+
+
+def read_cases_file(path):
+    """Cases as CASES holds them (paths resolved against the file's folder; no sample distance:
+    half the smallest spacing, found from the header)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    cases = []
+    for c in json.load(open(path)):
+        missing = {"name", "header", "tf"} - set(c)
+        if missing:
+            sys.exit(f"{path}: a case without {', '.join(sorted(missing))}")
+        cases.append((c["name"], os.path.join(folder, c["header"]), os.path.join(folder, c["tf"]),
+                      c.get("azimuth", 30), c.get("elevation", 15), tuple(c.get("up", (0, 0, 1))),
+                      c.get("sample_distance")))
+    return cases
 
 
 def camera(dims, spacing, az, el):
@@ -223,22 +241,35 @@ def ratio_summary(ratios):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--vkdvr", required=True, help="the vkdvr binary")
-    ap.add_argument("--data", required=True, help="folder with the volumes and tf/")
+    ap.add_argument("--data", help="folder with the shared volumes and tf/ (not needed with --cases-file)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--runs", type=int, default=3, help="renders per renderer per round")
-    ap.add_argument("--cases", nargs="*", default=[c[0] for c in CASES])
+    ap.add_argument("--cases", nargs="*", help="the cases to run, by name (default: all)")
+    ap.add_argument("--cases-file", help="a JSON list of cases to run instead of the shared volumes: each "
+                    "{name, header (a detached raw NRRD header), tf ([value, r, g, b, a] points), and optionally "
+                    "azimuth, elevation, up, sample_distance}, paths relative to the file (bench/heldout_data.py "
+                    "writes one); defaults: azimuth 30, elevation 15, up +z, half the smallest spacing")
     a = ap.parse_args()
+    if not a.cases_file and not a.data:
+        ap.error("--data or --cases-file is needed")
+    cases = read_cases_file(a.cases_file) if a.cases_file else [
+        (name, os.path.join(a.data, header), os.path.join(a.data, "tf", tf), az, el, up, d)
+        for name, header, tf, az, el, up, d in CASES]
+    unknown = set(a.cases or []) - {c[0] for c in cases}
+    if unknown:
+        sys.exit(f"no case named {', '.join(sorted(unknown))}")
     os.makedirs(a.out, exist_ok=True)
     import vtk
 
     report = {"vtk": vtk.vtkVersion.GetVTKVersion(), "size": SIZE, "rounds": a.rounds, "runs": a.runs, "cases": []}
-    for name, header, tf_file, az, el, up, sample_distance in CASES:
-        if name not in a.cases:
+    for name, header, tf, az, el, up, sample_distance in cases:
+        if a.cases and name not in a.cases:
             continue
-        header = os.path.abspath(os.path.join(a.data, header))
-        tf = os.path.abspath(os.path.join(a.data, "tf", tf_file))
+        header, tf = os.path.abspath(header), os.path.abspath(tf)
         raw, dims, dtype, spacing = read_nhdr(header)
+        if sample_distance is None:
+            sample_distance = 0.5 * min(spacing)
         _, eye = camera(dims, spacing, az, el)
         step = sample_distance / min(spacing)
         crop = voxel_centre_crop(dims, spacing)
