@@ -92,40 +92,69 @@ def member(archive, name):
         return t.extractfile(name).read()
 
 
-def read_nrrd(data):
-    """An attached NRRD (raw or gzip): (voxels with x fastest, dims, spacing, header comments)."""
-    head, _, body = data.partition(b"\n\n")
+def read_nrrd(data, folder=None):
+    """A NRRD file's bytes (raw or gzip, attached or detached: `folder` holds the data file):
+    (voxels with x fastest, dims, spacing, the placement lines of its header)."""
+    # The header ends at the first empty line (or at the end of a detached header).
+    ends = [(i, len(sep)) for sep in (b"\n\n", b"\r\n\r\n") if (i := data.find(sep)) >= 0]
+    end, sep = min(ends) if ends else (len(data), 0)
+    head, body = data[:end], data[end + sep:]
     fields, notes = {}, []
-    for line in head.decode("ascii").splitlines()[1:]:
-        if line.startswith("#"):
+    for line in head.decode("latin-1").splitlines()[1:]:
+        if line.startswith("#") or ":" not in line:
             continue
         key, _, value = line.partition(":")
         fields[key.strip()] = value.strip().lstrip("=").strip()
         if key.strip() in ("space", "space directions", "space origin"):
             notes.append(line)
+    missing = {"sizes", "type", "encoding"} - set(fields)
+    if missing:
+        sys.exit(f"a NRRD header without {', '.join(sorted(missing))}")
     dims = [int(x) for x in fields["sizes"].split()]
+    if len(dims) != 3:
+        sys.exit(f"a NRRD volume of dimension {len(dims)}, not 3")
     if "spacings" in fields:
         spacing = [float(x) for x in fields["spacings"].split()]
-    else:  # the length of each axis' direction
+    elif "space directions" in fields:  # the length of each axis' direction
         vectors = fields["space directions"].replace("(", " ").replace(")", " ").replace(",", " ").split()
         vectors = np.array([float(x) for x in vectors]).reshape(3, 3)
         spacing = [float(np.linalg.norm(v)) for v in vectors]
-    if fields["encoding"] == "gzip":
+    else:
+        spacing = [1.0, 1.0, 1.0]
+    if "data file" in fields:
+        if folder is None:
+            sys.exit("a detached NRRD header read without its folder")
+        body = open(os.path.join(folder, fields["data file"]), "rb").read()
+    if fields["encoding"] in ("gzip", "gz"):
         body = gzip.decompress(body)
     elif fields["encoding"] != "raw":
-        sys.exit(f"NRRD encoding {fields['encoding']!r} is not handled here")
+        sys.exit(f"NRRD encoding {fields['encoding']!r} is not handled here (raw and gzip are)")
+    if fields["type"] not in NRRD_TYPES:
+        sys.exit(f"NRRD type {fields['type']!r} is not handled here ({', '.join(sorted(NRRD_TYPES))} are)")
+    skip = int(fields.get("byte skip", "0"))
     dtype = np.dtype(NRRD_TYPES[fields["type"]]).newbyteorder("<" if fields.get("endian", "little") == "little" else ">")
-    voxels = np.frombuffer(body, dtype=dtype, count=int(np.prod(dims)))
+    count = int(np.prod(dims))
+    if skip < 0:  # -1: the voxels are the file's last bytes
+        skip = len(body) - count * dtype.itemsize
+    if len(body) - skip < count * dtype.itemsize:
+        sys.exit(f"the NRRD data hold {len(body) - skip} bytes, {dims} {fields['type']} needs {count * dtype.itemsize}")
+    voxels = np.frombuffer(body, dtype=dtype, count=count, offset=skip)
     return voxels.astype(dtype.newbyteorder("=")), dims, spacing, notes
 
 
 def read_nifti(data):
-    """A NIfTI-1 file (gzip): its voxels with x fastest, dims and spacing; the sform in the notes."""
-    data = gzip.decompress(data)
+    """A NIfTI-1 file's bytes (.nii or .nii.gz): its voxels with x fastest, dims and spacing; the
+    sform in the notes."""
+    if data[:2] == b"\x1f\x8b":
+        data = gzip.decompress(data)
     if struct.unpack("<i", data[:4])[0] != 348:
         sys.exit("not a little-endian NIfTI-1 file")
     dim = struct.unpack("<8h", data[40:56])
+    if dim[0] != 3 and not (dim[0] == 4 and dim[4] == 1):
+        sys.exit(f"a NIfTI image of dimension {dim[0]}, not 3")
     datatype = struct.unpack("<h", data[70:72])[0]
+    if datatype not in NIFTI_TYPES:
+        sys.exit(f"NIfTI datatype {datatype} is not handled here (uint8, int16, uint16 and float32 are)")
     pixdim = struct.unpack("<8f", data[76:108])
     offset = int(struct.unpack("<f", data[108:112])[0])
     slope, inter = struct.unpack("<2f", data[112:120])
@@ -136,7 +165,34 @@ def read_nifti(data):
                            offset=offset)
     srow = struct.unpack("<12f", data[280:328])
     notes = [f"srow: {srow}"]
-    return voxels.astype(voxels.dtype.newbyteorder("=")), dims, [float(p) for p in pixdim[1:4]], notes
+    return voxels.astype(voxels.dtype.newbyteorder("=")), dims, [abs(float(p)) for p in pixdim[1:4]], notes
+
+
+def read_volume(path):
+    """A NRRD (.nrrd, .nhdr) or NIfTI-1 (.nii, .nii.gz) file, as read_nrrd returns it."""
+    data = open(path, "rb").read()
+    if path.endswith((".nii", ".nii.gz")):
+        return read_nifti(data)
+    if path.endswith((".nrrd", ".nhdr")):
+        return read_nrrd(data, os.path.dirname(os.path.abspath(path)))
+    sys.exit(f"{path}: not a NRRD or NIfTI-1 file (convert it first)")
+
+
+def write_volume(folder, name, voxels, dims, spacing, comments):
+    """Raw little-endian voxels and a detached header with spacings only: FOLDER/NAME.nhdr."""
+    kind = {np.dtype(np.uint8): "uint8", np.dtype(np.int16): "int16", np.dtype(np.uint16): "uint16",
+            np.dtype(np.float32): "float"}[voxels.dtype]
+    raw = f"{name}.raw"
+    voxels.astype(voxels.dtype.newbyteorder("<")).tofile(os.path.join(folder, raw))
+    header = os.path.join(folder, f"{name}.nhdr")
+    with open(header, "w") as f:
+        f.write("NRRD0004\n")
+        for line in comments:
+            f.write(f"# {line}\n")
+        f.write(f"type: {kind}\ndimension: 3\nsizes: {' '.join(map(str, dims))}\n")
+        f.write(f"spacings: {' '.join(repr(s) for s in spacing)}\nkinds: domain domain domain\n")
+        f.write(f"endian: little\nencoding: raw\ndata file: {raw}\n")
+    return header
 
 
 def main():
@@ -150,17 +206,10 @@ def main():
     for name, archive, path, modality, what in VOLUMES:
         data = member(fetch(downloads, archive), path)
         voxels, dims, spacing, notes = read_nifti(data) if path.endswith(".nii.gz") else read_nrrd(data)
-        kind = {np.dtype(np.uint8): "uint8", np.dtype(np.int16): "int16", np.dtype(np.uint16): "uint16",
-                np.dtype(np.float32): "float"}[voxels.dtype]
-        raw = f"{name}.raw"
-        voxels.astype(voxels.dtype.newbyteorder("<")).tofile(os.path.join(out, raw))
-        with open(os.path.join(out, f"{name}.nhdr"), "w") as f:
-            f.write("NRRD0004\n")
-            f.write(f"# {what}\n# from {archive}: {path}\n")
-            f.write("# original placement (not used here, as in the shared data): " + "; ".join(notes) + "\n")
-            f.write(f"type: {kind}\ndimension: 3\nsizes: {' '.join(map(str, dims))}\n")
-            f.write(f"spacings: {' '.join(repr(s) for s in spacing)}\nkinds: domain domain domain\n")
-            f.write(f"endian: little\nencoding: raw\ndata file: {raw}\n")
+        write_volume(out, name, voxels, dims, spacing,
+                     [what, f"from {archive}: {path}",
+                      "original placement (not used here, as in the shared data): " + "; ".join(notes)])
+        kind = str(voxels.dtype)
         if modality == "ct":
             tf = CT_PRESET
         else:

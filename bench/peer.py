@@ -46,20 +46,44 @@ SIZE = 512
 COARSE_STEPS = (1.5, 2, 3, 4, 6, 8)
 
 
-def read_nhdr(path):
+def header_fields(path):
     fields = {}
-    for line in open(path):
-        line = line.strip()
-        if line and not line.startswith("#") and not line.startswith("NRRD") and ":" in line:
-            k, v = line.split(":", 1)
-            fields[k.strip()] = v.strip()
+    with open(path, "rb") as f:
+        for line in f:
+            line = line.decode("latin-1").strip()
+            if not line:
+                break  # an attached NRRD's data follow
+            if not line.startswith("#") and not line.startswith("NRRD") and ":" in line:
+                k, v = line.split(":", 1)
+                fields[k.strip()] = v.strip()
+    return fields
+
+
+def read_nhdr(path):
+    fields = header_fields(path)
     dims = [int(x) for x in fields["sizes"].split()]
     spacing = [float(x) for x in fields.get("spacings", "1 1 1").split()]
-    if fields.get("encoding") != "raw" or "data file" not in fields or fields.get("endian", "little") != "little":
-        sys.exit(f"{path}: VTK is fed here from a detached header with little-endian raw voxels "
-                 "(encoding: raw, data file: ...); convert the volume first (bench/heldout_data.py does)")
     raw = os.path.join(os.path.dirname(path), fields["data file"])
     return raw, dims, fields["type"], spacing
+
+
+def peer_header(path, out, name):
+    """A header both renderers read alike: the volume's own when it is a detached NRRD header of
+    little-endian raw voxels with `spacings` only (the shared data's form), otherwise the volume
+    (NRRD of any of those kinds, raw or gzip; NIfTI-1) converted to that form in OUT: VTK is fed
+    the raw voxels with the spacing alone, and vkdvr must not place the grid otherwise."""
+    fields = header_fields(path) if path.endswith(".nhdr") else {}
+    if (fields.get("encoding") == "raw" and "data file" in fields and fields.get("endian", "little") == "little"
+            and "spacings" in fields and "space directions" not in fields
+            and fields.get("type") in ("uint8", "int16", "uint16", "float")):
+        return path
+    from heldout_data import read_volume, write_volume
+
+    voxels, dims, spacing, notes = read_volume(path)
+    converted = write_volume(out, f"{name}-volume", voxels, dims, spacing,
+                             [f"converted by bench/peer.py from {path}", "placement dropped: " + "; ".join(notes)])
+    print(f"{name}: {path} converted to {converted}", file=sys.stderr)
+    return converted
 
 
 def read_cases_file(path):
@@ -247,7 +271,7 @@ def main():
     ap.add_argument("--runs", type=int, default=3, help="renders per renderer per round")
     ap.add_argument("--cases", nargs="*", help="the cases to run, by name (default: all)")
     ap.add_argument("--cases-file", help="a JSON list of cases to run instead of the shared volumes: each "
-                    "{name, header (a detached raw NRRD header), tf ([value, r, g, b, a] points), and optionally "
+                    "{name, header (a NRRD or NIfTI-1 file), tf ([value, r, g, b, a] points), and optionally "
                     "azimuth, elevation, up, sample_distance}, paths relative to the file (bench/heldout_data.py "
                     "writes one); defaults: azimuth 30, elevation 15, up +z, half the smallest spacing")
     a = ap.parse_args()
@@ -266,7 +290,8 @@ def main():
     for name, header, tf, az, el, up, sample_distance in cases:
         if a.cases and name not in a.cases:
             continue
-        header, tf = os.path.abspath(header), os.path.abspath(tf)
+        header = peer_header(os.path.abspath(header), a.out, name)
+        tf = os.path.abspath(tf)
         raw, dims, dtype, spacing = read_nhdr(header)
         if sample_distance is None:
             sample_distance = 0.5 * min(spacing)
