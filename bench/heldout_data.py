@@ -21,7 +21,6 @@ OUT_DIR/downloads)
 """
 import gzip
 import hashlib
-import io
 import json
 import os
 import struct
