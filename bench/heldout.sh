@@ -13,5 +13,9 @@ venv=${PEER_VENV:-$repo/target/peer-venv}
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
 "$venv/bin/python" -c 'import numpy' 2>/dev/null || "$venv/bin/pip" install -q numpy
 "$venv/bin/python" "$repo/bench/heldout_data.py" "$out/data"
+preamble="Held-out volumes (bench/heldout_data.py: lung2_ct and brain1_mri from pyradiomics 3.0.1, mni152_t1 from \
+nilearn 0.14.1; one camera, azimuth 30, elevation 15, view up +z; the CT preset of the shared chest CT, the MRI \
+preset of the shared head rescaled by each volume's 99.5th percentile). What they say: docs/performance.md, \
+\"Held-out volumes\"."
 PEER_CASES_FILE="$out/data/cases.json" PEER_REPORT=${PEER_REPORT:-$repo/docs/performance-heldout.md} \
-    bash "$repo/bench/peer.sh" "$out/peer"
+    PEER_PREAMBLE=${PEER_PREAMBLE:-$preamble} bash "$repo/bench/peer.sh" "$out/peer"
