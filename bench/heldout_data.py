@@ -61,9 +61,13 @@ VOLUMES = [
      "MNI ICBM 152 2009a symmetric T1 template, 1 mm (shipped by nilearn, BSD-3-Clause; template "
      "(c) McConnell Brain Imaging Centre, free use with attribution)"),
 ]
-NRRD_TYPES = {"short": np.int16, "int16": np.int16, "signed short": np.int16, "ushort": np.uint16,
-              "unsigned short": np.uint16, "uint16": np.uint16, "uchar": np.uint8, "unsigned char": np.uint8,
-              "uint8": np.uint8, "float": np.float32}
+NRRD_TYPES = {**dict.fromkeys(("short", "short int", "signed short", "signed short int", "int16", "int16_t"), np.int16),
+              **dict.fromkeys(("ushort", "unsigned short", "unsigned short int", "uint16", "uint16_t"), np.uint16),
+              **dict.fromkeys(("uchar", "unsigned char", "uint8", "uint8_t"), np.uint8),
+              "float": np.float32}
+# NRRD field names with their spellings without spaces, as teem accepts them.
+NRRD_ALIASES = {"datafile": "data file", "byteskip": "byte skip", "lineskip": "line skip",
+                "spacedirections": "space directions", "spaceorigin": "space origin"}
 NIFTI_TYPES = {2: np.uint8, 4: np.int16, 512: np.uint16, 16: np.float32}
 
 
@@ -91,6 +95,18 @@ def member(archive, name):
         return t.extractfile(name).read()
 
 
+def nrrd_fields(lines):
+    """A NRRD header's fields (its lines after the magic), names in their spaced spelling."""
+    fields = {}
+    for line in lines:
+        if line.startswith("#") or ":" not in line:
+            continue
+        key, _, value = line.partition(":")
+        key = key.strip()
+        fields[NRRD_ALIASES.get(key, key)] = value.strip().lstrip("=").strip()
+    return fields
+
+
 def read_nrrd(data, folder=None):
     """A NRRD file's bytes (raw or gzip, attached or detached: `folder` holds the data file):
     (voxels with x fastest, dims, spacing, the placement lines of its header)."""
@@ -98,22 +114,18 @@ def read_nrrd(data, folder=None):
     ends = [(i, len(sep)) for sep in (b"\n\n", b"\r\n\r\n") if (i := data.find(sep)) >= 0]
     end, sep = min(ends) if ends else (len(data), 0)
     head, body = data[:end], data[end + sep:]
-    fields, notes = {}, []
-    for line in head.decode("latin-1").splitlines()[1:]:
-        if line.startswith("#") or ":" not in line:
-            continue
-        key, _, value = line.partition(":")
-        fields[key.strip()] = value.strip().lstrip("=").strip()
-        if key.strip() in ("space", "space directions", "space origin"):
-            notes.append(line)
+    fields = nrrd_fields(head.decode("latin-1").splitlines()[1:])
+    notes = [f"{k}: {fields[k]}" for k in ("space", "space directions", "space origin") if k in fields]
     missing = {"sizes", "type", "encoding"} - set(fields)
     if missing:
         sys.exit(f"a NRRD header without {', '.join(sorted(missing))}")
     dims = [int(x) for x in fields["sizes"].split()]
     if len(dims) != 3:
         sys.exit(f"a NRRD volume of dimension {len(dims)}, not 3")
+    if int(fields.get("line skip", "0")) != 0:
+        sys.exit("NRRD line skip is not handled here")
     if "spacings" in fields:
-        spacing = [float(x) for x in fields["spacings"].split()]
+        spacing = [abs(float(x)) for x in fields["spacings"].split()]
     elif "space directions" in fields:  # the length of each axis' direction
         vectors = fields["space directions"].replace("(", " ").replace(")", " ").replace(",", " ").split()
         vectors = np.array([float(x) for x in vectors]).reshape(3, 3)
@@ -146,7 +158,7 @@ def read_nifti(data):
     sform in the notes."""
     if data[:2] == b"\x1f\x8b":
         data = gzip.decompress(data)
-    if struct.unpack("<i", data[:4])[0] != 348:
+    if len(data) < 352 or struct.unpack("<i", data[:4])[0] != 348:
         sys.exit("not a little-endian NIfTI-1 file")
     dim = struct.unpack("<8h", data[40:56])
     if dim[0] != 3 and not (dim[0] == 4 and dim[4] == 1):
@@ -157,9 +169,14 @@ def read_nifti(data):
     pixdim = struct.unpack("<8f", data[76:108])
     offset = int(struct.unpack("<f", data[108:112])[0])
     slope, inter = struct.unpack("<2f", data[112:120])
-    if slope not in (0.0, 1.0) or inter != 0.0:
+    if slope != 0.0 and (slope != 1.0 or inter != 0.0):  # a slope of 0: no scaling (the standard)
         sys.exit("scaled NIfTI voxels are not handled here")
+    if data[123] & 7 not in (0, 2):  # xyzt_units: unknown or millimetres
+        sys.exit("NIfTI spacing in units other than millimetres is not handled here")
     dims = list(dim[1:4])
+    needed = int(np.prod(dims)) * np.dtype(NIFTI_TYPES[datatype]).itemsize
+    if offset < 348 or len(data) - offset < needed:
+        sys.exit(f"the NIfTI file holds {len(data) - offset} bytes of voxels at offset {offset}, {dims} needs {needed}")
     voxels = np.frombuffer(data, dtype=np.dtype(NIFTI_TYPES[datatype]).newbyteorder("<"), count=int(np.prod(dims)),
                            offset=offset)
     srow = struct.unpack("<12f", data[280:328])
@@ -201,7 +218,7 @@ def main():
     downloads = os.path.join(out, "downloads")
     os.makedirs(os.path.join(out, "tf"), exist_ok=True)
     os.makedirs(downloads, exist_ok=True)
-    cases = []
+    cases, rows = [], []
     for name, archive, path, modality, what in VOLUMES:
         data = member(fetch(downloads, archive), path)
         voxels, dims, spacing, notes = read_nifti(data) if path.endswith(".nii.gz") else read_nrrd(data)
@@ -218,9 +235,20 @@ def main():
             json.dump(tf, f)
         cases.append({"name": name, "header": f"{name}.nhdr", "tf": f"tf/{name}.json", "azimuth": 30,
                       "elevation": 15, "up": [0, 0, 1], "sample_distance": 0.5 * min(spacing)})
-        print(f"{name}: {dims} {kind}, spacing {spacing}, values {voxels.min()}..{voxels.max()}", file=sys.stderr)
+        rows.append(f"| {name} | {what} | {' × '.join(map(str, dims))} {kind} | "
+                    f"{' × '.join(f'{x:.4g}' for x in spacing)} | {voxels.min()}..{voxels.max()} | "
+                    f"`{archive}`: `{path}` |")
     with open(os.path.join(out, "cases.json"), "w") as f:
         json.dump(cases, f, indent=1)
+    # What the report says of its volumes (bench/heldout.sh puts it first).
+    with open(os.path.join(out, "volumes.md"), "w") as f:
+        f.write("Held-out volumes, written by bench/heldout_data.py as raw voxels with a spacings-only header "
+                "(the shared data's form). Every case: azimuth 30, elevation 15, view up +z, sample distance half "
+                "the smallest spacing; CT: the shared chest CT's preset; MRI: the shared head's preset, its scalars "
+                "rescaled by the volume's 99.5th percentile.\n\n"
+                "| volume | what | dims, type | spacing | values | from |\n|---|---|---|---|---|---|\n")
+        f.write("\n".join(rows) + "\n")
+    print(open(os.path.join(out, "volumes.md")).read(), file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,8 @@ import time
 
 import numpy as np
 
+from heldout_data import nrrd_fields, read_volume, write_volume
+
 # name, header, transfer function, azimuth, elevation, view up, sample distance (world units)
 CASES = [
     ("stent", "stent_128x128x256_uint8.nhdr", "stent.json", 30, 15, (0, 0, 1), 0.5),
@@ -47,16 +49,15 @@ COARSE_STEPS = (1.5, 2, 3, 4, 6, 8)
 
 
 def header_fields(path):
-    fields = {}
+    """The fields of a NRRD header (up to an attached NRRD's data), names in their spaced spelling."""
+    lines = []
     with open(path, "rb") as f:
         for line in f:
             line = line.decode("latin-1").strip()
             if not line:
                 break  # an attached NRRD's data follow
-            if not line.startswith("#") and not line.startswith("NRRD") and ":" in line:
-                k, v = line.split(":", 1)
-                fields[k.strip()] = v.strip()
-    return fields
+            lines.append(line)
+    return nrrd_fields(lines[1:])
 
 
 def read_nhdr(path):
@@ -73,12 +74,16 @@ def peer_header(path, out, name):
     (NRRD of any of those kinds, raw or gzip; NIfTI-1) converted to that form in OUT: VTK is fed
     the raw voxels with the spacing alone, and vkdvr must not place the grid otherwise."""
     fields = header_fields(path) if path.endswith(".nhdr") else {}
+    sizes = {"uint8": 1, "int16": 2, "uint16": 2, "float": 4}
     if (fields.get("encoding") == "raw" and "data file" in fields and fields.get("endian", "little") == "little"
+            and fields.get("dimension") == "3" and fields.get("type") in sizes
             and "spacings" in fields and "space directions" not in fields
-            and fields.get("type") in ("uint8", "int16", "uint16", "float")):
-        return path
-    from heldout_data import read_volume, write_volume
-
+            and all(float(x) > 0 for x in fields["spacings"].split())
+            and not {"byte skip", "line skip"} & set(fields)):
+        dims = [int(x) for x in fields["sizes"].split()]
+        raw = os.path.join(os.path.dirname(path), fields["data file"])
+        if os.path.isfile(raw) and os.path.getsize(raw) == math.prod(dims) * sizes[fields["type"]]:
+            return path
     voxels, dims, spacing, notes = read_volume(path)
     converted = write_volume(out, f"{name}-volume", voxels, dims, spacing,
                              [f"converted by bench/peer.py from {path}", "placement dropped: " + "; ".join(notes)])
@@ -275,12 +280,15 @@ def main():
                     "azimuth, elevation, up, sample_distance}, paths relative to the file (bench/heldout_data.py "
                     "writes one); defaults: azimuth 30, elevation 15, up +z, half the smallest spacing")
     a = ap.parse_args()
-    if not a.cases_file and not a.data:
-        ap.error("--data or --cases-file is needed")
+    if bool(a.cases_file) == bool(a.data):
+        ap.error("one of --data (the shared volumes) and --cases-file is needed")
     cases = read_cases_file(a.cases_file) if a.cases_file else [
         (name, os.path.join(a.data, header), os.path.join(a.data, "tf", tf), az, el, up, d)
         for name, header, tf, az, el, up, d in CASES]
-    unknown = set(a.cases or []) - {c[0] for c in cases}
+    names = [c[0] for c in cases]
+    if len(set(names)) != len(names):
+        sys.exit("two cases with one name (their files in OUT would overwrite each other)")
+    unknown = set(a.cases or []) - set(names)
     if unknown:
         sys.exit(f"no case named {', '.join(sorted(unknown))}")
     os.makedirs(a.out, exist_ok=True)
