@@ -82,6 +82,8 @@ NRRD_TYPES = {**dict.fromkeys(("short", "short int", "signed short", "signed sho
 # NRRD field names with their spellings without spaces, as teem accepts them.
 NRRD_ALIASES = {"datafile": "data file", "byteskip": "byte skip", "lineskip": "line skip",
                 "spacedirections": "space directions", "spaceorigin": "space origin"}
+# The voxel types a raw file of the shared data's form holds, by their NRRD names (VTK is fed these).
+RAW_TYPES = {"uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "float": np.float32}
 NIFTI_TYPES = {2: np.uint8, 4: np.int16, 512: np.uint16, 16: np.float32}
 
 
@@ -224,8 +226,7 @@ def read_volume(path):
 
 def write_volume(folder, name, voxels, dims, spacing, comments):
     """Raw little-endian voxels and a detached header with spacings only: FOLDER/NAME.nhdr."""
-    kind = {np.dtype(np.uint8): "uint8", np.dtype(np.int16): "int16", np.dtype(np.uint16): "uint16",
-            np.dtype(np.float32): "float"}[voxels.dtype]
+    kind = {np.dtype(t): n for n, t in RAW_TYPES.items()}[voxels.dtype]
     raw = f"{name}.raw"
     voxels.astype(voxels.dtype.newbyteorder("<")).tofile(os.path.join(folder, raw))
     header = os.path.join(folder, f"{name}.nhdr")

@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from heldout_data import nrrd_fields, read_volume, write_volume
+from heldout_data import RAW_TYPES, nrrd_fields, read_volume, write_volume
 
 # name, header, transfer function, azimuth, elevation, view up, sample distance (world units)
 CASES = [
@@ -74,15 +74,14 @@ def peer_header(path, out, name):
     (NRRD of any of those kinds, raw or gzip; NIfTI-1) converted to that form in OUT: VTK is fed
     the raw voxels with the spacing alone, and vkdvr must not place the grid otherwise."""
     fields = header_fields(path) if path.endswith(".nhdr") else {}
-    sizes = {"uint8": 1, "int16": 2, "uint16": 2, "float": 4}
     if (fields.get("encoding") == "raw" and "data file" in fields and fields.get("endian", "little") == "little"
-            and fields.get("dimension") == "3" and fields.get("type") in sizes
+            and fields.get("dimension") == "3" and fields.get("type") in RAW_TYPES
             and "spacings" in fields and "space directions" not in fields
             and all(float(x) > 0 for x in fields["spacings"].split())
             and not {"byte skip", "line skip"} & set(fields)):
         dims = [int(x) for x in fields["sizes"].split()]
         raw = os.path.join(os.path.dirname(path), fields["data file"])
-        if os.path.isfile(raw) and os.path.getsize(raw) == math.prod(dims) * sizes[fields["type"]]:
+        if os.path.isfile(raw) and os.path.getsize(raw) == math.prod(dims) * np.dtype(RAW_TYPES[fields["type"]]).itemsize:
             return path
     voxels, dims, spacing, notes = read_volume(path)
     converted = write_volume(out, f"{name}-volume", voxels, dims, spacing,
@@ -190,7 +189,7 @@ class VtkRenderer:
         from vtk.util.numpy_support import numpy_to_vtk
 
         self.vtk = vtk
-        types = {"uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "float": np.float32}
+        types = RAW_TYPES
         voxels = np.fromfile(raw, dtype=np.dtype(types[dtype]).newbyteorder("<")).astype(types[dtype])
         image = vtk.vtkImageData()
         image.SetDimensions(*dims)
