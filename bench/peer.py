@@ -485,6 +485,10 @@ def main():
                 [v / r for v, r in zip(times["vtk_cpu"], times["raycast_by_rule_cpu"])]),
             "vtk_gpu_over_raycast_by_rule": ratio_summary(
                 [v / r for v, r in zip(times["vtk_gpu"], times["raycast_by_rule_gpu"])]),
+            # The issue measures every target "at RMSE no worse than VTK's CPU mapper": VTK's GPU
+            # mapper against the ray caster at the step the rule chose for VTK CPU's error.
+            "vtk_gpu_over_raycast_by_rule_cpu": ratio_summary(
+                [v / r for v, r in zip(times["vtk_gpu"], times["raycast_by_rule_cpu"])]),
         }
         report["cases"].append({
             "name": name, "dims": dims, "type": dtype, "spacing": spacing, "sample_distance": sample_distance,
@@ -603,6 +607,17 @@ def markdown(report):
         + [", ".join(f"{c['frames']}, {c['gpu_ms']:.0f}" for c in
                      (case["raycast_rule"][kind]["choice"] for kind in ("cpu", "gpu")))],
         "raycast_step_estimate_over_error")
+    lines += ["", "Both VTK mappers against the ray caster at the step its rule chose for VTK CPU's error (the "
+              "condition the performance issue sets for every target: RMSE no worse than VTK's CPU mapper's), "
+              "per round, from the rounds above:", "",
+              "| volume | step (rule) | ray caster RMSE (8-bit) | VTK CPU RMSE | VTK CPU / ray caster | VTK GPU / ray caster |",
+              "|---|---|---|---|---|---|"]
+    for case in report["cases"]:
+        cells = ["{median:.2f} ({min:.2f}–{max:.2f})".format(**case["ratios"][key])
+                 for key in ("vtk_cpu_over_raycast_by_rule", "vtk_gpu_over_raycast_by_rule_cpu")]
+        lines.append(f"| {case['name']} | ×{case['raycast_step_by_rule']['cpu']} | "
+                     f"{case['raycast_rule']['cpu']['rmse_8_bit']:.4f} | {case['rmse']['vtk_cpu']:.4f} | "
+                     + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
