@@ -615,9 +615,10 @@ def markdown(report):
     for case in report["cases"]:
         cells = ["{median:.2f} ({min:.2f}–{max:.2f})".format(**case["ratios"][key])
                  for key in ("vtk_cpu_over_raycast_by_rule", "vtk_gpu_over_raycast_by_rule_cpu")]
-        lines.append(f"| {case['name']} | ×{case['raycast_step_by_rule']['cpu']} | "
-                     f"{case['raycast_rule']['cpu']['rmse_8_bit']:.4f} | {case['rmse']['vtk_cpu']:.4f} | "
-                     + " | ".join(cells) + " |")
+        rmse = case["raycast_rule"]["cpu"]["rmse_8_bit"]
+        above = "" if rmse <= case["rmse"]["vtk_cpu"] else ", above VTK CPU's"
+        lines.append(f"| {case['name']} | ×{case['raycast_step_by_rule']['cpu']} | {rmse:.4f}{above} | "
+                     f"{case['rmse']['vtk_cpu']:.4f} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
