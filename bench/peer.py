@@ -266,6 +266,11 @@ def ratio_summary(ratios):
     return {"median": statistics.median(ratios), "min": min(ratios), "max": max(ratios)}
 
 
+def ratio_cell(summary):
+    """A ratio_summary as the tables print it: median (min–max)."""
+    return f"{summary['median']:.2f} ({summary['min']:.2f}–{summary['max']:.2f})"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--vkdvr", required=True, help="the vkdvr binary")
@@ -562,8 +567,7 @@ def markdown(report):
         cells = []
         for key in ("vtk_cpu_over_raycast", "vtk_gpu_over_raycast", "slice_over_raycast",
                     "matched_slice_over_raycast", "step_slice_over_raycast", "vtk_cpu_over_slice"):
-            r = case["ratios"][key]
-            cells.append(f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
+            cells.append(ratio_cell(case["ratios"][key]))
         lines.append(f"| {case['name']} | " + " | ".join(cells) + " |")
     lines += ["", "Slices per voxel are matched on the discretization error: RMSE against the fine reference with "
               "early termination off in both paths (the defaults' RMSE above includes termination's own error).", "",
@@ -583,7 +587,7 @@ def markdown(report):
         "raycast_step_ladder",
         ["VTK CPU", "VTK GPU", "VTK CPU / ray caster at its error", "VTK GPU / ray caster at its error"],
         lambda case: [f"{case['rmse']['vtk_cpu']:.4f}", f"{case['rmse']['vtk_gpu']:.4f}"] + [
-            "{median:.2f} ({min:.2f}–{max:.2f})".format(**case["ratios"][key])
+            ratio_cell(case["ratios"][key])
             for key in ("vtk_cpu_over_raycast_at_its_error", "vtk_gpu_over_raycast_at_its_error")])
     lines += step_table(
         report, "The same choice without the reference, by the renderer's rule (`vkdvr --step-error E`, "
@@ -602,7 +606,7 @@ def markdown(report):
                       + ("" if case["raycast_rule"][kind]["rmse_8_bit"] <= case["rmse"][f"vtk_{kind}"]
                          else ", above the mapper's")
                       + "; "
-                      + "{median:.2f} ({min:.2f}–{max:.2f}))".format(**case["ratios"][f"vtk_{kind}_over_raycast_by_rule"])
+                      + ratio_cell(case["ratios"][f"vtk_{kind}_over_raycast_by_rule"]) + ")"
                       for kind in ("cpu", "gpu")]
         + [", ".join(f"{c['frames']}, {c['gpu_ms']:.0f}" for c in
                      (case["raycast_rule"][kind]["choice"] for kind in ("cpu", "gpu")))],
@@ -613,7 +617,7 @@ def markdown(report):
               "| volume | step (rule) | ray caster RMSE (8-bit) | VTK CPU RMSE | VTK CPU / ray caster | VTK GPU / ray caster |",
               "|---|---|---|---|---|---|"]
     for case in report["cases"]:
-        cells = ["{median:.2f} ({min:.2f}–{max:.2f})".format(**case["ratios"][key])
+        cells = [ratio_cell(case["ratios"][key])
                  for key in ("vtk_cpu_over_raycast_by_rule", "vtk_gpu_over_raycast_by_rule_cpu")]
         rmse = case["raycast_rule"]["cpu"]["rmse_8_bit"]
         above = "" if rmse <= case["rmse"]["vtk_cpu"] else ", above VTK CPU's"
