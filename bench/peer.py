@@ -11,7 +11,7 @@ otherwise), one for object-step slices, a `vkdvr bench` of the ray caster at the
 multiple of the step (COARSE_STEPS) whose error (of its image rounded to 8 bits, as VTK's are)
 is no worse than each VTK mapper's, or x1 when none is (an equal-error comparison beside the
 defaults' one; the same choice is also made without the reference, by vkdvr's own
-`--step-error` rule, and timed alike), and warm renders by
+`--step-error` rule with `--step-filter fastest`, and timed alike), and warm renders by
 vtkFixedPointVolumeRayCastMapper (CPU) and vtkGPUVolumeRayCastMapper (OpenGL, here on
 llvmpipe), wall time of Render() + glFinish. Times are medians per round; ratios are
 per round (one round = every renderer back to back), reported as median and min-max.
@@ -411,7 +411,10 @@ def main():
             vtk_error = errors[f"vtk_{kind}"]
             budget = math.sqrt(max(vtk_error ** 2 - rounding ** 2, (0.5 * vtk_error) ** 2))
             out = os.path.join(a.out, f"{name}-raycast-rule-{kind}.exr")
-            summary = run_json(vk + ["--step-error", repr(budget), "render", paths["cropped"], "-o", out])
+            # `--step-filter fastest`: at the chosen step the rule also tries the sampler's filter
+            # and keeps it where it is within the budget and timed at least 10 % faster.
+            summary = run_json(vk + ["--step-error", repr(budget), "--step-filter", "fastest", "render",
+                                     paths["cropped"], "-o", out])
             image = read_image(out)
             rule[kind] = {"budget": budget, "choice": summary["step_choice"],
                           "rmse_8_bit": rmse(as_8_bit(image), reference), "rmse": rmse(image, reference)}
@@ -423,9 +426,11 @@ def main():
                                for m, e in estimate.items() if m in images}
         # The timed scenes are uncropped, like the defaults' rows (their errors are of the
         # cropped renders): one per multiple, so a multiple both mappers share is timed once.
-        def timed_scene(m):
-            path = os.path.join(a.out, f"{name}-raycast-step{m}-timed.toml")
-            write_scene(path, header, tf, dims, spacing, eye, up, step * m)
+        def timed_scene(m, filtering="packed"):
+            tag = "" if filtering == "packed" else f"-{filtering}"
+            path = os.path.join(a.out, f"{name}-raycast-step{m}{tag}-timed.toml")
+            write_scene(path, header, tf, dims, spacing, eye, up, step * m,
+                        "" if filtering == "packed" else f'filtering = "{filtering}"\n')
             return path
 
         at_error, at_error_held, by_rule = {}, {}, {}
@@ -437,7 +442,7 @@ def main():
             paths[f"at_{kind}"] = timed_scene(chosen)
             by_rule[kind] = as_multiple(rule[kind]["choice"]["multiple"])
             errors[f"raycast_by_rule_{kind}"] = rule[kind]["rmse_8_bit"]
-            paths[f"rule_{kind}"] = timed_scene(by_rule[kind])
+            paths[f"rule_{kind}"] = timed_scene(by_rule[kind], rule[kind]["choice"]["filtering"])
         paths["step"] = os.path.join(a.out, f"{name}-step.toml")
         write_scene(paths["step"], header, tf, dims, spacing, eye, up, step, at_step)
         paths["matched"] = os.path.join(a.out, f"{name}-matched.toml")
@@ -517,6 +522,25 @@ def at_error_label(case, kind):
     return f"{name}'s error" if case["raycast_step_at_vtk_error_held"][kind] else f"above {name}'s error even at ×1"
 
 
+def rule_step(case, kind):
+    """The rule's step for `kind`'s error, with its filter where the rule took another than the
+    packed copy (`--step-filter fastest`)."""
+    filtering = case["raycast_rule"][kind]["choice"].get("filtering", "packed")
+    return f"×{case['raycast_step_by_rule'][kind]}" + ("" if filtering == "packed" else f", {filtering}")
+
+
+def filter_trial_cell(case, kind):
+    """What `--step-filter fastest` measured at the rule's step: the sampler's filter's fastest
+    frame over the packed copy's (the rule's own interleaved frames), or why it was not timed."""
+    trials = {t["filtering"]: t for t in case["raycast_rule"][kind]["choice"].get("filter_trials", [])}
+    packed, hardware = trials.get("packed"), trials.get("hardware")
+    if not (packed and hardware):
+        return "–"
+    if hardware["gpu_ms"] is None or packed["gpu_ms"] is None:
+        return "not timed (over the budget)" if hardware["estimate"] > case["raycast_rule"][kind]["budget"] else "–"
+    return f"{hardware['gpu_ms'] / packed['gpu_ms']:.2f}"
+
+
 def step_table(report, intro, key, extra_headers, extra_cells, ratio_key=None):
     """Markdown lines: `intro`, then a table of one value per multiple of the step (case[key], keyed by
     the multiple as a string, with case[ratio_key] in brackets when given) and the columns
@@ -549,9 +573,9 @@ def markdown(report):
                                        f"{at_error_label(case, 'cpu')}; RMSE of its 8-bit image)",
                  "raycast_at_vtk_gpu": f"vkdvr ray caster (step ×{case['raycast_step_at_vtk_error']['gpu']}: "
                                        f"{at_error_label(case, 'gpu')}; RMSE of its 8-bit image)",
-                 "raycast_by_rule_cpu": f"vkdvr ray caster (step ×{case['raycast_step_by_rule']['cpu']}: its rule "
+                 "raycast_by_rule_cpu": f"vkdvr ray caster (step {rule_step(case, 'cpu')}: its rule "
                                         "for VTK CPU's error; RMSE of its 8-bit image)",
-                 "raycast_by_rule_gpu": f"vkdvr ray caster (step ×{case['raycast_step_by_rule']['gpu']}: its rule "
+                 "raycast_by_rule_gpu": f"vkdvr ray caster (step {rule_step(case, 'gpu')}: its rule "
                                         "for VTK GPU's error; RMSE of its 8-bit image)",
                  "vtk_cpu": "VTK CPU (FixedPoint)", "vtk_gpu": "VTK GPU on llvmpipe"}
         for key, label in names.items():
@@ -601,7 +625,7 @@ def markdown(report):
         "raycast_step_estimate",
         ["VTK CPU's error: reference, rule (its RMSE; VTK CPU / ray caster)",
          "VTK GPU's error: reference, rule (its RMSE; VTK GPU / ray caster)", "rule's frames, GPU ms (CPU, GPU)"],
-        lambda case: [f"×{case['raycast_step_at_vtk_error'][kind]}, ×{case['raycast_step_by_rule'][kind]} "
+        lambda case: [f"×{case['raycast_step_at_vtk_error'][kind]}, {rule_step(case, kind)} "
                       f"({case['raycast_rule'][kind]['rmse_8_bit']:.4f}"
                       + ("" if case["raycast_rule"][kind]["rmse_8_bit"] <= case["rmse"][f"vtk_{kind}"]
                          else ", above the mapper's")
@@ -614,15 +638,16 @@ def markdown(report):
     lines += ["", "Both VTK mappers against the ray caster at the step its rule chose for VTK CPU's error (the "
               "condition the performance issue sets for every target: RMSE no worse than VTK's CPU mapper's), "
               "per round, from the rounds above:", "",
-              "| volume | step (rule) | ray caster RMSE (8-bit) | VTK CPU RMSE | VTK CPU / ray caster | VTK GPU / ray caster |",
-              "|---|---|---|---|---|---|"]
+              "| volume | step (rule) | ray caster RMSE (8-bit) | VTK CPU RMSE | VTK CPU / ray caster | VTK GPU / ray caster "
+              "| the rule's filter trial: sampler's filter / packed copy (fastest frames) |",
+              "|---|---|---|---|---|---|---|"]
     for case in report["cases"]:
         cells = [ratio_cell(case["ratios"][key])
                  for key in ("vtk_cpu_over_raycast_by_rule", "vtk_gpu_over_raycast_by_rule_cpu")]
         rmse = case["raycast_rule"]["cpu"]["rmse_8_bit"]
         above = "" if rmse <= case["rmse"]["vtk_cpu"] else ", above VTK CPU's"
-        lines.append(f"| {case['name']} | ×{case['raycast_step_by_rule']['cpu']} | {rmse:.4f}{above} | "
-                     f"{case['rmse']['vtk_cpu']:.4f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {case['name']} | {rule_step(case, 'cpu')} | {rmse:.4f}{above} | "
+                     f"{case['rmse']['vtk_cpu']:.4f} | " + " | ".join(cells) + f" | {filter_trial_cell(case, 'cpu')} |")
     return "\n".join(lines)
 
 

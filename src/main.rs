@@ -68,6 +68,15 @@ struct GlobalArgs {
     /// of steps, and printed.
     #[arg(long, global = true, value_name = "E")]
     step_error: Option<f64>,
+    /// With a step error budget: `fastest` lets the rule also change the volume's filter at the
+    /// step it chooses, to the fastest (timed on this machine) whose estimated error is within
+    /// the budget, like [render] step_filter; `scene` keeps the scene's filter.
+    #[arg(long, global = true, value_name = "CHOICE", value_parser = parse_step_filter)]
+    step_filter: Option<vkdvr::render::FilterChoice>,
+}
+
+fn parse_step_filter(text: &str) -> std::result::Result<vkdvr::render::FilterChoice, String> {
+    text.parse()
 }
 
 fn parse_out_of_core(text: &str) -> std::result::Result<vkdvr::scene::loaders::OutOfCore, String> {
@@ -520,6 +529,18 @@ struct StepChoiceSummary {
     gpu_ms: Option<f64>,
     /// Every multiple measured: multiple, estimate, pilot multiple, GPU ms, samples.
     rungs: Vec<StepRungSummary>,
+    /// The filter rendered with: the scene's, or the one `--step-filter fastest` chose.
+    filtering: &'static str,
+    /// What `--step-filter fastest` measured at the chosen step, the scene's filter first.
+    filter_trials: Vec<FilterTrialSummary>,
+}
+
+#[derive(Serialize)]
+struct FilterTrialSummary {
+    filtering: &'static str,
+    estimate: f64,
+    /// The fastest of its timed frames; absent where it was not timed.
+    gpu_ms: Option<f64>,
 }
 
 #[derive(Serialize)]
@@ -552,6 +573,16 @@ impl StepChoiceSummary {
                     samples: r.samples,
                 })
                 .collect(),
+            filtering: c.filtering.name(),
+            filter_trials: c
+                .filter_trials
+                .iter()
+                .map(|t| FilterTrialSummary {
+                    filtering: t.filtering.name(),
+                    estimate: t.estimate,
+                    gpu_ms: t.gpu_ns.map(|ns| ns as f64 * 1e-6),
+                })
+                .collect(),
         }
     }
 }
@@ -567,14 +598,14 @@ fn apply_step_error(
     scene: &mut Scene,
     slices: bool,
 ) -> Result<Option<StepChoice>> {
-    let Some(budget) = scene.step_error else { return Ok(None) };
+    let Some(rule) = scene.step_rule() else { return Ok(None) };
     anyhow::ensure!(
         !(slices && matches!(scene.slice.geometry, SliceGeometry::ObjectAligned { .. })),
         "a step error budget sets the step, and slices of [slice] geometry = \"object\" are spaced by slices per \
          voxel, not by the step: use geometry = \"object-step\" or \"view\", or the ray caster"
     );
     let frame = scene.frame(&RenderPath::RayCast);
-    let choice = choose_step(renderer, resources, &frame, &StepRule::new(budget))?;
+    let choice = choose_step(renderer, resources, &frame, &rule)?;
     if global.json {
         eprint!("{}", choice.describe());
     } else {
@@ -1458,11 +1489,22 @@ fn run(cli: Cli) -> Result<()> {
         cli.global.step_error.is_none() || step_error_applies,
         "--step-error is for render, demo, bench, compare and view"
     );
-    // The flag overrides the scene's [render] step_error.
+    anyhow::ensure!(
+        cli.global.step_filter.is_none() || step_error_applies,
+        "--step-filter is for render, demo, bench, compare and view"
+    );
+    // The flags override the scene's [render] step_error and step_filter.
     let with_budget = |mut scene: Scene| -> Result<Scene> {
         if let Some(budget) = cli.global.step_error {
             StepRule::new(budget).validate().context("--step-error")?;
             scene.step_error = Some(budget);
+        }
+        if let Some(choice) = cli.global.step_filter {
+            anyhow::ensure!(
+                scene.step_error.is_some(),
+                "--step-filter says what the step rule may do: it needs --step-error or [render] step_error"
+            );
+            scene.step_filter = choice;
         }
         Ok(scene)
     };
@@ -1520,6 +1562,7 @@ fn run(cli: Cli) -> Result<()> {
                 StepRule::new(budget).validate().context("--step-error")?;
             }
             let step_error = g.step_error;
+            let step_filter = g.step_filter;
             let args = viewer::ViewArgs {
                 scene,
                 width,
@@ -1531,6 +1574,7 @@ fn run(cli: Cli) -> Result<()> {
                 scale,
                 storage,
                 step_error,
+                step_filter,
             };
             viewer::run(args, context_options(&cli.global))
         }

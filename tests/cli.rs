@@ -443,6 +443,22 @@ fn step_error_chooses_the_step_and_reports_it() {
     assert_eq!(summary["samples"], chosen["samples"], "{summary}");
     assert_eq!(image::open(&out_png).unwrap().to_rgb8().dimensions(), (48, 40));
 
+    // --step-filter fastest: the rule also tries the sampler's filter at the chosen step and
+    // reports both; the one it renders with is within the budget.
+    let out =
+        vkdvr(&[&args[..1], &["--step-filter", "fastest"], &args[1..], &["-o", out_png.to_str().unwrap()]].concat());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("filter packed") && stderr.contains("filter hardware"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let choice = &summary["step_choice"];
+    let trials = choice["filter_trials"].as_array().unwrap();
+    let names: Vec<&str> = trials.iter().map(|t| t["filtering"].as_str().unwrap()).collect();
+    assert_eq!(names, ["packed", "hardware"], "{choice}");
+    let chosen = trials.iter().find(|t| t["filtering"] == choice["filtering"]).unwrap();
+    assert!(chosen["estimate"].as_f64().unwrap() <= 0.004 && chosen["estimate"] == choice["estimate"], "{choice}");
+    assert!(summary["samples"].as_u64().is_some(), "{summary}");
+
     // The same budget from the scene file, with object-step slices: compare renders both paths
     // at the chosen step and its summary carries the choice; plan-bench, which times each
     // scene at its own step, refuses the key.
@@ -510,6 +526,18 @@ fn step_error_chooses_the_step_and_reports_it() {
             "does not take a step error budget",
         ),
         (vec!["--step-error", "0.01", "compare", "scenes/marschner-lobb.toml"], "are spaced by slices per voxel"),
+        (
+            vec!["--step-filter", "fastest", "render", "scenes/marschner-lobb.toml"],
+            "--step-filter says what the step rule may do: it needs --step-error",
+        ),
+        (
+            vec!["--step-error", "0.01", "--step-filter", "quick", "render", "scenes/marschner-lobb.toml"],
+            "is not \"scene\" or \"fastest\"",
+        ),
+        (
+            vec!["--step-filter", "fastest", "info", "../shared/data/brainsmall_128x128x84_uint8.nhdr"],
+            "--step-filter is for render, demo, bench, compare and view",
+        ),
         (vec!["--step-error", "0.01", "render", "scenes/marschner-lobb.toml", "--path", "slice"], "not by the step"),
     ] {
         let out = vkdvr(&args);

@@ -6,7 +6,10 @@ mod common;
 
 use glam::DVec3;
 use vkdvr::reference::render_image;
-use vkdvr::render::{choose_step, Frame, RenderPath, Renderer, SceneResources, SliceGeometry, SliceSettings, StepRule};
+use vkdvr::render::{
+    choose_step, FilterChoice, Frame, RenderPath, Renderer, SceneResources, SliceGeometry, SliceSettings, StepRule,
+    FILTER_MARGIN,
+};
 use vkdvr::scene::{builtin, Camera, ControlPoint, Filtering, Projection, RenderSettings, StepSize, TransferFunction};
 use vkdvr::study::ErrorMetrics;
 use vkdvr::Error;
@@ -122,6 +125,71 @@ fn the_chosen_step_is_within_the_budget_on_real_data() {
         let truth = errors.iter().find(|e| e.0 == choice.multiple).map(|e| e.2).unwrap();
         assert!(truth <= budget, "budget {budget:e}: x{} has error {truth:e}", choice.multiple);
     }
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// [`FilterChoice::Fastest`] on real data (the MRI head, u8, where the sampler's 8-bit weights
+/// err and the packed copy does not): it reports each filter it tried at the chosen step with
+/// its estimate, times only those within the budget, and the frame of each of those has a true
+/// error within the budget, so whichever the timing picks, the budget holds. Another filter than
+/// the scene's is taken only where its fastest frame beat the scene's by the margin, and a budget
+/// the 8-bit weights exceed keeps the packed copy whatever the timing.
+#[test]
+fn the_filter_choice_keeps_the_budget() {
+    let ctx = common::context();
+    let (resources, camera) = common::brainsmall(&ctx);
+    let (w, h) = (48, 48);
+    let settings = RenderSettings { background: [0.0; 3], ..RenderSettings::default() };
+    assert_eq!(settings.filtering, Filtering::Packed, "the default filter");
+    let tf = vkdvr::scene::loaders::load_transfer_function(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/tf/brainsmall.json"
+    ))
+    .unwrap();
+    let reference = render_image(&resources.volume, &tf, &camera, w, h, settings.background, 1e-7).unwrap();
+    let mut renderer = Renderer::new(&ctx).unwrap();
+    let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &settings, width: w, height: h };
+    let mut check = |budget: f64| {
+        let rule = StepRule { filter: FilterChoice::Fastest, ..StepRule::new(budget) };
+        let choice = choose_step(&mut renderer, &resources, &frame, &rule).unwrap();
+        let text = choice.describe();
+        eprintln!("the_filter_choice_keeps_the_budget: {text}");
+        let trials = &choice.filter_trials;
+        let filters: Vec<Filtering> = trials.iter().map(|t| t.filtering).collect();
+        assert_eq!(filters, [Filtering::Packed, Filtering::Hardware], "{text}");
+        for t in trials {
+            assert_eq!(t.gpu_ns.is_some(), t.estimate <= budget, "timed exactly those within the budget: {text}");
+            if t.estimate <= budget {
+                let at =
+                    RenderSettings { step: StepSize::World(choice.step), filtering: t.filtering, ..settings.clone() };
+                let out = renderer.render(&RenderPath::RayCast, &resources, &camera, &at, w, h).unwrap();
+                let truth = ErrorMetrics::compare(&out.pixels, &reference).rmse;
+                assert!(truth <= budget, "{:?} at x{}: error {truth:e} above {budget:e}", t.filtering, choice.multiple);
+            }
+        }
+        let chosen = trials.iter().find(|t| t.filtering == choice.filtering).unwrap();
+        assert!(chosen.estimate <= budget && choice.estimate == chosen.estimate, "{text}");
+        if choice.filtering != Filtering::Packed {
+            let (ns, scene_ns) = (chosen.gpu_ns.unwrap() as f64, trials[0].gpu_ns.unwrap() as f64);
+            assert!(ns < scene_ns * (1.0 - FILTER_MARGIN), "{text}");
+        }
+        if trials[1].estimate > budget {
+            assert_eq!(choice.filtering, Filtering::Packed, "{text}");
+        }
+        let applied = choice.apply(&settings);
+        assert_eq!((applied.step, applied.filtering), (StepSize::World(choice.step), choice.filtering));
+        (trials[0].estimate, trials[1].estimate)
+    };
+    let (packed, hardware) = check(2e-3);
+    check(5e-3);
+    check(1e-2);
+    // A budget between the two filters' estimates at the same step: the 8-bit weights exceed it.
+    assert!(hardware > packed * 1.01, "the 8-bit weights should err on u8 data: {packed:e} against {hardware:e}");
+    let (_, refused) = check(0.5 * (packed + hardware));
+    assert_eq!(refused, hardware, "the same step");
+    // The default rule keeps the scene's filter and tries no other.
+    let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(1e-2)).unwrap();
+    assert!(choice.filter_trials.is_empty() && choice.filtering == Filtering::Packed, "{}", choice.describe());
     common::assert_no_validation_messages(&ctx);
 }
 

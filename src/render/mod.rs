@@ -22,5 +22,7 @@ pub use plan::{RenderPlan, StorageVolume};
 pub use renderer::{Frame, FramePlan, FrameStats, RenderPath, Renderer};
 pub use resources::SceneResources;
 pub use slice::{AccumulatorFormat, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant};
-pub use step_rule::{choose_step, StepChoice, StepRule, StepRung};
+pub use step_rule::{
+    choose_step, FilterChoice, FilterTrial, StepChoice, StepRule, StepRung, FILTER_MARGIN, FILTER_TIMING_ROUNDS,
+};
 pub use trace::{FrameTrace, PassTiming};

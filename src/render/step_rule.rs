@@ -32,16 +32,67 @@
 //!
 //! A coarser step trades error for speed: this is a stated setting (`[render] step_error`,
 //! `--step-error`), never a default, and [`StepChoice`] reports every multiple it measured.
+//!
+//! **The filter, where the rule may choose it** ([`FilterChoice::Fastest`], `[render]
+//! step_filter = "fastest"`, `--step-filter fastest`). At coarse steps the step's error hides the
+//! sampler's 8-bit weights (lung2_ct at 6× its step: RMSE 0.0090 with either filter,
+//! `docs/performance.md`), and which filter is faster depends on the device and the volume: on
+//! lavapipe the sampler's filter reads a volume a quarter the size of the neighbour-packed copy
+//! and wins where that copy is far beyond the caches (0.71 of the time on lung2_ct), loses where
+//! it is not; a GPU's texture units filter in hardware. So at the chosen step the rule renders
+//! each other filter whose plan differs from the scene's, estimates its error against the same
+//! pilot (the scene's filter, so another filter's own error is in its estimate), and times the
+//! ones within the budget in interleaved frames ([`FILTER_TIMING_ROUNDS`] more of each, the
+//! fastest of each).
+//! It keeps the scene's filter unless another is at least [`FILTER_MARGIN`] faster: a margin
+//! beyond the frame-to-frame noise, so that a filter no faster does not flip between runs. The
+//! image then depends on the machine's speed as well as on the budget (every candidate is within
+//! it): a measured choice like FFTW's measured plans, reported in [`StepChoice::filter_trials`]
+//! and pinned by writing the chosen `filtering` into the scene. Without GPU timestamps the scene's
+//! filter is kept. The default, [`FilterChoice::Scene`], keeps it always.
 
 use crate::error::{Error, Result};
 use crate::render::output::{image_difference, RenderOutput};
+use crate::render::plan::RenderPlan;
 use crate::render::renderer::{Frame, RenderPath, Renderer};
 use crate::render::resources::SceneResources;
 use crate::render::slice::SliceGeometry;
-use crate::scene::{RenderSettings, StepSize};
+use crate::scene::{Filtering, RenderSettings, StepSize};
 
 /// The largest multiple of the scene's step a rule may go to, and the inverse of the smallest.
 pub const MULTIPLE_LIMIT: f64 = 1024.0;
+
+/// How much faster (fastest frame against fastest frame) another filter must be than the
+/// scene's for [`FilterChoice::Fastest`] to take it: 10 %, beyond the few per cent by which
+/// interleaved frames of one process differ on a quiet machine, so a filter that is no faster
+/// does not win by chance.
+pub const FILTER_MARGIN: f64 = 0.10;
+
+/// Frames of each candidate filter timed by [`FilterChoice::Fastest`], interleaved, after the
+/// one that estimated its error.
+pub const FILTER_TIMING_ROUNDS: usize = 3;
+
+/// Whether the rule may change the volume's filter at the step it chooses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FilterChoice {
+    /// Keep the scene's filter: the image depends on the budget alone.
+    #[default]
+    Scene,
+    /// Take the fastest filter whose estimated error at the chosen step is within the budget
+    /// (the module's documentation says how): timed, so the choice depends on the machine.
+    Fastest,
+}
+
+impl std::str::FromStr for FilterChoice {
+    type Err = String;
+    fn from_str(text: &str) -> std::result::Result<Self, String> {
+        match text {
+            "scene" => Ok(Self::Scene),
+            "fastest" => Ok(Self::Fastest),
+            other => Err(format!("step filter `{other}` is not \"scene\" or \"fastest\"")),
+        }
+    }
+}
 
 /// How the step is chosen from an error budget.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,12 +109,15 @@ pub struct StepRule {
     pub max_multiple: f64,
     /// The finest multiple it may try before giving up.
     pub min_multiple: f64,
+    /// Whether it may change the filter at the chosen step.
+    pub filter: FilterChoice,
 }
 
 impl StepRule {
-    /// A rule for `budget` with order 2, multiples from 1/8 to 16 of the scene's step.
+    /// A rule for `budget` with order 2, multiples from 1/8 to 16 of the scene's step, the
+    /// scene's filter.
     pub fn new(budget: f64) -> Self {
-        Self { budget, order: 2.0, max_multiple: 16.0, min_multiple: 0.125 }
+        Self { budget, order: 2.0, max_multiple: 16.0, min_multiple: 0.125, filter: FilterChoice::Scene }
     }
 
     /// Checks the fields.
@@ -110,6 +164,18 @@ pub struct StepRung {
     pub samples: u64,
 }
 
+/// One filter [`FilterChoice::Fastest`] tried at the chosen step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterTrial {
+    /// The filter.
+    pub filtering: Filtering,
+    /// Its frame's estimated RGB RMSE at the chosen step (against the scene's filter's pilot).
+    pub estimate: f64,
+    /// The fastest of its frames at the chosen step; `None` where it was not timed (its
+    /// estimate over the budget, or no timestamps).
+    pub gpu_ns: Option<u64>,
+}
+
 /// The step the rule chose, and what it measured to choose it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepChoice {
@@ -125,16 +191,21 @@ pub struct StepChoice {
     pub estimate: f64,
     /// Every multiple measured, in the order measured (the chosen one among them).
     pub rungs: Vec<StepRung>,
-    /// Frames rendered to choose (the rungs and the pilots).
+    /// The filter to render with: the scene's, or the one [`FilterChoice::Fastest`] chose.
+    pub filtering: Filtering,
+    /// What [`FilterChoice::Fastest`] measured at the chosen step, the scene's filter first
+    /// (empty with [`FilterChoice::Scene`], or where no other filter's plan differs).
+    pub filter_trials: Vec<FilterTrial>,
+    /// Frames rendered to choose (the rungs, the pilots and the filters' trials).
     pub frames: usize,
     /// Their GPU time together, where the queue has timestamps.
     pub gpu_ns: Option<u64>,
 }
 
 impl StepChoice {
-    /// `settings` with the chosen step.
+    /// `settings` with the chosen step and filter.
     pub fn apply(&self, settings: &RenderSettings) -> RenderSettings {
-        RenderSettings { step: StepSize::World(self.step), ..settings.clone() }
+        RenderSettings { step: StepSize::World(self.step), filtering: self.filtering, ..settings.clone() }
     }
 
     /// The multiples measured, one line each, for reports.
@@ -159,6 +230,20 @@ impl StepChoice {
                 r.estimate,
                 r.pilot_multiple,
                 r.gpu_ns.map_or(String::new(), |ns| format!(", {:.2} ms", ns as f64 * 1e-6)),
+            ));
+        }
+        for t in &self.filter_trials {
+            let mark = if t.filtering == self.filtering { "  <- chosen" } else { "" };
+            text.push_str(&format!(
+                "  filter {:<8} estimate {:.3e} at x{}{}{mark}\n",
+                t.filtering.name(),
+                t.estimate,
+                self.multiple,
+                t.gpu_ns.map_or(", not timed".into(), |ns| format!(
+                    ", fastest of {} frames {:.2} ms",
+                    FILTER_TIMING_ROUNDS + 1,
+                    ns as f64 * 1e-6
+                )),
             ));
         }
         text
@@ -252,6 +337,14 @@ pub fn choose_step(
             }
         }
     };
+    let (filtering, filter_trials) = match rule.filter {
+        FilterChoice::Scene => (frame.settings.filtering, Vec::new()),
+        FilterChoice::Fastest => {
+            let chosen = run.rungs.iter().rev().find(|r| r.multiple == ladder(chosen_k)).and_then(|r| r.gpu_ns);
+            run.choose_filter(ladder(chosen_k), (estimate, chosen), rule.budget, &pilot)?
+        }
+    };
+    let estimate = filter_trials.iter().find(|t| t.filtering == filtering).map_or(estimate, |t| t.estimate);
     Ok(StepChoice {
         budget: rule.budget,
         base_step: run.base_step,
@@ -259,6 +352,8 @@ pub fn choose_step(
         step: run.base_step * ladder(chosen_k),
         estimate,
         rungs: run.rungs,
+        filtering,
+        filter_trials,
         frames: run.frames,
         gpu_ns: run.gpu_ns,
     })
@@ -285,10 +380,16 @@ struct Calibration<'a, 'f> {
 impl Calibration<'_, '_> {
     /// The frame at `multiple` of the scene's step, early termination as the frame has it or off.
     fn render(&mut self, multiple: f64, terminate: bool) -> Result<RenderOutput> {
+        self.render_filtered(multiple, terminate, self.frame.settings.filtering)
+    }
+
+    /// [`Self::render`] with `filtering`.
+    fn render_filtered(&mut self, multiple: f64, terminate: bool, filtering: Filtering) -> Result<RenderOutput> {
         let frame = self.frame;
         let settings = RenderSettings {
             step: StepSize::World(self.base_step * multiple),
             early_termination: if terminate { frame.settings.early_termination } else { None },
+            filtering,
             ..frame.settings.clone()
         };
         let out =
@@ -304,12 +405,78 @@ impl Calibration<'_, '_> {
         Ok(Pilot { k, pixels: self.render(ladder(k), false)?.pixels })
     }
 
+    /// The estimated error of `out`, a frame at `multiple`, against `pilot`.
+    fn estimate(&self, out: &RenderOutput, multiple: f64, pilot: &Pilot) -> f64 {
+        let difference = image_difference(&out.pixels, &pilot.pixels).0;
+        difference / (1.0 - (ladder(pilot.k) / multiple).powf(self.order))
+    }
+
+    /// [`FilterChoice::Fastest`] at `multiple`, whose frame with the scene's filter has
+    /// `estimate` and took `gpu_ns`: the filter to render with and the trials (the module's
+    /// documentation says how).
+    fn choose_filter(
+        &mut self,
+        multiple: f64,
+        (estimate, gpu_ns): (f64, Option<u64>),
+        budget: f64,
+        pilot: &Pilot,
+    ) -> Result<(Filtering, Vec<FilterTrial>)> {
+        let scene_filter = self.frame.settings.filtering;
+        // What a filter makes of this frame: packed where its copy does not fit is manual
+        // filtering, and so is the sampler's filter on a brick atlas.
+        let plan_of = |filtering| {
+            let settings = RenderSettings { filtering, ..self.frame.settings.clone() };
+            let plan = RenderPlan::new(self.resources, self.frame.camera, &settings);
+            (plan.manual_trilinear, plan.packed_volume)
+        };
+        let scene_plan = plan_of(scene_filter);
+        let mut trials = vec![FilterTrial { filtering: scene_filter, estimate, gpu_ns }];
+        // Manual filtering is the packed copy's image, slower: an alternative to neither.
+        for filtering in [Filtering::Packed, Filtering::Hardware] {
+            if filtering == scene_filter || plan_of(filtering) == scene_plan {
+                continue;
+            }
+            let out = self.render_filtered(multiple, true, filtering)?;
+            let estimate = self.estimate(&out, multiple, pilot);
+            trials.push(FilterTrial { filtering, estimate, gpu_ns: out.gpu_ns });
+        }
+        let within: Vec<usize> = (0..trials.len()).filter(|&i| trials[i].estimate <= budget).collect();
+        for trial in &mut trials {
+            if trial.estimate > budget {
+                trial.gpu_ns = None;
+            }
+        }
+        if trials.len() == 1 {
+            return Ok((scene_filter, Vec::new()));
+        }
+        if within.len() < 2 || trials.iter().any(|t| t.estimate <= budget && t.gpu_ns.is_none()) {
+            return Ok((scene_filter, trials));
+        }
+        // Interleaved, so a slow spell of the machine falls on every candidate alike; the
+        // fastest frame of each, the one least disturbed.
+        for _ in 0..FILTER_TIMING_ROUNDS {
+            for &i in &within {
+                let ns = self.render_filtered(multiple, true, trials[i].filtering)?.gpu_ns;
+                trials[i].gpu_ns = trials[i].gpu_ns.zip(ns).map(|(best, ns)| best.min(ns));
+            }
+        }
+        let scene_ns = trials[0].gpu_ns.map_or(f64::INFINITY, |ns| ns as f64);
+        let fastest = within
+            .iter()
+            .filter_map(|&i| trials[i].gpu_ns.map(|ns| (ns, trials[i].filtering)))
+            .min_by_key(|&(ns, _)| ns);
+        let filtering = match fastest {
+            Some((ns, filtering)) if (ns as f64) < scene_ns * (1.0 - FILTER_MARGIN) => filtering,
+            _ => scene_filter,
+        };
+        Ok((filtering, trials))
+    }
+
     /// Renders ladder index `k`, records its rung, returns its estimate.
     fn rung(&mut self, k: i32, pilot: &Pilot) -> Result<f64> {
         let (multiple, pilot_multiple) = (ladder(k), ladder(pilot.k));
         let out = self.render(multiple, true)?;
-        let difference = image_difference(&out.pixels, &pilot.pixels).0;
-        let estimate = difference / (1.0 - (pilot_multiple / multiple).powf(self.order));
+        let estimate = self.estimate(&out, multiple, pilot);
         self.rungs.push(StepRung {
             multiple,
             step: self.base_step * multiple,

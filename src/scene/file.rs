@@ -68,6 +68,9 @@ pub struct Scene {
     /// The library's [`crate::Renderer`] renders `settings.step` as given; the command line
     /// applies this.
     pub step_error: Option<f64>,
+    /// `[render] step_filter`: whether the step rule may change the filter at the step it
+    /// chooses ([`crate::render::FilterChoice`]; only with `step_error`).
+    pub step_filter: crate::render::FilterChoice,
     /// Settings of the slice path (the `[slice]` section; defaults when absent).
     pub slice: SliceSettings,
     /// The frame the scene file's coordinates were given in.
@@ -301,6 +304,8 @@ struct RenderSection {
     step_world: Option<f64>,
     /// An RGB RMSE budget: the coarsest multiple of the step whose estimated error is within it.
     step_error: Option<f64>,
+    /// "scene" (the default) or "fastest": whether the step rule may change the filter.
+    step_filter: Option<String>,
     /// Transmittance threshold for early ray termination; 0 turns it off.
     early_termination: Option<f64>,
     jitter_seed: Option<u32>,
@@ -441,6 +446,17 @@ impl Scene {
         if let Some(budget) = step_error {
             crate::render::StepRule::new(budget).validate().map_err(|e| fail(format!("[render] step_error: {e}")))?;
         }
+        let step_filter = match file.render.step_filter.as_deref() {
+            None => crate::render::FilterChoice::Scene,
+            Some(text) => {
+                if step_error.is_none() {
+                    return Err(fail(format!(
+                        "[render] step_filter = \"{text}\" needs step_error: it says what the step rule may do"
+                    )));
+                }
+                text.parse().map_err(|e| fail(format!("[render] {e}")))?
+            }
+        };
         Ok(Self {
             name: name.to_string(),
             volume,
@@ -450,10 +466,17 @@ impl Scene {
             height,
             settings,
             step_error,
+            step_filter,
             slice,
             frame,
             volume_to_scene,
         })
+    }
+
+    /// The step rule of `[render] step_error` and `step_filter`; `None` without a budget.
+    pub fn step_rule(&self) -> Option<crate::render::StepRule> {
+        self.step_error
+            .map(|budget| crate::render::StepRule { filter: self.step_filter, ..crate::render::StepRule::new(budget) })
     }
 
     /// The scene's frame on `path`: its camera, settings and image size.
@@ -836,6 +859,17 @@ mod tests {
         let s = parse(&format!("{base}[render]\nstep = 0.25\nstep_error = 0.004\n")).unwrap();
         assert_eq!(s.step_error, Some(0.004));
         assert_eq!(s.settings.step, StepSize::Voxels(0.25));
+        assert_eq!(s.step_filter, crate::render::FilterChoice::Scene);
+        assert_eq!(s.step_rule().map(|r| r.filter), Some(crate::render::FilterChoice::Scene));
+        let s = parse(&format!("{base}[render]\nstep_error = 0.004\nstep_filter = \"fastest\"\n")).unwrap();
+        assert_eq!(s.step_rule().map(|r| (r.budget, r.filter)), Some((0.004, crate::render::FilterChoice::Fastest)));
+        for (render, message) in [
+            ("step_filter = \"fastest\"\n", "step_filter = \"fastest\" needs step_error"),
+            ("step_error = 0.004\nstep_filter = \"quick\"\n", "step filter `quick` is not \"scene\" or \"fastest\""),
+        ] {
+            let err = parse(&format!("{base}[render]\n{render}")).unwrap_err().to_string();
+            assert!(err.contains(message), "{render}: {err}");
+        }
     }
 
     #[test]

@@ -28,6 +28,17 @@ pub enum Filtering {
     Packed,
 }
 
+impl Filtering {
+    /// The scene file's name: "hardware", "manual" or "packed".
+    pub fn name(self) -> &'static str {
+        match self {
+            Filtering::Hardware => "hardware",
+            Filtering::Manual => "manual",
+            Filtering::Packed => "packed",
+        }
+    }
+}
+
 /// Settings of one render.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RenderSettings {

@@ -308,15 +308,6 @@ impl StudyOptions {
     }
 }
 
-/// "hardware", "manual" or "packed".
-pub fn filtering_name(f: Filtering) -> &'static str {
-    match f {
-        Filtering::Hardware => "hardware",
-        Filtering::Manual => "manual",
-        Filtering::Packed => "packed",
-    }
-}
-
 /// A threshold as a short label: `1/510` for half an 8-bit level, else the number.
 pub fn threshold_label(eps: f64) -> String {
     if (eps * 510.0 - 1.0).abs() < 1e-9 {
@@ -365,7 +356,7 @@ pub fn raycast_sweeps(base: &RenderSettings, sweep: &SweepOptions) -> Vec<Planne
     let mut points = Vec::new();
     let lut = sweep.base_lut;
     for filtering in [Filtering::Hardware, Filtering::Manual] {
-        let setting = format!("{}, LUT {lut}", filtering_name(filtering));
+        let setting = format!("{}, LUT {lut}", filtering.name());
         points.extend(sweep.steps.iter().map(|&s| point(&setting, s, lut, filtering, None)));
     }
     for &n in sweep.lut_resolutions.iter().filter(|&&n| n != lut) {

@@ -15,7 +15,7 @@ use crate::scene::{Projection, Scene};
 use crate::study::ground_truth::{ground_truth, GroundTruth};
 use crate::study::method::{replay, Method, MethodParameters, PathParameters};
 use crate::study::metrics::{non_dominated, observed_order, ErrorMetrics, Metric, Spread};
-use crate::study::plan::{filtering_name, step_label, PlannedPoint, StudyOptions};
+use crate::study::plan::{step_label, PlannedPoint, StudyOptions};
 use crate::vk::GpuContext;
 
 /// Timings of one point.
@@ -430,7 +430,7 @@ pub fn run_study(
             step_voxels,
             step_world,
             lut_resolution: p.settings.lut_resolution,
-            filtering: filtering_name(p.settings.filtering).into(),
+            filtering: p.settings.filtering.name().into(),
             early_termination: p.settings.early_termination,
             path,
             timing,

@@ -21,7 +21,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
-use vkdvr::render::{choose_step, Frame, RenderPath, Renderer, SceneResources, SliceGeometry, StepRule};
+use vkdvr::render::{choose_step, Frame, RenderPath, Renderer, SceneResources, SliceGeometry};
 use vkdvr::scene::Scene;
 use vkdvr::vk::context::ValidationReport;
 use vkdvr::vk::surface::PresentDevice;
@@ -55,6 +55,8 @@ pub struct ViewArgs {
     pub storage: (Option<vkdvr::scene::loaders::OutOfCore>, Option<u64>, Option<u32>),
     /// The command line's `--step-error`, over the scene's `[render] step_error` (validated).
     pub step_error: Option<f64>,
+    /// The command line's `--step-filter`, over the scene's `[render] step_filter`.
+    pub step_filter: Option<vkdvr::render::FilterChoice>,
 }
 
 /// Opens the window and runs until it is closed, or until the scripted frames are done.
@@ -73,6 +75,12 @@ pub fn run(args: ViewArgs, options: ContextOptions) -> Result<()> {
     scene.settings.memory_budget = memory_budget.or(scene.settings.memory_budget);
     scene.settings.brick_size = brick_size.or(scene.settings.brick_size);
     scene.step_error = args.step_error.or(scene.step_error);
+    if let Some(choice) = args.step_filter {
+        if scene.step_error.is_none() {
+            bail!("--step-filter says what the step rule may do: it needs --step-error or [render] step_error");
+        }
+        scene.step_filter = choice;
+    }
     if let Some(w) = args.width {
         scene.width = w;
     }
@@ -363,10 +371,10 @@ impl Viewer {
         let resources = SceneResources::for_scene(&ctx, &scene)?;
         let mut renderer = Renderer::new(&ctx)?;
         let mut scene = scene;
-        if let Some(budget) = scene.step_error {
+        if let Some(rule) = scene.step_rule() {
             // Chosen once, for the opening view at the scene's size; the step keys scale it.
             let frame = scene.frame(&RenderPath::RayCast);
-            let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget))?;
+            let choice = choose_step(&mut renderer, &resources, &frame, &rule)?;
             eprint!("{}", choice.describe());
             scene.settings = choice.apply(&scene.settings);
         }
