@@ -539,7 +539,7 @@ struct StepChoiceSummary {
 struct FilterTrialSummary {
     filtering: &'static str,
     estimate: f64,
-    /// The fastest of its timed frames; absent where it was not timed.
+    /// The fastest of its timed frames; null where the filters were not timed.
     gpu_ms: Option<f64>,
 }
 
@@ -1339,8 +1339,9 @@ fn plan_bench(global: &GlobalArgs, scenes: &[PathBuf], runs: usize, output: &Pat
     for path in scenes {
         let mut scene = Scene::load(path).with_context(|| format!("loading {}", path.display()))?;
         anyhow::ensure!(
-            scene.step_error.is_none(),
-            "{}: plan-bench times each scene at its own step; it does not take [render] step_error",
+            scene.step_error.is_none() && scene.step_filter == vkdvr::render::FilterChoice::Scene,
+            "{}: plan-bench times each scene at its own step and filter; it does not take [render] step_error or \
+             step_filter",
             path.display()
         );
         if let Some(s) = size {
@@ -1500,12 +1501,9 @@ fn run(cli: Cli) -> Result<()> {
             scene.step_error = Some(budget);
         }
         if let Some(choice) = cli.global.step_filter {
-            anyhow::ensure!(
-                scene.step_error.is_some(),
-                "--step-filter says what the step rule may do: it needs --step-error or [render] step_error"
-            );
             scene.step_filter = choice;
         }
+        scene.check_step_filter().map_err(anyhow::Error::msg)?;
         Ok(scene)
     };
     match cli.command {
@@ -1597,6 +1595,10 @@ fn run(cli: Cli) -> Result<()> {
                 anyhow::ensure!(
                     scene.step_error.is_none() && cli.global.step_error.is_none(),
                     "--bricks times the scene's own step; it does not take a step error budget"
+                );
+                anyhow::ensure!(
+                    scene.step_filter == vkdvr::render::FilterChoice::Scene && cli.global.step_filter.is_none(),
+                    "--bricks times the scene's own step and filter; it does not take a step filter"
                 );
                 brick_bench(&cli.global, &scene, runs, warmup, &bricks)
             }

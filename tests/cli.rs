@@ -457,7 +457,12 @@ fn step_error_chooses_the_step_and_reports_it() {
     assert_eq!(names, ["packed", "hardware"], "{choice}");
     let chosen = trials.iter().find(|t| t["filtering"] == choice["filtering"]).unwrap();
     assert!(chosen["estimate"].as_f64().unwrap() <= 0.004 && chosen["estimate"] == choice["estimate"], "{choice}");
-    assert!(summary["samples"].as_u64().is_some(), "{summary}");
+    // The frames: the pilot, the rungs, the sampler's filter's, and 3 more of each filter where
+    // both were within the budget (then both timed, else neither).
+    let both = trials.iter().all(|t| t["estimate"].as_f64().unwrap() <= 0.004);
+    assert!(trials.iter().all(|t| t["gpu_ms"].is_f64() == both), "{choice}");
+    let rungs = choice["rungs"].as_array().unwrap().len() as u64;
+    assert_eq!(choice["frames"].as_u64().unwrap(), 1 + rungs + 1 + if both { 6 } else { 0 }, "{choice}");
 
     // The same budget from the scene file, with object-step slices: compare renders both paths
     // at the chosen step and its summary carries the choice; plan-bench, which times each
@@ -528,11 +533,15 @@ fn step_error_chooses_the_step_and_reports_it() {
         (vec!["--step-error", "0.01", "compare", "scenes/marschner-lobb.toml"], "are spaced by slices per voxel"),
         (
             vec!["--step-filter", "fastest", "render", "scenes/marschner-lobb.toml"],
-            "--step-filter says what the step rule may do: it needs --step-error",
+            "says what the step rule may do, and there is no step error budget",
         ),
         (
             vec!["--step-error", "0.01", "--step-filter", "quick", "render", "scenes/marschner-lobb.toml"],
-            "is not \"scene\" or \"fastest\"",
+            "`quick`: use \"scene\" or \"fastest\"",
+        ),
+        (
+            vec!["--step-filter", "fastest", "bench", "scenes/marschner-lobb.toml", "--bricks", "16"],
+            "it does not take a step filter",
         ),
         (
             vec!["--step-filter", "fastest", "info", "../shared/data/brainsmall_128x128x84_uint8.nhdr"],

@@ -8,7 +8,7 @@ use glam::DVec3;
 use vkdvr::reference::render_image;
 use vkdvr::render::{
     choose_step, FilterChoice, Frame, RenderPath, Renderer, SceneResources, SliceGeometry, SliceSettings, StepRule,
-    FILTER_MARGIN,
+    FILTER_MARGIN, FILTER_TIMING_ROUNDS,
 };
 use vkdvr::scene::{builtin, Camera, ControlPoint, Filtering, Projection, RenderSettings, StepSize, TransferFunction};
 use vkdvr::study::ErrorMetrics;
@@ -130,66 +130,87 @@ fn the_chosen_step_is_within_the_budget_on_real_data() {
 
 /// [`FilterChoice::Fastest`] on real data (the MRI head, u8, where the sampler's 8-bit weights
 /// err and the packed copy does not): it reports each filter it tried at the chosen step with
-/// its estimate, times only those within the budget, and the frame of each of those has a true
-/// error within the budget, so whichever the timing picks, the budget holds. Another filter than
-/// the scene's is taken only where its fastest frame beat the scene's by the margin, and a budget
-/// the 8-bit weights exceed keeps the packed copy whatever the timing.
+/// its estimate, times them only where both are within the budget, and the frame of each one
+/// within it has a true error within the budget, so whichever the timing picks, the budget
+/// holds. Another filter than the scene's is taken only where its fastest frame beat the scene's
+/// by the margin (forced both ways by the margin), from either filter as the scene's, and a
+/// budget between the two filters' estimates keeps the packed copy whatever the timing.
 #[test]
 fn the_filter_choice_keeps_the_budget() {
     let ctx = common::context();
     let (resources, camera) = common::brainsmall(&ctx);
     let (w, h) = (48, 48);
-    let settings = RenderSettings { background: [0.0; 3], ..RenderSettings::default() };
-    assert_eq!(settings.filtering, Filtering::Packed, "the default filter");
+    let packed_settings = RenderSettings { background: [0.0; 3], ..RenderSettings::default() };
+    assert_eq!(packed_settings.filtering, Filtering::Packed, "the default filter");
+    let hardware_settings = RenderSettings { filtering: Filtering::Hardware, ..packed_settings.clone() };
     let tf = vkdvr::scene::loaders::load_transfer_function(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../shared/data/tf/brainsmall.json"
     ))
     .unwrap();
-    let reference = render_image(&resources.volume, &tf, &camera, w, h, settings.background, 1e-7).unwrap();
+    let reference = render_image(&resources.volume, &tf, &camera, w, h, packed_settings.background, 1e-7).unwrap();
     let mut renderer = Renderer::new(&ctx).unwrap();
-    let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &settings, width: w, height: h };
-    let mut check = |budget: f64| {
-        let rule = StepRule { filter: FilterChoice::Fastest, ..StepRule::new(budget) };
+    // One choice: what it reports and renders is within the budget, whichever filter the timing
+    // favours. Returns the chosen multiple and the two filters' estimates (the scene's first).
+    let mut check = |settings: &RenderSettings, budget: f64, margin: f64| {
+        let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings, width: w, height: h };
+        let rule = StepRule { filter: FilterChoice::Fastest, filter_margin: margin, ..StepRule::new(budget) };
         let choice = choose_step(&mut renderer, &resources, &frame, &rule).unwrap();
         let text = choice.describe();
-        eprintln!("the_filter_choice_keeps_the_budget: {text}");
+        eprintln!("the_filter_choice_keeps_the_budget (margin {margin}): {text}");
         let trials = &choice.filter_trials;
+        let other = if settings.filtering == Filtering::Packed { Filtering::Hardware } else { Filtering::Packed };
         let filters: Vec<Filtering> = trials.iter().map(|t| t.filtering).collect();
-        assert_eq!(filters, [Filtering::Packed, Filtering::Hardware], "{text}");
-        for t in trials {
-            assert_eq!(t.gpu_ns.is_some(), t.estimate <= budget, "timed exactly those within the budget: {text}");
-            if t.estimate <= budget {
-                let at =
-                    RenderSettings { step: StepSize::World(choice.step), filtering: t.filtering, ..settings.clone() };
-                let out = renderer.render(&RenderPath::RayCast, &resources, &camera, &at, w, h).unwrap();
-                let truth = ErrorMetrics::compare(&out.pixels, &reference).rmse;
-                assert!(truth <= budget, "{:?} at x{}: error {truth:e} above {budget:e}", t.filtering, choice.multiple);
-            }
+        assert_eq!(filters, [settings.filtering, other], "the scene's filter first: {text}");
+        // Timed (lavapipe has timestamps) exactly where both are within the budget: the pilot,
+        // the rungs, the other filter's frame, and 3 more frames of each.
+        let both = trials.iter().all(|t| t.estimate <= budget);
+        assert!(trials.iter().all(|t| t.gpu_ns.is_some() == both), "{text}");
+        let timed = if both { 2 * FILTER_TIMING_ROUNDS } else { 0 };
+        assert_eq!(choice.frames, 1 + choice.rungs.len() + 1 + timed, "{text}");
+        for t in trials.iter().filter(|t| t.estimate <= budget) {
+            let at = RenderSettings { step: StepSize::World(choice.step), filtering: t.filtering, ..settings.clone() };
+            let out = renderer.render(&RenderPath::RayCast, &resources, &camera, &at, w, h).unwrap();
+            let truth = ErrorMetrics::compare(&out.pixels, &reference).rmse;
+            assert!(truth <= budget, "{:?} at x{}: error {truth:e} above {budget:e}", t.filtering, choice.multiple);
         }
         let chosen = trials.iter().find(|t| t.filtering == choice.filtering).unwrap();
         assert!(chosen.estimate <= budget && choice.estimate == chosen.estimate, "{text}");
-        if choice.filtering != Filtering::Packed {
+        if choice.filtering != settings.filtering {
             let (ns, scene_ns) = (chosen.gpu_ns.unwrap() as f64, trials[0].gpu_ns.unwrap() as f64);
-            assert!(ns < scene_ns * (1.0 - FILTER_MARGIN), "{text}");
+            assert!(ns < scene_ns * (1.0 - margin), "{text}");
         }
-        if trials[1].estimate > budget {
-            assert_eq!(choice.filtering, Filtering::Packed, "{text}");
+        // A margin of -1 takes the other filter wherever it is within the budget and less than
+        // twice as slow; one of 0.99 keeps the scene's unless the other is 100x faster.
+        if margin == -1.0 && trials[1].estimate <= budget {
+            let ratio = trials[1].gpu_ns.unwrap() as f64 / trials[0].gpu_ns.unwrap() as f64;
+            assert!(choice.filtering == other || ratio >= 2.0, "{text}");
         }
-        let applied = choice.apply(&settings);
+        if trials[1].estimate > budget || margin == 0.99 {
+            assert_eq!(choice.filtering, settings.filtering, "{text}");
+        }
+        let applied = choice.apply(settings);
         assert_eq!((applied.step, applied.filtering), (StepSize::World(choice.step), choice.filtering));
-        (trials[0].estimate, trials[1].estimate)
+        (choice.multiple, trials[0].estimate, trials[1].estimate)
     };
-    let (packed, hardware) = check(2e-3);
-    check(5e-3);
-    check(1e-2);
-    // A budget between the two filters' estimates at the same step: the 8-bit weights exceed it.
+    let (multiple, packed, hardware) = check(&packed_settings, 2e-3, FILTER_MARGIN);
+    check(&packed_settings, 5e-3, FILTER_MARGIN);
+    check(&packed_settings, 1e-2, FILTER_MARGIN);
+    // Both outcomes, whatever the timing: the other filter taken, and kept out.
+    check(&packed_settings, 1e-2, -1.0);
+    check(&packed_settings, 1e-2, 0.99);
+    // The sampler's filter as the scene's: the packed copy is the alternative.
+    check(&hardware_settings, 1e-2, -1.0);
+    // A budget between the two filters' estimates at the same step: the 8-bit weights exceed it,
+    // so the sampler's filter is neither timed nor taken however small the margin.
     assert!(hardware > packed * 1.01, "the 8-bit weights should err on u8 data: {packed:e} against {hardware:e}");
-    let (_, refused) = check(0.5 * (packed + hardware));
-    assert_eq!(refused, hardware, "the same step");
+    let (again, _, refused) = check(&packed_settings, 0.5 * (packed + hardware), -1.0);
+    assert_eq!((again, refused), (multiple, hardware), "the same step");
     // The default rule keeps the scene's filter and tries no other.
+    let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &packed_settings, width: w, height: h };
     let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(1e-2)).unwrap();
     assert!(choice.filter_trials.is_empty() && choice.filtering == Filtering::Packed, "{}", choice.describe());
+    assert_eq!(choice.frames, 1 + choice.rungs.len());
     common::assert_no_validation_messages(&ctx);
 }
 

@@ -37,19 +37,26 @@
 //! step_filter = "fastest"`, `--step-filter fastest`). At coarse steps the step's error hides the
 //! sampler's 8-bit weights (lung2_ct at 6× its step: RMSE 0.0090 with either filter,
 //! `docs/performance.md`), and which filter is faster depends on the device and the volume: on
-//! lavapipe the sampler's filter reads a volume a quarter the size of the neighbour-packed copy
-//! and wins where that copy is far beyond the caches (0.71 of the time on lung2_ct), loses where
-//! it is not; a GPU's texture units filter in hardware. So at the chosen step the rule renders
-//! each other filter whose plan differs from the scene's, estimates its error against the same
-//! pilot (the scene's filter, so another filter's own error is in its estimate), and times the
-//! ones within the budget in interleaved frames ([`FILTER_TIMING_ROUNDS`] more of each, the
-//! fastest of each).
-//! It keeps the scene's filter unless another is at least [`FILTER_MARGIN`] faster: a margin
-//! beyond the frame-to-frame noise, so that a filter no faster does not flip between runs. The
-//! image then depends on the machine's speed as well as on the budget (every candidate is within
-//! it): a measured choice like FFTW's measured plans, reported in [`StepChoice::filter_trials`]
-//! and pinned by writing the chosen `filtering` into the scene. Without GPU timestamps the scene's
-//! filter is kept. The default, [`FilterChoice::Scene`], keeps it always.
+//! lavapipe the sampler's filter reads a volume a quarter the size of the neighbour-packed copy,
+//! and took 0.77–0.93 of its time on one large CT and 0.95–1.21 on seven other volumes; a GPU's
+//! texture units filter in hardware. So at the chosen step the rule renders the frame with each
+//! other filter that is what it says (not the packed copy where it falls back to manual
+//! filtering, nor the sampler's filter where a brick atlas or the format makes it manual; manual
+//! filtering is the packed copy's image, slower, and never an alternative) and estimates its
+//! error against the same pilot. With the scene's filter exact (packed or manual) another
+//! filter's own error is then in its estimate; with the sampler's filter as the scene's, the
+//! pilot carries the 8-bit weights' error and the packed copy's estimate is charged with it (and
+//! trying the packed copy builds it, 4× the volume's memory, which stays). Where at least two
+//! filters are within the budget it times them in interleaved frames ([`FILTER_TIMING_ROUNDS`]
+//! more of each, the fastest of each) and keeps the scene's filter unless another is at least
+//! [`StepRule::filter_margin`] faster ([`FILTER_MARGIN`], 10 %, by default): a margin beyond the
+//! frame-to-frame noise, so that a filter no faster does not flip between runs (one that gains
+//! about the margin still can). The image then depends on the machine's speed as well as on the
+//! budget (every filter it may take is within it): a measured choice like FFTW's measured
+//! plans, reported in [`StepChoice::filter_trials`] and pinned by writing the chosen `filtering`
+//! into the scene. Without GPU timestamps the scene's filter is kept. The filter is chosen on
+//! the frame's path (the command line: the ray caster) and applies to whatever renders with the
+//! settings. The default, [`FilterChoice::Scene`], keeps the scene's filter always.
 
 use crate::error::{Error, Result};
 use crate::render::output::{image_difference, RenderOutput};
@@ -63,9 +70,9 @@ use crate::scene::{Filtering, RenderSettings, StepSize};
 pub const MULTIPLE_LIMIT: f64 = 1024.0;
 
 /// How much faster (fastest frame against fastest frame) another filter must be than the
-/// scene's for [`FilterChoice::Fastest`] to take it: 10 %, beyond the few per cent by which
-/// interleaved frames of one process differ on a quiet machine, so a filter that is no faster
-/// does not win by chance.
+/// scene's for [`FilterChoice::Fastest`] to take it, the default of [`StepRule::filter_margin`]:
+/// 10 %, beyond the few per cent by which interleaved frames of one process differ, so a filter
+/// that is no faster does not win by chance.
 pub const FILTER_MARGIN: f64 = 0.10;
 
 /// Frames of each candidate filter timed by [`FilterChoice::Fastest`], interleaved, after the
@@ -89,7 +96,7 @@ impl std::str::FromStr for FilterChoice {
         match text {
             "scene" => Ok(Self::Scene),
             "fastest" => Ok(Self::Fastest),
-            other => Err(format!("step filter `{other}` is not \"scene\" or \"fastest\"")),
+            other => Err(format!("`{other}`: use \"scene\" or \"fastest\"")),
         }
     }
 }
@@ -111,13 +118,25 @@ pub struct StepRule {
     pub min_multiple: f64,
     /// Whether it may change the filter at the chosen step.
     pub filter: FilterChoice,
+    /// With [`FilterChoice::Fastest`], how much faster than the scene's another filter's fastest
+    /// frame must be for the rule to take it: the fastest of the others is taken where its time
+    /// is below the scene's times `1 − filter_margin` (a negative margin prefers the others). In
+    /// [-1, 1); [`FILTER_MARGIN`] by default.
+    pub filter_margin: f64,
 }
 
 impl StepRule {
     /// A rule for `budget` with order 2, multiples from 1/8 to 16 of the scene's step, the
     /// scene's filter.
     pub fn new(budget: f64) -> Self {
-        Self { budget, order: 2.0, max_multiple: 16.0, min_multiple: 0.125, filter: FilterChoice::Scene }
+        Self {
+            budget,
+            order: 2.0,
+            max_multiple: 16.0,
+            min_multiple: 0.125,
+            filter: FilterChoice::Scene,
+            filter_margin: FILTER_MARGIN,
+        }
     }
 
     /// Checks the fields.
@@ -126,6 +145,12 @@ impl StepRule {
             return Err(Error::InvalidSettings(format!(
                 "step error budget {} must be finite and positive",
                 self.budget
+            )));
+        }
+        if !(self.filter_margin.is_finite() && (-1.0..1.0).contains(&self.filter_margin)) {
+            return Err(Error::InvalidSettings(format!(
+                "step rule filter margin {} is not in [-1, 1)",
+                self.filter_margin
             )));
         }
         if !(self.order.is_finite() && (0.5..=4.0).contains(&self.order)) {
@@ -171,8 +196,9 @@ pub struct FilterTrial {
     pub filtering: Filtering,
     /// Its frame's estimated RGB RMSE at the chosen step (against the scene's filter's pilot).
     pub estimate: f64,
-    /// The fastest of its frames at the chosen step; `None` where it was not timed (its
-    /// estimate over the budget, or no timestamps).
+    /// The fastest of its [`FILTER_TIMING_ROUNDS`] + 1 frames at the chosen step, interleaved
+    /// with the other filter's; `None` where the filters were not timed: fewer than two within
+    /// the budget, or no timestamps.
     pub gpu_ns: Option<u64>,
 }
 
@@ -341,7 +367,7 @@ pub fn choose_step(
         FilterChoice::Scene => (frame.settings.filtering, Vec::new()),
         FilterChoice::Fastest => {
             let chosen = run.rungs.iter().rev().find(|r| r.multiple == ladder(chosen_k)).and_then(|r| r.gpu_ns);
-            run.choose_filter(ladder(chosen_k), (estimate, chosen), rule.budget, &pilot)?
+            run.choose_filter(ladder(chosen_k), (estimate, chosen), rule, &pilot)?
         }
     };
     let estimate = filter_trials.iter().find(|t| t.filtering == filtering).map_or(estimate, |t| t.estimate);
@@ -418,38 +444,41 @@ impl Calibration<'_, '_> {
         &mut self,
         multiple: f64,
         (estimate, gpu_ns): (f64, Option<u64>),
-        budget: f64,
+        rule: &StepRule,
         pilot: &Pilot,
     ) -> Result<(Filtering, Vec<FilterTrial>)> {
         let scene_filter = self.frame.settings.filtering;
-        // What a filter makes of this frame: packed where its copy does not fit is manual
-        // filtering, and so is the sampler's filter on a brick atlas.
-        let plan_of = |filtering| {
+        // The filter a render with `filtering` applies: packed where its copy does not fit is
+        // manual filtering, and so is the sampler's filter on a brick atlas or on a format
+        // without linear filtering.
+        let applied = |filtering| {
             let settings = RenderSettings { filtering, ..self.frame.settings.clone() };
             let plan = RenderPlan::new(self.resources, self.frame.camera, &settings);
-            (plan.manual_trilinear, plan.packed_volume)
+            match (plan.packed_volume, plan.manual_trilinear) {
+                (true, _) => Filtering::Packed,
+                (false, true) => Filtering::Manual,
+                (false, false) => Filtering::Hardware,
+            }
         };
-        let scene_plan = plan_of(scene_filter);
-        let mut trials = vec![FilterTrial { filtering: scene_filter, estimate, gpu_ns }];
-        // Manual filtering is the packed copy's image, slower: an alternative to neither.
+        let scene_applied = applied(scene_filter);
+        let mut trials = vec![FilterTrial { filtering: scene_filter, estimate, gpu_ns: None }];
+        let mut fastest = vec![gpu_ns];
+        // Only a filter that is what it says: manual filtering is the packed copy's image,
+        // slower, so it is an alternative to neither.
         for filtering in [Filtering::Packed, Filtering::Hardware] {
-            if filtering == scene_filter || plan_of(filtering) == scene_plan {
+            if applied(filtering) != filtering || filtering == scene_applied {
                 continue;
             }
             let out = self.render_filtered(multiple, true, filtering)?;
             let estimate = self.estimate(&out, multiple, pilot);
-            trials.push(FilterTrial { filtering, estimate, gpu_ns: out.gpu_ns });
-        }
-        let within: Vec<usize> = (0..trials.len()).filter(|&i| trials[i].estimate <= budget).collect();
-        for trial in &mut trials {
-            if trial.estimate > budget {
-                trial.gpu_ns = None;
-            }
+            trials.push(FilterTrial { filtering, estimate, gpu_ns: None });
+            fastest.push(out.gpu_ns);
         }
         if trials.len() == 1 {
             return Ok((scene_filter, Vec::new()));
         }
-        if within.len() < 2 || trials.iter().any(|t| t.estimate <= budget && t.gpu_ns.is_none()) {
+        let within: Vec<usize> = (0..trials.len()).filter(|&i| trials[i].estimate <= rule.budget).collect();
+        if within.len() < 2 {
             return Ok((scene_filter, trials));
         }
         // Interleaved, so a slow spell of the machine falls on every candidate alike; the
@@ -457,16 +486,26 @@ impl Calibration<'_, '_> {
         for _ in 0..FILTER_TIMING_ROUNDS {
             for &i in &within {
                 let ns = self.render_filtered(multiple, true, trials[i].filtering)?.gpu_ns;
-                trials[i].gpu_ns = trials[i].gpu_ns.zip(ns).map(|(best, ns)| best.min(ns));
+                fastest[i] = fastest[i].zip(ns).map(|(best, ns)| best.min(ns));
             }
         }
+        // Without a time for every candidate (no timestamps) nothing is compared.
+        if within.iter().any(|&i| fastest[i].is_none()) {
+            return Ok((scene_filter, trials));
+        }
+        for &i in &within {
+            trials[i].gpu_ns = fastest[i];
+        }
         let scene_ns = trials[0].gpu_ns.map_or(f64::INFINITY, |ns| ns as f64);
-        let fastest = within
+        // The fastest of the others, against the scene's filter and the margin (a negative
+        // margin prefers the others unless they are slower by more than it allows).
+        let best = within
             .iter()
+            .filter(|&&i| i > 0)
             .filter_map(|&i| trials[i].gpu_ns.map(|ns| (ns, trials[i].filtering)))
             .min_by_key(|&(ns, _)| ns);
-        let filtering = match fastest {
-            Some((ns, filtering)) if (ns as f64) < scene_ns * (1.0 - FILTER_MARGIN) => filtering,
+        let filtering = match best {
+            Some((ns, filtering)) if (ns as f64) < scene_ns * (1.0 - rule.filter_margin) => filtering,
             _ => scene_filter,
         };
         Ok((filtering, trials))
@@ -516,6 +555,9 @@ mod tests {
             StepRule { max_multiple: 1e300, ..StepRule::new(0.01) },
             StepRule { min_multiple: 1e-300, ..StepRule::new(0.01) },
             StepRule { max_multiple: f64::NAN, ..StepRule::new(0.01) },
+            StepRule { filter_margin: f64::NAN, ..StepRule::new(0.01) },
+            StepRule { filter_margin: 1.0, ..StepRule::new(0.01) },
+            StepRule { filter_margin: -1.5, ..StepRule::new(0.01) },
         ] {
             assert!(matches!(rule.validate(), Err(Error::InvalidSettings(_))), "{rule:?}");
         }

@@ -69,7 +69,8 @@ pub struct Scene {
     /// applies this.
     pub step_error: Option<f64>,
     /// `[render] step_filter`: whether the step rule may change the filter at the step it
-    /// chooses ([`crate::render::FilterChoice`]; only with `step_error`).
+    /// chooses ([`crate::render::FilterChoice`]); it applies only with a budget
+    /// ([`Scene::check_step_filter`]).
     pub step_filter: crate::render::FilterChoice,
     /// Settings of the slice path (the `[slice]` section; defaults when absent).
     pub slice: SliceSettings,
@@ -446,16 +447,11 @@ impl Scene {
         if let Some(budget) = step_error {
             crate::render::StepRule::new(budget).validate().map_err(|e| fail(format!("[render] step_error: {e}")))?;
         }
+        // Checked against a budget where the budget is known: the command line's --step-error
+        // may supply it (main.rs, Scene::check_step_filter).
         let step_filter = match file.render.step_filter.as_deref() {
             None => crate::render::FilterChoice::Scene,
-            Some(text) => {
-                if step_error.is_none() {
-                    return Err(fail(format!(
-                        "[render] step_filter = \"{text}\" needs step_error: it says what the step rule may do"
-                    )));
-                }
-                text.parse().map_err(|e| fail(format!("[render] {e}")))?
-            }
+            Some(text) => text.parse().map_err(|e| fail(format!("[render] step_filter {e}")))?,
         };
         Ok(Self {
             name: name.to_string(),
@@ -471,6 +467,19 @@ impl Scene {
             frame,
             volume_to_scene,
         })
+    }
+
+    /// An error where `step_filter` asks the step rule for something and there is no budget
+    /// for it to work with (`step_error`, or the command line's `--step-error` once applied).
+    pub fn check_step_filter(&self) -> std::result::Result<(), String> {
+        if self.step_filter != crate::render::FilterChoice::Scene && self.step_error.is_none() {
+            return Err(format!(
+                "{}: [render] step_filter (or --step-filter) says what the step rule may do, and there is no step \
+                 error budget ([render] step_error or --step-error)",
+                self.name
+            ));
+        }
+        Ok(())
     }
 
     /// The step rule of `[render] step_error` and `step_filter`; `None` without a budget.
@@ -863,13 +872,14 @@ mod tests {
         assert_eq!(s.step_rule().map(|r| r.filter), Some(crate::render::FilterChoice::Scene));
         let s = parse(&format!("{base}[render]\nstep_error = 0.004\nstep_filter = \"fastest\"\n")).unwrap();
         assert_eq!(s.step_rule().map(|r| (r.budget, r.filter)), Some((0.004, crate::render::FilterChoice::Fastest)));
-        for (render, message) in [
-            ("step_filter = \"fastest\"\n", "step_filter = \"fastest\" needs step_error"),
-            ("step_error = 0.004\nstep_filter = \"quick\"\n", "step filter `quick` is not \"scene\" or \"fastest\""),
-        ] {
-            let err = parse(&format!("{base}[render]\n{render}")).unwrap_err().to_string();
-            assert!(err.contains(message), "{render}: {err}");
-        }
+        let err = parse(&format!("{base}[render]\nstep_error = 0.004\nstep_filter = \"quick\"\n")).unwrap_err();
+        assert!(err.to_string().contains("[render] step_filter `quick`: use \"scene\" or \"fastest\""), "{err}");
+        // Without a budget the key parses (the command line may give one) and is refused where
+        // the budget is known.
+        let s = parse(&format!("{base}[render]\nstep_filter = \"fastest\"\n")).unwrap();
+        assert!(s.step_rule().is_none());
+        let err = s.check_step_filter().unwrap_err();
+        assert!(err.contains("there is no step error budget"), "{err}");
     }
 
     #[test]

@@ -76,11 +76,9 @@ pub fn run(args: ViewArgs, options: ContextOptions) -> Result<()> {
     scene.settings.brick_size = brick_size.or(scene.settings.brick_size);
     scene.step_error = args.step_error.or(scene.step_error);
     if let Some(choice) = args.step_filter {
-        if scene.step_error.is_none() {
-            bail!("--step-filter says what the step rule may do: it needs --step-error or [render] step_error");
-        }
         scene.step_filter = choice;
     }
+    scene.check_step_filter().map_err(anyhow::Error::msg)?;
     if let Some(w) = args.width {
         scene.width = w;
     }
