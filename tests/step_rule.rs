@@ -38,6 +38,17 @@ fn rung_errors(
         .collect()
 }
 
+/// The f64 reference of the MRI head (`common::brainsmall`) at `w`×`h` on a black background,
+/// with its transfer function.
+fn brainsmall_reference(resources: &SceneResources, camera: &Camera, w: u32, h: u32) -> Vec<[f64; 4]> {
+    let tf = vkdvr::scene::loaders::load_transfer_function(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/tf/brainsmall.json"
+    ))
+    .unwrap();
+    render_image(&resources.volume, &tf, camera, w, h, [0.0; 3], 1e-7).unwrap()
+}
+
 /// A smooth scene (a Gaussian blob, σ and colour linear in the value, an exact two-entry table,
 /// manual trilinear: the study's order-2 scene): every estimate is within 3–5 % of the true error
 /// against the f64 reference, and for budgets between the rungs' errors the rule takes the
@@ -104,12 +115,7 @@ fn the_chosen_step_is_within_the_budget_on_real_data() {
     let (w, h) = (48, 48);
     let settings = RenderSettings { background: [0.0; 3], ..RenderSettings::default() };
     assert!(settings.early_termination.is_some(), "the default terminates early");
-    let tf = vkdvr::scene::loaders::load_transfer_function(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/tf/brainsmall.json"
-    ))
-    .unwrap();
-    let reference = render_image(&resources.volume, &tf, &camera, w, h, settings.background, 1e-7).unwrap();
+    let reference = brainsmall_reference(&resources, &camera, w, h);
     let mut renderer = Renderer::new(&ctx).unwrap();
     let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &settings, width: w, height: h };
     let all = choose_step(&mut renderer, &resources, &frame, &StepRule::new(1.0)).unwrap();
@@ -143,12 +149,7 @@ fn the_filter_choice_keeps_the_budget() {
     let packed_settings = RenderSettings { background: [0.0; 3], ..RenderSettings::default() };
     assert_eq!(packed_settings.filtering, Filtering::Packed, "the default filter");
     let hardware_settings = RenderSettings { filtering: Filtering::Hardware, ..packed_settings.clone() };
-    let tf = vkdvr::scene::loaders::load_transfer_function(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/tf/brainsmall.json"
-    ))
-    .unwrap();
-    let reference = render_image(&resources.volume, &tf, &camera, w, h, packed_settings.background, 1e-7).unwrap();
+    let reference = brainsmall_reference(&resources, &camera, w, h);
     let mut renderer = Renderer::new(&ctx).unwrap();
     // One choice: what it reports and renders is within the budget, whichever filter the timing
     // favours. Returns the chosen multiple and the two filters' estimates (the scene's first).
