@@ -412,7 +412,7 @@ def main():
             budget = math.sqrt(max(vtk_error ** 2 - rounding ** 2, (0.5 * vtk_error) ** 2))
             out = os.path.join(a.out, f"{name}-raycast-rule-{kind}.exr")
             # `--step-filter fastest`: at the chosen step the rule also tries the sampler's filter
-            # and keeps it where it is within the budget and timed at least 10 % faster.
+            # and keeps it where it is within the budget and timed more than 10 % faster.
             summary = run_json(vk + ["--step-error", repr(budget), "--step-filter", "fastest", "render",
                                      paths["cropped"], "-o", out])
             image = read_image(out)

@@ -144,6 +144,13 @@ pub fn progress_bar(quiet: bool) -> ProgressBar {
 /// prints where the files are and the generated observations.
 pub fn run(ctx: &Arc<GpuContext>, args: &StudyArgs, json: bool) -> Result<StudyReport> {
     let mut scene = Scene::load(&args.scene)?;
+    // The study sweeps its own steps and filters: a budget for the step rule would be ignored.
+    if scene.step_error.is_some() || scene.step_filter != vkdvr::render::FilterChoice::Scene {
+        return Err(vkdvr::Error::InvalidSettings(format!(
+            "{}: the study sweeps its own steps and filters; it does not take [render] step_error or step_filter",
+            args.scene.display()
+        )));
+    }
     if args.quantize_u8 {
         scene = quantize_u8(&scene)?;
     }

@@ -482,6 +482,39 @@ fn step_error_chooses_the_step_and_reports_it() {
     let out = vkdvr(&["plan-bench", scene, "--runs", "1", "-o", temp_path("plan.md").to_str().unwrap()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("does not take [render] step_error"));
+    // The study sweeps its own steps: it refuses the key rather than ignore it.
+    let out = vkdvr(&["study", scene, "-o", temp_path("study").to_str().unwrap(), "--quick"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not take [render] step_error or step_filter"));
+    // A step filter with no budget anywhere is refused, however it is given.
+    let no_budget = temp_path("step-filter.toml");
+    std::fs::write(
+        &no_budget,
+        std::fs::read_to_string("scenes/marschner-lobb.toml")
+            .unwrap()
+            .replace("[render]\nstep = 0.25", "[render]\nstep = 0.25\nstep_filter = \"fastest\""),
+    )
+    .unwrap();
+    let out = vkdvr(&["render", no_budget.to_str().unwrap(), "-o", out_png.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("there is no step error budget"));
+    // With the budget from the command line, the scene's step_filter applies.
+    let out = vkdvr(&[
+        "--json",
+        "--step-error",
+        "0.004",
+        "render",
+        no_budget.to_str().unwrap(),
+        "--width",
+        "32",
+        "--height",
+        "32",
+        "-o",
+        out_png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(!summary["step_choice"]["filter_trials"].as_array().unwrap().is_empty(), "{summary}");
 
     // --explain says which pixels the ray caster dispatches: the MRI head fills about half.
     let out = vkdvr(&[

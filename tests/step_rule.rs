@@ -141,6 +141,9 @@ fn the_chosen_step_is_within_the_budget_on_real_data() {
 /// holds. Another filter than the scene's is taken only where its fastest frame beat the scene's
 /// by the margin (forced both ways by the margin), from either filter as the scene's, and a
 /// budget between the two filters' estimates keeps the packed copy whatever the timing.
+/// A filter margin that takes the other filter whenever it is within the budget.
+const FORCE_OTHER: f64 = -1e9;
+
 #[test]
 fn the_filter_choice_keeps_the_budget() {
     let ctx = common::context();
@@ -181,11 +184,11 @@ fn the_filter_choice_keeps_the_budget() {
             let (ns, scene_ns) = (chosen.gpu_ns.unwrap() as f64, trials[0].gpu_ns.unwrap() as f64);
             assert!(ns < scene_ns * (1.0 - margin), "{text}");
         }
-        // A margin of -1 takes the other filter wherever it is within the budget and less than
-        // twice as slow; one of 0.99 keeps the scene's unless the other is 100x faster.
-        if margin == -1.0 && trials[1].estimate <= budget {
-            let ratio = trials[1].gpu_ns.unwrap() as f64 / trials[0].gpu_ns.unwrap() as f64;
-            assert!(choice.filtering == other || ratio >= 2.0, "{text}");
+        // A margin of -10^9 takes the other filter wherever it is within the budget (unless it
+        // is a billion times slower); one of 0.99 keeps the scene's unless the other is 100x
+        // faster.
+        if margin == FORCE_OTHER && trials[1].estimate <= budget {
+            assert_eq!(choice.filtering, other, "{text}");
         }
         if trials[1].estimate > budget || margin == 0.99 {
             assert_eq!(choice.filtering, settings.filtering, "{text}");
@@ -197,15 +200,18 @@ fn the_filter_choice_keeps_the_budget() {
     let (multiple, packed, hardware) = check(&packed_settings, 2e-3, FILTER_MARGIN);
     check(&packed_settings, 5e-3, FILTER_MARGIN);
     check(&packed_settings, 1e-2, FILTER_MARGIN);
-    // Both outcomes, whatever the timing: the other filter taken, and kept out.
-    check(&packed_settings, 1e-2, -1.0);
+    // Both outcomes, whatever the timing: the other filter taken, and kept out (at a budget
+    // both filters are within, so that the first is shown).
+    let (_, packed_at, hardware_at) = check(&packed_settings, 1e-2, FORCE_OTHER);
+    assert!(packed_at <= 1e-2 && hardware_at <= 1e-2, "both within the budget: {packed_at:e}, {hardware_at:e}");
     check(&packed_settings, 1e-2, 0.99);
     // The sampler's filter as the scene's: the packed copy is the alternative.
-    check(&hardware_settings, 1e-2, -1.0);
+    let (_, hardware_at, packed_at) = check(&hardware_settings, 1e-2, FORCE_OTHER);
+    assert!(packed_at <= 1e-2 && hardware_at <= 1e-2, "both within the budget: {packed_at:e}, {hardware_at:e}");
     // A budget between the two filters' estimates at the same step: the 8-bit weights exceed it,
     // so the sampler's filter is neither timed nor taken however small the margin.
     assert!(hardware > packed * 1.01, "the 8-bit weights should err on u8 data: {packed:e} against {hardware:e}");
-    let (again, _, refused) = check(&packed_settings, 0.5 * (packed + hardware), -1.0);
+    let (again, _, refused) = check(&packed_settings, 0.5 * (packed + hardware), FORCE_OTHER);
     assert_eq!((again, refused), (multiple, hardware), "the same step");
     // The default rule keeps the scene's filter and tries no other.
     let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings: &packed_settings, width: w, height: h };

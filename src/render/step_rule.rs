@@ -48,7 +48,7 @@
 //! pilot carries the 8-bit weights' error and the packed copy's estimate is charged with it (and
 //! trying the packed copy builds it, 4× the volume's memory, which stays). Where at least two
 //! filters are within the budget it times them in interleaved frames ([`FILTER_TIMING_ROUNDS`]
-//! more of each, the fastest of each) and keeps the scene's filter unless another is at least
+//! more of each, the fastest of each) and keeps the scene's filter unless another is more than
 //! [`StepRule::filter_margin`] faster ([`FILTER_MARGIN`], 10 %, by default): a margin beyond the
 //! frame-to-frame noise, so that a filter no faster does not flip between runs (one that gains
 //! about the margin still can). The image then depends on the machine's speed as well as on the
@@ -120,8 +120,9 @@ pub struct StepRule {
     pub filter: FilterChoice,
     /// With [`FilterChoice::Fastest`], how much faster than the scene's another filter's fastest
     /// frame must be for the rule to take it: the fastest of the others is taken where its time
-    /// is below the scene's times `1 − filter_margin` (a negative margin prefers the others). In
-    /// [-1, 1); [`FILTER_MARGIN`] by default.
+    /// is below the scene's times `1 − filter_margin` (a negative margin prefers the others: a very
+    /// negative one takes the fastest other filter within the budget whatever its time). Finite
+    /// and below 1; [`FILTER_MARGIN`] by default.
     pub filter_margin: f64,
 }
 
@@ -147,9 +148,9 @@ impl StepRule {
                 self.budget
             )));
         }
-        if !(self.filter_margin.is_finite() && (-1.0..1.0).contains(&self.filter_margin)) {
+        if !(self.filter_margin.is_finite() && self.filter_margin < 1.0) {
             return Err(Error::InvalidSettings(format!(
-                "step rule filter margin {} is not in [-1, 1)",
+                "step rule filter margin {} must be finite and below 1",
                 self.filter_margin
             )));
         }
@@ -197,8 +198,8 @@ pub struct FilterTrial {
     /// Its frame's estimated RGB RMSE at the chosen step (against the scene's filter's pilot).
     pub estimate: f64,
     /// The fastest of its [`FILTER_TIMING_ROUNDS`] + 1 frames at the chosen step, interleaved
-    /// with the other filter's; `None` where the filters were not timed: fewer than two within
-    /// the budget, or no timestamps.
+    /// with the other filters' within the budget; `None` where it was not timed: its estimate
+    /// over the budget, fewer than two filters within it, or no timestamps.
     pub gpu_ns: Option<u64>,
 }
 
@@ -220,7 +221,7 @@ pub struct StepChoice {
     /// The filter to render with: the scene's, or the one [`FilterChoice::Fastest`] chose.
     pub filtering: Filtering,
     /// What [`FilterChoice::Fastest`] measured at the chosen step, the scene's filter first
-    /// (empty with [`FilterChoice::Scene`], or where no other filter's plan differs).
+    /// (empty with [`FilterChoice::Scene`], or where no other filter would be applied as itself).
     pub filter_trials: Vec<FilterTrial>,
     /// Frames rendered to choose (the rungs, the pilots and the filters' trials).
     pub frames: usize,
@@ -557,7 +558,7 @@ mod tests {
             StepRule { max_multiple: f64::NAN, ..StepRule::new(0.01) },
             StepRule { filter_margin: f64::NAN, ..StepRule::new(0.01) },
             StepRule { filter_margin: 1.0, ..StepRule::new(0.01) },
-            StepRule { filter_margin: -1.5, ..StepRule::new(0.01) },
+            StepRule { filter_margin: f64::NEG_INFINITY, ..StepRule::new(0.01) },
         ] {
             assert!(matches!(rule.validate(), Err(Error::InvalidSettings(_))), "{rule:?}");
         }
