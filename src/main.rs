@@ -1498,12 +1498,8 @@ fn run(cli: Cli) -> Result<()> {
     let with_budget = |mut scene: Scene| -> Result<Scene> {
         if let Some(budget) = cli.global.step_error {
             StepRule::new(budget).validate().context("--step-error")?;
-            scene.step_error = Some(budget);
         }
-        if let Some(choice) = cli.global.step_filter {
-            scene.step_filter = choice;
-        }
-        scene.check_step_filter().map_err(anyhow::Error::msg)?;
+        scene.override_step_rule(cli.global.step_error, cli.global.step_filter).map_err(anyhow::Error::msg)?;
         Ok(scene)
     };
     match cli.command {

@@ -183,6 +183,17 @@ pub fn brick_size_for(dims: [u32; 3]) -> u32 {
 }
 
 impl RenderPlan {
+    /// The filter this plan reconstructs the volume with, whatever the settings asked: packed
+    /// where its copy does not fit is manual filtering, and so is the sampler's filter on a
+    /// brick atlas or on a format without linear filtering.
+    pub fn applied_filtering(&self) -> Filtering {
+        match (self.packed_volume, self.manual_trilinear) {
+            (true, _) => Filtering::Packed,
+            (false, true) => Filtering::Manual,
+            (false, false) => Filtering::Hardware,
+        }
+    }
+
     /// The plan of a render: exactly the features the settings use.
     pub fn new(resources: &SceneResources, camera: &Camera, settings: &RenderSettings) -> Self {
         let mode = ModeKind::from(&settings.mode);

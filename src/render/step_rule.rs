@@ -449,17 +449,9 @@ impl Calibration<'_, '_> {
         pilot: &Pilot,
     ) -> Result<(Filtering, Vec<FilterTrial>)> {
         let scene_filter = self.frame.settings.filtering;
-        // The filter a render with `filtering` applies: packed where its copy does not fit is
-        // manual filtering, and so is the sampler's filter on a brick atlas or on a format
-        // without linear filtering.
         let applied = |filtering| {
             let settings = RenderSettings { filtering, ..self.frame.settings.clone() };
-            let plan = RenderPlan::new(self.resources, self.frame.camera, &settings);
-            match (plan.packed_volume, plan.manual_trilinear) {
-                (true, _) => Filtering::Packed,
-                (false, true) => Filtering::Manual,
-                (false, false) => Filtering::Hardware,
-            }
+            RenderPlan::new(self.resources, self.frame.camera, &settings).applied_filtering()
         };
         let scene_applied = applied(scene_filter);
         let mut trials = vec![FilterTrial { filtering: scene_filter, estimate, gpu_ns: None }];

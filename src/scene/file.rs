@@ -469,6 +469,18 @@ impl Scene {
         })
     }
 
+    /// The command line's `--step-error` and `--step-filter` over the scene's keys, then
+    /// [`Scene::check_step_filter`].
+    pub fn override_step_rule(
+        &mut self,
+        step_error: Option<f64>,
+        step_filter: Option<crate::render::FilterChoice>,
+    ) -> std::result::Result<(), String> {
+        self.step_error = step_error.or(self.step_error);
+        self.step_filter = step_filter.unwrap_or(self.step_filter);
+        self.check_step_filter()
+    }
+
     /// An error where `step_filter` asks the step rule for something and there is no budget
     /// for it to work with (`step_error`, or the command line's `--step-error` once applied).
     pub fn check_step_filter(&self) -> std::result::Result<(), String> {

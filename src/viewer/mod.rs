@@ -74,11 +74,7 @@ pub fn run(args: ViewArgs, options: ContextOptions) -> Result<()> {
         Scene::load_with(&args.scene, out_of_core).with_context(|| format!("loading {}", args.scene.display()))?;
     scene.settings.memory_budget = memory_budget.or(scene.settings.memory_budget);
     scene.settings.brick_size = brick_size.or(scene.settings.brick_size);
-    scene.step_error = args.step_error.or(scene.step_error);
-    if let Some(choice) = args.step_filter {
-        scene.step_filter = choice;
-    }
-    scene.check_step_filter().map_err(anyhow::Error::msg)?;
+    scene.override_step_rule(args.step_error, args.step_filter).map_err(anyhow::Error::msg)?;
     if let Some(w) = args.width {
         scene.width = w;
     }
