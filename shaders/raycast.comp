@@ -151,7 +151,7 @@ void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 ori
     ray.samples += counts ? 1u : 0u;
     if (mode == MODE_EMISSION_ABSORPTION) {
         // Only with the pre-integration table: march_run sends emission-absorption without one
-        // to march_run_pipelined.
+        // to march_run_batched.
 #ifdef PREINTEGRATED
         float back_value = sample_volume(origin + b * direction);
         if (abs(len - step) <= 1.0e-4 * step) {
@@ -190,19 +190,20 @@ void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 ori
     }
 }
 
-// Emission-absorption without a table, software-pipelined: the volume fetch of segment i + 2
-// and the transfer-function lookup of segment i + 1 are issued before segment i is composited.
-// The loop is bound by the latency of those loads (gathers, lane by lane, and on lavapipe a
-// call for the lookup), which in program order would wait on each other and on the compositing;
-// one or two segments ahead, they overlap it. Every segment gets the same values, classified and
-// composited in the same order, as march_segment: the image is the same to the bit.
-struct Pipeline {
-    vec4 tf;       // segment i, classified
-    float len;     // and its length
-    vec3 p_next;   // segment i + 1: midpoint, length and value
-    float len_next;
-    float value_next;
-};
+// Emission-absorption without a table, in batches: RAY_BATCH segments per iteration, all their
+// volume fetches issued first, then all their transfer-function lookups, then their compositing
+// in order. On a CPU driver the loop is bound by the fetches' cache misses (samples voxels
+// apart at coarse steps rarely share a line), and an out-of-order core overlaps only misses
+// that sit together in its reorder window: one iteration of this loop is a few hundred
+// instructions, so fetches issued an iteration or more ahead (the software pipeline this
+// replaced, two segments ahead) still waited one at a time. A batch puts eight independent
+// gathers side by side (docs/performance.md, "Batched fetches"). On a GPU the batch is four
+// independent texture reads in flight per thread, which latency hiding welcomes too.
+// Each segment gets the same values, classified and composited in the same order, as
+// march_segment; a segment past `end` (fetched at end - 1, so a streamed chunk's successor is
+// never read) or after termination leaves the state as it is by a select, not by adding zero,
+// which the compensated sums would not leave unchanged. The image is the same to the bit.
+const uint RAY_BATCH = 4u;
 
 // The midpoint and length of segment i, as march_segment computes them.
 void segment_point(uint i, uint segments, vec3 origin, vec3 direction, float t_enter, float t_exit, float step,
@@ -213,35 +214,37 @@ void segment_point(uint i, uint segments, vec3 origin, vec3 direction, float t_e
     p = origin + segment_midpoint(a, b) * direction;
 }
 
-// Composites segment i from the pipeline and moves it on by one. `end` bounds the look-ahead: a
-// segment past the run (a streamed chunk's successor may not be resident) is never fetched.
-void pipelined_segment(inout RayState ray, inout Pipeline pipe, uint i, uint end, uint segments, vec3 origin,
-                       vec3 direction, float t_enter, float t_exit, float step, float jitter) {
-    vec3 p_ahead;
-    float len_ahead;
-    segment_point(min(i + 2u, end - 1u), segments, origin, direction, t_enter, t_exit, step, jitter, p_ahead, len_ahead);
-    float value_ahead = sample_volume(p_ahead);
-    vec4 tf_next = classified_sample(pipe.p_next, pipe.value_next, direction);
-    ray.samples += pipe.len > 0.0 ? 1u : 0u;
-    accumulate_segment(ray.acc, pipe.tf.rgb, segment_optical_depth(pipe.tf.a, pipe.len));
-    ray.done = early_termination_on() && ray.acc.transmittance < params.box_max.w;
-    pipe = Pipeline(tf_next, pipe.len_next, p_ahead, len_ahead, value_ahead);
+void march_batch(inout RayState ray, uint i, uint end, uint segments, vec3 origin, vec3 direction,
+                 float t_enter, float t_exit, float step, float jitter) {
+    vec3 p[RAY_BATCH];
+    float len[RAY_BATCH];
+    float value[RAY_BATCH];
+    vec4 tf[RAY_BATCH];
+    [[unroll]] for (uint k = 0u; k < RAY_BATCH; ++k) {
+        segment_point(min(i + k, end - 1u), segments, origin, direction, t_enter, t_exit, step, jitter, p[k], len[k]);
+        len[k] = i + k < end ? len[k] : 0.0;
+    }
+    [[unroll]] for (uint k = 0u; k < RAY_BATCH; ++k) value[k] = sample_volume(p[k]);
+    [[unroll]] for (uint k = 0u; k < RAY_BATCH; ++k) tf[k] = classified_sample(p[k], value[k], direction);
+    [[unroll]] for (uint k = 0u; k < RAY_BATCH; ++k) {
+        // A zero-length segment (sigma may be 1e30: opaque) adds nothing and is not a sample.
+        bool live = !ray.done && len[k] > 0.0;
+        Accumulation next = ray.acc;
+        accumulate_segment(next, tf[k].rgb, segment_optical_depth(tf[k].a, len[k]));
+        ray.acc = live ? next : ray.acc;
+        ray.samples += live ? 1u : 0u;
+        ray.done = ray.done || (early_termination_on() && ray.acc.transmittance < params.box_max.w);
+    }
 }
 
-void march_run_pipelined(inout RayState ray, inout uint i, uint end, uint segments, vec3 origin, vec3 direction,
-                         float t_enter, float t_exit, float step, float jitter) {
-    if (i >= end) return;
-    Pipeline pipe;
-    vec3 p;
-    segment_point(i, segments, origin, direction, t_enter, t_exit, step, jitter, p, pipe.len);
-    pipe.tf = classified_sample(p, sample_volume(p), direction);
-    segment_point(min(i + 1u, end - 1u), segments, origin, direction, t_enter, t_exit, step, jitter, pipe.p_next,
-                  pipe.len_next);
-    pipe.value_next = sample_volume(pipe.p_next);
-    for (; i < end && !ray.done; i += RAY_UNROLL) {
+// RAY_UNROLL batches per iteration where rays are long (the loop budget, above).
+void march_run_batched(inout RayState ray, inout uint i, uint end, uint segments, vec3 origin, vec3 direction,
+                       float t_enter, float t_exit, float step, float jitter) {
+    for (; i < end && !ray.done; i += RAY_BATCH * RAY_UNROLL) {
         [[unroll]] for (uint k = 0u; k < RAY_UNROLL; ++k) {
-            if (k == 0u || (i + k < end && !ray.done)) {
-                pipelined_segment(ray, pipe, i + k, end, segments, origin, direction, t_enter, t_exit, step, jitter);
+            uint first = i + k * RAY_BATCH;
+            if (k == 0u || (first < end && !ray.done)) {
+                march_batch(ray, first, end, segments, origin, direction, t_enter, t_exit, step, jitter);
             }
         }
     }
@@ -256,7 +259,7 @@ void march_run(inout RayState ray, int mode, inout uint i, uint end, uint segmen
     table = preintegration_on();
 #endif
     if (mode == MODE_EMISSION_ABSORPTION && !table) {
-        march_run_pipelined(ray, i, end, segments, origin, direction, t_enter, t_exit, step, jitter);
+        march_run_batched(ray, i, end, segments, origin, direction, t_enter, t_exit, step, jitter);
         return;
     }
     for (; i < end && !ray.done; i += RAY_UNROLL) {

@@ -43,6 +43,7 @@
 //                        yet); after: rgb = shaded surface colour, a = 2
 
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "features.glsl"
 
@@ -104,6 +105,9 @@ void slab_segment(uint r, uint total, float w0, float inverse_dw, bool parallel,
         if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) * inverse_dw);
     }
 }
+
+// Slabs per iteration of the default loop (below): as the ray caster's RAY_BATCH.
+const uint SLAB_BATCH = 4u;
 
 // The midpoint and length (0 or more) of ray-order slab r's segment.
 void slab_point(uint r, uint total, float w0, float inverse_dw, bool parallel, float t_enter, float t_exit,
@@ -375,49 +379,44 @@ void main() {
     float plane_t = 0.0;
     float plane_value = 0.0;
 #endif
-    // Front-to-back emission-absorption without a table, the default, is software-pipelined as
-    // in the ray caster (raycast.comp: march_run_pipelined): the volume fetch of slab q + 2 and
-    // the transfer-function lookup of slab q + 1 are issued before slab q is composited, so the
-    // chain of one slab (bounds, fetch, lookup, compositing) overlaps its neighbours' instead of
-    // waiting on each link. A zero-length segment is composited and then discarded by a select,
-    // which leaves the state as the general loop's `continue` does: the same image to the bit.
+    // Front-to-back emission-absorption without a table, the default, is marched in batches as
+    // in the ray caster (raycast.comp: march_run_batched): the volume fetches of SLAB_BATCH slabs
+    // are issued together, then their transfer-function lookups, then their compositing in
+    // order, so the cache misses of a batch overlap instead of waiting one after another. A
+    // zero-length segment, or one after termination, is composited and then discarded by a
+    // select, which leaves the state as the general loop's `continue` does: the same image to
+    // the bit.
     bool pipelined = ea && !BACK_TO_FRONT;
 #ifdef PREINTEGRATED
     pipelined = pipelined && !use_table;
 #endif
     if (pipelined && lo < hi && !finished) {
-        vec3 p;
-        float len;
-        slab_point(lo, total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction, p, len);
-        vec4 tf = classified_sample(p, sample_volume(p), direction);
-        // The look-ahead stays within [lo, hi): a streamed chunk's next slab may not be resident.
-        // Unlike the general loop it also fetches zero-length segments (the range's one-slab
-        // margins), whose midpoints may lie up to half a slab outside the ray's interval: the
-        // sampler clamps to the volume, a non-resident brick's page-table entry points at slot 0,
-        // and the value is discarded with the segment.
-        vec3 p_next;
-        float len_next;
-        slab_point(min(lo + 1u, hi - 1u), total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction,
-                   p_next, len_next);
-        float value_next = sample_volume(p_next);
-        for (uint q = lo; q < hi && !finished; ++q) {
-            vec3 p_ahead;
-            float len_ahead;
-            slab_point(min(q + 2u, hi - 1u), total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction,
-                       p_ahead, len_ahead);
-            float value_ahead = sample_volume(p_ahead);
-            vec4 tf_next = classified_sample(p_next, value_next, direction);
-            bool counts = len > 0.0;
-            samples += counts ? 1u : 0u;
-            Accumulation next = acc;
-            accumulate_segment(next, t0 * tf.rgb, segment_optical_depth(tf.a, len));
-            acc = counts ? next : acc;
-            if (terminate) finished = t0 * acc.transmittance < epsilon;
-            tf = tf_next;
-            len = len_next;
-            p_next = p_ahead;
-            len_next = len_ahead;
-            value_next = value_ahead;
+        for (uint q = lo; q < hi && !finished; q += SLAB_BATCH) {
+            // The fetches stay within [lo, hi): a streamed chunk's next slab may not be resident.
+            // Unlike the general loop they also fetch zero-length segments (the range's one-slab
+            // margins, and past hi the last slab again), whose midpoints may lie up to half a
+            // slab outside the ray's interval: the sampler clamps to the volume, a non-resident
+            // brick's page-table entry points at slot 0, and the value is discarded with the
+            // segment.
+            vec3 p[SLAB_BATCH];
+            float len[SLAB_BATCH];
+            float value[SLAB_BATCH];
+            vec4 tf[SLAB_BATCH];
+            [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) {
+                slab_point(min(q + k, hi - 1u), total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction,
+                           p[k], len[k]);
+                len[k] = q + k < hi ? len[k] : 0.0;
+            }
+            [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) value[k] = sample_volume(p[k]);
+            [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) tf[k] = classified_sample(p[k], value[k], direction);
+            [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) {
+                bool counts = !finished && len[k] > 0.0;
+                samples += counts ? 1u : 0u;
+                Accumulation next = acc;
+                accumulate_segment(next, t0 * tf[k].rgb, segment_optical_depth(tf[k].a, len[k]));
+                acc = counts ? next : acc;
+                finished = finished || (terminate && t0 * acc.transmittance < epsilon);
+            }
         }
     }
     // Every other case: one slab per iteration.
