@@ -254,6 +254,27 @@ fn bad_slice_sections_are_clear_errors() {
     }
 }
 
+/// A tiny step at one slab per dispatch would record ~10 M dispatches (and abort out of
+/// memory): refused from the plan, naming the count and what to change.
+#[test]
+fn a_slice_plan_of_too_many_dispatches_is_a_clear_error() {
+    let path = temp_path("many-dispatches.toml");
+    std::fs::write(
+        &path,
+        "[volume]\nbuiltin = \"marschner-lobb\"\nsize = 16\n[transfer_function]\nopacity = [[0, 0, 0, 0, 0], [1, 1, 1, 1, 0.5]]\n\
+         [render]\nstep_world = 3e-7\n[slice]\ngeometry = \"view\"\nslices_per_dispatch = 1\n",
+    )
+    .unwrap();
+    let out = vkdvr(&["render", path.to_str().unwrap(), "--path", "slice", "--width", "8", "--height", "8"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("slab dispatches") && stderr.contains("slices_per_dispatch 1)") && stderr.contains("raise"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
 /// `vkdvr render VOLUME_FILE`: a volume file with a preset or a transfer-function file, a
 /// camera framing it, a square size; a scene file refuses the volume options; a volume without
 /// a transfer function is a clear error.

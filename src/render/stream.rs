@@ -34,7 +34,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use crate::error::{Error, Result};
 use crate::render::bricks::{page_entry, write_slot, BrickLayout, TexelBox, TexelSource};
 use crate::render::resources::SceneResources;
-use crate::render::slice::{SliceOrder, SlicePlan};
+use crate::render::slice::{check_dispatch_count, SliceOrder, SlicePlan};
 use crate::scene::Camera;
 
 /// Voxels of margin on each side of a dispatch's slabs, for the base voxels of its samples
@@ -241,6 +241,8 @@ pub(crate) fn plan_stream(
     let mut k = k.max(1);
     loop {
         let count = if slabs.dispatches == 0 { 0 } else { total.div_ceil(k) };
+        // Halving K for the atlas's capacity multiplies the dispatches.
+        check_dispatch_count(count as u64, total as u64, k)?;
         let needs: Vec<BTreeSet<u32>> = (0..count)
             .map(|d| {
                 let (s0, s1) = (d * k, ((d + 1) * k).min(total));
@@ -328,6 +330,8 @@ pub(crate) fn plan_view_stream(
             // The chunk's uploads still come before its (empty) dispatch.
             kept.push((0, k.min(total)));
         }
+        // Each chunk has its own windows: the frame's dispatches are their sum.
+        check_dispatch_count((windows.len() + kept.len()) as u64, total as u64, k)?;
         for (i, window) in kept.into_iter().enumerate() {
             chunks.push(*chunk);
             dispatches.push((layer, if i == 0 { uploads.clone() } else { Vec::new() }));

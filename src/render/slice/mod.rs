@@ -157,6 +157,27 @@ pub const MAX_SLICES_PER_VOXEL: u32 = 1024;
 /// being distinct).
 pub const MAX_SLICES: u64 = 1 << 24;
 
+/// Most slab dispatches one frame may record. A frame holds every dispatch on the host until it
+/// is recorded (its pass name and push constants, about 650 B each) and records each as push
+/// constants, a dispatch and a barrier in one command buffer (a few hundred bytes more in the
+/// driver's command stream), so 11 M dispatches abort out of memory. The largest plan at the
+/// default K is [`MAX_SLICES`] / [`SliceSettings::DEFAULT_SLICES_PER_DISPATCH`] = 16 384
+/// dispatches; 2^18, 16 times that, is still a few hundred MB of host memory at most, and with
+/// a barrier draining the GPU between consecutive dispatches already seconds per frame. Beyond
+/// it the fix is a larger K, not more memory.
+pub const MAX_SLAB_DISPATCHES: u64 = 1 << 18;
+
+/// Refuses a plan of more than [`MAX_SLAB_DISPATCHES`] dispatches, before any is built.
+pub(crate) fn check_dispatch_count(dispatches: u64, slices: u64, slices_per_dispatch: u32) -> Result<()> {
+    if dispatches > MAX_SLAB_DISPATCHES {
+        return Err(Error::InvalidSettings(format!(
+            "{dispatches} slab dispatches ({slices} slices, slices_per_dispatch {slices_per_dispatch}); at most \
+             {MAX_SLAB_DISPATCHES} are supported: raise [slice] slices_per_dispatch (or \"all\"), or the step"
+        )));
+    }
+    Ok(())
+}
+
 /// Settings of the slice path, on top of [`crate::scene::RenderSettings`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct SliceSettings {

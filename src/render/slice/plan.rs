@@ -5,7 +5,7 @@ use glam::DVec3;
 
 use crate::error::{Error, Result};
 use crate::render::resources::SceneResources;
-use crate::render::slice::{PixelRect, SliceGeometry, SlicePlan, SliceSettings, MAX_SLICES};
+use crate::render::slice::{check_dispatch_count, PixelRect, SliceGeometry, SlicePlan, SliceSettings, MAX_SLICES};
 use crate::scene::{Camera, CameraFrame, CompositingMode, Projection, RenderSettings, Volume};
 
 /// The slicing axis for a view direction: the largest `|forward|` component, ties (within a
@@ -318,6 +318,7 @@ pub fn plan_slices(
         screen_rect(&vertices, bounds, camera, &frame, width, height)
     };
     let dispatches = if rect.is_empty() { 0 } else { slices.div_ceil(slicing.slices_per_dispatch) };
+    check_dispatch_count(dispatches as u64, slices as u64, slicing.slices_per_dispatch)?;
     // |normal · forward| >= 1/√3: the object-aligned axis is forward's largest component.
     let segment_length = thickness / normal.dot(frame.forward).abs();
     Ok(SlicePlan {
@@ -354,6 +355,7 @@ pub fn plan_slices_for(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::slice::MAX_SLAB_DISPATCHES;
     use crate::scene::builtin;
 
     fn ortho(eye: DVec3) -> Camera {
@@ -578,6 +580,40 @@ mod tests {
         let plan = plan_slices(&volume, &tilted, &RenderSettings::default(), &slicing, 20, 20, None).unwrap();
         assert_eq!(plan.axis, Some(2));
         assert!((plan.segment_length - 0.25 / 0.75f64.sqrt()).abs() < 1e-12);
+    }
+
+    /// A tiny step at K = 1 plans millions of dispatches, each recorded: refused from the plan,
+    /// before any dispatch is built, for every geometry; a larger K makes the same slices fine.
+    #[test]
+    fn plans_of_too_many_dispatches_are_refused() {
+        let volume = builtin::constant([16, 16, 16], [0.125, 0.125, 0.125], 1.0).unwrap();
+        let camera = ortho(DVec3::new(3.0, 1.0, 4.0));
+        let settings = RenderSettings { step: crate::scene::StepSize::World(3e-7), ..RenderSettings::default() };
+        for geometry in [SliceGeometry::ViewAligned, SliceGeometry::ObjectAlignedAtStep] {
+            let slicing = SliceSettings { geometry, slices_per_dispatch: 1, ..SliceSettings::default() };
+            let err = plan_slices(&volume, &camera, &settings, &slicing, 8, 8, None).unwrap_err().to_string();
+            assert!(
+                err.contains("slab dispatches")
+                    && err.contains("slices_per_dispatch 1)")
+                    && err.contains("at most 262144"),
+                "{geometry:?}: {err}"
+            );
+            let slicing = SliceSettings { slices_per_dispatch: 1024, ..slicing };
+            let plan = plan_slices(&volume, &camera, &settings, &slicing, 8, 8, None).unwrap();
+            assert!(plan.slices > 1 << 22 && plan.dispatches as u64 <= MAX_SLAB_DISPATCHES, "{geometry:?}");
+        }
+        // 300 voxels at 1024 slices per voxel: 307 200 slices, one dispatch each.
+        let long = builtin::constant([300, 4, 4], [0.01, 0.5, 0.5], 1.0).unwrap();
+        let slicing = SliceSettings {
+            geometry: SliceGeometry::ObjectAligned { slices_per_voxel: 1024 },
+            slices_per_dispatch: 1,
+            ..SliceSettings::default()
+        };
+        let err =
+            plan_slices(&long, &ortho(DVec3::new(5.0, 0.0, 0.0)), &RenderSettings::default(), &slicing, 8, 8, None)
+                .unwrap_err()
+                .to_string();
+        assert!(err.contains("307200 slab dispatches (307200 slices"), "{err}");
     }
 
     #[test]
