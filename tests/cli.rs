@@ -84,6 +84,38 @@ fn bad_scene_files_are_clear_errors() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("no/such/scene.toml"));
 }
 
+/// Scene and transfer-function files are read only when they are regular files of a sane size:
+/// `/dev/zero` would grow memory without bound and a FIFO with no writer would block forever.
+#[cfg(unix)]
+#[test]
+fn scene_and_tf_files_that_are_not_regular_or_too_large_are_refused() {
+    let zero = temp_path("zero.toml");
+    let _ = std::fs::remove_file(&zero);
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let fifo = temp_path("fifo.toml");
+    let _ = std::fs::remove_file(&fifo);
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    for path in [&zero, &fifo] {
+        let out = vkdvr(&["render", path.to_str().unwrap()]);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(path.to_str().unwrap()) && stderr.contains("is not a regular file"), "{stderr}");
+    }
+    // A sparse file one byte over 64 MiB: refused after reading no more than the cap.
+    let big = temp_path("big.toml");
+    std::fs::File::create(&big).unwrap().set_len((64 << 20) + 1).unwrap();
+    let out = vkdvr(&["render", big.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("big.toml") && stderr.contains("larger than 67108864 bytes"), "{stderr}");
+    for tf in ["/dev/zero", fifo.to_str().unwrap()] {
+        let out = vkdvr(&["render", "../shared/data/brainsmall_128x128x84_uint8.nhdr", "--tf", tf, "--size", "8"]);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(tf) && stderr.contains("is not a regular file"), "{stderr}");
+    }
+}
+
 #[test]
 fn devices_lists_a_usable_device() {
     let out = vkdvr(&["devices", "--json"]);

@@ -720,9 +720,16 @@ fn transfer_function_file_errors_name_the_file() {
     let tf = loaders::load_transfer_function(&p).unwrap();
     assert!((tf.extinction_at(0.0) - 2.0 * std::f64::consts::LN_2).abs() < 1e-12);
     let e = loaders::load_transfer_function(dir.0.join("none.json")).unwrap_err().to_string();
-    assert!(e.contains("none.json") && e.contains("cannot be read"), "{e}");
+    assert!(e.contains("none.json") && e.contains("cannot be opened"), "{e}");
     let p = dir.write("bin.json", b"\xff\xfe[]");
     assert!(loaders::load_transfer_function(&p).unwrap_err().to_string().contains("not UTF-8"));
+    // A device reports no length and never ends: refused before a byte is read.
+    let e = loaders::load_transfer_function("/dev/zero").unwrap_err().to_string();
+    assert!(e.contains("/dev/zero") && e.contains("is not a regular file"), "{e}");
+    let p = dir.write("big.json", b"");
+    std::fs::File::options().write(true).open(&p).unwrap().set_len((1 << 20) + 1).unwrap();
+    let e = loaders::load_transfer_function(&p).unwrap_err().to_string();
+    assert!(e.contains("big.json") && e.contains("larger than 1048576 bytes"), "{e}");
 }
 
 #[test]

@@ -378,6 +378,10 @@ struct CropSpec {
     max: [f64; 3],
 }
 
+/// The largest scene file read (64 MiB): a scene is a few sections of keys, and even one with
+/// inline control points by the thousand is well under a megabyte.
+pub const MAX_SCENE_FILE_BYTES: u64 = 64 << 20;
+
 /// Largest image side a scene file may ask for (devices limit further).
 pub const MAX_IMAGE_SIDE: u32 = 16384;
 
@@ -390,7 +394,8 @@ impl Scene {
     /// [`Scene::load`], with `out_of_core` in place of the file's `[volume] out_of_core` where
     /// given (the command line's `--out-of-core`).
     pub fn load_with(path: &Path, out_of_core: Option<OutOfCore>) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let text = crate::scene::loaders::read_text(path, MAX_SCENE_FILE_BYTES)
+            .map_err(|problem| Error::SceneFile { path: path.to_path_buf(), problem })?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("scene").to_string();
         Self::parse_with(&text, &name, path.parent().unwrap_or(Path::new(".")), path, out_of_core)
     }

@@ -307,6 +307,21 @@ pub(crate) fn open(path: &Path, role: &str) -> std::result::Result<(File, u64), 
     Ok((file, len))
 }
 
+/// The whole of a small text file (a scene, a transfer function), at most `limit` bytes of
+/// UTF-8. Read through [`open`], so a FIFO or a device is refused before it can block or, like
+/// `/dev/zero`, grow the buffer without bound; the limit is counted on the bytes read, not on the
+/// length the file system reports (0 for a device), so nothing beyond it is ever held.
+pub(crate) fn read_text(path: &Path, limit: u64) -> std::result::Result<String, String> {
+    let (file, _) = open(path, "the file")?;
+    let mut bytes = Vec::new();
+    file.take(limit + 1).read_to_end(&mut bytes).map_err(|e| format!("reading failed: {e}"))?;
+    if bytes.len() as u64 > limit {
+        return Err(format!("the file is larger than {limit} bytes, the most this kind of file may have"));
+    }
+    String::from_utf8(bytes)
+        .map_err(|e| format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to()))
+}
+
 /// The first `limit` bytes of a file (fewer when it is shorter).
 pub(crate) fn read_prefix(path: &Path, limit: usize) -> std::result::Result<Vec<u8>, String> {
     let (file, _) = open(path, "the file")?;

@@ -57,6 +57,7 @@ use crate::error::{Error, Result};
 use crate::scene::placement::Placement;
 use crate::scene::volume::{Volume, VoxelType};
 
+pub(crate) use common::read_text;
 pub use common::{Encoding, Endian, ParseError, ScalarType, MAX_HEADER_BYTES};
 pub use dicom::{parse_dicom_header, DicomHeader};
 pub use metaimage::{parse_metaimage_header, MetaImageHeader};

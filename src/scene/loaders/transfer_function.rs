@@ -347,13 +347,7 @@ pub fn load_transfer_function(path: impl AsRef<Path>) -> Result<TransferFunction
 pub fn read_transfer_function_file(path: impl AsRef<Path>) -> Result<TransferFunctionFile> {
     let path = path.as_ref();
     let err = |problem: String| Error::TransferFunctionFile { path: path.to_path_buf(), problem };
-    let len = std::fs::metadata(path).map_err(|e| err(format!("cannot be read: {e}")))?.len();
-    if len > MAX_FILE_BYTES {
-        return Err(err(format!("{len} bytes is too large for a transfer-function file (at most {MAX_FILE_BYTES})")));
-    }
-    let bytes = std::fs::read(path).map_err(|e| err(format!("cannot be read: {e}")))?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| err(format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to())))?;
+    let text = super::common::read_text(path, MAX_FILE_BYTES).map_err(err)?;
     parse_transfer_function_file(&text).map_err(|e| err(e.0))
 }
 
