@@ -741,6 +741,11 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
         s.step = StepSize::World(step);
     }
     if let Some(eps) = r.early_termination {
+        // 0 turns termination off (README); NaN or a negative value is a mistake, and mapping
+        // it to "off" as well would hide it.
+        if !(0.0..1.0).contains(&eps) {
+            return Err(format!("[render] early_termination {eps} is not in [0, 1) (0 turns it off)"));
+        }
         s.early_termination = (eps > 0.0).then_some(eps);
     }
     s.jitter_seed = r.jitter_seed;
@@ -900,6 +905,14 @@ mod tests {
     }
 
     #[test]
+    fn early_termination_zero_is_off() {
+        let base = "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\n";
+        assert_eq!(parse(&format!("{base}early_termination = 0\n")).unwrap().settings.early_termination, None);
+        let s = parse(&format!("{base}early_termination = 0.01\n")).unwrap();
+        assert_eq!(s.settings.early_termination, Some(0.01));
+    }
+
+    #[test]
     fn demo_scene_parses() {
         let demo = Scene::demo().unwrap();
         assert!(demo.width > 0 && demo.volume.voxel_count() > 0);
@@ -1010,6 +1023,14 @@ mod tests {
             (
                 "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\neye = [0,0,0]\n",
                 "coincide",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nearly_termination = nan\n",
+                "[render] early_termination NaN is not in [0, 1)",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nearly_termination = -0.1\n",
+                "[render] early_termination -0.1 is not in [0, 1)",
             ),
             ("[volume]\nbuiltin = \"constant\"\ncolour = 3\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "unknown field"),
             ("not toml at all [", "t.toml"),
