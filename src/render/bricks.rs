@@ -462,14 +462,16 @@ pub fn brick_plan(
             "brick size {brick_size}: at least {MIN_BRICK_SIZE} voxels per side"
         )));
     }
-    let side = brick_size as usize + 1;
-    if side as u32 > max_dimension {
+    // In u64: u32::MAX voxels and the apron wrap to 0 in u32, and the check would pass.
+    let side = brick_size as u64 + 1;
+    if side > max_dimension as u64 {
         return Err(Error::TooLarge {
             what: "volume brick".into(),
             asked: format!("{side}^3 texels ({brick_size}^3 voxels and the apron)"),
             limit: format!("maxImageDimension3D = {max_dimension}"),
         });
     }
+    let side = side as usize;
     let grid = dims.map(|d| d.div_ceil(brick_size));
     let [nx, _, _] = dims.map(|d| d as usize);
     let [gx, gy, gz] = grid.map(|g| g as usize);
@@ -730,6 +732,12 @@ mod tests {
         // A slot larger than the device's images.
         let err = brick_texels(&texels, [8, 4, 4], 1, 4, 4, u64::MAX, BrickReason::Requested).unwrap_err();
         assert!(err.to_string().contains("maxImageDimension3D"), "{err}");
+        // The largest brick sizes, whose apron overflows a u32 side: too large, not a grid error.
+        for b in [u32::MAX, u32::MAX - 1] {
+            let err = brick_texels(&texels, [8, 4, 4], 1, b, 4096, u64::MAX, BrickReason::Requested).unwrap_err();
+            let text = err.to_string();
+            assert!(text.contains("volume brick") && text.contains("maxImageDimension3D = 4096"), "{b}: {text}");
+        }
     }
 
     #[test]
