@@ -576,6 +576,12 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
     // Keep z <= 0.3: the path runs from z = 0.3 down to z = −1, length 1.3; the crop box keeps
     // z >= −0.45, length 1.45.
     let plane = RenderSettings { clip_planes: vec![ClipPlane { normal: DVec3::Z, offset: 0.3 }], ..base.clone() };
+    // The same plane with normals that round to 0 or to infinity in f32: normalised in f64
+    // first, they clip the same.
+    let tiny =
+        RenderSettings { clip_planes: vec![ClipPlane { normal: DVec3::Z * 1e-50, offset: 0.3e-50 }], ..base.clone() };
+    let huge =
+        RenderSettings { clip_planes: vec![ClipPlane { normal: DVec3::Z * 1e39, offset: 0.3e39 }], ..base.clone() };
     let crop = RenderSettings {
         crop_box: Some(CropBox { min: DVec3::new(-2.0, -2.0, -0.45), max: DVec3::new(2.0, 2.0, 2.0) }),
         ..base.clone()
@@ -606,6 +612,8 @@ fn clip_plane_and_crop_box_shorten_the_slab_exactly() {
         Camera::orbit(DVec3::ZERO, 4.0, 40.0, 30.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 35.0 });
     let cases: Vec<(&str, &RenderSettings, Camera)> = vec![
         ("plane", &plane, ortho_z(0.7)),
+        ("plane, normal of 1e-50", &tiny, ortho_z(0.7)),
+        ("plane, normal of 1e39", &huge, ortho_z(0.7)),
         ("crop", &crop, ortho_z(0.7)),
         ("mixed oblique", &mixed, oblique),
         ("mixed inside", &mixed, inside),

@@ -401,8 +401,13 @@ impl RenderPlan {
         let (lo, hi) = occupied_box;
         p.occupied_min = [lo.x as f32, lo.y as f32, lo.z as f32, 0.0];
         p.occupied_max = [hi.x as f32, hi.y as f32, hi.z as f32, 0.0];
+        // Normalised in f64: a normal's components may not survive the cast to f32 on their own
+        // (validation has checked the normalised offset does). A plane validation would refuse
+        // clips nothing rather than everything.
         for (slot, plane) in p.clip_planes.iter_mut().zip(&settings.clip_planes) {
-            *slot = [plane.normal.x as f32, plane.normal.y as f32, plane.normal.z as f32, plane.offset as f32];
+            let unit = plane.unit().unwrap_or(crate::scene::ClipPlane { normal: glam::DVec3::X, offset: f64::MAX });
+            let (n, d) = (unit.normal, unit.offset);
+            *slot = [n.x as f32, n.y as f32, n.z as f32, d as f32];
         }
         if let Some(b) = &settings.integration_crop(volume) {
             p.crop_min = [b.min.x as f32, b.min.y as f32, b.min.z as f32, 0.0];
@@ -412,7 +417,8 @@ impl RenderPlan {
         p.light = match shading.light {
             Light::Headlight => [0.0, 0.0, 0.0, 1.0],
             Light::Directional { towards } => {
-                let t = towards.normalize();
+                // Normalised without overflow: validation refuses a direction this cannot scale.
+                let t = crate::scene::unit_vector(towards).unwrap_or(glam::DVec3::Z);
                 [t.x as f32, t.y as f32, t.z as f32, 0.0]
             }
         };

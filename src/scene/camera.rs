@@ -121,6 +121,12 @@ impl Camera {
                 return Err(Error::InvalidCamera(format!("{what} {v} is not finite")));
             }
         }
+        // The shaders get the eye (and the target's distance) in f32; up is only a direction.
+        for (what, v) in [("eye", self.eye), ("target", self.target)] {
+            if !v.to_array().into_iter().all(crate::scene::fits_f32) {
+                return Err(Error::InvalidCamera(format!("{what} {v} is not finite in f32 (at most 3.4e38)")));
+            }
+        }
         let view = self.target - self.eye;
         let length = view.length();
         if length.is_nan() || length <= 0.0 || !length.is_finite() {
@@ -141,8 +147,10 @@ impl Camera {
             Projection::Perspective { fov_y_degrees } if !(fov_y_degrees > 0.0 && fov_y_degrees < 180.0) => {
                 return Err(Error::InvalidCamera(format!("field of view {fov_y_degrees}° is not in (0°, 180°)")))
             }
-            Projection::Orthographic { height } if !(height.is_finite() && height > 0.0) => {
-                return Err(Error::InvalidCamera(format!("orthographic height {height} must be finite and positive")))
+            Projection::Orthographic { height } if !(crate::scene::fits_f32(height) && height as f32 > 0.0) => {
+                return Err(Error::InvalidCamera(format!(
+                    "orthographic height {height} must be finite and positive in f32"
+                )))
             }
             _ => {}
         }
@@ -218,6 +226,22 @@ pub fn intersect_box(ray: &Ray, box_min: DVec3, box_max: DVec3) -> Option<(f64, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The shaders read the eye in f32: an eye finite in f64 but not in f32 is refused.
+    #[test]
+    fn cameras_beyond_f32_are_refused() {
+        let far = Camera::look_at(
+            DVec3::new(1e39, 0.0, 0.0),
+            DVec3::ZERO,
+            DVec3::Y,
+            Projection::Orthographic { height: 1.0 },
+        );
+        let err = far.frame().unwrap_err().to_string();
+        assert!(err.contains("eye") && err.contains("f32"), "{err}");
+        let tall = Camera::look_at(DVec3::Z, DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1e39 });
+        let err = tall.frame().unwrap_err().to_string();
+        assert!(err.contains("orthographic height") && err.contains("f32"), "{err}");
+    }
 
     #[test]
     fn frame_is_orthonormal_and_degenerate_cameras_fail() {

@@ -1,6 +1,7 @@
 //! Render settings shared by both paths.
 
 use crate::error::{Error, Result};
+use crate::scene::fits_f32;
 use crate::scene::volume::Volume;
 
 /// The distance between samples along a ray.
@@ -193,6 +194,20 @@ pub struct ClipPlane {
     pub offset: f64,
 }
 
+impl ClipPlane {
+    /// The same half-space with a unit normal, computed in f64: the shaders read the plane in
+    /// f32, where a normal like [1e-50, 0, 0] rounds to zero and [1e39, 0, 0] to infinity.
+    /// `None` where the normal is zero or not finite or the offset not finite.
+    pub fn unit(&self) -> Option<ClipPlane> {
+        let m = self.normal.abs().max_element();
+        let normal = crate::scene::unit_vector(self.normal)?;
+        // n / m has length in [1, √3]: offset / m / that length is offset / |n| without
+        // forming |n| (which may overflow or underflow).
+        let offset = self.offset / m / (self.normal / m).length();
+        offset.is_finite().then_some(ClipPlane { normal, offset })
+    }
+}
+
 /// An axis-aligned world-space crop box.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CropBox {
@@ -333,9 +348,9 @@ impl RenderSettings {
                 return Err(Error::InvalidSettings(format!("early-termination threshold {eps} is not in [0, 1)")));
             }
         }
-        if self.background.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+        if self.background.iter().any(|&c| !(fits_f32(c) && c >= 0.0)) {
             return Err(Error::InvalidSettings(format!(
-                "background {:?} must be finite and non-negative",
+                "background {:?} must be finite in f32 (at most 3.4e38) and non-negative",
                 self.background
             )));
         }
@@ -346,40 +361,60 @@ impl RenderSettings {
             )));
         }
         for (i, p) in self.clip_planes.iter().enumerate() {
-            if !p.normal.is_finite() || p.normal.length() == 0.0 || !p.offset.is_finite() {
+            if !p.normal.is_finite() || p.normal == glam::DVec3::ZERO || !p.offset.is_finite() {
                 return Err(Error::InvalidSettings(format!(
                     "clip plane {i} ({:?}, {}) is degenerate",
                     p.normal, p.offset
                 )));
             }
+            // The shaders get the unit normal and the offset along it, in f32.
+            match p.unit() {
+                Some(u) if fits_f32(u.offset) => {}
+                _ => {
+                    return Err(Error::InvalidSettings(format!(
+                        "clip plane {i} ({:?}, {}) lies {:e} from the origin along its unit normal, beyond f32 \
+                         (at most 3.4e38)",
+                        p.normal,
+                        p.offset,
+                        p.offset / p.normal.length()
+                    )))
+                }
+            }
         }
         if let Some(b) = &self.crop_box {
-            if !(b.min.is_finite() && b.max.is_finite() && b.min.cmplt(b.max).all()) {
+            let fits = b.min.to_array().into_iter().chain(b.max.to_array()).all(fits_f32);
+            if !(fits && b.min.cmplt(b.max).all()) {
                 return Err(Error::InvalidSettings(format!(
-                    "crop box {:?}..{:?} is empty or not finite",
+                    "crop box {:?}..{:?} is empty or not finite in f32 (at most 3.4e38)",
                     b.min, b.max
                 )));
             }
         }
         if let Some(shading) = &self.shading {
             let k = [shading.ambient, shading.diffuse, shading.specular, shading.shininess];
-            if k.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                return Err(Error::InvalidSettings(format!("shading coefficients {k:?} must be finite and >= 0")));
+            if k.iter().any(|&x| !(fits_f32(x) && x >= 0.0)) {
+                return Err(Error::InvalidSettings(format!(
+                    "shading coefficients (ambient, diffuse, specular, shininess) {k:?} must be finite in f32 (at \
+                     most 3.4e38) and >= 0"
+                )));
             }
             if let Light::Directional { towards } = shading.light {
-                if !towards.is_finite() || towards.length() == 0.0 {
+                if crate::scene::unit_vector(towards).is_none() {
                     return Err(Error::InvalidSettings(format!("light direction {towards} is degenerate")));
                 }
             }
         }
         if let Some(g) = self.gradient_opacity {
-            if !(g.is_finite() && g > 0.0) {
-                return Err(Error::InvalidSettings(format!("gradient-opacity reference {g} must be positive")));
+            // The shaders divide by it in f32: it must stay positive there.
+            if !(fits_f32(g) && g as f32 > 0.0) {
+                return Err(Error::InvalidSettings(format!(
+                    "gradient-opacity reference {g} must be positive and finite in f32"
+                )));
             }
         }
         if let CompositingMode::Isosurface { value } = self.mode {
-            if !value.is_finite() {
-                return Err(Error::InvalidSettings(format!("iso value {value} is not finite")));
+            if !fits_f32(value) {
+                return Err(Error::InvalidSettings(format!("iso value {value} is not finite in f32 (at most 3.4e38)")));
             }
         }
         if let Some(p) = &self.preintegration {
@@ -427,4 +462,73 @@ pub fn pcg_hash(v: u32) -> u32 {
 pub fn jitter_offset(x: u32, y: u32, seed: u32) -> f64 {
     let h = pcg_hash(x.wrapping_add(pcg_hash(y.wrapping_add(pcg_hash(seed)))));
     (h >> 8) as f64 / (1u32 << 24) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DVec3;
+
+    /// Normalised in f64, a normal whose components would round to 0 or to infinity in f32
+    /// gives the plane it means.
+    #[test]
+    fn clip_planes_are_normalised_in_f64() {
+        for (normal, offset) in [
+            (DVec3::new(1e39, 0.0, 0.0), 5e38),
+            (DVec3::new(1e-50, 0.0, 0.0), 5e-51),
+            (DVec3::new(1e-320, 0.0, 0.0), 5e-321),
+            (DVec3::new(1e308, 0.0, 0.0), 5e307),
+        ] {
+            let unit = ClipPlane { normal, offset }.unit().unwrap();
+            assert_eq!(unit.normal, DVec3::X, "{normal}");
+            assert!((unit.offset - 0.5).abs() < 1e-12, "{normal}: {}", unit.offset);
+        }
+        let u = ClipPlane { normal: DVec3::splat(1e300), offset: 3f64.sqrt() * 1e300 }.unit().unwrap();
+        assert!((u.normal - DVec3::splat(1.0 / 3f64.sqrt())).length() < 1e-15 && (u.offset - 1.0).abs() < 1e-12);
+        assert_eq!(ClipPlane { normal: DVec3::ZERO, offset: 0.0 }.unit(), None);
+        let volume = crate::scene::builtin::constant([4, 4, 4], [0.5; 3], 1.0).unwrap();
+        let settings = RenderSettings {
+            clip_planes: vec![ClipPlane { normal: DVec3::new(1e39, 0.0, 0.0), offset: 0.0 }],
+            ..Default::default()
+        };
+        settings.validate(&volume).unwrap();
+    }
+
+    /// Values finite in f64 that the shaders would read as infinities in f32 are refused,
+    /// naming the setting.
+    #[test]
+    fn values_beyond_f32_are_refused() {
+        let volume = crate::scene::builtin::constant([4, 4, 4], [0.5; 3], 1.0).unwrap();
+        let base = RenderSettings::default();
+        let shading = |f: fn(&mut Shading)| {
+            let mut s = Shading::default();
+            f(&mut s);
+            RenderSettings { shading: Some(s), ..base.clone() }
+        };
+        let cases = [
+            (RenderSettings { background: [1e39, 0.0, 0.0], ..base.clone() }, "background"),
+            (
+                RenderSettings {
+                    clip_planes: vec![ClipPlane { normal: DVec3::new(1e-50, 0.0, 0.0), offset: 0.2 }],
+                    ..base.clone()
+                },
+                "clip plane 0",
+            ),
+            (
+                RenderSettings {
+                    crop_box: Some(CropBox { min: DVec3::splat(-1e39), max: DVec3::ONE }),
+                    ..base.clone()
+                },
+                "crop box",
+            ),
+            (shading(|s| s.specular = 1e39), "shading coefficients"),
+            (shading(|s| s.shininess = 1e39), "shading coefficients"),
+            (RenderSettings { mode: CompositingMode::Isosurface { value: 1e39 }, ..base.clone() }, "iso value"),
+            (RenderSettings { gradient_opacity: Some(1e-50), ..base.clone() }, "gradient-opacity reference"),
+        ];
+        for (settings, key) in cases {
+            let err = settings.validate(&volume).unwrap_err().to_string();
+            assert!(err.contains(key) && err.contains("f32"), "{key}: {err}");
+        }
+    }
 }

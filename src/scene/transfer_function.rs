@@ -130,9 +130,10 @@ impl TransferFunction {
             if !p.value.is_finite() {
                 return Err(Error::InvalidTransferFunction(format!("point {i} has value {}", p.value)));
             }
-            if p.color.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+            // The lookup table holds colours in f32.
+            if p.color.iter().any(|&c| !(crate::scene::fits_f32(c) && c >= 0.0)) {
                 return Err(Error::InvalidTransferFunction(format!(
-                    "point {i} has colour {:?}; components must be finite and non-negative",
+                    "point {i} has colour {:?}; components must be finite in f32 (at most 3.4e38) and non-negative",
                     p.color
                 )));
             }
@@ -391,6 +392,15 @@ mod tests {
 
     fn cp(value: f64, c: f64, extinction: f64) -> ControlPoint {
         ControlPoint { value, color: [c; 3], extinction }
+    }
+
+    /// The lookup table holds colours in f32: 1e39 would be an infinity there.
+    #[test]
+    fn colours_beyond_f32_are_refused() {
+        let err =
+            TransferFunction::from_extinction(vec![cp(0.0, 1e39, 1.0), cp(1.0, 1.0, 1.0)]).unwrap_err().to_string();
+        assert!(err.contains("point 0 has colour") && err.contains("f32"), "{err}");
+        assert!(TransferFunction::from_extinction(vec![cp(0.0, 1e38, 1.0)]).is_ok());
     }
 
     #[test]

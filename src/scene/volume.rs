@@ -484,6 +484,15 @@ fn check_shape(dims: [u32; 3], spacing: [f64; 3]) -> Result<()> {
                 "spacing along axis {axis} is {s}; it must be finite and positive"
             )));
         }
+        // The shaders get the spacing and the world box in f32: both must survive the cast.
+        let extent = dims[axis] as f64 * s;
+        if !((*s as f32) >= f32::MIN_POSITIVE && crate::scene::fits_f32(extent)) {
+            return Err(Error::InvalidVolume(format!(
+                "spacing along axis {axis} is {s:e}, {} voxels {extent:e} long; spacing and extent must be \
+                 normal and finite in f32 (about 1.2e-38 to 3.4e38)",
+                dims[axis]
+            )));
+        }
     }
     Ok(())
 }
@@ -553,6 +562,18 @@ mod tests {
     fn ramp_x(n: u32) -> Volume {
         let data = (0..n * 2 * 2).map(|i| (i % n) as f32).collect();
         Volume::new("ramp", [n, 2, 2], [1.0, 1.0, 1.0], VoxelData::F32(data)).unwrap()
+    }
+
+    /// Spacing and extent reach the shaders in f32: 8 voxels of 3e38 (2.4e39 long) or a
+    /// spacing of 1e-50 (0 in f32) are refused, naming the spacing.
+    #[test]
+    fn spacing_beyond_f32_is_refused() {
+        for spacing in [3e38, 1e-50] {
+            let data = VoxelData::F32(vec![0.0; 8 * 2 * 2]);
+            let err = Volume::new("v", [8, 2, 2], [spacing, 1.0, 1.0], data).unwrap_err().to_string();
+            assert!(err.contains("spacing along axis 0") && err.contains("f32"), "{err}");
+        }
+        assert!(Volume::new("v", [8, 2, 2], [1e37, 1.0, 1.0], VoxelData::F32(vec![0.0; 32])).is_ok());
     }
 
     #[test]
