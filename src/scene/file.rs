@@ -705,6 +705,11 @@ fn build_camera(
 ) -> Result<Camera> {
     let diagonal = volume.extent().length();
     let projection = match c.projection.as_str() {
+        // Checked here, not only in the camera: the default orbit distance divides by
+        // sin(fov / 2), and a bad fov would surface as an infinite eye instead.
+        "perspective" if !(c.fov > 0.0 && c.fov < 180.0) => {
+            return Err(Error::InvalidCamera(format!("[camera] fov {}° is not in (0°, 180°)", c.fov)))
+        }
         "perspective" => Projection::Perspective { fov_y_degrees: c.fov },
         "orthographic" => Projection::Orthographic { height: c.height.unwrap_or(diagonal * 1.05) },
         other => return Err(Error::InvalidCamera(format!("projection `{other}`: use perspective or orthographic"))),
@@ -1031,6 +1036,14 @@ mod tests {
             (
                 "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nearly_termination = -0.1\n",
                 "[render] early_termination -0.1 is not in [0, 1)",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\nfov = 0.0\n",
+                "[camera] fov 0° is not in (0°, 180°)",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\nfov = 180\n",
+                "[camera] fov 180° is not in (0°, 180°)",
             ),
             ("[volume]\nbuiltin = \"constant\"\ncolour = 3\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "unknown field"),
             ("not toml at all [", "t.toml"),
