@@ -99,6 +99,17 @@ pub enum Error {
     #[error("invalid render settings: {0}")]
     InvalidSettings(String),
 
+    /// An environment variable the library reads holds a value it does not know.
+    #[error("environment variable {name} = `{value}`: use {expected}")]
+    InvalidEnvironment {
+        /// The variable.
+        name: &'static str,
+        /// Its value.
+        value: String,
+        /// The values it may have.
+        expected: &'static str,
+    },
+
     /// A scene file could not be understood.
     #[error("scene file {}: {problem}", path.display())]
     SceneFile {

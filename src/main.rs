@@ -938,12 +938,12 @@ fn render_path(
 }
 
 fn context(global: &GlobalArgs) -> Result<Arc<GpuContext>> {
-    Ok(GpuContext::new(&context_options(global))?)
+    Ok(GpuContext::new(&context_options(global)?)?)
 }
 
 /// The context options of the environment and the global flags.
-fn context_options(global: &GlobalArgs) -> ContextOptions {
-    let mut options = ContextOptions::from_env();
+fn context_options(global: &GlobalArgs) -> Result<ContextOptions> {
+    let mut options = ContextOptions::from_env()?;
     if global.validation {
         options.validation = Validation::IfAvailable;
     }
@@ -960,7 +960,7 @@ fn context_options(global: &GlobalArgs) -> ContextOptions {
     if let Some(path) = &global.pipeline_cache {
         options.pipeline_cache = Some(path.clone());
     }
-    options
+    Ok(options)
 }
 
 /// The paths `--path` asks for.
@@ -1404,7 +1404,7 @@ fn report_validation(ctx: &GpuContext) {
 }
 
 fn devices(global: &GlobalArgs) -> Result<()> {
-    let mut options = ContextOptions::from_env();
+    let mut options = ContextOptions::from_env()?;
     if let Some(d) = &global.device {
         options.device_selector = Some(d.clone());
     }
@@ -1570,7 +1570,7 @@ fn run(cli: Cli) -> Result<()> {
                 step_error,
                 step_filter,
             };
-            viewer::run(args, context_options(&cli.global))
+            viewer::run(args, context_options(&cli.global)?)
         }
         Some(Command::Info { file }) => {
             let out_of_core = cli.global.out_of_core.unwrap_or_default();

@@ -116,6 +116,17 @@ fn scene_and_tf_files_that_are_not_regular_or_too_large_are_refused() {
     }
 }
 
+/// Unknown values of the environment variables are errors naming them, as the flags' are.
+#[test]
+fn bad_environment_values_are_clear_errors() {
+    for (name, value) in [("VKDVR_TRANSFER", "bogus"), ("VKDVR_VALIDATION", "maybe")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_vkdvr")).arg("devices").env(name, value).output().unwrap();
+        assert!(!out.status.success(), "{name}={value}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(&format!("{name} = `{value}`: use")), "{stderr}");
+    }
+}
+
 #[test]
 fn devices_lists_a_usable_device() {
     let out = vkdvr(&["devices", "--json"]);

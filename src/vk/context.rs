@@ -65,23 +65,38 @@ impl ContextOptions {
     /// Options from the environment: `VKDVR_VALIDATION=1` (validation if installed;
     /// `=required` to insist), `VKDVR_DEVICE` (index or name substring), `VKDVR_TRANSFER`
     /// (`auto`, `staged`, `direct`), `VKDVR_SYNC_VALIDATION=1` (synchronization validation),
-    /// `VKDVR_PIPELINE_CACHE` (a pipeline-cache file).
-    pub fn from_env() -> Self {
-        let mut options = Self::default();
-        match std::env::var("VKDVR_VALIDATION").ok().as_deref() {
-            Some("1") | Some("on") | Some("true") => options.validation = Validation::IfAvailable,
-            Some("required") | Some("2") => options.validation = Validation::Required,
-            _ => {}
-        }
-        options.device_selector = std::env::var("VKDVR_DEVICE").ok().filter(|s| !s.is_empty());
+    /// `VKDVR_PIPELINE_CACHE` (a pipeline-cache file). A value of `VKDVR_VALIDATION` or
+    /// `VKDVR_TRANSFER` it does not know is an error, as the flags' are: ignoring a typo would
+    /// run without the validation or the transfer mode asked for.
+    pub fn from_env() -> Result<Self> {
+        let mut options = Self::from_vars(|name| std::env::var(name).ok())?;
         options.sync_validation = sync_validation_from_env();
         options.pipeline_cache = std::env::var_os("VKDVR_PIPELINE_CACHE").filter(|s| !s.is_empty()).map(Into::into);
-        match std::env::var("VKDVR_TRANSFER").ok().as_deref() {
-            Some("staged") => options.transfer = TransferMode::Staged,
-            Some("direct") => options.transfer = TransferMode::Direct,
-            _ => {}
+        Ok(options)
+    }
+
+    /// The validation, device and transfer options of the variables `var` gives.
+    fn from_vars(var: impl Fn(&str) -> Option<String>) -> Result<Self> {
+        let mut options = Self::default();
+        let bad = |name, value: &str, expected| Error::InvalidEnvironment { name, value: value.into(), expected };
+        if let Some(v) = var("VKDVR_VALIDATION") {
+            options.validation = match v.as_str() {
+                "" | "0" | "off" | "false" => Validation::Off,
+                "1" | "on" | "true" => Validation::IfAvailable,
+                "required" | "2" => Validation::Required,
+                other => return Err(bad("VKDVR_VALIDATION", other, "1 (on, true), required (2) or 0 (off, false)")),
+            };
         }
-        options
+        options.device_selector = var("VKDVR_DEVICE").filter(|s| !s.is_empty());
+        if let Some(v) = var("VKDVR_TRANSFER") {
+            options.transfer = match v.as_str() {
+                "" | "auto" => TransferMode::Auto,
+                "staged" => TransferMode::Staged,
+                "direct" => TransferMode::Direct,
+                other => return Err(bad("VKDVR_TRANSFER", other, "auto, staged or direct")),
+            };
+        }
+        Ok(options)
     }
 }
 
@@ -972,6 +987,29 @@ impl std::fmt::Debug for GpuContext {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Known values set the options; an unknown one is an error naming the variable, its value
+    /// and the accepted values (the flags refuse theirs too).
+    #[test]
+    fn environment_values_are_checked() {
+        let vars = |pairs: &'static [(&'static str, &'static str)]| {
+            move |name: &str| pairs.iter().find(|(n, _)| *n == name).map(|(_, v)| v.to_string())
+        };
+        let o =
+            ContextOptions::from_vars(vars(&[("VKDVR_VALIDATION", "required"), ("VKDVR_TRANSFER", "staged")])).unwrap();
+        assert_eq!((o.validation, o.transfer), (Validation::Required, TransferMode::Staged));
+        let o = ContextOptions::from_vars(vars(&[("VKDVR_VALIDATION", "0"), ("VKDVR_TRANSFER", "")])).unwrap();
+        assert_eq!((o.validation, o.transfer), (Validation::Off, TransferMode::Auto));
+        let o = ContextOptions::from_vars(vars(&[("VKDVR_VALIDATION", "1"), ("VKDVR_TRANSFER", "direct")])).unwrap();
+        assert_eq!((o.validation, o.transfer), (Validation::IfAvailable, TransferMode::Direct));
+        for (pairs, needle) in [
+            (&[("VKDVR_TRANSFER", "bogus")][..], "VKDVR_TRANSFER = `bogus`: use auto, staged or direct"),
+            (&[("VKDVR_VALIDATION", "maybe")][..], "VKDVR_VALIDATION = `maybe`: use 1"),
+        ] {
+            let err = ContextOptions::from_vars(vars(pairs)).unwrap_err().to_string();
+            assert!(err.contains(needle), "{err}");
+        }
+    }
 
     fn candidate(index: usize, t: vk::PhysicalDeviceType, problems: Vec<String>) -> Candidate {
         Candidate {
