@@ -84,6 +84,49 @@ fn bad_scene_files_are_clear_errors() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("no/such/scene.toml"));
 }
 
+/// Scene and transfer-function files are read only when they are regular files of a sane size:
+/// `/dev/zero` would grow memory without bound and a FIFO with no writer would block forever.
+#[cfg(unix)]
+#[test]
+fn scene_and_tf_files_that_are_not_regular_or_too_large_are_refused() {
+    let zero = temp_path("zero.toml");
+    let _ = std::fs::remove_file(&zero);
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let fifo = temp_path("fifo.toml");
+    let _ = std::fs::remove_file(&fifo);
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    for path in [&zero, &fifo] {
+        let out = vkdvr(&["render", path.to_str().unwrap()]);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(path.to_str().unwrap()) && stderr.contains("is not a regular file"), "{stderr}");
+    }
+    // A sparse file one byte over 64 MiB: refused after reading no more than the cap.
+    let big = temp_path("big.toml");
+    std::fs::File::create(&big).unwrap().set_len((64 << 20) + 1).unwrap();
+    let out = vkdvr(&["render", big.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("big.toml") && stderr.contains("larger than 67108864 bytes"), "{stderr}");
+    for tf in ["/dev/zero", fifo.to_str().unwrap()] {
+        let out = vkdvr(&["render", "../shared/data/brainsmall_128x128x84_uint8.nhdr", "--tf", tf, "--size", "8"]);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(tf) && stderr.contains("is not a regular file"), "{stderr}");
+    }
+}
+
+/// Unknown values of the environment variables are errors naming them, as the flags' are.
+#[test]
+fn bad_environment_values_are_clear_errors() {
+    for (name, value) in [("VKDVR_TRANSFER", "bogus"), ("VKDVR_VALIDATION", "maybe")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_vkdvr")).arg("devices").env(name, value).output().unwrap();
+        assert!(!out.status.success(), "{name}={value}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(&format!("{name} = `{value}`: use")), "{stderr}");
+    }
+}
+
 #[test]
 fn devices_lists_a_usable_device() {
     let out = vkdvr(&["devices", "--json"]);
@@ -252,6 +295,27 @@ fn bad_slice_sections_are_clear_errors() {
         assert!(stderr.contains(&name) && stderr.contains("[slice]") && stderr.contains(needle), "{stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
+}
+
+/// A tiny step at one slab per dispatch would record ~10 M dispatches (and abort out of
+/// memory): refused from the plan, naming the count and what to change.
+#[test]
+fn a_slice_plan_of_too_many_dispatches_is_a_clear_error() {
+    let path = temp_path("many-dispatches.toml");
+    std::fs::write(
+        &path,
+        "[volume]\nbuiltin = \"marschner-lobb\"\nsize = 16\n[transfer_function]\nopacity = [[0, 0, 0, 0, 0], [1, 1, 1, 1, 0.5]]\n\
+         [render]\nstep_world = 3e-7\n[slice]\ngeometry = \"view\"\nslices_per_dispatch = 1\n",
+    )
+    .unwrap();
+    let out = vkdvr(&["render", path.to_str().unwrap(), "--path", "slice", "--width", "8", "--height", "8"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("slab dispatches") && stderr.contains("slices_per_dispatch 1)") && stderr.contains("raise"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
 /// `vkdvr render VOLUME_FILE`: a volume file with a preset or a transfer-function file, a

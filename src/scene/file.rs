@@ -378,6 +378,10 @@ struct CropSpec {
     max: [f64; 3],
 }
 
+/// The largest scene file read (64 MiB): a scene is a few sections of keys, and even one with
+/// inline control points by the thousand is well under a megabyte.
+pub const MAX_SCENE_FILE_BYTES: u64 = 64 << 20;
+
 /// Largest image side a scene file may ask for (devices limit further).
 pub const MAX_IMAGE_SIDE: u32 = 16384;
 
@@ -390,7 +394,8 @@ impl Scene {
     /// [`Scene::load`], with `out_of_core` in place of the file's `[volume] out_of_core` where
     /// given (the command line's `--out-of-core`).
     pub fn load_with(path: &Path, out_of_core: Option<OutOfCore>) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let text = crate::scene::loaders::read_text(path, MAX_SCENE_FILE_BYTES)
+            .map_err(|problem| Error::SceneFile { path: path.to_path_buf(), problem })?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("scene").to_string();
         Self::parse_with(&text, &name, path.parent().unwrap_or(Path::new(".")), path, out_of_core)
     }
@@ -700,6 +705,11 @@ fn build_camera(
 ) -> Result<Camera> {
     let diagonal = volume.extent().length();
     let projection = match c.projection.as_str() {
+        // Checked here, not only in the camera: the default orbit distance divides by
+        // sin(fov / 2), and a bad fov would surface as an infinite eye instead.
+        "perspective" if !(c.fov > 0.0 && c.fov < 180.0) => {
+            return Err(Error::InvalidCamera(format!("[camera] fov {}° is not in (0°, 180°)", c.fov)))
+        }
         "perspective" => Projection::Perspective { fov_y_degrees: c.fov },
         "orthographic" => Projection::Orthographic { height: c.height.unwrap_or(diagonal * 1.05) },
         other => return Err(Error::InvalidCamera(format!("projection `{other}`: use perspective or orthographic"))),
@@ -736,6 +746,11 @@ fn build_settings(r: &RenderSection) -> std::result::Result<RenderSettings, Stri
         s.step = StepSize::World(step);
     }
     if let Some(eps) = r.early_termination {
+        // 0 turns termination off (README); NaN or a negative value is a mistake, and mapping
+        // it to "off" as well would hide it.
+        if !(0.0..1.0).contains(&eps) {
+            return Err(format!("[render] early_termination {eps} is not in [0, 1) (0 turns it off)"));
+        }
         s.early_termination = (eps > 0.0).then_some(eps);
     }
     s.jitter_seed = r.jitter_seed;
@@ -895,6 +910,14 @@ mod tests {
     }
 
     #[test]
+    fn early_termination_zero_is_off() {
+        let base = "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\n";
+        assert_eq!(parse(&format!("{base}early_termination = 0\n")).unwrap().settings.early_termination, None);
+        let s = parse(&format!("{base}early_termination = 0.01\n")).unwrap();
+        assert_eq!(s.settings.early_termination, Some(0.01));
+    }
+
+    #[test]
     fn demo_scene_parses() {
         let demo = Scene::demo().unwrap();
         assert!(demo.width > 0 && demo.volume.voxel_count() > 0);
@@ -1005,6 +1028,22 @@ mod tests {
             (
                 "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\neye = [0,0,0]\n",
                 "coincide",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nearly_termination = nan\n",
+                "[render] early_termination NaN is not in [0, 1)",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[render]\nearly_termination = -0.1\n",
+                "[render] early_termination -0.1 is not in [0, 1)",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\nfov = 0.0\n",
+                "[camera] fov 0° is not in (0°, 180°)",
+            ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\nfov = 180\n",
+                "[camera] fov 180° is not in (0°, 180°)",
             ),
             ("[volume]\nbuiltin = \"constant\"\ncolour = 3\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "unknown field"),
             ("not toml at all [", "t.toml"),
