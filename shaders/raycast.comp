@@ -27,7 +27,8 @@ layout(local_size_x = WORKGROUP_SIZE_X * WORKGROUP_SIZE_Y) in;
 
 // Segments per iteration of the sample loop (src/render/plan.rs: ray_unroll). Lavapipe ends
 // a shader's loops after 65535 iterations in total, silently; rays with more segments take
-// RAY_UNROLL of them per iteration, the inner loop unrolled by the compiler.
+// RAY_UNROLL of them per iteration, the inner loop unrolled by the compiler (the default
+// emission-absorption loop: RAY_UNROLL batches of RAY_BATCH segments, below).
 layout(constant_id = SPEC_RAY_UNROLL) const uint RAY_UNROLL = 1u;
 
 layout(set = 0, binding = BINDING_RESULT, rgba32f) uniform writeonly image2D result_image;
@@ -192,17 +193,19 @@ void march_segment(inout RayState ray, int mode, uint i, uint segments, vec3 ori
 
 // Emission-absorption without a table, in batches: RAY_BATCH segments per iteration, all their
 // volume fetches issued first, then all their transfer-function lookups, then their compositing
-// in order. On a CPU driver the loop is bound by the fetches' cache misses (samples voxels
-// apart at coarse steps rarely share a line), and an out-of-order core overlaps only misses
-// that sit together in its reorder window: one iteration of this loop is a few hundred
-// instructions, so fetches issued an iteration or more ahead (the software pipeline this
-// replaced, two segments ahead) still waited one at a time. A batch puts eight independent
-// gathers side by side (docs/performance.md, "Batched fetches"). On a GPU the batch is four
-// independent texture reads in flight per thread, which latency hiding welcomes too.
-// Each segment gets the same values, classified and composited in the same order, as
-// march_segment; a segment past `end` (fetched at end - 1, so a streamed chunk's successor is
-// never read) or after termination leaves the state as it is by a select, not by adding zero,
-// which the compensated sums would not leave unchanged. The image is the same to the bit.
+// in order. Measured 5-10 % faster than a software pipeline fetching two segments ahead, at the
+// coarse steps and at the default (docs/performance.md, "Batched fetches"). Presumably (not
+// counted: no hardware counters) because the loop waits on the fetches' cache misses, which an
+// out-of-order core overlaps only when they sit together in its reorder window, and one
+// iteration is a few hundred instructions: a batch puts eight independent gathers side by side.
+// On a GPU the batch is four independent texture reads in flight per thread.
+// Each segment gets the same values, classified and composited in the same order, as the
+// one-segment loop did. A segment past `end` (fetched at end - 1, so a streamed chunk's
+// successor is never read) or after termination keeps the state by a select: adding its zero
+// contribution would leave the compensated sums unchanged too, but for a rounding tie, and the
+// select makes it exact. The image is the same to the bit.
+// The loop budget's RAY_UNROLL (render/plan.rs: ray_unroll) is sized for one segment per
+// iteration, so with batches it is four times as cautious as it needs to be.
 const uint RAY_BATCH = 4u;
 
 // The midpoint and length of segment i, as march_segment computes them.

@@ -386,11 +386,11 @@ void main() {
     // zero-length segment, or one after termination, is composited and then discarded by a
     // select, which leaves the state as the general loop's `continue` does: the same image to
     // the bit.
-    bool pipelined = ea && !BACK_TO_FRONT;
+    bool batched = ea && !BACK_TO_FRONT;
 #ifdef PREINTEGRATED
-    pipelined = pipelined && !use_table;
+    batched = batched && !use_table;
 #endif
-    if (pipelined && lo < hi && !finished) {
+    if (batched && lo < hi && !finished) {
         for (uint q = lo; q < hi && !finished; q += SLAB_BATCH) {
             // The fetches stay within [lo, hi): a streamed chunk's next slab may not be resident.
             // Unlike the general loop they also fetch zero-length segments (the range's one-slab
@@ -420,7 +420,7 @@ void main() {
         }
     }
     // Every other case: one slab per iteration.
-    for (uint q = lo; q < hi && !finished && !pipelined; ++q) {
+    for (uint q = lo; q < hi && !finished && !batched; ++q) {
         uint r = BACK_TO_FRONT ? total - 1u - q : q;
         float a, b;
         slab_segment(r, total, w0, inverse_dw, parallel, t_enter, t_exit, a, b);

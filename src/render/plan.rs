@@ -100,7 +100,9 @@ pub struct RenderPlan {
     /// Every feature compiled in and chosen at run time (the plan benchmark's baseline).
     pub uber: bool,
     /// Segments per iteration of the ray loop ([`ray_unroll`]): 1 unless a ray may have more
-    /// segments than [`LOOP_ITERATION_BUDGET`].
+    /// segments than [`LOOP_ITERATION_BUDGET`]. The default emission-absorption loop takes that
+    /// many batches of four (raycast.comp: `RAY_BATCH`), so there the factor is four times as
+    /// cautious as the budget needs.
     pub unroll: u32,
     /// Voxels per side of the volume's bricks ([`crate::render::bricks`]); 0 for one image.
     pub volume_brick: u32,
