@@ -311,10 +311,7 @@ fn a_slice_plan_of_too_many_dispatches_is_a_clear_error() {
     let out = vkdvr(&["render", path.to_str().unwrap(), "--path", "slice", "--width", "8", "--height", "8"]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("slab dispatches") && stderr.contains("slices_per_dispatch 1)") && stderr.contains("raise"),
-        "{stderr}"
-    );
+    assert!(stderr.contains("slab dispatches") && stderr.contains("slices_per_dispatch 1; raise it"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 

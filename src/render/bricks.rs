@@ -732,7 +732,8 @@ mod tests {
         // A slot larger than the device's images.
         let err = brick_texels(&texels, [8, 4, 4], 1, 4, 4, u64::MAX, BrickReason::Requested).unwrap_err();
         assert!(err.to_string().contains("maxImageDimension3D"), "{err}");
-        // The largest brick sizes, whose apron overflows a u32 side: too large, not a grid error.
+        // The largest brick size, whose apron overflows a u32 side (u32::MAX - 1 does not wrap:
+        // the check refused it before as well): too large, not a grid error.
         for b in [u32::MAX, u32::MAX - 1] {
             let err = brick_texels(&texels, [8, 4, 4], 1, b, 4096, u64::MAX, BrickReason::Requested).unwrap_err();
             let text = err.to_string();

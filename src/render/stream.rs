@@ -238,11 +238,12 @@ pub(crate) fn plan_stream(
     };
     let back_to_front = order == SliceOrder::BackToFront;
     let total = slabs.slices;
-    let mut k = k.max(1);
+    let scene_k = k.max(1);
+    let mut k = scene_k;
     loop {
         let count = if slabs.dispatches == 0 { 0 } else { total.div_ceil(k) };
         // Halving K for the atlas's capacity multiplies the dispatches.
-        check_dispatch_count(count as u64, total as u64, k)?;
+        check_dispatch_count(count as u64, total as u64, scene_k, (k != scene_k).then_some(k))?;
         let needs: Vec<BTreeSet<u32>> = (0..count)
             .map(|d| {
                 let (s0, s1) = (d * k, ((d + 1) * k).min(total));
@@ -331,7 +332,7 @@ pub(crate) fn plan_view_stream(
             kept.push((0, k.min(total)));
         }
         // Each chunk has its own windows: the frame's dispatches are their sum.
-        check_dispatch_count((windows.len() + kept.len()) as u64, total as u64, k)?;
+        check_dispatch_count((windows.len() + kept.len()) as u64, total as u64, k, None)?;
         for (i, window) in kept.into_iter().enumerate() {
             chunks.push(*chunk);
             dispatches.push((layer, if i == 0 { uploads.clone() } else { Vec::new() }));

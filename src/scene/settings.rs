@@ -376,8 +376,9 @@ impl RenderSettings {
                          (at most 3.4e38)",
                         p.normal,
                         p.offset,
-                        p.offset / p.normal.length()
-                    )))
+                        // As `unit` forms it: |n| itself may overflow.
+                        p.offset / p.normal.abs().max_element() / (p.normal / p.normal.abs().max_element()).length()
+                    )));
                 }
             }
         }

@@ -671,6 +671,37 @@ pub(crate) struct Submission {
     pub(crate) command_pool: vk::CommandPool,
 }
 
+/// The largest pipeline-cache file read (1 GiB): lavapipe's cache of every variant this
+/// renderer builds is a few MB, and a GPU driver's not far more.
+const MAX_PIPELINE_CACHE_FILE_BYTES: u64 = 1 << 30;
+
+/// The cache file's bytes, or None (logged) when there is none to load: missing, not a regular
+/// file (a FIFO would block the read, a device such as `/dev/zero` grow it without bound),
+/// larger than [`MAX_PIPELINE_CACHE_FILE_BYTES`], or unreadable. A cache is an optimisation, so
+/// each of these starts empty rather than failing.
+fn read_pipeline_cache_file(path: &std::path::Path) -> Option<Vec<u8>> {
+    use std::io::Read;
+    let start_empty = |why: String| {
+        log::warn!("pipeline cache {}: {why}; starting empty", path.display());
+        None
+    };
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
+        Err(e) => return start_empty(e.to_string()),
+        Ok(m) if !m.is_file() => return start_empty("not a regular file".into()),
+        Ok(_) => {}
+    }
+    let mut data = Vec::new();
+    let read = std::fs::File::open(path).and_then(|f| f.take(MAX_PIPELINE_CACHE_FILE_BYTES + 1).read_to_end(&mut data));
+    match read {
+        Err(e) => start_empty(e.to_string()),
+        Ok(n) if n as u64 > MAX_PIPELINE_CACHE_FILE_BYTES => {
+            start_empty(format!("larger than {MAX_PIPELINE_CACHE_FILE_BYTES} bytes"))
+        }
+        Ok(_) => Some(data),
+    }
+}
+
 /// Bytes of `VkPipelineCacheHeaderVersionOne`.
 const PIPELINE_CACHE_HEADER_BYTES: usize = 32;
 
@@ -678,13 +709,8 @@ const PIPELINE_CACHE_HEADER_BYTES: usize = 32;
 /// device and driver build (vendor, device, `pipelineCacheUUID`), else nothing — a stale or
 /// foreign cache is ignored with a log line, as drivers may not check it themselves.
 fn pipeline_cache_data(path: &std::path::Path, info: &DeviceInfo) -> Vec<u8> {
-    let data = match std::fs::read(path) {
-        Ok(d) => d,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Vec::new(),
-        Err(e) => {
-            log::warn!("pipeline cache {}: {e}; starting empty", path.display());
-            return Vec::new();
-        }
+    let Some(data) = read_pipeline_cache_file(path) else {
+        return Vec::new();
     };
     let word = |i: usize| data.get(4 * i..4 * i + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
     let header_ok = data.len() >= PIPELINE_CACHE_HEADER_BYTES
@@ -987,6 +1013,26 @@ impl std::fmt::Debug for GpuContext {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A FIFO or a directory given as the cache starts an empty cache instead of blocking or
+    /// failing; a missing file is simply no cache; a regular file is read whole.
+    #[test]
+    fn pipeline_cache_files_are_read_only_when_regular() {
+        let dir = std::env::temp_dir().join(format!("vkdvr-cache-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("fifo");
+        let _ = std::fs::remove_file(&fifo);
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status().map(|s| s.success()).unwrap_or(false);
+        if made {
+            assert_eq!(read_pipeline_cache_file(&fifo), None);
+        }
+        assert_eq!(read_pipeline_cache_file(&dir), None);
+        assert_eq!(read_pipeline_cache_file(&dir.join("missing")), None);
+        let file = dir.join("cache.bin");
+        std::fs::write(&file, [1u8, 2, 3]).unwrap();
+        assert_eq!(read_pipeline_cache_file(&file), Some(vec![1, 2, 3]));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     /// Known values set the options; an unknown one is an error naming the variable, its value
     /// and the accepted values (the flags refuse theirs too).

@@ -168,14 +168,28 @@ pub const MAX_SLICES: u64 = 1 << 24;
 pub const MAX_SLAB_DISPATCHES: u64 = 1 << 18;
 
 /// Refuses a plan of more than [`MAX_SLAB_DISPATCHES`] dispatches, before any is built.
-pub(crate) fn check_dispatch_count(dispatches: u64, slices: u64, slices_per_dispatch: u32) -> Result<()> {
-    if dispatches > MAX_SLAB_DISPATCHES {
-        return Err(Error::InvalidSettings(format!(
-            "{dispatches} slab dispatches ({slices} slices, slices_per_dispatch {slices_per_dispatch}); at most \
-             {MAX_SLAB_DISPATCHES} are supported: raise [slice] slices_per_dispatch (or \"all\"), or the step"
-        )));
+/// `streamed_k`: the K a streamed frame uses after halving the scene's for the atlas's
+/// capacity, where that is what the count follows (the scene's own K is then not the cause).
+pub(crate) fn check_dispatch_count(
+    dispatches: u64,
+    slices: u64,
+    slices_per_dispatch: u32,
+    streamed_k: Option<u32>,
+) -> Result<()> {
+    if dispatches <= MAX_SLAB_DISPATCHES {
+        return Ok(());
     }
-    Ok(())
+    let k = match streamed_k {
+        Some(k) => format!(
+            "slices_per_dispatch {slices_per_dispatch}, halved to {k} so that a dispatch's bricks fit the \
+             streaming atlas; a larger memory budget or larger bricks keep more of it"
+        ),
+        None => format!("slices_per_dispatch {slices_per_dispatch}; raise it (or \"all\")"),
+    };
+    Err(Error::InvalidSettings(format!(
+        "{dispatches} slab dispatches ({slices} slices, {k}); at most {MAX_SLAB_DISPATCHES} are supported, \
+         or take fewer slices (a larger step, or fewer slices_per_voxel)"
+    )))
 }
 
 /// Settings of the slice path, on top of [`crate::scene::RenderSettings`].

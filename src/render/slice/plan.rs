@@ -318,7 +318,7 @@ pub fn plan_slices(
         screen_rect(&vertices, bounds, camera, &frame, width, height)
     };
     let dispatches = if rect.is_empty() { 0 } else { slices.div_ceil(slicing.slices_per_dispatch) };
-    check_dispatch_count(dispatches as u64, slices as u64, slicing.slices_per_dispatch)?;
+    check_dispatch_count(dispatches as u64, slices as u64, slicing.slices_per_dispatch, None)?;
     // |normal · forward| >= 1/√3: the object-aligned axis is forward's largest component.
     let segment_length = thickness / normal.dot(frame.forward).abs();
     Ok(SlicePlan {
@@ -594,7 +594,7 @@ mod tests {
             let err = plan_slices(&volume, &camera, &settings, &slicing, 8, 8, None).unwrap_err().to_string();
             assert!(
                 err.contains("slab dispatches")
-                    && err.contains("slices_per_dispatch 1)")
+                    && err.contains("slices_per_dispatch 1; raise it")
                     && err.contains("at most 262144"),
                 "{geometry:?}: {err}"
             );
@@ -613,7 +613,17 @@ mod tests {
             plan_slices(&long, &ortho(DVec3::new(5.0, 0.0, 0.0)), &RenderSettings::default(), &slicing, 8, 8, None)
                 .unwrap_err()
                 .to_string();
-        assert!(err.contains("307200 slab dispatches (307200 slices"), "{err}");
+        assert!(
+            err.contains("307200 slab dispatches (307200 slices") && err.contains("fewer slices_per_voxel"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_streamed_frame_names_the_k_it_halved() {
+        let err = check_dispatch_count(MAX_SLAB_DISPATCHES + 1, 1 << 24, 64, Some(1)).unwrap_err().to_string();
+        assert!(err.contains("slices_per_dispatch 64, halved to 1") && err.contains("memory budget"), "{err}");
+        assert!(check_dispatch_count(MAX_SLAB_DISPATCHES, 1 << 24, 64, Some(1)).is_ok());
     }
 
     #[test]
