@@ -119,11 +119,21 @@ fn scene_and_tf_files_that_are_not_regular_or_too_large_are_refused() {
 /// Unknown values of the environment variables are errors naming them, as the flags' are.
 #[test]
 fn bad_environment_values_are_clear_errors() {
-    for (name, value) in [("VKDVR_TRANSFER", "bogus"), ("VKDVR_VALIDATION", "maybe")] {
+    for (name, value) in
+        [("VKDVR_TRANSFER", "bogus"), ("VKDVR_VALIDATION", "maybe"), ("VKDVR_SYNC_VALIDATION", "yes please")]
+    {
         let out = Command::new(env!("CARGO_BIN_EXE_vkdvr")).arg("devices").env(name, value).output().unwrap();
         assert!(!out.status.success(), "{name}={value}");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(stderr.contains(&format!("{name} = `{value}`: use")), "{stderr}");
+    }
+    // A value that is not UTF-8 is refused too, not taken for an unset variable.
+    use std::os::unix::ffi::OsStrExt;
+    let not_utf8 = std::ffi::OsStr::from_bytes(&[b'o', 0xff, b'n']);
+    for name in ["VKDVR_TRANSFER", "VKDVR_VALIDATION", "VKDVR_SYNC_VALIDATION"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_vkdvr")).arg("devices").env(name, not_utf8).output().unwrap();
+        assert!(!out.status.success(), "{name} not UTF-8");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(name), "{name}");
     }
 }
 

@@ -65,12 +65,13 @@ impl ContextOptions {
     /// Options from the environment: `VKDVR_VALIDATION=1` (validation if installed;
     /// `=required` to insist), `VKDVR_DEVICE` (index or name substring), `VKDVR_TRANSFER`
     /// (`auto`, `staged`, `direct`), `VKDVR_SYNC_VALIDATION=1` (synchronization validation),
-    /// `VKDVR_PIPELINE_CACHE` (a pipeline-cache file). A value of `VKDVR_VALIDATION` or
-    /// `VKDVR_TRANSFER` it does not know is an error, as the flags' are: ignoring a typo would
-    /// run without the validation or the transfer mode asked for.
+    /// `VKDVR_PIPELINE_CACHE` (a pipeline-cache file). A value of `VKDVR_VALIDATION`,
+    /// `VKDVR_TRANSFER` or `VKDVR_SYNC_VALIDATION` it does not know (one that is not UTF-8
+    /// included) is an error, as the flags' are: ignoring a typo would run without the
+    /// validation or the transfer mode asked for.
     pub fn from_env() -> Result<Self> {
-        let mut options = Self::from_vars(|name| std::env::var(name).ok())?;
-        options.sync_validation = sync_validation_from_env();
+        let mut options = Self::from_vars(env_value)?;
+        options.sync_validation = sync_validation_from_env()?;
         options.pipeline_cache = std::env::var_os("VKDVR_PIPELINE_CACHE").filter(|s| !s.is_empty()).map(Into::into);
         Ok(options)
     }
@@ -458,8 +459,27 @@ fn validation_layer_available(entry: &ash::Entry) -> Result<bool> {
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
-fn sync_validation_from_env() -> bool {
-    std::env::var("VKDVR_SYNC_VALIDATION").is_ok_and(|v| v == "1")
+/// A variable's value; one that is not UTF-8 comes back lossily converted (with U+FFFD), so it
+/// is refused as a value no option knows instead of being taken for an unset variable.
+fn env_value(name: &str) -> Option<String> {
+    std::env::var_os(name).map(|v| v.to_string_lossy().into_owned())
+}
+
+/// `VKDVR_SYNC_VALIDATION`, read as `VKDVR_VALIDATION`'s on/off values are.
+fn sync_validation_from_env() -> Result<bool> {
+    sync_validation_from(env_value("VKDVR_SYNC_VALIDATION"))
+}
+
+fn sync_validation_from(value: Option<String>) -> Result<bool> {
+    match value.as_deref() {
+        None | Some("" | "0" | "off" | "false") => Ok(false),
+        Some("1" | "on" | "true") => Ok(true),
+        Some(other) => Err(Error::InvalidEnvironment {
+            name: "VKDVR_SYNC_VALIDATION",
+            value: other.into(),
+            expected: "1 (on, true) or 0 (off, false)",
+        }),
+    }
 }
 
 /// An instance with its optional debug messenger; destroys both on drop. Used while a device
@@ -535,7 +555,7 @@ impl InstanceGuard {
             vk::InstanceCreateInfo::default().application_info(&app_info).enabled_extension_names(&extensions);
         if use_layer {
             create_info = create_info.enabled_layer_names(&layers).push_next(&mut messenger_info);
-            if sync_validation || sync_validation_from_env() {
+            if sync_validation || sync_validation_from_env()? {
                 create_info = create_info.push_next(&mut validation_features);
             }
         }
@@ -1036,6 +1056,18 @@ mod tests {
 
     /// Known values set the options; an unknown one is an error naming the variable, its value
     /// and the accepted values (the flags refuse theirs too).
+    #[test]
+    fn sync_validation_values_are_checked() {
+        assert!(!sync_validation_from(None).unwrap());
+        assert!(!sync_validation_from(Some("0".into())).unwrap());
+        assert!(sync_validation_from(Some("1".into())).unwrap());
+        assert!(sync_validation_from(Some("true".into())).unwrap());
+        let err = sync_validation_from(Some("yes please".into())).unwrap_err().to_string();
+        assert!(err.contains("VKDVR_SYNC_VALIDATION") && err.contains("yes please"), "{err}");
+        // A value that is not UTF-8 arrives lossily converted, and no option knows U+FFFD.
+        assert!(sync_validation_from(Some("\u{fffd}".into())).is_err());
+    }
+
     #[test]
     fn environment_values_are_checked() {
         let vars = |pairs: &'static [(&'static str, &'static str)]| {
