@@ -199,12 +199,17 @@ impl ClipPlane {
     /// f32, where a normal like [1e-50, 0, 0] rounds to zero and [1e39, 0, 0] to infinity.
     /// `None` where the normal is zero or not finite or the offset not finite.
     pub fn unit(&self) -> Option<ClipPlane> {
-        let m = self.normal.abs().max_element();
         let normal = crate::scene::unit_vector(self.normal)?;
-        // n / m has length in [1, √3]: offset / m / that length is offset / |n| without
-        // forming |n| (which may overflow or underflow).
-        let offset = self.offset / m / (self.normal / m).length();
+        let offset = self.unit_offset();
         offset.is_finite().then_some(ClipPlane { normal, offset })
+    }
+
+    /// The plane's distance from the origin along its unit normal: offset / |n|, formed without
+    /// |n| itself (which may overflow or underflow): n / m, m its largest component, has length
+    /// in [1, √3].
+    fn unit_offset(&self) -> f64 {
+        let m = self.normal.abs().max_element();
+        self.offset / m / (self.normal / m).length()
     }
 }
 
@@ -376,8 +381,7 @@ impl RenderSettings {
                          (at most 3.4e38)",
                         p.normal,
                         p.offset,
-                        // As `unit` forms it: |n| itself may overflow.
-                        p.offset / p.normal.abs().max_element() / (p.normal / p.normal.abs().max_element()).length()
+                        p.unit_offset()
                     )));
                 }
             }
