@@ -42,7 +42,7 @@
 // Specialization constant ids (src/render/params.rs: `SpecId`).
 #define SPEC_PERSPECTIVE 0
 #define SPEC_MANUAL_TRILINEAR 1
-#define SPEC_MANUAL_TF_FILTER 2
+// 2: unused (the transfer function's filter was a constant; it is read one way now).
 #define SPEC_EARLY_TERMINATION 3
 #define SPEC_JITTER 4
 #define SPEC_TRANSMITTANCE_UPDATE 5
@@ -61,7 +61,6 @@
 layout(constant_id = SPEC_PERSPECTIVE) const bool PERSPECTIVE = true;
 layout(constant_id = SPEC_MANUAL_TRILINEAR) const bool MANUAL_TRILINEAR = false;
 layout(constant_id = SPEC_PACKED_VOLUME) const bool PACKED_VOLUME = false;
-layout(constant_id = SPEC_MANUAL_TF_FILTER) const bool MANUAL_TF_FILTER = false;
 layout(constant_id = SPEC_EARLY_TERMINATION) const bool EARLY_TERMINATION = true;
 layout(constant_id = SPEC_JITTER) const bool JITTER = false;
 layout(constant_id = SPEC_TRANSMITTANCE_UPDATE) const int TRANSMITTANCE_UPDATE = TRANSMITTANCE_COMPENSATED;
@@ -99,8 +98,8 @@ void read_params() {
 #ifdef STORAGE_VOLUME
 // The neighbour-packed copy of a 16-bit or f32 volume (PACKED_VOLUME plans only), read with
 // imageLoad (render/resources.rs: packed_volume_storage). llvmpipe inlines a texel fetch only
-// from RGBA8 formats and calls a sampling function for the others, three calls per sample with
-// the transfer function's; a storage image load is always inlined.
+// from RGBA8 formats and calls a sampling function for the others; a storage image load is
+// always inlined.
 #ifdef STORAGE_RGBA16
 layout(set = 0, binding = BINDING_VOLUME, rgba16) uniform readonly image3D packed_volume;
 #else
@@ -109,7 +108,13 @@ layout(set = 0, binding = BINDING_VOLUME, rgba32f) uniform readonly image3D pack
 #else
 layout(set = 0, binding = BINDING_VOLUME) uniform sampler3D volume_texture;
 #endif
-layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_function;
+// The transfer function's table (RGBA32F: colour, extinction), a storage image read with two
+// imageLoads and an f32 lerp (render/resources.rs: upload_table). llvmpipe would call a sampling
+// function for each linear fetch from it (a call per sample, spilling the loop's registers),
+// and the sampler's filter weights with subTexelPrecisionBits (8 bits here); two inlined loads
+// and a mix measured 0.93-0.98 of the time on nine scenes (docs/performance.md) and are exact.
+// On a GPU they are two cached loads instead of one filtered one, beside the volume's fetches.
+layout(set = 0, binding = BINDING_TRANSFER_FUNCTION, rgba32f) uniform readonly image1D transfer_function;
 
 #ifdef BRICKED_VOLUME
 // A bricked volume (src/render/bricks.rs): volume_texture is the atlas, and the page table holds
@@ -348,13 +353,10 @@ float sample_volume(vec3 p) {
 vec4 sample_transfer_function(float value) {
     float f = clamp((value - params.value_map.z) * params.value_map.w, 0.0, 1.0);
     uint entries = params.image.w;
-    if (MANUAL_TF_FILTER) {
-        float x = f * float(entries - 1u);
-        int i = min(int(x), int(entries) - 2);
-        float w = x - float(i);
-        return mix(texelFetch(transfer_function, i, 0), texelFetch(transfer_function, i + 1, 0), w);
-    }
-    return textureLod(transfer_function, (f * float(entries - 1u) + 0.5) / float(entries), 0.0);
+    float x = f * float(entries - 1u);
+    int i = min(int(x), int(entries) - 2);
+    float w = x - float(i);
+    return mix(imageLoad(transfer_function, i), imageLoad(transfer_function, i + 1), w);
 }
 
 // ---- Optical model ----------------------------------------------------------------------

@@ -9,7 +9,7 @@
 
 layout(local_size_x = 8, local_size_y = 8) in;
 
-layout(set = 0, binding = 0) uniform sampler1D transfer_function;
+layout(set = 0, binding = 0, rgba32f) uniform readonly image1D transfer_function;
 layout(set = 0, binding = 1, rgba32f) uniform writeonly image2D table;
 
 // Mirrored by `PreintegrationPush` in src/render/preintegration.rs.
@@ -29,7 +29,7 @@ vec4 tf_at(float value) {
     float x = f * float(push.lut_entries - 1u);
     int i = min(int(x), int(push.lut_entries) - 2);
     float w = x - float(i);
-    return mix(texelFetch(transfer_function, i, 0), texelFetch(transfer_function, i + 1, 0), w);
+    return mix(imageLoad(transfer_function, i), imageLoad(transfer_function, i + 1), w);
 }
 
 void main() {

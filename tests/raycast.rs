@@ -54,7 +54,7 @@ fn constant_slab_matches_closed_form_for_every_extinction_and_step() {
 }
 
 use vkdvr::scene::{intersect_box, ControlPoint, Filtering, Volume, VoxelData};
-use vkdvr::vk::transfer::download_sampled_image;
+use vkdvr::vk::transfer::download_uploaded_image;
 
 fn volumes_of_every_type() -> Vec<Volume> {
     let dims = [5, 3, 2];
@@ -80,14 +80,14 @@ fn upload_round_trips_every_voxel_type_staged_and_direct() {
                 _ => vkdvr::vk::transfer::TransferPath::Direct,
             };
             assert_eq!(resources.volume_path, expected_path);
-            let back = download_sampled_image(&ctx, &resources.volume_image).unwrap();
+            let back = download_uploaded_image(&ctx, &resources.volume_image).unwrap();
             assert_eq!(
                 back,
                 vkdvr::render::resources::volume_bytes(volume.data().unwrap()),
                 "{} {transfer:?}",
                 volume.name()
             );
-            let table = download_sampled_image(&ctx, &resources.transfer_function_image).unwrap();
+            let table = download_uploaded_image(&ctx, &resources.transfer_function_image).unwrap();
             let expected: Vec<u8> =
                 tf.lookup_table(8).unwrap().iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
             assert_eq!(table, expected);

@@ -18,7 +18,7 @@ pub const MAX_WORKGROUP_ROWS: u32 = 1 << 13;
 pub mod binding {
     /// `sampler3D volume_texture`.
     pub const VOLUME: u32 = 0;
-    /// `sampler1D transfer_function`.
+    /// `image1D transfer_function` (a storage image: render/resources.rs `upload_table`).
     pub const TRANSFER_FUNCTION: u32 = 1;
     /// `image2D result_image`.
     pub const RESULT: u32 = 2;
@@ -47,7 +47,7 @@ pub fn shared_bindings(preintegrated: bool, bricked: bool, storage_volume: bool)
     let volume = if storage_volume { BindingKind::StorageImage } else { BindingKind::SampledImage };
     let mut b = vec![
         (binding::VOLUME, volume),
-        (binding::TRANSFER_FUNCTION, BindingKind::SampledImage),
+        (binding::TRANSFER_FUNCTION, BindingKind::StorageImage),
         (binding::RESULT, BindingKind::StorageImage),
         (binding::PARAMS, BindingKind::UniformBuffer),
         (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
@@ -68,8 +68,6 @@ pub mod spec {
     pub const PERSPECTIVE: u32 = 0;
     /// `MANUAL_TRILINEAR`.
     pub const MANUAL_TRILINEAR: u32 = 1;
-    /// `MANUAL_TF_FILTER`.
-    pub const MANUAL_TF_FILTER: u32 = 2;
     /// `EARLY_TERMINATION`.
     pub const EARLY_TERMINATION: u32 = 3;
     /// `JITTER`.

@@ -124,7 +124,7 @@ impl PreintegrationBuilder {
         let pipeline = ComputePipeline::new(
             ctx,
             shaders::PREINTEGRATE_COMP,
-            &[(0, BindingKind::SampledImage), (1, BindingKind::StorageImage)],
+            &[(0, BindingKind::StorageImage), (1, BindingKind::StorageImage)],
             &[],
             std::mem::size_of::<PreintegrationPush>() as u32,
         )?;
@@ -154,11 +154,7 @@ impl PreintegrationBuilder {
             substeps: SUBSTEPS,
         };
         self.pipeline.write_descriptors(&[
-            Descriptor::Sampled {
-                binding: 0,
-                view: resources.transfer_function_image.view(),
-                sampler: resources.nearest_sampler.handle(),
-            },
+            Descriptor::StorageImage { binding: 0, view: resources.transfer_function_image.view() },
             Descriptor::StorageImage { binding: 1, view: image.view() },
         ]);
         // SAFETY: PreintegrationPush is repr(C) of 4-byte scalars without padding (size assert).

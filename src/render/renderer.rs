@@ -737,11 +737,6 @@ impl Renderer {
         let target = &*target;
 
         let (volume_view, volume_sampler) = resources.volume_binding(&self.ctx, &render_plan)?;
-        let tf_sampler = if render_plan.manual_tf_filter {
-            resources.nearest_sampler.handle()
-        } else {
-            resources.linear_sampler.handle()
-        };
         let volume_descriptor = if render_plan.storage_volume.is_some() {
             Descriptor::StorageImage { binding: binding::VOLUME, view: volume_view }
         } else {
@@ -749,10 +744,9 @@ impl Renderer {
         };
         let mut descriptors = vec![
             volume_descriptor,
-            Descriptor::Sampled {
+            Descriptor::StorageImage {
                 binding: binding::TRANSFER_FUNCTION,
                 view: resources.transfer_function_image.view(),
-                sampler: tf_sampler,
             },
             Descriptor::StorageImage { binding: binding::RESULT, view: target.result.image().view() },
             Descriptor::Uniform { binding: binding::PARAMS, buffer: target.params.handle() },

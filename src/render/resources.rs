@@ -101,7 +101,7 @@ pub fn check_volume_fits(ctx: &GpuContext, volume: &Volume) -> Result<()> {
 pub struct SceneResources {
     /// The 3D volume image.
     pub volume_image: Image,
-    /// The 1D transfer-function table (RGBA32F: colour, extinction).
+    /// The 1D transfer-function table (RGBA32F: colour, extinction), a storage image in GENERAL.
     pub transfer_function_image: Image,
     /// Linear, clamp-to-edge sampler.
     pub linear_sampler: Sampler,
@@ -109,8 +109,6 @@ pub struct SceneResources {
     pub nearest_sampler: Sampler,
     /// True when the device filters the volume's format linearly.
     pub volume_linear_filter: bool,
-    /// True when the device filters RGBA32F linearly.
-    pub transfer_function_linear_filter: bool,
     /// Entries in the transfer-function table.
     pub lut_resolution: u32,
     /// How the volume reached the device.
@@ -229,24 +227,20 @@ pub fn bricking_for(ctx: &GpuContext, volume: &Volume, storage: &VolumeStorage) 
     }
 }
 
-/// The transfer function's `resolution`-entry table (RGBA32F: colour, extinction) as a 1D image.
-fn upload_table(ctx: &Arc<GpuContext>, tf: &TransferFunction, resolution: u32, linear_filter: bool) -> Result<Image> {
+/// The transfer function's `resolution`-entry table (RGBA32F: colour, extinction) as a 1D storage
+/// image: the shaders lerp two `imageLoad`s in f32 (common.glsl: `sample_transfer_function`).
+fn upload_table(ctx: &Arc<GpuContext>, tf: &TransferFunction, resolution: u32) -> Result<Image> {
     let table: Vec<u8> = tf.lookup_table(resolution)?.iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
-    let feature = if linear_filter {
-        vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
-    } else {
-        vk::FormatFeatureFlags::empty()
-    };
-    let (image, _) = create_sampled_image(
+    create_storage_read_image(
         ctx,
-        vk::ImageType::TYPE_1D,
-        vk::Format::R32G32B32A32_SFLOAT,
-        vk::Extent3D { width: resolution, height: 1, depth: 1 },
-        feature,
+        (
+            vk::ImageType::TYPE_1D,
+            vk::Format::R32G32B32A32_SFLOAT,
+            vk::Extent3D { width: resolution, height: 1, depth: 1 },
+        ),
         &table,
         "transfer-function table",
-    )?;
-    Ok(image)
+    )
 }
 
 static NEXT_RESOURCES_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
@@ -294,7 +288,6 @@ impl SceneResources {
         }
         let format = volume_format(volume.voxel_type());
         let volume_linear_filter = filter_supported(ctx, format);
-        let transfer_function_linear_filter = filter_supported(ctx, vk::Format::R32G32B32A32_SFLOAT);
         let filter_feature = |supported: bool| {
             if supported {
                 vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
@@ -363,14 +356,13 @@ impl SceneResources {
                 (atlas, path, Some(layout.clone()), pages, layout.atlas_bytes(), resident)
             }
         };
-        let transfer_function_image = upload_table(ctx, tf, lut_resolution, transfer_function_linear_filter)?;
+        let transfer_function_image = upload_table(ctx, tf, lut_resolution)?;
         Ok(Self {
             volume_image,
             transfer_function_image,
             linear_sampler: Sampler::clamped(ctx, vk::Filter::LINEAR)?,
             nearest_sampler: Sampler::clamped(ctx, vk::Filter::NEAREST)?,
             volume_linear_filter,
-            transfer_function_linear_filter,
             lut_resolution,
             volume_path,
             volume: volume.clone(),
@@ -434,8 +426,7 @@ impl SceneResources {
     ///
     /// A host recording frames itself must have waited for the frames that use the old table.
     pub fn set_transfer_function(&mut self, ctx: &Arc<GpuContext>, tf: &TransferFunction) -> Result<()> {
-        self.transfer_function_image =
-            upload_table(ctx, tf, self.lut_resolution, self.transfer_function_linear_filter)?;
+        self.transfer_function_image = upload_table(ctx, tf, self.lut_resolution)?;
         self.transfer_function = tf.clone();
         self.id = NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.brick_grid = std::sync::OnceLock::new();

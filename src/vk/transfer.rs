@@ -592,11 +592,16 @@ impl ReadbackBuffer {
     }
 }
 
-/// Reads back a sampled image made by [`create_sampled_image`] (in SHADER_READ_ONLY_OPTIMAL,
-/// left there), tightly packed: by mapping for linear images, by a copy otherwise. Used to
-/// verify uploads.
-pub fn download_sampled_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Vec<u8>> {
+/// Reads back an image made by [`create_sampled_image`] (in SHADER_READ_ONLY_OPTIMAL) or
+/// [`create_storage_read_image`] (in GENERAL), left in its layout, tightly packed: by mapping for
+/// linear images, by a copy otherwise. Used to verify uploads.
+pub fn download_uploaded_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Vec<u8>> {
     let desc = *image.desc();
+    let (layout, read) = if desc.usage.contains(vk::ImageUsageFlags::STORAGE) {
+        (vk::ImageLayout::GENERAL, Access::COMPUTE_STORAGE_READ)
+    } else {
+        (vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL, Access::COMPUTE_SAMPLED_READ)
+    };
     let row_bytes = desc.extent.width as usize * texel_size(desc.format)?;
     let rows = desc.extent.height as usize * desc.extent.depth as usize;
     if desc.tiling == vk::ImageTiling::LINEAR {
@@ -612,22 +617,22 @@ pub fn download_sampled_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Ve
     ctx.submit_and_wait(|rec| {
         image_barrier(
             rec,
-            "download: sampled image to copy source",
+            "download: shader-read image to copy source",
             image.handle(),
-            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            layout,
             vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            Access::COMPUTE_SAMPLED_READ,
+            read,
             Access::TRANSFER_READ,
         );
         record_image_to_buffer(rec, image, &staging);
         image_barrier(
             rec,
-            "download: copy source back to sampled",
+            "download: copy source back to shader reads",
             image.handle(),
             vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            layout,
             Access::TRANSFER_READ,
-            Access::COMPUTE_SAMPLED_READ,
+            read,
         );
         buffer_barrier(
             rec,
