@@ -123,17 +123,46 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
 }
 
-/// Reads a cached image; `None` if the file is missing or does not hold `width × height` pixels.
+/// Bytes of a cache file holding a `width × height` image: the magic, the two sizes, then four
+/// f64 per pixel; `None` where that overflows (no such file can be read).
+fn cache_file_bytes(width: u32, height: u32) -> Option<u64> {
+    (width as u64).checked_mul(height as u64)?.checked_mul(32)?.checked_add(MAGIC.len() as u64 + 8)
+}
+
+/// Reads a cached image; `None` (a miss) if the file is missing or does not hold `width ×
+/// height` pixels. Only a regular file of exactly the size such an image has is read: a FIFO
+/// would block and a device like /dev/zero grow memory without bound. Anything but a missing
+/// file misses with a warning, as the image is then computed again and stored over it.
 fn read_cache(path: &Path, width: u32, height: u32) -> Option<Vec<[f64; 4]>> {
-    let bytes = std::fs::read(path).ok()?;
-    let pixels = width as usize * height as usize;
+    use std::io::Read;
+    let miss = |why: String| {
+        log::warn!("ground-truth cache {}: {why}; computing the reference again", path.display());
+        None
+    };
+    let expected = cache_file_bytes(width, height)?;
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
+        Err(e) => return miss(e.to_string()),
+        Ok(m) if !m.is_file() => return miss("not a regular file".into()),
+        Ok(m) if m.len() != expected => {
+            return miss(format!("{} bytes, not the {expected} of a {width}x{height} image", m.len()))
+        }
+        Ok(_) => {}
+    }
+    let mut bytes = Vec::new();
+    // Bounded even so: the file may change between the check and the read.
+    match std::fs::File::open(path).and_then(|f| f.take(expected + 1).read_to_end(&mut bytes)) {
+        Err(e) => return miss(e.to_string()),
+        Ok(n) if n as u64 != expected => return miss(format!("read {n} bytes, not {expected}")),
+        Ok(_) => {}
+    }
     let header = MAGIC.len() + 8;
-    if bytes.len() != header + pixels * 32 || &bytes[..8] != MAGIC {
-        return None;
+    if &bytes[..8] != MAGIC {
+        return miss("no vkdvr reference header".into());
     }
     let dims = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
     if dims(8) != width || dims(12) != height {
-        return None;
+        return miss(format!("holds a {}x{} image, not {width}x{height}", dims(8), dims(12)));
     }
     let values: Vec<f64> = bytes[header..]
         .chunks_exact(8)
@@ -219,5 +248,52 @@ mod tests {
         std::fs::write(cache_path(&dir, a.key), b"VKDVRREF short").unwrap();
         assert!(!ground_truth(&volume, &tf, &camera, 5, 4, bg, 1e-9, Some(&dir)).unwrap().cached);
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Only a regular file of the size a cached image has is read: a FIFO (which would block),
+    /// a link to /dev/zero (which would grow memory without bound), a directory and a file of
+    /// another size are misses; the image computed then replaces a FIFO or a link.
+    #[test]
+    fn cache_files_are_read_only_when_regular_and_of_the_image_size() {
+        let dir = std::env::temp_dir().join(format!("vkdvr-gt-bound-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (width, height) = (3u32, 2u32);
+        let expected = cache_file_bytes(width, height).unwrap();
+        assert_eq!(expected, 16 + 6 * 32);
+        // (2^32 - 1)^2 pixels of 32 bytes pass u64: no file can hold them.
+        assert_eq!(cache_file_bytes(u32::MAX, u32::MAX), None);
+        let pixels = vec![[0.25, 0.5, 0.75, 1.0]; 6];
+        let file = dir.join("image.bin");
+        write_cache(&file, width, height, &pixels).unwrap();
+        assert_eq!(std::fs::metadata(&file).unwrap().len(), expected);
+        assert_eq!(read_cache(&file, width, height), Some(pixels.clone()));
+        // The same bytes asked for as another size, and a file one byte longer.
+        assert_eq!(read_cache(&file, 2, 3), None);
+        let mut longer = std::fs::read(&file).unwrap();
+        longer.push(0);
+        std::fs::write(&file, &longer).unwrap();
+        assert_eq!(read_cache(&file, width, height), None);
+        assert_eq!(read_cache(&dir, width, height), None);
+        assert_eq!(read_cache(&dir.join("missing"), width, height), None);
+        let zero = dir.join("zero.bin");
+        std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+        assert_eq!(read_cache(&zero, width, height), None);
+
+        let volume = builtin::marschner_lobb(6).unwrap();
+        let tf = TransferFunction::constant([0.5, 0.6, 0.7], 1.5).unwrap();
+        let camera =
+            Camera::orbit(DVec3::ZERO, 4.0, 10.0, 20.0, DVec3::Y, Projection::Perspective { fov_y_degrees: 40.0 });
+        let key = reference_key(&volume, &tf, &camera, width, height, [0.0; 3], 1e-9);
+        let fifo = cache_path(&dir, key);
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status().map(|s| s.success()).unwrap_or(false);
+        if made {
+            assert_eq!(read_cache(&fifo, width, height), None);
+            let first = ground_truth(&volume, &tf, &camera, width, height, [0.0; 3], 1e-9, Some(&dir)).unwrap();
+            assert!(!first.cached);
+            assert!(std::fs::metadata(&fifo).unwrap().is_file());
+            let second = ground_truth(&volume, &tf, &camera, width, height, [0.0; 3], 1e-9, Some(&dir)).unwrap();
+            assert!(second.cached && second.pixels == first.pixels);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
