@@ -157,6 +157,13 @@ impl Camera {
         if !(self.near.is_finite() && self.near >= 0.0) {
             return Err(Error::InvalidCamera(format!("near distance {} must be finite and >= 0", self.near)));
         }
+        // The shaders get it in f32 beside the eye (RenderParams::eye.w).
+        if !crate::scene::fits_f32(self.near) {
+            return Err(Error::InvalidCamera(format!(
+                "near distance {:e} is not finite in f32 (at most 3.4e38)",
+                self.near
+            )));
+        }
         Ok(CameraFrame { forward, right, up })
     }
 
@@ -227,7 +234,8 @@ pub fn intersect_box(ray: &Ray, box_min: DVec3, box_max: DVec3) -> Option<(f64, 
 mod tests {
     use super::*;
 
-    /// The shaders read the eye in f32: an eye finite in f64 but not in f32 is refused.
+    /// The shaders read the eye, the orthographic height and the near distance in f32: a value
+    /// finite in f64 but not in f32 is refused.
     #[test]
     fn cameras_beyond_f32_are_refused() {
         let far = Camera::look_at(
@@ -241,6 +249,12 @@ mod tests {
         let tall = Camera::look_at(DVec3::Z, DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1e39 });
         let err = tall.frame().unwrap_err().to_string();
         assert!(err.contains("orthographic height") && err.contains("f32"), "{err}");
+        for projection in [Projection::Orthographic { height: 1.0 }, Projection::Perspective { fov_y_degrees: 40.0 }] {
+            let near = Camera { near: 1e39, ..Camera::look_at(DVec3::Z, DVec3::ZERO, DVec3::Y, projection) };
+            let err = near.frame().unwrap_err().to_string();
+            assert!(err.contains("near distance 1e39") && err.contains("f32"), "{err}");
+            assert!(Camera { near: 3e38, ..near }.frame().is_ok());
+        }
     }
 
     #[test]

@@ -1045,6 +1045,10 @@ mod tests {
                 "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\nfov = 180\n",
                 "[camera] fov 180° is not in (0°, 180°)",
             ),
+            (
+                "[volume]\nbuiltin = \"constant\"\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n[camera]\nnear = 1e39\n",
+                "near distance 1e39 is not finite in f32",
+            ),
             ("[volume]\nbuiltin = \"constant\"\ncolour = 3\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n", "unknown field"),
             ("not toml at all [", "t.toml"),
         ];
