@@ -435,6 +435,19 @@ impl Scene {
         // inverse of the (right-handed) placement.
         let (volume, volume_to_scene, space) = match frame {
             SceneFrame::World => {
+                // The origin never reaches the GPU itself (the scene is carried into the volume
+                // frame in f64), but a world around it is beyond the f32 range of the camera and
+                // the planes, which were refused later with errors about values the file never
+                // wrote (the default camera's eye, around the volume's centre): name the cause.
+                if let Some(o) = volume.placement().origin {
+                    if !o.to_array().into_iter().all(crate::scene::fits_f32) {
+                        return Err(fail(format!(
+                            "[volume] the placement origin {:?} is not finite in f32 (at most 3.4e38), so the world \
+                             around it cannot be rendered; frame = \"index\" renders the volume in index coordinates",
+                            o.to_array()
+                        )));
+                    }
+                }
                 let (volume, _) = volume.right_handed();
                 let map = volume.volume_to_world();
                 let space = volume.placement().space;
@@ -1085,6 +1098,44 @@ mod tests {
             let err = tf(section).unwrap_err().to_string();
             assert!(err.contains(needle) && err.contains("t.toml"), "expected `{needle}` in: {err}");
         }
+    }
+
+    /// A volume placed beyond the f32 range is refused in world coordinates, naming its origin,
+    /// and renders in index coordinates, where the placement is ignored.
+    #[test]
+    fn placement_origins_beyond_f32_are_refused_in_the_world_frame() {
+        let dir = std::env::temp_dir().join(format!("vkdvr-scene-origin-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let nrrd = |name: &str, origin: &str| {
+            let mut bytes = format!(
+                "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nendian: little\nencoding: raw\n\
+                 space: 3D-right-handed\nspace directions: (1,0,0) (0,1,0) (0,0,1)\nspace origin: {origin}\n\n"
+            )
+            .into_bytes();
+            bytes.extend((0..8).flat_map(|i| (i as f32 / 7.0).to_le_bytes()));
+            std::fs::write(dir.join(name), bytes).unwrap();
+        };
+        nrrd("far.nrrd", "(1e39,0,0)");
+        nrrd("near.nrrd", "(-120.5,30,7)");
+        let scene = |file: &str, frame: &str| {
+            Scene::parse(
+                &format!("[volume]\nfile = \"{file}\"\n{frame}\n[transfer_function]\nopacity = [[0,1,1,1,0.5]]\n"),
+                "t",
+                &dir,
+                Path::new("t.toml"),
+            )
+        };
+        let err = scene("far.nrrd", "").unwrap_err().to_string();
+        assert!(
+            err.contains("placement origin [1e39, 0.0, 0.0] is not finite in f32") && err.contains("t.toml"),
+            "{err}"
+        );
+        assert!(err.contains("frame = \"index\""), "{err}");
+        let index = scene("far.nrrd", "frame = \"index\"").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(index.volume_to_scene, DAffine3::IDENTITY);
+        let world = scene("near.nrrd", "").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(world.volume_to_scene.translation, DVec3::new(-120.0, 30.5, 7.5));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
