@@ -42,7 +42,7 @@
 // Specialization constant ids (src/render/params.rs: `SpecId`).
 #define SPEC_PERSPECTIVE 0
 #define SPEC_MANUAL_TRILINEAR 1
-// 2: unused (the transfer function's filter was a constant; it is read one way now).
+#define SPEC_MANUAL_TF_FILTER 2
 #define SPEC_EARLY_TERMINATION 3
 #define SPEC_JITTER 4
 #define SPEC_TRANSMITTANCE_UPDATE 5
@@ -61,6 +61,7 @@
 layout(constant_id = SPEC_PERSPECTIVE) const bool PERSPECTIVE = true;
 layout(constant_id = SPEC_MANUAL_TRILINEAR) const bool MANUAL_TRILINEAR = false;
 layout(constant_id = SPEC_PACKED_VOLUME) const bool PACKED_VOLUME = false;
+layout(constant_id = SPEC_MANUAL_TF_FILTER) const bool MANUAL_TF_FILTER = false;
 layout(constant_id = SPEC_EARLY_TERMINATION) const bool EARLY_TERMINATION = true;
 layout(constant_id = SPEC_JITTER) const bool JITTER = false;
 layout(constant_id = SPEC_TRANSMITTANCE_UPDATE) const int TRANSMITTANCE_UPDATE = TRANSMITTANCE_COMPENSATED;
@@ -108,13 +109,19 @@ layout(set = 0, binding = BINDING_VOLUME, rgba32f) uniform readonly image3D pack
 #else
 layout(set = 0, binding = BINDING_VOLUME) uniform sampler3D volume_texture;
 #endif
-// The transfer function's table (RGBA32F: colour, extinction), a storage image read with two
-// imageLoads and an f32 lerp (render/resources.rs: upload_table). llvmpipe would call a sampling
-// function for each linear fetch from it (a call per sample, spilling the loop's registers),
-// and the sampler's filter weights with subTexelPrecisionBits (8 bits here); two inlined loads
-// and a mix measured 0.93-0.98 of the time on nine scenes (docs/performance.md) and are exact.
-// On a GPU they are two cached loads instead of one filtered one, beside the volume's fetches.
+// The transfer function's table (RGBA32F: colour, extinction; render/resources.rs: upload_table),
+// one image both ways: the ray caster reads it as a storage image, two imageLoads and an f32
+// lerp, where llvmpipe would call a sampling function per linear fetch (a call per sample,
+// spilling the loop's registers): about 3 % faster in-process (medians 0.93-1.01 on nine
+// scenes). The weights are f32 either way here (llvmpipe filters this format in f32; a device
+// may use subTexelPrecisionBits-bit weights: tests/raycast.rs ray_caster_lerps_the_table_in_f32). The slices (TRANSFER_FUNCTION_SAMPLED)
+// keep the sampler: the same loads measured 1.06-1.22 there, not understood
+// (docs/performance.md, technique 10). On a GPU either is a cached read beside the volume's fetches.
+#ifdef TRANSFER_FUNCTION_SAMPLED
+layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_function;
+#else
 layout(set = 0, binding = BINDING_TRANSFER_FUNCTION, rgba32f) uniform readonly image1D transfer_function;
+#endif
 
 #ifdef BRICKED_VOLUME
 // A bricked volume (src/render/bricks.rs): volume_texture is the atlas, and the page table holds
@@ -353,10 +360,19 @@ float sample_volume(vec3 p) {
 vec4 sample_transfer_function(float value) {
     float f = clamp((value - params.value_map.z) * params.value_map.w, 0.0, 1.0);
     uint entries = params.image.w;
+#ifdef TRANSFER_FUNCTION_SAMPLED
+    if (!MANUAL_TF_FILTER) {
+        return textureLod(transfer_function, (f * float(entries - 1u) + 0.5) / float(entries), 0.0);
+    }
+#endif
     float x = f * float(entries - 1u);
     int i = min(int(x), int(entries) - 2);
     float w = x - float(i);
+#ifdef TRANSFER_FUNCTION_SAMPLED
+    return mix(texelFetch(transfer_function, i, 0), texelFetch(transfer_function, i + 1, 0), w);
+#else
     return mix(imageLoad(transfer_function, i), imageLoad(transfer_function, i + 1), w);
+#endif
 }
 
 // ---- Optical model ----------------------------------------------------------------------

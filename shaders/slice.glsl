@@ -44,6 +44,8 @@
 
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
+// The transfer function through the sampler (common.glsl: the storage read was slower here).
+#define TRANSFER_FUNCTION_SAMPLED
 #include "common.glsl"
 #include "features.glsl"
 

@@ -138,6 +138,43 @@ fn voxel_types_map_to_data_units() {
     common::assert_no_validation_messages(&ctx);
 }
 
+/// The ray caster interpolates the transfer-function table with f32 weights (two storage loads
+/// and a mix): with a two-entry table (σ = k·v between them) and values between the entries,
+/// the pixel is the closed form to f32 accuracy. A sampler with `subTexelPrecisionBits` = 8
+/// weights would move σ by up to k/512 per sample, ~6e-4 in the pixel here; llvmpipe's sampler
+/// weights RGBA32F in f32 (the slices read within 3e-8 as well), so on lavapipe this checks the
+/// lerp's arithmetic, and on a device with fixed-point filter weights it tells the reads apart.
+#[test]
+fn ray_caster_lerps_the_table_in_f32() {
+    let ctx = common::context();
+    let values = [0.3f32, 0.71];
+    let volume = Volume::new("two voxels", [1, 1, 2], [1.0; 3], VoxelData::F32(values.to_vec())).unwrap();
+    let k = 1.0;
+    let tf = TransferFunction::from_extinction(vec![
+        ControlPoint { value: 0.0, color: [1.0; 3], extinction: 0.0 },
+        ControlPoint { value: 1.0, color: [1.0; 3], extinction: k },
+    ])
+    .unwrap();
+    let resources = SceneResources::new(&ctx, &volume, &tf, 2).unwrap();
+    let mut caster = Renderer::new(&ctx).unwrap();
+    let camera =
+        Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.5 });
+    let settings = RenderSettings {
+        step: StepSize::World(1.0),
+        early_termination: None,
+        filtering: Filtering::Manual,
+        background: [0.0; 3],
+        ..RenderSettings::default()
+    };
+    let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 1, 1).unwrap();
+    // Two segments of length 1 with their midpoints on the two voxel centres.
+    let tau: f64 = values.iter().map(|&v| v as f64 * k).sum();
+    let exact = 1.0 - (-tau).exp();
+    let got = out.pixel(0, 0)[0] as f64;
+    assert!((got - exact).abs() < 1e-6, "{got} vs {exact}: the table's weights are not f32");
+    common::assert_no_validation_messages(&ctx);
+}
+
 /// σ piecewise linear along the ray: a ramp along z (value 0 → 1 between the first and last
 /// voxel centres, clamped in the half voxel at each face) under σ = k·max(v − 0.3, 0). Then
 /// τ = k [0.7² / 2 · (L − 2h) + 0.7 h] exactly, and I = c (1 − e^(−τ)) + e^(−τ) bg. Midpoint

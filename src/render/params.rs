@@ -18,7 +18,8 @@ pub const MAX_WORKGROUP_ROWS: u32 = 1 << 13;
 pub mod binding {
     /// `sampler3D volume_texture`.
     pub const VOLUME: u32 = 0;
-    /// `image1D transfer_function` (a storage image: render/resources.rs `upload_table`).
+    /// `transfer_function`: an `image1D` in the ray caster, a `sampler1D` in the slices
+    /// (common.glsl `TRANSFER_FUNCTION_SAMPLED`), the same image in GENERAL.
     pub const TRANSFER_FUNCTION: u32 = 1;
     /// `image2D result_image`.
     pub const RESULT: u32 = 2;
@@ -41,13 +42,21 @@ pub mod binding {
 
 /// The bindings both paths' shaders have (common.glsl), with the optional pre-integration
 /// table and page table; each path adds its own (the occupancy grid; the accumulators).
-/// `storage_volume`: the volume is the packed copy as a storage image (the `_storage` builds).
-pub fn shared_bindings(preintegrated: bool, bricked: bool, storage_volume: bool) -> Vec<(u32, crate::vk::BindingKind)> {
+/// `storage_volume`: the volume is the packed copy as a storage image (the `_storage` builds);
+/// `sampled_transfer_function`: the table is read through a sampler (the slices) instead of as a
+/// storage image (the ray caster).
+pub fn shared_bindings(
+    preintegrated: bool,
+    bricked: bool,
+    storage_volume: bool,
+    sampled_transfer_function: bool,
+) -> Vec<(u32, crate::vk::BindingKind)> {
     use crate::vk::BindingKind;
     let volume = if storage_volume { BindingKind::StorageImage } else { BindingKind::SampledImage };
+    let table = if sampled_transfer_function { BindingKind::SampledImage } else { BindingKind::StorageImage };
     let mut b = vec![
         (binding::VOLUME, volume),
-        (binding::TRANSFER_FUNCTION, BindingKind::StorageImage),
+        (binding::TRANSFER_FUNCTION, table),
         (binding::RESULT, BindingKind::StorageImage),
         (binding::PARAMS, BindingKind::UniformBuffer),
         (binding::SAMPLE_COUNTS, BindingKind::StorageBuffer),
@@ -68,6 +77,8 @@ pub mod spec {
     pub const PERSPECTIVE: u32 = 0;
     /// `MANUAL_TRILINEAR`.
     pub const MANUAL_TRILINEAR: u32 = 1;
+    /// `MANUAL_TF_FILTER` (slices only: the ray caster always lerps in f32).
+    pub const MANUAL_TF_FILTER: u32 = 2;
     /// `EARLY_TERMINATION`.
     pub const EARLY_TERMINATION: u32 = 3;
     /// `JITTER`.

@@ -72,6 +72,9 @@ pub struct RenderPlan {
     /// and `_storage32f` builds) instead of by `texelFetch`
     /// ([`crate::render::SceneResources::packed_volume_storage`]).
     pub storage_volume: Option<StorageVolume>,
+    /// The slices' lerp of two texel fetches of the transfer-function table (devices without
+    /// RGBA32F filtering); the ray caster always lerps two storage loads.
+    pub manual_tf_filter: bool,
     /// Early ray termination (emission–absorption only).
     pub early_termination: bool,
     /// Per-pixel random start offset.
@@ -217,6 +220,7 @@ impl RenderPlan {
             },
             packed_volume,
             storage_volume,
+            manual_tf_filter: !resources.transfer_function_linear_filter,
             early_termination: ea && settings.early_termination.is_some_and(|e| e > 0.0),
             jitter: settings.jitter_seed.is_some(),
             shading: mode == ModeKind::Isosurface || (uses_transfer_colour && settings.shading.is_some()),
@@ -371,6 +375,7 @@ impl RenderPlan {
             (s::PERSPECTIVE, self.perspective as u32),
             (s::MANUAL_TRILINEAR, self.manual_trilinear as u32),
             (s::PACKED_VOLUME, self.packed_volume as u32),
+            (s::MANUAL_TF_FILTER, self.manual_tf_filter as u32),
             (s::EARLY_TERMINATION, (self.early_termination && !generic) as u32),
             (s::JITTER, (self.jitter && !generic) as u32),
             (s::TRANSMITTANCE_UPDATE, self.transmittance as u32),

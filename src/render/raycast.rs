@@ -36,7 +36,7 @@ pub(crate) fn optional_bindings(plan: &RenderPlan) -> (bool, bool) {
 /// Bindings of raycast.comp with the optional ones the build has.
 pub(crate) fn bindings(plan: &RenderPlan, preintegrated: bool, skipping: bool) -> Vec<(u32, BindingKind)> {
     let (bricked, streamed) = (plan.bricked(), plan.streamed);
-    let mut b = shared_bindings(preintegrated, bricked, plan.storage_volume.is_some());
+    let mut b = shared_bindings(preintegrated, bricked, plan.storage_volume.is_some(), false);
     if skipping {
         b.push((feature_binding::OCCUPANCY, BindingKind::SampledImage));
     }

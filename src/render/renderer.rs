@@ -742,12 +742,22 @@ impl Renderer {
         } else {
             Descriptor::Sampled { binding: binding::VOLUME, view: volume_view, sampler: volume_sampler }
         };
+        // One table image, read two ways (common.glsl: TRANSFER_FUNCTION_SAMPLED).
+        let tf_view = resources.transfer_function_image.view();
+        let table_descriptor = if matches!(plan, FramePlan::Slices { .. }) {
+            let sampler =
+                if render_plan.manual_tf_filter { &resources.nearest_sampler } else { &resources.linear_sampler };
+            Descriptor::SampledInGeneral {
+                binding: binding::TRANSFER_FUNCTION,
+                view: tf_view,
+                sampler: sampler.handle(),
+            }
+        } else {
+            Descriptor::StorageImage { binding: binding::TRANSFER_FUNCTION, view: tf_view }
+        };
         let mut descriptors = vec![
             volume_descriptor,
-            Descriptor::StorageImage {
-                binding: binding::TRANSFER_FUNCTION,
-                view: resources.transfer_function_image.view(),
-            },
+            table_descriptor,
             Descriptor::StorageImage { binding: binding::RESULT, view: target.result.image().view() },
             Descriptor::Uniform { binding: binding::PARAMS, buffer: target.params.handle() },
             Descriptor::Storage { binding: binding::SAMPLE_COUNTS, buffer: target.sample_counts.buffer().handle() },

@@ -11,7 +11,10 @@ use crate::render::empty_space::{BrickGrid, BrickRanges};
 use crate::render::plan::StorageVolume;
 use crate::scene::{TransferFunction, Volume, VoxelData, VoxelType};
 use crate::vk::raw as vk;
-use crate::vk::transfer::{create_image_by_regions, create_sampled_image, create_storage_read_image, TransferPath};
+use crate::vk::transfer::{
+    create_image_by_regions, create_sampled_image, create_sampled_storage_image, create_storage_read_image,
+    TransferPath,
+};
 use crate::vk::{GpuContext, Image, Sampler};
 
 /// The Vulkan format a voxel type is stored in (each keeps its full precision).
@@ -101,7 +104,8 @@ pub fn check_volume_fits(ctx: &GpuContext, volume: &Volume) -> Result<()> {
 pub struct SceneResources {
     /// The 3D volume image.
     pub volume_image: Image,
-    /// The 1D transfer-function table (RGBA32F: colour, extinction), a storage image in GENERAL.
+    /// The 1D transfer-function table (RGBA32F: colour, extinction), in GENERAL: the ray caster
+    /// loads it as a storage image, the slices sample it.
     pub transfer_function_image: Image,
     /// Linear, clamp-to-edge sampler.
     pub linear_sampler: Sampler,
@@ -109,6 +113,9 @@ pub struct SceneResources {
     pub nearest_sampler: Sampler,
     /// True when the device filters the volume's format linearly.
     pub volume_linear_filter: bool,
+    /// True when the device filters RGBA32F linearly (the slices' sampler; else they lerp two
+    /// texel fetches).
+    pub transfer_function_linear_filter: bool,
     /// Entries in the transfer-function table.
     pub lut_resolution: u32,
     /// How the volume reached the device.
@@ -227,17 +234,25 @@ pub fn bricking_for(ctx: &GpuContext, volume: &Volume, storage: &VolumeStorage) 
     }
 }
 
-/// The transfer function's `resolution`-entry table (RGBA32F: colour, extinction) as a 1D storage
-/// image: the shaders lerp two `imageLoad`s in f32 (common.glsl: `sample_transfer_function`).
-fn upload_table(ctx: &Arc<GpuContext>, tf: &TransferFunction, resolution: u32) -> Result<Image> {
+/// The transfer function's `resolution`-entry table (RGBA32F: colour, extinction) as a 1D image
+/// read both ways (common.glsl: `sample_transfer_function`): the ray caster and the
+/// pre-integration pass lerp two `imageLoad`s in f32, the slices sample it (with the linear
+/// filter where `linear_filter`, else two texel fetches).
+fn upload_table(ctx: &Arc<GpuContext>, tf: &TransferFunction, resolution: u32, linear_filter: bool) -> Result<Image> {
     let table: Vec<u8> = tf.lookup_table(resolution)?.iter().flatten().flat_map(|x| x.to_ne_bytes()).collect();
-    create_storage_read_image(
+    let filter = if linear_filter {
+        vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
+    } else {
+        vk::FormatFeatureFlags::empty()
+    };
+    create_sampled_storage_image(
         ctx,
         (
             vk::ImageType::TYPE_1D,
             vk::Format::R32G32B32A32_SFLOAT,
             vk::Extent3D { width: resolution, height: 1, depth: 1 },
         ),
+        filter,
         &table,
         "transfer-function table",
     )
@@ -288,6 +303,7 @@ impl SceneResources {
         }
         let format = volume_format(volume.voxel_type());
         let volume_linear_filter = filter_supported(ctx, format);
+        let transfer_function_linear_filter = filter_supported(ctx, vk::Format::R32G32B32A32_SFLOAT);
         let filter_feature = |supported: bool| {
             if supported {
                 vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
@@ -356,13 +372,14 @@ impl SceneResources {
                 (atlas, path, Some(layout.clone()), pages, layout.atlas_bytes(), resident)
             }
         };
-        let transfer_function_image = upload_table(ctx, tf, lut_resolution)?;
+        let transfer_function_image = upload_table(ctx, tf, lut_resolution, transfer_function_linear_filter)?;
         Ok(Self {
             volume_image,
             transfer_function_image,
             linear_sampler: Sampler::clamped(ctx, vk::Filter::LINEAR)?,
             nearest_sampler: Sampler::clamped(ctx, vk::Filter::NEAREST)?,
             volume_linear_filter,
+            transfer_function_linear_filter,
             lut_resolution,
             volume_path,
             volume: volume.clone(),
@@ -426,7 +443,8 @@ impl SceneResources {
     ///
     /// A host recording frames itself must have waited for the frames that use the old table.
     pub fn set_transfer_function(&mut self, ctx: &Arc<GpuContext>, tf: &TransferFunction) -> Result<()> {
-        self.transfer_function_image = upload_table(ctx, tf, self.lut_resolution)?;
+        self.transfer_function_image =
+            upload_table(ctx, tf, self.lut_resolution, self.transfer_function_linear_filter)?;
         self.transfer_function = tf.clone();
         self.id = NEXT_RESOURCES_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.brick_grid = std::sync::OnceLock::new();

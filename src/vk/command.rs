@@ -54,6 +54,13 @@ impl Access {
     /// Compute shaders reading a storage image or buffer.
     pub const COMPUTE_STORAGE_READ: Self =
         Self { stage: vk::PipelineStageFlags2::COMPUTE_SHADER, access: vk::AccessFlags2::SHADER_STORAGE_READ };
+    /// Compute shaders sampling the resource or loading it as a storage image.
+    pub const COMPUTE_SAMPLED_OR_STORAGE_READ: Self = Self {
+        stage: vk::PipelineStageFlags2::COMPUTE_SHADER,
+        access: vk::AccessFlags2::from_raw(
+            vk::AccessFlags2::SHADER_SAMPLED_READ.as_raw() | vk::AccessFlags2::SHADER_STORAGE_READ.as_raw(),
+        ),
+    };
     /// Compute shaders writing a storage image or buffer.
     pub const COMPUTE_STORAGE_WRITE: Self =
         Self { stage: vk::PipelineStageFlags2::COMPUTE_SHADER, access: vk::AccessFlags2::SHADER_STORAGE_WRITE };

@@ -46,6 +46,15 @@ pub enum Descriptor {
         /// Sampler.
         sampler: vk::Sampler,
     },
+    /// A combined image sampler of an image kept in GENERAL (also read as a storage image).
+    SampledInGeneral {
+        /// Binding number.
+        binding: u32,
+        /// Image view.
+        view: vk::ImageView,
+        /// Sampler.
+        sampler: vk::Sampler,
+    },
     /// A storage image in GENERAL layout.
     StorageImage {
         /// Binding number.
@@ -240,6 +249,11 @@ impl ComputePipeline {
                     image_view: view,
                     image_layout: vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
                 }]),
+                Descriptor::SampledInGeneral { view, sampler, .. } => image_infos.push([vk::DescriptorImageInfo {
+                    sampler,
+                    image_view: view,
+                    image_layout: vk::ImageLayout::GENERAL,
+                }]),
                 Descriptor::StorageImage { view, .. } => image_infos.push([vk::DescriptorImageInfo {
                     sampler: vk::Sampler::null(),
                     image_view: view,
@@ -256,8 +270,10 @@ impl ComputePipeline {
             .map(|d| {
                 let base = vk::WriteDescriptorSet::default().dst_set(self.set);
                 match *d {
-                    Descriptor::Sampled { binding, .. } | Descriptor::StorageImage { binding, .. } => {
-                        let kind = if matches!(d, Descriptor::Sampled { .. }) {
+                    Descriptor::Sampled { binding, .. }
+                    | Descriptor::SampledInGeneral { binding, .. }
+                    | Descriptor::StorageImage { binding, .. } => {
+                        let kind = if matches!(d, Descriptor::Sampled { .. } | Descriptor::SampledInGeneral { .. }) {
                             vk::DescriptorType::COMBINED_IMAGE_SAMPLER
                         } else {
                             vk::DescriptorType::STORAGE_IMAGE
@@ -283,7 +299,7 @@ impl ComputePipeline {
             *bound = descriptors
                 .iter()
                 .map(|d| match *d {
-                    Descriptor::Sampled { binding, view, .. } => {
+                    Descriptor::Sampled { binding, view, .. } | Descriptor::SampledInGeneral { binding, view, .. } => {
                         (binding, "COMBINED_IMAGE_SAMPLER", vk::Handle::as_raw(view))
                     }
                     Descriptor::StorageImage { binding, view } => (binding, "STORAGE_IMAGE", vk::Handle::as_raw(view)),

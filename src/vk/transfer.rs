@@ -126,6 +126,9 @@ pub enum ImageRead {
     Sampled,
     /// As a storage image (`imageLoad`): STORAGE usage, left in GENERAL.
     Storage,
+    /// Both ways (one pipeline samples it, another loads it): SAMPLED and STORAGE usage, left
+    /// in GENERAL, which both descriptor types accept.
+    SampledAndStorage,
 }
 
 /// [`create_sampled_image`] for an image shaders read with `imageLoad` (see [`ImageRead::Storage`]).
@@ -138,6 +141,29 @@ pub fn create_storage_read_image(
     let features = vk::FormatFeatureFlags::STORAGE_IMAGE;
     let (image, _) =
         create_sampled_image_on(ctx, (image_type, format, extent), features, bytes, what, None, ImageRead::Storage)?;
+    Ok(image)
+}
+
+/// [`create_sampled_image`] for an image shaders read both through a sampler and with
+/// `imageLoad` (see [`ImageRead::SampledAndStorage`]); `features`: what the sampling needs
+/// besides (a linear filter).
+pub fn create_sampled_storage_image(
+    ctx: &Arc<GpuContext>,
+    (image_type, format, extent): (vk::ImageType, vk::Format, vk::Extent3D),
+    features: vk::FormatFeatureFlags,
+    bytes: &[u8],
+    what: &str,
+) -> Result<Image> {
+    let features = features | vk::FormatFeatureFlags::STORAGE_IMAGE;
+    let (image, _) = create_sampled_image_on(
+        ctx,
+        (image_type, format, extent),
+        features,
+        bytes,
+        what,
+        None,
+        ImageRead::SampledAndStorage,
+    )?;
     Ok(image)
 }
 
@@ -160,6 +186,11 @@ fn create_sampled_image_on(
             (vk::ImageUsageFlags::SAMPLED, vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL, Access::COMPUTE_SAMPLED_READ)
         }
         ImageRead::Storage => (vk::ImageUsageFlags::STORAGE, vk::ImageLayout::GENERAL, Access::COMPUTE_STORAGE_READ),
+        ImageRead::SampledAndStorage => (
+            vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::STORAGE,
+            vk::ImageLayout::GENERAL,
+            Access::COMPUTE_SAMPLED_OR_STORAGE_READ,
+        ),
     };
     let base = ImageDesc {
         image_type,
@@ -592,12 +623,15 @@ impl ReadbackBuffer {
     }
 }
 
-/// Reads back an image made by [`create_sampled_image`] (in SHADER_READ_ONLY_OPTIMAL) or
-/// [`create_storage_read_image`] (in GENERAL), left in its layout, tightly packed: by mapping for
+/// Reads back an image made by [`create_sampled_image`] (in SHADER_READ_ONLY_OPTIMAL),
+/// [`create_storage_read_image`] or [`create_sampled_storage_image`] (in GENERAL), left in its layout, tightly packed: by mapping for
 /// linear images, by a copy otherwise. Used to verify uploads.
 pub fn download_uploaded_image(ctx: &Arc<GpuContext>, image: &Image) -> Result<Vec<u8>> {
     let desc = *image.desc();
-    let (layout, read) = if desc.usage.contains(vk::ImageUsageFlags::STORAGE) {
+    let both = vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::STORAGE;
+    let (layout, read) = if desc.usage.contains(both) {
+        (vk::ImageLayout::GENERAL, Access::COMPUTE_SAMPLED_OR_STORAGE_READ)
+    } else if desc.usage.contains(vk::ImageUsageFlags::STORAGE) {
         (vk::ImageLayout::GENERAL, Access::COMPUTE_STORAGE_READ)
     } else {
         (vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL, Access::COMPUTE_SAMPLED_READ)

@@ -212,7 +212,8 @@ impl SliceVariant {
 
     /// The descriptor bindings of the variant's build.
     pub fn bindings(&self) -> Vec<(u32, BindingKind)> {
-        let mut b = shared_bindings(self.table_binding(), self.plan.bricked(), self.plan.storage_volume.is_some());
+        let mut b =
+            shared_bindings(self.table_binding(), self.plan.bricked(), self.plan.storage_volume.is_some(), true);
         b.push((binding::ACCUMULATOR, BindingKind::StorageImage));
         if self.compensation_image() {
             b.push((binding::ACCUMULATOR_DEPTH, BindingKind::StorageImage));
