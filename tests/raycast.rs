@@ -96,6 +96,30 @@ fn upload_round_trips_every_voxel_type_staged_and_direct() {
     }
 }
 
+/// The red channel of one ray cast pixel looking down z through the centre column of a volume
+/// two voxels deep: segments of length 1 with their midpoints on the two voxel centres, manual
+/// trilinear filtering (so the voxel values exactly), no termination, black background.
+fn centre_column_pixel(
+    ctx: &std::sync::Arc<vkdvr::vk::GpuContext>,
+    volume: &Volume,
+    tf: &TransferFunction,
+    lut: u32,
+) -> f64 {
+    let resources = SceneResources::new(ctx, volume, tf, lut).unwrap();
+    let mut caster = Renderer::new(ctx).unwrap();
+    let camera =
+        Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.5 });
+    let settings = RenderSettings {
+        step: StepSize::World(1.0),
+        early_termination: None,
+        filtering: Filtering::Manual,
+        background: [0.0; 3],
+        ..RenderSettings::default()
+    };
+    let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 1, 1).unwrap();
+    out.pixel(0, 0)[0] as f64
+}
+
 /// Each voxel type maps back to data units on the GPU: an orthographic ray through a row of
 /// voxel centres with manual trilinear filtering samples exactly the voxel values, so a TF
 /// with σ = value · k gives the closed form of the voxels' sum.
@@ -112,28 +136,11 @@ fn voxel_types_map_to_data_units() {
         ])
         .unwrap();
         // Lookup table entries on every distinct value are not needed: σ is linear in v.
-        let resources = SceneResources::new(&ctx, &volume, &tf, 4096).unwrap();
-        let mut caster = Renderer::new(&ctx).unwrap();
-        // Look along z through the centre of voxel column (2, 1): z extent is 2 voxels.
-        let eye = DVec3::new(0.0, 0.0, 5.0);
-        let camera = Camera::look_at(eye, DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.5 });
-        let settings = RenderSettings {
-            step: StepSize::World(1.0),
-            early_termination: None,
-            filtering: Filtering::Manual,
-            background: [0.0; 3],
-            ..RenderSettings::default()
-        };
-        let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 1, 1).unwrap();
+        let got = centre_column_pixel(&ctx, &volume, &tf, 4096);
         // Segments of length 1 with midpoints on the two voxel centres of column (2, 1).
         let tau: f64 = (0..2).map(|z| (volume.voxel(2, 1, z) - lo) * k).sum();
         let exact = 1.0 - (-tau).exp();
-        assert!(
-            (out.pixel(0, 0)[0] as f64 - exact).abs() < 2e-5,
-            "{}: {:?} vs {exact}",
-            volume.name(),
-            out.pixel(0, 0)
-        );
+        assert!((got - exact).abs() < 2e-5, "{}: {got} vs {exact}", volume.name());
     }
     common::assert_no_validation_messages(&ctx);
 }
@@ -155,22 +162,10 @@ fn ray_caster_lerps_the_table_in_f32() {
         ControlPoint { value: 1.0, color: [1.0; 3], extinction: k },
     ])
     .unwrap();
-    let resources = SceneResources::new(&ctx, &volume, &tf, 2).unwrap();
-    let mut caster = Renderer::new(&ctx).unwrap();
-    let camera =
-        Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 0.5 });
-    let settings = RenderSettings {
-        step: StepSize::World(1.0),
-        early_termination: None,
-        filtering: Filtering::Manual,
-        background: [0.0; 3],
-        ..RenderSettings::default()
-    };
-    let out = caster.render(&RenderPath::RayCast, &resources, &camera, &settings, 1, 1).unwrap();
+    let got = centre_column_pixel(&ctx, &volume, &tf, 2);
     // Two segments of length 1 with their midpoints on the two voxel centres.
     let tau: f64 = values.iter().map(|&v| v as f64 * k).sum();
     let exact = 1.0 - (-tau).exp();
-    let got = out.pixel(0, 0)[0] as f64;
     assert!((got - exact).abs() < 1e-6, "{got} vs {exact}: the table's weights are not f32");
     common::assert_no_validation_messages(&ctx);
 }
