@@ -115,8 +115,8 @@ layout(set = 0, binding = BINDING_VOLUME) uniform sampler3D volume_texture;
 // spilling the loop's registers): about 3 % faster in-process (medians 0.93-1.01 on nine
 // scenes). The weights are f32 either way here (llvmpipe filters this format in f32; a device
 // may use subTexelPrecisionBits-bit weights: tests/raycast.rs ray_caster_lerps_the_table_in_f32). The slices (TRANSFER_FUNCTION_SAMPLED)
-// keep the sampler: the same loads measured 1.06-1.22 there, not understood
-// (docs/performance.md, technique 10). On a GPU either is a cached read beside the volume's fetches.
+// keep the sampler: the same loads measured 1.06-1.22 there, where they double the slab loop's
+// register spills (docs/performance.md, technique 10). On a GPU either is a cached read beside the volume's fetches.
 #ifdef TRANSFER_FUNCTION_SAMPLED
 layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_function;
 #else
