@@ -110,13 +110,14 @@ layout(set = 0, binding = BINDING_VOLUME, rgba32f) uniform readonly image3D pack
 layout(set = 0, binding = BINDING_VOLUME) uniform sampler3D volume_texture;
 #endif
 // The transfer function's table (RGBA32F: colour, extinction; render/resources.rs: upload_table),
-// one image both ways: the ray caster reads it as a storage image, two imageLoads and an f32
+// one image read two ways. The ray caster loads it as a storage image, two imageLoads and an f32
 // lerp, where llvmpipe would call a sampling function per linear fetch (a call per sample,
 // spilling the loop's registers): about 3 % faster in-process (medians 0.93-1.01 on nine
 // scenes). The weights are f32 either way here (llvmpipe filters this format in f32; a device
-// may use subTexelPrecisionBits-bit weights: tests/raycast.rs ray_caster_lerps_the_table_in_f32). The slices (TRANSFER_FUNCTION_SAMPLED)
-// keep the sampler: the same loads measured 1.06-1.22 there, where they double the slab loop's
-// register spills (docs/performance.md, technique 10). On a GPU either is a cached read beside the volume's fetches.
+// may use subTexelPrecisionBits-bit weights: tests/raycast.rs ray_caster_lerps_the_table_in_f32).
+// The slices (TRANSFER_FUNCTION_SAMPLED) keep the sampler: the same loads measured 1.06-1.22
+// there, where they double the slab loop's register spills (docs/performance.md, technique 10).
+// On a GPU either is a cached read beside the volume's fetches.
 #ifdef TRANSFER_FUNCTION_SAMPLED
 layout(set = 0, binding = BINDING_TRANSFER_FUNCTION) uniform sampler1D transfer_function;
 #else
