@@ -47,6 +47,7 @@
 
 #![warn(missing_docs)]
 
+mod cache_file;
 pub mod error;
 pub mod reference;
 pub mod render;

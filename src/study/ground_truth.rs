@@ -134,27 +134,18 @@ fn cache_file_bytes(width: u32, height: u32) -> Option<u64> {
 /// would block and a device like /dev/zero grow memory without bound. Anything but a missing
 /// file misses with a warning, as the image is then computed again and stored over it.
 fn read_cache(path: &Path, width: u32, height: u32) -> Option<Vec<[f64; 4]>> {
-    use std::io::Read;
     let miss = |why: String| {
         log::warn!("ground-truth cache {}: {why}; computing the reference again", path.display());
         None
     };
     let expected = cache_file_bytes(width, height)?;
-    match std::fs::metadata(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
-        Err(e) => return miss(e.to_string()),
-        Ok(m) if !m.is_file() => return miss("not a regular file".into()),
-        Ok(m) if m.len() != expected => {
-            return miss(format!("{} bytes, not the {expected} of a {width}x{height} image", m.len()))
-        }
-        Ok(_) => {}
-    }
-    let mut bytes = Vec::new();
-    // Bounded even so: the file may change between the check and the read.
-    match std::fs::File::open(path).and_then(|f| f.take(expected + 1).read_to_end(&mut bytes)) {
-        Err(e) => return miss(e.to_string()),
-        Ok(n) if n as u64 != expected => return miss(format!("read {n} bytes, not {expected}")),
-        Ok(_) => {}
+    let bytes = match crate::cache_file::read_cache_file(path, expected) {
+        Ok(Some(bytes)) => bytes,
+        Ok(None) => return None,
+        Err(why) => return miss(why),
+    };
+    if bytes.len() as u64 != expected {
+        return miss(format!("{} bytes, not the {expected} of a {width}x{height} image", bytes.len()));
     }
     let header = MAGIC.len() + 8;
     if &bytes[..8] != MAGIC {

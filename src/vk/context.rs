@@ -700,26 +700,10 @@ const MAX_PIPELINE_CACHE_FILE_BYTES: u64 = 1 << 30;
 /// larger than [`MAX_PIPELINE_CACHE_FILE_BYTES`], or unreadable. A cache is an optimisation, so
 /// each of these starts empty rather than failing.
 fn read_pipeline_cache_file(path: &std::path::Path) -> Option<Vec<u8>> {
-    use std::io::Read;
-    let start_empty = |why: String| {
+    crate::cache_file::read_cache_file(path, MAX_PIPELINE_CACHE_FILE_BYTES).unwrap_or_else(|why| {
         log::warn!("pipeline cache {}: {why}; starting empty", path.display());
         None
-    };
-    match std::fs::metadata(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
-        Err(e) => return start_empty(e.to_string()),
-        Ok(m) if !m.is_file() => return start_empty("not a regular file".into()),
-        Ok(_) => {}
-    }
-    let mut data = Vec::new();
-    let read = std::fs::File::open(path).and_then(|f| f.take(MAX_PIPELINE_CACHE_FILE_BYTES + 1).read_to_end(&mut data));
-    match read {
-        Err(e) => start_empty(e.to_string()),
-        Ok(n) if n as u64 > MAX_PIPELINE_CACHE_FILE_BYTES => {
-            start_empty(format!("larger than {MAX_PIPELINE_CACHE_FILE_BYTES} bytes"))
-        }
-        Ok(_) => Some(data),
-    }
+    })
 }
 
 /// Bytes of `VkPipelineCacheHeaderVersionOne`.
