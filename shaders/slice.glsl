@@ -120,6 +120,45 @@ void slab_point(uint r, uint total, float w0, float inverse_dw, bool parallel, f
     p = origin + segment_midpoint(a, b) * direction;
 }
 
+// The full slabs [full_lo, full_hi): those whose segment is the whole slab, both planes inside
+// [t_enter, t_exit] and neither slab 0 nor N-1, so that slab_segment's clamps change nothing
+// and their segments follow from the two plane crossings alone. The default loop marches them
+// without t_enter, t_exit and `parallel` (state that spilled out of its registers on lavapipe,
+// docs/performance.md). The guess keeps a slab of margin on each side; the crossings are then
+// checked with slab_segment's own expression, which is monotone in the slab (correctly rounded
+// subtraction and multiplication by 1 / dw > 0), so every slab in between has them inside too.
+// Where the check fails (rounding at an eye very far from the planes) the range is empty and
+// every slab takes the general segment: the same segments either way, to the bit.
+void full_slabs(uint total, float w0, float dw, float inverse_dw, bool parallel, float t_enter, float t_exit,
+                out uint full_lo, out uint full_hi) {
+    full_lo = uint(clamp(ceil(w0 + t_enter * dw) + 1.0, 1.0, float(total)));
+    full_hi = uint(max(min(floor(w0 + t_exit * dw) - 1.0, float(total - 1u)), float(full_lo)));
+    bool inside = (float(full_lo) - w0) * inverse_dw >= t_enter && (float(full_hi) - w0) * inverse_dw <= t_exit;
+    if (parallel || full_lo >= full_hi || !inside) {
+        full_lo = total;
+        full_hi = total;
+    }
+}
+
+// Front-to-back emission-absorption over ray-order slabs [q_begin, q_end), one at a time with
+// the general segment: the slabs at either end of the default loop's full ones (the range's
+// margins and the segments the box or the clip planes cut).
+void composite_slabs(uint q_begin, uint q_end, uint total, float w0, float inverse_dw, bool parallel,
+                     float t_enter, float t_exit, vec3 origin, vec3 direction, float t0, bool terminate,
+                     float epsilon, inout Accumulation acc, inout uint samples, inout bool finished) {
+    for (uint q = q_begin; q < q_end && !finished; ++q) {
+        vec3 p;
+        float len;
+        slab_point(q, total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction, p, len);
+        // Empty segments add nothing and are not samples (as in the general loop of main).
+        if (len <= 0.0) continue;
+        vec4 tf = classified_sample(p, sample_volume(p), direction);
+        samples += 1u;
+        accumulate_segment(acc, t0 * tf.rgb, segment_optical_depth(tf.a, len));
+        finished = terminate && t0 * acc.transmittance < epsilon;
+    }
+}
+
 #ifdef EMPTY_SPACE_SKIPPING
 // Narrows ray-order slabs [r_begin, r_end) to those between the first and the last whose
 // segment midpoints may be occupied, as the ray caster narrows its segments: from each end, leap
@@ -384,30 +423,36 @@ void main() {
     // Front-to-back emission-absorption without a table, the default, is marched in batches as
     // in the ray caster (raycast.comp: march_run_batched): the volume fetches of SLAB_BATCH slabs
     // are issued together, then their transfer-function lookups, then their compositing in
-    // order, so the cache misses of a batch overlap instead of waiting one after another. A
-    // zero-length segment, or one after termination, is composited and then discarded by a
-    // select, which leaves the state as the general loop's `continue` does: the same image to
-    // the bit.
+    // order, so the cache misses of a batch overlap instead of waiting one after another. The
+    // batches cover the pixel's full slabs (full_slabs); the few slabs before and after them go
+    // one at a time (composite_slabs). A zero-length segment past the batches' end, or one after
+    // termination, is composited and then discarded by a select, which leaves the state as the
+    // general loop's `continue` does: the same image to the bit.
     bool batched = ea && !BACK_TO_FRONT;
 #ifdef PREINTEGRATED
     batched = batched && !use_table;
 #endif
     if (batched && lo < hi && !finished) {
-        for (uint q = lo; q < hi && !finished; q += SLAB_BATCH) {
-            // The fetches stay within [lo, hi): a streamed chunk's next slab may not be resident.
-            // Unlike the general loop they also fetch zero-length segments (the range's one-slab
-            // margins, and past hi the last slab again), whose midpoints may lie up to half a
-            // slab outside the ray's interval: the sampler clamps to the volume, a non-resident
-            // brick's page-table entry points at slot 0, and the value is discarded with the
-            // segment.
+        uint full_lo, full_hi;
+        full_slabs(total, w0, dw, inverse_dw, parallel, t_enter, t_exit, full_lo, full_hi);
+        uint body_lo = clamp(full_lo, lo, hi);
+        uint body_hi = clamp(full_hi, body_lo, hi);
+        composite_slabs(lo, body_lo, total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction, t0,
+                        terminate, epsilon, acc, samples, finished);
+        for (uint q = body_lo; q < body_hi && !finished; q += SLAB_BATCH) {
+            // The fetches stay within [body_lo, body_hi) (past its end the last slab again): a
+            // streamed chunk's next slab may not be resident.
             vec3 p[SLAB_BATCH];
             float len[SLAB_BATCH];
             float value[SLAB_BATCH];
             vec4 tf[SLAB_BATCH];
             [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) {
-                slab_point(min(q + k, hi - 1u), total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction,
-                           p[k], len[k]);
-                len[k] = q + k < hi ? len[k] : 0.0;
+                // slab_segment's expressions without its clamps, which do nothing on full slabs.
+                uint r = min(q + k, body_hi - 1u);
+                float a = (float(r) - w0) * inverse_dw;
+                float b = (float(r + 1u) - w0) * inverse_dw;
+                len[k] = q + k < body_hi ? max(b - a, 0.0) : 0.0;
+                p[k] = origin + segment_midpoint(a, b) * direction;
             }
             [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) value[k] = sample_volume(p[k]);
             [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) tf[k] = classified_sample(p[k], value[k], direction);
@@ -420,6 +465,8 @@ void main() {
                 finished = finished || (terminate && t0 * acc.transmittance < epsilon);
             }
         }
+        composite_slabs(body_hi, hi, total, w0, inverse_dw, parallel, t_enter, t_exit, origin, direction, t0,
+                        terminate, epsilon, acc, samples, finished);
     }
     // Every other case: one slab per iteration.
     for (uint q = lo; q < hi && !finished && !batched; ++q) {
