@@ -123,12 +123,13 @@ void slab_point(uint r, uint total, float w0, float inverse_dw, bool parallel, f
 // The full slabs [full_lo, full_hi): those whose segment is the whole slab, both planes inside
 // [t_enter, t_exit] and neither slab 0 nor N-1, so that slab_segment's clamps change nothing
 // and their segments follow from the two plane crossings alone. The default loop marches them
-// without t_enter, t_exit and `parallel` (state that spilled out of its registers on lavapipe,
-// docs/performance.md). The guess keeps a slab of margin on each side; the crossings are then
-// checked with slab_segment's own expression, which is monotone in the slab (correctly rounded
-// subtraction and multiplication by 1 / dw > 0), so every slab in between has them inside too.
-// Where the check fails (rounding at an eye very far from the planes) the range is empty and
-// every slab takes the general segment: the same segments either way, to the bit.
+// without t_enter, t_exit and `parallel` and without the clamps' instructions (about 2 % on
+// lavapipe; its spills did not change: docs/performance.md, technique 11). The guess keeps a
+// slab of margin on each side; the crossings are then checked with slab_segment's own
+// expression, which is monotone in the slab (correctly rounded subtraction and multiplication by
+// 1 / dw > 0), so every slab in between has them inside too. Where the check fails (rounding
+// at an eye very far from the planes) the range is empty and every slab takes the general
+// segment: the same segments either way, to the bit.
 void full_slabs(uint total, float w0, float dw, float inverse_dw, bool parallel, float t_enter, float t_exit,
                 out uint full_lo, out uint full_hi) {
     full_lo = uint(clamp(ceil(w0 + t_enter * dw) + 1.0, 1.0, float(total)));
