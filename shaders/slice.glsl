@@ -97,14 +97,20 @@ layout(std430, set = 0, binding = BINDING_SLAB_RANGES) buffer SlabRanges {
 // and slab N-1 extend to the interval's ends. Neighbouring segments share each boundary through
 // the same expression, so the segments tile [t_enter, t_exit]. The crossing of plane w is
 // (w - w0) / dw, computed with the pixel's one reciprocal `inverse_dw` (1 / dw, from main):
-// dividing in every segment cost the slab loop a division on its critical path.
+// dividing in every segment cost the slab loop a division on its critical path. Every user of a
+// crossing (the segments, the full-slab range and the default loop) goes through plane_crossing,
+// so they agree to the bit.
+float plane_crossing(uint w, float w0, float inverse_dw) {
+    return (float(w) - w0) * inverse_dw;
+}
+
 void slab_segment(uint r, uint total, float w0, float inverse_dw, bool parallel, float t_enter, float t_exit,
                   out float a, out float b) {
     a = t_enter;
     b = t_exit;
     if (!parallel) {
-        if (r > 0u) a = max(t_enter, (float(r) - w0) * inverse_dw);
-        if (r + 1u < total) b = min(t_exit, (float(r + 1u) - w0) * inverse_dw);
+        if (r > 0u) a = max(t_enter, plane_crossing(r, w0, inverse_dw));
+        if (r + 1u < total) b = min(t_exit, plane_crossing(r + 1u, w0, inverse_dw));
     }
 }
 
@@ -125,16 +131,17 @@ void slab_point(uint r, uint total, float w0, float inverse_dw, bool parallel, f
 // and their segments follow from the two plane crossings alone. The default loop marches them
 // without t_enter, t_exit and `parallel` and without the clamps' instructions (about 2 % on
 // lavapipe; its spills did not change: docs/performance.md, technique 11). The guess keeps a
-// slab of margin on each side; the crossings are then checked with slab_segment's own
-// expression, which is monotone in the slab (correctly rounded subtraction and multiplication by
-// 1 / dw > 0), so every slab in between has them inside too. Where the check fails (rounding
-// at an eye very far from the planes) the range is empty and every slab takes the general
-// segment: the same segments either way, to the bit.
+// slab of margin on each side; the crossings are then checked with plane_crossing, as
+// slab_segment computes them. It is monotone in the slab (correctly rounded subtraction and
+// multiplication by 1 / dw > 0), so every slab in between has them inside too. Where the check
+// fails (rounding at an eye very far from the planes) the range is empty and every slab takes
+// the general segment: the same segments either way, to the bit.
 void full_slabs(uint total, float w0, float dw, float inverse_dw, bool parallel, float t_enter, float t_exit,
                 out uint full_lo, out uint full_hi) {
     full_lo = uint(clamp(ceil(w0 + t_enter * dw) + 1.0, 1.0, float(total)));
     full_hi = uint(max(min(floor(w0 + t_exit * dw) - 1.0, float(total - 1u)), float(full_lo)));
-    bool inside = (float(full_lo) - w0) * inverse_dw >= t_enter && (float(full_hi) - w0) * inverse_dw <= t_exit;
+    bool inside =
+        plane_crossing(full_lo, w0, inverse_dw) >= t_enter && plane_crossing(full_hi, w0, inverse_dw) <= t_exit;
     if (parallel || full_lo >= full_hi || !inside) {
         full_lo = total;
         full_hi = total;
@@ -450,8 +457,8 @@ void main() {
             [[unroll]] for (uint k = 0u; k < SLAB_BATCH; ++k) {
                 // slab_segment's expressions without its clamps, which do nothing on full slabs.
                 uint r = min(q + k, body_hi - 1u);
-                float a = (float(r) - w0) * inverse_dw;
-                float b = (float(r + 1u) - w0) * inverse_dw;
+                float a = plane_crossing(r, w0, inverse_dw);
+                float b = plane_crossing(r + 1u, w0, inverse_dw);
                 len[k] = q + k < body_hi ? max(b - a, 0.0) : 0.0;
                 p[k] = origin + segment_midpoint(a, b) * direction;
             }
