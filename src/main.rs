@@ -65,7 +65,7 @@ struct GlobalArgs {
     /// Render at the coarsest multiple of the scene's step whose estimated RGB RMSE is within E,
     /// like [render] step_error (render, demo, bench, compare, view): chosen on the ray caster
     /// for the scene's camera and size (the viewer: its opening view), from frames at a ladder
-    /// of steps, and printed.
+    /// of steps and three bisections between the step kept and the next, and printed.
     #[arg(long, global = true, value_name = "E")]
     step_error: Option<f64>,
     /// With a step error budget: `fastest` lets the rule also change the volume's filter at the

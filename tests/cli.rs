@@ -505,9 +505,14 @@ fn step_error_chooses_the_step_and_reports_it() {
     assert!(estimate <= 0.004, "{choice}");
     let rungs = choice["rungs"].as_array().unwrap();
     assert!(rungs.iter().any(|r| r["multiple"].as_f64() == Some(multiple)), "{choice}");
-    // The climb stopped at the first multiple above the budget, unless it reached the top.
-    let last = rungs.last().unwrap();
-    assert!(last["estimate"].as_f64().unwrap() > 0.004 || multiple == 16.0, "{choice}");
+    // The climb stopped at the first multiple above the budget, unless it reached the top, and
+    // the bisections below it kept the coarsest within: every multiple measured coarser than
+    // the chosen one is above the budget.
+    let coarsest = rungs.iter().map(|r| r["multiple"].as_f64().unwrap()).fold(0.0, f64::max);
+    assert!(coarsest > multiple || multiple == 16.0, "{choice}");
+    for r in rungs.iter().filter(|r| r["multiple"].as_f64().unwrap() > multiple) {
+        assert!(r["estimate"].as_f64().unwrap() > 0.004, "{choice}");
+    }
     assert_eq!(choice["frames"].as_u64().unwrap(), rungs.len() as u64 + 1, "the rungs and one pilot");
     // The frame rendered at the chosen step: its samples are the chosen rung's.
     let chosen = rungs.iter().find(|r| r["multiple"].as_f64() == Some(multiple)).unwrap();

@@ -8,7 +8,7 @@ use glam::DVec3;
 use vkdvr::reference::render_image;
 use vkdvr::render::{
     choose_step, FilterChoice, Frame, RenderPath, Renderer, SceneResources, SliceGeometry, SliceSettings, StepRule,
-    FILTER_MARGIN, FILTER_TIMING_ROUNDS,
+    FILTER_MARGIN, FILTER_TIMING_ROUNDS, REFINEMENTS,
 };
 use vkdvr::scene::{builtin, Camera, ControlPoint, Filtering, Projection, RenderSettings, StepSize, TransferFunction};
 use vkdvr::study::ErrorMetrics;
@@ -51,8 +51,10 @@ fn brainsmall_reference(resources: &SceneResources, camera: &Camera, w: u32, h: 
 
 /// A smooth scene (a Gaussian blob, σ and colour linear in the value, an exact two-entry table,
 /// manual trilinear: the study's order-2 scene): every estimate is within 3–5 % of the true error
-/// against the f64 reference, and for budgets between the rungs' errors the rule takes the
-/// coarsest step whose true error is within the budget.
+/// against the f64 reference. For budgets between the rungs' errors the ladder alone takes the
+/// coarsest rung whose true error is within the budget, and its bisections a step from that rung
+/// up to (not including) the next whose true error is within the budget: coarser than the rung
+/// on at least half of the brackets.
 #[test]
 fn estimates_track_the_true_error_on_a_smooth_scene() {
     let ctx = common::context();
@@ -85,16 +87,38 @@ fn estimates_track_the_true_error_on_a_smooth_scene() {
     for pair in errors.windows(2) {
         assert!(pair[1].2 > pair[0].2 * 1.3, "errors should rise with the step: {errors:?}");
     }
+    let mut moved = 0;
     for i in 0..errors.len() - 1 {
         let budget = (errors[i].1 * errors[i + 1].1).sqrt();
-        let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
+        let ladder = StepRule { refinements: 0, ..StepRule::new(budget) };
+        let choice = choose_step(&mut renderer, &resources, &frame, &ladder).unwrap();
         assert_eq!(choice.multiple, errors[i].0, "budget {budget:e}: {}", choice.describe());
         assert!(errors[i].2 <= budget, "budget {budget:e}: the chosen step's error is {:e}", errors[i].2);
         assert!((choice.step - choice.base_step * choice.multiple).abs() < 1e-12);
         let applied = choice.apply(&settings);
         assert_eq!(applied.step, StepSize::World(choice.step));
         assert_eq!(applied.early_termination, settings.early_termination);
+
+        let refined = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
+        let text = refined.describe();
+        let (low, high) = (errors[i].0, errors[i + 1].0);
+        assert!(low <= refined.multiple && refined.multiple < high, "budget {budget:e}: {text}");
+        assert_eq!(refined.rungs.len(), choice.rungs.len() + REFINEMENTS as usize, "{text}");
+        assert!(refined.estimate <= budget, "{text}");
+        // The coarsest measured within the budget: every coarser multiple was above it.
+        for r in refined.rungs.iter().filter(|r| r.multiple > refined.multiple) {
+            assert!(r.estimate > budget, "x{} within the budget above the choice: {text}", r.multiple);
+        }
+        let out = renderer.render(frame.path, &resources, &camera, &refined.apply(&settings), w, h).unwrap();
+        let truth = ErrorMetrics::compare(&out.pixels, &reference).rmse;
+        assert!(truth <= budget, "budget {budget:e}: x{} has error {truth:e}", refined.multiple);
+        moved += usize::from(refined.multiple > choice.multiple);
     }
+    // The error between rungs is not smooth in the step (where the samples fall against the
+    // voxels changes with it: ×3.11 errs more than ×3.46 here), so a bisection can stay at the
+    // rung; on most brackets it finds a coarser step within the budget (measured: seven of eight,
+    // 10–16 % coarser).
+    assert!(2 * moved >= errors.len() - 1, "the bisections moved {moved} of {} choices", errors.len() - 1);
     // Below the finest rung's error the rule descends the ladder to a finer step than the scene's.
     let budget = errors[0].1 * 0.5;
     let fine = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
@@ -126,10 +150,19 @@ fn the_chosen_step_is_within_the_budget_on_real_data() {
         assert!((0.9..=1.15).contains(&ratio), "x{m}: estimate {estimate:e} against {truth:e} ({ratio:.3})");
     }
     for budget in [2e-3, 5e-3, 1e-2] {
+        let ladder = StepRule { refinements: 0, ..StepRule::new(budget) };
+        let rung = choose_step(&mut renderer, &resources, &frame, &ladder).unwrap();
         let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap();
-        assert!(choice.multiple > 1.0, "budget {budget:e}: {}", choice.describe());
-        let truth = errors.iter().find(|e| e.0 == choice.multiple).map(|e| e.2).unwrap();
-        assert!(truth <= budget, "budget {budget:e}: x{} has error {truth:e}", choice.multiple);
+        let text = choice.describe();
+        assert!(choice.multiple > 1.0, "budget {budget:e}: {text}");
+        // The bisections start from the ladder's choice and stay below the next rung.
+        let next = rung.rungs.iter().map(|r| r.multiple).fold(0.0, f64::max);
+        assert!(rung.multiple <= choice.multiple && choice.multiple < next, "ladder x{}: {text}", rung.multiple);
+        for c in [&rung, &choice] {
+            let out = renderer.render(frame.path, &resources, &camera, &c.apply(&settings), w, h).unwrap();
+            let truth = ErrorMetrics::compare(&out.pixels, &reference).rmse;
+            assert!(truth <= budget, "budget {budget:e}: x{} has error {truth:e}", c.multiple);
+        }
     }
     common::assert_no_validation_messages(&ctx);
 }
@@ -156,9 +189,11 @@ fn the_filter_choice_keeps_the_budget() {
     let mut renderer = Renderer::new(&ctx).unwrap();
     // One choice: what it reports and renders is within the budget, whichever filter the timing
     // favours. Returns the chosen multiple and the two filters' estimates (the scene's first).
+    // The ladder's rungs only (no bisections), so that two budgets can share a step.
     let mut check = |settings: &RenderSettings, budget: f64, margin: f64| {
         let frame = Frame { path: &RenderPath::RayCast, camera: &camera, settings, width: w, height: h };
-        let rule = StepRule { filter: FilterChoice::Fastest, filter_margin: margin, ..StepRule::new(budget) };
+        let rule =
+            StepRule { filter: FilterChoice::Fastest, filter_margin: margin, refinements: 0, ..StepRule::new(budget) };
         let choice = choose_step(&mut renderer, &resources, &frame, &rule).unwrap();
         let text = choice.describe();
         eprintln!("the_filter_choice_keeps_the_budget (margin {margin}): {text}");
@@ -218,6 +253,18 @@ fn the_filter_choice_keeps_the_budget() {
     let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(1e-2)).unwrap();
     assert!(choice.filter_trials.is_empty() && choice.filtering == Filtering::Packed, "{}", choice.describe());
     assert_eq!(choice.frames, 1 + choice.rungs.len());
+    // With bisections, the fastest filter is chosen, and stays within the budget, at the
+    // bisected step.
+    let rule = StepRule { filter: FilterChoice::Fastest, filter_margin: FORCE_OTHER, ..StepRule::new(1e-2) };
+    let bisected = choose_step(&mut renderer, &resources, &frame, &rule).unwrap();
+    let text = bisected.describe();
+    assert_eq!(bisected.multiple, choice.multiple, "the same frames, the same step: {text}");
+    assert_eq!(bisected.filter_trials.len(), 2, "{text}");
+    let chosen = bisected.filter_trials.iter().find(|t| t.filtering == bisected.filtering).unwrap();
+    let out =
+        renderer.render(&RenderPath::RayCast, &resources, &camera, &bisected.apply(&packed_settings), w, h).unwrap();
+    let truth = ErrorMetrics::compare(&out.pixels, &reference).rmse;
+    assert!(chosen.estimate <= 1e-2 && truth <= 1e-2, "x{}: error {truth:e}: {text}", bisected.multiple);
     common::assert_no_validation_messages(&ctx);
 }
 
@@ -282,12 +329,18 @@ fn paths_that_do_not_follow_the_step_and_bad_budgets_are_refused() {
     let at_step =
         RenderPath::Slices(SliceSettings { geometry: SliceGeometry::ObjectAlignedAtStep, ..Default::default() });
     let frame = Frame { path: &at_step, ..frame };
-    let choice = choose_step(&mut renderer, &resources, &frame, &StepRule::new(0.01)).unwrap();
+    let ladder = StepRule { refinements: 0, ..StepRule::new(0.01) };
+    let choice = choose_step(&mut renderer, &resources, &frame, &ladder).unwrap();
     // The slabs follow the step: their frames' estimates rise with it, and the climb stopped at
     // the first above the budget.
     let estimates: Vec<f64> = choice.rungs.iter().map(|r| r.estimate).collect();
     assert!(estimates.len() >= 2 && estimates.windows(2).all(|e| e[1] > e[0]), "{}", choice.describe());
     assert!(*estimates.last().unwrap() > 0.01, "{}", choice.describe());
+    // Bisected: between the ladder's choice and the rung above it, within the budget.
+    let refined = choose_step(&mut renderer, &resources, &frame, &StepRule::new(0.01)).unwrap();
+    let next = choice.rungs.last().unwrap().multiple;
+    assert!(choice.multiple <= refined.multiple && refined.multiple < next, "{}", refined.describe());
+    assert!(refined.estimate <= 0.01, "{}", refined.describe());
     for budget in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         let err = choose_step(&mut renderer, &resources, &frame, &StepRule::new(budget)).unwrap_err().to_string();
         assert!(err.contains("must be finite and positive"), "{budget}: {err}");

@@ -24,5 +24,6 @@ pub use resources::SceneResources;
 pub use slice::{AccumulatorFormat, SliceGeometry, SliceOrder, SlicePlan, SliceSettings, SliceVariant};
 pub use step_rule::{
     choose_step, FilterChoice, FilterTrial, StepChoice, StepRule, StepRung, FILTER_MARGIN, FILTER_TIMING_ROUNDS,
+    MAX_REFINEMENTS, REFINEMENTS,
 };
 pub use trace::{FrameTrace, PassTiming};

@@ -30,6 +30,18 @@
 //! error"), and a frame whose error fell again at a coarser step would be an accident of phase,
 //! not a setting to rely on for the next frame.
 //!
+//! **Between two rungs.** The ladder's rungs are 1.33–1.5× apart, so its choice can sample up to
+//! 1.5× as often as the budget needs (at order 2, an error up to 2.25× below it). The rule then
+//! bisects the bracket, the chosen rung and the one above it that was over the budget, at their
+//! geometric mean ([`StepRule::refinements`] times, [`REFINEMENTS`] by default: one frame each),
+//! moving the bracket's lower end up whenever the mean's estimate is within the budget and its
+//! upper end down otherwise. Three bisections leave the choice within `1.5^(1/8)`, 5 %, of the
+//! bracket's crossing, about the estimate's own accuracy in the step (7 % in error at order 2 is
+//! 3.5 % in the step). Every multiple it can choose was measured within the budget, and it never
+//! tries one above a multiple measured over it. The bisections' multiples are rounded to three
+//! significant digits (`6.93`, not `6.928203…`), so that they read, and key, as the numbers
+//! they are.
+//!
 //! A coarser step trades error for speed: this is a stated setting (`[render] step_error`,
 //! `--step-error`), never a default, and [`StepChoice`] reports every multiple it measured.
 //!
@@ -79,6 +91,14 @@ pub const FILTER_MARGIN: f64 = 0.10;
 /// one that estimated its error.
 pub const FILTER_TIMING_ROUNDS: usize = 3;
 
+/// Bisections of the bracket between the chosen rung and the next one up, the default of
+/// [`StepRule::refinements`] (the module's documentation says why three).
+pub const REFINEMENTS: u32 = 3;
+
+/// The most bisections a rule may ask for: past about ten, the rounding to three significant
+/// digits leaves nothing between the bracket's ends.
+pub const MAX_REFINEMENTS: u32 = 16;
+
 /// Whether the rule may change the volume's filter at the step it chooses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum FilterChoice {
@@ -124,11 +144,15 @@ pub struct StepRule {
     /// negative one takes the fastest other filter within the budget whatever its time). Finite
     /// and below 1; [`FILTER_MARGIN`] by default.
     pub filter_margin: f64,
+    /// How many times the bracket between the chosen rung and the next one up is bisected (one
+    /// frame each; 0: the ladder's rung), at most [`MAX_REFINEMENTS`]; [`REFINEMENTS`] by
+    /// default.
+    pub refinements: u32,
 }
 
 impl StepRule {
     /// A rule for `budget` with order 2, multiples from 1/8 to 16 of the scene's step, the
-    /// scene's filter.
+    /// scene's filter, [`REFINEMENTS`] bisections between rungs.
     pub fn new(budget: f64) -> Self {
         Self {
             budget,
@@ -137,6 +161,7 @@ impl StepRule {
             min_multiple: 0.125,
             filter: FilterChoice::Scene,
             filter_margin: FILTER_MARGIN,
+            refinements: REFINEMENTS,
         }
     }
 
@@ -152,6 +177,12 @@ impl StepRule {
             return Err(Error::InvalidSettings(format!(
                 "step rule filter margin {} must be finite and below 1",
                 self.filter_margin
+            )));
+        }
+        if self.refinements > MAX_REFINEMENTS {
+            return Err(Error::InvalidSettings(format!(
+                "step rule refinements {} above {MAX_REFINEMENTS}",
+                self.refinements
             )));
         }
         if !(self.order.is_finite() && (0.5..=4.0).contains(&self.order)) {
@@ -291,8 +322,21 @@ fn ladder(k: i32) -> f64 {
 /// Ladder indices `k` from the pilot of `k` to `k`: a quarter.
 const PILOT_RUNGS: i32 = 4;
 
+/// The multiple between `low` and `high` a bisection tries: their geometric mean to three
+/// significant digits, or `None` where that rounding leaves nothing strictly between them.
+fn between(low: f64, high: f64) -> Option<f64> {
+    let mean = (low * high).sqrt();
+    let unit = 10f64.powi(mean.log10().floor() as i32 - 2);
+    // Through the three digits' text, so that the multiple is the f64 nearest to them (the
+    // product of the rounded digits and `unit` can be its neighbour: 4.8999… for 4.9).
+    let digits = (mean / unit).round();
+    let rounded: f64 = format!("{digits}e{}", mean.log10().floor() as i32 - 2).parse().ok()?;
+    (low < rounded && rounded < high).then_some(rounded)
+}
+
 /// Chooses the coarsest step of the ladder whose estimated error for `frame` is within
-/// `rule.budget` (the module's documentation says how). The path must sample at the step: the
+/// `rule.budget`, refined between the chosen rung and the next (the module's documentation says
+/// how). The path must sample at the step: the
 /// ray caster, or slices with [`SliceGeometry::ObjectAlignedAtStep`] or
 /// [`SliceGeometry::ViewAligned`]. Errors: [`Error::InvalidSettings`] for a bad rule or a path
 /// whose samples do not follow the step, [`Error::StepErrorNotReached`] when even the finest
@@ -364,19 +408,35 @@ pub fn choose_step(
             }
         }
     };
+    // The bracket: the chosen rung and the next one up, measured over the budget wherever the
+    // chosen rung is not the coarsest allowed (the climb stopped there, or the descent came from
+    // it). Its bisections never try a multiple above one measured over the budget.
+    let (mut multiple, mut estimate) = (ladder(chosen_k), estimate);
+    if chosen_k < k_max {
+        let mut over = ladder(chosen_k + 1);
+        for _ in 0..rule.refinements {
+            let Some(m) = between(multiple, over) else { break };
+            let e = run.rung_at(m, &pilot)?;
+            if e <= rule.budget {
+                (multiple, estimate) = (m, e);
+            } else {
+                over = m;
+            }
+        }
+    }
     let (filtering, filter_trials) = match rule.filter {
         FilterChoice::Scene => (frame.settings.filtering, Vec::new()),
         FilterChoice::Fastest => {
-            let chosen = run.rungs.iter().rev().find(|r| r.multiple == ladder(chosen_k)).and_then(|r| r.gpu_ns);
-            run.choose_filter(ladder(chosen_k), (estimate, chosen), rule, &pilot)?
+            let chosen = run.rungs.iter().rev().find(|r| r.multiple == multiple).and_then(|r| r.gpu_ns);
+            run.choose_filter(multiple, (estimate, chosen), rule, &pilot)?
         }
     };
     let estimate = filter_trials.iter().find(|t| t.filtering == filtering).map_or(estimate, |t| t.estimate);
     Ok(StepChoice {
         budget: rule.budget,
         base_step: run.base_step,
-        multiple: ladder(chosen_k),
-        step: run.base_step * ladder(chosen_k),
+        multiple,
+        step: run.base_step * multiple,
         estimate,
         rungs: run.rungs,
         filtering,
@@ -506,7 +566,13 @@ impl Calibration<'_, '_> {
 
     /// Renders ladder index `k`, records its rung, returns its estimate.
     fn rung(&mut self, k: i32, pilot: &Pilot) -> Result<f64> {
-        let (multiple, pilot_multiple) = (ladder(k), ladder(pilot.k));
+        self.rung_at(ladder(k), pilot)
+    }
+
+    /// Renders `multiple` of the scene's step (a rung or a bisection's), records it, returns its
+    /// estimate.
+    fn rung_at(&mut self, multiple: f64, pilot: &Pilot) -> Result<f64> {
+        let pilot_multiple = ladder(pilot.k);
         let out = self.render(multiple, true)?;
         let estimate = self.estimate(&out, multiple, pilot);
         self.rungs.push(StepRung {
@@ -535,6 +601,30 @@ mod tests {
     }
 
     #[test]
+    fn bisections_take_three_digit_geometric_means_strictly_inside() {
+        assert_eq!(between(6.0, 8.0), Some(6.93));
+        assert_eq!(between(4.0, 6.0), Some(4.9));
+        assert_eq!(between(1.0, 1.5), Some(1.22));
+        assert_eq!(between(0.5, 0.75), Some(0.612));
+        assert_eq!(between(8.0, 12.0), Some(9.8));
+        assert_eq!(between(12.0, 16.0), Some(13.9));
+        // Nothing strictly between at three digits.
+        assert_eq!(between(6.92, 6.93), None);
+        assert_eq!(between(6.93, 6.93), None);
+        // Three bisections, either way, from any bracket of the ladder stay strictly inside it.
+        for k in -6..8 {
+            for way in 0..8 {
+                let (mut low, mut high) = (ladder(k), ladder(k + 1));
+                for step in 0..3 {
+                    let m = between(low, high).unwrap_or_else(|| panic!("k {k}, bisection {step}"));
+                    assert!(low < m && m < high, "k {k}: {low} < {m} < {high}");
+                    (low, high) = if way >> step & 1 == 0 { (m, high) } else { (low, m) };
+                }
+            }
+        }
+    }
+
+    #[test]
     fn bad_rules_are_refused() {
         for rule in [
             StepRule::new(0.0),
@@ -551,6 +641,7 @@ mod tests {
             StepRule { filter_margin: f64::NAN, ..StepRule::new(0.01) },
             StepRule { filter_margin: 1.0, ..StepRule::new(0.01) },
             StepRule { filter_margin: f64::NEG_INFINITY, ..StepRule::new(0.01) },
+            StepRule { refinements: MAX_REFINEMENTS + 1, ..StepRule::new(0.01) },
         ] {
             assert!(matches!(rule.validate(), Err(Error::InvalidSettings(_))), "{rule:?}");
         }
