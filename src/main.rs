@@ -508,9 +508,38 @@ struct BenchSummary {
     wall_ms_median: f64,
     samples: u64,
     samples_per_second_median: Option<f64>,
+    /// The frame's passes (clear, dispatches, output) in the order recorded, each with the median
+    /// of its GPU times over the timed runs; empty without timestamps.
+    passes: Vec<PassSummary>,
     /// The step chosen from `--step-error` or `[render] step_error`; absent without one.
     #[serde(skip_serializing_if = "Option::is_none")]
     step_choice: Option<StepChoiceSummary>,
+}
+
+/// One pass of the benched frame: its name (the trace's) and the median of its GPU times.
+#[derive(Serialize)]
+struct PassSummary {
+    name: String,
+    gpu_ms_median: f64,
+}
+
+/// The median GPU time of each pass over `frames`' pass timings, in the order the passes were
+/// first recorded.
+fn pass_medians(frames: &[Vec<vkdvr::render::PassTiming>]) -> Vec<PassSummary> {
+    let mut names: Vec<&str> = Vec::new();
+    for pass in frames.iter().flatten() {
+        if !names.contains(&pass.name.as_str()) {
+            names.push(&pass.name);
+        }
+    }
+    names
+        .into_iter()
+        .map(|name| {
+            let times: Vec<f64> =
+                frames.iter().flatten().filter(|p| p.name == name).map(|p| p.gpu_ns as f64 * 1e-6).collect();
+            PassSummary { name: name.to_string(), gpu_ms_median: median(&times) }
+        })
+        .collect()
 }
 
 /// What the step rule measured and chose (`vkdvr::render::StepChoice`), for the JSON summaries.
@@ -717,6 +746,7 @@ fn bench(global: &GlobalArgs, scene: &mut Scene, runs: usize, warmup: usize) -> 
     let mut gpu = Vec::new();
     let mut wall = Vec::new();
     let mut samples = 0;
+    let mut passes = Vec::new();
     for _ in 0..runs {
         let (out, _) = render_path(&mut renderer, &RenderPath::RayCast, &resources, scene)?;
         if let Some(ns) = out.gpu_ns {
@@ -724,6 +754,7 @@ fn bench(global: &GlobalArgs, scene: &mut Scene, runs: usize, warmup: usize) -> 
         }
         wall.push(out.wall.as_secs_f64() * 1e3);
         samples = out.samples;
+        passes.push(out.passes);
     }
     let gpu_median = (!gpu.is_empty()).then(|| median(&gpu));
     let summary = BenchSummary {
@@ -739,6 +770,7 @@ fn bench(global: &GlobalArgs, scene: &mut Scene, runs: usize, warmup: usize) -> 
         wall_ms_median: median(&wall),
         samples,
         samples_per_second_median: gpu_median.map(|ms| samples as f64 / (ms * 1e-3)),
+        passes: pass_medians(&passes),
         step_choice: step_choice.as_ref().map(StepChoiceSummary::new),
     };
     if global.json {
@@ -752,6 +784,9 @@ fn bench(global: &GlobalArgs, scene: &mut Scene, runs: usize, warmup: usize) -> 
         match summary.samples_per_second_median {
             Some(sps) => println!("  samples   {} per frame, {:.1} M samples/s", samples, sps * 1e-6),
             None => println!("  samples   {samples} per frame"),
+        }
+        for pass in &summary.passes {
+            println!("  pass      {:.3} ms median  {}", pass.gpu_ms_median, pass.name);
         }
     }
     report_validation(&ctx);

@@ -229,6 +229,34 @@ fn render_both_paths_writes_two_images_and_two_summaries() {
     assert_eq!(stdout.matches("GPU time").count(), 2, "{stdout}");
 }
 
+/// `vkdvr bench` reports each pass of the frame (the clear to the background, the ray march
+/// over the pixels its rays can reach, the output) with the median of its GPU times: the passes
+/// lie inside the frame, so their medians add up to about the frame's (each median of a
+/// different set of frames, so within a few per cent plus the time between the passes).
+#[test]
+fn bench_reports_the_time_of_each_pass() {
+    let out = vkdvr(&["--json", "bench", "scenes/bench/peer-brainsmall.toml", "--runs", "3", "--warmup", "1"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let passes = summary["passes"].as_array().unwrap();
+    let names: Vec<&str> = passes.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 3, "{names:?}");
+    assert_eq!(names[0], "clear", "{names:?}");
+    assert!(names[1].starts_with("ray march, pixels ["), "{names:?}");
+    assert!(names[2].starts_with("output"), "{names:?}");
+    let frame = summary["gpu_ms_median"].as_f64().unwrap();
+    let sum: f64 = passes.iter().map(|p| p["gpu_ms_median"].as_f64().unwrap()).sum();
+    assert!(passes.iter().all(|p| p["gpu_ms_median"].as_f64().unwrap() > 0.0), "{passes:?}");
+    assert!(sum <= frame * 1.2 && sum >= frame * 0.8, "passes {sum} ms against the frame's {frame} ms: {passes:?}");
+    // The text form prints the same passes.
+    let text = vkdvr(&["bench", "scenes/bench/peer-brainsmall.toml", "--runs", "1", "--warmup", "0"]);
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(text.status.success(), "{}", String::from_utf8_lossy(&text.stderr));
+    assert_eq!(stdout.matches("  pass ").count(), 3, "{stdout}");
+    assert!(stdout.contains("ms median  ray march, pixels ["), "{stdout}");
+}
+
 #[test]
 fn compare_prints_both_paths_and_their_difference() {
     let scene = temp_path("compare.toml");
