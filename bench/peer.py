@@ -403,8 +403,9 @@ def main():
         # The same choice without the reference, as a user makes it: the renderer's own rule
         # (`--step-error E`, vkdvr::render::choose_step) on the cropped scene, whose image the
         # error is measured on. It estimates the f32 image's RMSE from frames at a ladder of
-        # steps against a pilot at a quarter of each, so the budget it gets is the mapper's
-        # RMSE less the image's own 8-bit rounding, in quadrature.
+        # steps, and bisections between the step it keeps and the next, against a pilot at a
+        # quarter of the finest step tried, so the budget it gets is the mapper's RMSE less the
+        # image's own 8-bit rounding, in quadrature.
         rounding = rmse(as_8_bit(images[1]), images[1])
         rule = {}
         for kind in ("cpu", "gpu"):

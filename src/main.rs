@@ -509,7 +509,8 @@ struct BenchSummary {
     samples: u64,
     samples_per_second_median: Option<f64>,
     /// The frame's passes (clear, dispatches, output) in the order recorded, each with the median
-    /// of its GPU times over the timed runs; empty without timestamps.
+    /// of its GPU times over the timed runs; empty without timestamps. The frame's GPU time is
+    /// its rendering passes': the output (and a streamed frame's waits) are outside it.
     passes: Vec<PassSummary>,
     /// The step chosen from `--step-error` or `[render] step_error`; absent without one.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -524,7 +525,8 @@ struct PassSummary {
 }
 
 /// The median GPU time of each pass over `frames`' pass timings, in the order the passes were
-/// first recorded.
+/// first recorded; a pass that recurs in a frame (a streamed frame's waits) counts once a frame,
+/// with its times summed.
 fn pass_medians(frames: &[Vec<vkdvr::render::PassTiming>]) -> Vec<PassSummary> {
     let mut names: Vec<&str> = Vec::new();
     for pass in frames.iter().flatten() {
@@ -535,8 +537,11 @@ fn pass_medians(frames: &[Vec<vkdvr::render::PassTiming>]) -> Vec<PassSummary> {
     names
         .into_iter()
         .map(|name| {
-            let times: Vec<f64> =
-                frames.iter().flatten().filter(|p| p.name == name).map(|p| p.gpu_ns as f64 * 1e-6).collect();
+            let times: Vec<f64> = frames
+                .iter()
+                .filter(|passes| passes.iter().any(|p| p.name == name))
+                .map(|passes| passes.iter().filter(|p| p.name == name).map(|p| p.gpu_ns as f64 * 1e-6).sum())
+                .collect();
             PassSummary { name: name.to_string(), gpu_ms_median: median(&times) }
         })
         .collect()

@@ -230,9 +230,10 @@ fn render_both_paths_writes_two_images_and_two_summaries() {
 }
 
 /// `vkdvr bench` reports each pass of the frame (the clear to the background, the ray march
-/// over the pixels its rays can reach, the output) with the median of its GPU times: the passes
-/// lie inside the frame, so their medians add up to about the frame's (each median of a
-/// different set of frames, so within a few per cent plus the time between the passes).
+/// over the pixels its rays can reach, the output) with the median of its GPU times. The
+/// frame's GPU time is its rendering passes' (the clear and the ray march; the output is outside
+/// it), so those two medians add up to about the frame's (each a median of its own, so within a
+/// few per cent).
 #[test]
 fn bench_reports_the_time_of_each_pass() {
     let out = vkdvr(&["--json", "bench", "scenes/bench/peer-brainsmall.toml", "--runs", "3", "--warmup", "1"]);
@@ -246,9 +247,9 @@ fn bench_reports_the_time_of_each_pass() {
     assert!(names[1].starts_with("ray march, pixels ["), "{names:?}");
     assert!(names[2].starts_with("output"), "{names:?}");
     let frame = summary["gpu_ms_median"].as_f64().unwrap();
-    let sum: f64 = passes.iter().map(|p| p["gpu_ms_median"].as_f64().unwrap()).sum();
+    let sum: f64 = passes[..2].iter().map(|p| p["gpu_ms_median"].as_f64().unwrap()).sum();
     assert!(passes.iter().all(|p| p["gpu_ms_median"].as_f64().unwrap() > 0.0), "{passes:?}");
-    assert!(sum <= frame * 1.2 && sum >= frame * 0.8, "passes {sum} ms against the frame's {frame} ms: {passes:?}");
+    assert!((sum - frame).abs() <= frame * 0.1, "passes {sum} ms against the frame's {frame} ms: {passes:?}");
     // The text form prints the same passes.
     let text = vkdvr(&["bench", "scenes/bench/peer-brainsmall.toml", "--runs", "1", "--warmup", "0"]);
     let stdout = String::from_utf8_lossy(&text.stdout);

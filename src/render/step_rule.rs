@@ -95,8 +95,9 @@ pub const FILTER_TIMING_ROUNDS: usize = 3;
 /// [`StepRule::refinements`] (the module's documentation says why three).
 pub const REFINEMENTS: u32 = 3;
 
-/// The most bisections a rule may ask for: past about ten, the rounding to three significant
-/// digits leaves nothing between the bracket's ends.
+/// The most bisections a rule may ask for: past six to nine (depending on the bracket) the
+/// rounding to three significant digits leaves nothing between the bracket's ends, and the
+/// rest stop early.
 pub const MAX_REFINEMENTS: u32 = 16;
 
 /// Whether the rule may change the volume's filter at the step it chooses.
@@ -326,11 +327,14 @@ const PILOT_RUNGS: i32 = 4;
 /// significant digits, or `None` where that rounding leaves nothing strictly between them.
 fn between(low: f64, high: f64) -> Option<f64> {
     let mean = (low * high).sqrt();
-    let unit = 10f64.powi(mean.log10().floor() as i32 - 2);
+    if !(mean.is_finite() && mean > 0.0) {
+        return None;
+    }
+    let exponent = mean.log10().floor() as i32 - 2;
     // Through the three digits' text, so that the multiple is the f64 nearest to them (the
-    // product of the rounded digits and `unit` can be its neighbour: 4.8999… for 4.9).
-    let digits = (mean / unit).round();
-    let rounded: f64 = format!("{digits}e{}", mean.log10().floor() as i32 - 2).parse().ok()?;
+    // product of the rounded digits and 10^exponent can be its neighbour: 4.8999… for 4.9).
+    let digits = (mean / 10f64.powi(exponent)).round();
+    let rounded: f64 = format!("{digits}e{exponent}").parse().ok()?;
     (low < rounded && rounded < high).then_some(rounded)
 }
 
@@ -414,6 +418,7 @@ pub fn choose_step(
     let (mut multiple, mut estimate) = (ladder(chosen_k), estimate);
     if chosen_k < k_max {
         let mut over = ladder(chosen_k + 1);
+        debug_assert!(over <= rule.max_multiple, "the bracket's upper rung x{over} was measured");
         for _ in 0..rule.refinements {
             let Some(m) = between(multiple, over) else { break };
             let e = run.rung_at(m, &pilot)?;
@@ -608,9 +613,12 @@ mod tests {
         assert_eq!(between(0.5, 0.75), Some(0.612));
         assert_eq!(between(8.0, 12.0), Some(9.8));
         assert_eq!(between(12.0, 16.0), Some(13.9));
-        // Nothing strictly between at three digits.
+        // Nothing strictly between at three digits, nor for brackets that are not multiples.
         assert_eq!(between(6.92, 6.93), None);
         assert_eq!(between(6.93, 6.93), None);
+        assert_eq!(between(0.0, 2.0), None);
+        assert_eq!(between(f64::NAN, 2.0), None);
+        assert_eq!(between(1.0, f64::INFINITY), None);
         // Three bisections, either way, from any bracket of the ladder stay strictly inside it.
         for k in -6..8 {
             for way in 0..8 {
