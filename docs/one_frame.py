@@ -15,18 +15,22 @@ import sys
 # purpose -> (why the masks are what they are, what the barrier protects)
 ANNOTATIONS = {
     "frame: discard the previous frame's images": (
-        "UNDEFINED → GENERAL with src NONE: the previous frame's contents are not needed (every pixel "
-        "is written or cleared again, and each slab dispatch starts a pixel's accumulator state "
-        "without reading it), so nothing is waited for and nothing is made available; dst is the "
-        "first access of this frame: the clear (CLEAR / TRANSFER_WRITE) when part of the image is "
-        "not dispatched, else the compute shader's storage writes.",
-        "the layout: storage images are written in GENERAL, and a fresh image starts UNDEFINED "
-        "(and is left in TRANSFER_SRC_OPTIMAL by a staged readback).",
+        "UNDEFINED → GENERAL (or TRANSFER_DST_OPTIMAL for the background's copy) with src NONE: the "
+        "previous frame's contents are not needed (every pixel is written or given the background "
+        "again, and each slab dispatch starts a pixel's accumulator state without reading it), so "
+        "nothing is waited for and nothing is made available; dst is the first access of this "
+        "frame: the copy of the background rows around the dispatched rectangle (COPY / "
+        "TRANSFER_WRITE) when part of the image is not dispatched, the clear (CLEAR / "
+        "TRANSFER_WRITE) when none of it is, else the compute shader's storage writes.",
+        "the layout: storage images are written in GENERAL, copies best in TRANSFER_DST_OPTIMAL, "
+        "and a fresh image starts UNDEFINED (and is left in TRANSFER_SRC_OPTIMAL by a staged "
+        "readback).",
     ),
     "clear: cleared result and counters to compute writes": (
-        "The clear and the fill are transfer-class commands (CLEAR stage; fills also in COPY for "
-        "older layers, see `Access::FILL_WRITE`) that write; the slab dispatches then write the "
-        "result and read-modify-write the sample counters in the compute stage.",
+        "The background's copy (COPY stage, TRANSFER_DST_OPTIMAL → GENERAL here) and the counters' "
+        "fill (CLEAR stage; also COPY for older layers, see `Access::FILL_WRITE`) are "
+        "transfer-class commands that write; the dispatches then write the result in GENERAL and "
+        "read-modify-write the sample counters in the compute stage.",
         "write-after-write on the result image and read-after-write on the counters.",
     ),
     "slabs: accumulator, counters and slab ranges between dispatches": (

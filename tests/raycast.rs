@@ -437,13 +437,29 @@ fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
     assert_eq!(dispatched_invocations(&out), 256);
     assert_eq!(out.pixel(0, 0), [bg[0], bg[1], bg[2], 1.0]);
     assert!(out.pixel(15, 15)[0] > bg[0] + 0.1, "{:?}", out.pixel(15, 15));
+    // The pixels outside the rectangle are copied from the target's background rows (in strips
+    // of 8 rows): each frame's own background, on the same target, however it changes.
+    for background in [[0.9, 0.1, 0.0], background, background] {
+        let at = RenderSettings { background, ..settings.clone() };
+        let out = caster.render(&RenderPath::RayCast, &resources, &camera, &at, 32, 32).unwrap();
+        assert_eq!(out.trace.as_ref().unwrap().count("CopyBufferToImage"), 1, "one copy, its regions the strips");
+        let bg = [background[0] as f32, background[1] as f32, background[2] as f32, 0.0];
+        for y in 0..32 {
+            for x in 0..32 {
+                if !rect.contains(x, y) {
+                    assert_eq!(out.pixel(x, y), bg, "({x}, {y})");
+                }
+            }
+        }
+    }
     // A face that fills more than 3/4 of the image: its clear would cost about what its few
     // missing rays do, so the whole image is dispatched, and nothing cleared.
     let close =
         Camera::look_at(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, Projection::Orthographic { height: 1.1 });
     let out = caster.render(&RenderPath::RayCast, &resources, &close, &settings, 32, 32).unwrap();
     assert_eq!(dispatched_invocations(&out), 32 * 32);
-    assert_eq!(out.trace.as_ref().unwrap().count("ClearColorImage"), 0);
+    let trace = out.trace.as_ref().unwrap();
+    assert_eq!((trace.count("ClearColorImage"), trace.count("CopyBufferToImage")), (0, 0), "nothing cleared");
     let frame = vkdvr::render::Frame { camera: &close, ..frame };
     assert_eq!(caster.dispatched_pixels(&resources, &frame).unwrap().pixel_count(), 32 * 32);
     assert_eq!(out.pixel(0, 0), bg, "a corner outside the face still misses");
@@ -499,7 +515,8 @@ fn only_pixels_whose_rays_meet_the_volume_are_dispatched() {
     );
     let out = caster.render(&RenderPath::RayCast, &resources, &inside, &settings, 24, 16).unwrap();
     assert_eq!(dispatched_invocations(&out), 3 * 2 * 64);
-    assert_eq!(out.trace.as_ref().unwrap().count("ClearColorImage"), 0);
+    let trace = out.trace.as_ref().unwrap();
+    assert_eq!((trace.count("ClearColorImage"), trace.count("CopyBufferToImage")), (0, 0), "nothing cleared");
 
     // One occupied corner (a blob the transfer function sees only near its centre): with
     // skipping on the rectangle is the occupied bricks', smaller than the box's; the image is

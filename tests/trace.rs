@@ -68,8 +68,12 @@ fn the_trace_lists_exactly_what_the_frame_recorded() {
             let copies = trace.count("CopyImageToBuffer") + trace.count("CopyBuffer");
             assert_eq!(copies, if out.readback == vkdvr::vk::transfer::TransferPath::Staged { 2 } else { 0 });
             assert_eq!(trace.count("BeginPass"), trace.count("EndPass"));
-            // Timed passes: the clear (if the frame clears), each dispatch, the output.
-            let clears = trace.count("ClearColorImage");
+            // Timed passes: the clear (if the frame clears), each dispatch, the output. The clear
+            // is a copy of the background around the dispatched rectangle, or a clear of the
+            // whole image where nothing is dispatched.
+            let clears = out.passes.iter().filter(|p| p.name == "clear").count();
+            assert!(clears <= 1, "{:?}", out.passes);
+            assert_eq!(trace.count("ClearColorImage") + trace.count("CopyBufferToImage"), clears, "{trace}");
             assert_eq!(out.passes.len(), clears + dispatches + 1, "{:?}", out.passes);
             let dispatch_ns: u64 = out.passes[clears..clears + dispatches].iter().map(|p| p.gpu_ns).sum();
             let clear_ns: u64 = out.passes[..clears].iter().map(|p| p.gpu_ns).sum();

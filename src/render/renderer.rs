@@ -43,9 +43,11 @@ use crate::vk::{
 /// image is the same: a ray through empty bricks alone gives what a missing ray gives). On the
 /// peer views that is 40-53 % of a 512² image, and every dispatched ray costs its set-up and
 /// output on lavapipe even when it samples nothing (docs/performance.md, technique 8). The
-/// pixels outside are then cleared, which costs lavapipe 1-2 ms at 512² (about as much as 15 %
-/// of the image's missing rays), so a rectangle of more than 3/4 of the image is not worth its
-/// clear and the whole image is dispatched. A streamed frame dispatches every pixel (its rays'
+/// pixels outside then get the background, which cost lavapipe 1-2 ms at 512² as a clear of the
+/// whole image (about as much as 15 % of the image's missing rays), so a rectangle of more than
+/// 3/4 of the image was not worth it and the whole image is dispatched. Since the background is
+/// copied around the rectangle instead (technique 13: 0.2-0.5 ms at 512²) the break-even lies
+/// higher; the threshold was not re-measured. A streamed frame dispatches every pixel (its rays'
 /// state is kept per pixel between chunks).
 fn ray_cast_pixels(resources: &SceneResources, frame: &Frame, plan: &RenderPlan) -> Result<Option<PixelRect>> {
     if resources.streamed() {
@@ -204,12 +206,23 @@ enum PipelineKey {
     Slices(SliceVariant),
 }
 
+/// How a frame's result image starts: the pixels no dispatch reaches get `color`, what a ray
+/// that misses gives.
+#[derive(Debug, Clone, Copy)]
+struct Clear {
+    color: [f32; 4],
+    /// The rectangle the dispatches write: the pixels outside it are copied from the target's
+    /// background rows (they alone, at about half a clear's cost per pixel on lavapipe). `None`:
+    /// no dispatch writes any pixel, and the whole image is cleared.
+    dispatched: Option<PixelRect>,
+}
+
 /// What the recording of a prepared frame needs.
 struct Prepared {
     plan: FramePlan,
     key: PipelineKey,
-    /// The image is cleared to this first (pixels no dispatch reaches get the background).
-    clear: Option<[f32; 4]>,
+    /// How the image starts, where dispatches do not write every pixel.
+    clear: Option<Clear>,
     /// The dispatches, in order.
     dispatches: Vec<Dispatch>,
     /// Storage images the dispatches read and write between each other (slice accumulators).
@@ -834,7 +847,8 @@ impl Renderer {
                 None => {
                     let rect = ray_rect.unwrap_or(PixelRect::whole(width, height));
                     let full = rect == PixelRect::whole(width, height);
-                    let clear = (!full).then(|| missing_ray_result(frame.settings, p));
+                    let clear =
+                        (!full).then(|| Clear { color: missing_ray_result(frame.settings, p), dispatched: Some(rect) });
                     let groups = [
                         group_count(rect.width(), WORKGROUP_SIZE[0]),
                         group_count(rect.height(), WORKGROUP_SIZE[1]),
@@ -929,7 +943,10 @@ impl Renderer {
                 let full = rect == PixelRect::whole(width, height);
                 // Pixels outside the rectangle are never dispatched: they get what a ray that
                 // misses gives.
-                let clear = (!full || slabs.dispatches == 0).then(|| missing_ray_result(frame.settings, &variant.plan));
+                let clear = (!full || slabs.dispatches == 0).then(|| Clear {
+                    color: missing_ray_result(frame.settings, &variant.plan),
+                    dispatched: (slabs.dispatches > 0).then_some(rect),
+                });
                 let k = match &stream {
                     Some(s) => s.slices_per_dispatch,
                     None => settings.slices_per_dispatch.min(slabs.slices.max(1)),
@@ -989,6 +1006,10 @@ impl Renderer {
             .streamed()
             .then(|| resources.bricks().map(|b| (resources.volume_image.handle(), b.slot_side(), b.texel_bytes)))
             .flatten();
+        if let Some(Clear { color, dispatched: Some(_) }) = clear {
+            let target = self.targets.last_mut().ok_or_else(|| Error::Unsupported("render target".into()))?;
+            target.write_background(color)?;
+        }
         let prepared = Prepared { plan, key, clear, dispatches, accumulators, stream, stream_atlas };
         if self.timestamps.as_ref().is_some_and(|ts| ts.count() < prepared.timestamps()) {
             self.timestamps = None;
@@ -1099,11 +1120,18 @@ impl Renderer {
             ts.reset(rec);
             ts.write(rec, vk::PipelineStageFlags2::NONE, 0);
         }
-        let first_access = if prepared.clear.is_some() { Access::CLEAR_WRITE } else { Access::COMPUTE_STORAGE_WRITE };
+        let first_access = match prepared.clear {
+            Some(Clear { dispatched: Some(_), .. }) => Access::TRANSFER_WRITE,
+            Some(Clear { dispatched: None, .. }) => Access::CLEAR_WRITE,
+            None => Access::COMPUTE_STORAGE_WRITE,
+        };
         // The previous contents are discarded: every pixel is written (or cleared) again, and
         // the first dispatch that reaches a pixel starts its accumulator state without reading.
-        let mut images =
-            vec![(result, vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL, Access::NONE, first_access)];
+        // The background's copy writes in TRANSFER_DST_OPTIMAL (GENERAL would do, but costs an
+        // optimally tiled image its layout's speed: validation's performance warning).
+        let copied = matches!(prepared.clear, Some(Clear { dispatched: Some(_), .. }));
+        let first_layout = if copied { vk::ImageLayout::TRANSFER_DST_OPTIMAL } else { vk::ImageLayout::GENERAL };
+        let mut images = vec![(result, vk::ImageLayout::UNDEFINED, first_layout, Access::NONE, first_access)];
         images.extend(prepared.accumulators.iter().map(|&image| {
             (
                 image,
@@ -1115,25 +1143,29 @@ impl Renderer {
         }));
         rec.barrier("frame: discard the previous frame's images", &images, &[]);
         let dispatched = !prepared.dispatches.is_empty();
-        if let Some(color) = prepared.clear {
+        if let Some(clear) = prepared.clear {
             rec.begin_pass("clear to the background");
-            clear_color_image(rec, result, vk::ImageLayout::GENERAL, color);
+            match clear.dispatched {
+                Some(rect) => {
+                    let (regions, bytes) = target.background_regions(&rect.outside(target.width, target.height));
+                    rec.copy_buffer_to_image_regions(target.background.handle(), result, &regions, bytes);
+                }
+                None => clear_color_image(rec, result, vk::ImageLayout::GENERAL, clear.color),
+            }
             fill_buffer(rec, counts, target.sample_counts.buffer().size(), 0);
+            // A copied background always has its dispatches (the rectangle they write), which
+            // take the image in GENERAL.
             if dispatched {
                 rec.barrier(
                     "clear: cleared result and counters to compute writes",
-                    &[(
-                        result,
-                        vk::ImageLayout::GENERAL,
-                        vk::ImageLayout::GENERAL,
-                        Access::CLEAR_WRITE,
-                        Access::COMPUTE_STORAGE_WRITE,
-                    )],
+                    &[(result, first_layout, vk::ImageLayout::GENERAL, first_access, Access::COMPUTE_STORAGE_WRITE)],
                     &[(counts, Access::FILL_WRITE, Access::COMPUTE_STORAGE_READ_WRITE)],
                 );
             }
             rec.end_pass();
-            stamps.stamp(rec, "clear".into(), vk::PipelineStageFlags2::CLEAR);
+            // After the copy or the clear, and the counters' fill (a clear command that older
+            // validation layers track as a copy: Access::FILL_WRITE); one stage bit covers all.
+            stamps.stamp(rec, "clear".into(), vk::PipelineStageFlags2::ALL_TRANSFER);
         }
         if let Some(states) = self.ray_states_of(prepared) {
             // The first chunk writes every ray's state over the previous frame's.

@@ -36,6 +36,13 @@ impl ResultImage {
     }
 }
 
+/// Rows of background texels [`RenderTarget::background`] holds: the pixels outside a frame's
+/// dispatched rectangle are copied from it in strips of at most this many rows.
+pub const BACKGROUND_ROWS: u32 = 8;
+
+/// Bytes of one RGBA32F texel.
+const TEXEL_BYTES: u64 = 16;
+
 /// Result image (RGBA32F), per-pixel sample counts and the uniform blocks of one image size.
 pub struct RenderTarget {
     /// Image width.
@@ -50,6 +57,13 @@ pub struct RenderTarget {
     pub params: Buffer,
     /// The `FeatureParams` uniform block.
     pub features: Buffer,
+    /// `width × min(height, BACKGROUND_ROWS)` RGBA32F texels of one colour, host-written: the
+    /// source of the copy that gives the pixels outside a frame's dispatched rectangle what a
+    /// missing ray gives. On lavapipe a copy of those rows costs about half a clear of the whole
+    /// image per pixel (docs/performance.md, technique 13), and it writes only them.
+    pub background: Buffer,
+    /// The colour [`Self::background`] holds, once written.
+    background_color: Option<[f32; 4]>,
 }
 
 impl RenderTarget {
@@ -109,7 +123,59 @@ impl RenderTarget {
                 MemoryLocation::Host,
                 "feature parameters",
             )?,
+            background: Buffer::new(
+                ctx,
+                width as u64 * height.min(BACKGROUND_ROWS) as u64 * TEXEL_BYTES,
+                vk::BufferUsageFlags::TRANSFER_SRC,
+                MemoryLocation::Host,
+                "background rows",
+            )?,
+            background_color: None,
         })
+    }
+
+    /// Writes `color` into [`Self::background`] unless it holds it already (host-coherent: the
+    /// next submission sees it). Like the uniform blocks, it must not be rewritten while a frame
+    /// that reads it is in flight.
+    pub fn write_background(&mut self, color: [f32; 4]) -> Result<()> {
+        if self.background_color == Some(color) {
+            return Ok(());
+        }
+        let texel: Vec<u8> = color.iter().flat_map(|c| c.to_ne_bytes()).collect();
+        let bytes = texel.repeat((self.background.size() / TEXEL_BYTES) as usize);
+        self.background.write_bytes(&bytes)?;
+        self.background_color = Some(color);
+        Ok(())
+    }
+
+    /// The copies from [`Self::background`] that fill `outside` (rectangles inside the image):
+    /// each in strips of at most [`BACKGROUND_ROWS`] rows, read tightly packed from the buffer's
+    /// start. Returns the regions and the bytes they copy.
+    pub fn background_regions(&self, outside: &[crate::render::slice::PixelRect]) -> (Vec<vk::BufferImageCopy>, u64) {
+        let mut regions = Vec::new();
+        let mut bytes = 0;
+        for r in outside {
+            let mut y = r.y0;
+            while y < r.y1 {
+                let rows = (r.y1 - y).min(BACKGROUND_ROWS);
+                regions.push(vk::BufferImageCopy {
+                    buffer_offset: 0,
+                    buffer_row_length: 0,
+                    buffer_image_height: 0,
+                    image_subresource: vk::ImageSubresourceLayers {
+                        aspect_mask: vk::ImageAspectFlags::COLOR,
+                        mip_level: 0,
+                        base_array_layer: 0,
+                        layer_count: 1,
+                    },
+                    image_offset: vk::Offset3D { x: r.x0 as i32, y: y as i32, z: 0 },
+                    image_extent: vk::Extent3D { width: r.width(), height: rows, depth: 1 },
+                });
+                bytes += r.width() as u64 * rows as u64 * TEXEL_BYTES;
+                y += rows;
+            }
+        }
+        (regions, bytes)
     }
 
     /// What the result is for.

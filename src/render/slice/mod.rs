@@ -291,6 +291,24 @@ impl PixelRect {
     pub fn contains(&self, x: u32, y: u32) -> bool {
         (self.x0..self.x1).contains(&x) && (self.y0..self.y1).contains(&y)
     }
+
+    /// The pixels of a `width × height` image outside this rectangle, as up to four disjoint
+    /// rectangles: the rows above and below it at full width, and the columns left and right of
+    /// it in its rows. With this rectangle (clamped to the image) they cover the image once.
+    pub fn outside(&self, width: u32, height: u32) -> Vec<PixelRect> {
+        let (x0, x1) = (self.x0.min(width), self.x1.min(width).max(self.x0.min(width)));
+        let (y0, y1) = (self.y0.min(height), self.y1.min(height).max(self.y0.min(height)));
+        let (x0, x1, y0, y1) = if x0 == x1 || y0 == y1 { (0, 0, 0, 0) } else { (x0, x1, y0, y1) };
+        [
+            PixelRect { x0: 0, y0: 0, x1: width, y1: y0 },
+            PixelRect { x0: 0, y0: y1, x1: width, y1: height },
+            PixelRect { x0: 0, y0, x1: x0, y1 },
+            PixelRect { x0: x1, y0, x1: width, y1 },
+        ]
+        .into_iter()
+        .filter(|r| !r.is_empty())
+        .collect()
+    }
 }
 
 /// Where the slabs of one render are and what is dispatched: computed on the host, in f64.
@@ -314,4 +332,36 @@ pub struct SlicePlan {
     pub segment_length: f64,
     /// Pixels dispatched: the projected visible part of the box, clamped to the image.
     pub rect: PixelRect,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::PixelRect;
+
+    /// The rectangle and the pixels outside it cover every pixel of the image exactly once,
+    /// for rectangles inside, touching the edges, reaching past them, empty and whole.
+    #[test]
+    fn a_rectangle_and_its_outside_cover_the_image_once() {
+        let (w, h) = (13, 9);
+        let rects = [
+            PixelRect { x0: 3, y0: 2, x1: 8, y1: 6 },
+            PixelRect { x0: 0, y0: 0, x1: 5, y1: 9 },
+            PixelRect { x0: 10, y0: 4, x1: 20, y1: 30 },
+            PixelRect { x0: 4, y0: 4, x1: 4, y1: 8 },
+            PixelRect { x0: 20, y0: 0, x1: 30, y1: 9 },
+            PixelRect::whole(w, h),
+        ];
+        for rect in rects {
+            let outside = rect.outside(w, h);
+            assert!(outside.len() <= 4, "{rect:?}: {outside:?}");
+            for y in 0..h {
+                for x in 0..w {
+                    let covers = outside.iter().filter(|r| r.contains(x, y)).count() + rect.contains(x, y) as usize;
+                    assert_eq!(covers, 1, "{rect:?}: pixel ({x}, {y}) covered {covers} times by {outside:?}");
+                }
+            }
+            assert!(outside.iter().all(|r| r.x1 <= w && r.y1 <= h && !r.is_empty()), "{outside:?}");
+        }
+        assert!(PixelRect::whole(w, h).outside(w, h).is_empty());
+    }
 }
