@@ -1120,17 +1120,15 @@ impl Renderer {
             ts.reset(rec);
             ts.write(rec, vk::PipelineStageFlags2::NONE, 0);
         }
-        let first_access = match prepared.clear {
-            Some(Clear { dispatched: Some(_), .. }) => Access::TRANSFER_WRITE,
-            Some(Clear { dispatched: None, .. }) => Access::CLEAR_WRITE,
-            None => Access::COMPUTE_STORAGE_WRITE,
-        };
         // The previous contents are discarded: every pixel is written (or cleared) again, and
         // the first dispatch that reaches a pixel starts its accumulator state without reading.
         // The background's copy writes in TRANSFER_DST_OPTIMAL (GENERAL would do, but costs an
         // optimally tiled image its layout's speed: validation's performance warning).
-        let copied = matches!(prepared.clear, Some(Clear { dispatched: Some(_), .. }));
-        let first_layout = if copied { vk::ImageLayout::TRANSFER_DST_OPTIMAL } else { vk::ImageLayout::GENERAL };
+        let (first_layout, first_access) = match prepared.clear {
+            Some(Clear { dispatched: Some(_), .. }) => (vk::ImageLayout::TRANSFER_DST_OPTIMAL, Access::TRANSFER_WRITE),
+            Some(Clear { dispatched: None, .. }) => (vk::ImageLayout::GENERAL, Access::CLEAR_WRITE),
+            None => (vk::ImageLayout::GENERAL, Access::COMPUTE_STORAGE_WRITE),
+        };
         let mut images = vec![(result, vk::ImageLayout::UNDEFINED, first_layout, Access::NONE, first_access)];
         images.extend(prepared.accumulators.iter().map(|&image| {
             (

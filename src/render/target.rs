@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 use crate::render::params::{FeatureParams, RenderParams};
 use crate::vk::memory::MemoryLocation;
 use crate::vk::raw as vk;
-use crate::vk::transfer::{ReadbackBuffer, ReadbackImage};
+use crate::vk::transfer::{box_copy, ReadbackBuffer, ReadbackImage};
 use crate::vk::{Buffer, GpuContext, Image, ImageDesc};
 
 /// Where a frame's result goes.
@@ -158,19 +158,7 @@ impl RenderTarget {
             let mut y = r.y0;
             while y < r.y1 {
                 let rows = (r.y1 - y).min(BACKGROUND_ROWS);
-                regions.push(vk::BufferImageCopy {
-                    buffer_offset: 0,
-                    buffer_row_length: 0,
-                    buffer_image_height: 0,
-                    image_subresource: vk::ImageSubresourceLayers {
-                        aspect_mask: vk::ImageAspectFlags::COLOR,
-                        mip_level: 0,
-                        base_array_layer: 0,
-                        layer_count: 1,
-                    },
-                    image_offset: vk::Offset3D { x: r.x0 as i32, y: y as i32, z: 0 },
-                    image_extent: vk::Extent3D { width: r.width(), height: rows, depth: 1 },
-                });
+                regions.push(box_copy(0, [r.x0, y, 0], [r.width(), rows, 1]));
                 bytes += r.width() as u64 * rows as u64 * TEXEL_BYTES;
                 y += rows;
             }

@@ -296,8 +296,8 @@ impl PixelRect {
     /// rectangles: the rows above and below it at full width, and the columns left and right of
     /// it in its rows. With this rectangle (clamped to the image) they cover the image once.
     pub fn outside(&self, width: u32, height: u32) -> Vec<PixelRect> {
-        let (x0, x1) = (self.x0.min(width), self.x1.min(width).max(self.x0.min(width)));
-        let (y0, y1) = (self.y0.min(height), self.y1.min(height).max(self.y0.min(height)));
+        let (x0, y0) = (self.x0.min(width), self.y0.min(height));
+        let (x1, y1) = (self.x1.clamp(x0, width), self.y1.clamp(y0, height));
         let (x0, x1, y0, y1) = if x0 == x1 || y0 == y1 { (0, 0, 0, 0) } else { (x0, x1, y0, y1) };
         [
             PixelRect { x0: 0, y0: 0, x1: width, y1: y0 },
